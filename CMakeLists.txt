@@ -1,0 +1,65 @@
+cmake_minimum_required(VERSION 3.25)
+project(ccr VERSION 0.1.0 LANGUAGES C CXX)
+
+# ccr: cooperative continuum robot model service. Every dependency comes from
+# Debian 12 packages (deploy/install-deps.sh installs them).
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(CCR_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(CCR_BUILD_TESTS "Build the test suite and benchmarks" ON)
+
+add_compile_options(-Wall -Wextra)
+if(CCR_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(Threads REQUIRED)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(Protobuf REQUIRED)
+
+# --- protobuf schema: the case format is the solve request (contract.md) ---
+set(CCR_PROTO_DIR ${CMAKE_CURRENT_SOURCE_DIR}/proto)
+set(CCR_PROTO_FILES ${CCR_PROTO_DIR}/ccr/v1/ccr.proto)
+set(CCR_GEN_DIR ${CMAKE_CURRENT_BINARY_DIR}/gen)
+file(MAKE_DIRECTORY ${CCR_GEN_DIR}/ccr/v1)
+add_custom_command(
+  OUTPUT ${CCR_GEN_DIR}/ccr/v1/ccr.pb.cc ${CCR_GEN_DIR}/ccr/v1/ccr.pb.h
+  COMMAND protobuf::protoc --cpp_out=${CCR_GEN_DIR} -I ${CCR_PROTO_DIR} ${CCR_PROTO_FILES}
+  DEPENDS ${CCR_PROTO_FILES}
+  COMMENT "protoc ccr/v1/ccr.proto")
+add_library(ccr_proto STATIC ${CCR_GEN_DIR}/ccr/v1/ccr.pb.cc)
+target_include_directories(ccr_proto PUBLIC ${CCR_GEN_DIR})
+target_link_libraries(ccr_proto PUBLIC protobuf::libprotobuf)
+# Generated code is not ours to warn about.
+target_compile_options(ccr_proto PRIVATE -w)
+
+# --- libccr: the model (src/ holds its compiled sources, see README) ---
+add_library(ccr_model STATIC
+  src/options.cpp
+  src/system.cpp
+  src/solver.cpp)
+target_include_directories(ccr_model PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
+                                     PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(ccr_model PUBLIC Eigen3::Eigen)
+
+# --- case I/O: JSON (protobuf JSON mapping) <-> CaseSpec / Solution ---
+add_library(ccr_io STATIC src/case_io.cpp)
+target_include_directories(ccr_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(ccr_io PUBLIC ccr_model ccr_proto)
+
+# --- the ccr command line ---
+add_executable(ccr client/ccr_main.cpp)
+target_link_libraries(ccr PRIVATE ccr_io ccr_model)
+
+if(CCR_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

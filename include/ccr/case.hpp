@@ -1,0 +1,119 @@
+// The case: a CCR problem as the user states it (contract.md), in physical
+// units, before any validation or precomputation. ccr::System is built from
+// it; the JSON/protobuf layer (case_io.hpp) reads and writes it.
+#pragma once
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "ccr/math.hpp"
+#include "ccr/options.hpp"
+
+namespace ccr {
+
+struct PoseSpec {
+  Vec3 position_mm = Vec3::Zero();
+  Quat orientation = Quat::Identity();  ///< as given; normalised by System
+};
+
+struct SegmentSpec {
+  std::string name;
+  double length_mm = 0.0;
+  double ei1_nmm2 = 0.0;
+  double ei2_nmm2 = 0.0;
+  double gj_nmm2 = 0.0;
+  Vec3 precurvature_per_mm = Vec3::Zero();  ///< (k1, k2, tau)
+  bool steerable = false;  ///< the knob adds (0, kappa, 0) here
+};
+
+/// The three inputs of one catheter.
+struct Actuation {
+  double insertion_mm = 0.0;      ///< length of the first segment in use
+  double rotation_rad = 0.0;      ///< axial rotation about the base's d3
+  double curvature_per_mm = 0.0;  ///< knob: precurvature of the steerable part
+};
+
+struct Range {
+  double lo = 0.0;
+  double hi = 0.0;
+};
+
+/// Limits for IK and workspace sampling; unset ones take the contract's
+/// defaults (see System::limits()).
+struct ActuationLimitsSpec {
+  std::optional<Range> insertion_mm;
+  std::optional<Range> rotation_rad;
+  std::optional<Range> curvature_per_mm;
+};
+
+struct RobotSpec {
+  std::string name;
+  PoseSpec base;
+  std::vector<SegmentSpec> segments;
+  Actuation actuation;
+  ActuationLimitsSpec limits;
+};
+
+/// A point of the system: the end of a robot's segment, or an object.
+struct PointSpec {
+  std::string robot;        ///< set for a robot point
+  std::string segment_end;  ///< segment name; "tip" of the last one is the tip
+  std::string object;       ///< set for an object (then robot is empty)
+  bool isObject() const { return !object.empty(); }
+};
+
+enum class CouplingKind { kWeld, kAxialRevolute };
+
+struct CouplingSpec {
+  CouplingKind kind = CouplingKind::kWeld;
+  PointSpec a;
+  PointSpec b;
+  Vec3 offset_mm = Vec3::Zero();                 ///< a's centreline to b's, a's frame
+  Quat relative_orientation = Quat::Identity();  ///< R_b = R_a * R_rel
+};
+
+enum class LoadFrame { kWorld, kLocal };
+
+struct LoadSpec {
+  PointSpec at;
+  Vec3 point_mm = Vec3::Zero();  ///< on an object: where, in the object frame
+  Vec3 force_n = Vec3::Zero();
+  Vec3 moment_nmm = Vec3::Zero();
+  LoadFrame frame = LoadFrame::kWorld;
+};
+
+struct ObjectSpec {
+  std::string name;
+};
+
+struct CaseSpec {
+  std::vector<RobotSpec> robots;
+  std::vector<ObjectSpec> objects;
+  std::vector<CouplingSpec> couplings;
+  std::vector<LoadSpec> loads;
+  SolveOptions solver;
+  int shape_points = 0;  ///< samples per robot in the result's shape
+};
+
+/// A rejected input: `path` names the field the way the contract prints it
+/// (e.g. "robots[1].actuation.insertion_mm"), `reason` says why.
+struct FieldError {
+  std::string path;
+  std::string reason;
+  std::string message() const { return path.empty() ? reason : path + ": " + reason; }
+};
+
+/// Thrown by System::build and friends on bad input; nothing is changed.
+class InvalidInput : public std::exception {
+ public:
+  explicit InvalidInput(FieldError e) : error_(std::move(e)), text_(error_.message()) {}
+  const FieldError& error() const { return error_; }
+  const char* what() const noexcept override { return text_.c_str(); }
+
+ private:
+  FieldError error_;
+  std::string text_;
+};
+
+}  // namespace ccr

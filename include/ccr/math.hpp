@@ -1,0 +1,98 @@
+// Small fixed-size geometry used by every layer of ccr: SO(3)/SE(3) maps and
+// the conventions for quaternions ([w, x, y, z] at every boundary).
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <cmath>
+
+namespace ccr {
+
+using Vec3 = Eigen::Vector3d;
+using Mat3 = Eigen::Matrix3d;
+using Vec6 = Eigen::Matrix<double, 6, 1>;
+using Mat6 = Eigen::Matrix<double, 6, 6>;
+using Quat = Eigen::Quaterniond;
+
+/// Skew-symmetric matrix: skew(a) * b == a.cross(b).
+inline Mat3 skew(const Vec3& a) {
+  Mat3 s;
+  s << 0.0, -a.z(), a.y(), a.z(), 0.0, -a.x(), -a.y(), a.x(), 0.0;
+  return s;
+}
+
+/// Rodrigues' formula: exp(skew(w)), exact for any angle.
+inline Mat3 so3Exp(const Vec3& w) {
+  const double theta2 = w.squaredNorm();
+  double a, b;  // R = I + a*W + b*W^2
+  if (theta2 < 1e-8) {
+    // Taylor terms to O(theta^6): error below 1e-17 in this range.
+    a = 1.0 - theta2 / 6.0 * (1.0 - theta2 / 20.0);
+    b = 0.5 - theta2 / 24.0 * (1.0 - theta2 / 30.0);
+  } else {
+    const double theta = std::sqrt(theta2);
+    a = std::sin(theta) / theta;
+    b = (1.0 - std::cos(theta)) / theta2;
+  }
+  const Mat3 W = skew(w);
+  return Mat3::Identity() + a * W + b * (W * W);
+}
+
+/// Rotation vector of R (inverse of so3Exp), angle in [0, pi]. Uses the
+/// quaternion route, which stays accurate near both 0 and pi.
+inline Vec3 so3Log(const Mat3& R) {
+  Quat q(R);
+  if (q.w() < 0.0) q.coeffs() = -q.coeffs();
+  const Vec3 v = q.vec();
+  const double s = v.norm();
+  if (s < 1e-12) return 2.0 * v;  // angle ~ 2*s, first order exact enough
+  const double angle = 2.0 * std::atan2(s, q.w());
+  return v * (angle / s);
+}
+
+/// A rigid transform: rotation R and translation p (x_world = R x + p).
+struct Transform {
+  Mat3 R = Mat3::Identity();
+  Vec3 p = Vec3::Zero();
+
+  Transform operator*(const Transform& o) const { return {R * o.R, R * o.p + p}; }
+  Transform inverse() const { return {R.transpose(), -(R.transpose() * p)}; }
+};
+
+/// exp of the se(3) twist (v, w) (body velocity v, angular velocity w over a
+/// unit parameter), exact; used by the Magnus rod step, which is then exact on
+/// arcs of constant curvature.
+inline Transform se3Exp(const Vec3& v, const Vec3& w) {
+  const double theta2 = w.squaredNorm();
+  double a, b, c;  // R = I + a W + b W^2,  V = I + b W + c W^2
+  if (theta2 < 1e-8) {
+    a = 1.0 - theta2 / 6.0 * (1.0 - theta2 / 20.0);
+    b = 0.5 - theta2 / 24.0 * (1.0 - theta2 / 30.0);
+    c = 1.0 / 6.0 - theta2 / 120.0 * (1.0 - theta2 / 42.0);
+  } else {
+    const double theta = std::sqrt(theta2);
+    const double st = std::sin(theta), ct = std::cos(theta);
+    a = st / theta;
+    b = (1.0 - ct) / theta2;
+    c = (theta - st) / (theta2 * theta);
+  }
+  const Mat3 W = skew(w);
+  const Mat3 W2 = W * W;
+  Transform g;
+  g.R = Mat3::Identity() + a * W + b * W2;
+  g.p = v + b * (W * v) + c * (W2 * v);
+  return g;
+}
+
+/// Quaternion from [w, x, y, z] values (not normalised here).
+inline Quat quatFromWxyz(double w, double x, double y, double z) { return Quat(w, x, y, z); }
+
+/// Rotation about the local z axis (d3) by angle.
+inline Mat3 rotZ(double angle) {
+  const double c = std::cos(angle), s = std::sin(angle);
+  Mat3 R;
+  R << c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0;
+  return R;
+}
+
+}  // namespace ccr

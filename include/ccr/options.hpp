@@ -1,0 +1,105 @@
+// Solver options (every knob with its default and why) and the summary of a
+// solve. The CLI, the gRPC service and the DDS bridge translate these; they
+// do not reinvent them.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "ccr/math.hpp"
+
+namespace ccr {
+
+/// How the rod equations are made dimensionless.
+enum class Formulation {
+  /// Scaled non-dimensional (paper Sec. III-C): lengths by a length scale,
+  /// forces and moments by a rigidity scale. The default: the coupling
+  /// Jacobian has entries of one order of magnitude.
+  kSnd,
+  /// The paper's "initial algorithm": the same equations in mm, N, N*mm.
+  /// Kept as the baseline that shows what SND buys.
+  kUnscaled,
+};
+
+/// How each rod is integrated along its arc length.
+enum class Integrator {
+  /// RK4 on the backward (force/moment) sweep, 4th-order SE(3) Magnus on the
+  /// forward (pose) sweep: exact on arcs of constant curvature, orthogonal
+  /// rotations by construction. The default.
+  kMagnus,
+  /// Classic RK4 on both sweeps (pose as a unit quaternion).
+  kRk4,
+  /// The paper's preset: explicit Euler, `euler_elements_per_rod` identical
+  /// elements per rod whatever `max_step_mm` says. Millimetre-level error on
+  /// the paper's catheters; for reproducing the paper only.
+  kEuler,
+};
+
+/// One coupling's initial wrench (the paper's initial guess), in the local
+/// frame of the coupling's point b, physical units.
+struct InitialWrench {
+  Vec3 force_n = Vec3::Zero();
+  Vec3 moment_nmm = Vec3::Zero();
+};
+
+struct SolveOptions {
+  Formulation formulation = Formulation::kSnd;
+  Integrator integrator = Integrator::kMagnus;
+  /// Largest integration step along a rod. 4 mm keeps the operative tip of the
+  /// paper's catheters well within 0.001 mm of a converged reference.
+  double max_step_mm = 4.0;
+  /// Elements per rod of the Euler preset (the paper used 100).
+  int euler_elements_per_rod = 100;
+  /// Levenberg-Marquardt iteration cap, per corrector and for a plain solve.
+  int max_iterations = 100;
+  /// Convergence bar on the dimensionless residual: position gaps divided by
+  /// the SND length scale, orientation gaps in rad, load residuals divided by
+  /// the SND force/moment scales. The same physical bar for both formulations.
+  double tolerance = 1e-10;
+  /// SND scales; 0 picks them from the system (mean active robot length and
+  /// mean bending rigidity). Results must not depend on them.
+  double length_scale_mm = 0.0;
+  double rigidity_scale_nmm2 = 0.0;
+  /// Given: plain LM from this guess at full load and closed gaps, no
+  /// continuation (the paper's Algorithm 2). One entry per coupling.
+  std::vector<InitialWrench> initial_wrench;
+  /// Continuation along the assembly path (model.md Sec. 9) for cold solves.
+  int max_continuation_steps = 200;
+  double initial_path_step = 0.25;
+  double min_path_step = 1.0 / 4096.0;
+
+  /// Empty when valid, else "field: reason" naming the offending option.
+  std::string validate() const;
+};
+
+enum class Termination {
+  kConverged,
+  kMaxIterations,     ///< iteration cap reached before the tolerance
+  kNoProgress,        ///< LM could not reduce the residual any further
+  kPathFailed,        ///< continuation could not follow the assembly path
+  kNonFinite,         ///< a sweep produced NaN/Inf (e.g. absurd wrench guess)
+};
+
+const char* terminationName(Termination t);
+
+/// What a solve did. Filled in by solve(); cheap to copy.
+struct SolveSummary {
+  bool converged = false;
+  Termination termination = Termination::kMaxIterations;
+  int iterations = 0;          ///< LM iterations, all correctors summed
+  int sweeps = 0;              ///< backward-forward sweeps of the whole system
+  int continuation_steps = 0;  ///< accepted steps along the assembly path
+  double residual_position_mm = 0.0;     ///< largest coupling position gap
+  double residual_orientation_rad = 0.0; ///< largest coupling orientation gap
+  double residual_dimensionless = 0.0;   ///< the norm the tolerance is on
+  double solve_time_us = 0.0;
+  double elastic_energy_nmm = 0.0;
+  bool branch_ambiguous = false;  ///< the path crossed a fold/bifurcation
+  double ambiguous_at_t = 0.0;    ///< path parameter where it did
+  bool warm_started = false;
+
+  /// One line: "converged in 4 it / 20 sweeps, residual 1e-12 mm ...".
+  std::string briefReport() const;
+};
+
+}  // namespace ccr

@@ -1,0 +1,200 @@
+// One Kirchhoff rod in its local (material) frame, model.md Sec. 2-3: the
+// backward sweep of internal force/moment from the tip (no pose needed when
+// every load is known in the local frame) and the forward sweep of the pose
+// from the base. Quantities are in solver units (SND or unscaled; the
+// equations keep their form, eqs. 13-18), so this file never sees a scale.
+//
+// A rod is a chain of pieces of uniform properties; point loads act at piece
+// ends as jumps: n(s-) = n(s+) + F, m(s-) = m(s+) + L. No distributed loads.
+#pragma once
+
+#include <vector>
+
+#include "ccr/math.hpp"
+#include "ccr/options.hpp"
+
+namespace ccr {
+
+/// A stretch of rod with uniform properties, integrated in `steps` equal steps.
+struct RodPiece {
+  double length = 0.0;         ///< solver units
+  int steps = 1;
+  Vec3 compliance = Vec3::Zero();  ///< K^-1 = 1/(EI1, EI2, GJ), solver units
+  Vec3 precurvature = Vec3::Zero();  ///< u0, solver units
+};
+
+/// Curvature samples of one integration step (proximal end, midpoint, distal
+/// end), written by the backward sweep and read by the forward sweep.
+struct RodStep {
+  Vec3 u_lo, u_mid, u_hi;
+};
+
+/// What the sweeps know about one piece.
+struct RodPieceState {
+  Vec6 y_start;   ///< (n, m) at the piece's proximal end, inside the piece
+  Vec6 y_end;     ///< (n, m) at the distal end, inside the piece (tip side jump applied)
+  Transform pose_start;
+  Transform pose_end;
+  int first_step = 0;     ///< index into RodSweep::steps
+  bool unloaded = false;  ///< n = m = 0 all along: an exact arc of u0
+};
+
+/// Buffers of one rod's sweeps; sized once, reused by every sweep.
+struct RodSweep {
+  std::vector<RodStep> steps;
+  std::vector<RodPieceState> pieces;
+
+  /// Grows (never shrinks) the buffers; the only place a sweep allocates.
+  void reserve(int piece_count, int step_count) {
+    if (static_cast<int>(pieces.size()) < piece_count) pieces.resize(piece_count);
+    if (static_cast<int>(steps.size()) < step_count) steps.resize(step_count);
+  }
+};
+
+namespace rod {
+
+/// Local-frame balance laws (eq. 13-14 with N = M = 0), d/ds of (n, m), with
+/// the curvature u = K^-1 m + u0 (eq. 15) returned too.
+inline Vec6 derivative(const Vec6& y, const Vec3& compliance, const Vec3& u0, Vec3& u) {
+  const Vec3 n = y.head<3>();
+  const Vec3 m = y.tail<3>();
+  u = compliance.cwiseProduct(m) + u0;
+  Vec6 dy;
+  dy.head<3>() = -u.cross(n);
+  // -e3 x n = (n_y, -n_x, 0)
+  dy.tail<3>() = -u.cross(m) + Vec3(n.y(), -n.x(), 0.0);
+  return dy;
+}
+
+/// Backward sweep from the tip: jumps[j] is the point wrench (local frame)
+/// at the distal end of piece j; jumps[count-1] is the tip load.
+inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, Integrator integrator,
+                          RodSweep& sweep) {
+  int step_index = 0;
+  for (int j = 0; j < count; ++j) {
+    sweep.pieces[j].first_step = step_index;
+    step_index += pieces[j].steps;
+  }
+  Vec6 y = Vec6::Zero();
+  for (int j = count - 1; j >= 0; --j) {
+    const RodPiece& piece = pieces[j];
+    RodPieceState& state = sweep.pieces[j];
+    y += jumps[j];
+    state.y_end = y;
+    const Vec3& c = piece.compliance;
+    const Vec3& u0 = piece.precurvature;
+    RodStep* steps = sweep.steps.data() + state.first_step;
+    state.unloaded = (y.array() == 0.0).all();
+    if (state.unloaded) {
+      for (int k = 0; k < piece.steps; ++k) steps[k] = {u0, u0, u0};
+      state.y_start = y;
+      continue;
+    }
+    const double h = piece.length / piece.steps;
+    Vec3 u_hi;
+    Vec6 f_hi = derivative(y, c, u0, u_hi);
+    for (int k = piece.steps - 1; k >= 0; --k) {
+      RodStep& step = steps[k];
+      if (integrator == Integrator::kEuler) {
+        // Explicit Euler towards the base; the forward sweep uses u_lo.
+        step.u_hi = u_hi;
+        y -= h * f_hi;
+        f_hi = derivative(y, c, u0, u_hi);
+        step.u_lo = u_hi;
+        step.u_mid = 0.5 * (step.u_lo + step.u_hi);
+        continue;
+      }
+      // Classic RK4 with step -h (s decreases towards the base).
+      Vec3 unused;
+      const Vec6 k1 = f_hi;
+      const Vec6 k2 = derivative(y - 0.5 * h * k1, c, u0, unused);
+      const Vec6 k3 = derivative(y - 0.5 * h * k2, c, u0, unused);
+      const Vec6 k4 = derivative(y - h * k3, c, u0, unused);
+      const Vec6 y_hi = y;
+      y -= (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+      Vec3 u_lo;
+      const Vec6 f_lo = derivative(y, c, u0, u_lo);
+      // Cubic Hermite midpoint from node values and slopes: O(h^4), as RK4.
+      const Vec3 m_mid = 0.5 * (y.tail<3>() + y_hi.tail<3>()) + (h / 8.0) * (f_lo.tail<3>() - f_hi.tail<3>());
+      step.u_lo = u_lo;
+      step.u_hi = u_hi;
+      step.u_mid = c.cwiseProduct(m_mid) + u0;
+      f_hi = f_lo;
+      u_hi = u_lo;
+    }
+    state.y_start = y;
+  }
+}
+
+/// One 4th-order Magnus step of g' = g (e3, u)^ on SE(3) with u sampled at the
+/// step's ends and midpoint: Omega = h/6 (xi_a + 4 xi_m + xi_b) + h^2/12 [xi_a, xi_b].
+inline Transform magnusStep(double h, const RodStep& s) {
+  const Vec3 e3(0.0, 0.0, 1.0);
+  // [xi_a, xi_b] for twists (v, w) with v = e3 on both: (w_a x e3 - w_b x e3, w_a x w_b)
+  const double c = h * h / 12.0;
+  const Vec3 dw = s.u_lo - s.u_hi;
+  const Vec3 w = (h / 6.0) * (s.u_lo + 4.0 * s.u_mid + s.u_hi) + c * s.u_lo.cross(s.u_hi);
+  const Vec3 v = h * e3 + c * Vec3(dw.y(), -dw.x(), 0.0);
+  return se3Exp(v, w);
+}
+
+/// Forward sweep from the base pose: poses at every piece's ends.
+inline void sweepForward(const RodPiece* pieces, int count, const Transform& base, Integrator integrator,
+                         RodSweep& sweep) {
+  Transform g = base;
+  const Vec3 e3(0.0, 0.0, 1.0);
+  for (int j = 0; j < count; ++j) {
+    const RodPiece& piece = pieces[j];
+    RodPieceState& state = sweep.pieces[j];
+    state.pose_start = g;
+    const RodStep* steps = sweep.steps.data() + state.first_step;
+    const double h = piece.length / piece.steps;
+    if (state.unloaded && integrator == Integrator::kMagnus) {
+      g = g * se3Exp(piece.length * e3, piece.length * piece.precurvature);
+    } else if (integrator == Integrator::kMagnus) {
+      for (int k = 0; k < piece.steps; ++k) g = g * magnusStep(h, steps[k]);
+    } else if (integrator == Integrator::kEuler) {
+      for (int k = 0; k < piece.steps; ++k) {
+        g.p += h * g.R.col(2);
+        g.R = g.R * so3Exp(h * steps[k].u_lo);
+      }
+    } else {
+      // RK4 on (quaternion, position); q' = q (0, u) / 2, P' = R(q) e3.
+      Quat q(g.R);
+      Vec3 p = g.p;
+      auto dq = [](const Quat& a, const Vec3& u) {
+        Quat r = a * Quat(0.0, u.x(), u.y(), u.z());
+        r.coeffs() *= 0.5;
+        return r;
+      };
+      auto add = [](const Quat& a, const Quat& b, double s) {
+        Quat r;
+        r.coeffs() = a.coeffs() + s * b.coeffs();
+        return r;
+      };
+      for (int k = 0; k < piece.steps; ++k) {
+        const RodStep& s = steps[k];
+        const Quat q1 = dq(q, s.u_lo);
+        const Vec3 p1 = q.toRotationMatrix().col(2);
+        const Quat qa = add(q, q1, 0.5 * h);
+        const Quat q2 = dq(qa, s.u_mid);
+        const Vec3 p2 = qa.normalized().toRotationMatrix().col(2);
+        const Quat qb = add(q, q2, 0.5 * h);
+        const Quat q3 = dq(qb, s.u_mid);
+        const Vec3 p3 = qb.normalized().toRotationMatrix().col(2);
+        const Quat qc = add(q, q3, h);
+        const Quat q4 = dq(qc, s.u_hi);
+        const Vec3 p4 = qc.normalized().toRotationMatrix().col(2);
+        q.coeffs() += (h / 6.0) * (q1.coeffs() + 2.0 * q2.coeffs() + 2.0 * q3.coeffs() + q4.coeffs());
+        q.normalize();
+        p += (h / 6.0) * (p1 + 2.0 * p2 + 2.0 * p3 + p4);
+      }
+      g.R = q.toRotationMatrix();
+      g.p = p;
+    }
+    state.pose_end = g;
+  }
+}
+
+}  // namespace rod
+}  // namespace ccr

@@ -1,0 +1,110 @@
+// The coupled kineto-static solve: Levenberg-Marquardt on the coupling
+// unknowns (paper Algorithm 2), reached from the free robots along the
+// assembly path of model.md Sec. 9 for a cold solve, or plainly from a warm
+// state / a given initial wrench.
+//
+//   ccr::System system = ccr::System::build(spec);   // immutable, shareable
+//   ccr::Workspace ws(system);                         // one per thread
+//   ccr::SolveSummary s = ccr::solve(system, q, options, ws);
+//   ccr::Solution full = ccr::extractSolution(system, q, options, ws, 50);
+//
+// solve() allocates nothing once the workspace has seen the same options.
+#pragma once
+
+#include <Eigen/Core>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "ccr/case.hpp"
+#include "ccr/options.hpp"
+#include "ccr/system.hpp"
+
+namespace ccr {
+
+/// The unknowns of a converged (or last) solve in physical units, so that it
+/// can seed a later solve with other options or a nearby actuation.
+struct SolverState {
+  /// Per UnknownBlock, 6 entries: coupling (N in N, M in N*mm, [axial angle
+  /// in rad for AXIAL_REVOLUTE]); world load (force N, moment N*mm, local frame).
+  Eigen::VectorXd unknowns;
+  bool valid() const { return unknowns.size() > 0; }
+};
+
+struct ShapeSample {
+  double s_mm = 0.0;
+  Vec3 position_mm = Vec3::Zero();
+  Quat orientation = Quat::Identity();
+  Vec3 force_n = Vec3::Zero();     ///< internal force, world frame
+  Vec3 moment_nmm = Vec3::Zero();  ///< internal moment, world frame
+};
+
+struct PoseResult {
+  Vec3 position_mm = Vec3::Zero();
+  Quat orientation = Quat::Identity();
+};
+
+struct RobotResult {
+  std::string name;
+  PoseResult tip;
+  std::vector<ShapeSample> shape;
+  /// Wrench the clamp exerts on the rod at the base... expressed as the
+  /// internal force/moment at s = 0+, world frame (moment about the base point).
+  Vec3 base_force_n = Vec3::Zero();
+  Vec3 base_moment_nmm = Vec3::Zero();
+};
+
+struct CouplingResult {
+  Vec3 force_n = Vec3::Zero();     ///< on point b, world frame
+  Vec3 moment_nmm = Vec3::Zero();  ///< on point b, about b, world frame
+};
+
+struct ObjectResult {
+  std::string name;
+  PoseResult pose;
+};
+
+struct Solution {
+  SolveSummary summary;
+  std::vector<RobotResult> robots;
+  std::vector<CouplingResult> couplings;
+  std::vector<ObjectResult> objects;
+  SolverState state;
+};
+
+/// Per-thread scratch space of the solver: rod buffers, LM matrices, the
+/// current unknowns. Tied to one System (same unknown layout).
+class Workspace {
+ public:
+  explicit Workspace(const System& system);
+  ~Workspace();
+  Workspace(Workspace&&) noexcept;
+  Workspace& operator=(Workspace&&) noexcept;
+
+  /// The state of the last solve, physical units.
+  SolverState state() const;
+
+  struct Impl;
+  Impl& impl() { return *impl_; }
+
+ private:
+  std::unique_ptr<Impl> impl_;
+};
+
+/// Solves the system at actuation q (one entry per robot; check it first with
+/// System::checkActuation). With `warm` valid: plain LM from that state at
+/// full load (no continuation). Else with options.initial_wrench: plain LM from
+/// it. Else: the assembly path from the free robots.
+SolveSummary solve(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
+                   Workspace& ws, const SolverState* warm = nullptr);
+
+/// The full answer of the last solve in `ws` (which must have been made with
+/// the same q and options): poses, shapes with `shape_points` samples per
+/// robot (0: none), wrenches, objects, energy. Allocates; not for hot loops.
+Solution extractSolution(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
+                         Workspace& ws, int shape_points);
+
+/// Convenience: build-free one-shot solve of a case (cold, per its options).
+Solution solveCase(const CaseSpec& spec);
+
+}  // namespace ccr

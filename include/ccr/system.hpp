@@ -1,0 +1,126 @@
+// The immutable description of a CCR: robots with their segments, couplings,
+// loads, objects, the SND scales and the layout of the solver's unknowns.
+// Built once from a CaseSpec (validated there), then shared read-only by any
+// number of threads, each with its own ccr::Workspace (solver.hpp).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "ccr/case.hpp"
+#include "ccr/math.hpp"
+
+namespace ccr {
+
+struct Segment {
+  std::string name;
+  double length_mm = 0.0;        ///< full length; the first segment's in-use length is the insertion
+  Vec3 stiffness_nmm2;           ///< diag(EI1, EI2, GJ)
+  Vec3 precurvature_per_mm;      ///< u0 before the knob is added
+  bool steerable = false;
+};
+
+struct ActuationLimits {
+  Range insertion_mm;
+  Range rotation_rad;
+  Range curvature_per_mm;
+};
+
+struct Robot {
+  std::string name;
+  Transform base;  ///< entry point; d3 of base.R is the insertion direction
+  std::vector<Segment> segments;
+  Actuation nominal_actuation;  ///< the case's actuation
+  ActuationLimits limits;
+};
+
+/// A point of the system, resolved to indices.
+struct PointRef {
+  int robot = -1;    ///< >= 0 for a robot point
+  int segment = -1;  ///< the point is the distal end of this segment
+  int object = -1;   ///< >= 0 for an object
+  bool isObject() const { return object >= 0; }
+};
+
+struct Coupling {
+  CouplingKind kind = CouplingKind::kWeld;
+  PointRef a, b;
+  Vec3 offset_mm = Vec3::Zero();  ///< r: a's centreline to b's, a's frame
+  Mat3 R_rel = Mat3::Identity();  ///< R_b = R_a R_rel at the joint
+  /// For an object's first coupling the object frame is defined by it, and
+  /// its wrench follows from the object's equilibrium: no unknowns.
+  bool defines_object = false;
+};
+
+struct Load {
+  PointRef at;
+  Vec3 point_mm = Vec3::Zero();  ///< object loads: application point, object frame
+  Vec3 force_n = Vec3::Zero();
+  Vec3 moment_nmm = Vec3::Zero();
+  LoadFrame frame = LoadFrame::kWorld;
+};
+
+struct Object {
+  std::string name;
+  int defining_coupling = -1;       ///< first coupling that holds it
+  std::vector<int> couplings;       ///< every coupling that holds it
+};
+
+/// One block of 6 unknowns (and 6 residuals) of the coupled problem.
+struct UnknownBlock {
+  enum Kind {
+    /// A coupling wrench on point b in b's frame (N, M); for AXIAL_REVOLUTE the
+    /// sixth entry is the free relative axial angle instead of M3 (= 0).
+    /// Residual: the gap to the assembly path's prescribed relative pose.
+    kCoupling,
+    /// A WORLD-frame point load, expressed in the local frame of its point
+    /// (the local-frame sweep needs it there). Residual: R * local - world.
+    kWorldLoad,
+  };
+  Kind kind;
+  int index;   ///< coupling or load index
+  int offset;  ///< first of its 6 entries in the unknown vector
+};
+
+class System {
+ public:
+  /// Validates everything and precomputes; throws InvalidInput naming the
+  /// offending field. The solver options of the case are not part of it.
+  static System build(const CaseSpec& spec);
+
+  const std::vector<Robot>& robots() const { return robots_; }
+  const std::vector<Coupling>& couplings() const { return couplings_; }
+  const std::vector<Load>& loads() const { return loads_; }
+  const std::vector<Object>& objects() const { return objects_; }
+  const std::vector<UnknownBlock>& unknownBlocks() const { return blocks_; }
+  int unknownCount() const { return 6 * static_cast<int>(blocks_.size()); }
+
+  /// The case's actuation, one entry per robot.
+  std::vector<Actuation> nominalActuation() const;
+  /// Empty if q is a valid actuation for this system (finite, one per robot,
+  /// insertion within [0, first segment length]); else the offending field,
+  /// e.g. "robots[1].actuation.insertion_mm".
+  std::optional<FieldError> checkActuation(const std::vector<Actuation>& q) const;
+
+  /// SND scales chosen at build time (mean active robot length at the
+  /// nominal actuation, mean bending rigidity of the segments).
+  double sndLengthScale_mm() const { return snd_length_mm_; }
+  double sndRigidityScale_nmm2() const { return snd_rigidity_nmm2_; }
+
+  /// Longest any robot can get (sum of full segment lengths): sizes buffers.
+  double maxRobotLength_mm() const { return max_robot_length_mm_; }
+
+  int robotIndex(const std::string& name) const;  ///< -1 if unknown
+
+ private:
+  std::vector<Robot> robots_;
+  std::vector<Coupling> couplings_;
+  std::vector<Load> loads_;
+  std::vector<Object> objects_;
+  std::vector<UnknownBlock> blocks_;
+  double snd_length_mm_ = 1.0;
+  double snd_rigidity_nmm2_ = 1.0;
+  double max_robot_length_mm_ = 0.0;
+};
+
+}  // namespace ccr

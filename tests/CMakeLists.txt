@@ -1,0 +1,34 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+# Unit tests of the model and I/O: every tests/unit/*.cpp (each file one topic).
+file(GLOB CCR_UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*.cpp)
+# The independent world-frame formulation used as a reference by the tests.
+file(GLOB CCR_REFERENCE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/reference/*.cpp)
+add_executable(ccr_unit_tests ${CCR_UNIT_TEST_SOURCES} ${CCR_REFERENCE_SOURCES})
+target_include_directories(ccr_unit_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(ccr_unit_tests PRIVATE ccr_io ccr_model GTest::gtest_main Threads::Threads)
+target_compile_definitions(ccr_unit_tests PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+gtest_discover_tests(ccr_unit_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
+
+# Integration tests: run the real binaries as processes.
+file(GLOB CCR_INTEGRATION_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/*.cpp)
+if(CCR_INTEGRATION_TEST_SOURCES)
+  add_executable(ccr_integration_tests ${CCR_INTEGRATION_TEST_SOURCES})
+  target_include_directories(ccr_integration_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(ccr_integration_tests PRIVATE ccr_io ccr_model GTest::gtest_main Threads::Threads)
+  target_compile_definitions(ccr_integration_tests PRIVATE
+    CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+    CCR_CLI="$<TARGET_FILE:ccr>")
+  add_dependencies(ccr_integration_tests ccr)
+  gtest_discover_tests(ccr_integration_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
+endif()
+
+# Benchmarks (Google Benchmark); built with the tests, run by hand or `ccr bench`.
+find_package(benchmark QUIET)
+file(GLOB CCR_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench/*.cpp)
+if(benchmark_FOUND AND CCR_BENCH_SOURCES)
+  add_executable(ccr_benchmarks ${CCR_BENCH_SOURCES})
+  target_link_libraries(ccr_benchmarks PRIVATE ccr_io ccr_model benchmark::benchmark)
+  target_compile_definitions(ccr_benchmarks PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+endif()
