@@ -1,0 +1,54 @@
+#include "ccr/options.hpp"
+
+#include <cmath>
+#include <cstdio>
+
+namespace ccr {
+
+std::string SolveOptions::validate() const {
+  auto finite_positive = [](double v) { return std::isfinite(v) && v > 0.0; };
+  if (!finite_positive(max_step_mm)) return "solver.max_step_mm: must be a finite number > 0";
+  if (max_step_mm > 1e4) return "solver.max_step_mm: must be at most 10000";
+  if (euler_elements_per_rod < 1 || euler_elements_per_rod > 100000)
+    return "solver.euler_elements_per_rod: must lie in [1, 100000]";
+  if (max_iterations < 1 || max_iterations > 100000) return "solver.max_iterations: must lie in [1, 100000]";
+  if (!finite_positive(tolerance) || tolerance >= 1.0) return "solver.tolerance: must lie in (0, 1)";
+  if (!std::isfinite(length_scale_mm) || length_scale_mm < 0.0)
+    return "solver.length_scale_mm: must be finite and >= 0 (0 = automatic)";
+  if (!std::isfinite(rigidity_scale_nmm2) || rigidity_scale_nmm2 < 0.0)
+    return "solver.rigidity_scale_nmm2: must be finite and >= 0 (0 = automatic)";
+  for (size_t i = 0; i < initial_wrench.size(); ++i) {
+    if (!initial_wrench[i].force_n.allFinite())
+      return "solver.initial_wrench[" + std::to_string(i) + "].force_n: must be finite";
+    if (!initial_wrench[i].moment_nmm.allFinite())
+      return "solver.initial_wrench[" + std::to_string(i) + "].moment_nmm: must be finite";
+  }
+  if (max_continuation_steps < 1) return "solver.max_continuation_steps: must be >= 1";
+  if (!(initial_path_step > 0.0 && initial_path_step <= 1.0)) return "solver.initial_path_step: must lie in (0, 1]";
+  if (!(min_path_step > 0.0 && min_path_step <= initial_path_step))
+    return "solver.min_path_step: must lie in (0, initial_path_step]";
+  return {};
+}
+
+const char* terminationName(Termination t) {
+  switch (t) {
+    case Termination::kConverged: return "CONVERGED";
+    case Termination::kMaxIterations: return "MAX_ITERATIONS";
+    case Termination::kNoProgress: return "NO_PROGRESS";
+    case Termination::kPathFailed: return "PATH_FAILED";
+    case Termination::kNonFinite: return "NON_FINITE";
+  }
+  return "UNKNOWN";
+}
+
+std::string SolveSummary::briefReport() const {
+  char line[320];
+  std::snprintf(line, sizeof line,
+                "%s (%s): %d iterations, %d sweeps, %d path steps, residual %.3g mm / %.3g rad, %.1f us%s",
+                converged ? "converged" : "NOT converged", terminationName(termination), iterations, sweeps,
+                continuation_steps, residual_position_mm, residual_orientation_rad, solve_time_us,
+                branch_ambiguous ? ", branch ambiguous" : "");
+  return line;
+}
+
+}  // namespace ccr

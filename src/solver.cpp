@@ -1,0 +1,798 @@
+// The coupled solve. Pieces, in the order a solve uses them:
+//  - setupRobots: actuation -> rod pieces in solver units (SND or unscaled)
+//  - evaluate: unknowns x at path parameter t -> point loads in every robot's
+//    local frame -> backward/forward sweeps -> residual (model.md Sec. 4, 9)
+//  - lm: Levenberg-Marquardt with Marquardt scaling on x at fixed t
+//  - followAssemblyPath: predictor-corrector continuation in t from the free
+//    robots (t = 0, x known exactly) to the assembled system (t = 1)
+#include "ccr/solver.hpp"
+
+#include <Eigen/Cholesky>
+#include <Eigen/LU>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <stdexcept>
+
+#include "ccr/rod.hpp"
+
+namespace ccr {
+namespace {
+
+/// Solver units: lengths in L, forces in EI/L^2, moments in EI/L (eq. 12).
+struct Scales {
+  double length_mm = 1.0;
+  double rigidity_nmm2 = 1.0;
+  double force_n() const { return rigidity_nmm2 / (length_mm * length_mm); }
+  double moment_nmm() const { return rigidity_nmm2 / length_mm; }
+};
+
+Scales sndScales(const System& system, const SolveOptions& options) {
+  Scales s;
+  s.length_mm = options.length_scale_mm > 0.0 ? options.length_scale_mm : system.sndLengthScale_mm();
+  s.rigidity_nmm2 = options.rigidity_scale_nmm2 > 0.0 ? options.rigidity_scale_nmm2 : system.sndRigidityScale_nmm2();
+  return s;
+}
+
+Scales solverScales(const System& system, const SolveOptions& options) {
+  if (options.formulation == Formulation::kUnscaled) return Scales{};
+  return sndScales(system, options);
+}
+
+/// Swing-twist split of a relative rotation Q = exp(swing) Rz(twist), swing
+/// perpendicular to e3: the part of an AXIAL_REVOLUTE gap that must close, and
+/// the free axial angle.
+void swingTwist(const Mat3& Q, Vec3& swing, double& twist) {
+  const Vec3 z = Q.col(2);
+  const Vec3 axis = Vec3::UnitZ().cross(z);
+  const double s = axis.norm();
+  const double angle = std::atan2(s, z.z());
+  swing = s > 1e-300 ? Vec3(axis * (angle / s)) : Vec3::Zero();
+  const Mat3 T = so3Exp(swing).transpose() * Q;
+  twist = std::atan2(T(1, 0), T(0, 0));
+}
+
+struct RobotWork {
+  std::vector<RodPiece> pieces;
+  std::vector<Vec6> jumps;         // per piece end, local frame, solver units
+  std::vector<int> segment_piece;  // piece whose distal end is segment j's end
+  std::vector<Transform> saved_ends;  // poses at piece ends of the base point (FD)
+  RodSweep sweep;
+  Transform base;
+  int piece_count = 0;
+
+  const Transform& segmentEnd(int segment) const { return sweep.pieces[segment_piece[segment]].pose_end; }
+};
+
+}  // namespace
+
+struct Workspace::Impl {
+  const System* system = nullptr;
+  int n = 0;
+  std::vector<RobotWork> robots;
+  Scales scales;
+  Scales snd;  // for the formulation-independent convergence measure
+  Integrator integrator = Integrator::kMagnus;
+  double t = 1.0;
+
+  // Path data, per coupling (solver units).
+  std::vector<Vec3> gap_position_free;
+  std::vector<Vec3> gap_orientation_free;  // rotation vector (WELD) or swing (REVOLUTE)
+  std::vector<Mat3> transfer_R;            // prescribed relative rotation of b in a's frame
+  std::vector<Vec3> transfer_r;            // prescribed offset of b in a's frame
+  std::vector<Vec6> wrench_on_b;           // (N, M), b's frame, solver units
+  std::vector<Vec6> object_wrench;         // on each object, object frame, about its origin
+  std::vector<Transform> object_pose;
+  std::vector<uint64_t> block_robots;      // robots each unknown block acts on
+  std::vector<int> load_block_offset;      // per load: its block's offset, -1 if LOCAL
+
+  Eigen::VectorXd x, r, x_trial, r_trial, x_start, x_pred, tangent, g, dx, diag, weights, r_t;
+  Eigen::MatrixXd J, A;
+  Eigen::LDLT<Eigen::MatrixXd> ldlt;
+  Eigen::PartialPivLU<Eigen::MatrixXd> lu;
+
+  SolveSummary summary;
+
+  explicit Impl(const System& sys) : system(&sys), n(sys.unknownCount()), ldlt(n), lu(n) {
+    robots.resize(sys.robots().size());
+    for (size_t i = 0; i < robots.size(); ++i) {
+      const int segments = static_cast<int>(sys.robots()[i].segments.size());
+      robots[i].segment_piece.resize(segments);
+    }
+    const size_t couplings = sys.couplings().size();
+    gap_position_free.assign(couplings, Vec3::Zero());
+    gap_orientation_free.assign(couplings, Vec3::Zero());
+    transfer_R.assign(couplings, Mat3::Identity());
+    transfer_r.assign(couplings, Vec3::Zero());
+    wrench_on_b.assign(couplings, Vec6::Zero());
+    object_wrench.assign(sys.objects().size(), Vec6::Zero());
+    object_pose.assign(sys.objects().size(), Transform{});
+    for (Eigen::VectorXd* v : {&x, &r, &x_trial, &r_trial, &x_start, &x_pred, &tangent, &g, &dx, &diag, &weights, &r_t})
+      v->setZero(n);
+    J.setZero(n, n);
+    A.setZero(n, n);
+    load_block_offset.assign(sys.loads().size(), -1);
+    for (const UnknownBlock& block : sys.unknownBlocks())
+      if (block.kind == UnknownBlock::kWorldLoad) load_block_offset[block.index] = block.offset;
+    for (const UnknownBlock& block : sys.unknownBlocks()) {
+      uint64_t mask = 0;
+      auto addPoint = [&](const PointRef& p) {
+        if (p.isObject()) {
+          const Coupling& d = sys.couplings()[sys.objects()[p.object].defining_coupling];
+          mask |= uint64_t{1} << d.b.robot;
+        } else {
+          mask |= uint64_t{1} << p.robot;
+        }
+      };
+      if (block.kind == UnknownBlock::kCoupling) {
+        addPoint(sys.couplings()[block.index].a);
+        addPoint(sys.couplings()[block.index].b);
+      } else {
+        addPoint(sys.loads()[block.index].at);
+      }
+      block_robots.push_back(mask);
+    }
+  }
+
+  // ---- set-up for one actuation and options --------------------------------
+
+  /// Rod pieces of every robot in solver units: one piece per segment, or, for
+  /// shape output, segments split at the sample points `samples_mm`.
+  void setupRobots(const std::vector<Actuation>& q, const SolveOptions& options,
+                   const std::vector<double>* samples_mm = nullptr) {
+    integrator = options.integrator;
+    const double L = scales.length_mm, EI = scales.rigidity_nmm2;
+    for (size_t i = 0; i < robots.size(); ++i) {
+      const Robot& robot = system->robots()[i];
+      RobotWork& work = robots[i];
+      double total_mm = q[i].insertion_mm;
+      for (size_t j = 1; j < robot.segments.size(); ++j) total_mm += robot.segments[j].length_mm;
+      const int segments = static_cast<int>(robot.segments.size());
+      int pieces = segments;
+      if (samples_mm) pieces += static_cast<int>(samples_mm[i].size());
+      if (static_cast<int>(work.pieces.size()) < pieces) {
+        work.pieces.resize(pieces);
+        work.jumps.resize(pieces);
+        work.saved_ends.resize(pieces);
+      }
+      int piece = 0, steps_total = 0;
+      double start_mm = 0.0;
+      size_t next_sample = 0;
+      for (int j = 0; j < segments; ++j) {
+        const Segment& seg = robot.segments[j];
+        const double length_mm = j == 0 ? q[i].insertion_mm : seg.length_mm;
+        const double end_mm = start_mm + length_mm;
+        Vec3 u0 = seg.precurvature_per_mm;
+        if (seg.steerable) u0.y() += q[i].curvature_per_mm;
+        const Vec3 compliance = Vec3(EI / seg.stiffness_nmm2.x(), EI / seg.stiffness_nmm2.y(), EI / seg.stiffness_nmm2.z());
+        // Split points strictly inside this segment (shape output only).
+        double piece_start_mm = start_mm;
+        auto addPiece = [&](double piece_end_mm) {
+          RodPiece& p = work.pieces[piece];
+          const double len_mm = piece_end_mm - piece_start_mm;
+          p.length = len_mm / L;
+          p.compliance = compliance;
+          p.precurvature = u0 * L;
+          if (integrator == Integrator::kEuler) {
+            const double share = total_mm > 0.0 ? len_mm / total_mm : 0.0;
+            p.steps = std::max(1, static_cast<int>(std::lround(options.euler_elements_per_rod * share)));
+          } else {
+            p.steps = std::max(1, static_cast<int>(std::ceil(len_mm / options.max_step_mm - 1e-9)));
+          }
+          steps_total += p.steps;
+          ++piece;
+          piece_start_mm = piece_end_mm;
+        };
+        if (samples_mm) {
+          const std::vector<double>& s = samples_mm[i];
+          while (next_sample < s.size() && s[next_sample] <= start_mm) ++next_sample;
+          while (next_sample < s.size() && s[next_sample] < end_mm) addPiece(s[next_sample++]);
+        }
+        addPiece(end_mm);
+        work.segment_piece[j] = piece - 1;
+        start_mm = end_mm;
+      }
+      work.piece_count = piece;
+      work.sweep.reserve(piece, steps_total);
+      work.base.R = robot.base.R * rotZ(q[i].rotation_rad);
+      work.base.p = robot.base.p / L;
+    }
+  }
+
+  void setupScales(const SolveOptions& options) {
+    scales = solverScales(*system, options);
+    snd = sndScales(*system, options);
+    // Weights that express every residual in SND units for the stopping test.
+    const double wp = scales.length_mm / snd.length_mm;
+    const double wf = scales.force_n() / snd.force_n();
+    const double wm = scales.moment_nmm() / snd.moment_nmm();
+    for (const UnknownBlock& block : system->unknownBlocks()) {
+      if (block.kind == UnknownBlock::kCoupling) {
+        weights.segment<3>(block.offset).setConstant(wp);
+        weights.segment<3>(block.offset + 3).setConstant(1.0);
+      } else {
+        weights.segment<3>(block.offset).setConstant(wf);
+        weights.segment<3>(block.offset + 3).setConstant(wm);
+      }
+    }
+  }
+
+  // ---- the residual --------------------------------------------------------
+
+  static Vec6 wrench(const Vec3& f, const Vec3& m) {
+    Vec6 w;
+    w << f, m;
+    return w;
+  }
+
+  void addJump(const PointRef& p, const Vec6& w) {
+    RobotWork& work = robots[p.robot];
+    work.jumps[work.segment_piece[p.segment]] += w;
+  }
+
+  const Transform& pointPose(const PointRef& p) const {
+    return p.isObject() ? object_pose[p.object] : robots[p.robot].segmentEnd(p.segment);
+  }
+
+  /// Point loads of every robot in local frames, from x and t. Fills the
+  /// prescribed relative poses (transfer_R/r) used to pass a coupling wrench
+  /// from b to a: the joint is a rigid massless link with the pose the path
+  /// prescribes (model.md Sec. 9); at t = 1 it is (R_rel, r).
+  void assembleLoads(const Eigen::VectorXd& xv) {
+    const System& sys = *system;
+    const double L = scales.length_mm;
+    for (RobotWork& work : robots)
+      for (int p = 0; p < work.piece_count; ++p) work.jumps[p].setZero();
+    for (Vec6& w : object_wrench) w.setZero();
+    const double open = 1.0 - t;  // fraction of each free gap still open
+
+    for (const UnknownBlock& block : sys.unknownBlocks()) {
+      const Vec6 xb = xv.segment<6>(block.offset);
+      if (block.kind == UnknownBlock::kCoupling) {
+        const int c = block.index;
+        const Coupling& cp = sys.couplings()[c];
+        Vec3 N = xb.head<3>(), M = xb.tail<3>();
+        Mat3 R_ab = cp.R_rel;
+        if (cp.kind == CouplingKind::kAxialRevolute) {
+          const double axial_angle = M.z();
+          M.z() = 0.0;  // the joint transmits no moment about the shared axis
+          R_ab = (open != 0.0 ? Mat3(cp.R_rel * so3Exp(open * gap_orientation_free[c])) : cp.R_rel) * rotZ(axial_angle);
+        } else if (open != 0.0) {
+          R_ab = cp.R_rel * so3Exp(open * gap_orientation_free[c]);
+        }
+        const Vec3 r_ab = cp.offset_mm / L - open * gap_position_free[c];
+        transfer_R[c] = R_ab;
+        transfer_r[c] = r_ab;
+        wrench_on_b[c] = wrench(N, M);
+        addJump(cp.b, wrench_on_b[c]);
+        const Vec3 F_a = -(R_ab * N);
+        const Vec6 on_a = wrench(F_a, -(R_ab * M) + r_ab.cross(F_a));
+        if (cp.a.isObject())
+          object_wrench[cp.a.object] += on_a;
+        else
+          addJump(cp.a, on_a);
+      }
+    }
+    const double F = scales.force_n(), Mm = scales.moment_nmm();
+    int load_index = 0;
+    for (const Load& load : sys.loads()) {
+      Vec6 w;
+      if (load.frame == LoadFrame::kLocal) {
+        w = wrench(t * load.force_n / F, t * load.moment_nmm / Mm);
+      } else {
+        w = worldLoadLocal(xv, load_index);
+      }
+      if (load.at.isObject()) {
+        const Vec3 p = load.point_mm / L;
+        object_wrench[load.at.object] += wrench(w.head<3>(), w.tail<3>() + p.cross(w.head<3>()));
+      } else {
+        addJump(load.at, w);
+      }
+      ++load_index;
+    }
+    // An object's defining coupling carries whatever keeps the object in
+    // equilibrium: R_rel N1 = F_O, R_rel M1 + r x F_O = M_O.
+    for (const Object& object : sys.objects()) {
+      const int d = object.defining_coupling;
+      const Coupling& cp = sys.couplings()[d];
+      const Vec6& W = object_wrench[&object - sys.objects().data()];
+      const Vec3 r = cp.offset_mm / L;
+      const Vec3 N1 = cp.R_rel.transpose() * W.head<3>();
+      const Vec3 M1 = cp.R_rel.transpose() * (W.tail<3>() - r.cross(W.head<3>()));
+      transfer_R[d] = cp.R_rel;
+      transfer_r[d] = r;
+      wrench_on_b[d] = wrench(N1, M1);
+      addJump(cp.b, wrench_on_b[d]);
+    }
+  }
+
+  /// The local-frame components of WORLD load `load_index` (its unknown block).
+  Vec6 worldLoadLocal(const Eigen::VectorXd& xv, int load_index) const {
+    return xv.segment<6>(load_block_offset[load_index]);
+  }
+
+  void sweepRobots(uint64_t mask) {
+    for (size_t i = 0; i < robots.size(); ++i) {
+      if (!(mask >> i & 1u)) continue;
+      RobotWork& w = robots[i];
+      rod::sweepBackward(w.pieces.data(), w.piece_count, w.jumps.data(), integrator, w.sweep);
+      rod::sweepForward(w.pieces.data(), w.piece_count, w.base, integrator, w.sweep);
+    }
+    for (const Object& object : system->objects()) {
+      const Coupling& cp = system->couplings()[object.defining_coupling];
+      const Transform& b1 = robots[cp.b.robot].segmentEnd(cp.b.segment);
+      Transform& O = object_pose[&object - system->objects().data()];
+      O.R = b1.R * cp.R_rel.transpose();
+      O.p = b1.p - O.R * (cp.offset_mm / scales.length_mm);
+    }
+  }
+
+  void residual(const Eigen::VectorXd& xv, Eigen::VectorXd& out) const {
+    const System& sys = *system;
+    for (const UnknownBlock& block : sys.unknownBlocks()) {
+      if (block.kind == UnknownBlock::kCoupling) {
+        const int c = block.index;
+        const Coupling& cp = sys.couplings()[c];
+        const Transform& a = pointPose(cp.a);
+        const Transform& b = pointPose(cp.b);
+        out.segment<3>(block.offset) = a.R.transpose() * (b.p - a.p) - transfer_r[c];
+        out.segment<3>(block.offset + 3) = so3Log(transfer_R[c].transpose() * a.R.transpose() * b.R);
+      } else {
+        const Load& load = sys.loads()[block.index];
+        const Mat3& R = pointPose(load.at).R;
+        const Vec6 local = xv.segment<6>(block.offset);
+        out.segment<3>(block.offset) = R * local.head<3>() - t * load.force_n / scales.force_n();
+        out.segment<3>(block.offset + 3) = R * local.tail<3>() - t * load.moment_nmm / scales.moment_nmm();
+      }
+    }
+  }
+
+  /// Full evaluation: r(x, t). Returns false if a sweep went non-finite.
+  bool evaluate(const Eigen::VectorXd& xv, Eigen::VectorXd& out, uint64_t mask = ~uint64_t{0}) {
+    assembleLoads(xv);
+    sweepRobots(mask);
+    ++summary.sweeps;
+    residual(xv, out);
+    return out.allFinite();
+  }
+
+  double measure(const Eigen::VectorXd& res) const {
+    return n == 0 ? 0.0 : res.cwiseProduct(weights).cwiseAbs().maxCoeff();
+  }
+
+  void savePoses() {
+    for (RobotWork& w : robots)
+      for (int p = 0; p < w.piece_count; ++p) w.saved_ends[p] = w.sweep.pieces[p].pose_end;
+  }
+  void restorePoses(uint64_t mask) {
+    for (size_t i = 0; i < robots.size(); ++i) {
+      if (!(mask >> i & 1u)) continue;
+      RobotWork& w = robots[i];
+      for (int p = 0; p < w.piece_count; ++p) w.sweep.pieces[p].pose_end = w.saved_ends[p];
+    }
+  }
+
+  /// Forward-difference Jacobian at (x, t) with r = r(x, t) already known;
+  /// each column re-sweeps only the robots its block acts on.
+  bool jacobian() {
+    savePoses();
+    const auto blocks = system->unknownBlocks();
+    bool finite = true;
+    for (size_t b = 0; b < blocks.size(); ++b) {
+      const uint64_t mask = block_robots[b];
+      for (int k = 0; k < 6; ++k) {
+        const int j = blocks[b].offset + k;
+        const double xj = x(j);
+        const double h = 1e-7 * std::max(1.0, std::abs(xj));
+        x(j) = xj + h;
+        const double step = x(j) - xj;  // exactly representable step
+        finite &= evaluate(x, r_trial, mask);
+        J.col(j) = (r_trial - r) / step;
+        x(j) = xj;
+        restorePoses(mask);
+      }
+    }
+    // Leave the workspace describing x itself (loads and transfers).
+    assembleLoads(x);
+    return finite;
+  }
+
+  // ---- Levenberg-Marquardt ---------------------------------------------------
+
+  struct LmResult {
+    bool converged = false;
+    Termination termination = Termination::kMaxIterations;
+    int iterations = 0;
+  };
+
+  /// LM at fixed t from x (r must be r(x, t)). Damping lambda * D with D the
+  /// running max of diag(J^T J) (Marquardt scaling, Moré's safeguard).
+  LmResult lm(double tolerance, int max_iterations) {
+    LmResult res;
+    double cost = 0.5 * r.squaredNorm();
+    double lambda = 1e-3, nu = 2.0;
+    diag.setZero();
+    for (;;) {
+      if (measure(r) <= tolerance) {
+        res.converged = true;
+        res.termination = Termination::kConverged;
+        return res;
+      }
+      if (res.iterations >= max_iterations) {
+        res.termination = Termination::kMaxIterations;
+        return res;
+      }
+      ++res.iterations;
+      if (!jacobian()) {
+        res.termination = Termination::kNonFinite;
+        return res;
+      }
+      A.noalias() = J.transpose() * J;
+      g.noalias() = J.transpose() * r;
+      for (int i = 0; i < n; ++i) diag(i) = std::max(diag(i), std::max(A(i, i), 1e-30));
+      bool accepted = false;
+      while (!accepted) {
+        for (int i = 0; i < n; ++i) A(i, i) += lambda * diag(i);
+        ldlt.compute(A);
+        dx = -g;
+        ldlt.solveInPlace(dx);
+        for (int i = 0; i < n; ++i) A(i, i) -= lambda * diag(i);
+        x_trial = x + dx;
+        const bool finite = dx.allFinite() && evaluate(x_trial, r_trial);
+        const double cost_trial = finite ? 0.5 * r_trial.squaredNorm() : INFINITY;
+        // Predicted reduction of the linear model: dx^T (lambda D dx - g) / 2.
+        const double predicted = 0.5 * dx.dot(lambda * diag.cwiseProduct(dx) - g);
+        const double rho = predicted > 0.0 ? (cost - cost_trial) / predicted : -1.0;
+        if (finite && cost_trial < cost && rho > 0.0) {
+          x.swap(x_trial);
+          r.swap(r_trial);
+          cost = cost_trial;
+          const double f = 2.0 * rho - 1.0;
+          lambda *= std::max(1.0 / 3.0, 1.0 - f * f * f);
+          nu = 2.0;
+          accepted = true;
+        } else {
+          lambda *= nu;
+          nu *= 2.0;
+          if (lambda > 1e20 || !std::isfinite(lambda)) {
+            // Cannot decrease the residual any further; restore loads for x.
+            evaluate(x, r);
+            res.termination = finite ? Termination::kNoProgress : Termination::kNonFinite;
+            return res;
+          }
+        }
+      }
+    }
+  }
+
+  // ---- the assembly path ------------------------------------------------------
+
+  /// The free robots (no wrench, no load) give the gaps the path closes and,
+  /// for AXIAL_REVOLUTE joints, the starting axial angle. x <- x(0) exactly.
+  void startPath() {
+    const System& sys = *system;
+    t = 0.0;
+    x.setZero();
+    for (size_t c = 0; c < sys.couplings().size(); ++c) {
+      gap_position_free[c].setZero();
+      gap_orientation_free[c].setZero();
+    }
+    evaluate(x, r);
+    for (const UnknownBlock& block : sys.unknownBlocks()) {
+      if (block.kind != UnknownBlock::kCoupling) continue;
+      const int c = block.index;
+      const Coupling& cp = sys.couplings()[c];
+      const Transform& a = pointPose(cp.a);
+      const Transform& b = pointPose(cp.b);
+      // Gap in a's joint frame: dP = R_a^T (P_a + R_a r - P_b), dO = log((R_a R_rel)^T R_b).
+      gap_position_free[c] = cp.offset_mm / scales.length_mm - a.R.transpose() * (b.p - a.p);
+      const Mat3 Q = cp.R_rel.transpose() * a.R.transpose() * b.R;
+      if (cp.kind == CouplingKind::kAxialRevolute) {
+        double twist = 0.0;
+        swingTwist(Q, gap_orientation_free[c], twist);
+        x(block.offset + 5) = twist;
+      } else {
+        gap_orientation_free[c] = so3Log(Q);
+      }
+    }
+    evaluate(x, r);
+  }
+
+  /// Predictor-corrector continuation from t = 0 to 1 with an adaptive step,
+  /// tangent predictor dx/dt = -J^-1 dr/dt, LM corrector, a check that the
+  /// corrector stays near the predicted point (else the step is halved), and
+  /// fold/bifurcation detection by the sign of det J along the path.
+  LmResult followAssemblyPath(const SolveOptions& options) {
+    startPath();
+    LmResult total;
+    // Corrector tolerance on the way: tight enough to stay on the branch.
+    const double path_tolerance = std::max(options.tolerance, 1e-8);
+    if (!jacobian()) {
+      total.termination = Termination::kNonFinite;
+      return total;
+    }
+    lu.compute(J);
+    double det_sign = lu.determinant() >= 0.0 ? 1.0 : -1.0;
+    double dt = options.initial_path_step;
+    int attempts = 0;
+    while (t < 1.0) {
+      if (++attempts > options.max_continuation_steps) {
+        total.termination = Termination::kPathFailed;
+        return total;
+      }
+      // dr/dt at fixed x by a forward difference in t.
+      const double t0 = t;
+      x_start = x;
+      const double dt_fd = 1e-7;
+      t = t0 + dt_fd;
+      evaluate(x, r_t);
+      r_t = (r_t - r) / dt_fd;
+      t = t0;
+      tangent.noalias() = lu.solve(r_t);
+      tangent = -tangent;
+      bool accepted = false;
+      while (!accepted) {
+        const double t1 = std::min(1.0, t0 + dt);
+        t = t1;
+        x_pred = x_start + (t1 - t0) * tangent;
+        x = x_pred;
+        bool ok = tangent.allFinite() && evaluate(x, r);
+        LmResult step;
+        if (ok) {
+          step = t1 < 1.0 ? lm(path_tolerance, 12) : lm(options.tolerance, options.max_iterations);
+          total.iterations += step.iterations;
+          ok = step.converged;
+        }
+        // Branch check: the corrector may move the point by much less than
+        // the predictor did; a larger jump means it found another branch.
+        const double predicted = (x_pred - x_start).norm();
+        const double corrected = (x - x_pred).norm();
+        const bool near = corrected <= 0.5 * predicted + 1e-6 * (1.0 + x_start.norm());
+        if (ok && (near || dt <= options.min_path_step)) {
+          lu.compute(J);
+          const double sign = lu.determinant() >= 0.0 ? 1.0 : -1.0;
+          if (sign != det_sign || !near) {
+            // det J changed sign (a fold or bifurcation was crossed) or the
+            // corrector had to jump at the smallest step: the endpoint
+            // depends on how this point is crossed.
+            if (!summary.branch_ambiguous) {
+              summary.branch_ambiguous = true;
+              summary.ambiguous_at_t = 0.5 * (t0 + t1);
+            }
+            det_sign = sign;
+          }
+          ++summary.continuation_steps;
+          accepted = true;
+          if (step.iterations <= 2) dt = std::min(1.0, 2.0 * dt);
+          else if (step.iterations > 5) dt = std::max(options.min_path_step, 0.5 * dt);
+        } else {
+          if (dt <= options.min_path_step) {
+            total.termination = Termination::kPathFailed;
+            t = t1;
+            return total;
+          }
+          dt = std::max(options.min_path_step, 0.5 * dt);
+          t = t0;
+          x = x_start;
+          evaluate(x, r);
+          // The Jacobian at x_start is still in lu from the last accepted point.
+        }
+      }
+    }
+    total.converged = true;
+    total.termination = Termination::kConverged;
+    return total;
+  }
+
+  // ---- unit conversion of the state ------------------------------------------
+
+  void stateToSolver(const Eigen::VectorXd& physical) {
+    const double F = scales.force_n(), M = scales.moment_nmm();
+    for (const UnknownBlock& block : system->unknownBlocks()) {
+      x.segment<3>(block.offset) = physical.segment<3>(block.offset) / F;
+      x.segment<3>(block.offset + 3) = physical.segment<3>(block.offset + 3) / M;
+      if (block.kind == UnknownBlock::kCoupling &&
+          system->couplings()[block.index].kind == CouplingKind::kAxialRevolute)
+        x(block.offset + 5) = physical(block.offset + 5);  // an angle: no scale
+    }
+  }
+  Eigen::VectorXd stateToPhysical() const {
+    Eigen::VectorXd out(n);
+    const double F = scales.force_n(), M = scales.moment_nmm();
+    for (const UnknownBlock& block : system->unknownBlocks()) {
+      out.segment<3>(block.offset) = x.segment<3>(block.offset) * F;
+      out.segment<3>(block.offset + 3) = x.segment<3>(block.offset + 3) * M;
+      if (block.kind == UnknownBlock::kCoupling &&
+          system->couplings()[block.index].kind == CouplingKind::kAxialRevolute)
+        out(block.offset + 5) = x(block.offset + 5);
+    }
+    return out;
+  }
+
+  /// Plain-LM start from the paper's initial wrench guess: coupling wrenches
+  /// as given; world loads rotated into the frames of the robots as they
+  /// stand under that guess.
+  void startFromInitialWrench(const SolveOptions& options) {
+    const System& sys = *system;
+    x.setZero();
+    for (const UnknownBlock& block : sys.unknownBlocks()) {
+      if (block.kind != UnknownBlock::kCoupling) continue;
+      const InitialWrench& w = options.initial_wrench[block.index];
+      x.segment<3>(block.offset) = w.force_n / scales.force_n();
+      x.segment<3>(block.offset + 3) = w.moment_nmm / scales.moment_nmm();
+      if (sys.couplings()[block.index].kind == CouplingKind::kAxialRevolute) x(block.offset + 5) = 0.0;
+    }
+    evaluate(x, r);
+    for (const UnknownBlock& block : sys.unknownBlocks()) {
+      if (block.kind != UnknownBlock::kWorldLoad) continue;
+      const Load& load = sys.loads()[block.index];
+      const Mat3& R = pointPose(load.at).R;
+      x.segment<3>(block.offset) = R.transpose() * load.force_n / scales.force_n();
+      x.segment<3>(block.offset + 3) = R.transpose() * load.moment_nmm / scales.moment_nmm();
+    }
+    evaluate(x, r);
+  }
+
+  void finishSummary() {
+    double pos = 0.0, ori = 0.0;
+    for (const UnknownBlock& block : system->unknownBlocks()) {
+      if (block.kind != UnknownBlock::kCoupling) continue;
+      pos = std::max(pos, r.segment<3>(block.offset).norm() * scales.length_mm);
+      ori = std::max(ori, r.segment<3>(block.offset + 3).norm());
+    }
+    summary.residual_position_mm = pos;
+    summary.residual_orientation_rad = ori;
+    summary.residual_dimensionless = measure(r);
+  }
+};
+
+Workspace::Workspace(const System& system) : impl_(std::make_unique<Impl>(system)) {}
+Workspace::~Workspace() = default;
+Workspace::Workspace(Workspace&&) noexcept = default;
+Workspace& Workspace::operator=(Workspace&&) noexcept = default;
+
+SolverState Workspace::state() const { return SolverState{impl_->stateToPhysical()}; }
+
+SolveSummary solve(const System& system, const std::vector<Actuation>& q, const SolveOptions& options, Workspace& ws,
+                   const SolverState* warm) {
+  const auto start = std::chrono::steady_clock::now();
+  Workspace::Impl& w = ws.impl();
+  if (w.system != &system) throw std::invalid_argument("ccr::solve: the workspace was made for another System");
+  w.summary = SolveSummary{};
+  w.setupScales(options);
+  w.setupRobots(q, options);
+
+  Workspace::Impl::LmResult result;
+  if (w.n == 0) {
+    // Every load is known in its local frame: one backward-forward sweep.
+    w.t = 1.0;
+    w.evaluate(w.x, w.r);
+    result.converged = true;
+    result.termination = Termination::kConverged;
+  } else if (warm && warm->unknowns.size() == w.n) {
+    w.t = 1.0;
+    w.stateToSolver(warm->unknowns);
+    w.summary.warm_started = true;
+    result = w.evaluate(w.x, w.r) ? w.lm(options.tolerance, options.max_iterations) : Workspace::Impl::LmResult{};
+  } else if (!options.initial_wrench.empty()) {
+    w.t = 1.0;
+    w.startFromInitialWrench(options);
+    result = w.lm(options.tolerance, options.max_iterations);
+  } else {
+    result = w.followAssemblyPath(options);
+  }
+  if (!w.r.allFinite()) result = {false, Termination::kNonFinite, result.iterations};
+  w.summary.converged = result.converged;
+  w.summary.termination = result.termination;
+  w.summary.iterations += result.iterations;
+  w.finishSummary();
+  w.summary.solve_time_us =
+      std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start).count();
+  return w.summary;
+}
+
+Solution extractSolution(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
+                         Workspace& ws, int shape_points) {
+  Workspace::Impl& w = ws.impl();
+  Solution out;
+  out.summary = w.summary;
+  out.state = SolverState{w.stateToPhysical()};
+  const double L = w.scales.length_mm, F = w.scales.force_n(), M = w.scales.moment_nmm();
+
+  // Tip poses, base wrenches and coupling wrenches from the solve's own sweep.
+  w.setupRobots(q, options);
+  w.evaluate(w.x, w.r);
+  for (size_t c = 0; c < system.couplings().size(); ++c) {
+    const Coupling& cp = system.couplings()[c];
+    const Transform& b = w.pointPose(cp.b);
+    out.couplings.push_back({b.R * w.wrench_on_b[c].head<3>() * F, b.R * w.wrench_on_b[c].tail<3>() * M});
+  }
+  for (size_t o = 0; o < system.objects().size(); ++o) {
+    const Transform& O = w.object_pose[o];
+    out.objects.push_back({system.objects()[o].name, {O.p * L, Quat(O.R)}});
+  }
+  double energy = 0.0;
+  for (size_t i = 0; i < system.robots().size(); ++i) {
+    const RobotWork& work = w.robots[i];
+    RobotResult robot;
+    robot.name = system.robots()[i].name;
+    const Transform& tip = work.sweep.pieces[work.piece_count - 1].pose_end;
+    robot.tip = {tip.p * L, Quat(tip.R)};
+    const RodPieceState& first = work.sweep.pieces[0];
+    robot.base_force_n = first.pose_start.R * first.y_start.head<3>() * F;
+    robot.base_moment_nmm = first.pose_start.R * first.y_start.tail<3>() * M;
+    // Elastic energy: 1/2 int (u - u0)^T K (u - u0) ds by Simpson per step.
+    for (int p = 0; p < work.piece_count; ++p) {
+      const RodPiece& piece = work.pieces[p];
+      if (work.sweep.pieces[p].unloaded) continue;
+      const Vec3 K = piece.compliance.cwiseInverse();
+      const double h = piece.length / piece.steps;
+      for (int k = 0; k < piece.steps; ++k) {
+        const RodStep& s = work.sweep.steps[work.sweep.pieces[p].first_step + k];
+        auto e = [&](const Vec3& u) {
+          const Vec3 d = u - piece.precurvature;
+          return d.dot(K.cwiseProduct(d));
+        };
+        energy += 0.5 * h / 6.0 * (e(s.u_lo) + 4.0 * e(s.u_mid) + e(s.u_hi));
+      }
+    }
+    out.robots.push_back(std::move(robot));
+  }
+  out.summary.elastic_energy_nmm = energy * w.scales.rigidity_nmm2 / L;
+
+  if (shape_points > 0) {
+    // Re-sweep with pieces split at the sample points, same unknowns.
+    std::vector<std::vector<double>> samples(system.robots().size());
+    for (size_t i = 0; i < samples.size(); ++i) {
+      double total = q[i].insertion_mm;
+      for (size_t j = 1; j < system.robots()[i].segments.size(); ++j) total += system.robots()[i].segments[j].length_mm;
+      for (int k = 0; k < shape_points; ++k)
+        samples[i].push_back(shape_points == 1 ? 0.0 : total * k / (shape_points - 1));
+    }
+    w.setupRobots(q, options, samples.data());
+    w.evaluate(w.x, w.r);
+    for (size_t i = 0; i < samples.size(); ++i) {
+      const RobotWork& work = w.robots[i];
+      // Every sample but the tip starts a piece; take the first such piece
+      // (the distal side of a load point, s+).
+      std::vector<double> piece_start_mm;
+      double s_mm = 0.0;
+      for (int p = 0; p < work.piece_count; ++p) {
+        piece_start_mm.push_back(s_mm);
+        s_mm += work.pieces[p].length * L;
+      }
+      for (double target : samples[i]) {
+        int piece = -1;
+        for (int p = 0; p < work.piece_count && piece < 0; ++p)
+          if (std::abs(piece_start_mm[p] - target) <= 1e-9 * (1.0 + target)) piece = p;
+        const bool at_tip = piece < 0;
+        const RodPieceState& st = work.sweep.pieces[at_tip ? work.piece_count - 1 : piece];
+        const Transform& g = at_tip ? st.pose_end : st.pose_start;
+        const Vec6& y = at_tip ? st.y_end : st.y_start;
+        ShapeSample sample;
+        sample.s_mm = target;
+        sample.position_mm = g.p * L;
+        sample.orientation = Quat(g.R);
+        sample.force_n = g.R * y.head<3>() * F;
+        sample.moment_nmm = g.R * y.tail<3>() * M;
+        out.robots[i].shape.push_back(sample);
+      }
+    }
+    // Leave the workspace as the solve left it.
+    w.setupRobots(q, options);
+    w.evaluate(w.x, w.r);
+  }
+  w.summary.sweeps = out.summary.sweeps;
+  return out;
+}
+
+Solution solveCase(const CaseSpec& spec) {
+  const System system = System::build(spec);
+  Workspace ws(system);
+  const std::vector<Actuation> q = system.nominalActuation();
+  if (auto error = system.checkActuation(q)) throw InvalidInput(*error);
+  solve(system, q, spec.solver, ws);
+  return extractSolution(system, q, spec.solver, ws, spec.shape_points);
+}
+
+}  // namespace ccr

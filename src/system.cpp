@@ -1,0 +1,166 @@
+#include "ccr/system.hpp"
+
+#include <cmath>
+
+#include "ccr/validate.hpp"
+
+namespace ccr {
+namespace {
+
+int findSegment(const RobotSpec& robot, const std::string& name) {
+  for (size_t j = 0; j < robot.segments.size(); ++j)
+    if (robot.segments[j].name == name) return static_cast<int>(j);
+  if (name == "tip") return static_cast<int>(robot.segments.size()) - 1;
+  return -1;
+}
+
+}  // namespace
+
+System System::build(const CaseSpec& spec) {
+  if (auto error = validateCase(spec)) throw InvalidInput(*error);
+  if (!spec.solver.initial_wrench.empty() && spec.solver.initial_wrench.size() != spec.couplings.size()) {
+    throw InvalidInput({"solver.initial_wrench", "has " + std::to_string(spec.solver.initial_wrench.size()) +
+                                                     " entries; give one per coupling (" +
+                                                     std::to_string(spec.couplings.size()) + ") or none"});
+  }
+
+  System sys;
+  auto robotIndexIn = [&](const std::string& name) {
+    for (size_t i = 0; i < spec.robots.size(); ++i)
+      if (spec.robots[i].name == name) return static_cast<int>(i);
+    return -1;
+  };
+  auto objectIndexIn = [&](const std::string& name) {
+    for (size_t i = 0; i < spec.objects.size(); ++i)
+      if (spec.objects[i].name == name) return static_cast<int>(i);
+    return -1;
+  };
+  auto resolve = [&](const PointSpec& p) {
+    PointRef ref;
+    if (p.isObject()) {
+      ref.object = objectIndexIn(p.object);
+    } else {
+      ref.robot = robotIndexIn(p.robot);
+      ref.segment = findSegment(spec.robots[ref.robot], p.segment_end);
+    }
+    return ref;
+  };
+
+  double length_sum = 0.0, rigidity_sum = 0.0;
+  int rigidity_count = 0;
+  for (const RobotSpec& rs : spec.robots) {
+    Robot robot;
+    robot.name = rs.name;
+    robot.base.R = rs.base.orientation.normalized().toRotationMatrix();
+    robot.base.p = rs.base.position_mm;
+    double full_length = 0.0, active_length = rs.actuation.insertion_mm;
+    double steerable_length = 0.0;
+    for (size_t j = 0; j < rs.segments.size(); ++j) {
+      const SegmentSpec& ss = rs.segments[j];
+      Segment seg;
+      seg.name = ss.name;
+      seg.length_mm = ss.length_mm;
+      seg.stiffness_nmm2 = Vec3(ss.ei1_nmm2, ss.ei2_nmm2, ss.gj_nmm2);
+      seg.precurvature_per_mm = ss.precurvature_per_mm;
+      seg.steerable = ss.steerable;
+      if (ss.steerable && steerable_length == 0.0) steerable_length = ss.length_mm;
+      full_length += ss.length_mm;
+      if (j > 0) active_length += ss.length_mm;
+      rigidity_sum += 0.5 * (ss.ei1_nmm2 + ss.ei2_nmm2);
+      ++rigidity_count;
+      robot.segments.push_back(seg);
+    }
+    robot.nominal_actuation = rs.actuation;
+    // Contract defaults: [0, first segment], [-pi, pi], [-pi/L, pi/L] (L: steerable part).
+    robot.limits.insertion_mm = rs.limits.insertion_mm.value_or(Range{0.0, rs.segments.front().length_mm});
+    robot.limits.rotation_rad = rs.limits.rotation_rad.value_or(Range{-M_PI, M_PI});
+    const double kappa_max = steerable_length > 0.0 ? M_PI / steerable_length : 0.0;
+    robot.limits.curvature_per_mm = rs.limits.curvature_per_mm.value_or(Range{-kappa_max, kappa_max});
+    sys.max_robot_length_mm_ = std::max(sys.max_robot_length_mm_, full_length);
+    length_sum += std::max(active_length, 1.0);
+    sys.robots_.push_back(std::move(robot));
+  }
+  sys.snd_length_mm_ = length_sum / static_cast<double>(spec.robots.size());
+  sys.snd_rigidity_nmm2_ = rigidity_sum / static_cast<double>(rigidity_count);
+
+  for (const ObjectSpec& os : spec.objects) sys.objects_.push_back(Object{os.name, -1, {}});
+  for (size_t c = 0; c < spec.couplings.size(); ++c) {
+    const CouplingSpec& cs = spec.couplings[c];
+    Coupling coupling;
+    coupling.kind = cs.kind;
+    coupling.a = resolve(cs.a);
+    coupling.b = resolve(cs.b);
+    coupling.offset_mm = cs.offset_mm;
+    coupling.R_rel = cs.relative_orientation.normalized().toRotationMatrix();
+    if (coupling.a.isObject()) {
+      Object& object = sys.objects_[coupling.a.object];
+      if (object.defining_coupling < 0) {
+        object.defining_coupling = static_cast<int>(c);
+        coupling.defines_object = true;
+      }
+      object.couplings.push_back(static_cast<int>(c));
+    }
+    sys.couplings_.push_back(coupling);
+  }
+  for (const LoadSpec& ls : spec.loads) {
+    Load load;
+    load.at = resolve(ls.at);
+    load.point_mm = ls.point_mm;
+    load.force_n = ls.force_n;
+    load.moment_nmm = ls.moment_nmm;
+    load.frame = ls.frame;
+    sys.loads_.push_back(load);
+  }
+
+  int offset = 0;
+  for (size_t c = 0; c < sys.couplings_.size(); ++c) {
+    if (sys.couplings_[c].defines_object) continue;
+    sys.blocks_.push_back({UnknownBlock::kCoupling, static_cast<int>(c), offset});
+    offset += 6;
+  }
+  for (size_t l = 0; l < sys.loads_.size(); ++l) {
+    if (sys.loads_[l].frame != LoadFrame::kWorld) continue;
+    sys.blocks_.push_back({UnknownBlock::kWorldLoad, static_cast<int>(l), offset});
+    offset += 6;
+  }
+  return sys;
+}
+
+std::vector<Actuation> System::nominalActuation() const {
+  std::vector<Actuation> q;
+  q.reserve(robots_.size());
+  for (const Robot& r : robots_) q.push_back(r.nominal_actuation);
+  return q;
+}
+
+std::optional<FieldError> System::checkActuation(const std::vector<Actuation>& q) const {
+  if (q.size() != robots_.size())
+    return FieldError{"actuation", "expected " + std::to_string(robots_.size()) + " entries (one per robot), got " +
+                                       std::to_string(q.size())};
+  for (size_t i = 0; i < q.size(); ++i) {
+    const std::string path = "robots[" + std::to_string(i) + "].actuation.";
+    const double first_length = robots_[i].segments.front().length_mm;
+    auto number = [](double v) {
+      char text[64];
+      std::snprintf(text, sizeof text, "%g", v);
+      return std::string(text);
+    };
+    if (!std::isfinite(q[i].insertion_mm)) return FieldError{path + "insertion_mm", "must be finite"};
+    if (!std::isfinite(q[i].rotation_rad)) return FieldError{path + "rotation_rad", "must be finite"};
+    if (!std::isfinite(q[i].curvature_per_mm)) return FieldError{path + "curvature_per_mm", "must be finite"};
+    if (q[i].insertion_mm < 0.0)
+      return FieldError{path + "insertion_mm", number(q[i].insertion_mm) + " is below 0"};
+    if (q[i].insertion_mm > first_length)
+      return FieldError{path + "insertion_mm",
+                        number(q[i].insertion_mm) + " is above the first segment's length " + number(first_length)};
+  }
+  return std::nullopt;
+}
+
+int System::robotIndex(const std::string& name) const {
+  for (size_t i = 0; i < robots_.size(); ++i)
+    if (robots_[i].name == name) return static_cast<int>(i);
+  return -1;
+}
+
+}  // namespace ccr
