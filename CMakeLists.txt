@@ -45,7 +45,8 @@ target_compile_options(ccr_proto PRIVATE -w)
 add_library(ccr_model STATIC
   src/options.cpp
   src/system.cpp
-  src/solver.cpp)
+  src/solver.cpp
+  src/validate.cpp)
 target_include_directories(ccr_model PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                                      PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(ccr_model PUBLIC Eigen3::Eigen)

@@ -1,0 +1,38 @@
+// The case file and the result document (contract.md): JSON in the protobuf
+// JSON mapping of ccr.v1.Case / ccr.v1.SolveResult (proto/ccr/v1/ccr.proto),
+// converted to and from the model's CaseSpec / Solution.
+//
+// Reading checks the form of the document (JSON syntax, known fields, types,
+// vector lengths, finite numbers) and names the offending field; the meaning
+// of the case (names resolve, lengths positive, ...) is validateCase's job
+// (validate.hpp), which System::build runs.
+#pragma once
+
+#include <string>
+
+#include "ccr/case.hpp"
+#include "ccr/solver.hpp"
+
+namespace ccr {
+
+/// Parses a case document. Throws InvalidInput whose path names the field
+/// (e.g. "robots[1].base.position_mm") or, for malformed JSON, whose reason
+/// gives the line and column; the message is always one line. Fields left
+/// out take the contract's defaults (identity orientation, zero vectors,
+/// WORLD frame, WELD kind, SolveOptions' defaults).
+CaseSpec parseCaseJson(const std::string& text);
+
+/// Reads and parses a case file; an unreadable file is an InvalidInput
+/// naming the path.
+CaseSpec loadCaseFile(const std::string& path);
+
+/// The case as a document that parseCaseJson reads back to an equal CaseSpec
+/// (every solver option written out explicitly).
+std::string caseToJson(const CaseSpec& spec, bool pretty = false);
+
+/// The result document of a solve: proto field names, every scalar printed
+/// (so "converged": false appears); branch_ambiguous and ambiguous_at_t only
+/// when the path was ambiguous.
+std::string solutionToJson(const Solution& solution, bool pretty = false);
+
+}  // namespace ccr

@@ -1,0 +1,700 @@
+// JSON <-> ccr.v1 messages <-> CaseSpec / Solution (contract.md).
+//
+// Parsing is protobuf's (JsonStringToMessage, unknown fields rejected); this
+// file adds what its errors lack: the field path. Protobuf fails on a bare
+// NaN / Infinity literal or a number beyond double range (1e999) with only a
+// text snippet, so on failure a small path-tracking JSON scanner diagnoses
+// the document; protobuf accepts "NaN" / "Infinity" strings for doubles, so
+// after success a reflective walk finds every non-finite number.
+#include "ccr/case_io.hpp"
+
+#include <google/protobuf/util/json_util.h>
+
+#include <cctype>
+#include <cerrno>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <optional>
+#include <stdexcept>
+#include <vector>
+
+#include "ccr/v1/ccr.pb.h"
+#include "number_text.hpp"
+
+namespace ccr {
+namespace {
+
+namespace pb = google::protobuf;
+
+[[noreturn]] void fail(std::string path, std::string reason) {
+  throw InvalidInput(FieldError{std::move(path), std::move(reason)});
+}
+
+std::string indexed(const std::string& path, int index) { return path + "[" + std::to_string(index) + "]"; }
+
+std::string member(const std::string& path, const std::string& field) {
+  return path.empty() ? field : path + "." + field;
+}
+
+/// Collapses every run of whitespace (newlines included) into one space: the
+/// CLI prints errors as exactly one line.
+std::string oneLine(const std::string& text) {
+  std::string out;
+  bool pending_space = false;
+  for (char c : text) {
+    if (std::isspace(static_cast<unsigned char>(c))) {
+      pending_space = !out.empty();
+    } else {
+      if (pending_space) out += ' ';
+      pending_space = false;
+      out += c;
+    }
+  }
+  return out;
+}
+
+// ---------------------------------------------------------------------------
+// Diagnosis of a document protobuf refused: RFC 8259 JSON plus the trailing
+// commas protobuf tolerates, tracking the path of the value being read.
+// ---------------------------------------------------------------------------
+class JsonDiagnosis {
+ public:
+  explicit JsonDiagnosis(const std::string& text) : text_(text) {}
+
+  /// The first non-finite number (named by its path) or syntax error (with
+  /// line and column); empty if the document is well-formed JSON.
+  std::optional<FieldError> firstProblem() {
+    skipSpace();
+    if (value(0)) {
+      skipSpace();
+      if (pos_ < text_.size()) syntaxError("unexpected text after the document");
+    }
+    return problem_;
+  }
+
+ private:
+  // Protobuf's own recursion limit is 100; deeper documents are refused
+  // before this scanner runs, so this bound only guards the stack.
+  static constexpr int kMaxDepth = 200;
+
+  std::string path() const {
+    std::string out;
+    for (const std::string& part : path_) out += (part[0] == '[' || out.empty()) ? part : "." + part;
+    return out;
+  }
+
+  bool syntaxError(const std::string& what) {
+    int line = 1, column = 1;
+    for (size_t i = 0; i < pos_ && i < text_.size(); ++i) {
+      if (text_[i] == '\n') {
+        ++line;
+        column = 1;
+      } else {
+        ++column;
+      }
+    }
+    problem_ = FieldError{path(), "invalid JSON at line " + std::to_string(line) + ", column " +
+                                      std::to_string(column) + ": " + what};
+    return false;
+  }
+
+  bool nonFinite(const std::string& token, const std::string& why) {
+    problem_ = FieldError{path(), token + " " + why};
+    return false;
+  }
+
+  void skipSpace() {
+    while (pos_ < text_.size() &&
+           (text_[pos_] == ' ' || text_[pos_] == '\t' || text_[pos_] == '\n' || text_[pos_] == '\r'))
+      ++pos_;
+  }
+
+  bool atEnd() const { return pos_ >= text_.size(); }
+  char peek() const { return atEnd() ? '\0' : text_[pos_]; }
+
+  bool value(int depth) {
+    if (depth > kMaxDepth) return syntaxError("nested too deeply");
+    if (atEnd()) return syntaxError("expected a value, found the end of the document");
+    const char c = peek();
+    if (c == '{') return object(depth);
+    if (c == '[') return array(depth);
+    if (c == '"') return string(nullptr);
+    if (c == '-' || std::isdigit(static_cast<unsigned char>(c))) return number();
+    return literal();
+  }
+
+  bool object(int depth) {
+    ++pos_;  // '{'
+    skipSpace();
+    if (peek() == '}') {
+      ++pos_;
+      return true;
+    }
+    for (;;) {
+      skipSpace();
+      if (peek() != '"') return syntaxError("expected a quoted field name");
+      std::string key;
+      if (!string(&key)) return false;
+      skipSpace();
+      if (peek() != ':') return syntaxError("expected ':' after the field name \"" + key + "\"");
+      ++pos_;
+      skipSpace();
+      path_.push_back(key);
+      if (!value(depth + 1)) return false;
+      path_.pop_back();
+      skipSpace();
+      if (peek() == ',') {
+        ++pos_;
+        skipSpace();
+        if (peek() == '}') {  // trailing comma, as protobuf allows
+          ++pos_;
+          return true;
+        }
+        continue;
+      }
+      if (peek() == '}') {
+        ++pos_;
+        return true;
+      }
+      return syntaxError(atEnd() ? "unterminated object, expected '}'" : "expected ',' or '}'");
+    }
+  }
+
+  bool array(int depth) {
+    ++pos_;  // '['
+    skipSpace();
+    if (peek() == ']') {
+      ++pos_;
+      return true;
+    }
+    for (int index = 0;; ++index) {
+      skipSpace();
+      path_.push_back("[" + std::to_string(index) + "]");
+      if (!value(depth + 1)) return false;
+      path_.pop_back();
+      skipSpace();
+      if (peek() == ',') {
+        ++pos_;
+        skipSpace();
+        if (peek() == ']') {
+          ++pos_;
+          return true;
+        }
+        continue;
+      }
+      if (peek() == ']') {
+        ++pos_;
+        return true;
+      }
+      return syntaxError(atEnd() ? "unterminated array, expected ']'" : "expected ',' or ']'");
+    }
+  }
+
+  /// A quoted string; its text (escapes other than \uXXXX decoded) into out.
+  bool string(std::string* out) {
+    ++pos_;  // opening quote
+    while (!atEnd()) {
+      const char c = text_[pos_];
+      if (c == '"') {
+        ++pos_;
+        return true;
+      }
+      if (static_cast<unsigned char>(c) < 0x20) return syntaxError("control character inside a string");
+      if (c == '\\') {
+        ++pos_;
+        if (atEnd()) break;
+        const char e = text_[pos_];
+        static const std::string kSimpleEscapes = "\"\\/bfnrt";
+        if (e == 'u') {
+          for (int i = 1; i <= 4; ++i)
+            if (pos_ + i >= text_.size() || !std::isxdigit(static_cast<unsigned char>(text_[pos_ + i])))
+              return syntaxError("bad \\u escape in a string");
+          if (out) *out += text_.substr(pos_ - 1, 6);
+          pos_ += 5;
+          continue;
+        }
+        if (kSimpleEscapes.find(e) == std::string::npos) return syntaxError("bad escape in a string");
+        if (out)
+          *out += (e == 'n'   ? '\n'
+                   : e == 't' ? '\t'
+                   : e == 'r' ? '\r'
+                   : e == 'b' ? '\b'
+                   : e == 'f' ? '\f'
+                              : e);
+        ++pos_;
+        continue;
+      }
+      if (out) *out += c;
+      ++pos_;
+    }
+    return syntaxError("unterminated string");
+  }
+
+  static bool isDigit(char c) { return std::isdigit(static_cast<unsigned char>(c)) != 0; }
+
+  bool number() {
+    const size_t start = pos_;
+    if (peek() == '-') {
+      ++pos_;
+      if (std::isalpha(static_cast<unsigned char>(peek()))) {  // "-Infinity"
+        pos_ = start;
+        return literal();
+      }
+    }
+    if (peek() == '0') {
+      ++pos_;
+    } else if (isDigit(peek())) {
+      while (isDigit(peek())) ++pos_;
+    } else {
+      return syntaxError("bad number");
+    }
+    if (peek() == '.') {
+      ++pos_;
+      if (!isDigit(peek())) return syntaxError("bad number: no digit after '.'");
+      while (isDigit(peek())) ++pos_;
+    }
+    if (peek() == 'e' || peek() == 'E') {
+      ++pos_;
+      if (peek() == '+' || peek() == '-') ++pos_;
+      if (!isDigit(peek())) return syntaxError("bad number: no digit in the exponent");
+      while (isDigit(peek())) ++pos_;
+    }
+    const std::string token = text_.substr(start, pos_ - start);
+    errno = 0;
+    const double value = std::strtod(token.c_str(), nullptr);
+    if (std::isinf(value)) return nonFinite(token, "is beyond the range of a double (not a finite number)");
+    return true;
+  }
+
+  /// true / false / null, or a bare word: NaN and Infinity (which Python's
+  /// json.dump writes) are named as non-finite numbers.
+  bool literal() {
+    const size_t start = pos_;
+    if (peek() == '-' || peek() == '+') ++pos_;
+    while (!atEnd() && (std::isalnum(static_cast<unsigned char>(peek())) || peek() == '_' || peek() == '.'))
+      ++pos_;
+    const std::string token = text_.substr(start, pos_ - start);
+    if (token == "true" || token == "false" || token == "null") return true;
+    std::string word;
+    for (char c : token)
+      if (c != '-' && c != '+') word += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    if (word == "nan" || word == "infinity" || word == "inf")
+      return nonFinite(token, "is not a finite number");
+    pos_ = start;
+    if (token.empty()) return syntaxError(std::string("unexpected character '") + peek() + "'");
+    return syntaxError("unexpected word '" + token + "'");
+  }
+
+  const std::string& text_;
+  size_t pos_ = 0;
+  std::vector<std::string> path_;
+  std::optional<FieldError> problem_;
+};
+
+/// Protobuf's error "(robots[0]) bogus: Cannot find field." or
+/// "(solver.max_iterations): invalid value 1.5 ..." as a FieldError.
+FieldError protobufError(const std::string& status_message) {
+  std::string message = oneLine(status_message);
+  FieldError error{"", message};
+  if (!message.empty() && message[0] == '(') {
+    const size_t close = message.find(')');
+    if (close != std::string::npos) {
+      std::string path = message.substr(1, close - 1);
+      std::string rest = message.substr(close + 1);
+      if (!rest.empty() && rest[0] == ':') {
+        rest = rest.substr(1);
+      } else {
+        // "(parent) field: reason": the field belongs to the path.
+        const size_t colon = rest.find(':');
+        if (colon != std::string::npos) {
+          path = member(path, oneLine(rest.substr(0, colon)));
+          rest = rest.substr(colon + 1);
+        }
+      }
+      error = FieldError{path, oneLine(rest)};
+    }
+  } else {
+    // Top-level fields come without the parenthesised parent: "bogus: Cannot find field."
+    const size_t colon = message.find(": ");
+    if (colon != std::string::npos && message.find(' ') > colon) {
+      error = FieldError{message.substr(0, colon), message.substr(colon + 2)};
+    }
+  }
+  if (error.reason == "Cannot find field.") error.reason = "unknown field (not part of the case format)";
+  return error;
+}
+
+/// Every double that protobuf accepted as "NaN" / "Infinity" (a string in
+/// the JSON mapping), found by walking the message.
+std::optional<FieldError> findNonFinite(const pb::Message& message, const std::string& path) {
+  const pb::Reflection* reflection = message.GetReflection();
+  std::vector<const pb::FieldDescriptor*> fields;
+  reflection->ListFields(message, &fields);
+  for (const pb::FieldDescriptor* field : fields) {
+    const std::string field_path = member(path, field->name());
+    if (field->cpp_type() == pb::FieldDescriptor::CPPTYPE_DOUBLE) {
+      if (field->is_repeated()) {
+        for (int i = 0; i < reflection->FieldSize(message, field); ++i) {
+          const double v = reflection->GetRepeatedDouble(message, field, i);
+          if (!std::isfinite(v))
+            return FieldError{indexed(field_path, i), numberText(v) + " is not a finite number"};
+        }
+      } else {
+        const double v = reflection->GetDouble(message, field);
+        if (!std::isfinite(v)) return FieldError{field_path, numberText(v) + " is not a finite number"};
+      }
+    } else if (field->cpp_type() == pb::FieldDescriptor::CPPTYPE_MESSAGE) {
+      if (field->is_repeated()) {
+        for (int i = 0; i < reflection->FieldSize(message, field); ++i) {
+          if (auto error =
+                  findNonFinite(reflection->GetRepeatedMessage(message, field, i), indexed(field_path, i)))
+            return error;
+        }
+      } else if (auto error = findNonFinite(reflection->GetMessage(message, field), field_path)) {
+        return error;
+      }
+    }
+  }
+  return std::nullopt;
+}
+
+// ---------------------------------------------------------------------------
+// ccr.v1 messages -> CaseSpec, checking vector lengths.
+// ---------------------------------------------------------------------------
+void expectEntries(const pb::RepeatedField<double>& values, int expected, const std::string& path,
+                   const char* layout) {
+  if (values.size() != expected)
+    fail(path, "has " + std::to_string(values.size()) + " entries, expected " + std::to_string(expected) +
+                   " " + layout);
+}
+
+Vec3 readVec3(const pb::RepeatedField<double>& values, const std::string& path) {
+  if (values.empty()) return Vec3::Zero();
+  expectEntries(values, 3, path, "[x, y, z]");
+  return Vec3(values[0], values[1], values[2]);
+}
+
+Quat readQuat(const pb::RepeatedField<double>& values, const std::string& path) {
+  if (values.empty()) return Quat::Identity();
+  expectEntries(values, 4, path, "[w, x, y, z]");
+  return quatFromWxyz(values[0], values[1], values[2], values[3]);
+}
+
+std::optional<Range> readRange(const pb::RepeatedField<double>& values, const std::string& path) {
+  if (values.empty()) return std::nullopt;
+  expectEntries(values, 2, path, "[lo, hi]");
+  return Range{values[0], values[1]};
+}
+
+PoseSpec readPose(const v1::Pose& pose, const std::string& path) {
+  PoseSpec spec;
+  spec.position_mm = readVec3(pose.position_mm(), member(path, "position_mm"));
+  spec.orientation = readQuat(pose.orientation_wxyz(), member(path, "orientation_wxyz"));
+  return spec;
+}
+
+RobotSpec readRobot(const v1::Robot& robot, const std::string& path) {
+  RobotSpec spec;
+  spec.name = robot.name();
+  spec.base = readPose(robot.base(), member(path, "base"));
+  for (int i = 0; i < robot.segments_size(); ++i) {
+    const v1::Segment& segment = robot.segments(i);
+    SegmentSpec s;
+    s.name = segment.name();
+    s.length_mm = segment.length_mm();
+    s.ei1_nmm2 = segment.ei1_nmm2();
+    s.ei2_nmm2 = segment.ei2_nmm2();
+    s.gj_nmm2 = segment.gj_nmm2();
+    s.precurvature_per_mm = readVec3(segment.precurvature_per_mm(),
+                                     member(indexed(member(path, "segments"), i), "precurvature_per_mm"));
+    s.steerable = segment.steerable();
+    spec.segments.push_back(std::move(s));
+  }
+  spec.actuation.insertion_mm = robot.actuation().insertion_mm();
+  spec.actuation.rotation_rad = robot.actuation().rotation_rad();
+  spec.actuation.curvature_per_mm = robot.actuation().curvature_per_mm();
+  const std::string limits_path = member(path, "actuation_limits");
+  const v1::ActuationLimits& limits = robot.actuation_limits();
+  spec.limits.insertion_mm = readRange(limits.insertion_mm(), member(limits_path, "insertion_mm"));
+  spec.limits.rotation_rad = readRange(limits.rotation_rad(), member(limits_path, "rotation_rad"));
+  spec.limits.curvature_per_mm =
+      readRange(limits.curvature_per_mm(), member(limits_path, "curvature_per_mm"));
+  return spec;
+}
+
+PointSpec readPoint(const v1::PointRef& point) {
+  return PointSpec{point.robot(), point.segment_end(), point.object()};
+}
+
+SolveOptions readSolverOptions(const v1::SolverOptions& solver, const std::string& path) {
+  SolveOptions options;  // every field left out keeps the library's default
+  options.formulation =
+      solver.formulation() == v1::SolverOptions::UNSCALED ? Formulation::kUnscaled : Formulation::kSnd;
+  switch (solver.integrator()) {
+    case v1::SolverOptions::RK4:
+      options.integrator = Integrator::kRk4;
+      break;
+    case v1::SolverOptions::EULER:
+      options.integrator = Integrator::kEuler;
+      break;
+    default:
+      options.integrator = Integrator::kMagnus;
+      break;
+  }
+  if (solver.has_max_step_mm()) options.max_step_mm = solver.max_step_mm();
+  if (solver.has_max_iterations()) options.max_iterations = solver.max_iterations();
+  if (solver.has_tolerance()) options.tolerance = solver.tolerance();
+  if (solver.has_length_scale_mm()) options.length_scale_mm = solver.length_scale_mm();
+  if (solver.has_rigidity_scale_nmm2()) options.rigidity_scale_nmm2 = solver.rigidity_scale_nmm2();
+  if (solver.has_euler_elements_per_rod()) options.euler_elements_per_rod = solver.euler_elements_per_rod();
+  if (solver.has_max_continuation_steps()) options.max_continuation_steps = solver.max_continuation_steps();
+  if (solver.has_initial_path_step()) options.initial_path_step = solver.initial_path_step();
+  if (solver.has_min_path_step()) options.min_path_step = solver.min_path_step();
+  for (int i = 0; i < solver.initial_wrench_size(); ++i) {
+    const std::string wrench_path = indexed(member(path, "initial_wrench"), i);
+    InitialWrench wrench;
+    wrench.force_n = readVec3(solver.initial_wrench(i).force_n(), member(wrench_path, "force_n"));
+    wrench.moment_nmm = readVec3(solver.initial_wrench(i).moment_nmm(), member(wrench_path, "moment_nmm"));
+    options.initial_wrench.push_back(wrench);
+  }
+  return options;
+}
+
+CaseSpec readCase(const v1::Case& message) {
+  CaseSpec spec;
+  for (int i = 0; i < message.robots_size(); ++i)
+    spec.robots.push_back(readRobot(message.robots(i), indexed("robots", i)));
+  for (const v1::Object& object : message.objects()) spec.objects.push_back(ObjectSpec{object.name()});
+  for (int i = 0; i < message.couplings_size(); ++i) {
+    const v1::Coupling& coupling = message.couplings(i);
+    const std::string path = indexed("couplings", i);
+    CouplingSpec c;
+    c.kind =
+        coupling.kind() == v1::Coupling::AXIAL_REVOLUTE ? CouplingKind::kAxialRevolute : CouplingKind::kWeld;
+    c.a = readPoint(coupling.a());
+    c.b = readPoint(coupling.b());
+    c.offset_mm = readVec3(coupling.offset_mm(), member(path, "offset_mm"));
+    c.relative_orientation =
+        readQuat(coupling.relative_orientation_wxyz(), member(path, "relative_orientation_wxyz"));
+    spec.couplings.push_back(c);
+  }
+  for (int i = 0; i < message.loads_size(); ++i) {
+    const v1::Load& load = message.loads(i);
+    const std::string path = indexed("loads", i);
+    LoadSpec l;
+    l.at = PointSpec{load.robot(), load.segment_end(), load.object()};
+    l.point_mm = readVec3(load.point_mm(), member(path, "point_mm"));
+    l.force_n = readVec3(load.force_n(), member(path, "force_n"));
+    l.moment_nmm = readVec3(load.moment_nmm(), member(path, "moment_nmm"));
+    l.frame = load.frame() == v1::Load::LOCAL ? LoadFrame::kLocal : LoadFrame::kWorld;
+    spec.loads.push_back(l);
+  }
+  spec.solver = readSolverOptions(message.solver(), "solver");
+  spec.shape_points = message.shape_points();
+  return spec;
+}
+
+// ---------------------------------------------------------------------------
+// CaseSpec / Solution -> ccr.v1 messages.
+// ---------------------------------------------------------------------------
+void writeVec3(const Vec3& v, pb::RepeatedField<double>* out) {
+  out->Clear();
+  for (int i = 0; i < 3; ++i) out->Add(v[i]);
+}
+
+void writeQuat(const Quat& q, pb::RepeatedField<double>* out) {
+  out->Clear();
+  out->Add(q.w());
+  out->Add(q.x());
+  out->Add(q.y());
+  out->Add(q.z());
+}
+
+void writeRange(const std::optional<Range>& range, pb::RepeatedField<double>* out) {
+  if (!range) return;
+  out->Add(range->lo);
+  out->Add(range->hi);
+}
+
+void writePoint(const PointSpec& point, v1::PointRef* out) {
+  out->set_robot(point.robot);
+  out->set_segment_end(point.segment_end);
+  out->set_object(point.object);
+}
+
+v1::Case writeCase(const CaseSpec& spec) {
+  v1::Case message;
+  for (const RobotSpec& robot : spec.robots) {
+    v1::Robot* r = message.add_robots();
+    r->set_name(robot.name);
+    writeVec3(robot.base.position_mm, r->mutable_base()->mutable_position_mm());
+    writeQuat(robot.base.orientation, r->mutable_base()->mutable_orientation_wxyz());
+    for (const SegmentSpec& segment : robot.segments) {
+      v1::Segment* s = r->add_segments();
+      s->set_name(segment.name);
+      s->set_length_mm(segment.length_mm);
+      s->set_ei1_nmm2(segment.ei1_nmm2);
+      s->set_ei2_nmm2(segment.ei2_nmm2);
+      s->set_gj_nmm2(segment.gj_nmm2);
+      if (!segment.precurvature_per_mm.isZero(0.0))
+        writeVec3(segment.precurvature_per_mm, s->mutable_precurvature_per_mm());
+      s->set_steerable(segment.steerable);
+    }
+    r->mutable_actuation()->set_insertion_mm(robot.actuation.insertion_mm);
+    r->mutable_actuation()->set_rotation_rad(robot.actuation.rotation_rad);
+    r->mutable_actuation()->set_curvature_per_mm(robot.actuation.curvature_per_mm);
+    if (robot.limits.insertion_mm || robot.limits.rotation_rad || robot.limits.curvature_per_mm) {
+      v1::ActuationLimits* limits = r->mutable_actuation_limits();
+      writeRange(robot.limits.insertion_mm, limits->mutable_insertion_mm());
+      writeRange(robot.limits.rotation_rad, limits->mutable_rotation_rad());
+      writeRange(robot.limits.curvature_per_mm, limits->mutable_curvature_per_mm());
+    }
+  }
+  for (const ObjectSpec& object : spec.objects) message.add_objects()->set_name(object.name);
+  for (const CouplingSpec& coupling : spec.couplings) {
+    v1::Coupling* c = message.add_couplings();
+    c->set_kind(coupling.kind == CouplingKind::kAxialRevolute ? v1::Coupling::AXIAL_REVOLUTE
+                                                              : v1::Coupling::WELD);
+    writePoint(coupling.a, c->mutable_a());
+    writePoint(coupling.b, c->mutable_b());
+    writeVec3(coupling.offset_mm, c->mutable_offset_mm());
+    writeQuat(coupling.relative_orientation, c->mutable_relative_orientation_wxyz());
+  }
+  for (const LoadSpec& load : spec.loads) {
+    v1::Load* l = message.add_loads();
+    l->set_robot(load.at.robot);
+    l->set_segment_end(load.at.segment_end);
+    l->set_object(load.at.object);
+    if (load.at.isObject() || !load.point_mm.isZero(0.0)) writeVec3(load.point_mm, l->mutable_point_mm());
+    writeVec3(load.force_n, l->mutable_force_n());
+    writeVec3(load.moment_nmm, l->mutable_moment_nmm());
+    l->set_frame(load.frame == LoadFrame::kLocal ? v1::Load::LOCAL : v1::Load::WORLD);
+  }
+  const SolveOptions& options = spec.solver;
+  v1::SolverOptions* solver = message.mutable_solver();
+  solver->set_formulation(options.formulation == Formulation::kUnscaled ? v1::SolverOptions::UNSCALED
+                                                                        : v1::SolverOptions::SND);
+  solver->set_integrator(options.integrator == Integrator::kRk4     ? v1::SolverOptions::RK4
+                         : options.integrator == Integrator::kEuler ? v1::SolverOptions::EULER
+                                                                    : v1::SolverOptions::MAGNUS);
+  solver->set_max_step_mm(options.max_step_mm);
+  solver->set_max_iterations(options.max_iterations);
+  solver->set_tolerance(options.tolerance);
+  solver->set_length_scale_mm(options.length_scale_mm);
+  solver->set_rigidity_scale_nmm2(options.rigidity_scale_nmm2);
+  for (const InitialWrench& wrench : options.initial_wrench) {
+    v1::Wrench* w = solver->add_initial_wrench();
+    writeVec3(wrench.force_n, w->mutable_force_n());
+    writeVec3(wrench.moment_nmm, w->mutable_moment_nmm());
+  }
+  solver->set_euler_elements_per_rod(options.euler_elements_per_rod);
+  solver->set_max_continuation_steps(options.max_continuation_steps);
+  solver->set_initial_path_step(options.initial_path_step);
+  solver->set_min_path_step(options.min_path_step);
+  message.set_shape_points(spec.shape_points);
+  return message;
+}
+
+void writePose(const PoseResult& pose, v1::Pose* out) {
+  writeVec3(pose.position_mm, out->mutable_position_mm());
+  writeQuat(pose.orientation, out->mutable_orientation_wxyz());
+}
+
+v1::SolveResult writeSolution(const Solution& solution) {
+  const SolveSummary& summary = solution.summary;
+  v1::SolveResult result;
+  result.set_converged(summary.converged);
+  result.set_iterations(summary.iterations);
+  result.set_sweeps(summary.sweeps);
+  result.set_residual_position_mm(summary.residual_position_mm);
+  result.set_residual_orientation_rad(summary.residual_orientation_rad);
+  result.set_solve_time_us(summary.solve_time_us);
+  result.set_continuation_steps(summary.continuation_steps);
+  result.set_elastic_energy_nmm(summary.elastic_energy_nmm);
+  if (summary.branch_ambiguous) {
+    result.set_branch_ambiguous(true);
+    result.set_ambiguous_at_t(summary.ambiguous_at_t);
+  }
+  result.set_termination(terminationName(summary.termination));
+  for (const RobotResult& robot : solution.robots) {
+    v1::RobotResult* r = result.add_robots();
+    r->set_name(robot.name);
+    writePose(robot.tip, r->mutable_tip());
+    for (const ShapeSample& sample : robot.shape) {
+      v1::ShapeSample* s = r->add_shape();
+      s->set_s_mm(sample.s_mm);
+      writeVec3(sample.position_mm, s->mutable_position_mm());
+      writeQuat(sample.orientation, s->mutable_orientation_wxyz());
+      writeVec3(sample.force_n, s->mutable_force_n());
+      writeVec3(sample.moment_nmm, s->mutable_moment_nmm());
+    }
+  }
+  for (const CouplingResult& coupling : solution.couplings) {
+    v1::Wrench* w = result.add_couplings();
+    writeVec3(coupling.force_n, w->mutable_force_n());
+    writeVec3(coupling.moment_nmm, w->mutable_moment_nmm());
+  }
+  for (const ObjectResult& object : solution.objects) {
+    v1::ObjectResult* o = result.add_objects();
+    o->set_name(object.name);
+    writePose(object.pose, o->mutable_pose());
+  }
+  return result;
+}
+
+std::string toJson(const pb::Message& message, bool pretty, bool always_print_primitive_fields) {
+  pb::util::JsonPrintOptions options;
+  options.preserve_proto_field_names = true;
+  options.always_print_primitive_fields = always_print_primitive_fields;
+  options.add_whitespace = pretty;
+  std::string out;
+  const auto status = pb::util::MessageToJsonString(message, &out, options);
+  // Only a message with unset required fields or a broken descriptor fails
+  // to print; neither can happen with ccr.v1, so this is a programming error.
+  if (!status.ok())
+    throw std::logic_error("printing " + message.GetTypeName() + ": " + oneLine(status.ToString()));
+  return out;
+}
+
+}  // namespace
+
+CaseSpec parseCaseJson(const std::string& text) {
+  v1::Case message;
+  pb::util::JsonParseOptions options;
+  options.ignore_unknown_fields = false;
+  const auto status = pb::util::JsonStringToMessage(text, &message, options);
+  if (!status.ok()) {
+    if (auto problem = JsonDiagnosis(text).firstProblem()) throw InvalidInput(*problem);
+    throw InvalidInput(protobufError(std::string(status.message())));
+  }
+  if (auto problem = findNonFinite(message, "")) throw InvalidInput(*problem);
+  return readCase(message);
+}
+
+CaseSpec loadCaseFile(const std::string& path) {
+  // A case is a few kB; refusing huge files keeps a typo (a binary, a log)
+  // from being read into memory whole.
+  constexpr std::streamoff kMaxCaseFileBytes = 64 << 20;
+  std::error_code ignored;
+  if (std::filesystem::is_directory(path, ignored)) fail(path, "is a directory, not a case file");
+  std::ifstream file(path, std::ios::binary);
+  if (!file) fail(path, "cannot open the case file");
+  file.seekg(0, std::ios::end);
+  const std::streamoff size = file.tellg();
+  if (size < 0) fail(path, "cannot read the case file");
+  if (size > kMaxCaseFileBytes) fail(path, "case file is larger than 64 MiB");
+  file.seekg(0, std::ios::beg);
+  std::string text(static_cast<size_t>(size), '\0');
+  if (!file.read(text.data(), size)) fail(path, "cannot read the case file");
+  return parseCaseJson(text);
+}
+
+std::string caseToJson(const CaseSpec& spec, bool pretty) { return toJson(writeCase(spec), pretty, false); }
+
+std::string solutionToJson(const Solution& solution, bool pretty) {
+  return toJson(writeSolution(solution), pretty, true);
+}
+
+}  // namespace ccr
