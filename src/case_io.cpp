@@ -192,7 +192,7 @@ class JsonDiagnosis {
     }
   }
 
-  /// A quoted string; its text (escapes other than \uXXXX decoded) into out.
+  /// A quoted string; its text, escapes as written, into out.
   bool string(std::string* out) {
     ++pos_;  // opening quote
     while (!atEnd()) {
@@ -216,13 +216,7 @@ class JsonDiagnosis {
           continue;
         }
         if (kSimpleEscapes.find(e) == std::string::npos) return syntaxError("bad escape in a string");
-        if (out)
-          *out += (e == 'n'   ? '\n'
-                   : e == 't' ? '\t'
-                   : e == 'r' ? '\r'
-                   : e == 'b' ? '\b'
-                   : e == 'f' ? '\f'
-                              : e);
+        if (out) *out += text_.substr(pos_ - 1, 2);  // kept as written: a path stays one line
         ++pos_;
         continue;
       }
