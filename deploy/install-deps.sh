@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# Install every Debian 12 package ccr needs, now and for the parts still to come
+# (gRPC server, DDS bridge, metrics, Python client). Safe to run again and again:
+# when everything is already installed it checks with dpkg-query and returns in
+# well under a second, without touching the network.
+#
+#   deploy/install-deps.sh            # as root, or as a user with sudo
+#
+# Non-interactive (DEBIAN_FRONTEND=noninteractive, -y); `apt-get update` runs at
+# most once, and only when something is missing.
+set -euo pipefail
+
+PACKAGES=(
+  # toolchain
+  build-essential cmake ninja-build pkg-config clang-format
+  # the model
+  libeigen3-dev
+  # API: protobuf schema, gRPC service and client stubs, standard health proto
+  libprotobuf-dev protobuf-compiler libgrpc++-dev protobuf-compiler-grpc grpc-proto libssl-dev
+  # DDS bridge (C API + idlc)
+  cyclonedds-dev cyclonedds-tools
+  # Boost.Asio (header-only) for the server's worker pool
+  libboost-dev libboost-system-dev
+  # tests and benchmarks
+  libgtest-dev libgmock-dev libbenchmark-dev
+  # metrics
+  prometheus-cpp-dev
+  # Python client (for /usr/bin/python3)
+  python3-grpcio python3-grpc-tools
+)
+
+# One dpkg-query for all packages (unknown ones are simply absent from its output).
+declare -A installed=()
+while read -r name status; do
+  if [[ "$status" == installed ]]; then installed[$name]=1; fi
+done < <(dpkg-query -W -f='${Package} ${db:Status-Status}\n' "${PACKAGES[@]}" 2>/dev/null || true)
+
+missing=()
+for pkg in "${PACKAGES[@]}"; do
+  [[ -n "${installed[$pkg]:-}" ]] || missing+=("$pkg")
+done
+
+if ((${#missing[@]} == 0)); then
+  echo "install-deps: all ${#PACKAGES[@]} packages already installed"
+  exit 0
+fi
+
+echo "install-deps: installing ${#missing[@]} missing package(s): ${missing[*]}"
+
+if ((EUID == 0)); then
+  as_root=()
+elif command -v sudo >/dev/null 2>&1; then
+  as_root=(sudo)
+else
+  echo "install-deps: not root and sudo is not available; run this script as root" >&2
+  exit 1
+fi
+
+# Wait for another apt/dpkg (e.g. unattended-upgrades on a fresh machine)
+# instead of failing on its lock. Every package the project needs is listed
+# above, so recommends are not installed.
+apt_opts=(-y -q -o DPkg::Lock::Timeout=600)
+
+"${as_root[@]}" env DEBIAN_FRONTEND=noninteractive apt-get "${apt_opts[@]}" update
+"${as_root[@]}" env DEBIAN_FRONTEND=noninteractive apt-get "${apt_opts[@]}" install --no-install-recommends "${missing[@]}"
+
+echo "install-deps: done"

@@ -1,0 +1,176 @@
+#!/usr/bin/env bash
+# The README's test command (and what CI runs, through .ci/run): on a fresh
+# Debian 12 machine, install the dependencies, then
+#   1. check the formatting of the project's own C/C++ sources (clang-format),
+#   2. build Release into build/ and run every test (ctest),
+#   3. build with AddressSanitizer + UndefinedBehaviorSanitizer into build-asan/
+#      and run every test again, with CCR_SANITIZER_BUILD=1 in the environment.
+# A failing stage does not stop the independent ones; a summary comes at the end
+# and the exit status is non-zero if anything failed.
+#
+#   deploy/test.sh [CTEST_ARGS...]     # e.g. deploy/test.sh -R Solver
+#
+# Environment:
+#   CCR_JOBS              build parallelism (default 2, the CI machine's cores)
+#   CTEST_PARALLEL_LEVEL  ctest's own: run tests in parallel (default: one at a time)
+#
+# For test authors: under the sanitizer run CCR_SANITIZER_BUILD=1 is set (the code
+# runs several times slower), so a long test may shorten itself when it sees it;
+# a test labelled `no_sanitizer` (ctest LABELS property) is left out of that run.
+# The whole script must stay under 15 minutes on 2 cores.
+set -uo pipefail
+
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$ROOT"
+
+JOBS=${CCR_JOBS:-2}
+CTEST_ARGS=("$@")
+SCRIPT_START=$SECONDS
+
+SUMMARY=()      # one line per stage
+FAILED=()       # names of failed stages
+
+record() {  # record NAME STATUS SECONDS
+  SUMMARY+=("$(printf '%-22s %-34s %5ss' "$1" "$2" "$3")")
+  if [[ "$2" == FAIL* ]]; then FAILED+=("$1"); fi
+}
+
+# run_stage NAME COMMAND...: runs the command, records PASS/FAIL and its time.
+run_stage() {
+  local name=$1
+  shift
+  local start=$SECONDS
+  echo
+  echo "==================== $name ===================="
+  if "$@"; then
+    record "$name" PASS $((SECONDS - start))
+    return 0
+  else
+    local rc=$?
+    record "$name" "FAIL (exit $rc)" $((SECONDS - start))
+    return 1
+  fi
+}
+
+skip_stage() {  # skip_stage NAME REASON
+  record "$1" "SKIPPED ($2)" 0
+}
+
+print_summary() {
+  local total=$((SECONDS - SCRIPT_START))
+  echo
+  echo "==================== summary ===================="
+  printf '%s\n' "${SUMMARY[@]}"
+  printf 'total: %dm%02ds' $((total / 60)) $((total % 60))
+  if ((total > 900)); then printf '  (over the 15 min budget)'; fi
+  echo
+  if ((${#FAILED[@]} == 0)); then
+    echo "RESULT: PASS"
+  else
+    local list
+    list=$(printf '%s, ' "${FAILED[@]}")
+    echo "RESULT: FAIL (${list%, })"
+  fi
+}
+
+# ---- stage: formatting ------------------------------------------------------
+# The project's own sources: tracked files (plus new, not ignored ones when run in
+# a working copy); generated code lives in build*/ and is never checked.
+list_own_sources() {
+  local patterns=('*.cpp' '*.cc' '*.c' '*.hpp' '*.h')
+  if git -C "$ROOT" rev-parse --is-inside-work-tree >/dev/null 2>&1; then
+    git -C "$ROOT" ls-files --cached --others --exclude-standard -- "${patterns[@]}" |
+      grep -Ev '^build[^/]*/' | sort -u
+  else
+    find . \( -path ./.git -o -path './build*' \) -prune -o -type f \
+      \( -name '*.cpp' -o -name '*.cc' -o -name '*.c' -o -name '*.hpp' -o -name '*.h' \) -print |
+      sed 's|^\./||' | sort
+  fi
+}
+
+format_check() {
+  local files=() unformatted=() f
+  mapfile -t files < <(list_own_sources)
+  local checked=0
+  for f in "${files[@]}"; do
+    [[ -f "$f" ]] || continue  # tracked but deleted in the working copy
+    checked=$((checked + 1))
+    if ! clang-format --style=file --dry-run --Werror "$f" >/dev/null 2>&1; then
+      unformatted+=("$f")
+    fi
+  done
+  if ((${#unformatted[@]} > 0)); then
+    echo "clang-format: ${#unformatted[@]} of $checked file(s) are not formatted:"
+    printf '  %s\n' "${unformatted[@]}"
+    echo "fix with: clang-format -i ${unformatted[*]}"
+    echo "first differences:"
+    clang-format --style=file --dry-run "${unformatted[0]}" 2>&1 | head -20
+    return 1
+  fi
+  echo "clang-format: all $checked file(s) formatted ($(clang-format --version))"
+}
+
+# ---- stages: configure, build, test ------------------------------------------
+configure() {  # configure BUILD_DIR CMAKE_ARGS...
+  local dir=$1
+  shift
+  local generator=()
+  # Keep the generator of an existing build directory (cmake refuses to switch).
+  [[ -f "$dir/CMakeCache.txt" ]] || generator=(-G Ninja)
+  cmake -S "$ROOT" -B "$dir" "${generator[@]}" "$@"
+}
+
+build() {  # build BUILD_DIR
+  cmake --build "$1" -j "$JOBS"
+}
+
+run_tests() {  # run_tests BUILD_DIR EXTRA_CTEST_ARGS...
+  local dir=$1
+  shift
+  ctest --test-dir "$dir" --output-on-failure --no-tests=error "$@" "${CTEST_ARGS[@]}"
+}
+
+# configure_build_test LABEL BUILD_DIR CTEST_EXTRA -- CMAKE_ARGS...
+# A failed configure or build skips that build's tests (they could not run).
+configure_build_test() {
+  local label=$1 dir=$2 ctest_extra=()
+  shift 2
+  while [[ $# -gt 0 && "$1" != -- ]]; do
+    ctest_extra+=("$1")
+    shift
+  done
+  shift  # the --
+  if run_stage "$label: configure" configure "$dir" "$@"; then
+    if run_stage "$label: build" build "$dir"; then
+      run_stage "$label: ctest" run_tests "$dir" "${ctest_extra[@]}"
+    else
+      skip_stage "$label: ctest" "build failed"
+    fi
+  else
+    skip_stage "$label: build" "configure failed"
+    skip_stage "$label: ctest" "configure failed"
+  fi
+}
+
+# ---- the run ----------------------------------------------------------------
+if ! run_stage "install deps" "$ROOT/deploy/install-deps.sh"; then
+  print_summary
+  exit 1
+fi
+
+run_stage "clang-format" format_check
+
+configure_build_test "release" build -- \
+  -DCMAKE_BUILD_TYPE=Release -DCCR_SANITIZE=OFF -DCCR_BUILD_TESTS=ON
+
+# Sanitizer build: -O2 -g (RelWithDebInfo) so reports have line numbers and the
+# suite stays fast; any report fails the test (no recovery, halt on error). The
+# variables stay exported to the end: nothing runs after this build.
+export CCR_SANITIZER_BUILD=1
+export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:check_initialization_order=1}
+export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
+configure_build_test "asan+ubsan" build-asan -LE no_sanitizer -- \
+  -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCCR_SANITIZE=ON -DCCR_BUILD_TESTS=ON
+
+print_summary
+((${#FAILED[@]} == 0))
