@@ -92,6 +92,7 @@ struct Workspace::Impl {
   Eigen::PartialPivLU<Eigen::MatrixXd> lu;
 
   SolveSummary summary;
+  bool jacobian_fresh = false;  // J is an exact forward difference at x
 
   explicit Impl(const System& sys) : system(&sys), n(sys.unknownCount()), ldlt(n), lu(n) {
     robots.resize(sys.robots().size());
@@ -399,6 +400,8 @@ struct Workspace::Impl {
 
   // ---- Levenberg-Marquardt ---------------------------------------------------
 
+  static constexpr double kCloseLambda = 1e-9;  // start near a solution
+  static constexpr double kBlindLambda = 1e-3;  // start from a guess
   struct LmResult {
     bool converged = false;
     Termination termination = Termination::kMaxIterations;
@@ -406,11 +409,18 @@ struct Workspace::Impl {
   };
 
   /// LM at fixed t from x (r must be r(x, t)). Damping lambda * D with D the
-  /// running max of diag(J^T J) (Marquardt scaling, Moré's safeguard).
-  LmResult lm(double tolerance, int max_iterations) {
+  /// running max of diag(J^T J) (Marquardt scaling, More's safeguard).
+  /// `lambda0`: small when x is known to be close (a path corrector, a warm
+  /// start), the textbook 1e-3 from a blind guess. With `jacobian_valid` the
+  /// J in the workspace is reused; after every step J gets Broyden's rank-1
+  /// update, and a fresh forward-difference J is taken only when a step is
+  /// rejected or the residual fell by less than half: most iterations then
+  /// cost one sweep instead of n + 1.
+  LmResult lm(double tolerance, int max_iterations, double lambda0, bool jacobian_valid) {
     LmResult res;
     double cost = 0.5 * r.squaredNorm();
-    double lambda = 1e-3, nu = 2.0;
+    double lambda = lambda0, nu = 2.0;
+    bool need_jacobian = !jacobian_valid;
     diag.setZero();
     for (;;) {
       if (measure(r) <= tolerance) {
@@ -423,15 +433,19 @@ struct Workspace::Impl {
         return res;
       }
       ++res.iterations;
-      if (!jacobian()) {
-        res.termination = Termination::kNonFinite;
-        return res;
+      const bool fresh = need_jacobian;
+      if (need_jacobian) {
+        if (!jacobian()) {
+          res.termination = Termination::kNonFinite;
+          return res;
+        }
+        jacobian_fresh = true;
+        need_jacobian = false;
       }
       A.noalias() = J.transpose() * J;
       g.noalias() = J.transpose() * r;
       for (int i = 0; i < n; ++i) diag(i) = std::max(diag(i), std::max(A(i, i), 1e-30));
-      bool accepted = false;
-      while (!accepted) {
+      for (;;) {
         for (int i = 0; i < n; ++i) A(i, i) += lambda * diag(i);
         ldlt.compute(A);
         dx = -g;
@@ -444,22 +458,33 @@ struct Workspace::Impl {
         const double predicted = 0.5 * dx.dot(lambda * diag.cwiseProduct(dx) - g);
         const double rho = predicted > 0.0 ? (cost - cost_trial) / predicted : -1.0;
         if (finite && cost_trial < cost && rho > 0.0) {
+          // Broyden: J += ((r_trial - r) - J dx) dx^T / dx^T dx.
+          g.noalias() = r_trial - r;
+          g.noalias() -= J * dx;
+          J.noalias() += (g / dx.squaredNorm()) * dx.transpose();
+          jacobian_fresh = false;
+          if (cost_trial > 0.25 * cost) need_jacobian = true;
           x.swap(x_trial);
           r.swap(r_trial);
           cost = cost_trial;
           const double f = 2.0 * rho - 1.0;
           lambda *= std::max(1.0 / 3.0, 1.0 - f * f * f);
           nu = 2.0;
-          accepted = true;
-        } else {
-          lambda *= nu;
-          nu *= 2.0;
-          if (lambda > 1e20 || !std::isfinite(lambda)) {
-            // Cannot decrease the residual any further; restore loads for x.
-            evaluate(x, r);
-            res.termination = finite ? Termination::kNoProgress : Termination::kNonFinite;
-            return res;
-          }
+          break;
+        }
+        if (!fresh) {
+          // A reused J misled the step: get an exact one and retry.
+          need_jacobian = true;
+          evaluate(x, r);
+          break;
+        }
+        lambda *= nu;
+        nu *= 2.0;
+        if (lambda > 1e20 || !std::isfinite(lambda)) {
+          // Cannot decrease the residual any further; restore loads for x.
+          evaluate(x, r);
+          res.termination = finite ? Termination::kNoProgress : Termination::kNonFinite;
+          return res;
         }
       }
     }
@@ -506,30 +531,40 @@ struct Workspace::Impl {
     startPath();
     LmResult total;
     // Corrector tolerance on the way: tight enough to stay on the branch.
-    const double path_tolerance = std::max(options.tolerance, 1e-8);
+    const double path_tolerance = std::max(options.tolerance, 1e-6);
     if (!jacobian()) {
       total.termination = Termination::kNonFinite;
       return total;
     }
+    jacobian_fresh = true;
     lu.compute(J);
     double det_sign = lu.determinant() >= 0.0 ? 1.0 : -1.0;
     double dt = options.initial_path_step;
+    double t_previous = 0.0;
     int attempts = 0;
     while (t < 1.0) {
       if (++attempts > options.max_continuation_steps) {
         total.termination = Termination::kPathFailed;
         return total;
       }
-      // dr/dt at fixed x by a forward difference in t.
       const double t0 = t;
+      if (t0 == 0.0) {
+        // Exact tangent at the free robots: dx/dt = -J^-1 dr/dt, with dr/dt
+        // by a forward difference in t at fixed x.
+        const double dt_fd = 1e-7;
+        t = dt_fd;
+        evaluate(x, r_t);
+        r_t = (r_t - r) / dt_fd;
+        t = t0;
+        tangent.noalias() = lu.solve(r_t);
+        tangent = -tangent;
+        evaluate(x, r);
+      } else {
+        // Secant through the last two points of the path: free, and second
+        // order, where a Broyden-updated J would give a first-order tangent.
+        tangent = (x - x_start) / (t0 - t_previous);
+      }
       x_start = x;
-      const double dt_fd = 1e-7;
-      t = t0 + dt_fd;
-      evaluate(x, r_t);
-      r_t = (r_t - r) / dt_fd;
-      t = t0;
-      tangent.noalias() = lu.solve(r_t);
-      tangent = -tangent;
       bool accepted = false;
       while (!accepted) {
         const double t1 = std::min(1.0, t0 + dt);
@@ -539,7 +574,8 @@ struct Workspace::Impl {
         bool ok = tangent.allFinite() && evaluate(x, r);
         LmResult step;
         if (ok) {
-          step = t1 < 1.0 ? lm(path_tolerance, 12) : lm(options.tolerance, options.max_iterations);
+          step = t1 < 1.0 ? lm(path_tolerance, 12, kCloseLambda, true)
+                           : lm(options.tolerance, options.max_iterations, kCloseLambda, true);
           total.iterations += step.iterations;
           ok = step.converged;
         }
@@ -550,7 +586,17 @@ struct Workspace::Impl {
         const bool near = corrected <= 0.5 * predicted + 1e-6 * (1.0 + x_start.norm());
         if (ok && (near || dt <= options.min_path_step)) {
           lu.compute(J);
-          const double sign = lu.determinant() >= 0.0 ? 1.0 : -1.0;
+          double sign = lu.determinant() >= 0.0 ? 1.0 : -1.0;
+          if (sign != det_sign && !jacobian_fresh) {
+            // A Broyden-updated J may misjudge the sign: confirm it exactly.
+            if (!jacobian()) {
+              total.termination = Termination::kNonFinite;
+              return total;
+            }
+            jacobian_fresh = true;
+            lu.compute(J);
+            sign = lu.determinant() >= 0.0 ? 1.0 : -1.0;
+          }
           if (sign != det_sign || !near) {
             // det J changed sign (a fold or bifurcation was crossed) or the
             // corrector had to jump at the smallest step: the endpoint
@@ -562,9 +608,10 @@ struct Workspace::Impl {
             det_sign = sign;
           }
           ++summary.continuation_steps;
+          t_previous = t0;
           accepted = true;
-          if (step.iterations <= 2) dt = std::min(1.0, 2.0 * dt);
-          else if (step.iterations > 5) dt = std::max(options.min_path_step, 0.5 * dt);
+          if (step.iterations <= 3) dt = std::min(1.0, 2.0 * dt);
+          else if (step.iterations > 6) dt = std::max(options.min_path_step, 0.5 * dt);
         } else {
           if (dt <= options.min_path_step) {
             total.termination = Termination::kPathFailed;
@@ -575,7 +622,6 @@ struct Workspace::Impl {
           t = t0;
           x = x_start;
           evaluate(x, r);
-          // The Jacobian at x_start is still in lu from the last accepted point.
         }
       }
     }
@@ -673,11 +719,12 @@ SolveSummary solve(const System& system, const std::vector<Actuation>& q, const 
     w.t = 1.0;
     w.stateToSolver(warm->unknowns);
     w.summary.warm_started = true;
-    result = w.evaluate(w.x, w.r) ? w.lm(options.tolerance, options.max_iterations) : Workspace::Impl::LmResult{};
+    result = w.evaluate(w.x, w.r) ? w.lm(options.tolerance, options.max_iterations, Workspace::Impl::kCloseLambda, false)
+                                  : Workspace::Impl::LmResult{};
   } else if (!options.initial_wrench.empty()) {
     w.t = 1.0;
     w.startFromInitialWrench(options);
-    result = w.lm(options.tolerance, options.max_iterations);
+    result = w.lm(options.tolerance, options.max_iterations, Workspace::Impl::kBlindLambda, false);
   } else {
     result = w.followAssemblyPath(options);
   }
