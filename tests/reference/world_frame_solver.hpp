@@ -1,0 +1,153 @@
+// An independent reference formulation of the CCR statics (model.md Sec. 2, 4,
+// 9), used by the tests to check the main solver. It shares no numerical code
+// with src/: it is written in the WORLD frame and shoots from the bases.
+//
+// Along each rod, with no distributed load (world-frame form of model.md
+// Sec. 2, n_w = R n, m_w = R m):
+//     P' = R e3,   R' = R û,   u = K⁻¹ Rᵀ m_w + u⁰,
+//     n_w' = 0,    m_w' = −P' × n_w,
+// plus the elastic energy E' = ½ (u − u⁰)ᵀ K (u − u⁰). It is integrated from
+// the base (clamped pose, unknown internal wrench) to the tip with an adaptive
+// Dormand–Prince 5(4) method, piece by piece between segment ends, where the
+// point wrenches make n_w, m_w jump: n(s⁺) = n(s⁻) − F, m(s⁺) = m(s⁻) − L.
+//
+// Unknowns (physical units; layout of `unknowns` below):
+//   for each robot i:     base internal wrench (n_w(0⁺), m_w(0⁺)), 6 values;
+//   for each coupling c:  wrench (f_c, l_c) the joint exerts on point b,
+//                         world frame, moment about b, 6 values;
+//   for each object whose defining coupling is AXIAL_REVOLUTE: the free
+//                         axial angle of that joint, 1 value.
+// Conditions:
+//   each robot tip:       n_w, m_w beyond the tip (after its point wrenches) = 0;
+//   each coupling, except the one that places an object (its gap is zero by
+//   construction): position gap R_aᵀ(P_a + R_a r − P_b) = (1 − t)·free gap;
+//   WELD: rotation gap log((R_a R_rel)ᵀ R_b) = (1 − t)·free gap;
+//   AXIAL_REVOLUTE: split (R_a R_rel)ᵀ R_b = Rz(φ)·S (twist φ about the
+//   joint axis first, then the swing S, whose rotation vector is normal to
+//   e3); the swing's two components = (1 − t)·free swing, φ free, and
+//   l_c · (R_b e3) = 0 (no axial moment in b's local frame);
+//   each object:          force and moment balance about its origin
+//                         (plus the zero axial moment of a revolute
+//                         defining coupling).
+// The joint is a rigid massless link: the wrench on a is −f_c and
+// −l_c − d × f_c about a, with d = P_b − P_a; on robot a the arm is taken from
+// the position condition, d = R_a (r − (1 − t)·free gap), which is the actual
+// offset wherever that condition holds.
+//
+// The assembly path (model.md Sec. 9): t = 0 is the free, unloaded system
+// (all unknowns zero), loads are scaled by t and gaps held at (1 − t) times
+// their free value; N uniform steps, each a tangent predictor and a Newton
+// corrector (forward-difference Jacobian), then a polish at t = 1.
+//
+// Why the swing: the public revolute case (shared/cases/public-revolute-3d)
+// has at least three equilibria, and which one the path reaches depends on
+// how the revolute gap is measured while it is open. The swing above lands
+// on the published answer for any step count; the literal first two
+// components of log((R_a R_rel)ᵀ R_b) (RevoluteGap::kLogHead) reach another
+// equilibrium for 40+ steps and the published one only with 5-10 steps.
+//
+// Efficiency is not a goal; agreement to ~1e-9 mm is.
+#pragma once
+
+#include <Eigen/Dense>
+#include <vector>
+
+#include "ccr/case.hpp"
+#include "ccr/math.hpp"
+
+namespace ccr::reference {
+
+/// How an open AXIAL_REVOLUTE gap is measured along the assembly path (the
+/// two definitions agree when the gap is closed, i.e. at t = 1).
+enum class RevoluteGap {
+  /// Swing S of (R_a R_rel)ᵀ R_b = Rz(φ)·S; reaches the published answers.
+  kSwing,
+  /// First two components of log((R_a R_rel)ᵀ R_b); for comparison only.
+  kLogHead,
+};
+
+struct ReferenceOptions {
+  /// Uniform steps along the assembly path t ∈ [0, 1] (model.md Sec. 9).
+  int path_steps = 20;
+  /// Relative tolerance of the adaptive Dormand–Prince 5(4) integrator; the
+  /// absolute tolerance is the same number times each quantity's scale.
+  double rtol = 1e-12;
+  /// Newton stops when every dimensionless residual is below this (positions
+  /// divided by the length scale, angles in rad, forces and moments divided
+  /// by the rigidity scale over the length scale squared / to the first power).
+  double newton_tol = 1e-11;
+  int max_newton_iterations = 40;
+  /// Forward-difference step in dimensionless unknowns.
+  double fd_step = 1e-7;
+  /// If a corrector fails, the step is halved up to this many times.
+  int max_step_halvings = 6;
+  RevoluteGap revolute_gap = RevoluteGap::kSwing;
+};
+
+struct ReferenceResult {
+  bool converged = false;
+  std::vector<Vec3> tip_position_mm;                        ///< per robot, world
+  std::vector<Mat3> tip_rotation;                           ///< per robot, world
+  std::vector<Vec3> coupling_force_n, coupling_moment_nmm;  ///< on b, world, about b
+  std::vector<Vec3> base_force_n, base_moment_nmm;          ///< internal wrench at s = 0⁺, world
+  std::vector<Vec3> object_position_mm;
+  std::vector<Mat3> object_rotation;
+  double max_residual = 0.0;  ///< largest dimensionless residual at the end
+
+  // Extras (not needed for comparisons, useful for diagnosis):
+  double max_position_gap_mm = 0.0;      ///< largest coupling position gap at t = 1
+  double max_orientation_gap_rad = 0.0;  ///< largest coupling rotation gap at t = 1
+  double elastic_energy_nmm = 0.0;       ///< ½∫(u − u⁰)ᵀK(u − u⁰) ds over all robots
+  int path_steps_taken = 0;              ///< corrector solves along the path
+  int newton_iterations = 0;             ///< summed over the path and the polish
+  /// Path parameters where det(∂F/∂x) changed sign between two steps: a fold
+  /// or bifurcation was crossed (model.md Sec. 9). Empty on a clean path.
+  std::vector<double> jacobian_sign_change_t;
+  /// The converged unknowns, physical units, layout as described above.
+  Eigen::VectorXd unknowns;
+};
+
+/// Follows the assembly path to t = 1 and returns the assembled equilibrium.
+/// Throws std::invalid_argument if the case cannot be resolved (unknown
+/// robot/segment/object names, an object no coupling places).
+ReferenceResult solveReference(const CaseSpec& spec, const ReferenceOptions& options = {});
+
+/// The state of the system for a fixed set of unknowns at path parameter t.
+struct ReferenceEvaluation {
+  std::vector<Vec3> tip_position_mm;
+  std::vector<Mat3> tip_rotation;
+  std::vector<Vec3> object_position_mm;
+  std::vector<Mat3> object_rotation;
+  /// Dimensionless residual of the conditions above (zero at an equilibrium).
+  Eigen::VectorXd residual;
+  double elastic_energy_nmm = 0.0;
+};
+
+/// Number of unknowns of the formulation for this case.
+int referenceUnknownCount(const CaseSpec& spec);
+
+/// One shooting pass with the given unknowns (physical units) at path
+/// parameter t: e.g. a single rod's tip pose for a given base wrench.
+/// Note: free gaps are those of the free system (all unknowns zero).
+ReferenceEvaluation evaluateReference(const CaseSpec& spec, const Eigen::VectorXd& unknowns, double t = 1.0,
+                                      const ReferenceOptions& options = {});
+
+/// One sample along a robot, world frame. At a segment end the internal
+/// wrench is the one just proximal (s⁻) of that end's point wrenches, so at
+/// a free tip it equals the applied tip load.
+struct ReferenceShapeSample {
+  double s_mm = 0.0;
+  Vec3 position_mm = Vec3::Zero();
+  Mat3 rotation = Mat3::Identity();
+  Vec3 force_n = Vec3::Zero();
+  Vec3 moment_nmm = Vec3::Zero();
+};
+
+/// Samples robot `robot` at the arc lengths `s_mm` (ascending, within the
+/// robot's active length), for the given unknowns at t = 1 (e.g. a
+/// ReferenceResult's `unknowns`).
+std::vector<ReferenceShapeSample> sampleReferenceShape(const CaseSpec& spec, const Eigen::VectorXd& unknowns,
+                                                       int robot, const std::vector<double>& s_mm,
+                                                       const ReferenceOptions& options = {});
+
+}  // namespace ccr::reference
