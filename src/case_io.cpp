@@ -317,6 +317,8 @@ FieldError protobufError(const std::string& status_message) {
     }
   }
   if (error.reason == "Cannot find field.") error.reason = "unknown field (not part of the case format)";
+  if (error.reason == "Root element must be a message.")
+    error.reason = "a case document must be a JSON object";
   return error;
 }
 

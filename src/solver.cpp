@@ -39,19 +39,6 @@ Scales solverScales(const System& system, const SolveOptions& options) {
   return sndScales(system, options);
 }
 
-/// Swing-twist split of a relative rotation Q = exp(swing) Rz(twist), swing
-/// perpendicular to e3: the part of an AXIAL_REVOLUTE gap that must close, and
-/// the free axial angle.
-void swingTwist(const Mat3& Q, Vec3& swing, double& twist) {
-  const Vec3 z = Q.col(2);
-  const Vec3 axis = Vec3::UnitZ().cross(z);
-  const double s = axis.norm();
-  const double angle = std::atan2(s, z.z());
-  swing = s > 1e-300 ? Vec3(axis * (angle / s)) : Vec3::Zero();
-  const Mat3 T = so3Exp(swing).transpose() * Q;
-  twist = std::atan2(T(1, 0), T(0, 0));
-}
-
 struct RobotWork {
   std::vector<RodPiece> pieces;
   std::vector<Vec6> jumps;         // per piece end, local frame, solver units
@@ -77,7 +64,7 @@ struct Workspace::Impl {
 
   // Path data, per coupling (solver units).
   std::vector<Vec3> gap_position_free;
-  std::vector<Vec3> gap_orientation_free;  // rotation vector (WELD) or swing (REVOLUTE)
+  std::vector<Vec3> gap_orientation_free;  // log((R_a R_rel)^T R_b) of the free robots
   std::vector<Mat3> transfer_R;            // prescribed relative rotation of b in a's frame
   std::vector<Vec3> transfer_r;            // prescribed offset of b in a's frame
   std::vector<Vec6> wrench_on_b;           // (N, M), b's frame, solver units
@@ -255,9 +242,11 @@ struct Workspace::Impl {
         Vec3 N = xb.head<3>(), M = xb.tail<3>();
         Mat3 R_ab = cp.R_rel;
         if (cp.kind == CouplingKind::kAxialRevolute) {
-          const double axial_angle = M.z();
+          // The gap is the first two components of log((R_a R_rel)^T R_b)
+          // (model.md Sec. 9); the third, the free axial angle, is unknown.
+          const Vec3& gap = gap_orientation_free[c];
+          R_ab = cp.R_rel * so3Exp(Vec3(open * gap.x(), open * gap.y(), M.z()));
           M.z() = 0.0;  // the joint transmits no moment about the shared axis
-          R_ab = (open != 0.0 ? Mat3(cp.R_rel * so3Exp(open * gap_orientation_free[c])) : cp.R_rel) * rotZ(axial_angle);
         } else if (open != 0.0) {
           R_ab = cp.R_rel * so3Exp(open * gap_orientation_free[c]);
         }
@@ -511,14 +500,8 @@ struct Workspace::Impl {
       const Transform& b = pointPose(cp.b);
       // Gap in a's joint frame: dP = R_a^T (P_a + R_a r - P_b), dO = log((R_a R_rel)^T R_b).
       gap_position_free[c] = cp.offset_mm / scales.length_mm - a.R.transpose() * (b.p - a.p);
-      const Mat3 Q = cp.R_rel.transpose() * a.R.transpose() * b.R;
-      if (cp.kind == CouplingKind::kAxialRevolute) {
-        double twist = 0.0;
-        swingTwist(Q, gap_orientation_free[c], twist);
-        x(block.offset + 5) = twist;
-      } else {
-        gap_orientation_free[c] = so3Log(Q);
-      }
+      gap_orientation_free[c] = so3Log(cp.R_rel.transpose() * a.R.transpose() * b.R);
+      if (cp.kind == CouplingKind::kAxialRevolute) x(block.offset + 5) = gap_orientation_free[c].z();
     }
     evaluate(x, r);
   }

@@ -45,9 +45,10 @@ struct InitialWrench {
 struct SolveOptions {
   Formulation formulation = Formulation::kSnd;
   Integrator integrator = Integrator::kMagnus;
-  /// Largest integration step along a rod. 4 mm keeps the operative tip of the
-  /// paper's catheters well within 0.001 mm of a converged reference.
-  double max_step_mm = 4.0;
+  /// Largest integration step along a rod. Measured on the public cases: the
+  /// operative tip error is ~h^4, 1.4e-3 mm at 4 mm and 2e-4 mm at 2.5 mm on
+  /// the large-deflection AXIAL_REVOLUTE case (7e-5 mm on the paper case at 4).
+  double max_step_mm = 2.5;
   /// Elements per rod of the Euler preset (the paper used 100).
   int euler_elements_per_rod = 100;
   /// Levenberg-Marquardt iteration cap, per corrector and for a plain solve.
