@@ -45,7 +45,7 @@ constexpr const char* kUsage =
     "exit status: 0 converged, 3 not converged (result still printed), 2 bad input\n"
     "(one line on stderr naming the field), 1 internal error\n";
 
-/// Bad usage or input: reported as one line on stderr, exit status 2.
+/// Bad usage: reported as one line "ccr: <message>" on stderr, exit status 2.
 struct UsageError {
   std::string message;
 };
@@ -95,16 +95,16 @@ int parseCount(const std::string& option, const std::string& text, int lo, int h
 
 /// The case file of a command: exactly one positional argument.
 std::string caseFileArgument(const CommandLine& line) {
-  if (line.positional.empty()) throw UsageError{"ccr " + line.command + ": missing CASE.json"};
+  if (line.positional.empty()) throw UsageError{line.command + ": missing CASE.json"};
   if (line.positional.size() > 1)
-    throw UsageError{"ccr " + line.command + ": unexpected argument \"" + line.positional[1] + "\""};
+    throw UsageError{line.command + ": unexpected argument \"" + line.positional[1] + "\""};
   return line.positional.front();
 }
 
 void rejectUnknownOptions(const CommandLine& line, const std::vector<std::string>& known) {
   for (const auto& [name, value] : line.options)
     if (std::find(known.begin(), known.end(), name) == known.end())
-      throw UsageError{"ccr " + line.command + ": unknown option " + name};
+      throw UsageError{line.command + ": unknown option " + name};
 }
 
 struct LoadedCase {
@@ -341,7 +341,7 @@ int run(int argc, char** argv) {
   if (line.command == "solve") return runSolve(line);
   if (line.command == "bench") return runBench(line);
   if (line.command == "jacobian" || line.command == "ik" || line.command == "workspace")
-    throw UsageError{"ccr " + line.command + ": not built yet"};
+    throw UsageError{line.command + ": not built yet"};
   throw UsageError{"unknown command \"" + line.command + "\"; try ccr --help"};
 }
 
