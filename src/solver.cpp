@@ -506,24 +506,49 @@ struct Workspace::Impl {
     evaluate(x, r);
   }
 
-  /// Predictor-corrector continuation from t = 0 to 1 with an adaptive step,
-  /// tangent predictor dx/dt = -J^-1 dr/dt, LM corrector, a check that the
-  /// corrector stays near the predicted point (else the step is halved), and
-  /// fold/bifurcation detection by the sign of det J along the path.
+  /// Exact path tangent at the current point: dx/dt = -J^-1 dr/dt, with a
+  /// fresh forward-difference J (also left in `lu`) and dr/dt by a forward
+  /// difference in t at fixed x. Leaves the workspace describing (x, t).
+  bool exactTangent() {
+    if (!jacobian()) return false;
+    jacobian_fresh = true;
+    lu.compute(J);
+    const double t0 = t;
+    const double dt_fd = 1e-7;
+    t = t0 + dt_fd;
+    evaluate(x, r_t);
+    r_t = (r_t - r) / dt_fd;
+    t = t0;
+    tangent.noalias() = lu.solve(r_t);
+    tangent = -tangent;
+    evaluate(x, r);
+    return tangent.allFinite();
+  }
+
+  static double detSign(const Eigen::PartialPivLU<Eigen::MatrixXd>& factor) {
+    return factor.determinant() >= 0.0 ? 1.0 : -1.0;
+  }
+
+  /// Predictor-corrector continuation from t = 0 to 1 with an adaptive step.
+  /// Predictor: the secant through the last two path points (free), or the
+  /// exact tangent at the start and after a rejected step. Corrector: LM at
+  /// the new t. Branch check: the corrector must land near the predicted
+  /// point (within half the predictor's move), else the step is retried with
+  /// an exact tangent, then halved. Fold/bifurcation detection: the sign of
+  /// det J between accepted points (a sign change is confirmed with a fresh
+  /// J), and a corrector that still jumps at the smallest step.
   LmResult followAssemblyPath(const SolveOptions& options) {
     startPath();
     LmResult total;
     // Corrector tolerance on the way: tight enough to stay on the branch.
     const double path_tolerance = std::max(options.tolerance, 1e-6);
-    if (!jacobian()) {
+    if (!exactTangent()) {
       total.termination = Termination::kNonFinite;
       return total;
     }
-    jacobian_fresh = true;
-    lu.compute(J);
-    double det_sign = lu.determinant() >= 0.0 ? 1.0 : -1.0;
+    bool tangent_exact = true;
+    double det_sign = detSign(lu);
     double dt = options.initial_path_step;
-    double t_previous = 0.0;
     int attempts = 0;
     while (t < 1.0) {
       if (++attempts > options.max_continuation_steps) {
@@ -531,82 +556,68 @@ struct Workspace::Impl {
         return total;
       }
       const double t0 = t;
-      if (t0 == 0.0) {
-        // Exact tangent at the free robots: dx/dt = -J^-1 dr/dt, with dr/dt
-        // by a forward difference in t at fixed x.
-        const double dt_fd = 1e-7;
-        t = dt_fd;
-        evaluate(x, r_t);
-        r_t = (r_t - r) / dt_fd;
-        t = t0;
-        tangent.noalias() = lu.solve(r_t);
-        tangent = -tangent;
-        evaluate(x, r);
-      } else {
-        // Secant through the last two points of the path: free, and second
-        // order, where a Broyden-updated J would give a first-order tangent.
-        tangent = (x - x_start) / (t0 - t_previous);
-      }
+      const double t1 = std::min(1.0, t0 + dt);
+      t = t1;
+      x_pred = x + (t1 - t0) * tangent;
       x_start = x;
-      bool accepted = false;
-      while (!accepted) {
-        const double t1 = std::min(1.0, t0 + dt);
-        t = t1;
-        x_pred = x_start + (t1 - t0) * tangent;
-        x = x_pred;
-        bool ok = tangent.allFinite() && evaluate(x, r);
-        LmResult step;
-        if (ok) {
-          step = t1 < 1.0 ? lm(path_tolerance, 12, kCloseLambda, true)
-                           : lm(options.tolerance, options.max_iterations, kCloseLambda, true);
-          total.iterations += step.iterations;
-          ok = step.converged;
-        }
-        // Branch check: the corrector may move the point by much less than
-        // the predictor did; a larger jump means it found another branch.
-        const double predicted = (x_pred - x_start).norm();
-        const double corrected = (x - x_pred).norm();
-        const bool near = corrected <= 0.5 * predicted + 1e-6 * (1.0 + x_start.norm());
-        if (ok && (near || dt <= options.min_path_step)) {
-          lu.compute(J);
-          double sign = lu.determinant() >= 0.0 ? 1.0 : -1.0;
-          if (sign != det_sign && !jacobian_fresh) {
-            // A Broyden-updated J may misjudge the sign: confirm it exactly.
-            if (!jacobian()) {
-              total.termination = Termination::kNonFinite;
-              return total;
-            }
-            jacobian_fresh = true;
-            lu.compute(J);
-            sign = lu.determinant() >= 0.0 ? 1.0 : -1.0;
-          }
-          if (sign != det_sign || !near) {
-            // det J changed sign (a fold or bifurcation was crossed) or the
-            // corrector had to jump at the smallest step: the endpoint
-            // depends on how this point is crossed.
-            if (!summary.branch_ambiguous) {
-              summary.branch_ambiguous = true;
-              summary.ambiguous_at_t = 0.5 * (t0 + t1);
-            }
-            det_sign = sign;
-          }
-          ++summary.continuation_steps;
-          t_previous = t0;
-          accepted = true;
-          if (step.iterations <= 3) dt = std::min(1.0, 2.0 * dt);
-          else if (step.iterations > 6) dt = std::max(options.min_path_step, 0.5 * dt);
-        } else {
-          if (dt <= options.min_path_step) {
-            total.termination = Termination::kPathFailed;
-            t = t1;
-            return total;
-          }
-          dt = std::max(options.min_path_step, 0.5 * dt);
-          t = t0;
-          x = x_start;
-          evaluate(x, r);
-        }
+      x = x_pred;
+      LmResult step;
+      bool ok = x.allFinite() && evaluate(x, r);
+      if (ok) {
+        step = t1 < 1.0 ? lm(path_tolerance, 12, kCloseLambda, true)
+                        : lm(options.tolerance, options.max_iterations, kCloseLambda, true);
+        total.iterations += step.iterations;
+        ok = step.converged;
       }
+      const double predicted = (x_pred - x_start).norm();
+      const double corrected = (x - x_pred).norm();
+      const bool near = corrected <= 0.5 * predicted + 1e-6 * (1.0 + x_start.norm());
+      const bool last_resort = tangent_exact && dt <= options.min_path_step;
+      if (!(ok && (near || last_resort))) {
+        // Back to the last accepted point; retry with an exact tangent
+        // first, then with half the step.
+        t = t0;
+        x = x_start;
+        evaluate(x, r);
+        if (last_resort) {
+          total.termination = ok ? Termination::kPathFailed : step.termination;
+          if (total.termination == Termination::kConverged) total.termination = Termination::kPathFailed;
+          return total;
+        }
+        if (tangent_exact) {
+          dt = std::max(options.min_path_step, 0.5 * dt);
+        } else if (!exactTangent()) {
+          total.termination = Termination::kNonFinite;
+          return total;
+        }
+        tangent_exact = true;
+        continue;
+      }
+      // Accepted. Sign of det J: a change means a fold or a bifurcation lies
+      // between t0 and t1; so does a corrector jump at the smallest step.
+      lu.compute(J);
+      double sign = detSign(lu);
+      if (sign != det_sign && !jacobian_fresh) {
+        // A Broyden-updated J may misjudge the sign: confirm it exactly.
+        if (!jacobian()) {
+          total.termination = Termination::kNonFinite;
+          return total;
+        }
+        jacobian_fresh = true;
+        lu.compute(J);
+        sign = detSign(lu);
+      }
+      if ((sign != det_sign || !near) && !summary.branch_ambiguous) {
+        summary.branch_ambiguous = true;
+        summary.ambiguous_at_t = 0.5 * (t0 + t1);
+      }
+      det_sign = sign;
+      ++summary.continuation_steps;
+      if (step.iterations <= 3) dt = std::min(1.0, 2.0 * dt);
+      else if (step.iterations > 6) dt = std::max(options.min_path_step, 0.5 * dt);
+      // Secant predictor for the next step.
+      tangent = (x - x_start) / (t1 - t0);
+      tangent_exact = false;
     }
     total.converged = true;
     total.termination = Termination::kConverged;

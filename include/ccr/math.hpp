@@ -65,10 +65,13 @@ struct Transform {
 inline Transform se3Exp(const Vec3& v, const Vec3& w) {
   const double theta2 = w.squaredNorm();
   double a, b, c;  // R = I + a W + b W^2,  V = I + b W + c W^2
-  if (theta2 < 1e-8) {
-    a = 1.0 - theta2 / 6.0 * (1.0 - theta2 / 20.0);
-    b = 0.5 - theta2 / 24.0 * (1.0 - theta2 / 30.0);
-    c = 1.0 / 6.0 - theta2 / 120.0 * (1.0 - theta2 / 42.0);
+  if (theta2 < 0.01) {
+    // Rod steps turn by well under 0.1 rad: Taylor series to theta^10 (error
+    // below 3e-18), no sin/cos on the hot path.
+    const double t2 = theta2;
+    a = 1.0 - t2 / 6.0 * (1.0 - t2 / 20.0 * (1.0 - t2 / 42.0 * (1.0 - t2 / 72.0 * (1.0 - t2 / 110.0))));
+    b = 0.5 * (1.0 - t2 / 12.0 * (1.0 - t2 / 30.0 * (1.0 - t2 / 56.0 * (1.0 - t2 / 90.0 * (1.0 - t2 / 132.0)))));
+    c = (1.0 - t2 / 20.0 * (1.0 - t2 / 42.0 * (1.0 - t2 / 72.0 * (1.0 - t2 / 110.0 * (1.0 - t2 / 156.0))))) / 6.0;
   } else {
     const double theta = std::sqrt(theta2);
     const double st = std::sin(theta), ct = std::cos(theta);
@@ -76,11 +79,16 @@ inline Transform se3Exp(const Vec3& v, const Vec3& w) {
     b = (1.0 - ct) / theta2;
     c = (theta - st) / (theta2 * theta);
   }
-  const Mat3 W = skew(w);
-  const Mat3 W2 = W * W;
+  // W v = w x v and W^2 v = w x (w x v): no 3x3 products for the translation.
+  const Vec3 wv = w.cross(v);
   Transform g;
-  g.R = Mat3::Identity() + a * W + b * W2;
-  g.p = v + b * (W * v) + c * (W2 * v);
+  const double wx = w.x(), wy = w.y(), wz = w.z();
+  const double xx = wx * wx, yy = wy * wy, zz = wz * wz, xy = wx * wy, xz = wx * wz, yz = wy * wz;
+  // R = I + a W + b (w w^T - theta^2 I)
+  g.R << 1.0 - b * (yy + zz), b * xy - a * wz, b * xz + a * wy,  //
+      b * xy + a * wz, 1.0 - b * (xx + zz), b * yz - a * wx,     //
+      b * xz - a * wy, b * yz + a * wx, 1.0 - b * (xx + yy);
+  g.p = v + b * wv + c * w.cross(wv);
   return g;
 }
 

@@ -56,13 +56,19 @@ namespace rod {
 /// Local-frame balance laws (eq. 13-14 with N = M = 0), d/ds of (n, m), with
 /// the curvature u = K^-1 m + u0 (eq. 15) returned too.
 inline Vec6 derivative(const Vec6& y, const Vec3& compliance, const Vec3& u0, Vec3& u) {
-  const Vec3 n = y.head<3>();
-  const Vec3 m = y.tail<3>();
-  u = compliance.cwiseProduct(m) + u0;
+  // Written out in scalars: this is the innermost loop of every solve.
+  const double n1 = y[0], n2 = y[1], n3 = y[2], m1 = y[3], m2 = y[4], m3 = y[5];
+  const double u1 = compliance[0] * m1 + u0[0];
+  const double u2 = compliance[1] * m2 + u0[1];
+  const double u3 = compliance[2] * m3 + u0[2];
+  u = Vec3(u1, u2, u3);
   Vec6 dy;
-  dy.head<3>() = -u.cross(n);
-  // -e3 x n = (n_y, -n_x, 0)
-  dy.tail<3>() = -u.cross(m) + Vec3(n.y(), -n.x(), 0.0);
+  dy[0] = u3 * n2 - u2 * n3;  // -u x n
+  dy[1] = u1 * n3 - u3 * n1;
+  dy[2] = u2 * n1 - u1 * n2;
+  dy[3] = u3 * m2 - u2 * m3 + n2;  // -u x m - e3 x n, with -e3 x n = (n2, -n1, 0)
+  dy[4] = u1 * m3 - u3 * m1 - n1;
+  dy[5] = u2 * m1 - u1 * m2;
   return dy;
 }
 
