@@ -115,7 +115,10 @@ class JsonDiagnosis {
   char peek() const { return atEnd() ? '\0' : text_[pos_]; }
 
   bool value(int depth) {
-    if (depth > kMaxDepth) return syntaxError("nested too deeply");
+    if (depth > kMaxDepth) {
+      path_.clear();  // a path of kMaxDepth indices would say nothing useful
+      return syntaxError("nested deeper than " + std::to_string(kMaxDepth) + " levels");
+    }
     if (atEnd()) return syntaxError("expected a value, found the end of the document");
     const char c = peek();
     if (c == '{') return object(depth);

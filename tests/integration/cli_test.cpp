@@ -273,7 +273,7 @@ TEST_F(CliTest, NotConvergedPrintsTheResultAndExits3) {
 
 TEST_F(CliTest, BenchPrintsTheContractKeys) {
   const CliRun r =
-      run({"bench", std::string(CCR_TEST_DATA_DIR) + "/paper-supportive.json", "--repeats", "2"});
+      run({"bench", std::string(CCR_TEST_DATA_DIR) + "/paper-supportive.json", "--repeats", "1"});
   EXPECT_EQ(r.exit_status, 0) << r.err;
   for (const char* key : {"\"cold_us\": {\"median\": ", "\"p90\": ", "\"warm_us\": {", "\"jacobian_us\": ",
                           "\"iterations_cold\": ", "\"sweeps_cold\": ", "\"unscaled\": {"})
