@@ -636,6 +636,25 @@ struct Workspace::Impl {
         x(block.offset + 5) = physical(block.offset + 5);  // an angle: no scale
     }
   }
+  SolverState state() const {
+    SolverState st;
+    st.unknowns = stateToPhysical();
+    st.jacobian = J;
+    st.length_scale_mm = scales.length_mm;
+    st.rigidity_scale_nmm2 = scales.rigidity_nmm2;
+    return st;
+  }
+
+  /// Takes a warm state's Jacobian if it was made with the current scales.
+  bool adoptJacobian(const SolverState& warm) {
+    if (warm.jacobian.rows() != n || warm.jacobian.cols() != n || warm.length_scale_mm != scales.length_mm ||
+        warm.rigidity_scale_nmm2 != scales.rigidity_nmm2 || !warm.jacobian.allFinite())
+      return false;
+    J = warm.jacobian;
+    jacobian_fresh = false;
+    return true;
+  }
+
   Eigen::VectorXd stateToPhysical() const {
     Eigen::VectorXd out(n);
     const double F = scales.force_n(), M = scales.moment_nmm();
@@ -691,7 +710,7 @@ Workspace::~Workspace() = default;
 Workspace::Workspace(Workspace&&) noexcept = default;
 Workspace& Workspace::operator=(Workspace&&) noexcept = default;
 
-SolverState Workspace::state() const { return SolverState{impl_->stateToPhysical()}; }
+SolverState Workspace::state() const { return impl_->state(); }
 
 SolveSummary solve(const System& system, const std::vector<Actuation>& q, const SolveOptions& options, Workspace& ws,
                    const SolverState* warm) {
@@ -713,8 +732,10 @@ SolveSummary solve(const System& system, const std::vector<Actuation>& q, const 
     w.t = 1.0;
     w.stateToSolver(warm->unknowns);
     w.summary.warm_started = true;
-    result = w.evaluate(w.x, w.r) ? w.lm(options.tolerance, options.max_iterations, Workspace::Impl::kCloseLambda, false)
-                                  : Workspace::Impl::LmResult{};
+    const bool have_jacobian = w.adoptJacobian(*warm);
+    result = w.evaluate(w.x, w.r)
+                 ? w.lm(options.tolerance, options.max_iterations, Workspace::Impl::kCloseLambda, have_jacobian)
+                 : Workspace::Impl::LmResult{};
   } else if (!options.initial_wrench.empty()) {
     w.t = 1.0;
     w.startFromInitialWrench(options);
@@ -737,7 +758,7 @@ Solution extractSolution(const System& system, const std::vector<Actuation>& q, 
   Workspace::Impl& w = ws.impl();
   Solution out;
   out.summary = w.summary;
-  out.state = SolverState{w.stateToPhysical()};
+  out.state = w.state();
   const double L = w.scales.length_mm, F = w.scales.force_n(), M = w.scales.moment_nmm();
 
   // Tip poses, base wrenches and coupling wrenches from the solve's own sweep.

@@ -68,10 +68,15 @@ inline Transform se3Exp(const Vec3& v, const Vec3& w) {
   if (theta2 < 0.01) {
     // Rod steps turn by well under 0.1 rad: Taylor series to theta^10 (error
     // below 3e-18), no sin/cos on the hot path.
+    // Multiplications by reciprocals: a chain of divisions would cost more
+    // than sin and cos.
     const double t2 = theta2;
-    a = 1.0 - t2 / 6.0 * (1.0 - t2 / 20.0 * (1.0 - t2 / 42.0 * (1.0 - t2 / 72.0 * (1.0 - t2 / 110.0))));
-    b = 0.5 * (1.0 - t2 / 12.0 * (1.0 - t2 / 30.0 * (1.0 - t2 / 56.0 * (1.0 - t2 / 90.0 * (1.0 - t2 / 132.0)))));
-    c = (1.0 - t2 / 20.0 * (1.0 - t2 / 42.0 * (1.0 - t2 / 72.0 * (1.0 - t2 / 110.0 * (1.0 - t2 / 156.0))))) / 6.0;
+    constexpr double i6 = 1.0 / 6.0, i12 = 1.0 / 12.0, i20 = 1.0 / 20.0, i30 = 1.0 / 30.0, i42 = 1.0 / 42.0;
+    constexpr double i56 = 1.0 / 56.0, i72 = 1.0 / 72.0, i90 = 1.0 / 90.0, i110 = 1.0 / 110.0;
+    constexpr double i132 = 1.0 / 132.0, i156 = 1.0 / 156.0;
+    a = 1.0 - t2 * i6 * (1.0 - t2 * i20 * (1.0 - t2 * i42 * (1.0 - t2 * i72 * (1.0 - t2 * i110))));
+    b = 0.5 * (1.0 - t2 * i12 * (1.0 - t2 * i30 * (1.0 - t2 * i56 * (1.0 - t2 * i90 * (1.0 - t2 * i132)))));
+    c = i6 * (1.0 - t2 * i20 * (1.0 - t2 * i42 * (1.0 - t2 * i72 * (1.0 - t2 * i110 * (1.0 - t2 * i156)))));
   } else {
     const double theta = std::sqrt(theta2);
     const double st = std::sin(theta), ct = std::cos(theta);

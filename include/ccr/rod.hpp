@@ -72,6 +72,23 @@ inline Vec6 derivative(const Vec6& y, const Vec3& compliance, const Vec3& u0, Ve
   return dy;
 }
 
+/// derivative() on raw arrays (the RK4 stages), same equations.
+inline void derivativeRaw(const double* y, const Vec3& compliance, const Vec3& u0, double* dy, double* u) {
+  const double n1 = y[0], n2 = y[1], n3 = y[2], m1 = y[3], m2 = y[4], m3 = y[5];
+  const double u1 = compliance[0] * m1 + u0[0];
+  const double u2 = compliance[1] * m2 + u0[1];
+  const double u3 = compliance[2] * m3 + u0[2];
+  u[0] = u1;
+  u[1] = u2;
+  u[2] = u3;
+  dy[0] = u3 * n2 - u2 * n3;
+  dy[1] = u1 * n3 - u3 * n1;
+  dy[2] = u2 * n1 - u1 * n2;
+  dy[3] = u3 * m2 - u2 * m3 + n2;
+  dy[4] = u1 * m3 - u3 * m1 - n1;
+  dy[5] = u2 * m1 - u1 * m2;
+}
+
 /// Backward sweep from the tip: jumps[j] is the point wrench (local frame)
 /// at the distal end of piece j; jumps[count-1] is the tip load.
 inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, Integrator integrator,
@@ -110,23 +127,37 @@ inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, 
         step.u_mid = 0.5 * (step.u_lo + step.u_hi);
         continue;
       }
-      // Classic RK4 with step -h (s decreases towards the base).
-      Vec3 unused;
-      const Vec6 k1 = f_hi;
-      const Vec6 k2 = derivative(y - 0.5 * h * k1, c, u0, unused);
-      const Vec6 k3 = derivative(y - 0.5 * h * k2, c, u0, unused);
-      const Vec6 k4 = derivative(y - h * k3, c, u0, unused);
-      const Vec6 y_hi = y;
-      y -= (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
-      Vec3 u_lo;
-      const Vec6 f_lo = derivative(y, c, u0, u_lo);
+      // Classic RK4 with step -h (s decreases towards the base), in plain
+      // arrays so that the compiler keeps the stages in registers.
+      double y0[6], k1[6], k2[6], k3[6], k4[6], tmp[6], u[3];
+      for (int i = 0; i < 6; ++i) {
+        y0[i] = y[i];
+        k1[i] = f_hi[i];
+        tmp[i] = y0[i] - 0.5 * h * k1[i];
+      }
+      derivativeRaw(tmp, c, u0, k2, u);
+      for (int i = 0; i < 6; ++i) tmp[i] = y0[i] - 0.5 * h * k2[i];
+      derivativeRaw(tmp, c, u0, k3, u);
+      for (int i = 0; i < 6; ++i) tmp[i] = y0[i] - h * k3[i];
+      derivativeRaw(tmp, c, u0, k4, u);
+      const double h6 = h * (1.0 / 6.0);
+      for (int i = 0; i < 6; ++i) {
+        y[i] = y0[i] - h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+        tmp[i] = y[i];
+      }
+      double f_lo[6];
+      derivativeRaw(tmp, c, u0, f_lo, u);
       // Cubic Hermite midpoint from node values and slopes: O(h^4), as RK4.
-      const Vec3 m_mid = 0.5 * (y.tail<3>() + y_hi.tail<3>()) + (h / 8.0) * (f_lo.tail<3>() - f_hi.tail<3>());
-      step.u_lo = u_lo;
+      const double h8 = h / 8.0;
       step.u_hi = u_hi;
-      step.u_mid = c.cwiseProduct(m_mid) + u0;
-      f_hi = f_lo;
-      u_hi = u_lo;
+      step.u_lo = Vec3(u[0], u[1], u[2]);
+      for (int i = 0; i < 3; ++i) {
+        const double m_mid = 0.5 * (y[3 + i] + y0[3 + i]) + h8 * (f_lo[3 + i] - k1[3 + i]);
+        step.u_mid[i] = c[i] * m_mid + u0[i];
+        f_hi[i] = f_lo[i];
+        f_hi[3 + i] = f_lo[3 + i];
+      }
+      u_hi = step.u_lo;
     }
     state.y_start = y;
   }
@@ -137,11 +168,23 @@ inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, 
 inline Transform magnusStep(double h, const RodStep& s) {
   const Vec3 e3(0.0, 0.0, 1.0);
   // [xi_a, xi_b] for twists (v, w) with v = e3 on both: (w_a x e3 - w_b x e3, w_a x w_b)
-  const double c = h * h / 12.0;
+  constexpr double i6 = 1.0 / 6.0, i12 = 1.0 / 12.0;
+  const double c = h * h * i12;
   const Vec3 dw = s.u_lo - s.u_hi;
-  const Vec3 w = (h / 6.0) * (s.u_lo + 4.0 * s.u_mid + s.u_hi) + c * s.u_lo.cross(s.u_hi);
+  const Vec3 w = (h * i6) * (s.u_lo + 4.0 * s.u_mid + s.u_hi) + c * s.u_lo.cross(s.u_hi);
   const Vec3 v = h * e3 + c * Vec3(dw.y(), -dw.x(), 0.0);
   return se3Exp(v, w);
+}
+
+/// g <- g * d, written out (the forward sweep's inner loop).
+inline void applyStep(Transform& g, const Transform& d) {
+  double R[9];
+  for (int col = 0; col < 3; ++col)
+    for (int row = 0; row < 3; ++row)
+      R[row + 3 * col] = g.R(row, 0) * d.R(0, col) + g.R(row, 1) * d.R(1, col) + g.R(row, 2) * d.R(2, col);
+  for (int row = 0; row < 3; ++row)
+    g.p[row] += g.R(row, 0) * d.p[0] + g.R(row, 1) * d.p[1] + g.R(row, 2) * d.p[2];
+  for (int i = 0; i < 9; ++i) g.R.data()[i] = R[i];
 }
 
 /// Forward sweep from the base pose: poses at every piece's ends.
@@ -158,7 +201,7 @@ inline void sweepForward(const RodPiece* pieces, int count, const Transform& bas
     if (state.unloaded && integrator == Integrator::kMagnus) {
       g = g * se3Exp(piece.length * e3, piece.length * piece.precurvature);
     } else if (integrator == Integrator::kMagnus) {
-      for (int k = 0; k < piece.steps; ++k) g = g * magnusStep(h, steps[k]);
+      for (int k = 0; k < piece.steps; ++k) applyStep(g, magnusStep(h, steps[k]));
     } else if (integrator == Integrator::kEuler) {
       for (int k = 0; k < piece.steps; ++k) {
         g.p += h * g.R.col(2);

@@ -28,6 +28,12 @@ struct SolverState {
   /// Per UnknownBlock, 6 entries: coupling (N in N, M in N*mm, [axial angle
   /// in rad for AXIAL_REVOLUTE]); world load (force N, moment N*mm, local frame).
   Eigen::VectorXd unknowns;
+  /// The coupling Jacobian at that state (solver units of the scales below),
+  /// so that a warm start near it needs no forward-difference Jacobian; used
+  /// only when the warm solve runs with the same scales.
+  Eigen::MatrixXd jacobian;
+  double length_scale_mm = 0.0;
+  double rigidity_scale_nmm2 = 0.0;
   bool valid() const { return unknowns.size() > 0; }
 };
 
