@@ -14,8 +14,8 @@
 #   CCR_JOBS              build parallelism (default 2, the CI machine's cores)
 #   CTEST_PARALLEL_LEVEL  ctest's own: run tests in parallel (default: one at a time)
 #
-# For test authors: under the sanitizer run CCR_SANITIZER_BUILD=1 is set (the code
-# runs several times slower), so a long test may shorten itself when it sees it;
+# For test authors: under the sanitizer run CCR_SANITIZER_BUILD=1 is set (the solver
+# runs 10-30 times slower there), so a long test should shorten itself when it sees it;
 # a test labelled `no_sanitizer` (ctest LABELS property) is left out of that run.
 # The whole script must stay under 15 minutes on 2 cores.
 set -uo pipefail
@@ -163,14 +163,17 @@ run_stage "clang-format" format_check
 configure_build_test "release" build -- \
   -DCMAKE_BUILD_TYPE=Release -DCCR_SANITIZE=OFF -DCCR_BUILD_TESTS=ON
 
-# Sanitizer build: -O2 -g (RelWithDebInfo) so reports have line numbers and the
-# suite stays fast; any report fails the test (no recovery, halt on error). The
-# variables stay exported to the end: nothing runs after this build.
+# Sanitizer build at -O1 with line tables (-g1): reports name file:line, and on
+# this code it both compiles about twice as fast as -O2 -g (the Eigen-heavy solver
+# takes ~3 min at -O2 -g under ASan+UBSan on 2 cores) and runs no slower. Any
+# report fails the test (no recovery, halt on error). The variables stay exported
+# to the end: nothing runs after this build.
 export CCR_SANITIZER_BUILD=1
 export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:check_initialization_order=1}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 configure_build_test "asan+ubsan" build-asan -LE no_sanitizer -- \
-  -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCCR_SANITIZE=ON -DCCR_BUILD_TESTS=ON
+  -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCCR_SANITIZE=ON -DCCR_BUILD_TESTS=ON \
+  "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG" "-DCMAKE_C_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG"
 
 print_summary
 ((${#FAILED[@]} == 0))
