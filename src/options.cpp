@@ -24,7 +24,8 @@ std::string SolveOptions::validate() const {
       return "solver.initial_wrench[" + std::to_string(i) + "].moment_nmm: must be finite";
   }
   if (max_continuation_steps < 1) return "solver.max_continuation_steps: must be >= 1";
-  if (!(initial_path_step > 0.0 && initial_path_step <= 1.0)) return "solver.initial_path_step: must lie in (0, 1]";
+  if (!(initial_path_step > 0.0 && initial_path_step <= 1.0))
+    return "solver.initial_path_step: must lie in (0, 1]";
   if (!(min_path_step > 0.0 && min_path_step <= initial_path_step))
     return "solver.min_path_step: must lie in (0, initial_path_step]";
   return {};
@@ -32,11 +33,16 @@ std::string SolveOptions::validate() const {
 
 const char* terminationName(Termination t) {
   switch (t) {
-    case Termination::kConverged: return "CONVERGED";
-    case Termination::kMaxIterations: return "MAX_ITERATIONS";
-    case Termination::kNoProgress: return "NO_PROGRESS";
-    case Termination::kPathFailed: return "PATH_FAILED";
-    case Termination::kNonFinite: return "NON_FINITE";
+    case Termination::kConverged:
+      return "CONVERGED";
+    case Termination::kMaxIterations:
+      return "MAX_ITERATIONS";
+    case Termination::kNoProgress:
+      return "NO_PROGRESS";
+    case Termination::kPathFailed:
+      return "PATH_FAILED";
+    case Termination::kNonFinite:
+      return "NON_FINITE";
   }
   return "UNKNOWN";
 }

@@ -30,7 +30,8 @@ struct Scales {
 Scales sndScales(const System& system, const SolveOptions& options) {
   Scales s;
   s.length_mm = options.length_scale_mm > 0.0 ? options.length_scale_mm : system.sndLengthScale_mm();
-  s.rigidity_nmm2 = options.rigidity_scale_nmm2 > 0.0 ? options.rigidity_scale_nmm2 : system.sndRigidityScale_nmm2();
+  s.rigidity_nmm2 =
+      options.rigidity_scale_nmm2 > 0.0 ? options.rigidity_scale_nmm2 : system.sndRigidityScale_nmm2();
   return s;
 }
 
@@ -41,8 +42,8 @@ Scales solverScales(const System& system, const SolveOptions& options) {
 
 struct RobotWork {
   std::vector<RodPiece> pieces;
-  std::vector<Vec6> jumps;         // per piece end, local frame, solver units
-  std::vector<int> segment_piece;  // piece whose distal end is segment j's end
+  std::vector<Vec6> jumps;            // per piece end, local frame, solver units
+  std::vector<int> segment_piece;     // piece whose distal end is segment j's end
   std::vector<Transform> saved_ends;  // poses at piece ends of the base point (FD)
   RodSweep sweep;
   Transform base;
@@ -70,8 +71,8 @@ struct Workspace::Impl {
   std::vector<Vec6> wrench_on_b;           // (N, M), b's frame, solver units
   std::vector<Vec6> object_wrench;         // on each object, object frame, about its origin
   std::vector<Transform> object_pose;
-  std::vector<uint64_t> block_robots;      // robots each unknown block acts on
-  std::vector<int> load_block_offset;      // per load: its block's offset, -1 if LOCAL
+  std::vector<uint64_t> block_robots;  // robots each unknown block acts on
+  std::vector<int> load_block_offset;  // per load: its block's offset, -1 if LOCAL
 
   Eigen::VectorXd x, r, x_trial, r_trial, x_start, x_pred, tangent, g, dx, diag, weights, r_t;
   Eigen::MatrixXd J, A;
@@ -95,7 +96,8 @@ struct Workspace::Impl {
     wrench_on_b.assign(couplings, Vec6::Zero());
     object_wrench.assign(sys.objects().size(), Vec6::Zero());
     object_pose.assign(sys.objects().size(), Transform{});
-    for (Eigen::VectorXd* v : {&x, &r, &x_trial, &r_trial, &x_start, &x_pred, &tangent, &g, &dx, &diag, &weights, &r_t})
+    for (Eigen::VectorXd* v :
+         {&x, &r, &x_trial, &r_trial, &x_start, &x_pred, &tangent, &g, &dx, &diag, &weights, &r_t})
       v->setZero(n);
     J.setZero(n, n);
     A.setZero(n, n);
@@ -152,7 +154,8 @@ struct Workspace::Impl {
         const double end_mm = start_mm + length_mm;
         Vec3 u0 = seg.precurvature_per_mm;
         if (seg.steerable) u0.y() += q[i].curvature_per_mm;
-        const Vec3 compliance = Vec3(EI / seg.stiffness_nmm2.x(), EI / seg.stiffness_nmm2.y(), EI / seg.stiffness_nmm2.z());
+        const Vec3 compliance =
+            Vec3(EI / seg.stiffness_nmm2.x(), EI / seg.stiffness_nmm2.y(), EI / seg.stiffness_nmm2.z());
         // Split points strictly inside this segment (shape output only).
         double piece_start_mm = start_mm;
         auto addPiece = [&](double piece_end_mm) {
@@ -613,8 +616,10 @@ struct Workspace::Impl {
       }
       det_sign = sign;
       ++summary.continuation_steps;
-      if (step.iterations <= 3) dt = std::min(1.0, 2.0 * dt);
-      else if (step.iterations > 6) dt = std::max(options.min_path_step, 0.5 * dt);
+      if (step.iterations <= 3)
+        dt = std::min(1.0, 2.0 * dt);
+      else if (step.iterations > 6)
+        dt = std::max(options.min_path_step, 0.5 * dt);
       // Secant predictor for the next step.
       tangent = (x - x_start) / (t1 - t0);
       tangent_exact = false;
@@ -712,11 +717,12 @@ Workspace& Workspace::operator=(Workspace&&) noexcept = default;
 
 SolverState Workspace::state() const { return impl_->state(); }
 
-SolveSummary solve(const System& system, const std::vector<Actuation>& q, const SolveOptions& options, Workspace& ws,
-                   const SolverState* warm) {
+SolveSummary solve(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
+                   Workspace& ws, const SolverState* warm) {
   const auto start = std::chrono::steady_clock::now();
   Workspace::Impl& w = ws.impl();
-  if (w.system != &system) throw std::invalid_argument("ccr::solve: the workspace was made for another System");
+  if (w.system != &system)
+    throw std::invalid_argument("ccr::solve: the workspace was made for another System");
   w.summary = SolveSummary{};
   w.setupScales(options);
   w.setupRobots(q, options);
@@ -733,9 +739,9 @@ SolveSummary solve(const System& system, const std::vector<Actuation>& q, const 
     w.stateToSolver(warm->unknowns);
     w.summary.warm_started = true;
     const bool have_jacobian = w.adoptJacobian(*warm);
-    result = w.evaluate(w.x, w.r)
-                 ? w.lm(options.tolerance, options.max_iterations, Workspace::Impl::kCloseLambda, have_jacobian)
-                 : Workspace::Impl::LmResult{};
+    result = w.evaluate(w.x, w.r) ? w.lm(options.tolerance, options.max_iterations,
+                                         Workspace::Impl::kCloseLambda, have_jacobian)
+                                  : Workspace::Impl::LmResult{};
   } else if (!options.initial_wrench.empty()) {
     w.t = 1.0;
     w.startFromInitialWrench(options);
@@ -807,7 +813,8 @@ Solution extractSolution(const System& system, const std::vector<Actuation>& q, 
     std::vector<std::vector<double>> samples(system.robots().size());
     for (size_t i = 0; i < samples.size(); ++i) {
       double total = q[i].insertion_mm;
-      for (size_t j = 1; j < system.robots()[i].segments.size(); ++j) total += system.robots()[i].segments[j].length_mm;
+      for (size_t j = 1; j < system.robots()[i].segments.size(); ++j)
+        total += system.robots()[i].segments[j].length_mm;
       for (int k = 0; k < shape_points; ++k)
         samples[i].push_back(shape_points == 1 ? 0.0 : total * k / (shape_points - 1));
     }

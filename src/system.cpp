@@ -5,25 +5,9 @@
 #include "ccr/validate.hpp"
 
 namespace ccr {
-namespace {
-
-int findSegment(const RobotSpec& robot, const std::string& name) {
-  for (size_t j = 0; j < robot.segments.size(); ++j)
-    if (robot.segments[j].name == name) return static_cast<int>(j);
-  if (name == "tip") return static_cast<int>(robot.segments.size()) - 1;
-  return -1;
-}
-
-}  // namespace
 
 System System::build(const CaseSpec& spec) {
   if (auto error = validateCase(spec)) throw InvalidInput(*error);
-  if (!spec.solver.initial_wrench.empty() && spec.solver.initial_wrench.size() != spec.couplings.size()) {
-    throw InvalidInput({"solver.initial_wrench", "has " + std::to_string(spec.solver.initial_wrench.size()) +
-                                                     " entries; give one per coupling (" +
-                                                     std::to_string(spec.couplings.size()) + ") or none"});
-  }
-
   System sys;
   auto robotIndexIn = [&](const std::string& name) {
     for (size_t i = 0; i < spec.robots.size(); ++i)
@@ -41,7 +25,7 @@ System System::build(const CaseSpec& spec) {
       ref.object = objectIndexIn(p.object);
     } else {
       ref.robot = robotIndexIn(p.robot);
-      ref.segment = findSegment(spec.robots[ref.robot], p.segment_end);
+      ref.segment = resolveSegmentEnd(spec.robots[ref.robot], p.segment_end);
     }
     return ref;
   };
@@ -135,8 +119,8 @@ std::vector<Actuation> System::nominalActuation() const {
 
 std::optional<FieldError> System::checkActuation(const std::vector<Actuation>& q) const {
   if (q.size() != robots_.size())
-    return FieldError{"actuation", "expected " + std::to_string(robots_.size()) + " entries (one per robot), got " +
-                                       std::to_string(q.size())};
+    return FieldError{"actuation", "expected " + std::to_string(robots_.size()) +
+                                       " entries (one per robot), got " + std::to_string(q.size())};
   for (size_t i = 0; i < q.size(); ++i) {
     const std::string path = "robots[" + std::to_string(i) + "].actuation.";
     const double first_length = robots_[i].segments.front().length_mm;
@@ -151,8 +135,9 @@ std::optional<FieldError> System::checkActuation(const std::vector<Actuation>& q
     if (q[i].insertion_mm < 0.0)
       return FieldError{path + "insertion_mm", number(q[i].insertion_mm) + " is below 0"};
     if (q[i].insertion_mm > first_length)
-      return FieldError{path + "insertion_mm",
-                        number(q[i].insertion_mm) + " is above the first segment's length " + number(first_length)};
+      return FieldError{
+          path + "insertion_mm",
+          number(q[i].insertion_mm) + " is above the first segment's length " + number(first_length)};
   }
   return std::nullopt;
 }

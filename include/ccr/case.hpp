@@ -24,7 +24,7 @@ struct SegmentSpec {
   double ei2_nmm2 = 0.0;
   double gj_nmm2 = 0.0;
   Vec3 precurvature_per_mm = Vec3::Zero();  ///< (k1, k2, tau)
-  bool steerable = false;  ///< the knob adds (0, kappa, 0) here
+  bool steerable = false;                   ///< the knob adds (0, kappa, 0) here
 };
 
 /// The three inputs of one catheter.

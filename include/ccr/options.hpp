@@ -75,10 +75,10 @@ struct SolveOptions {
 
 enum class Termination {
   kConverged,
-  kMaxIterations,     ///< iteration cap reached before the tolerance
-  kNoProgress,        ///< LM could not reduce the residual any further
-  kPathFailed,        ///< continuation could not follow the assembly path
-  kNonFinite,         ///< a sweep produced NaN/Inf (e.g. absurd wrench guess)
+  kMaxIterations,  ///< iteration cap reached before the tolerance
+  kNoProgress,     ///< LM could not reduce the residual any further
+  kPathFailed,     ///< continuation could not follow the assembly path
+  kNonFinite,      ///< a sweep produced NaN/Inf (e.g. absurd wrench guess)
 };
 
 const char* terminationName(Termination t);
@@ -87,12 +87,12 @@ const char* terminationName(Termination t);
 struct SolveSummary {
   bool converged = false;
   Termination termination = Termination::kMaxIterations;
-  int iterations = 0;          ///< LM iterations, all correctors summed
-  int sweeps = 0;              ///< backward-forward sweeps of the whole system
-  int continuation_steps = 0;  ///< accepted steps along the assembly path
-  double residual_position_mm = 0.0;     ///< largest coupling position gap
-  double residual_orientation_rad = 0.0; ///< largest coupling orientation gap
-  double residual_dimensionless = 0.0;   ///< the norm the tolerance is on
+  int iterations = 0;                     ///< LM iterations, all correctors summed
+  int sweeps = 0;                         ///< backward-forward sweeps of the whole system
+  int continuation_steps = 0;             ///< accepted steps along the assembly path
+  double residual_position_mm = 0.0;      ///< largest coupling position gap
+  double residual_orientation_rad = 0.0;  ///< largest coupling orientation gap
+  double residual_dimensionless = 0.0;    ///< the norm the tolerance is on
   double solve_time_us = 0.0;
   double elastic_energy_nmm = 0.0;
   bool branch_ambiguous = false;  ///< the path crossed a fold/bifurcation

@@ -17,9 +17,9 @@ namespace ccr {
 
 /// A stretch of rod with uniform properties, integrated in `steps` equal steps.
 struct RodPiece {
-  double length = 0.0;         ///< solver units
+  double length = 0.0;  ///< solver units
   int steps = 1;
-  Vec3 compliance = Vec3::Zero();  ///< K^-1 = 1/(EI1, EI2, GJ), solver units
+  Vec3 compliance = Vec3::Zero();    ///< K^-1 = 1/(EI1, EI2, GJ), solver units
   Vec3 precurvature = Vec3::Zero();  ///< u0, solver units
 };
 
@@ -31,8 +31,8 @@ struct RodStep {
 
 /// What the sweeps know about one piece.
 struct RodPieceState {
-  Vec6 y_start;   ///< (n, m) at the piece's proximal end, inside the piece
-  Vec6 y_end;     ///< (n, m) at the distal end, inside the piece (tip side jump applied)
+  Vec6 y_start;  ///< (n, m) at the piece's proximal end, inside the piece
+  Vec6 y_end;    ///< (n, m) at the distal end, inside the piece (tip side jump applied)
   Transform pose_start;
   Transform pose_end;
   int first_step = 0;     ///< index into RodSweep::steps

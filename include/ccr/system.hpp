@@ -14,9 +14,9 @@ namespace ccr {
 
 struct Segment {
   std::string name;
-  double length_mm = 0.0;        ///< full length; the first segment's in-use length is the insertion
-  Vec3 stiffness_nmm2;           ///< diag(EI1, EI2, GJ)
-  Vec3 precurvature_per_mm;      ///< u0 before the knob is added
+  double length_mm = 0.0;    ///< full length; the first segment's in-use length is the insertion
+  Vec3 stiffness_nmm2;       ///< diag(EI1, EI2, GJ)
+  Vec3 precurvature_per_mm;  ///< u0 before the knob is added
   bool steerable = false;
 };
 
@@ -62,8 +62,8 @@ struct Load {
 
 struct Object {
   std::string name;
-  int defining_coupling = -1;       ///< first coupling that holds it
-  std::vector<int> couplings;       ///< every coupling that holds it
+  int defining_coupling = -1;  ///< first coupling that holds it
+  std::vector<int> couplings;  ///< every coupling that holds it
 };
 
 /// One block of 6 unknowns (and 6 residuals) of the coupled problem.
