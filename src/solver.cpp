@@ -138,7 +138,7 @@ struct Workspace::Impl {
       double total_mm = q[i].insertion_mm;
       for (size_t j = 1; j < robot.segments.size(); ++j) total_mm += robot.segments[j].length_mm;
       const int segments = static_cast<int>(robot.segments.size());
-      int pieces = segments;
+      int pieces = segments + 1;  // + the inserted shaft's partial step
       if (samples_mm) pieces += static_cast<int>(samples_mm[i].size());
       if (static_cast<int>(work.pieces.size()) < pieces) {
         work.pieces.resize(pieces);
@@ -178,6 +178,14 @@ struct Workspace::Impl {
           const std::vector<double>& s = samples_mm[i];
           while (next_sample < s.size() && s[next_sample] <= start_mm) ++next_sample;
           while (next_sample < s.size() && s[next_sample] < end_mm) addPiece(s[next_sample++]);
+        } else if (j == 0 && integrator != Integrator::kEuler) {
+          // The inserted shaft: whole steps of max_step_mm from its distal end
+          // and one partial step at the base, so that the discrete model is
+          // continuous in the insertion (a step count that jumped with it
+          // would make the tip jump by the discretisation error). The partial
+          // step is a piece of its own with no load at its end.
+          const double whole = std::floor(length_mm / options.max_step_mm + 1e-12) * options.max_step_mm;
+          if (whole > 0.0 && length_mm - whole > 1e-12 * options.max_step_mm) addPiece(end_mm - whole);
         }
         addPiece(end_mm);
         work.segment_piece[j] = piece - 1;
