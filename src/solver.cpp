@@ -14,6 +14,7 @@
 #include <cstdint>
 #include <stdexcept>
 
+#include "ccr/jacobian.hpp"
 #include "ccr/rod.hpp"
 
 namespace ccr {
@@ -80,7 +81,9 @@ struct Workspace::Impl {
   Eigen::PartialPivLU<Eigen::MatrixXd> lu;
 
   SolveSummary summary;
-  bool jacobian_fresh = false;  // J is an exact forward difference at x
+  bool jacobian_fresh = false;
+  int probe_robot = -1;              // tipJacobian: an extra tip load on this robot
+  Vec6 probe_wrench = Vec6::Zero();  // local frame, solver units  // J is an exact forward difference at x
 
   explicit Impl(const System& sys) : system(&sys), n(sys.unknownCount()), ldlt(n), lu(n) {
     robots.resize(sys.robots().size());
@@ -290,6 +293,10 @@ struct Workspace::Impl {
         addJump(load.at, w);
       }
       ++load_index;
+    }
+    if (probe_robot >= 0) {
+      RobotWork& work = robots[probe_robot];
+      work.jumps[work.piece_count - 1] += probe_wrench;
     }
     // An object's defining coupling carries whatever keeps the object in
     // equilibrium: R_rel N1 = F_O, R_rel M1 + r x F_O = M_O.
@@ -870,6 +877,142 @@ Solution solveCase(const CaseSpec& spec) {
   if (auto error = system.checkActuation(q)) throw InvalidInput(*error);
   solve(system, q, spec.solver, ws);
   return extractSolution(system, q, spec.solver, ws, spec.shape_points);
+}
+
+TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
+                        Workspace& ws, int robot) {
+  Workspace::Impl& w = ws.impl();
+  if (w.system != &system)
+    throw std::invalid_argument("ccr::tipJacobian: the workspace was made for another System");
+  if (robot < 0 || robot >= static_cast<int>(system.robots().size()))
+    throw std::invalid_argument("ccr::tipJacobian: no robot " + std::to_string(robot));
+  const int sweeps_before = w.summary.sweeps;
+  const double L = w.scales.length_mm;
+  const int n = w.n;
+  const int robots = static_cast<int>(system.robots().size());
+  const int columns = 3 * robots;
+
+  TipJacobian out;
+  out.converged = w.summary.converged;
+  out.robot = robot;
+  for (const Robot& r : system.robots())
+    for (const char* a : {".insertion_mm", ".rotation_rad", ".curvature_per_mm"})
+      out.columns.push_back(r.name + a);
+
+  w.t = 1.0;
+  w.setupRobots(q, options);
+  w.evaluate(w.x, w.r);
+  const RobotWork& tip_work = w.robots[robot];
+  auto tipPose = [&]() { return tip_work.sweep.pieces[tip_work.piece_count - 1].pose_end; };
+  const Transform tip = tipPose();
+  out.tip = {tip.p * L, Quat(tip.R)};
+  // Pose difference of two perturbed tips, per unit of the perturbation:
+  // position in mm, rotation as a world-frame rotation vector.
+  auto poseRate = [&](const Transform& plus, const Transform& minus, double two_h) {
+    Vec6 d;
+    d.head<3>() = (plus.p - minus.p) * (L / two_h);
+    d.tail<3>() = so3Log(plus.R * minus.R.transpose()) / two_h;
+    return d;
+  };
+
+  // Right-hand sides: F_q (actuations) and F_w (tip wrench probes), with the
+  // direct pose derivatives p_q, p_w; and F_x, p_x for the unknowns.
+  Eigen::MatrixXd F_x(n, n), F_rhs(n, columns + 6), P_x(6, n), P_rhs(6, columns + 6);
+  Eigen::VectorXd r_plus(n), r_minus(n);
+  w.savePoses();
+  const auto& blocks = system.unknownBlocks();
+  for (size_t b = 0; b < blocks.size(); ++b) {
+    const uint64_t mask = w.block_robots[b];
+    for (int k = 0; k < 6; ++k) {
+      const int j = blocks[b].offset + k;
+      const double xj = w.x(j);
+      const double h = 1e-5 * std::max(1.0, std::abs(xj));
+      w.x(j) = xj + h;
+      w.evaluate(w.x, r_plus, mask);
+      const Transform plus = tipPose();
+      w.restorePoses(mask);
+      w.x(j) = xj - h;
+      w.evaluate(w.x, r_minus, mask);
+      const Transform minus = tipPose();
+      w.restorePoses(mask);
+      w.x(j) = xj;
+      F_x.col(j) = (r_plus - r_minus) / (2.0 * h);
+      P_x.col(j) = poseRate(plus, minus, 2.0 * h);
+    }
+  }
+  // Actuation steps: small against each input's range, large against the
+  // solve's rounding (the residual is converged to ~1e-10).
+  const double steps[3] = {1e-4, 1e-6, 1e-7};  // mm, rad, 1/mm
+  for (int i = 0; i < robots; ++i) {
+    const uint64_t mask = uint64_t{1} << i;
+    for (int a = 0; a < 3; ++a) {
+      const double h = steps[a];
+      std::vector<Actuation> qp = q, qm = q;
+      double* vp = a == 0 ? &qp[i].insertion_mm : a == 1 ? &qp[i].rotation_rad : &qp[i].curvature_per_mm;
+      double* vm = a == 0 ? &qm[i].insertion_mm : a == 1 ? &qm[i].rotation_rad : &qm[i].curvature_per_mm;
+      double two_h = 2.0 * h;
+      if (a == 0) {
+        // One-sided at the ends of the insertion range.
+        const double hi = system.robots()[i].segments.front().length_mm;
+        *vp = std::min(hi, *vp + h);
+        *vm = std::max(0.0, *vm - h);
+        two_h = *vp - *vm;
+      } else {
+        *vp += h;
+        *vm -= h;
+      }
+      // (The layout of robot i may change with its insertion: restore the
+      // nominal one before restoring its saved poses.)
+      w.setupRobots(qp, options);
+      w.evaluate(w.x, r_plus, mask);
+      const Transform plus = tipPose();
+      w.setupRobots(qm, options);
+      w.evaluate(w.x, r_minus, mask);
+      const Transform minus = tipPose();
+      w.setupRobots(q, options);
+      w.restorePoses(mask);
+      F_rhs.col(3 * i + a) = (r_plus - r_minus) / two_h;
+      P_rhs.col(3 * i + a) = poseRate(plus, minus, two_h);
+    }
+  }
+  // Tip wrench probes in the tip's local frame (solver units); mapped to the
+  // world frame below. Around zero extra load the local components of a dead
+  // load are R_tip^T W to first order.
+  w.probe_robot = robot;
+  for (int k = 0; k < 6; ++k) {
+    const double h = 1e-6;
+    const uint64_t mask = uint64_t{1} << robot;
+    w.probe_wrench.setZero();
+    w.probe_wrench(k) = h;
+    w.evaluate(w.x, r_plus, mask);
+    const Transform plus = tipPose();
+    w.restorePoses(mask);
+    w.probe_wrench(k) = -h;
+    w.evaluate(w.x, r_minus, mask);
+    const Transform minus = tipPose();
+    w.restorePoses(mask);
+    F_rhs.col(columns + k) = (r_plus - r_minus) / (2.0 * h);
+    P_rhs.col(columns + k) = poseRate(plus, minus, 2.0 * h);
+  }
+  w.probe_robot = -1;
+  w.probe_wrench.setZero();
+
+  // Implicit function theorem: d pose = (P_rhs - P_x F_x^-1 F_rhs) d input.
+  Eigen::MatrixXd total = P_rhs;
+  if (n > 0) total.noalias() -= P_x * F_x.partialPivLu().solve(F_rhs);
+  out.actuation = total.leftCols(columns);
+  const Mat6 per_local = total.rightCols<6>();
+  // Local solver-unit probe -> world force (N) and moment (N*mm).
+  Mat6 world_to_local = Mat6::Zero();
+  world_to_local.topLeftCorner<3, 3>() = tip.R.transpose() / w.scales.force_n();
+  world_to_local.bottomRightCorner<3, 3>() = tip.R.transpose() / w.scales.moment_nmm();
+  out.compliance = per_local * world_to_local;
+
+  // Leave the workspace describing the solve.
+  w.evaluate(w.x, w.r);
+  out.sweeps = w.summary.sweeps - sweeps_before;
+  w.summary.sweeps = sweeps_before;
+  return out;
 }
 
 }  // namespace ccr
