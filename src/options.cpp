@@ -43,6 +43,8 @@ const char* terminationName(Termination t) {
       return "PATH_FAILED";
     case Termination::kNonFinite:
       return "NON_FINITE";
+    case Termination::kCancelled:
+      return "CANCELLED";
   }
   return "UNKNOWN";
 }

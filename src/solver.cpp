@@ -127,6 +127,15 @@ struct Workspace::Impl {
     }
   }
 
+  const SolveOptions* active_options = nullptr;  // the solve in progress
+
+  bool stopRequested() const {
+    if (!active_options) return false;
+    if (active_options->cancel && active_options->cancel->load(std::memory_order_relaxed)) return true;
+    return active_options->deadline != std::chrono::steady_clock::time_point::max() &&
+           std::chrono::steady_clock::now() >= active_options->deadline;
+  }
+
   // ---- set-up for one actuation and options --------------------------------
 
   /// Rod pieces of every robot in solver units: one piece per segment, or, for
@@ -425,6 +434,10 @@ struct Workspace::Impl {
   /// cost one sweep instead of n + 1.
   LmResult lm(double tolerance, int max_iterations, double lambda0, bool jacobian_valid) {
     LmResult res;
+    if (stopRequested()) {
+      res.termination = Termination::kCancelled;
+      return res;
+    }
     double cost = 0.5 * r.squaredNorm();
     double lambda = lambda0, nu = 2.0;
     bool need_jacobian = !jacobian_valid;
@@ -437,6 +450,10 @@ struct Workspace::Impl {
       }
       if (res.iterations >= max_iterations) {
         res.termination = Termination::kMaxIterations;
+        return res;
+      }
+      if (res.iterations > 0 && stopRequested()) {
+        res.termination = Termination::kCancelled;
         return res;
       }
       ++res.iterations;
@@ -581,6 +598,10 @@ struct Workspace::Impl {
       x = x_pred;
       LmResult step;
       bool ok = x.allFinite() && evaluate(x, r);
+      if (stopRequested()) {
+        total.termination = Termination::kCancelled;
+        return total;
+      }
       if (ok) {
         step = t1 < 1.0 ? lm(path_tolerance, 12, kCloseLambda, true)
                         : lm(options.tolerance, options.max_iterations, kCloseLambda, true);
@@ -739,6 +760,7 @@ SolveSummary solve(const System& system, const std::vector<Actuation>& q, const 
   if (w.system != &system)
     throw std::invalid_argument("ccr::solve: the workspace was made for another System");
   w.summary = SolveSummary{};
+  w.active_options = &options;
   w.setupScales(options);
   w.setupRobots(q, options);
 
@@ -771,6 +793,7 @@ SolveSummary solve(const System& system, const std::vector<Actuation>& q, const 
   w.finishSummary();
   w.summary.solve_time_us =
       std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start).count();
+  w.active_options = nullptr;
   return w.summary;
 }
 

@@ -3,6 +3,8 @@
 // do not reinvent them.
 #pragma once
 
+#include <atomic>
+#include <chrono>
 #include <string>
 #include <vector>
 
@@ -69,6 +71,12 @@ struct SolveOptions {
   double initial_path_step = 0.25;
   double min_path_step = 1.0 / 4096.0;
 
+  /// Stop early (Termination::kCancelled) once *cancel is true or the
+  /// deadline has passed; checked between LM iterations and path steps, so a
+  /// solve stops within one iteration (tens of microseconds). For services.
+  const std::atomic<bool>* cancel = nullptr;
+  std::chrono::steady_clock::time_point deadline = std::chrono::steady_clock::time_point::max();
+
   /// Empty when valid, else "field: reason" naming the offending option.
   std::string validate() const;
 };
@@ -79,6 +87,7 @@ enum class Termination {
   kNoProgress,     ///< LM could not reduce the residual any further
   kPathFailed,     ///< continuation could not follow the assembly path
   kNonFinite,      ///< a sweep produced NaN/Inf (e.g. absurd wrench guess)
+  kCancelled,      ///< SolveOptions::cancel or deadline stopped it
 };
 
 const char* terminationName(Termination t);
