@@ -1,0 +1,77 @@
+// Google Benchmark figures of the model core (the README's table comes from
+// these and from `ccr bench`). Run: build/tests/ccr_benchmarks
+#include <benchmark/benchmark.h>
+
+#include "ccr/case_io.hpp"
+#include "ccr/jacobian.hpp"
+#include "ccr/rod.hpp"
+#include "ccr/solver.hpp"
+
+namespace {
+
+ccr::CaseSpec paperCase() {
+  return ccr::loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/paper-supportive.json");
+}
+
+// One rod of 100 steps, loaded at its tip: backward (RK4) + forward sweep.
+void rodSweep(benchmark::State& state, ccr::Integrator integrator) {
+  ccr::RodPiece piece;
+  piece.length = 1.0;
+  piece.steps = 100;
+  piece.compliance = ccr::Vec3(1.1, 0.9, 1.3);
+  piece.precurvature = ccr::Vec3(0.0, 2.0, 0.0);
+  ccr::RodSweep sweep;
+  sweep.reserve(1, 100);
+  ccr::Vec6 tip_load;
+  tip_load << 0.3, -0.2, 0.1, 0.5, 0.4, -0.1;
+  const ccr::Transform base;
+  for (auto _ : state) {
+    ccr::rod::sweepBackward(&piece, 1, &tip_load, integrator, sweep);
+    ccr::rod::sweepForward(&piece, 1, base, integrator, sweep);
+    benchmark::DoNotOptimize(sweep.pieces[0].pose_end.p);
+    tip_load(0) += 1e-15;  // a new problem each time
+  }
+}
+BENCHMARK_CAPTURE(rodSweep, rk4_backward_magnus_forward, ccr::Integrator::kMagnus);
+BENCHMARK_CAPTURE(rodSweep, rk4_both, ccr::Integrator::kRk4);
+
+void coldSolve(benchmark::State& state, ccr::Formulation formulation) {
+  ccr::CaseSpec spec = paperCase();
+  spec.solver.formulation = formulation;
+  const ccr::System system = ccr::System::build(spec);
+  ccr::Workspace ws(system);
+  const auto q = system.nominalActuation();
+  for (auto _ : state) benchmark::DoNotOptimize(ccr::solve(system, q, spec.solver, ws).converged);
+}
+BENCHMARK_CAPTURE(coldSolve, paper_snd, ccr::Formulation::kSnd)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(coldSolve, paper_unscaled, ccr::Formulation::kUnscaled)->Unit(benchmark::kMicrosecond);
+
+// Warm: from the converged state of the same case with insertions 1 mm shorter.
+void warmSolve(benchmark::State& state) {
+  const ccr::CaseSpec spec = paperCase();
+  const ccr::System system = ccr::System::build(spec);
+  ccr::Workspace ws(system);
+  const auto q = system.nominalActuation();
+  auto q_near = q;
+  for (auto& a : q_near) a.insertion_mm -= 1.0;
+  ccr::solve(system, q_near, spec.solver, ws);
+  const ccr::SolverState near_state = ws.state();
+  for (auto _ : state)
+    benchmark::DoNotOptimize(ccr::solve(system, q, spec.solver, ws, &near_state).converged);
+}
+BENCHMARK(warmSolve)->Unit(benchmark::kMicrosecond);
+
+void jacobianAndCompliance(benchmark::State& state) {
+  const ccr::CaseSpec spec = paperCase();
+  const ccr::System system = ccr::System::build(spec);
+  ccr::Workspace ws(system);
+  const auto q = system.nominalActuation();
+  ccr::solve(system, q, spec.solver, ws);
+  for (auto _ : state)
+    benchmark::DoNotOptimize(ccr::tipJacobian(system, q, spec.solver, ws, 0).compliance(0, 0));
+}
+BENCHMARK(jacobianAndCompliance)->Unit(benchmark::kMicrosecond);
+
+}  // namespace
+
+BENCHMARK_MAIN();
