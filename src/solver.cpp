@@ -41,6 +41,28 @@ Scales solverScales(const System& system, const SolveOptions& options) {
   return sndScales(system, options);
 }
 
+/// Q = Rz(twist) * exp(swing) with the swing normal to e3: how an open
+/// AXIAL_REVOLUTE gap is split into the part the assembly path closes (the
+/// swing) and the free axial angle. model.md Sec. 9 speaks of "the first two
+/// components" of log(Q); measured that way the path from the free robots of
+/// the public revolute case passes within a hair of a singular point (det J
+/// dips to a tenth of its start near t = 0.047) and ends on another
+/// equilibrium (-88.2, 74.2, 55.4) mm once the steps are fine, while this
+/// split follows a regular path to the published one for any step count, as
+/// the independent reference solver in tests/reference also finds.
+void twistSwing(const Mat3& Q, double& twist, Vec3& swing) {
+  // First the swing-first split Q = exp(s') Rz(twist): s' turns e3 onto Q e3
+  // by the shortest way. Then exp(s') Rz(t) = Rz(t) exp(Rz(-t) s').
+  const Vec3 z = Q.col(2);
+  const Vec3 axis = Vec3::UnitZ().cross(z);
+  const double sine = axis.norm();
+  const double angle = std::atan2(sine, z.z());
+  const Vec3 swing_first = sine > 1e-300 ? Vec3(axis * (angle / sine)) : Vec3::Zero();
+  const Mat3 T = so3Exp(swing_first).transpose() * Q;
+  twist = std::atan2(T(1, 0), T(0, 0));
+  swing = rotZ(-twist) * swing_first;
+}
+
 struct RobotWork {
   std::vector<RodPiece> pieces;
   std::vector<Vec6> jumps;            // per piece end, local frame, solver units
@@ -66,7 +88,7 @@ struct Workspace::Impl {
 
   // Path data, per coupling (solver units).
   std::vector<Vec3> gap_position_free;
-  std::vector<Vec3> gap_orientation_free;  // log((R_a R_rel)^T R_b) of the free robots
+  std::vector<Vec3> gap_orientation_free;  // free robots: log((R_a R_rel)^T R_b), or the revolute swing
   std::vector<Mat3> transfer_R;            // prescribed relative rotation of b in a's frame
   std::vector<Vec3> transfer_r;            // prescribed offset of b in a's frame
   std::vector<Vec6> wrench_on_b;           // (N, M), b's frame, solver units
@@ -265,10 +287,12 @@ struct Workspace::Impl {
         Vec3 N = xb.head<3>(), M = xb.tail<3>();
         Mat3 R_ab = cp.R_rel;
         if (cp.kind == CouplingKind::kAxialRevolute) {
-          // The gap is the first two components of log((R_a R_rel)^T R_b)
-          // (model.md Sec. 9); the third, the free axial angle, is unknown.
-          const Vec3& gap = gap_orientation_free[c];
-          R_ab = cp.R_rel * so3Exp(Vec3(open * gap.x(), open * gap.y(), M.z()));
+          // (R_a R_rel)^T R_b = Rz(axial angle) * exp(swing), swing normal to
+          // e3: the swing is the gap that closes, the axial angle is free (an
+          // unknown, in the slot of the axial moment, which is zero).
+          const double axial_angle = M.z();
+          R_ab = cp.R_rel * rotZ(axial_angle);
+          if (open != 0.0) R_ab = R_ab * so3Exp(open * gap_orientation_free[c]);
           M.z() = 0.0;  // the joint transmits no moment about the shared axis
         } else if (open != 0.0) {
           R_ab = cp.R_rel * so3Exp(open * gap_orientation_free[c]);
@@ -535,8 +559,14 @@ struct Workspace::Impl {
       const Transform& b = pointPose(cp.b);
       // Gap in a's joint frame: dP = R_a^T (P_a + R_a r - P_b), dO = log((R_a R_rel)^T R_b).
       gap_position_free[c] = cp.offset_mm / scales.length_mm - a.R.transpose() * (b.p - a.p);
-      gap_orientation_free[c] = so3Log(cp.R_rel.transpose() * a.R.transpose() * b.R);
-      if (cp.kind == CouplingKind::kAxialRevolute) x(block.offset + 5) = gap_orientation_free[c].z();
+      const Mat3 Q = cp.R_rel.transpose() * a.R.transpose() * b.R;
+      if (cp.kind == CouplingKind::kAxialRevolute) {
+        double axial_angle = 0.0;
+        twistSwing(Q, axial_angle, gap_orientation_free[c]);
+        x(block.offset + 5) = axial_angle;
+      } else {
+        gap_orientation_free[c] = so3Log(Q);
+      }
     }
     evaluate(x, r);
   }
