@@ -659,7 +659,7 @@ std::string toJson(const pb::Message& message, bool pretty, bool always_print_pr
 
 }  // namespace
 
-CaseSpec parseCaseJson(const std::string& text) {
+v1::Case caseMessageFromJson(const std::string& text) {
   v1::Case message;
   pb::util::JsonParseOptions options;
   options.ignore_unknown_fields = false;
@@ -669,7 +669,34 @@ CaseSpec parseCaseJson(const std::string& text) {
     throw InvalidInput(protobufError(std::string(status.message())));
   }
   if (auto problem = findNonFinite(message, "")) throw InvalidInput(*problem);
+  return message;
+}
+
+CaseSpec caseFromProto(const v1::Case& message) {
+  // Off the wire a double may be NaN or Infinity directly; JSON documents
+  // were checked already, which costs one more walk of a small message.
+  if (auto problem = findNonFinite(message, "")) throw InvalidInput(*problem);
+  if (!message.system_id().empty())
+    fail("system_id", "names a system registered with ccrd; solving in-process needs the full description");
+  if (message.actuation_size() > 0)
+    fail("actuation",
+         "goes with a system_id (ccrd only); give each robot's actuation in robots[i].actuation");
   return readCase(message);
+}
+
+SolveOptions solverOptionsFromProto(const v1::SolverOptions& message) {
+  if (auto problem = findNonFinite(message, "solver")) throw InvalidInput(*problem);
+  return readSolverOptions(message, "solver");
+}
+
+CaseSpec parseCaseJson(const std::string& text) { return caseFromProto(caseMessageFromJson(text)); }
+
+v1::Case caseToProto(const CaseSpec& spec) { return writeCase(spec); }
+
+v1::SolveResult solutionToProto(const Solution& solution) { return writeSolution(solution); }
+
+std::string solveResultToJson(const v1::SolveResult& result, bool pretty) {
+  return toJson(result, pretty, true);
 }
 
 CaseSpec loadCaseFile(const std::string& path) {
@@ -693,7 +720,7 @@ CaseSpec loadCaseFile(const std::string& path) {
 std::string caseToJson(const CaseSpec& spec, bool pretty) { return toJson(writeCase(spec), pretty, false); }
 
 std::string solutionToJson(const Solution& solution, bool pretty) {
-  return toJson(writeSolution(solution), pretty, true);
+  return solveResultToJson(writeSolution(solution), pretty);
 }
 
 }  // namespace ccr
