@@ -6,7 +6,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -125,6 +124,8 @@ using RodState = Eigen::Matrix<double, 16, 1>;
 
 struct SystemState {
   std::vector<std::vector<PointPose>> segment_end;  ///< [robot][segment]
+  std::vector<Vec3> tip_force_n, tip_moment_nmm;    ///< beyond each tip (zero at equilibrium)
+  std::vector<double> robot_energy_nmm;
   std::vector<PointPose> object;
   Eigen::VectorXd residual;  ///< dimensionless
   double elastic_energy_nmm = 0.0;
@@ -142,8 +143,16 @@ class WorldFrameSystem {
   /// physical unknown = scale ⊙ dimensionless unknown
   const Eigen::VectorXd& unknownScale() const { return unknown_scale_; }
 
-  /// One shooting pass of every robot, then objects and residuals.
-  void evaluate(const Eigen::VectorXd& unknowns, double t, SystemState& state) const;
+  /// One shooting pass of every robot, then objects and residuals. With
+  /// `reshoot`, only those robots are integrated again and the others are
+  /// taken from `state` (an evaluation at the same t whose unknowns differ
+  /// only in ones that do not act on them; see robotsActedOnBy).
+  void evaluate(const Eigen::VectorXd& unknowns, double t, SystemState& state,
+                const std::vector<int>* reshoot = nullptr) const;
+
+  /// Robots whose shooting depends on unknown k: a base wrench acts on its
+  /// robot, a joint wrench on the robots of its two points.
+  const std::vector<int>& robotsActedOnBy(int k) const { return acted_on_[k]; }
 
   /// Samples robot i at the given arc lengths (s⁻ convention at jumps).
   std::vector<ReferenceShapeSample> sample(const Eigen::VectorXd& unknowns, double t, int robot,
@@ -176,6 +185,7 @@ class WorldFrameSystem {
   int unknown_count_ = 0;
   int residual_count_ = 0;
   Eigen::VectorXd unknown_scale_;
+  std::vector<std::vector<int>> acted_on_;
 };
 
 WorldFrameSystem::WorldFrameSystem(const CaseSpec& spec, const ReferenceOptions& options)
@@ -260,6 +270,12 @@ WorldFrameSystem::WorldFrameSystem(const CaseSpec& spec, const ReferenceOptions&
     unknown_scale_.segment<3>(6 * k + 3).setConstant(moment_scale_nmm_);
   }
   residual_count_ = unknown_count_;
+  acted_on_.assign(unknown_count_, {});
+  for (std::size_t k = 0; k < 6 * robots_.size(); ++k) acted_on_[k] = {static_cast<int>(k / 6)};
+  for (std::size_t c = 0; c < couplings_.size(); ++c)
+    for (int k = 0; k < 6; ++k)
+      for (const PointRef* end : {&couplings_[c].a, &couplings_[c].b})
+        if (!end->isObject()) acted_on_[6 * (robots_.size() + c) + k].push_back(end->robot);
 
   // Free gaps: the free, unloaded system is the zero of every unknown.
   SystemState free_state;
@@ -468,19 +484,26 @@ Vec3 WorldFrameSystem::rotationGap(const CouplingModel& c, const PointPose& a, c
   return rotationVector(swing ? swingAboutD3(relative_error) : relative_error);
 }
 
-void WorldFrameSystem::evaluate(const Eigen::VectorXd& x, double t, SystemState& state) const {
+void WorldFrameSystem::evaluate(const Eigen::VectorXd& x, double t, SystemState& state,
+                                const std::vector<int>* reshoot) const {
   state.residual.setZero(residual_count_);
-  state.segment_end.resize(robots_.size());
+  if (!reshoot) {
+    state.segment_end.resize(robots_.size());
+    state.tip_force_n.resize(robots_.size());
+    state.tip_moment_nmm.resize(robots_.size());
+    state.robot_energy_nmm.resize(robots_.size());
+  }
+  for (int i = 0; i < robotCount(); ++i)
+    if (!reshoot || std::find(reshoot->begin(), reshoot->end(), i) != reshoot->end())
+      shootRobot(i, x, t, state.segment_end[i], state.tip_force_n[i], state.tip_moment_nmm[i],
+                 state.robot_energy_nmm[i], nullptr, nullptr);
   state.elastic_energy_nmm = 0.0;
   int row = 0;
   for (int i = 0; i < robotCount(); ++i) {
-    Vec3 tip_force, tip_moment;
-    double energy = 0.0;
-    shootRobot(i, x, t, state.segment_end[i], tip_force, tip_moment, energy, nullptr, nullptr);
     // Free tip: nothing beyond the tip's own point wrenches.
-    state.residual.segment<3>(row) = tip_force / force_scale_n_;
-    state.residual.segment<3>(row + 3) = tip_moment / moment_scale_nmm_;
-    state.elastic_energy_nmm += energy;
+    state.residual.segment<3>(row) = state.tip_force_n[i] / force_scale_n_;
+    state.residual.segment<3>(row + 3) = state.tip_moment_nmm[i] / moment_scale_nmm_;
+    state.elastic_energy_nmm += state.robot_energy_nmm[i];
     row += 6;
   }
 
@@ -603,36 +626,50 @@ class PathFollower {
     return state_.residual;
   }
 
-  /// Forward-difference Jacobian ∂F/∂z at (z, t), F = residual(z, t).
+  /// Forward-difference Jacobian ∂F/∂z at (z, t), F = residual(z, t); each
+  /// column integrates again only the robots its unknown acts on.
   Eigen::MatrixXd jacobian(const Eigen::VectorXd& z, double t, const Eigen::VectorXd& F) const {
     const int n = static_cast<int>(z.size());
     Eigen::MatrixXd J(F.size(), n);
+    const Eigen::VectorXd x = system_.unknownScale().cwiseProduct(z);
+    SystemState base;
+    system_.evaluate(x, t, base);
+    SystemState perturbed;
     for (int k = 0; k < n; ++k) {
-      Eigen::VectorXd zk = z;
+      Eigen::VectorXd xk = x;
       const double h = options_.fd_step * std::max(1.0, std::abs(z(k)));
-      zk(k) += h;
-      J.col(k) = (residual(zk, t) - F) / h;
+      xk(k) += h * system_.unknownScale()(k);
+      perturbed = base;
+      system_.evaluate(xk, t, perturbed, &system_.robotsActedOnBy(k));
+      J.col(k) = (perturbed.residual - F) / h;
     }
     return J;
   }
 
-  /// Newton corrector at fixed t with a backtracking line search on |F|.
-  /// `J` on entry (if sized) serves the first iteration; on exit it is the
-  /// Jacobian at the returned point.
+  /// Newton corrector at fixed t. `J` on entry (if sized) is a Jacobian
+  /// from nearby (the predictor's); it is carried on by Broyden's rank-one
+  /// update while the residual falls fast, else recomputed by differences;
+  /// with a fresh Jacobian, a backtracking line search on |F|. On exit `J`
+  /// is the difference Jacobian at the returned point.
   bool correct(Eigen::VectorXd& z, double t, Eigen::MatrixXd& J, int& iterations) const {
     Eigen::VectorXd F = residual(z, t);
-    for (int it = 0; it <= options_.max_newton_iterations; ++it) {
+    bool fresh = false;
+    if (J.rows() != F.size() || J.cols() != z.size()) {
+      J = jacobian(z, t, F);
+      fresh = true;
+    }
+    for (int it = 0; it < options_.max_newton_iterations; ++it) {
       if (!F.allFinite()) return false;
-      const bool done = F.lpNorm<Eigen::Infinity>() < options_.newton_tol;
-      if (it > 0 || J.rows() != F.size() || done) J = jacobian(z, t, F);
-      if (done) return true;
-      if (it == options_.max_newton_iterations) break;
+      if (F.lpNorm<Eigen::Infinity>() < options_.newton_tol) {
+        if (!fresh) J = jacobian(z, t, F);
+        return true;
+      }
       const Eigen::VectorXd dz = J.fullPivLu().solve(-F);
       if (!dz.allFinite()) return false;
       double step = 1.0;
       Eigen::VectorXd z_trial, F_trial;
       bool accepted = false;
-      for (int halving = 0; halving < 12; ++halving, step *= 0.5) {
+      for (int halving = 0; halving < (fresh ? 12 : 1); ++halving, step *= 0.5) {
         z_trial = z + step * dz;
         try {
           F_trial = residual(z_trial, t);
@@ -644,9 +681,25 @@ class PathFollower {
           break;
         }
       }
-      if (!accepted) return false;
+      if (!accepted) {
+        if (fresh) return false;
+        J = jacobian(z, t, F);  // the carried Jacobian misled: start afresh
+        fresh = true;
+        continue;
+      }
+      const Eigen::VectorXd dz_taken = z_trial - z;
+      const bool slow = F_trial.norm() > 0.25 * F.norm();
       z = z_trial;
-      F = F_trial;
+      if (slow) {
+        F = F_trial;
+        J = jacobian(z, t, F);
+        fresh = true;
+      } else {
+        // Broyden: J ← J + (ΔF − J Δz) Δzᵀ / (Δzᵀ Δz)
+        J += ((F_trial - F) - J * dz_taken) * dz_taken.transpose() / dz_taken.squaredNorm();
+        F = F_trial;
+        fresh = false;
+      }
       ++iterations;
     }
     return false;
@@ -703,23 +756,34 @@ ReferenceResult solveReference(const CaseSpec& spec, const ReferenceOptions& opt
   const int n = system.unknownCount();
   Eigen::VectorXd z = Eigen::VectorXd::Zero(n);  // t = 0: free, unloaded
   bool ok = true;
-  if (n > 0) {
+  if (options.initial_unknowns.size() > 0) {
+    if (options.initial_unknowns.size() != n)
+      throw std::invalid_argument("solveReference: initial_unknowns needs " + std::to_string(n) + " values");
+    z = options.initial_unknowns.cwiseQuotient(system.unknownScale());
+    Eigen::MatrixXd J;
+    try {
+      ok = path.correct(z, 1.0, J, out.newton_iterations);
+    } catch (const std::runtime_error&) {
+      ok = false;  // the guess made a rod blow up
+      z = options.initial_unknowns.cwiseQuotient(system.unknownScale());
+    }
+  } else if (n > 0) {
     Eigen::MatrixXd J = path.jacobian(z, 0.0, path.residual(z, 0.0));
     int determinant_sign = J.partialPivLu().determinant() >= 0.0 ? 1 : -1;
     const int steps = std::max(1, options.path_steps);
     for (int k = 1; k <= steps && ok; ++k)
       ok = path.advance(z, J, double(k - 1) / steps, double(k) / steps, 0, out, determinant_sign);
-    if (ok) {
-      // Polish at t = 1: a few full Newton steps down to the integrator's floor.
-      Eigen::VectorXd F = path.residual(z, 1.0);
-      for (int polish = 0; polish < 3; ++polish) {
-        const Eigen::VectorXd z_trial = z + path.jacobian(z, 1.0, F).fullPivLu().solve(-F);
-        const Eigen::VectorXd F_trial = path.residual(z_trial, 1.0);
-        if (!F_trial.allFinite() || F_trial.norm() >= F.norm()) break;
-        z = z_trial;
-        F = F_trial;
-        ++out.newton_iterations;
-      }
+  }
+  if (ok && n > 0) {
+    // Polish at t = 1: a few full Newton steps down to the integrator's floor.
+    Eigen::VectorXd F = path.residual(z, 1.0);
+    for (int polish = 0; polish < 3; ++polish) {
+      const Eigen::VectorXd z_trial = z + path.jacobian(z, 1.0, F).fullPivLu().solve(-F);
+      const Eigen::VectorXd F_trial = path.residual(z_trial, 1.0);
+      if (!F_trial.allFinite() || F_trial.norm() >= F.norm()) break;
+      z = z_trial;
+      F = F_trial;
+      ++out.newton_iterations;
     }
   }
 

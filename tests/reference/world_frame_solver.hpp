@@ -82,6 +82,10 @@ struct ReferenceOptions {
   /// If a corrector fails, the step is halved up to this many times.
   int max_step_halvings = 6;
   RevoluteGap revolute_gap = RevoluteGap::kSwing;
+  /// Given (physical units, layout of ReferenceResult::unknowns): plain
+  /// Newton at t = 1 from it, no assembly path; it stays on the branch of the
+  /// guess, e.g. to check another equilibrium or a warm start.
+  Eigen::VectorXd initial_unknowns;
 };
 
 struct ReferenceResult {

@@ -6,18 +6,27 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <string>
 
 #include "ccr/case.hpp"
-#include "reference/world_frame_solver.hpp"
-
-#if defined(CCR_TEST_DATA_DIR) && __has_include("ccr/case_io.hpp")
 #include "ccr/case_io.hpp"
-#define CCR_REFERENCE_HAVE_CASE_IO 1
-#endif
+#include "reference/world_frame_solver.hpp"
 
 namespace ccr::reference {
 namespace {
+
+/// Under the sanitizer run (deploy/test.sh sets CCR_SANITIZER_BUILD) the
+/// reference runs ~15x slower: it takes 10 path steps instead of 20 (the
+/// same equilibrium, see PathStepCountDoesNotChangeTheEquilibrium) and the
+/// repetitions below are cut.
+bool underSanitizer() { return std::getenv("CCR_SANITIZER_BUILD") != nullptr; }
+
+ReferenceOptions testOptions() {
+  ReferenceOptions options;
+  if (underSanitizer()) options.path_steps = 10;
+  return options;
+}
 
 // ------------------------------------------------- the public cases in C++
 
@@ -164,7 +173,7 @@ TEST(ReferenceSolver, MatchesEveryPublicAnswer) {
   for (const PublicAnswer& answer : kPublicAnswers) {
     SCOPED_TRACE(answer.file);
     const auto start = std::chrono::steady_clock::now();
-    const ReferenceResult r = solveReference(answer.build());
+    const ReferenceResult r = solveReference(answer.build(), testOptions());
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     expectMatchesPublicAnswer(r, answer);
     RecordProperty(answer.file, std::to_string(seconds) + " s");
@@ -173,7 +182,7 @@ TEST(ReferenceSolver, MatchesEveryPublicAnswer) {
 
 TEST(ReferenceSolver, PaperSupportiveJointWrenchAndBaseBalance) {
   // model.md Sec. 9: moment of the joint on the supportive tip ≈ (0, 16.2037, 0) N·mm.
-  const ReferenceResult r = solveReference(paperSupportive());
+  const ReferenceResult r = solveReference(paperSupportive(), testOptions());
   ASSERT_TRUE(r.converged);
   EXPECT_NEAR(r.coupling_moment_nmm[0].x(), 0.0, 1e-9);
   EXPECT_NEAR(r.coupling_moment_nmm[0].y(), 16.2037, 1e-4);
@@ -190,14 +199,22 @@ TEST(ReferenceSolver, PaperSupportiveJointWrenchAndBaseBalance) {
 }
 
 TEST(ReferenceSolver, PathStepCountDoesNotChangeTheEquilibrium) {
-  // model.md Sec. 9: 10, 20 and 40 uniform steps must land on the same branch.
-  for (CaseSpec (*build)() : {paperSupportive, publicRevolute3d, publicComanip}) {
+  // model.md Sec. 9: 10, 20 and 40 uniform steps must land on the same branch
+  // (under the sanitizer: the revolute case, 10 against 20).
+  std::vector<CaseSpec (*)()> cases = {publicRevolute3d};
+  std::vector<int> step_counts = {10};
+  if (!underSanitizer()) {
+    cases = {paperSupportive, publicRevolute3d, publicComanip};
+    step_counts = {10, 40};
+  }
+  for (CaseSpec (*build)() : cases) {
     const CaseSpec spec = build();
-    ReferenceOptions options;
+    ReferenceOptions options = testOptions();
     options.path_steps = 20;
     const ReferenceResult r20 = solveReference(spec, options);
     ASSERT_TRUE(r20.converged);
-    for (int steps : {10, 40}) {
+    EXPECT_TRUE(r20.jacobian_sign_change_t.empty());
+    for (int steps : step_counts) {
       options.path_steps = steps;
       const ReferenceResult r = solveReference(spec, options);
       ASSERT_TRUE(r.converged) << steps << " steps";
@@ -213,9 +230,11 @@ TEST(ReferenceSolver, PathStepCountDoesNotChangeTheEquilibrium) {
 TEST(ReferenceSolver, IntegratorToleranceIsConverged) {
   // Loosening rtol by 100x moves nothing beyond the accuracy the tests need.
   const CaseSpec spec = publicRevolute3d();
-  ReferenceOptions loose;
+  ReferenceOptions tight_options = testOptions();
+  tight_options.rtol = 1e-12;
+  ReferenceOptions loose = tight_options;
   loose.rtol = 1e-10;
-  const ReferenceResult tight = solveReference(spec);
+  const ReferenceResult tight = solveReference(spec, tight_options);
   const ReferenceResult r = solveReference(spec, loose);
   ASSERT_TRUE(tight.converged && r.converged);
   EXPECT_LT((r.tip_position_mm[0] - tight.tip_position_mm[0]).norm(), 1e-7);
@@ -224,13 +243,13 @@ TEST(ReferenceSolver, IntegratorToleranceIsConverged) {
 
 TEST(ReferenceSolver, RevoluteJointCarriesNoAxialMoment) {
   const CaseSpec spec = publicRevolute3d();
-  const ReferenceResult r = solveReference(spec);
+  const ReferenceResult r = solveReference(spec, testOptions());
   ASSERT_TRUE(r.converged);
   // The supportive tip's d3 is the joint axis ...
   EXPECT_NEAR(r.coupling_moment_nmm[0].dot(r.tip_rotation[1].col(2)), 0.0, 1e-10);
   // ... and it is aligned with the operative's joint axis R_a R_rel e3.
   const double s_joint = spec.robots[0].actuation.insertion_mm;
-  const auto at_joint = sampleReferenceShape(spec, r.unknowns, 0, {s_joint});
+  const auto at_joint = sampleReferenceShape(spec, r.unknowns, 0, {s_joint}, testOptions());
   ASSERT_EQ(at_joint.size(), 1u);
   const Vec3 joint_axis =
       at_joint[0].rotation * spec.couplings[0].relative_orientation.toRotationMatrix().col(2);
@@ -246,23 +265,25 @@ TEST(ReferenceSolver, RevoluteCaseHasSeveralEquilibria) {
   // model.md Sec. 9 in practice: measuring the open revolute gap by the first
   // two components of log((R_a R_rel)^T R_b) instead of the swing changes only
   // the path, yet with 40 steps it ends on another exact equilibrium.
+  if (underSanitizer()) GTEST_SKIP() << "40-step path: physics, not memory safety";
   const CaseSpec spec = publicRevolute3d();
-  ReferenceOptions options;
+  ReferenceOptions options = testOptions();
   options.revolute_gap = RevoluteGap::kLogHead;
   options.path_steps = 40;
   const ReferenceResult other = solveReference(spec, options);
   ASSERT_TRUE(other.converged);
   EXPECT_LT((other.tip_position_mm[0] - Vec3(-88.244501, 74.174865, 55.389560)).norm(), 1e-5);
   // Same equations at t = 1: the default formulation sees no residual there.
-  EXPECT_LT(evaluateReference(spec, other.unknowns).residual.lpNorm<Eigen::Infinity>(), 1e-10);
-  const ReferenceResult assembled = solveReference(spec);
+  EXPECT_LT(evaluateReference(spec, other.unknowns, 1.0, testOptions()).residual.lpNorm<Eigen::Infinity>(),
+            1e-10);
+  const ReferenceResult assembled = solveReference(spec, testOptions());
   EXPECT_GT((assembled.tip_position_mm[0] - other.tip_position_mm[0]).norm(), 10.0);
   EXPECT_GT(assembled.elastic_energy_nmm, other.elastic_energy_nmm);  // 22.97 vs 15.42 N·mm
 }
 
 TEST(ReferenceSolver, ComanipulatedObjectIsInEquilibrium) {
   const CaseSpec spec = publicComanip();
-  const ReferenceResult r = solveReference(spec);
+  const ReferenceResult r = solveReference(spec, testOptions());
   ASSERT_TRUE(r.converged);
   ASSERT_EQ(r.object_position_mm.size(), 1u);
   // Object balance from the reported joint wrenches (on the tips; the object
@@ -287,15 +308,47 @@ TEST(ReferenceSolver, ComanipulatedObjectIsInEquilibrium) {
   }
 }
 
-#ifdef CCR_REFERENCE_HAVE_CASE_IO
 TEST(ReferenceSolver, MatchesPublicAnswersFromTheDataFiles) {
   for (const PublicAnswer& answer : kPublicAnswers) {
     SCOPED_TRACE(answer.file);
-    const CaseSpec spec = loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/" + answer.file);
-    expectMatchesPublicAnswer(solveReference(spec), answer);
+    const CaseSpec from_file = loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/" + answer.file);
+    // The transcription above is the same case: same free shapes (one pass).
+    const CaseSpec transcribed = answer.build();
+    const int n = referenceUnknownCount(transcribed);
+    ASSERT_EQ(referenceUnknownCount(from_file), n);
+    const ReferenceEvaluation a = evaluateReference(from_file, Eigen::VectorXd::Zero(n), 0.0, testOptions());
+    const ReferenceEvaluation b =
+        evaluateReference(transcribed, Eigen::VectorXd::Zero(n), 0.0, testOptions());
+    for (std::size_t i = 0; i < a.tip_position_mm.size(); ++i)
+      EXPECT_LT((a.tip_position_mm[i] - b.tip_position_mm[i]).norm(), 1e-12);
+    if (!underSanitizer()) expectMatchesPublicAnswer(solveReference(from_file, testOptions()), answer);
   }
 }
-#endif
+
+TEST(ReferenceSolver, PaperSupportiveOtherEquilibriumFromAGuess) {
+  // model.md Sec. 9: the paper's pair has another equilibrium with the
+  // operative tip near (156, 0, 55) mm. Plain Newton at t = 1 from a guess
+  // (joint force (0.3, 0, 0.3) N on b) finds it; it is exact, but not the
+  // assembled one.
+  const CaseSpec spec = paperSupportive();
+  ReferenceOptions options = testOptions();
+  options.initial_unknowns = Eigen::VectorXd::Zero(referenceUnknownCount(spec));
+  options.initial_unknowns.segment<3>(0) = Vec3(-0.3, 0.0, -0.3);  // operative base force
+  options.initial_unknowns.segment<3>(6) = Vec3(0.3, 0.0, 0.3);    // supportive base force
+  options.initial_unknowns.segment<3>(12) = Vec3(0.3, 0.0, 0.3);   // joint force on b
+  const ReferenceResult other = solveReference(spec, options);
+  ASSERT_TRUE(other.converged) << other.max_residual;
+  EXPECT_EQ(other.path_steps_taken, 0);
+  EXPECT_LT((other.tip_position_mm[0] - Vec3(155.319775, 0.0, 58.053883)).norm(), 1e-5)
+      << other.tip_position_mm[0].transpose();
+  const ReferenceResult assembled = solveReference(spec, testOptions());
+  EXPECT_GT(other.elastic_energy_nmm, assembled.elastic_energy_nmm);  // 182.49 vs 9.83 N·mm
+  // Started at the assembled equilibrium, Newton stays there.
+  options.initial_unknowns = assembled.unknowns;
+  const ReferenceResult again = solveReference(spec, options);
+  ASSERT_TRUE(again.converged);
+  EXPECT_LT((again.tip_position_mm[0] - assembled.tip_position_mm[0]).norm(), 1e-10);
+}
 
 // ------------------------------------------------------ analytic checks
 
@@ -330,7 +383,7 @@ TEST(ReferenceSolver, BisshoppDruckerElastica) {
   for (const Row& row : table) {
     CaseSpec spec = uniformCantilever(L, EI, 500.0);
     spec.loads = {tipLoad(Vec3(row.alpha * EI / (L * L), 0.0, 0.0), Vec3::Zero(), LoadFrame::kWorld)};
-    const ReferenceResult r = solveReference(spec);
+    const ReferenceResult r = solveReference(spec, testOptions());
     ASSERT_TRUE(r.converged) << "alpha " << row.alpha;
     const Vec3 tip = r.tip_position_mm[0];
     // The table has 5 decimals.
@@ -345,7 +398,7 @@ TEST(ReferenceSolver, SmallDeflectionMatchesBeamTheory) {
   const double L = 100.0, EI = 1000.0, P = 1e-5;
   CaseSpec spec = uniformCantilever(L, EI, 800.0);
   spec.loads = {tipLoad(Vec3(0.0, P, 0.0), Vec3::Zero(), LoadFrame::kWorld)};
-  const ReferenceResult r = solveReference(spec);
+  const ReferenceResult r = solveReference(spec, testOptions());
   ASSERT_TRUE(r.converged);
   const double linear = P * L * L * L / (3.0 * EI);
   EXPECT_NEAR(r.tip_position_mm[0].y(), linear, 1e-6 * linear);
@@ -359,7 +412,7 @@ TEST(ReferenceSolver, PureTipMomentGivesACircularArc) {
   for (LoadFrame frame : {LoadFrame::kWorld, LoadFrame::kLocal}) {
     CaseSpec spec = uniformCantilever(L, EI, 600.0);
     spec.loads = {tipLoad(Vec3::Zero(), Vec3(0.0, kappa * EI, 0.0), frame)};
-    const ReferenceResult r = solveReference(spec);
+    const ReferenceResult r = solveReference(spec, testOptions());
     ASSERT_TRUE(r.converged);
     const Vec3 expected((1.0 - std::cos(bend_rad)) / kappa, 0.0, std::sin(bend_rad) / kappa);
     EXPECT_LT((r.tip_position_mm[0] - expected).norm(), 1e-9);
@@ -369,7 +422,7 @@ TEST(ReferenceSolver, PureTipMomentGivesACircularArc) {
     EXPECT_NEAR(r.elastic_energy_nmm, 0.5 * kappa * EI * kappa * L, 1e-9);
     // Shape: every sample on the circle.
     const std::vector<double> s = {0.0, 30.0, 60.0, 90.0, 120.0};
-    const auto shape = sampleReferenceShape(spec, r.unknowns, 0, s);
+    const auto shape = sampleReferenceShape(spec, r.unknowns, 0, s, testOptions());
     ASSERT_EQ(shape.size(), s.size());
     for (const ReferenceShapeSample& p : shape) {
       const Vec3 on_arc((1.0 - std::cos(kappa * p.s_mm)) / kappa, 0.0, std::sin(kappa * p.s_mm) / kappa);
@@ -393,7 +446,7 @@ TEST(ReferenceSolver, PrecurvedSteerableArcAndBaseRotation) {
   r.actuation = {0.0, rotation, kappa};  // zero insertion: the arc starts at the base
   r.base.position_mm = Vec3(1.0, 2.0, 3.0);
   spec.robots = {r};
-  const ReferenceResult result = solveReference(spec);
+  const ReferenceResult result = solveReference(spec, testOptions());
   ASSERT_TRUE(result.converged);
   const Vec3 in_plane((1.0 - std::cos(kappa * L)) / kappa, 0.0, std::sin(kappa * L) / kappa);
   const Vec3 expected = r.base.position_mm + Eigen::AngleAxisd(rotation, Vec3::UnitZ()) * in_plane;
@@ -406,8 +459,8 @@ TEST(ReferenceSolver, EvaluateGivesTipForFixedUnknowns) {
   // wrench; at the solved unknowns it vanishes.
   CaseSpec spec = publicSingleLoaded();
   ASSERT_EQ(referenceUnknownCount(spec), 6);
-  const ReferenceResult r = solveReference(spec);
-  const ReferenceEvaluation e = evaluateReference(spec, r.unknowns);
+  const ReferenceResult r = solveReference(spec, testOptions());
+  const ReferenceEvaluation e = evaluateReference(spec, r.unknowns, 1.0, testOptions());
   EXPECT_LT((e.tip_position_mm[0] - r.tip_position_mm[0]).norm(), 1e-12);
   EXPECT_LT(e.residual.lpNorm<Eigen::Infinity>(), 1e-10);
   // Base force equals the tip force (no other load): n_w is constant.
