@@ -417,7 +417,7 @@ struct Workspace::Impl {
   /// each column re-sweeps only the robots its block acts on.
   bool jacobian() {
     savePoses();
-    const auto blocks = system->unknownBlocks();
+    const auto& blocks = system->unknownBlocks();
     bool finite = true;
     for (size_t b = 0; b < blocks.size(); ++b) {
       const uint64_t mask = block_robots[b];
