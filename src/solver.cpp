@@ -649,9 +649,32 @@ struct Workspace::Impl {
         x = x_start;
         evaluate(x, r);
         if (last_resort) {
-          total.termination = ok ? Termination::kPathFailed : step.termination;
-          if (total.termination == Termination::kConverged) total.termination = Termination::kPathFailed;
-          return total;
+          // No solution near the branch past t0 even at the smallest step: a
+          // fold, where the assembling device snaps through. Snap: solve at t1
+          // from the last point with blind-start LM, and say the endpoint
+          // depends on how this point is crossed.
+          t = t1;
+          evaluate(x, r);
+          const LmResult snap =
+              lm(t1 < 1.0 ? path_tolerance : options.tolerance, options.max_iterations, kBlindLambda, false);
+          total.iterations += snap.iterations;
+          if (!snap.converged) {
+            total.termination =
+                snap.termination == Termination::kConverged ? Termination::kPathFailed : snap.termination;
+            return total;
+          }
+          if (!summary.branch_ambiguous) {
+            summary.branch_ambiguous = true;
+            summary.ambiguous_at_t = t0;
+          }
+          ++summary.continuation_steps;
+          if (!exactTangent()) {
+            total.termination = Termination::kNonFinite;
+            return total;
+          }
+          det_sign = detSign(lu);
+          tangent_exact = true;
+          continue;
         }
         if (tangent_exact) {
           dt = std::max(options.min_path_step, 0.5 * dt);

@@ -1,0 +1,123 @@
+// The main solver (local-frame SND sweeps, LM, adaptive assembly path) against
+// the independent world-frame shooting formulation of tests/reference (which
+// shares no numerical code with it): same equilibrium to the accuracy bar of
+// the issue, operative tip within 0.001 mm and joint forces within 1e-5 N, on
+// 3-D cases of every kind of coupling and load, and a three-robot case.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <string>
+
+#include "ccr/case_io.hpp"
+#include "ccr/solver.hpp"
+#include "reference/world_frame_solver.hpp"
+
+namespace ccr {
+namespace {
+
+bool underSanitizer() { return std::getenv("CCR_SANITIZER_BUILD") != nullptr; }
+
+CaseSpec dataCase(const std::string& name) {
+  return loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/" + name);
+}
+
+SegmentSpec segment(const char* name, double length, double ei1, double ei2, double gj,
+                    bool steerable = false) {
+  SegmentSpec s;
+  s.name = name;
+  s.length_mm = length;
+  s.ei1_nmm2 = ei1;
+  s.ei2_nmm2 = ei2;
+  s.gj_nmm2 = gj;
+  s.steerable = steerable;
+  return s;
+}
+
+RobotSpec catheter(const std::string& name, const Vec3& base, const Actuation& actuation) {
+  RobotSpec r;
+  r.name = name;
+  r.base.position_mm = base;
+  r.segments = {segment("proximal", 1000, 620, 810, 540), segment("distal", 77, 190, 420, 230, true),
+                segment("tip", 20, 1850, 2420, 1160)};
+  r.actuation = actuation;
+  return r;
+}
+
+/// Two supportive catheters (bases at +x and +y, each bending towards the
+/// operative one) both welded to the end of its shaft, with a world-frame
+/// load on the operative tip. (The same case with the +y joint AXIAL_REVOLUTE
+/// meets a fold of the assembly path near t = 0.85 in both formulations, so
+/// neither converges there; see the issue notes.)
+CaseSpec threeRobotCase() {
+  CaseSpec c;
+  c.robots = {catheter("operative", Vec3(0, 0, 0), {110.0, 0.2, 0.012}),
+              catheter("right", Vec3(40, 0, 0), {45.0, 0.1, -0.02}),
+              catheter("front", Vec3(0, 40, 0), {42.0, M_PI / 2, -0.02})};
+  CouplingSpec right;
+  right.a = {"operative", "proximal", ""};
+  right.b = {"right", "tip", ""};
+  right.offset_mm = Vec3(2.4, 0, 0);
+  CouplingSpec front = right;
+  front.b = {"front", "tip", ""};
+  front.offset_mm = Vec3(0, 2.4, 0);
+  front.relative_orientation = Quat(Eigen::AngleAxisd(M_PI / 2, Vec3::UnitZ()));
+  c.couplings = {right, front};
+  LoadSpec load;
+  load.at = {"operative", "tip", ""};
+  load.frame = LoadFrame::kWorld;
+  load.force_n = Vec3(0.05, -0.03, -0.02);
+  load.moment_nmm = Vec3(0.5, 0.0, -0.3);
+  c.loads = {load};
+  return c;
+}
+
+void expectAgreement(const CaseSpec& spec) {
+  const Solution ours = solveCase(spec);
+  ASSERT_TRUE(ours.summary.converged) << ours.summary.briefReport();
+  reference::ReferenceOptions options;
+  if (underSanitizer()) options.path_steps = 10;
+  const reference::ReferenceResult ref = reference::solveReference(spec, options);
+  ASSERT_TRUE(ref.converged);
+  for (size_t i = 0; i < spec.robots.size(); ++i) {
+    EXPECT_LT((ours.robots[i].tip.position_mm - ref.tip_position_mm[i]).norm(), 1e-3)
+        << spec.robots[i].name << " tip: ours " << ours.robots[i].tip.position_mm.transpose()
+        << ", reference " << ref.tip_position_mm[i].transpose();
+    const Mat3 relative = ours.robots[i].tip.orientation.toRotationMatrix().transpose() * ref.tip_rotation[i];
+    EXPECT_LT(so3Log(relative).norm(), 1e-5) << spec.robots[i].name << " tip orientation";
+  }
+  for (size_t c = 0; c < spec.couplings.size(); ++c) {
+    EXPECT_LT((ours.couplings[c].force_n - ref.coupling_force_n[c]).norm(), 1e-5)
+        << "coupling " << c << " force: ours " << ours.couplings[c].force_n.transpose() << ", reference "
+        << ref.coupling_force_n[c].transpose();
+    EXPECT_LT((ours.couplings[c].moment_nmm - ref.coupling_moment_nmm[c]).norm(), 1e-3) << "coupling " << c;
+  }
+  for (size_t o = 0; o < spec.objects.size(); ++o)
+    EXPECT_LT((ours.objects[o].pose.position_mm - ref.object_position_mm[o]).norm(), 1e-3);
+  // The elastic energies of the two formulations agree too.
+  EXPECT_NEAR(ours.summary.elastic_energy_nmm, ref.elastic_energy_nmm, 1e-5 * (1.0 + ref.elastic_energy_nmm));
+}
+
+TEST(IndependentAgreement, Weld3d) { expectAgreement(dataCase("public-weld-3d.json")); }
+TEST(IndependentAgreement, AxialRevolute3d) { expectAgreement(dataCase("public-revolute-3d.json")); }
+TEST(IndependentAgreement, WorldTipLoad) { expectAgreement(dataCase("public-single-loaded.json")); }
+TEST(IndependentAgreement, ComanipulationWithObjectLoad) { expectAgreement(dataCase("public-comanip.json")); }
+TEST(IndependentAgreement, PaperSupportive) { expectAgreement(dataCase("paper-supportive.json")); }
+TEST(IndependentAgreement, ThreeRobotsTwoWeldsAndWorldLoad) { expectAgreement(threeRobotCase()); }
+
+TEST(IndependentAgreement, LocalFrameLoadsAndPrecurvature) {
+  // LOCAL loads at interior segment ends, torsional precurvature, a rotated base.
+  CaseSpec spec = dataCase("public-weld-3d.json");
+  spec.robots[1].segments[0].precurvature_per_mm = Vec3(0.0, 0.0, 0.004);
+  spec.robots[0].base.orientation = Quat(Eigen::AngleAxisd(0.2, Vec3(1, 1, 0).normalized()));
+  LoadSpec load;
+  load.at = {"supportive", "distal", ""};
+  load.frame = LoadFrame::kLocal;
+  load.force_n = Vec3(0.02, 0.01, 0.0);
+  load.moment_nmm = Vec3(0.0, 0.4, 0.1);
+  spec.loads = {load};
+  expectAgreement(spec);
+}
+
+}  // namespace
+}  // namespace ccr
