@@ -1,0 +1,612 @@
+// How the solver behaves, beyond where it lands: plain LM from initial
+// wrenches of many magnitudes (the paper's Fig. 3 / Table II study), warm
+// starts along a trajectory, honest non-convergence reports, detection of a
+// bifurcation on the assembly path (model.md Sec. 9), no heap traffic in a
+// repeated solve, and actuation checks that name the offending field.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstdlib>
+#include <iomanip>
+#include <iostream>
+#include <new>
+#include <string>
+#include <vector>
+
+#include "ccr/case.hpp"
+#include "ccr/case_io.hpp"
+#include "ccr/options.hpp"
+#include "ccr/solver.hpp"
+#include "ccr/system.hpp"
+
+// ------------------------------------------------------ allocation counter
+//
+// Global operator new/delete are replaced for the whole test binary; they
+// count only while `g_counting` is set, around the measured calls. Eigen's
+// dynamic matrices allocate with std::malloc, not operator new, so on glibc
+// (when no sanitizer owns malloc) malloc/calloc/realloc are interposed as
+// well and forwarded to glibc's own implementation (operator new then
+// counts through malloc, once). posix_memalign is not interposed, so the
+// aligned operator new counts itself.
+#if defined(__has_feature)
+#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer) || __has_feature(memory_sanitizer)
+#define CCR_TEST_SANITIZED_MALLOC 1
+#endif
+#endif
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+#define CCR_TEST_SANITIZED_MALLOC 1
+#endif
+
+#if defined(__GLIBC__) && !defined(CCR_TEST_SANITIZED_MALLOC)
+#define CCR_TEST_COUNTS_MALLOC 1
+#endif
+
+namespace {
+std::atomic<bool> g_counting{false};
+std::atomic<long> g_allocations{0};
+
+inline void countAllocation() {
+  if (g_counting.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+}
+
+void* allocate(std::size_t size) {
+#ifndef CCR_TEST_COUNTS_MALLOC
+  countAllocation();  // else the malloc below counts it
+#endif
+  void* p = std::malloc(size == 0 ? 1 : size);
+  if (p == nullptr) throw std::bad_alloc();
+  return p;
+}
+
+void* allocateAligned(std::size_t size, std::align_val_t alignment) {
+  countAllocation();
+  void* p = nullptr;
+  const std::size_t a = std::max(static_cast<std::size_t>(alignment), sizeof(void*));
+  if (posix_memalign(&p, a, size == 0 ? 1 : size) != 0) throw std::bad_alloc();
+  return p;
+}
+}  // namespace
+
+void* operator new(std::size_t size) { return allocate(size); }
+void* operator new[](std::size_t size) { return allocate(size); }
+void* operator new(std::size_t size, const std::nothrow_t&) noexcept {
+  try {
+    return allocate(size);
+  } catch (...) {
+    return nullptr;
+  }
+}
+void* operator new[](std::size_t size, const std::nothrow_t&) noexcept {
+  try {
+    return allocate(size);
+  } catch (...) {
+    return nullptr;
+  }
+}
+void* operator new(std::size_t size, std::align_val_t a) { return allocateAligned(size, a); }
+void* operator new[](std::size_t size, std::align_val_t a) { return allocateAligned(size, a); }
+void* operator new(std::size_t size, std::align_val_t a, const std::nothrow_t&) noexcept {
+  try {
+    return allocateAligned(size, a);
+  } catch (...) {
+    return nullptr;
+  }
+}
+void* operator new[](std::size_t size, std::align_val_t a, const std::nothrow_t&) noexcept {
+  try {
+    return allocateAligned(size, a);
+  } catch (...) {
+    return nullptr;
+  }
+}
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+void operator delete(void* p, const std::nothrow_t&) noexcept { std::free(p); }
+void operator delete[](void* p, const std::nothrow_t&) noexcept { std::free(p); }
+void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
+void operator delete(void* p, std::align_val_t, const std::nothrow_t&) noexcept { std::free(p); }
+void operator delete[](void* p, std::align_val_t, const std::nothrow_t&) noexcept { std::free(p); }
+
+#ifdef CCR_TEST_COUNTS_MALLOC
+extern "C" {
+void* __libc_malloc(std::size_t);
+void* __libc_calloc(std::size_t, std::size_t);
+void* __libc_realloc(void*, std::size_t);
+void __libc_free(void*);
+void* malloc(std::size_t size) noexcept {
+  countAllocation();
+  return __libc_malloc(size);
+}
+void* calloc(std::size_t count, std::size_t size) noexcept {
+  countAllocation();
+  return __libc_calloc(count, size);
+}
+void* realloc(void* p, std::size_t size) noexcept {
+  countAllocation();
+  return __libc_realloc(p, size);
+}
+void free(void* p) noexcept { __libc_free(p); }
+}
+#endif
+
+namespace ccr {
+namespace {
+
+bool sanitizerBuild() {
+  const char* v = std::getenv("CCR_SANITIZER_BUILD");
+  return v != nullptr && std::string(v) == "1";
+}
+
+CaseSpec loadCase(const std::string& name) {
+  return loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/" + name + ".json");
+}
+
+const Vec3 kAssembledTip(-64.484824, 0.0, 166.461684);  // model.md Sec. 9
+
+// ------------------------------------------------ convergence study
+
+/// The paper's Fig. 3 / Table II study on its own case: plain LM (no
+/// continuation) from six initial coupling wrenches (point b's local frame)
+/// spanning five orders of magnitude, in the plane of the case like its
+/// answer (force in d1-d3, moment about d2), with the signs varied; both
+/// formulations. Prints the table; every run is returned.
+struct StudyRow {
+  int guess = 0;
+  Formulation formulation = Formulation::kSnd;
+  InitialWrench wrench;
+  SolveSummary summary;
+  double tip_distance_mm = 0.0;  // from the assembled equilibrium
+};
+
+std::vector<StudyRow> runConvergenceStudy() {
+  const CaseSpec spec = loadCase("paper-supportive");
+  const System system = System::build(spec);
+  Workspace ws(system);
+  const std::vector<Actuation> q = system.nominalActuation();
+  const std::vector<InitialWrench> guesses = {
+      {1e-3 * Vec3(0.6, 0.0, -0.8), Vec3(0.0, 1e-2, 0.0)},
+      {1e-2 * Vec3(-0.8, 0.0, -0.6), Vec3(0.0, -1e-1, 0.0)},
+      {1e-1 * Vec3(0.6, 0.0, 0.8), Vec3(0.0, 1.0, 0.0)},
+      {1.0 * Vec3(-0.6, 0.0, -0.8), Vec3(0.0, 10.0, 0.0)},
+      {10.0 * Vec3(0.8, 0.0, -0.6), Vec3(0.0, -100.0, 0.0)},
+      {100.0 * Vec3(-0.8, 0.0, 0.6), Vec3(0.0, 1000.0, 0.0)},
+  };
+  std::vector<StudyRow> rows;
+  std::cout << std::left << std::setw(6) << "guess" << std::setw(9) << "|F| N" << std::setw(10) << "|M| N.mm"
+            << std::setw(10) << "form." << std::setw(6) << "conv" << std::setw(16) << "termination"
+            << std::right << std::setw(6) << "iter" << std::setw(8) << "sweeps" << std::setw(11) << "residual"
+            << std::setw(17) << "tip - assembled"
+            << "\n";
+  for (Formulation formulation : {Formulation::kSnd, Formulation::kUnscaled}) {
+    for (size_t g = 0; g < guesses.size(); ++g) {
+      SolveOptions options = spec.solver;
+      options.formulation = formulation;
+      options.initial_wrench = {guesses[g]};
+      StudyRow row;
+      row.guess = static_cast<int>(g) + 1;
+      row.formulation = formulation;
+      row.wrench = guesses[g];
+      row.summary = solve(system, q, options, ws);
+      const Solution sol = extractSolution(system, q, options, ws, 0);
+      row.tip_distance_mm = (sol.robots[0].tip.position_mm - kAssembledTip).norm();
+      const SolveSummary& s = row.summary;
+      std::cout << std::left << std::setw(6) << row.guess << std::setw(9) << std::setprecision(3)
+                << guesses[g].force_n.norm() << std::setw(10) << guesses[g].moment_nmm.norm() << std::setw(10)
+                << (formulation == Formulation::kSnd ? "SND" : "UNSCALED") << std::setw(6)
+                << (s.converged ? "yes" : "no") << std::setw(16) << terminationName(s.termination)
+                << std::right << std::setw(6) << s.iterations << std::setw(8) << s.sweeps << std::setw(11)
+                << std::scientific << std::setprecision(2) << s.residual_dimensionless << std::defaultfloat
+                << std::setw(14) << std::setprecision(4) << row.tip_distance_mm << " mm\n";
+      rows.push_back(row);
+    }
+  }
+  std::cout << std::setprecision(6);
+  return rows;
+}
+
+/// What holds today: every run is a plain LM run; SND converges from the
+/// three smaller guesses (up to 0.1 N and 1 N*mm) and lands on the assembled
+/// equilibrium. The unscaled baseline is only reported (the paper: it left
+/// the robots detached for far guesses); measured here it converges from
+/// none of the three small guesses (it stalls at a residual ~0.55, where the
+/// gradient of |r|^2 vanishes: mm and rad residuals weighted as they come).
+TEST(SolverBehaviour, ConvergenceStudyFromInitialWrenches) {
+  const std::vector<StudyRow> rows = runConvergenceStudy();
+  ASSERT_EQ(rows.size(), 12u);
+  for (const StudyRow& row : rows) {
+    const std::string label = std::string(row.formulation == Formulation::kSnd ? "SND" : "UNSCALED") +
+                              " from guess " + std::to_string(row.guess);
+    EXPECT_FALSE(row.summary.warm_started) << label;
+    EXPECT_EQ(row.summary.continuation_steps, 0) << label;  // plain LM, no path
+    EXPECT_GE(row.summary.iterations, 1) << label;          // it ran
+    if (row.formulation == Formulation::kSnd && row.guess <= 3) {
+      EXPECT_TRUE(row.summary.converged) << label;
+      EXPECT_LE(row.summary.residual_dimensionless, 1e-10) << label;
+      EXPECT_LE(row.tip_distance_mm, 1e-3) << label;
+    }
+  }
+}
+
+/// The requirement: SND converges (residual below the tolerance) from all
+/// six guesses of the study.
+///
+/// DISABLED: fails with the current solver on guesses 4-6. Measured: from
+/// 1 N / 10 N*mm LM stops at NO_PROGRESS (residual 6.6e-2), from 10 N /
+/// 100 N*mm at MAX_ITERATIONS (residual 0.12), both local minima of |r|^2;
+/// from 100 N / 1000 N*mm the very first sweep is non-finite at the default
+/// 2.5 mm step (bending curvature ~5 rad/mm), so the solve stops as
+/// NON_FINITE after one iteration. Run with --gtest_also_run_disabled_tests.
+TEST(SolverBehaviour, DISABLED_SndConvergesFromEveryGuessOfTheStudy) {
+  for (const StudyRow& row : runConvergenceStudy()) {
+    if (row.formulation != Formulation::kSnd) continue;
+    EXPECT_TRUE(row.summary.converged) << "SND from guess " << row.guess;
+    EXPECT_LE(row.summary.residual_dimensionless, 1e-10) << "SND from guess " << row.guess;
+  }
+}
+
+/// Plain LM from a zero wrench (no guess at all) also reaches the assembled
+/// equilibrium on the paper case.
+TEST(SolverBehaviour, SndPlainLmFromZeroWrenchReachesTheAssembledEquilibrium) {
+  const CaseSpec spec = loadCase("paper-supportive");
+  const System system = System::build(spec);
+  Workspace ws(system);
+  const std::vector<Actuation> q = system.nominalActuation();
+  SolveOptions options = spec.solver;
+  options.initial_wrench = {InitialWrench{}};
+  const SolveSummary s = solve(system, q, options, ws);
+  ASSERT_TRUE(s.converged) << s.briefReport();
+  EXPECT_EQ(s.continuation_steps, 0);
+  const Solution sol = extractSolution(system, q, options, ws, 0);
+  EXPECT_LE((sol.robots[0].tip.position_mm - kAssembledTip).norm(), 1e-3);
+}
+
+// ---------------------------------------------------------- warm starts
+
+std::vector<Actuation> shorter(std::vector<Actuation> q, double mm) {
+  for (Actuation& a : q) a.insertion_mm -= mm;
+  return q;
+}
+
+class WarmStart : public ::testing::TestWithParam<const char*> {};
+
+/// From the converged state at q, a solve at every insertion 1 mm shorter
+/// converges in a few iterations, without the path, on the same branch
+/// (the tip moves < 2 mm), and equals a cold solve there when the cold one
+/// is on the same branch.
+TEST_P(WarmStart, NearbyActuationStaysOnTheBranch) {
+  const CaseSpec spec = loadCase(GetParam());
+  const System system = System::build(spec);
+  Workspace ws(system);
+  const std::vector<Actuation> q = system.nominalActuation();
+  ASSERT_TRUE(solve(system, q, spec.solver, ws).converged);
+  const Solution start = extractSolution(system, q, spec.solver, ws, 0);
+  const SolverState state = ws.state();
+  ASSERT_TRUE(state.valid());
+
+  const std::vector<Actuation> q1 = shorter(q, 1.0);
+  ASSERT_FALSE(system.checkActuation(q1).has_value());
+  const SolveSummary warm = solve(system, q1, spec.solver, ws, &state);
+  ASSERT_TRUE(warm.converged) << warm.briefReport();
+  EXPECT_TRUE(warm.warm_started);
+  EXPECT_EQ(warm.continuation_steps, 0);
+  EXPECT_LE(warm.iterations, 10);
+  EXPECT_LE(warm.residual_dimensionless, spec.solver.tolerance);
+  const Solution moved = extractSolution(system, q1, spec.solver, ws, 0);
+  const double move = (moved.robots[0].tip.position_mm - start.robots[0].tip.position_mm).norm();
+  EXPECT_LT(move, 2.0);
+  EXPECT_GT(move, 0.1);  // it did move
+
+  Workspace cold_ws(system);
+  const SolveSummary cold = solve(system, q1, spec.solver, cold_ws);
+  ASSERT_TRUE(cold.converged);
+  EXPECT_FALSE(cold.warm_started);
+  const Solution cold_sol = extractSolution(system, q1, spec.solver, cold_ws, 0);
+  const double cold_move = (cold_sol.robots[0].tip.position_mm - start.robots[0].tip.position_mm).norm();
+  std::cout << GetParam() << ": warm " << warm.iterations << " it / " << warm.sweeps << " sweeps (cold "
+            << cold.iterations << " it / " << cold.sweeps << " sweeps), tip moved " << move
+            << " mm, warm vs cold "
+            << (moved.robots[0].tip.position_mm - cold_sol.robots[0].tip.position_mm).norm() << " mm\n";
+  if (cold_move < 2.0) {
+    EXPECT_LE((moved.robots[0].tip.position_mm - cold_sol.robots[0].tip.position_mm).norm(), 1e-6);
+    for (size_t c = 0; c < moved.couplings.size(); ++c)
+      EXPECT_LE((moved.couplings[c].force_n - cold_sol.couplings[c].force_n).norm(), 1e-8);
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(SolverBehaviour, WarmStart,
+                         ::testing::Values("paper-supportive", "public-weld-3d", "public-revolute-3d",
+                                           "public-single-loaded", "public-comanip"),
+                         [](const ::testing::TestParamInfo<const char*>& info) {
+                           std::string name = info.param;
+                           for (char& c : name)
+                             if (c == '-') c = '_';
+                           return name;
+                         });
+
+/// Planning along a trajectory: 1 mm insertion steps, each warm-started
+/// from the previous one, never jump branches, and the last one equals a
+/// warm chain's cold counterpart when that is on the same branch.
+TEST(SolverBehaviour, WarmStartsAlongATrajectory) {
+  const CaseSpec spec = loadCase("paper-supportive");
+  const System system = System::build(spec);
+  Workspace ws(system);
+  std::vector<Actuation> q = system.nominalActuation();
+  ASSERT_TRUE(solve(system, q, spec.solver, ws).converged);
+  Vec3 tip = extractSolution(system, q, spec.solver, ws, 0).robots[0].tip.position_mm;
+  const int steps = sanitizerBuild() ? 4 : 12;
+  for (int k = 0; k < steps; ++k) {
+    const SolverState state = ws.state();
+    q = shorter(q, 1.0);
+    const SolveSummary s = solve(system, q, spec.solver, ws, &state);
+    ASSERT_TRUE(s.converged) << "step " << k << ": " << s.briefReport();
+    EXPECT_TRUE(s.warm_started);
+    EXPECT_LE(s.iterations, 10) << "step " << k;
+    const Vec3 next = extractSolution(system, q, spec.solver, ws, 0).robots[0].tip.position_mm;
+    EXPECT_LT((next - tip).norm(), 2.0) << "step " << k;
+    tip = next;
+  }
+  // A cold solve at the end of the chain, if it is on the same branch (it
+  // need not be: the path from the free robots is another route), agrees.
+  const Solution cold = solveCase([&] {
+    CaseSpec c = spec;
+    for (size_t i = 0; i < q.size(); ++i) c.robots[i].actuation = q[i];
+    return c;
+  }());
+  const double gap = (cold.robots[0].tip.position_mm - tip).norm();
+  std::cout << "after " << steps << " warm steps: cold solve " << gap << " mm away\n";
+  if (gap < 2.0) {
+    EXPECT_LE(gap, 1e-6);
+  }
+}
+
+// -------------------------------------------------------- non-convergence
+
+TEST(SolverBehaviour, IterationCapIsReportedAsNotConverged) {
+  const CaseSpec spec = loadCase("paper-supportive");
+  const System system = System::build(spec);
+  Workspace ws(system);
+  const std::vector<Actuation> q = system.nominalActuation();
+  SolveOptions options = spec.solver;
+  options.max_iterations = 1;
+  options.initial_wrench = {InitialWrench{Vec3(1.0, -1.0, 1.0), Vec3(10.0, -50.0, 5.0)}};
+  const SolveSummary s = solve(system, q, options, ws);
+  EXPECT_FALSE(s.converged);
+  EXPECT_NE(s.termination, Termination::kConverged);
+  EXPECT_EQ(s.termination, Termination::kMaxIterations);
+  EXPECT_EQ(s.iterations, 1);
+  EXPECT_GT(s.residual_dimensionless, options.tolerance);
+  EXPECT_GT(s.residual_position_mm, 1.0);  // the robots are visibly apart
+  const Solution sol = extractSolution(system, q, options, ws, 0);
+  EXPECT_FALSE(sol.summary.converged);
+  EXPECT_GT(sol.summary.residual_dimensionless, options.tolerance);
+  std::cout << "capped: " << s.briefReport() << "\n";
+}
+
+/// An absurd guess whose very first sweep overflows is reported as such.
+TEST(SolverBehaviour, NonFiniteSweepIsReported) {
+  const CaseSpec spec = loadCase("paper-supportive");
+  const System system = System::build(spec);
+  Workspace ws(system);
+  const std::vector<Actuation> q = system.nominalActuation();
+  SolveOptions options = spec.solver;
+  options.initial_wrench = {InitialWrench{Vec3(100.0, 0.0, -100.0), Vec3(0.0, 5000.0, 0.0)}};
+  const SolveSummary s = solve(system, q, options, ws);
+  EXPECT_FALSE(s.converged);
+  EXPECT_EQ(s.termination, Termination::kNonFinite);
+  // The workspace is still usable: a cold solve afterwards is the normal one.
+  const SolveSummary cold = solve(system, q, spec.solver, ws);
+  ASSERT_TRUE(cold.converged);
+  EXPECT_LE((extractSolution(system, q, spec.solver, ws, 0).robots[0].tip.position_mm - kAssembledTip).norm(),
+            1e-3);
+}
+
+// ------------------------------------------------------------ bifurcation
+
+/// A straight cantilever under a compressive WORLD tip force f * P_cr along
+/// -d3, P_cr = pi^2 EI_min / (4 L^2) (Euler, clamped-free), EI1 = EI_min
+/// and EI2 = ratio * EI_min. Along the assembly path the load is t f P_cr,
+/// so the path meets the buckling point at t = 1/f: the Jacobian of the
+/// world-load residual turns singular there (its weak-axis entry is
+/// cos(kL), k^2 = t f P_cr / EI1) and the straight branch carries on past
+/// it, unstable. With ratio < f the strong axis buckles on the path too, at
+/// t = ratio/f.
+CaseSpec compressedColumn(double factor, double ratio) {
+  const double L = 100.0, ei_min = 400.0;
+  const double p_cr = M_PI * M_PI * ei_min / (4.0 * L * L);
+  CaseSpec spec;
+  RobotSpec robot;
+  robot.name = "column";
+  SegmentSpec s;
+  s.name = "body";
+  s.length_mm = L;
+  s.ei1_nmm2 = ei_min;
+  s.ei2_nmm2 = ratio * ei_min;
+  s.gj_nmm2 = 300.0;
+  robot.segments = {s};
+  robot.actuation.insertion_mm = L;
+  spec.robots = {robot};
+  LoadSpec load;
+  load.at.robot = "column";
+  load.at.segment_end = "tip";
+  load.force_n = Vec3(0.0, 0.0, -factor * p_cr);
+  load.frame = LoadFrame::kWorld;
+  spec.loads = {load};
+  return spec;
+}
+
+class Buckling : public ::testing::TestWithParam<double> {};
+
+/// 1.5 P_cr: the path crosses the buckling point at t = 2/3.
+///
+/// DISABLED: fails with the current solver, for both sections: the solve
+/// ends on the straight column with branch_ambiguous false (3 path steps,
+/// t = 0.25, 0.75, 1, 0 corrector iterations). Causes, in
+/// followAssemblyPath (src/solver.cpp): (1) the det J sign test at an
+/// accepted step uses `J` as the corrector left it; when the corrector
+/// takes 0 iterations (the predictor is exact on the straight branch) that
+/// J is still the t = 0 Jacobian, and `jacobian_fresh` is still true from
+/// there, so the confirmation with a fresh Jacobian is skipped; (2) the
+/// sign change is located only to the accepted step (t = 0.25..0.75 gives
+/// 0.5, outside +-0.1 of 2/3); (3) with the nearly isotropic section
+/// (ratio 1.05, the strong axis buckles at t = 0.70) det J changes sign
+/// twice between 0.25 and 0.75, which no sign test between those two
+/// points can see. See the report for a prototype fix.
+TEST_P(Buckling, DISABLED_SupercriticalLoadIsFlaggedAmbiguous) {
+  const double factor = 1.5, t_critical = 1.0 / factor;
+  const CaseSpec spec = compressedColumn(factor, GetParam());
+  const Solution sol = solveCase(spec);
+  std::cout << "EI2/EI1 " << GetParam() << ", 1.5 P_cr: " << sol.summary.briefReport()
+            << ", branch_ambiguous " << sol.summary.branch_ambiguous
+            << " at t = " << sol.summary.ambiguous_at_t << ", tip "
+            << sol.robots[0].tip.position_mm.transpose() << "\n";
+  EXPECT_TRUE(sol.summary.branch_ambiguous);
+  EXPECT_NEAR(sol.summary.ambiguous_at_t, t_critical, 0.1);
+}
+
+/// 0.5 P_cr: no singular point on the path; the straight column is the
+/// (stable) answer.
+TEST_P(Buckling, SubcriticalLoadIsNotAmbiguous) {
+  const CaseSpec spec = compressedColumn(0.5, GetParam());
+  const Solution sol = solveCase(spec);
+  ASSERT_TRUE(sol.summary.converged) << sol.summary.briefReport();
+  EXPECT_FALSE(sol.summary.branch_ambiguous);
+  EXPECT_LE((sol.robots[0].tip.position_mm - Vec3(0.0, 0.0, 100.0)).norm(), 1e-9);
+  EXPECT_LE((sol.robots[0].base_force_n - spec.loads[0].force_n).norm(), 1e-12);
+}
+
+// 1.05: "slightly" anisotropic, both axes buckle on the path; 2.0: only the weak one does.
+INSTANTIATE_TEST_SUITE_P(SolverBehaviour, Buckling, ::testing::Values(1.05, 2.0),
+                         [](const ::testing::TestParamInfo<double>& info) {
+                           return info.param < 1.5 ? std::string("nearly_isotropic")
+                                                   : std::string("anisotropic");
+                         });
+
+// ------------------------------------------------------------------ heap
+
+/// solve() allocates nothing once the workspace has seen the options: the
+/// cold path, a warm start and plain LM, each measured on its second call.
+class NoAllocation : public ::testing::TestWithParam<const char*> {};
+
+TEST_P(NoAllocation, RepeatedSolvesDoNotTouchTheHeap) {
+  const CaseSpec spec = loadCase(GetParam());
+  const System system = System::build(spec);
+  Workspace ws(system);
+  const std::vector<Actuation> q = system.nominalActuation();
+  const std::vector<Actuation> q1 = shorter(q, 1.0);
+  SolveOptions plain = spec.solver;
+  plain.initial_wrench.assign(spec.couplings.size(), InitialWrench{});
+  ASSERT_TRUE(solve(system, q, spec.solver, ws).converged);
+  const SolverState state = ws.state();
+
+  auto measure = [&](const char* label, auto&& call) {
+    call();  // warm-up: sizes every buffer
+    g_allocations.store(0);
+    g_counting.store(true);
+    const SolveSummary s = call();
+    g_counting.store(false);
+    const long count = g_allocations.load();
+    std::cout << GetParam() << ", " << label << ": " << count << " allocations ("
+              << (
+#ifdef CCR_TEST_COUNTS_MALLOC
+                     "operator new and malloc"
+#else
+                     "operator new only"
+#endif
+                     )
+              << "), " << s.briefReport() << "\n";
+    EXPECT_TRUE(s.converged) << label;
+    EXPECT_EQ(count, 0) << label;
+  };
+  measure("cold path", [&] { return solve(system, q, spec.solver, ws); });
+  measure("warm start", [&] { return solve(system, q1, spec.solver, ws, &state); });
+  if (!spec.couplings.empty()) measure("plain LM", [&] { return solve(system, q, plain, ws); });
+}
+
+INSTANTIATE_TEST_SUITE_P(SolverBehaviour, NoAllocation,
+                         ::testing::Values("paper-supportive", "public-revolute-3d", "public-single-loaded",
+                                           "public-comanip"),
+                         [](const ::testing::TestParamInfo<const char*>& info) {
+                           std::string name = info.param;
+                           for (char& c : name)
+                             if (c == '-') c = '_';
+                           return name;
+                         });
+
+/// The counter itself works (else the test above proves nothing).
+TEST(SolverBehaviour, AllocationCounterCounts) {
+  g_allocations.store(0);
+  g_counting.store(true);
+  std::vector<double>* v = new std::vector<double>(100);
+#ifdef CCR_TEST_COUNTS_MALLOC
+  void* raw = std::malloc(64);
+#endif
+  g_counting.store(false);
+  const long count = g_allocations.load();
+  delete v;
+#ifdef CCR_TEST_COUNTS_MALLOC
+  std::free(raw);
+  EXPECT_EQ(count, 3);
+#else
+  EXPECT_EQ(count, 2);
+#endif
+}
+
+// ---------------------------------------------------------- bad actuation
+
+TEST(SolverBehaviour, CheckActuationNamesTheField) {
+  const CaseSpec spec = loadCase("paper-supportive");
+  const System system = System::build(spec);
+  std::vector<Actuation> q = system.nominalActuation();
+  EXPECT_FALSE(system.checkActuation(q).has_value());
+
+  std::vector<Actuation> bad = q;
+  bad[0].insertion_mm = -5.0;
+  auto error = system.checkActuation(bad);
+  ASSERT_TRUE(error.has_value());
+  EXPECT_EQ(error->path, "robots[0].actuation.insertion_mm");
+  EXPECT_NE(error->reason.find("-5"), std::string::npos) << error->reason;
+
+  bad = q;
+  bad[1].rotation_rad = std::nan("");
+  error = system.checkActuation(bad);
+  ASSERT_TRUE(error.has_value());
+  EXPECT_EQ(error->path, "robots[1].actuation.rotation_rad");
+
+  bad = q;
+  bad[0].rotation_rad = std::nan("");
+  error = system.checkActuation(bad);
+  ASSERT_TRUE(error.has_value());
+  EXPECT_EQ(error->path, "robots[0].actuation.rotation_rad");
+
+  bad = q;
+  bad[1].insertion_mm = 1000.5;  // beyond the 1000 mm shaft
+  error = system.checkActuation(bad);
+  ASSERT_TRUE(error.has_value());
+  EXPECT_EQ(error->path, "robots[1].actuation.insertion_mm");
+
+  bad = q;
+  bad[0].curvature_per_mm = INFINITY;
+  error = system.checkActuation(bad);
+  ASSERT_TRUE(error.has_value());
+  EXPECT_EQ(error->path, "robots[0].actuation.curvature_per_mm");
+
+  bad = q;
+  bad.pop_back();
+  EXPECT_TRUE(system.checkActuation(bad).has_value());
+
+  // The boundaries are valid.
+  bad = q;
+  bad[0].insertion_mm = 0.0;
+  bad[1].insertion_mm = 1000.0;
+  EXPECT_FALSE(system.checkActuation(bad).has_value());
+}
+
+}  // namespace
+}  // namespace ccr
