@@ -8,9 +8,11 @@
 #include "ccr/solver.hpp"
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <chrono>
 #include <cmath>
+#include <complex>
 #include <cstdint>
 #include <stdexcept>
 
@@ -101,13 +103,14 @@ struct Workspace::Impl {
   Eigen::MatrixXd J, A;
   Eigen::LDLT<Eigen::MatrixXd> ldlt;
   Eigen::PartialPivLU<Eigen::MatrixXd> lu;
+  Eigen::EigenSolver<Eigen::MatrixXd> eigen;
 
   SolveSummary summary;
   bool jacobian_fresh = false;
   int probe_robot = -1;              // tipJacobian: an extra tip load on this robot
   Vec6 probe_wrench = Vec6::Zero();  // local frame, solver units  // J is an exact forward difference at x
 
-  explicit Impl(const System& sys) : system(&sys), n(sys.unknownCount()), ldlt(n), lu(n) {
+  explicit Impl(const System& sys) : system(&sys), n(sys.unknownCount()), ldlt(n), lu(n), eigen(n) {
     robots.resize(sys.robots().size());
     for (size_t i = 0; i < robots.size(); ++i) {
       const int segments = static_cast<int>(sys.robots()[i].segments.size());
@@ -590,9 +593,44 @@ struct Workspace::Impl {
     return tangent.allFinite();
   }
 
-  static double detSign(const Eigen::PartialPivLU<Eigen::MatrixXd>& factor) {
-    return factor.determinant() >= 0.0 ? 1.0 : -1.0;
+  /// Where J's eigenvalues lie: how many have a negative real part, and how
+  /// many of those are real. A real eigenvalue crossing zero (a fold or a
+  /// bifurcation: det J changes sign) changes both counts alike, and so do two
+  /// crossing within one step (both bending axes of a nearly isotropic column
+  /// buckling close together), which the sign of det J cannot see. A complex
+  /// pair crossing the imaginary axis changes only the first, a pair meeting
+  /// on the negative real axis only the second; neither is a singular point
+  /// (both happen on the public cases).
+  struct Spectrum {
+    int negative = 0;       // eigenvalues with negative real part
+    int real_negative = 0;  // real eigenvalues below zero
+    bool crossedFrom(const Spectrum& before) const {
+      const int d_all = negative - before.negative, d_real = real_negative - before.real_negative;
+      return d_real != 0 && d_all == d_real;
+    }
+  };
+  Spectrum spectrum() {
+    Spectrum out;
+    if (n == 0) return out;
+    eigen.compute(J, /*computeEigenvectors=*/false);
+    for (int i = 0; i < n; ++i) {
+      const std::complex<double> lambda = eigen.eigenvalues()(i);
+      if (lambda.real() >= 0.0) continue;
+      ++out.negative;
+      if (lambda.imag() == 0.0) ++out.real_negative;
+    }
+    return out;
   }
+
+  void flagAmbiguous(double at_t) {
+    if (summary.branch_ambiguous) return;
+    summary.branch_ambiguous = true;
+    summary.ambiguous_at_t = at_t;
+  }
+
+  /// A fold or bifurcation found within a longer step is located by crossing
+  /// it again in steps of at most this.
+  static constexpr double kLocateStep = 1.0 / 32.0;
 
   /// Predictor-corrector continuation from t = 0 to 1 with an adaptive step.
   /// Predictor: the secant through the last two path points (free), or the
@@ -612,7 +650,7 @@ struct Workspace::Impl {
       return total;
     }
     bool tangent_exact = true;
-    double det_sign = detSign(lu);
+    Spectrum spectrum_before = spectrum();
     double dt = options.initial_path_step;
     int attempts = 0;
     while (t < 1.0) {
@@ -663,16 +701,13 @@ struct Workspace::Impl {
                 snap.termination == Termination::kConverged ? Termination::kPathFailed : snap.termination;
             return total;
           }
-          if (!summary.branch_ambiguous) {
-            summary.branch_ambiguous = true;
-            summary.ambiguous_at_t = t0;
-          }
+          flagAmbiguous(t0);
           ++summary.continuation_steps;
           if (!exactTangent()) {
             total.termination = Termination::kNonFinite;
             return total;
           }
-          det_sign = detSign(lu);
+          spectrum_before = spectrum();
           tangent_exact = true;
           continue;
         }
@@ -685,33 +720,36 @@ struct Workspace::Impl {
         tangent_exact = true;
         continue;
       }
-      // Accepted. Sign of det J: a change means a fold or a bifurcation lies
-      // between t0 and t1; so does a corrector jump at the smallest step.
-      lu.compute(J);
-      double sign = detSign(lu);
-      if (sign != det_sign && !jacobian_fresh) {
-        // A Broyden-updated J may misjudge the sign: confirm it exactly.
-        if (!jacobian()) {
-          total.termination = Termination::kNonFinite;
-          return total;
+      // Accepted. A fresh Jacobian at the new point gives the exact tangent
+      // for the next step, and its spectrum: an eigenvalue that crossed zero
+      // means a fold or a bifurcation lies in (t0, t1].
+      if (!exactTangent()) {
+        total.termination = Termination::kNonFinite;
+        return total;
+      }
+      tangent_exact = true;
+      const Spectrum spectrum_now = spectrum();
+      if (spectrum_now.crossedFrom(spectrum_before)) {
+        if (t1 - t0 > kLocateStep) {
+          // Go back and cross it again in small steps, to say where it is.
+          t = t0;
+          x = x_start;
+          if (!exactTangent()) {
+            total.termination = Termination::kNonFinite;
+            return total;
+          }
+          dt = std::max(options.min_path_step, 0.25 * (t1 - t0));
+          continue;
         }
-        jacobian_fresh = true;
-        lu.compute(J);
-        sign = detSign(lu);
+        flagAmbiguous(0.5 * (t0 + t1));
       }
-      if ((sign != det_sign || !near) && !summary.branch_ambiguous) {
-        summary.branch_ambiguous = true;
-        summary.ambiguous_at_t = 0.5 * (t0 + t1);
-      }
-      det_sign = sign;
+      spectrum_before = spectrum_now;
+      if (!near) flagAmbiguous(0.5 * (t0 + t1));  // a jump at the smallest step
       ++summary.continuation_steps;
       if (step.iterations <= 3)
         dt = std::min(1.0, 2.0 * dt);
       else if (step.iterations > 6)
         dt = std::max(options.min_path_step, 0.5 * dt);
-      // Secant predictor for the next step.
-      tangent = (x - x_start) / (t1 - t0);
-      tangent_exact = false;
     }
     total.converged = true;
     total.termination = Termination::kConverged;
