@@ -443,22 +443,10 @@ CaseSpec compressedColumn(double factor, double ratio) {
 
 class Buckling : public ::testing::TestWithParam<double> {};
 
-/// 1.5 P_cr: the path crosses the buckling point at t = 2/3.
-///
-/// DISABLED: fails with the current solver, for both sections: the solve
-/// ends on the straight column with branch_ambiguous false (3 path steps,
-/// t = 0.25, 0.75, 1, 0 corrector iterations). Causes, in
-/// followAssemblyPath (src/solver.cpp): (1) the det J sign test at an
-/// accepted step uses `J` as the corrector left it; when the corrector
-/// takes 0 iterations (the predictor is exact on the straight branch) that
-/// J is still the t = 0 Jacobian, and `jacobian_fresh` is still true from
-/// there, so the confirmation with a fresh Jacobian is skipped; (2) the
-/// sign change is located only to the accepted step (t = 0.25..0.75 gives
-/// 0.5, outside +-0.1 of 2/3); (3) with the nearly isotropic section
-/// (ratio 1.05, the strong axis buckles at t = 0.70) det J changes sign
-/// twice between 0.25 and 0.75, which no sign test between those two
-/// points can see. See the report for a prototype fix.
-TEST_P(Buckling, DISABLED_SupercriticalLoadIsFlaggedAmbiguous) {
+/// 1.5 P_cr: the path crosses the buckling point at t = 2/3 (for the nearly
+/// isotropic section both axes buckle, at t = 0.667 and 0.70, within one
+/// would-be path step, where the sign of det J alone sees nothing).
+TEST_P(Buckling, SupercriticalLoadIsFlaggedAmbiguous) {
   const double factor = 1.5, t_critical = 1.0 / factor;
   const CaseSpec spec = compressedColumn(factor, GetParam());
   const Solution sol = solveCase(spec);
@@ -478,7 +466,8 @@ TEST_P(Buckling, SubcriticalLoadIsNotAmbiguous) {
   ASSERT_TRUE(sol.summary.converged) << sol.summary.briefReport();
   EXPECT_FALSE(sol.summary.branch_ambiguous);
   EXPECT_LE((sol.robots[0].tip.position_mm - Vec3(0.0, 0.0, 100.0)).norm(), 1e-9);
-  EXPECT_LE((sol.robots[0].base_force_n - spec.loads[0].force_n).norm(), 1e-12);
+  // The load residual converges to 1e-10 of the SND force scale (0.02 N here).
+  EXPECT_LE((sol.robots[0].base_force_n - spec.loads[0].force_n).norm(), 1e-11);
 }
 
 // 1.05: "slightly" anisotropic, both axes buckle on the path; 2.0: only the weak one does.
