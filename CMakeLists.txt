@@ -60,6 +60,10 @@ target_link_libraries(ccr_io PUBLIC ccr_model ccr_proto)
 add_executable(ccr client/ccr_main.cpp)
 target_link_libraries(ccr PRIVATE ccr_io ccr_model)
 
+# --- ccrd (server/) and its client library, remote CLI and load generator (client/) ---
+add_subdirectory(server)
+add_subdirectory(client)
+
 if(CCR_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)

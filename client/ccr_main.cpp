@@ -22,6 +22,7 @@
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
 #include "ccr/validate.hpp"
+#include "remote.hpp"
 
 namespace {
 
@@ -332,9 +333,7 @@ int run(int argc, char** argv) {
       std::cout << kUsage;
       return kExitConverged;
     }
-    if (arg == "--server" || arg.rfind("--server=", 0) == 0)
-      throw UsageError{
-          "--server: not built yet (solving through ccrd comes in a later release); run without it"};
+    if (arg == "--server" || arg.rfind("--server=", 0) == 0) return ccr::cli::runRemote(argc, argv);
   }
   const CommandLine line = parseCommandLine(argc, argv);
   if (line.command.empty()) throw UsageError{"missing command; try ccr --help"};

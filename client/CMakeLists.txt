@@ -1,0 +1,46 @@
+# Clients of ccrd: the C++ client library (ccr::Client), the remote mode of
+# the `ccr` command line (`ccr --server HOST:PORT ...`), the load generator
+# ccr-load and the Python example's stubs. The gRPC code comes from
+# server/CMakeLists.txt (ccr_grpc_proto).
+
+# Imported targets are scoped to the directory that found them.
+find_package(gRPC CONFIG REQUIRED)
+set(CCR_GRPC_HEALTH_PROTO_DIR /usr/share/grpc-proto)
+
+add_library(ccr_client STATIC ccr_client.cpp)
+target_include_directories(ccr_client PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(ccr_client PUBLIC ccr_grpc_proto ccr_io gRPC::grpc++)
+
+# The `ccr` target is defined at the top level; its --server mode lives here.
+target_sources(ccr PRIVATE remote.cpp)
+target_link_libraries(ccr PRIVATE ccr_client)
+
+add_executable(ccr-load ccr_load.cpp)
+target_link_libraries(ccr-load PRIVATE ccr_client Threads::Threads)
+
+# Python stubs for client/python/ (Debian's python3-grpcio). Debian 12's
+# python3-grpc-tools is 1.14 with an embedded protoc 3.5 that knows no
+# proto3 `optional` and emits code the 4.21 Python runtime refuses, so the
+# stubs come from the system protoc 3.21 and protobuf-compiler-grpc's
+# grpc_python_plugin 1.51 instead (the same versions as python3-grpcio).
+find_program(CCR_GRPC_PYTHON_PLUGIN grpc_python_plugin)
+set(CCR_PYTHON_OUT ${PROJECT_BINARY_DIR}/python)
+if(CCR_GRPC_PYTHON_PLUGIN)
+  file(MAKE_DIRECTORY ${CCR_PYTHON_OUT})
+  add_custom_command(
+    OUTPUT ${CCR_PYTHON_OUT}/ccr/v1/ccr_pb2.py ${CCR_PYTHON_OUT}/ccr/v1/ccr_pb2_grpc.py
+           ${CCR_PYTHON_OUT}/health_pb2.py ${CCR_PYTHON_OUT}/health_pb2_grpc.py
+    COMMAND protobuf::protoc -I ${CCR_PROTO_DIR} --python_out=${CCR_PYTHON_OUT} --grpc_python_out=${CCR_PYTHON_OUT}
+            --plugin=protoc-gen-grpc_python=${CCR_GRPC_PYTHON_PLUGIN} ${CCR_PROTO_FILES}
+    # health.proto compiled from its own folder: a top-level health_pb2
+    # module, so it does not shadow the installed `grpc` package.
+    COMMAND protobuf::protoc -I ${CCR_GRPC_HEALTH_PROTO_DIR}/grpc/health/v1 --python_out=${CCR_PYTHON_OUT}
+            --grpc_python_out=${CCR_PYTHON_OUT} --plugin=protoc-gen-grpc_python=${CCR_GRPC_PYTHON_PLUGIN}
+            ${CCR_GRPC_HEALTH_PROTO_DIR}/grpc/health/v1/health.proto
+    DEPENDS ${CCR_PROTO_FILES} ${CCR_GRPC_HEALTH_PROTO_DIR}/grpc/health/v1/health.proto
+    COMMENT "Python stubs of ccr/v1/ccr.proto and grpc/health/v1/health.proto")
+  add_custom_target(ccr_python_stubs ALL
+    DEPENDS ${CCR_PYTHON_OUT}/ccr/v1/ccr_pb2.py ${CCR_PYTHON_OUT}/health_pb2.py)
+else()
+  message(STATUS "grpc_python_plugin not found (protobuf-compiler-grpc): no Python stubs")
+endif()

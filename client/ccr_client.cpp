@@ -1,0 +1,138 @@
+#include "ccr_client.hpp"
+
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+#include "ccr/case_io.hpp"
+#include "grpc/health/v1/health.grpc.pb.h"
+
+namespace ccr {
+namespace {
+
+std::string readPem(const std::string& path, const char* what) {
+  std::ifstream file(path, std::ios::binary);
+  if (!file) throw std::runtime_error(std::string(what) + " " + path + ": cannot open the file");
+  std::stringstream text;
+  text << file.rdbuf();
+  return text.str();
+}
+
+}  // namespace
+
+std::shared_ptr<grpc::Channel> Client::makeChannel(const ClientOptions& options,
+                                                   const grpc::ChannelArguments& extra) {
+  grpc::ChannelArguments args = extra;
+  args.SetMaxReceiveMessageSize(options.max_message_bytes);
+  args.SetMaxSendMessageSize(options.max_message_bytes);
+  const bool tls = options.tls || !options.tls_ca_file.empty() || !options.tls_cert_file.empty() ||
+                   !options.tls_key_file.empty();
+  if (!tls) return grpc::CreateCustomChannel(options.target, grpc::InsecureChannelCredentials(), args);
+  grpc::SslCredentialsOptions ssl;
+  if (!options.tls_ca_file.empty()) ssl.pem_root_certs = readPem(options.tls_ca_file, "--tls-ca");
+  if (!options.tls_cert_file.empty()) ssl.pem_cert_chain = readPem(options.tls_cert_file, "--tls-cert");
+  if (!options.tls_key_file.empty()) ssl.pem_private_key = readPem(options.tls_key_file, "--tls-key");
+  if (!options.tls_server_name.empty()) args.SetSslTargetNameOverride(options.tls_server_name);
+  return grpc::CreateCustomChannel(options.target, grpc::SslCredentials(ssl), args);
+}
+
+Client::Client(const ClientOptions& options)
+    : options_(options), channel_(makeChannel(options)), stub_(v1::ModelService::NewStub(channel_)) {}
+
+void Client::applyTimeout(grpc::ClientContext* context, Timeout timeout) const {
+  const Timeout t = timeout == kDefault ? options_.timeout : timeout;
+  if (t.count() > 0) context->set_deadline(std::chrono::system_clock::now() + t);
+}
+
+grpc::Status Client::solve(const v1::Case& request, v1::SolveResult* result, Timeout timeout) {
+  grpc::ClientContext context;
+  applyTimeout(&context, timeout);
+  return stub_->Solve(&context, request, result);
+}
+
+grpc::Status Client::solve(const CaseSpec& spec, v1::SolveResult* result, Timeout timeout) {
+  return solve(caseToProto(spec), result, timeout);
+}
+
+grpc::Status Client::solveRegistered(const std::string& system_id, const std::vector<Actuation>& actuation,
+                                     v1::SolveResult* result, Timeout timeout) {
+  v1::Case request;
+  request.set_system_id(system_id);
+  for (const Actuation& a : actuation) {
+    v1::Actuation* out = request.add_actuation();
+    out->set_insertion_mm(a.insertion_mm);
+    out->set_rotation_rad(a.rotation_rad);
+    out->set_curvature_per_mm(a.curvature_per_mm);
+  }
+  return solve(request, result, timeout);
+}
+
+grpc::Status Client::jacobian(const v1::JacobianRequest& request, v1::JacobianResult* result,
+                              Timeout timeout) {
+  grpc::ClientContext context;
+  applyTimeout(&context, timeout);
+  return stub_->Jacobian(&context, request, result);
+}
+
+grpc::Status Client::registerSystem(const std::string& id, const v1::Case& description, v1::SystemInfo* info,
+                                    Timeout timeout) {
+  grpc::ClientContext context;
+  applyTimeout(&context, timeout);
+  v1::RegisterSystemRequest request;
+  request.set_id(id);
+  *request.mutable_system() = description;
+  return stub_->RegisterSystem(&context, request, info);
+}
+
+grpc::Status Client::listSystems(v1::ListSystemsResponse* systems, Timeout timeout) {
+  grpc::ClientContext context;
+  applyTimeout(&context, timeout);
+  return stub_->ListSystems(&context, v1::ListSystemsRequest(), systems);
+}
+
+grpc::Status Client::health(const std::string& service, std::string* status, Timeout timeout) {
+  grpc::ClientContext context;
+  applyTimeout(&context, timeout);
+  auto health_stub = grpc::health::v1::Health::NewStub(channel_);
+  grpc::health::v1::HealthCheckRequest request;
+  request.set_service(service);
+  grpc::health::v1::HealthCheckResponse response;
+  const grpc::Status s = health_stub->Check(&context, request, &response);
+  if (s.ok()) *status = grpc::health::v1::HealthCheckResponse::ServingStatus_Name(response.status());
+  return s;
+}
+
+std::unique_ptr<Client::Stream> Client::openStream(Timeout timeout) {
+  std::unique_ptr<Stream> stream(new Stream());
+  applyTimeout(&stream->context_, timeout);
+  stream->stream_ = stub_->SolveStream(&stream->context_);
+  return stream;
+}
+
+bool Client::Stream::solve(const v1::Case& request, v1::SolveResult* result) {
+  if (finished_) return false;
+  if (stream_->Write(request) && stream_->Read(result)) return true;
+  finish();
+  return false;
+}
+
+grpc::Status Client::Stream::finish() {
+  if (!finished_) {
+    finished_ = true;
+    stream_->WritesDone();
+    v1::SolveResult ignored;
+    while (stream_->Read(&ignored)) {
+    }
+    status_ = stream_->Finish();
+  }
+  return status_;
+}
+
+Client::Stream::~Stream() {
+  if (!finished_) {
+    context_.TryCancel();
+    finish();
+  }
+}
+
+}  // namespace ccr

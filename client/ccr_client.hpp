@@ -1,0 +1,103 @@
+// ccr::Client: the C++ client of ccrd (ccr.v1.ModelService, proto/ccr/v1/ccr.proto).
+//
+//   ccr::ClientOptions options;
+//   options.target = "127.0.0.1:50051";
+//   ccr::Client client(options);
+//   ccr::v1::SolveResult result;
+//   grpc::Status status = client.solve(ccr::caseMessageFromJson(text), &result);
+//   if (status.error_code() == grpc::StatusCode::INVALID_ARGUMENT)
+//     std::cerr << status.error_message();   // "robots[1].actuation.insertion_mm: -5 is below 0"
+//
+// Planning loops: register the system once, then send its id and the
+// actuation (Client::solveRegistered), or keep one SolveStream open.
+// Every call is blocking and thread-safe; the channel is shared.
+#pragma once
+
+#include <grpcpp/grpcpp.h>
+
+#include <chrono>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "ccr/case.hpp"
+#include "ccr/v1/ccr.grpc.pb.h"
+#include "ccr/v1/ccr.pb.h"
+
+namespace ccr {
+
+struct ClientOptions {
+  std::string target = "127.0.0.1:50051";  ///< host:port of ccrd
+  /// TLS: on when tls is true or any file below is given. ca: PEM roots to
+  /// trust (empty: the system's); cert + key: the client certificate (mTLS).
+  bool tls = false;
+  std::string tls_ca_file;
+  std::string tls_cert_file;
+  std::string tls_key_file;
+  /// The name the server certificate must carry, if not the target's host.
+  std::string tls_server_name;
+  /// Deadline of every call (0: none); a call may give its own.
+  std::chrono::milliseconds timeout{0};
+  /// Largest message received (results with long shapes are large).
+  int max_message_bytes = 64 << 20;
+};
+
+class Client {
+ public:
+  /// Connects lazily (the first call dials). Throws std::runtime_error if a
+  /// TLS file cannot be read.
+  explicit Client(const ClientOptions& options);
+
+  using Timeout = std::chrono::milliseconds;
+  static constexpr Timeout kDefault{-1};  ///< use ClientOptions::timeout
+
+  grpc::Status solve(const v1::Case& request, v1::SolveResult* result, Timeout timeout = kDefault);
+  grpc::Status solve(const CaseSpec& spec, v1::SolveResult* result, Timeout timeout = kDefault);
+  /// A registered system at an actuation (one entry per robot).
+  grpc::Status solveRegistered(const std::string& system_id, const std::vector<Actuation>& actuation,
+                               v1::SolveResult* result, Timeout timeout = kDefault);
+  grpc::Status jacobian(const v1::JacobianRequest& request, v1::JacobianResult* result,
+                        Timeout timeout = kDefault);
+  grpc::Status registerSystem(const std::string& id, const v1::Case& description, v1::SystemInfo* info,
+                              Timeout timeout = kDefault);
+  grpc::Status listSystems(v1::ListSystemsResponse* systems, Timeout timeout = kDefault);
+  /// grpc.health.v1.Health/Check of `service` ("" is the whole server);
+  /// *status is "SERVING", "NOT_SERVING", ...
+  grpc::Status health(const std::string& service, std::string* status, Timeout timeout = kDefault);
+
+  /// One SolveStream: each solve() writes a case and reads its result.
+  class Stream {
+   public:
+    /// false when the stream has ended; then finish() says why.
+    bool solve(const v1::Case& request, v1::SolveResult* result);
+    grpc::Status finish();
+    ~Stream();
+
+   private:
+    friend class Client;
+    Stream() = default;
+    grpc::ClientContext context_;
+    std::unique_ptr<grpc::ClientReaderWriter<v1::Case, v1::SolveResult>> stream_;
+    bool finished_ = false;
+    grpc::Status status_;
+  };
+  std::unique_ptr<Stream> openStream(Timeout timeout = kDefault);
+
+  /// The raw stub and channel, for what this class does not wrap.
+  v1::ModelService::Stub& stub() { return *stub_; }
+  std::shared_ptr<grpc::Channel> channel() { return channel_; }
+
+  /// The channel ccr::Client would make for these options (also used by
+  /// tools that drive the async API themselves, e.g. ccr-load).
+  static std::shared_ptr<grpc::Channel> makeChannel(const ClientOptions& options,
+                                                    const grpc::ChannelArguments& extra = {});
+  /// Sets the deadline of a context from a timeout (kDefault: the options').
+  void applyTimeout(grpc::ClientContext* context, Timeout timeout) const;
+
+ private:
+  ClientOptions options_;
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<v1::ModelService::Stub> stub_;
+};
+
+}  // namespace ccr

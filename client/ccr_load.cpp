@@ -1,0 +1,435 @@
+// ccr-load: the load generator of ccrd (Debian has no gRPC load tool).
+//
+//   ccr-load --server HOST:PORT --case CASE.json --duration-s D --concurrency C
+//            [--rate R] [--rpc solve|jacobian|health] [--perturb-mm X] [--by-id]
+//            [--warmup-s W] [--timeout-ms T] [--tls-ca F [--tls-cert F --tls-key F]]
+//
+// Closed loop by default: C requests outstanding, each answered one replaced
+// by the next. With --rate R, open loop: requests are sent on a fixed
+// schedule of R per second (at most C outstanding; a request that has to
+// wait for a free slot is timed from when it was due, so a slow server
+// shows in the latency instead of hiding in a lower rate).
+//
+// Each of the C lanes follows its own trajectory through actuation space:
+// every robot's insertion moves along a sine of amplitude 20 X mm, about X mm
+// per request, lanes and robots out of phase. Consecutive requests of a lane
+// are close (as a planning loop's are), and revisits come near but rarely
+// exactly to earlier points, so the warm-start cache is exercised honestly.
+// --by-id registers the case's system once and sends only its id and the
+// actuation (the planning-tool style); otherwise every request carries the
+// whole case. --rpc health is the trivial-RPC baseline.
+//
+// Prints one JSON object: requests, errors, throughput_rps (successful
+// responses per second), latency_us {p50, p90, p99, max, mean}, cache_hit_ratio
+// (responses that were warm-started), error_codes, and the settings.
+#include <grpcpp/grpcpp.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "ccr/case_io.hpp"
+#include "ccr/system.hpp"
+#include "ccr_client.hpp"
+#include "grpc/health/v1/health.grpc.pb.h"
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+constexpr const char* kUsage =
+    "usage: ccr-load --server HOST:PORT --case CASE.json --duration-s D --concurrency C\n"
+    "                [--rate R] [--rpc solve|jacobian|health] [--perturb-mm X] [--by-id]\n"
+    "                [--warmup-s W] [--timeout-ms T] [--tls-ca FILE [--tls-cert FILE --tls-key FILE]]\n"
+    "                [--tls-server-name NAME]\n"
+    "\n"
+    "  --duration-s D     measure for D seconds (after the warm-up)\n"
+    "  --concurrency C    requests outstanding at once (closed loop), or at most (open loop)\n"
+    "  --rate R           open loop: R requests per second on a fixed schedule\n"
+    "  --rpc NAME         solve (default), jacobian, or health (the trivial-RPC baseline)\n"
+    "  --perturb-mm X     actuation step per request along each lane's trajectory (default 0.1;\n"
+    "                     0: every request the same)\n"
+    "  --by-id            register the system once, then send its id and the actuation\n"
+    "  --warmup-s W       run W seconds before measuring (default 1)\n"
+    "  --timeout-ms T     deadline of each request (default none)\n"
+    "\n"
+    "prints {\"requests\", \"errors\", \"throughput_rps\", \"latency_us\": {\"p50\", \"p90\", \"p99\", "
+    "\"max\",\n"
+    "\"mean\"}, \"cache_hit_ratio\", ...}; exit 0 if every request succeeded, 1 otherwise, 2 bad usage\n";
+
+struct UsageError {
+  std::string message;
+};
+
+struct Settings {
+  ccr::ClientOptions client;
+  std::string case_path;
+  double duration_s = 0.0;
+  int concurrency = 0;
+  double rate = 0.0;
+  std::string rpc = "solve";
+  double perturb_mm = 0.1;
+  bool by_id = false;
+  double warmup_s = 1.0;
+  int timeout_ms = 0;
+};
+
+double parseNumber(const std::string& option, const std::string& text, double lo, double hi) {
+  char* end = nullptr;
+  errno = 0;
+  const double value = std::strtod(text.c_str(), &end);
+  if (text.empty() || *end != '\0' || errno == ERANGE || !std::isfinite(value))
+    throw UsageError{option + ": \"" + text + "\" is not a number"};
+  if (value < lo || value > hi)
+    throw UsageError{option + ": " + text + " is outside [" + std::to_string(lo) + ", " + std::to_string(hi) +
+                     "]"};
+  return value;
+}
+
+Settings parseArgs(int argc, char** argv) {
+  Settings s;
+  bool have_duration = false;
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    if (arg == "--help" || arg == "-h") throw UsageError{""};
+    if (arg == "--by-id") {
+      s.by_id = true;
+      continue;
+    }
+    if (arg.rfind("--", 0) != 0) throw UsageError{"unexpected argument \"" + arg + "\""};
+    if (i + 1 >= argc) throw UsageError{arg + ": needs a value"};
+    const std::string value = argv[++i];
+    if (arg == "--server") {
+      s.client.target = value;
+    } else if (arg == "--case") {
+      s.case_path = value;
+    } else if (arg == "--duration-s") {
+      s.duration_s = parseNumber(arg, value, 0.001, 86400);
+      have_duration = true;
+    } else if (arg == "--concurrency") {
+      s.concurrency = static_cast<int>(parseNumber(arg, value, 1, 100000));
+    } else if (arg == "--rate") {
+      s.rate = parseNumber(arg, value, 0.001, 1e7);
+    } else if (arg == "--rpc") {
+      if (value != "solve" && value != "jacobian" && value != "health")
+        throw UsageError{"--rpc: \"" + value + "\" is not solve, jacobian or health"};
+      s.rpc = value;
+    } else if (arg == "--perturb-mm") {
+      s.perturb_mm = parseNumber(arg, value, 0, 1000);
+    } else if (arg == "--warmup-s") {
+      s.warmup_s = parseNumber(arg, value, 0, 3600);
+    } else if (arg == "--timeout-ms") {
+      s.timeout_ms = static_cast<int>(parseNumber(arg, value, 1, 1e9));
+    } else if (arg == "--tls-ca") {
+      s.client.tls_ca_file = value;
+    } else if (arg == "--tls-cert") {
+      s.client.tls_cert_file = value;
+    } else if (arg == "--tls-key") {
+      s.client.tls_key_file = value;
+    } else if (arg == "--tls-server-name") {
+      s.client.tls_server_name = value;
+    } else {
+      throw UsageError{"unknown option " + arg};
+    }
+  }
+  if (s.case_path.empty() && s.rpc != "health") throw UsageError{"--case CASE.json is required"};
+  if (!have_duration) throw UsageError{"--duration-s D is required"};
+  if (s.concurrency < 1) throw UsageError{"--concurrency C is required"};
+  return s;
+}
+
+/// One outstanding-request slot with its own trajectory.
+struct Lane {
+  int index = 0;
+  long long step = 0;
+  std::unique_ptr<grpc::ClientContext> context, previous_context;
+  ccr::v1::Case case_request;
+  ccr::v1::SolveResult solve_response;
+  ccr::v1::JacobianRequest jacobian_request;
+  ccr::v1::JacobianResult jacobian_response;
+  grpc::health::v1::HealthCheckRequest health_request;
+  grpc::health::v1::HealthCheckResponse health_response;
+  Clock::time_point due;  ///< when the request was due (open loop) or sent
+  // Results, touched only by this lane's (sequential) completions.
+  std::vector<float> latencies_us;
+  long long ok = 0, warm = 0;
+  std::map<int, long long> errors;
+};
+
+class Load {
+ public:
+  Load(const Settings& settings) : s_(settings) {
+    channel_ = ccr::Client::makeChannel(s_.client);
+    stub_ = ccr::v1::ModelService::NewStub(channel_);
+    health_ = grpc::health::v1::Health::NewStub(channel_);
+    if (s_.rpc != "health") prepareCase();
+    for (int i = 0; i < s_.concurrency; ++i) {
+      lanes_.push_back(std::make_unique<Lane>());
+      lanes_.back()->index = i;
+    }
+  }
+
+  int run() {
+    start_ = Clock::now();
+    measure_from_ =
+        start_ + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s_.warmup_s));
+    end_ = measure_from_ +
+           std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s_.duration_s));
+    if (s_.rate > 0) {
+      runOpenLoop();
+    } else {
+      active_ = s_.concurrency;
+      for (auto& lane : lanes_) issue(*lane, Clock::now());
+    }
+    {
+      std::unique_lock lock(mutex_);
+      done_.wait(lock, [&] { return active_ == 0; });
+    }
+    return report();
+  }
+
+ private:
+  void prepareCase() {
+    std::ifstream file(s_.case_path, std::ios::binary);
+    if (!file) throw UsageError{"--case " + s_.case_path + ": cannot open the case file"};
+    std::stringstream text;
+    text << file.rdbuf();
+    base_case_ = ccr::caseMessageFromJson(text.str());
+    const ccr::CaseSpec spec = ccr::caseFromProto(base_case_);
+    const ccr::System system = ccr::System::build(spec);  // bad input fails here, not 10^5 times
+    nominal_ = system.nominalActuation();
+    for (const ccr::Robot& robot : system.robots())
+      insertion_max_.push_back(robot.segments.front().length_mm);
+    if (s_.by_id) {
+      ccr::Client client(s_.client);
+      ccr::v1::SystemInfo info;
+      const grpc::Status status = client.registerSystem("", base_case_, &info);
+      if (!status.ok()) throw std::runtime_error("RegisterSystem: " + status.error_message());
+      system_id_ = info.id();
+    }
+  }
+
+  /// Lane `lane`'s actuation at its step k: see the header.
+  std::vector<ccr::Actuation> actuationAt(const Lane& lane, long long k) const {
+    std::vector<ccr::Actuation> q = nominal_;
+    if (s_.perturb_mm <= 0) return q;
+    const double amplitude_mm = 20.0 * s_.perturb_mm;
+    const double omega = s_.perturb_mm / amplitude_mm;  // about perturb_mm per step
+    const double phase = 2.0 * M_PI * lane.index / s_.concurrency;
+    for (size_t r = 0; r < q.size(); ++r) {
+      const double x =
+          q[r].insertion_mm + amplitude_mm * std::sin(omega * static_cast<double>(k) + phase + 1.3 * r);
+      q[r].insertion_mm = std::clamp(x, 0.0, insertion_max_[r]);
+    }
+    return q;
+  }
+
+  void buildCase(const Lane& lane, ccr::v1::Case* request) const {
+    const std::vector<ccr::Actuation> q = actuationAt(lane, lane.step);
+    if (s_.by_id) {
+      request->Clear();
+      request->set_system_id(system_id_);
+      for (const ccr::Actuation& a : q) {
+        ccr::v1::Actuation* out = request->add_actuation();
+        out->set_insertion_mm(a.insertion_mm);
+        out->set_rotation_rad(a.rotation_rad);
+        out->set_curvature_per_mm(a.curvature_per_mm);
+      }
+      return;
+    }
+    if (request->robots_size() == 0) *request = base_case_;
+    for (size_t r = 0; r < q.size(); ++r) {
+      ccr::v1::Actuation* a = request->mutable_robots(static_cast<int>(r))->mutable_actuation();
+      a->set_insertion_mm(q[r].insertion_mm);
+      a->set_rotation_rad(q[r].rotation_rad);
+      a->set_curvature_per_mm(q[r].curvature_per_mm);
+    }
+  }
+
+  /// Sends lane's next request (closed loop: unless time is up).
+  void issue(Lane& lane, Clock::time_point due) {
+    if (s_.rate <= 0 && Clock::now() >= end_) {
+      finishLane();
+      return;
+    }
+    // The finished call's context is dropped one call later, never inside
+    // its own completion callback.
+    lane.previous_context = std::move(lane.context);
+    lane.context = std::make_unique<grpc::ClientContext>();
+    if (s_.timeout_ms > 0)
+      lane.context->set_deadline(std::chrono::system_clock::now() + std::chrono::milliseconds(s_.timeout_ms));
+    lane.due = due;
+    auto done = [this, &lane](grpc::Status status) { complete(lane, status); };
+    if (s_.rpc == "health") {
+      health_->async()->Check(lane.context.get(), &lane.health_request, &lane.health_response, done);
+    } else if (s_.rpc == "jacobian") {
+      buildCase(lane, lane.jacobian_request.mutable_problem());
+      stub_->async()->Jacobian(lane.context.get(), &lane.jacobian_request, &lane.jacobian_response, done);
+    } else {
+      buildCase(lane, &lane.case_request);
+      stub_->async()->Solve(lane.context.get(), &lane.case_request, &lane.solve_response, done);
+    }
+    ++lane.step;
+  }
+
+  void complete(Lane& lane, const grpc::Status& status) {
+    const Clock::time_point now = Clock::now();
+    if (lane.due >= measure_from_ && lane.due < end_) {
+      lane.latencies_us.push_back(std::chrono::duration<float, std::micro>(now - lane.due).count());
+      if (status.ok()) {
+        ++lane.ok;
+        const bool warm = s_.rpc == "solve"      ? lane.solve_response.warm_start().warm_started()
+                          : s_.rpc == "jacobian" ? lane.jacobian_response.warm_start().warm_started()
+                                                 : false;
+        if (warm) ++lane.warm;
+      } else {
+        ++lane.errors[static_cast<int>(status.error_code())];
+      }
+      std::lock_guard lock(mutex_);
+      last_completion_ = std::max(last_completion_, now);
+    }
+    if (s_.rate > 0) {
+      std::lock_guard lock(mutex_);
+      free_lanes_.push_back(&lane);
+      --active_;
+      done_.notify_all();
+      return;
+    }
+    issue(lane, Clock::now());
+  }
+
+  void finishLane() {
+    std::lock_guard lock(mutex_);
+    --active_;
+    done_.notify_all();
+  }
+
+  void runOpenLoop() {
+    for (auto& lane : lanes_) free_lanes_.push_back(lane.get());
+    const double interval_s = 1.0 / s_.rate;
+    for (long long k = 0;; ++k) {
+      const Clock::time_point due =
+          start_ + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(k * interval_s));
+      if (due >= end_) break;
+      std::this_thread::sleep_until(due);
+      Lane* lane = nullptr;
+      {
+        std::unique_lock lock(mutex_);
+        done_.wait(lock, [&] { return !free_lanes_.empty(); });
+        lane = free_lanes_.back();
+        free_lanes_.pop_back();
+        ++active_;
+      }
+      issue(*lane, due);
+    }
+  }
+
+  int report() {
+    std::vector<float> latencies;
+    long long ok = 0, warm = 0, errors = 0;
+    std::map<int, long long> codes;
+    for (const auto& lane : lanes_) {
+      latencies.insert(latencies.end(), lane->latencies_us.begin(), lane->latencies_us.end());
+      ok += lane->ok;
+      warm += lane->warm;
+      for (const auto& [code, n] : lane->errors) {
+        codes[code] += n;
+        errors += n;
+      }
+    }
+    std::sort(latencies.begin(), latencies.end());
+    auto quantile = [&](double p) -> double {
+      if (latencies.empty()) return 0.0;
+      const size_t rank = static_cast<size_t>(std::ceil(p * latencies.size()));
+      return latencies[std::max<size_t>(rank, 1) - 1];
+    };
+    double mean = 0.0;
+    for (float l : latencies) mean += l;
+    if (!latencies.empty()) mean /= latencies.size();
+    const Clock::time_point stop =
+        std::max(std::min(last_completion_, end_ + std::chrono::seconds(3600)), end_);
+    const double measured_s = std::chrono::duration<double>(stop - measure_from_).count();
+    static const char* const kNames[] = {
+        "OK",        "CANCELLED",      "UNKNOWN",           "INVALID_ARGUMENT",   "DEADLINE_EXCEEDED",
+        "NOT_FOUND", "ALREADY_EXISTS", "PERMISSION_DENIED", "RESOURCE_EXHAUSTED", "FAILED_PRECONDITION",
+        "ABORTED",   "OUT_OF_RANGE",   "UNIMPLEMENTED",     "INTERNAL",           "UNAVAILABLE",
+        "DATA_LOSS", "UNAUTHENTICATED"};
+    char line[512];
+    std::ostringstream out;
+    out << "{\"requests\": " << ok + errors << ", \"errors\": " << errors;
+    std::snprintf(line, sizeof line,
+                  ", \"throughput_rps\": %.1f, \"latency_us\": {\"p50\": %.1f, \"p90\": %.1f, \"p99\": %.1f, "
+                  "\"max\": %.1f, \"mean\": %.1f}, \"cache_hit_ratio\": %.4f",
+                  ok / std::max(measured_s, 1e-9), quantile(0.5), quantile(0.9), quantile(0.99),
+                  latencies.empty() ? 0.0 : latencies.back(), mean,
+                  ok > 0 ? static_cast<double>(warm) / static_cast<double>(ok) : 0.0);
+    out << line << ", \"error_codes\": {";
+    bool first = true;
+    for (const auto& [code, n] : codes) {
+      out << (first ? "" : ", ") << "\"" << (code >= 0 && code <= 16 ? kNames[code] : "UNKNOWN")
+          << "\": " << n;
+      first = false;
+    }
+    std::snprintf(
+        line, sizeof line,
+        "}, \"rpc\": \"%s\", \"mode\": \"%s\", \"concurrency\": %d, \"rate\": %.1f, \"duration_s\": "
+        "%.3f, \"perturb_mm\": %g, \"by_id\": %s}",
+        s_.rpc.c_str(), s_.rate > 0 ? "open" : "closed", s_.concurrency, s_.rate, measured_s, s_.perturb_mm,
+        s_.by_id ? "true" : "false");
+    out << line;
+    std::cout << out.str() << std::endl;
+    return errors == 0 ? 0 : 1;
+  }
+
+  const Settings s_;
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<ccr::v1::ModelService::Stub> stub_;
+  std::unique_ptr<grpc::health::v1::Health::Stub> health_;
+  ccr::v1::Case base_case_;
+  std::vector<ccr::Actuation> nominal_;
+  std::vector<double> insertion_max_;
+  std::string system_id_;
+  std::vector<std::unique_ptr<Lane>> lanes_;
+  Clock::time_point start_, measure_from_, end_, last_completion_{};
+  std::mutex mutex_;
+  std::condition_variable done_;
+  int active_ = 0;
+  std::vector<Lane*> free_lanes_;
+};
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    const Settings settings = parseArgs(argc, argv);
+    Load load(settings);
+    return load.run();
+  } catch (const UsageError& e) {
+    if (e.message.empty()) {
+      std::cout << kUsage;
+      return 0;
+    }
+    std::cerr << "ccr-load: " << e.message << "\n";
+    return 2;
+  } catch (const ccr::InvalidInput& e) {
+    std::cerr << "ccr-load: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "ccr-load: " << e.what() << "\n";
+    return 1;
+  }
+}

@@ -1,0 +1,73 @@
+# ccrd: the gRPC model service. Every dependency is a Debian 12 package:
+# libgrpc++-dev 1.51 + protobuf-compiler-grpc (stubs generated here at build
+# time), grpc-proto (grpc.health.v1 for clients), libboost-dev (Asio thread
+# pool), prometheus-cpp-dev (metrics), libssl-dev (SHA-256 of systems).
+find_package(gRPC CONFIG REQUIRED)
+find_package(OpenSSL REQUIRED)
+find_package(Boost 1.74 REQUIRED)
+find_package(prometheus-cpp CONFIG REQUIRED)
+
+# --- generated gRPC code: ccr.v1.ModelService, grpc.health.v1 (client side),
+# --- the ccrd configuration message ---
+set(CCR_GRPC_HEALTH_PROTO_DIR /usr/share/grpc-proto)
+if(NOT EXISTS ${CCR_GRPC_HEALTH_PROTO_DIR}/grpc/health/v1/health.proto)
+  message(FATAL_ERROR "grpc/health/v1/health.proto not found under ${CCR_GRPC_HEALTH_PROTO_DIR} (apt install grpc-proto)")
+endif()
+file(MAKE_DIRECTORY ${CCR_GEN_DIR}/grpc/health/v1 ${CCR_GEN_DIR}/ccrd)
+add_custom_command(
+  OUTPUT ${CCR_GEN_DIR}/ccr/v1/ccr.grpc.pb.cc ${CCR_GEN_DIR}/ccr/v1/ccr.grpc.pb.h
+  COMMAND protobuf::protoc --grpc_out=${CCR_GEN_DIR} --plugin=protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>
+          -I ${CCR_PROTO_DIR} ${CCR_PROTO_FILES}
+  DEPENDS ${CCR_PROTO_FILES} gRPC::grpc_cpp_plugin
+  COMMENT "protoc --grpc_out ccr/v1/ccr.proto")
+add_custom_command(
+  OUTPUT ${CCR_GEN_DIR}/grpc/health/v1/health.pb.cc ${CCR_GEN_DIR}/grpc/health/v1/health.pb.h
+         ${CCR_GEN_DIR}/grpc/health/v1/health.grpc.pb.cc ${CCR_GEN_DIR}/grpc/health/v1/health.grpc.pb.h
+  COMMAND protobuf::protoc --cpp_out=${CCR_GEN_DIR} --grpc_out=${CCR_GEN_DIR}
+          --plugin=protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>
+          -I ${CCR_GRPC_HEALTH_PROTO_DIR} ${CCR_GRPC_HEALTH_PROTO_DIR}/grpc/health/v1/health.proto
+  DEPENDS ${CCR_GRPC_HEALTH_PROTO_DIR}/grpc/health/v1/health.proto gRPC::grpc_cpp_plugin
+  COMMENT "protoc grpc/health/v1/health.proto")
+add_custom_command(
+  OUTPUT ${CCR_GEN_DIR}/ccrd/config.pb.cc ${CCR_GEN_DIR}/ccrd/config.pb.h
+  COMMAND protobuf::protoc --cpp_out=${CCR_GEN_DIR}/ccrd -I ${CMAKE_CURRENT_SOURCE_DIR}
+          ${CMAKE_CURRENT_SOURCE_DIR}/config.proto
+  DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/config.proto
+  COMMENT "protoc server/config.proto")
+add_library(ccr_grpc_proto STATIC
+  ${CCR_GEN_DIR}/ccr/v1/ccr.grpc.pb.cc
+  ${CCR_GEN_DIR}/grpc/health/v1/health.pb.cc
+  ${CCR_GEN_DIR}/grpc/health/v1/health.grpc.pb.cc)
+target_include_directories(ccr_grpc_proto PUBLIC ${CCR_GEN_DIR})
+target_link_libraries(ccr_grpc_proto PUBLIC ccr_proto gRPC::grpc++)
+target_compile_options(ccr_grpc_proto PRIVATE -w)
+
+# --- the warm-start cache: no gRPC, unit-tested on its own ---
+add_library(ccr_warm_cache STATIC warm_cache.cpp)
+target_include_directories(ccr_warm_cache PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(ccr_warm_cache PUBLIC ccr_model)
+
+# --- the built-in default system: the paper's catheter pair, compiled in ---
+set(CCR_DEFAULT_SYSTEM_JSON ${PROJECT_SOURCE_DIR}/tests/data/paper-supportive.json)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CCR_DEFAULT_SYSTEM_JSON})
+file(READ ${CCR_DEFAULT_SYSTEM_JSON} CCR_DEFAULT_SYSTEM_TEXT)
+configure_file(default_system.cpp.in ${CCR_GEN_DIR}/ccrd/default_system.cpp @ONLY)
+
+# --- the service, everything but main() (the tests reuse none of it: they
+# --- start the real ccrd) ---
+add_library(ccrd_core STATIC
+  config.cpp
+  systems.cpp
+  engine.cpp
+  metrics.cpp
+  service.cpp
+  ${CCR_GEN_DIR}/ccrd/config.pb.cc
+  ${CCR_GEN_DIR}/ccrd/default_system.cpp)
+target_include_directories(ccrd_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CCR_GEN_DIR}/ccrd)
+target_link_libraries(ccrd_core PUBLIC
+  ccr_warm_cache ccr_io ccr_model ccr_grpc_proto
+  gRPC::grpc++ gRPC::grpc++_reflection prometheus-cpp::pull Boost::headers OpenSSL::Crypto Threads::Threads)
+set_source_files_properties(${CCR_GEN_DIR}/ccrd/config.pb.cc PROPERTIES COMPILE_OPTIONS -w)
+
+add_executable(ccrd ccrd_main.cpp)
+target_link_libraries(ccrd PRIVATE ccrd_core)

@@ -1,0 +1,199 @@
+// ccrd: the ccr model service (ccr.v1.ModelService over gRPC).
+//
+//   ccrd [--config FILE] [--listen 127.0.0.1:50051] [--option value ...]   (ccrd --help)
+//
+// Start-up: configuration, the warm-start cache file, the built-in default
+// system, metrics, the worker pool, the gRPC server (health SERVING). On
+// SIGTERM or SIGINT: health NOT_SERVING, new requests refused, in-flight ones
+// finish (up to --drain-timeout-s), the cache is saved, exit 0. Exit 2 for a
+// bad configuration, 1 when the service cannot start.
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/grpcpp.h>
+#include <grpcpp/health_check_service_interface.h>
+#include <signal.h>
+#include <unistd.h>
+
+#include <boost/asio/thread_pool.hpp>
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+#include <thread>
+
+#include "ccr/case_io.hpp"
+#include "config.hpp"
+#include "engine.hpp"
+#include "metrics.hpp"
+#include "service.hpp"
+#include "systems.hpp"
+#include "warm_cache.hpp"
+
+namespace ccr::server {
+extern const char* const kDefaultSystemJson;
+}
+
+namespace {
+
+using namespace ccr::server;
+
+constexpr const char* kServiceName = "ccr.v1.ModelService";
+
+void log(const std::string& line) { std::cerr << "ccrd: " << line << std::endl; }
+
+std::string readTextFile(const std::string& path, const std::string& flag) {
+  std::ifstream file(path, std::ios::binary);
+  if (!file) throw ConfigError(flag + " " + path + ": cannot open the file");
+  std::stringstream text;
+  text << file.rdbuf();
+  return text.str();
+}
+
+std::shared_ptr<grpc::ServerCredentials> serverCredentials(const ccr::ccrd::Config& config) {
+  if (config.tls_cert().empty()) return grpc::InsecureServerCredentials();
+  grpc::SslServerCredentialsOptions options(config.tls_client_ca().empty()
+                                                ? GRPC_SSL_DONT_REQUEST_CLIENT_CERTIFICATE
+                                                : GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY);
+  if (!config.tls_client_ca().empty())
+    options.pem_root_certs = readTextFile(config.tls_client_ca(), "--tls-client-ca");
+  options.pem_key_cert_pairs.push_back(
+      {readTextFile(config.tls_key(), "--tls-key"), readTextFile(config.tls_cert(), "--tls-cert")});
+  return grpc::SslServerCredentials(options);
+}
+
+/// "<grpc port> <metrics port>\n", written atomically so a reader never
+/// sees half of it.
+void writeReadyFile(const std::string& path, int grpc_port, int metrics_port) {
+  const std::string temp = path + ".tmp";
+  {
+    std::ofstream file(temp, std::ios::trunc);
+    file << grpc_port << " " << metrics_port << "\n";
+  }
+  if (std::rename(temp.c_str(), path.c_str()) != 0) log("cannot write the ready file " + path);
+}
+
+int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals) {
+  // The warm-start cache, with what the last run left.
+  WarmCacheOptions cache_options;
+  cache_options.max_entries = static_cast<size_t>(config.cache_max_entries());
+  cache_options.max_bytes = static_cast<size_t>(config.cache_max_bytes());
+  cache_options.shards = config.cache_shards();
+  cache_options.max_distance = config.warm_max_distance();
+  cache_options.min_store_distance = config.warm_min_store_distance();
+  WarmCache cache(cache_options);
+  const bool cache_on = config.cache_max_entries() > 0;
+  if (cache_on && !config.cache_file().empty()) {
+    const WarmCacheLoadReport report = cache.load(config.cache_file());
+    if (report.loaded)
+      log("warm-start cache: " + std::to_string(report.entries) + " entries from " + config.cache_file());
+    else
+      log("warm-start cache: " + config.cache_file() + " ignored (" + report.problem + "); starting empty");
+  }
+
+  // The built-in default system.
+  SystemRegistry registry(static_cast<size_t>(config.max_systems()),
+                          static_cast<size_t>(config.max_adhoc_systems()));
+  {
+    ccr::CaseSpec spec;
+    try {
+      spec = config.default_system().empty() ? ccr::parseCaseJson(kDefaultSystemJson)
+                                             : ccr::loadCaseFile(config.default_system());
+      SystemRegistry::Outcome outcome;
+      registry.registerSystem("default", spec, true, &outcome);
+    } catch (const ccr::InvalidInput& e) {
+      throw ConfigError("--default-system " + config.default_system() + ": " + e.what());
+    }
+  }
+
+  Metrics metrics(config.metrics_listen(), cache_on ? &cache : nullptr);
+  const int workers = workerCount(config);
+  boost::asio::thread_pool pool(static_cast<size_t>(workers));
+  const Engine engine(cache_on ? &cache : nullptr);
+  ModelServiceImpl service(config, registry, engine, metrics, pool);
+
+  grpc::EnableDefaultHealthCheckService(true);
+  if (config.reflection()) grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  int port = 0;
+  builder.AddListeningPort(config.listen(), serverCredentials(config), &port);
+  builder.RegisterService(&service);
+  builder.SetMaxReceiveMessageSize(config.max_message_bytes());
+  builder.SetMaxSendMessageSize(config.max_message_bytes());
+  // Planning clients may keep a connection warm with pings every 10 s.
+  builder.AddChannelArgument(GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS, 10000);
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1);
+  std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
+  if (!server || port == 0) {
+    log("cannot listen on " + config.listen() + " (address in use, or not an address of this host?)");
+    return 1;
+  }
+  grpc::HealthCheckServiceInterface* health = server->GetHealthCheckService();
+  health->SetServingStatus("", true);
+  health->SetServingStatus(kServiceName, true);
+
+  const std::string host = config.listen().substr(0, config.listen().rfind(':'));
+  std::ostringstream banner;
+  banner << "serving " << kServiceName << " on " << host << ":" << port
+         << (config.tls_cert().empty() ? "" : " (TLS")
+         << (config.tls_client_ca().empty() ? "" : ", client certificates required")
+         << (config.tls_cert().empty() ? "" : ")") << ", " << workers << " workers, in-flight limit "
+         << config.max_in_flight();
+  if (metrics.port() > 0)
+    banner << ", metrics http://" << config.metrics_listen().substr(0, config.metrics_listen().rfind(':'))
+           << ":" << metrics.port() << "/metrics";
+  log(banner.str());
+  if (!config.ready_file().empty()) writeReadyFile(config.ready_file(), port, metrics.port());
+
+  int signal_number = 0;
+  sigwait(&stop_signals, &signal_number);
+  log(std::string(signal_number == SIGINT ? "SIGINT" : "SIGTERM") + ": draining (" +
+      std::to_string(service.inFlight()) + " in flight)");
+  health->SetServingStatus("", false);
+  health->SetServingStatus(kServiceName, false);
+  if (config.shutdown_grace_ms() > 0)
+    std::this_thread::sleep_for(std::chrono::milliseconds(config.shutdown_grace_ms()));
+  service.stopAdmitting();
+  const auto drain = std::chrono::duration_cast<std::chrono::nanoseconds>(
+      std::chrono::duration<double>(config.drain_timeout_s()));
+  server->Shutdown(std::chrono::system_clock::now() + drain);
+  pool.join();
+
+  if (cache_on && !config.cache_file().empty()) {
+    std::string error;
+    if (cache.save(config.cache_file(), &error))
+      log("warm-start cache: " + std::to_string(cache.stats().entries) + " entries saved to " +
+          config.cache_file());
+    else
+      log("warm-start cache not saved: " + error);
+  }
+  log("stopped");
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  // Every thread inherits this mask, so SIGTERM / SIGINT reach only sigwait.
+  sigset_t stop_signals;
+  sigemptyset(&stop_signals);
+  sigaddset(&stop_signals, SIGTERM);
+  sigaddset(&stop_signals, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+  signal(SIGPIPE, SIG_IGN);
+  try {
+    bool help = false;
+    const ccr::ccrd::Config config = parseCommandLine(argc, argv, &help);
+    if (help) {
+      std::cout << helpText();
+      return 0;
+    }
+    checkConfig(config);
+    return serve(config, stop_signals);
+  } catch (const ConfigError& e) {
+    log(e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    log(std::string("cannot start: ") + e.what());
+    return 1;
+  }
+}

@@ -1,0 +1,276 @@
+#include "config.hpp"
+
+#include <google/protobuf/descriptor.h>
+#include <google/protobuf/util/json_util.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+namespace ccr::server {
+namespace {
+
+namespace pb = google::protobuf;
+
+std::string flagName(const std::string& field) {
+  std::string flag = "--" + field;
+  std::replace(flag.begin(), flag.end(), '_', '-');
+  return flag;
+}
+
+std::string fieldName(const std::string& flag) {
+  std::string field = flag.substr(2);
+  std::replace(field.begin(), field.end(), '-', '_');
+  return field;
+}
+
+/// Sets one field from its text, by the field's type.
+void setField(ccrd::Config* config, const pb::FieldDescriptor* field, const std::string& text,
+              const std::string& flag) {
+  const pb::Reflection* reflection = config->GetReflection();
+  auto bad = [&](const char* what) { throw ConfigError(flag + ": \"" + text + "\" is not " + what); };
+  switch (field->cpp_type()) {
+    case pb::FieldDescriptor::CPPTYPE_STRING:
+      reflection->SetString(config, field, text);
+      return;
+    case pb::FieldDescriptor::CPPTYPE_BOOL:
+      if (text == "true" || text == "1" || text.empty()) {
+        reflection->SetBool(config, field, true);
+      } else if (text == "false" || text == "0") {
+        reflection->SetBool(config, field, false);
+      } else {
+        bad("true or false");
+      }
+      return;
+    case pb::FieldDescriptor::CPPTYPE_INT32:
+    case pb::FieldDescriptor::CPPTYPE_INT64: {
+      char* end = nullptr;
+      errno = 0;
+      const long long value = std::strtoll(text.c_str(), &end, 10);
+      if (text.empty() || *end != '\0' || errno == ERANGE) bad("an integer");
+      if (field->cpp_type() == pb::FieldDescriptor::CPPTYPE_INT32) {
+        if (value < INT32_MIN || value > INT32_MAX) bad("a 32-bit integer");
+        reflection->SetInt32(config, field, static_cast<int32_t>(value));
+      } else {
+        reflection->SetInt64(config, field, value);
+      }
+      return;
+    }
+    case pb::FieldDescriptor::CPPTYPE_DOUBLE: {
+      char* end = nullptr;
+      errno = 0;
+      const double value = std::strtod(text.c_str(), &end);
+      if (text.empty() || *end != '\0' || errno == ERANGE || !std::isfinite(value)) bad("a finite number");
+      reflection->SetDouble(config, field, value);
+      return;
+    }
+    default:
+      throw ConfigError(flag + ": unsupported option type");
+  }
+}
+
+ccrd::Config readConfigFile(const std::string& path) {
+  std::ifstream file(path, std::ios::binary);
+  if (!file) throw ConfigError("--config " + path + ": cannot open the file");
+  std::stringstream text;
+  text << file.rdbuf();
+  ccrd::Config config;
+  pb::util::JsonParseOptions options;
+  options.ignore_unknown_fields = false;
+  const auto status = pb::util::JsonStringToMessage(text.str(), &config, options);
+  if (!status.ok()) {
+    std::string message(status.message());
+    std::replace(message.begin(), message.end(), '\n', ' ');
+    throw ConfigError("--config " + path + ": " + message);
+  }
+  return config;
+}
+
+}  // namespace
+
+ccrd::Config defaultConfig() {
+  ccrd::Config c;
+  c.set_listen("127.0.0.1:50051");
+  c.set_metrics_listen("127.0.0.1:9464");
+  c.set_ready_file("");
+  c.set_workers(0);
+  c.set_max_in_flight(256);
+  c.set_max_message_bytes(16 << 20);
+  c.set_max_shape_points(2000);
+  c.set_max_workspace_samples(200000);
+  c.set_max_systems(64);
+  c.set_max_adhoc_systems(256);
+  c.set_cache_file("");
+  c.set_cache_max_entries(20000);
+  c.set_cache_max_bytes(int64_t{256} << 20);
+  c.set_cache_shards(16);
+  c.set_warm_max_distance(0.02);
+  c.set_warm_min_store_distance(2e-4);
+  c.set_default_system("");
+  c.set_tls_cert("");
+  c.set_tls_key("");
+  c.set_tls_client_ca("");
+  c.set_shutdown_grace_ms(0);
+  c.set_drain_timeout_s(10.0);
+  c.set_reflection(true);
+  return c;
+}
+
+ccrd::Config parseCommandLine(int argc, const char* const* argv, bool* help) {
+  *help = false;
+  // name, value pairs: "--name value" or "--name=value"; a bool may stand alone.
+  std::vector<std::pair<std::string, std::string>> flags;
+  const pb::Descriptor* descriptor = ccrd::Config::descriptor();
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    if (arg == "--help" || arg == "-h") {
+      *help = true;
+      return defaultConfig();
+    }
+    if (arg.rfind("--", 0) != 0) throw ConfigError("unexpected argument \"" + arg + "\"; try ccrd --help");
+    const size_t equals = arg.find('=');
+    std::string name = arg.substr(0, equals);
+    if (equals != std::string::npos) {
+      flags.emplace_back(name, arg.substr(equals + 1));
+      continue;
+    }
+    const pb::FieldDescriptor* field = descriptor->FindFieldByName(fieldName(name));
+    const bool is_bool = field && field->cpp_type() == pb::FieldDescriptor::CPPTYPE_BOOL;
+    if (is_bool && (i + 1 >= argc || std::string(argv[i + 1]).rfind("--", 0) == 0)) {
+      flags.emplace_back(name, "true");
+      continue;
+    }
+    if (i + 1 >= argc) throw ConfigError(name + ": needs a value");
+    flags.emplace_back(name, argv[++i]);
+  }
+
+  ccrd::Config config = defaultConfig();
+  for (const auto& [name, value] : flags)
+    if (name == "--config") config.MergeFrom(readConfigFile(value));
+  for (const auto& [name, value] : flags) {
+    if (name == "--config") continue;
+    const pb::FieldDescriptor* field = descriptor->FindFieldByName(fieldName(name));
+    if (!field || name.find('_') != std::string::npos)
+      throw ConfigError("unknown option " + name + "; try ccrd --help");
+    setField(&config, field, value, name);
+  }
+  return config;
+}
+
+void checkConfig(const ccrd::Config& c) {
+  auto atLeast = [](long long value, long long lo, const char* field) {
+    if (value < lo)
+      throw ConfigError(flagName(field) + ": " + std::to_string(value) + " is below " + std::to_string(lo));
+  };
+  if (c.listen().empty()) throw ConfigError("--listen: must not be empty");
+  atLeast(c.workers(), 0, "workers");
+  atLeast(c.max_in_flight(), 1, "max_in_flight");
+  atLeast(c.max_message_bytes(), 1024, "max_message_bytes");
+  atLeast(c.max_shape_points(), 0, "max_shape_points");
+  atLeast(c.max_workspace_samples(), 1, "max_workspace_samples");
+  atLeast(c.max_systems(), 1, "max_systems");
+  atLeast(c.max_adhoc_systems(), 1, "max_adhoc_systems");
+  atLeast(c.cache_max_entries(), 0, "cache_max_entries");
+  atLeast(c.cache_max_bytes(), 0, "cache_max_bytes");
+  atLeast(c.cache_shards(), 1, "cache_shards");
+  atLeast(c.shutdown_grace_ms(), 0, "shutdown_grace_ms");
+  if (!(c.warm_max_distance() >= 0.0)) throw ConfigError("--warm-max-distance: must be >= 0");
+  if (!(c.warm_min_store_distance() >= 0.0)) throw ConfigError("--warm-min-store-distance: must be >= 0");
+  if (!(c.drain_timeout_s() >= 0.0)) throw ConfigError("--drain-timeout-s: must be >= 0");
+  if (c.tls_cert().empty() != c.tls_key().empty())
+    throw ConfigError("--tls-cert and --tls-key: give both (TLS) or neither");
+  if (!c.tls_client_ca().empty() && c.tls_cert().empty())
+    throw ConfigError("--tls-client-ca: needs --tls-cert and --tls-key (mutual TLS is TLS first)");
+}
+
+int workerCount(const ccrd::Config& config) {
+  if (config.workers() > 0) return config.workers();
+  return static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+}
+
+std::string helpText() {
+  const ccrd::Config d = defaultConfig();
+  std::ostringstream out;
+  out << "usage: ccrd [--config FILE] [--option value ...]\n"
+         "\n"
+         "ccrd serves the ccr model over gRPC (ccr.v1.ModelService, proto/ccr/v1/ccr.proto) with the\n"
+         "standard grpc.health.v1 health service and server reflection. It binds loopback unless told\n"
+         "otherwise. Options come from the defaults below, then the JSON config file, then the flags;\n"
+         "the config file holds the same names in snake_case, e.g. {\"max_in_flight\": 64}.\n"
+         "\n"
+         "  --config FILE                 JSON config file (fields as the flags, snake_case)\n"
+         "\n"
+         "network\n"
+         "  --listen HOST:PORT            gRPC address (default "
+      << d.listen()
+      << "); port 0 picks a free one\n"
+         "  --metrics-listen HOST:PORT    Prometheus metrics at http://HOST:PORT/metrics (default "
+      << d.metrics_listen()
+      << ");\n"
+         "                                \"\" turns them off\n"
+         "  --ready-file FILE             once serving, write \"<grpc port> <metrics port>\" there\n"
+         "  --tls-cert FILE --tls-key FILE  serve TLS with this PEM certificate chain and key\n"
+         "  --tls-client-ca FILE          also require client certificates signed by this CA (mTLS)\n"
+         "\n"
+         "work\n"
+         "  --workers N                   solver threads, one workspace each (default 0: one per core)\n"
+         "  --max-in-flight N             requests admitted at once; more fail at once with\n"
+         "                                RESOURCE_EXHAUSTED (default "
+      << d.max_in_flight()
+      << ")\n"
+         "  --max-message-bytes N         largest request/response message (default "
+      << d.max_message_bytes()
+      << ")\n"
+         "  --max-shape-points N          largest shape_points of a request (default "
+      << d.max_shape_points()
+      << ")\n"
+         "  --max-workspace-samples N     largest Workspace sample count (default "
+      << d.max_workspace_samples()
+      << ")\n"
+         "  --max-systems N               registered systems at most (default "
+      << d.max_systems()
+      << ")\n"
+         "  --max-adhoc-systems N         systems of full-case requests kept built (default "
+      << d.max_adhoc_systems()
+      << ")\n"
+         "  --default-system CASE.json    the system served as \"default\" (default: the paper's\n"
+         "                                supportive catheter pair, compiled in)\n"
+         "\n"
+         "warm-start cache (converged solutions seeding nearby solves)\n"
+         "  --cache-file FILE             loaded at start, saved atomically at shutdown (default none);\n"
+         "                                a corrupt or foreign file is reported and ignored\n"
+         "  --cache-max-entries N         entries over all systems (default "
+      << d.cache_max_entries()
+      << "; 0 turns the cache off)\n"
+         "  --cache-max-bytes N           bytes of entries (default "
+      << d.cache_max_bytes()
+      << ")\n"
+         "  --cache-shards N              independent locks (default "
+      << d.cache_shards()
+      << ")\n"
+         "  --warm-max-distance X         farthest seed, in actuation normalised by the limits (default "
+      << d.warm_max_distance()
+      << ",\n"
+         "                                i.e. 20 mm on a 1000 mm insertion range)\n"
+         "  --warm-min-store-distance X   a solution nearer than this to a cached one is not stored\n"
+         "                                (default "
+      << d.warm_min_store_distance()
+      << ")\n"
+         "\n"
+         "shutdown (SIGTERM or SIGINT): health goes NOT_SERVING, in-flight requests finish, the cache\n"
+         "is saved, exit 0\n"
+         "  --shutdown-grace-ms N         keep accepting this long after NOT_SERVING (default "
+      << d.shutdown_grace_ms()
+      << ")\n"
+         "  --drain-timeout-s X           in-flight requests get this long, then are cancelled (default "
+      << d.drain_timeout_s()
+      << ")\n"
+         "  --reflection true|false       gRPC server reflection (default true)\n";
+  return out.str();
+}
+
+}  // namespace ccr::server

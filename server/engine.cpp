@@ -1,0 +1,158 @@
+#include "engine.hpp"
+
+#include <cmath>
+#include <limits>
+#include <unordered_map>
+
+#include "ccr/case_io.hpp"
+#include "ccr/v1/ccr.pb.h"
+#include "ccr/validate.hpp"
+
+namespace ccr::server {
+namespace {
+
+/// A system request's actuation is `actuation[i]`, not the registered
+/// description's `robots[i].actuation`: name the field the client sent.
+FieldError asRequestField(FieldError error) {
+  const std::string prefix = "robots[";
+  if (error.path.rfind(prefix, 0) != 0) return error;
+  const size_t close = error.path.find(']');
+  const std::string rest = error.path.substr(close + 1);
+  if (close != std::string::npos && rest.rfind(".actuation", 0) == 0)
+    error.path = "actuation[" + error.path.substr(prefix.size(), close - prefix.size()) + "]" +
+                 rest.substr(std::string(".actuation").size());
+  return error;
+}
+
+const char* firstDescriptionField(const v1::Case& request) {
+  if (request.robots_size() > 0) return "robots";
+  if (request.objects_size() > 0) return "objects";
+  if (request.couplings_size() > 0) return "couplings";
+  if (request.loads_size() > 0) return "loads";
+  return nullptr;
+}
+
+}  // namespace
+
+Problem resolveProblem(const v1::Case& request, SystemRegistry& registry, const RequestLimits& limits) {
+  Problem p;
+  CaseSpec spec;
+  if (!request.system_id().empty()) {
+    p.system = registry.find(request.system_id());
+    if (!p.system)
+      throw SystemNotFound("system_id: no system \"" + request.system_id() +
+                           "\" is registered (ListSystems names them)");
+    if (const char* field = firstDescriptionField(request))
+      throw InvalidInput(
+          FieldError{field, "must be left out with a system_id (the registered description is used)"});
+    spec = p.system->spec;
+    if (request.actuation_size() > 0) {
+      if (request.actuation_size() != static_cast<int>(spec.robots.size()))
+        throw InvalidInput(FieldError{"actuation", "has " + std::to_string(request.actuation_size()) +
+                                                       " entries; system \"" + request.system_id() +
+                                                       "\" has " + std::to_string(spec.robots.size()) +
+                                                       " robots"});
+      for (int i = 0; i < request.actuation_size(); ++i) {
+        const v1::Actuation& a = request.actuation(i);
+        spec.robots[i].actuation = Actuation{a.insertion_mm(), a.rotation_rad(), a.curvature_per_mm()};
+      }
+    }
+    if (request.has_solver()) spec.solver = solverOptionsFromProto(request.solver());
+    if (request.shape_points() != 0) spec.shape_points = request.shape_points();
+    std::vector<Actuation> q;
+    for (const RobotSpec& robot : spec.robots) q.push_back(robot.actuation);
+    if (auto error = p.system->system->checkActuation(q)) throw InvalidInput(asRequestField(*error));
+    if (auto error = validateCase(spec)) throw InvalidInput(asRequestField(*error));
+  } else {
+    spec = caseFromProto(request);
+    if (auto error = validateCase(spec)) throw InvalidInput(*error);
+    p.system = registry.resolve(spec);
+  }
+  if (spec.shape_points > limits.max_shape_points)
+    throw InvalidInput(FieldError{"shape_points", std::to_string(spec.shape_points) +
+                                                      " exceeds this server's limit of " +
+                                                      std::to_string(limits.max_shape_points)});
+  for (const RobotSpec& robot : spec.robots) p.q.push_back(robot.actuation);
+  if (auto error = p.system->system->checkActuation(p.q)) throw InvalidInput(*error);
+  p.options = std::move(spec.solver);
+  p.shape_points = spec.shape_points;
+  return p;
+}
+
+Workspace& Engine::workspaceFor(const SystemEntry& entry) {
+  struct Slot {
+    std::shared_ptr<const System> system;  // keeps the workspace's System alive
+    std::unique_ptr<Workspace> workspace;
+    uint64_t last_used = 0;
+  };
+  constexpr size_t kMaxSlots = 16;
+  thread_local std::unordered_map<std::string, Slot> slots;
+  thread_local uint64_t clock = 0;
+  Slot& slot = slots[entry.hash];
+  if (slot.system != entry.system) {  // new, or the registry rebuilt the system
+    slot.system = entry.system;
+    slot.workspace = std::make_unique<Workspace>(*entry.system);
+  }
+  slot.last_used = ++clock;
+  if (slots.size() > kMaxSlots) {
+    auto oldest = slots.end();
+    for (auto it = slots.begin(); it != slots.end(); ++it)
+      if (it->first != entry.hash &&
+          (oldest == slots.end() || it->second.last_used < oldest->second.last_used))
+        oldest = it;
+    if (oldest != slots.end()) slots.erase(oldest);
+  }
+  return *slots[entry.hash].workspace;
+}
+
+SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
+                       std::chrono::steady_clock::time_point deadline) const {
+  SolveOptions options = p.options;
+  options.cancel = cancel;
+  options.deadline = deadline;
+  const SystemEntry& entry = *p.system;
+  const System& system = *entry.system;
+  SolveRun run;
+  run.workspace = &workspaceFor(entry);
+  Workspace& ws = *run.workspace;
+
+  const bool use_cache = cache_ && cache_->options().max_entries > 0 && options.initial_wrench.empty();
+  std::vector<double> key;
+  std::optional<WarmCache::Seed> seed;
+  if (use_cache) {
+    key = entry.cacheKey(p.q);
+    seed = cache_->nearest(entry.hash, key);
+    // A seed of another layout (a foreign cache file whose hash matched)
+    // is no seed.
+    if (seed && seed->state->unknowns.size() != system.unknownCount()) seed.reset();
+  }
+  if (seed) {
+    run.seed_distance = seed->distance;
+    run.summary = ccr::solve(system, p.q, options, ws, seed->state.get());
+    run.warm_started = run.summary.converged;
+    if (!run.summary.converged && run.summary.termination != Termination::kCancelled) {
+      const SolveSummary warm = run.summary;
+      run.cold_fallback = true;
+      run.summary = ccr::solve(system, p.q, options, ws);
+      // The work of both attempts is the work of this request.
+      run.summary.iterations += warm.iterations;
+      run.summary.sweeps += warm.sweeps;
+      run.summary.solve_time_us += warm.solve_time_us;
+    }
+  } else {
+    run.summary = ccr::solve(system, p.q, options, ws);
+  }
+  if (use_cache && run.summary.converged) {
+    // No seed within max_distance means the nearest entry is at least that
+    // far: no second scan needed unless the bounds are unusual.
+    const WarmCacheOptions& co = cache_->options();
+    const double nearest = seed ? seed->distance
+                           : co.max_distance >= co.min_store_distance
+                               ? co.max_distance
+                               : std::numeric_limits<double>::infinity();
+    if (nearest >= co.min_store_distance) cache_->store(entry.hash, key, run.summary, ws.state(), nearest);
+  }
+  return run;
+}
+
+}  // namespace ccr::server

@@ -1,0 +1,80 @@
+// What a ccrd worker does with a request: resolve it into the library's
+// inputs (system, actuation, options), then call the library, seeding the
+// solve from the warm-start cache. No gRPC here: the service (service.hpp)
+// translates messages and statuses around it.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "ccr/solver.hpp"
+#include "systems.hpp"
+#include "warm_cache.hpp"
+
+namespace ccr::v1 {
+class Case;
+}
+
+namespace ccr::server {
+
+/// A request naming a system that is not registered (NOT_FOUND).
+struct SystemNotFound : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+/// Request bounds beyond the library's own (validate.hpp).
+struct RequestLimits {
+  int max_shape_points = 2000;
+};
+
+/// A request resolved against the registry: what the library is called with.
+struct Problem {
+  std::shared_ptr<const SystemEntry> system;
+  std::vector<Actuation> q;
+  SolveOptions options;
+  int shape_points = 0;
+};
+
+/// A full case (caseFromProto, validateCase, the shared System of its
+/// description) or a system_id with an actuation (checked as a case of that
+/// system would be). Throws InvalidInput naming the field, or SystemNotFound.
+Problem resolveProblem(const v1::Case& request, SystemRegistry& registry, const RequestLimits& limits);
+
+/// One solve as the engine ran it.
+struct SolveRun {
+  SolveSummary summary;
+  Workspace* workspace = nullptr;  ///< holds the solve (this worker's, for this system)
+  bool warm_started = false;       ///< the result came from a cached seed
+  bool cold_fallback = false;      ///< a seed was tried, did not converge, the cold solve followed
+  double seed_distance = 0.0;      ///< normalised distance to the seed tried (0: none)
+};
+
+class Engine {
+ public:
+  /// cache may be null: every solve is cold.
+  explicit Engine(WarmCache* cache) : cache_(cache) {}
+
+  /// On a worker thread: the solve of p. With a cached seed within reach, a
+  /// warm solve from it; if that does not converge (and was not stopped), the
+  /// cold solve. A converged result is offered to the cache. `cancel` and
+  /// `deadline` stop it between LM iterations and path steps
+  /// (Termination::kCancelled). A given solver.initial_wrench means the
+  /// caller asked for exactly that start: the cache is neither read nor written.
+  SolveRun solve(const Problem& p, const std::atomic<bool>* cancel,
+                 std::chrono::steady_clock::time_point deadline) const;
+
+  /// This worker thread's workspace for a system (one per system per
+  /// thread, kept across requests; the least recently used goes past 16).
+  static Workspace& workspaceFor(const SystemEntry& system);
+
+  WarmCache* cache() const { return cache_; }
+
+ private:
+  WarmCache* cache_;
+};
+
+}  // namespace ccr::server

@@ -1,0 +1,351 @@
+#include "service.hpp"
+
+#include <boost/asio/post.hpp>
+#include <utility>
+
+#include "ccr/case_io.hpp"
+#include "ccr/jacobian.hpp"
+#include "ccr/validate.hpp"
+
+namespace ccr::server {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+/// A solve the library stopped: the deadline passed or the client went.
+grpc::Status stoppedStatus(Clock::time_point deadline) {
+  if (Clock::now() >= deadline)
+    return grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "deadline exceeded; the solve was stopped");
+  return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled by the client; the solve was stopped");
+}
+
+/// Runs a handler's work and maps the library's exceptions to statuses.
+template <typename Work>
+grpc::Status guarded(Work&& work) {
+  try {
+    return work();
+  } catch (const InvalidInput& e) {
+    return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, e.what());
+  } catch (const SystemNotFound& e) {
+    return grpc::Status(grpc::StatusCode::NOT_FOUND, e.what());
+  } catch (const std::exception& e) {
+    return grpc::Status(grpc::StatusCode::INTERNAL, std::string("internal error: ") + e.what());
+  }
+}
+
+void fillWarmStart(const SolveRun& run, const SystemEntry& system, v1::WarmStart* out) {
+  out->set_warm_started(run.warm_started);
+  out->set_distance(run.seed_distance);
+  out->set_cold_fallback(run.cold_fallback);
+  out->set_system_hash(system.hash);
+}
+
+void recordIterations(Metrics& metrics, const SolveRun& run) {
+  metrics.solveIterations(run.warm_started    ? "warm"
+                          : run.cold_fallback ? "fallback"
+                                              : "cold",
+                          run.summary.iterations);
+}
+
+/// extractSolution reports the workspace's last solve; after a cold
+/// fallback the work of the failed warm attempt belongs to the request too.
+void countBothAttempts(const SolveRun& run, SolveSummary* summary) {
+  summary->iterations = run.summary.iterations;
+  summary->sweeps = run.summary.sweeps;
+  summary->solve_time_us = run.summary.solve_time_us;
+}
+
+void writeActuation(const Actuation& a, v1::Actuation* out) {
+  out->set_insertion_mm(a.insertion_mm);
+  out->set_rotation_rad(a.rotation_rad);
+  out->set_curvature_per_mm(a.curvature_per_mm);
+}
+
+/// Errors of a registered description name its fields under "system.".
+InvalidInput underSystem(const InvalidInput& e) {
+  FieldError error = e.error();
+  error.path = error.path.empty() ? "system" : "system." + error.path;
+  return InvalidInput(error);
+}
+
+}  // namespace
+
+std::chrono::steady_clock::time_point steadyDeadline(const grpc::ServerContextBase& context) {
+  const auto deadline = context.deadline();
+  if (deadline == std::chrono::system_clock::time_point::max()) return Clock::time_point::max();
+  const auto remaining = deadline - std::chrono::system_clock::now();
+  return Clock::now() + std::chrono::duration_cast<Clock::duration>(remaining);
+}
+
+// ---------------------------------------------------------------------------
+// Reactors
+// ---------------------------------------------------------------------------
+
+/// One unary call: records its metrics and releases its admission when done.
+class ModelServiceImpl::UnaryCall final : public grpc::ServerUnaryReactor {
+ public:
+  UnaryCall(ModelServiceImpl& service, Rpc rpc) : service_(service), rpc_(rpc), start_(Clock::now()) {}
+
+  void OnCancel() override { cancelled_.store(true, std::memory_order_relaxed); }
+  void OnDone() override {
+    if (admitted_) service_.release();
+    service_.finished(rpc_, code_, start_);
+    delete this;
+  }
+
+  void finish(const grpc::Status& status) {
+    code_ = status.error_code();
+    Finish(status);
+  }
+  const std::atomic<bool>* cancelFlag() const { return &cancelled_; }
+  bool admitted_ = false;
+
+ private:
+  ModelServiceImpl& service_;
+  Rpc rpc_;
+  Clock::time_point start_;
+  grpc::StatusCode code_ = grpc::StatusCode::OK;
+  std::atomic<bool> cancelled_{false};
+};
+
+/// SolveStream: read one Case, solve it on the pool, write its result, read
+/// the next; the first failing message finishes the stream with its status.
+class ModelServiceImpl::StreamCall final : public grpc::ServerBidiReactor<v1::Case, v1::SolveResult> {
+ public:
+  StreamCall(ModelServiceImpl& service, grpc::CallbackServerContext* context)
+      : service_(service), context_(context) {
+    StartRead(&request_);
+  }
+
+  void OnReadDone(bool ok) override {
+    if (!ok) {  // the client closed its side (or went away)
+      Finish(grpc::Status::OK);
+      return;
+    }
+    grpc::Status refusal;
+    if (!service_.admit(Rpc::kSolveStream, &refusal)) {
+      service_.finished(Rpc::kSolveStream, refusal.error_code(), Clock::now());
+      Finish(refusal);
+      return;
+    }
+    const Clock::time_point start = Clock::now();
+    boost::asio::post(service_.pool(), [this, start] {
+      const grpc::Status status = guarded([&] {
+        response_.Clear();
+        return service_.solveOne(request_, &response_, &cancelled_, steadyDeadline(*context_));
+      });
+      service_.release();
+      service_.finished(Rpc::kSolveStream, status.error_code(), start);
+      if (!status.ok()) {
+        Finish(status);
+        return;
+      }
+      StartWrite(&response_);
+    });
+  }
+
+  void OnWriteDone(bool ok) override {
+    if (!ok) {
+      Finish(grpc::Status(grpc::StatusCode::CANCELLED, "the stream broke while writing a result"));
+      return;
+    }
+    StartRead(&request_);
+  }
+
+  void OnCancel() override { cancelled_.store(true, std::memory_order_relaxed); }
+  void OnDone() override { delete this; }
+
+ private:
+  ModelServiceImpl& service_;
+  grpc::CallbackServerContext* context_;
+  v1::Case request_;
+  v1::SolveResult response_;
+  std::atomic<bool> cancelled_{false};
+};
+
+// ---------------------------------------------------------------------------
+// The service
+// ---------------------------------------------------------------------------
+
+ModelServiceImpl::ModelServiceImpl(const ccrd::Config& config, SystemRegistry& registry, const Engine& engine,
+                                   Metrics& metrics, boost::asio::thread_pool& pool)
+    : registry_(registry),
+      engine_(engine),
+      metrics_(metrics),
+      pool_(pool),
+      max_in_flight_(config.max_in_flight()) {
+  limits_.max_shape_points = std::min(config.max_shape_points(), kMaxShapePoints);
+}
+
+bool ModelServiceImpl::admit(Rpc rpc, grpc::Status* refusal) {
+  if (!accepting_.load(std::memory_order_relaxed)) {
+    *refusal = grpc::Status(grpc::StatusCode::UNAVAILABLE, "ccrd is shutting down");
+    return false;
+  }
+  if (in_flight_.fetch_add(1, std::memory_order_relaxed) >= max_in_flight_) {
+    in_flight_.fetch_sub(1, std::memory_order_relaxed);
+    metrics_.rejected(rpc);
+    *refusal = grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                            "ccrd is at its limit of " + std::to_string(max_in_flight_) +
+                                " requests in flight (--max-in-flight); retry later");
+    return false;
+  }
+  metrics_.inFlight(+1);
+  return true;
+}
+
+void ModelServiceImpl::release() {
+  in_flight_.fetch_sub(1, std::memory_order_relaxed);
+  metrics_.inFlight(-1);
+}
+
+void ModelServiceImpl::finished(Rpc rpc, grpc::StatusCode code, Clock::time_point start) {
+  metrics_.request(rpc, static_cast<int>(code), std::chrono::duration<double>(Clock::now() - start).count());
+}
+
+template <typename Work>
+grpc::ServerUnaryReactor* ModelServiceImpl::unary(grpc::CallbackServerContext* context, Rpc rpc, bool on_pool,
+                                                  Work work) {
+  auto* call = new UnaryCall(*this, rpc);
+  grpc::Status refusal;
+  if (!admit(rpc, &refusal)) {
+    call->finish(refusal);
+    return call;
+  }
+  call->admitted_ = true;
+  auto task = [call, context, work = std::move(work)]() mutable {
+    call->finish(guarded([&] { return work(call->cancelFlag(), steadyDeadline(*context)); }));
+  };
+  if (on_pool) {
+    boost::asio::post(pool_, std::move(task));
+  } else {
+    task();
+  }
+  return call;
+}
+
+grpc::Status ModelServiceImpl::solveOne(const v1::Case& request, v1::SolveResult* response,
+                                        const std::atomic<bool>* cancel, Clock::time_point deadline) {
+  const Problem p = resolveProblem(request, registry_, limits_);
+  const SolveRun run = engine_.solve(p, cancel, deadline);
+  if (run.summary.termination == Termination::kCancelled) return stoppedStatus(deadline);
+  recordIterations(metrics_, run);
+  Solution solution = extractSolution(*p.system->system, p.q, p.options, *run.workspace, p.shape_points);
+  countBothAttempts(run, &solution.summary);
+  *response = solutionToProto(solution);
+  fillWarmStart(run, *p.system, response->mutable_warm_start());
+  return grpc::Status::OK;
+}
+
+grpc::ServerUnaryReactor* ModelServiceImpl::Solve(grpc::CallbackServerContext* context,
+                                                  const v1::Case* request, v1::SolveResult* response) {
+  return unary(context, Rpc::kSolve, true, [this, request, response](auto cancel, auto deadline) {
+    return solveOne(*request, response, cancel, deadline);
+  });
+}
+
+grpc::ServerBidiReactor<v1::Case, v1::SolveResult>* ModelServiceImpl::SolveStream(
+    grpc::CallbackServerContext* context) {
+  return new StreamCall(*this, context);
+}
+
+grpc::ServerUnaryReactor* ModelServiceImpl::Jacobian(grpc::CallbackServerContext* context,
+                                                     const v1::JacobianRequest* request,
+                                                     v1::JacobianResult* response) {
+  return unary(context, Rpc::kJacobian, true, [this, request, response](auto cancel, auto deadline) {
+    const Problem p = resolveProblem(request->problem(), registry_, limits_);
+    const System& system = *p.system->system;
+    int tip_robot = 0;
+    if (!request->tip_robot().empty()) {
+      tip_robot = system.robotIndex(request->tip_robot());
+      if (tip_robot < 0)
+        throw InvalidInput(FieldError{"tip_robot", "no robot named \"" + request->tip_robot() + "\""});
+    }
+    const SolveRun run = engine_.solve(p, cancel, deadline);
+    if (run.summary.termination == Termination::kCancelled) return stoppedStatus(deadline);
+    recordIterations(metrics_, run);
+    const TipJacobian tj = tipJacobian(system, p.q, p.options, *run.workspace, tip_robot);
+    response->set_converged(run.summary.converged && tj.converged);
+    response->set_robot(system.robots()[tip_robot].name);
+    for (const char* row : {"px", "py", "pz", "rx", "ry", "rz"}) response->add_rows(row);
+    for (const std::string& column : tj.columns) response->add_columns(column);
+    for (int r = 0; r < 6; ++r)
+      for (int c = 0; c < tj.actuation.cols(); ++c) response->add_jacobian(tj.actuation(r, c));
+    for (int r = 0; r < 6; ++r)
+      for (int c = 0; c < 6; ++c) response->add_compliance(tj.compliance(r, c));
+    v1::Pose* tip = response->mutable_tip();
+    for (int i = 0; i < 3; ++i) tip->add_position_mm(tj.tip.position_mm[i]);
+    for (double v :
+         {tj.tip.orientation.w(), tj.tip.orientation.x(), tj.tip.orientation.y(), tj.tip.orientation.z()})
+      tip->add_orientation_wxyz(v);
+    Solution solution = extractSolution(system, p.q, p.options, *run.workspace, 0);
+    countBothAttempts(run, &solution.summary);
+    *response->mutable_solve() = solutionToProto(solution);
+    fillWarmStart(run, *p.system, response->mutable_warm_start());
+    return grpc::Status::OK;
+  });
+}
+
+void ModelServiceImpl::fillSystemInfo(const SystemEntry& entry, v1::SystemInfo* info) const {
+  info->set_id(entry.id);
+  info->set_hash(entry.hash);
+  info->set_builtin(entry.builtin);
+  info->set_unknowns(entry.system->unknownCount());
+  for (const Robot& robot : entry.system->robots()) {
+    info->add_robots(robot.name);
+    writeActuation(robot.nominal_actuation, info->add_actuation());
+    v1::ActuationLimits* limits = info->add_limits();
+    limits->add_insertion_mm(robot.limits.insertion_mm.lo);
+    limits->add_insertion_mm(robot.limits.insertion_mm.hi);
+    limits->add_rotation_rad(robot.limits.rotation_rad.lo);
+    limits->add_rotation_rad(robot.limits.rotation_rad.hi);
+    limits->add_curvature_per_mm(robot.limits.curvature_per_mm.lo);
+    limits->add_curvature_per_mm(robot.limits.curvature_per_mm.hi);
+  }
+  if (engine_.cache())
+    info->set_cached_solutions(static_cast<int64_t>(engine_.cache()->entriesOf(entry.hash)));
+}
+
+grpc::ServerUnaryReactor* ModelServiceImpl::RegisterSystem(grpc::CallbackServerContext* context,
+                                                           const v1::RegisterSystemRequest* request,
+                                                           v1::SystemInfo* response) {
+  return unary(context, Rpc::kRegisterSystem, true, [this, request, response](auto, auto) {
+    CaseSpec spec;
+    try {
+      spec = caseFromProto(request->system());
+      if (auto error = validateCase(spec)) throw InvalidInput(*error);
+    } catch (const InvalidInput& e) {
+      throw underSystem(e);
+    }
+    SystemRegistry::Outcome outcome;
+    const auto entry = registry_.registerSystem(request->id(), spec, false, &outcome);
+    switch (outcome) {
+      case SystemRegistry::Outcome::kBadId:
+        return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                            "id: \"" + request->id() + "\" is not 1-64 characters of [A-Za-z0-9_.-]");
+      case SystemRegistry::Outcome::kIdTaken:
+        return grpc::Status(grpc::StatusCode::ALREADY_EXISTS,
+                            "id: \"" + request->id() + "\" is registered with another description");
+      case SystemRegistry::Outcome::kFull:
+        return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                            "ccrd holds its limit of registered systems (--max-systems)");
+      case SystemRegistry::Outcome::kRegistered:
+      case SystemRegistry::Outcome::kAlreadyRegistered:
+        break;
+    }
+    fillSystemInfo(*entry, response);
+    return grpc::Status::OK;
+  });
+}
+
+grpc::ServerUnaryReactor* ModelServiceImpl::ListSystems(grpc::CallbackServerContext* context,
+                                                        const v1::ListSystemsRequest*,
+                                                        v1::ListSystemsResponse* response) {
+  // A few map reads: cheap enough for gRPC's thread.
+  return unary(context, Rpc::kListSystems, false, [this, response](auto, auto) {
+    for (const auto& entry : registry_.registered()) fillSystemInfo(*entry, response->add_systems());
+    return grpc::Status::OK;
+  });
+}
+
+}  // namespace ccr::server
