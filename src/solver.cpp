@@ -813,7 +813,10 @@ struct Workspace::Impl {
       x.segment<3>(block.offset + 3) = w.moment_nmm / scales.moment_nmm();
       if (sys.couplings()[block.index].kind == CouplingKind::kAxialRevolute) x(block.offset + 5) = 0.0;
     }
-    evaluate(x, r);
+    // A guess so large that the rods cannot be integrated at this step (a
+    // curvature of radians per step overflows the sweep) is pulled towards
+    // zero until they can: LM cannot start from a non-finite residual.
+    for (int halvings = 0; !evaluate(x, r) && halvings < 64; ++halvings) x *= 0.5;
     for (const UnknownBlock& block : sys.unknownBlocks()) {
       if (block.kind != UnknownBlock::kWorldLoad) continue;
       const Load& load = sys.loads()[block.index];

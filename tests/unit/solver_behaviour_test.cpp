@@ -237,12 +237,13 @@ TEST(SolverBehaviour, ConvergenceStudyFromInitialWrenches) {
 /// The requirement: SND converges (residual below the tolerance) from all
 /// six guesses of the study.
 ///
-/// DISABLED: fails with the current solver on guesses 4-6. Measured: from
-/// 1 N / 10 N*mm LM stops at NO_PROGRESS (residual 6.6e-2), from 10 N /
-/// 100 N*mm at MAX_ITERATIONS (residual 0.12), both local minima of |r|^2;
-/// from 100 N / 1000 N*mm the very first sweep is non-finite at the default
-/// 2.5 mm step (bending curvature ~5 rad/mm), so the solve stops as
-/// NON_FINITE after one iteration. Run with --gtest_also_run_disabled_tests.
+/// DISABLED: not met yet, on guesses 4 and 5. Measured: from 1 N / 10 N*mm
+/// LM stops at NO_PROGRESS (residual 6.6e-2, 5 mm from the assembled tip),
+/// from 10 N / 100 N*mm at MAX_ITERATIONS (residual 0.12), both local minima
+/// of |r|^2 (resetting Marquardt's diagonal each iteration does not help).
+/// From 100 N / 1000 N*mm the guess is first pulled towards zero until the
+/// sweep is finite and LM then converges, on the other equilibrium (139.8 mm
+/// away). Run with --gtest_also_run_disabled_tests.
 TEST(SolverBehaviour, DISABLED_SndConvergesFromEveryGuessOfTheStudy) {
   for (const StudyRow& row : runConvergenceStudy()) {
     if (row.formulation != Formulation::kSnd) continue;
