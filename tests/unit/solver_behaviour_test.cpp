@@ -390,8 +390,10 @@ TEST(SolverBehaviour, IterationCapIsReportedAsNotConverged) {
   std::cout << "capped: " << s.briefReport() << "\n";
 }
 
-/// An absurd guess whose very first sweep overflows is reported as such.
-TEST(SolverBehaviour, NonFiniteSweepIsReported) {
+/// An absurd guess whose very first sweep overflows (bending of radians per
+/// step) is pulled towards zero until the rods can be integrated; LM then
+/// runs from there and ends in a reported state with a finite residual.
+TEST(SolverBehaviour, OverflowingGuessIsPulledBackAndReported) {
   const CaseSpec spec = loadCase("paper-supportive");
   const System system = System::build(spec);
   Workspace ws(system);
@@ -399,8 +401,10 @@ TEST(SolverBehaviour, NonFiniteSweepIsReported) {
   SolveOptions options = spec.solver;
   options.initial_wrench = {InitialWrench{Vec3(100.0, 0.0, -100.0), Vec3(0.0, 5000.0, 0.0)}};
   const SolveSummary s = solve(system, q, options, ws);
-  EXPECT_FALSE(s.converged);
-  EXPECT_EQ(s.termination, Termination::kNonFinite);
+  EXPECT_NE(s.termination, Termination::kNonFinite) << s.briefReport();
+  EXPECT_TRUE(std::isfinite(s.residual_dimensionless));
+  EXPECT_EQ(s.converged, s.residual_dimensionless <= options.tolerance) << s.briefReport();
+  std::cout << "from an overflowing guess: " << s.briefReport() << "\n";
   // The workspace is still usable: a cold solve afterwards is the normal one.
   const SolveSummary cold = solve(system, q, spec.solver, ws);
   ASSERT_TRUE(cold.converged);
