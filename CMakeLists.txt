@@ -46,7 +46,8 @@ add_library(ccr_model STATIC
   src/options.cpp
   src/system.cpp
   src/solver.cpp
-  src/validate.cpp)
+  src/validate.cpp
+  src/actuation.cpp src/ik.cpp src/workspace.cpp src/svg.cpp src/report.cpp)
 target_include_directories(ccr_model PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                                      PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(ccr_model PUBLIC Eigen3::Eigen)

@@ -1,0 +1,124 @@
+// Inverse kinematics of a robot's tip (analysis issue, contract.md `ccr ik`):
+// the actuation, inside its limits, that puts the tip on a target position
+// and optionally a target orientation.
+//
+// Method: a bounded trust-region Gauss-Newton in actuation coordinates
+// normalised by their limit ranges. Each step solves a small box-constrained
+// least-squares problem on the exact actuation Jacobian (tipJacobian, implicit
+// function theorem) intersected with an infinity-norm trust region, so the
+// limits hold at every iterate. Every trial actuation is a warm solve from
+// the last accepted equilibrium (its SolverState), so the chain stays on the
+// branch it started on (model.md Sec. 9); a trial whose warm solve does not
+// converge is never accepted: the trust region shrinks and the step is
+// retried. Between exact Jacobians, accepted steps update the Jacobian by
+// Broyden's rank-one formula; an exact one is taken again as soon as a step
+// disappoints.
+//
+//   ccr::IkOptions ik;                       // all inputs free, 1e-4 mm
+//   ccr::IkTarget target{{-60, 0, 170}};
+//   ccr::IkSummary s = ccr::solveIk(system, q0, target, spec.solver, ik, ws);
+//   if (!s.converged) { /* s.tip is the closest point reached */ }
+#pragma once
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "ccr/actuation.hpp"
+#include "ccr/solver.hpp"
+
+namespace ccr {
+
+struct IkTarget {
+  Vec3 position_mm = Vec3::Zero();
+  /// Wanted tip orientation ([w, x, y, z], normalised here); none: position only.
+  std::optional<Quat> orientation;
+};
+
+/// A converged equilibrium to restart from: see buildIkSeeds (workspace.hpp).
+struct IkSeed {
+  std::vector<Actuation> actuation;
+  SolverState state;
+  PoseResult tip;  ///< of IkOptions::tip_robot
+};
+
+struct IkOptions {
+  /// Whose tip: robot index (0: the operative, the first robot).
+  int tip_robot = 0;
+  /// The inputs IK may move; empty: every input of every robot. Inputs whose
+  /// limits are a single value (lo == hi) stay there.
+  std::vector<ActuationRef> free;
+  /// Converged when the tip is this close to the target position...
+  double position_tolerance_mm = 1e-4;
+  /// ...and (with a target orientation) the rotation to it is this small.
+  double orientation_tolerance_rad = 1e-6;
+  /// Weight of an orientation error against a position error in the least
+  /// squares cost, in mm per rad; 0 picks the system's SND length scale.
+  double orientation_weight_mm = 0.0;
+  /// Trust-region iterations (accepted and rejected trials) before giving up.
+  int max_iterations = 100;
+  /// First trust-region radius, as a fraction of each input's limit range.
+  double initial_trust_radius = 0.25;
+  /// Below this radius (same units) without reaching the target, the target
+  /// is taken as unreachable from this branch.
+  double min_trust_radius = 1e-10;
+  /// Restarts. Bounded IK has local minima, mostly on a limit (a knob that
+  /// would have to pass through straight, a rotation at its bound). When the
+  /// run from the start ends in one, up to max_restarts runs start from the
+  /// seeds whose tips are nearest the target (and whose inputs that are not
+  /// free equal the start's), and the best answer is kept. Null: no restarts.
+  /// The seeds must belong to the same System and tip robot.
+  const std::vector<IkSeed>* seeds = nullptr;
+  int max_restarts = 6;
+  /// Without `seeds`: when the first run fails, build this many seeds over
+  /// the free inputs (buildIkSeeds, the others at the start's values) for
+  /// the restarts. 0: no restarts. Costs a workspace sampling (about 0.5 s
+  /// for 729 samples of the paper's CCR), so only on failure.
+  long long seed_samples_on_failure = 0;
+
+  /// Empty when valid, else "field: reason".
+  std::string validate() const;
+};
+
+enum class IkTermination {
+  kConverged,
+  kUnreachable,        ///< a constrained stationary point: the closest point reached
+  kMaxIterations,      ///< iteration cap before either
+  kStartNotConverged,  ///< no converged solve at the (clamped) start actuation
+  kCancelled,          ///< SolveOptions::cancel or deadline
+};
+
+const char* ikTerminationName(IkTermination t);
+
+struct IkSummary {
+  bool converged = false;
+  IkTermination termination = IkTermination::kMaxIterations;
+  int iterations = 0;                ///< trust-region trials
+  int solves = 0;                    ///< forward solves, all kinds
+  int failed_solves = 0;             ///< warm solves that did not converge (step shrunk)
+  int jacobians = 0;                 ///< exact tip Jacobians taken
+  int restarts = 0;                  ///< runs from seeds after the first
+  std::vector<Actuation> actuation;  ///< the answer (the closest point when not converged)
+  PoseResult tip;                    ///< tip pose at `actuation`
+  double position_error_mm = 0.0;
+  double orientation_error_rad = 0.0;  ///< 0 without a target orientation
+  double time_us = 0.0;
+  /// The equilibrium at `actuation`: seeds a next IK or solve nearby.
+  SolverState state;
+
+  std::string briefReport() const;
+};
+
+/// Solves the IK from q_start (clamped into the limits first). `warm`, if
+/// given, is a state near the equilibrium at q_start (else the first solve is
+/// cold, along the assembly path). Throws InvalidInput for a bad target
+/// (path "target.position_mm" / "target.orientation_wxyz") or bad options
+/// ("ik_options.<field>"), or a q_start that System::checkActuation rejects.
+/// An unreachable target is not an error: converged is false and the summary
+/// holds the closest point found. On return `ws` holds the solve at
+/// summary.actuation.
+IkSummary solveIk(const System& system, const std::vector<Actuation>& q_start, const IkTarget& target,
+                  const SolveOptions& options, const IkOptions& ik_options, Workspace& ws,
+                  const SolverState* warm = nullptr);
+
+}  // namespace ccr

@@ -1,0 +1,183 @@
+// Workspace and dexterity (paper Sec. IV-B, Figs. 4-5; contract.md
+// `ccr workspace`).
+//
+// Workspace: the tip positions over a structured grid of the actuation inside
+// its limits. The grid is walked as a serpentine (boustrophedon) path, so
+// consecutive samples differ in one input by one grid step, and each sample
+// is a warm solve from its predecessor's equilibrium: continuation along the
+// sampling path, which keeps the closed chain on one branch (model.md Sec. 9)
+// and costs a few sweeps per sample. A sample whose warm solve fails is
+// retried in sub-steps from the last converged sample, then cold; if that
+// fails too it is counted as not converged and left out of the tips.
+//
+// Dexterity: at a fixed tip position, the tip directions reached while the
+// redundant inputs (by default every input of the robots other than the tip
+// robot) sweep a grid and IK on the tip robot's own inputs holds the tip on
+// the point.
+#pragma once
+
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "ccr/actuation.hpp"
+#include "ccr/ik.hpp"
+#include "ccr/solver.hpp"
+
+namespace ccr {
+
+// ---------------------------------------------------------------- sampling
+
+/// A grid over some actuation inputs, walked as a serpentine path.
+struct ActuationGrid {
+  std::vector<ActuationRef> inputs;  ///< the varied inputs; the first varies fastest
+  std::vector<int> counts;           ///< grid points per input (>= 1)
+  std::vector<Actuation> base;       ///< values of the inputs not varied (clamped nominal)
+  long long points() const;          ///< product of counts
+  /// Grid indices of path position k (0 <= k < points()); consecutive k
+  /// differ by one step in exactly one index.
+  std::vector<int> indicesAt(long long k) const;
+  /// The actuation at path position k.
+  std::vector<Actuation> actuationAt(const System& system, long long k) const;
+};
+
+/// A grid of at least `samples` points over `inputs` (empty: every input
+/// whose limits have lo < hi), counts as even as the product allows. With one
+/// point in an input its value is the nominal one clamped into the limits.
+ActuationGrid makeGrid(const System& system, const std::vector<ActuationRef>& inputs, long long samples);
+
+/// `samples` path positions spread evenly along the grid's path, first and
+/// last included (so consecutive ones are at most two grid steps apart when
+/// the grid has fewer than twice as many points).
+std::vector<long long> pathPositions(const ActuationGrid& grid, long long samples);
+
+// ---------------------------------------------------------------- workspace
+
+struct WorkspaceOptions {
+  /// Samples taken: exactly this many (1 .. kMaxWorkspaceSamples).
+  long long samples = 1000;
+  /// Whose tip (robot index).
+  int tip_robot = 0;
+  /// Inputs to vary; empty: every input whose limits have lo < hi.
+  std::vector<ActuationRef> vary;
+  /// Called after each sample with (done, total); for progress bars.
+  std::function<void(long long, long long)> progress;
+  /// Warm solves per sample stop after this many LM iterations (a neighbour
+  /// converges in a handful; more means it lost the branch).
+  int warm_max_iterations = 30;
+  /// Sub-steps (halvings) tried from the last converged sample before a cold solve.
+  int max_substep_halvings = 3;
+};
+
+inline constexpr long long kMaxWorkspaceSamples = 10000000;
+
+struct WorkspaceResult {
+  long long samples = 0;    ///< taken
+  long long converged = 0;  ///< of which converged; samples - converged did not
+  std::vector<ActuationRef> varied;
+  std::vector<int> grid_counts;
+  std::vector<Vec3> tips_mm;  ///< converged tips, in path order
+  Vec3 min_mm = Vec3::Constant(NAN), max_mm = Vec3::Constant(NAN);
+  double hull_volume_mm3 = 0.0;                                     ///< volume of the convex hull of tips_mm
+  long long solves = 0, cold_solves = 0, substeps = 0, sweeps = 0;  ///< what continuation cost
+  double time_s = 0.0;
+};
+
+/// Samples the workspace of `system` (call with a single-robot system for
+/// one catheter alone; see singleRobotCase). Throws InvalidInput for bad
+/// options (path "workspace_options.<field>").
+WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& options,
+                                const WorkspaceOptions& workspace_options, Workspace& ws);
+
+/// Restart seeds for IK (IkOptions::seeds): the converged samples of a
+/// serpentine grid of `samples` points over `inputs` (empty: every movable
+/// input), the others at `base` (default: the nominal actuation, clamped),
+/// each a warm continuation from its neighbour so that they share a branch;
+/// with their states and the tip pose of `tip_robot`.
+std::vector<IkSeed> buildIkSeeds(const System& system, const SolveOptions& options, long long samples,
+                                 int tip_robot, Workspace& ws, const std::vector<ActuationRef>& inputs = {},
+                                 const std::vector<Actuation>* base = nullptr);
+
+/// The case with robot `name` alone: no other robots, objects or couplings,
+/// only the loads on that robot's points. Throws InvalidInput (path `field`)
+/// if there is no such robot.
+CaseSpec singleRobotCase(const CaseSpec& spec, const std::string& name, const std::string& field = "robot");
+
+/// Volume of the convex hull of the points (incremental 3-D hull); 0 for
+/// fewer than 4 points or points on a plane, line or point.
+double convexHullVolume(const std::vector<Vec3>& points);
+
+// ---------------------------------------------------------------- the section plane
+
+/// The plane the paper sections its workspaces by (Fig. 5a): through the
+/// first robot's entry point, spanned by its insertion direction (v) and the
+/// direction to the second robot's entry point (u; the first robot's base d1
+/// when there is no second robot, or it lies on the insertion axis).
+struct SectionPlane {
+  Vec3 origin = Vec3::Zero();
+  Vec3 u = Vec3::UnitX();  ///< lateral axis, in the plane
+  Vec3 v = Vec3::UnitZ();  ///< insertion axis, in the plane
+  Vec3 normal() const { return u.cross(v); }
+  /// In-plane coordinates (mm) of a world point.
+  std::pair<double, double> project(const Vec3& p) const { return {u.dot(p - origin), v.dot(p - origin)}; }
+};
+
+SectionPlane midPlane(const System& system);
+
+/// The points within the slab |normal . (p - origin)| <= half_width_mm,
+/// projected into the plane. half_width_mm < 0 picks 2% of the cloud's
+/// bounding-box diagonal (the whole cloud when it lies in the plane).
+std::vector<std::pair<double, double>> sectionPoints(const SectionPlane& plane,
+                                                     const std::vector<Vec3>& points,
+                                                     double half_width_mm = -1.0);
+
+// ---------------------------------------------------------------- dexterity
+
+struct DexterityOptions {
+  /// Grid samples of the swept inputs.
+  long long samples = 50;
+  int tip_robot = 0;
+  /// Inputs swept; empty: every movable input of the robots other than the
+  /// tip robot. IK moves the tip robot's movable inputs (ik.free empty) or ik.free.
+  std::vector<ActuationRef> vary;
+  IkOptions ik;
+  /// Shapes kept for the plot: this many converged samples spread over the sweep.
+  int shapes_kept = 9;
+  int shape_points = 60;
+  std::function<void(long long, long long)> progress;
+};
+
+struct DexteritySample {
+  std::vector<Actuation> actuation;
+  Vec3 direction = Vec3::UnitZ();  ///< tip tangent d3, world frame
+  Vec3 tip_mm = Vec3::Zero();
+};
+
+struct DexterityResult {
+  long long samples = 0;
+  long long converged = 0;
+  std::vector<DexteritySample> reached;  ///< converged samples, in path order
+  Vec3 cone_axis = Vec3::UnitZ();        ///< axis of the cone holding every direction
+  double cone_half_angle_deg = 0.0;
+  /// Shapes of up to shapes_kept reached samples: per sample, per robot, the
+  /// centreline (mm, world frame).
+  std::vector<std::vector<std::vector<Vec3>>> shapes;
+  double time_s = 0.0;
+};
+
+/// Sweeps the redundancy at point_mm, starting from q_start (IK to the point
+/// first). Throws InvalidInput for a non-finite point or bad options.
+DexterityResult sampleDexterity(const System& system, const std::vector<Actuation>& q_start,
+                                const Vec3& point_mm, const SolveOptions& options,
+                                const DexterityOptions& dexterity_options, Workspace& ws);
+
+/// The narrowest cone (approximately: Badoiu-Clarkson on the sphere, started
+/// from the mean direction) around unit vectors: its axis and half-angle (rad).
+std::pair<Vec3, double> enclosingCone(const std::vector<Vec3>& directions);
+
+/// Centrelines of every robot (mm, world) of the solve in ws at q.
+std::vector<std::vector<Vec3>> robotCentrelines(const System& system, const std::vector<Actuation>& q,
+                                                const SolveOptions& options, Workspace& ws, int points);
+
+}  // namespace ccr

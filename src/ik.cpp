@@ -1,0 +1,481 @@
+// Inverse kinematics: bounded trust-region Gauss-Newton on the exact tip
+// Jacobian, every trial a warm solve from the last accepted equilibrium
+// (see ik.hpp for the method and why).
+#include "ccr/ik.hpp"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+
+#include "ccr/jacobian.hpp"
+#include "ccr/workspace.hpp"
+
+namespace ccr {
+namespace {
+
+using Eigen::MatrixXd;
+using Eigen::VectorXd;
+
+/// min 1/2 d^T H d - g^T d  subject to lo <= d <= hi, with H positive
+/// definite and lo <= 0 <= hi (so d = 0 is feasible). A primal active-set
+/// method: the problems here have at most 3 inputs per robot, so every
+/// subproblem is a tiny dense Cholesky solve.
+VectorXd boundedQuadraticMin(const MatrixXd& H, const VectorXd& g, const VectorXd& lo, const VectorXd& hi) {
+  const int m = static_cast<int>(g.size());
+  VectorXd d = VectorXd::Zero(m);
+  std::vector<int> state(m, 0);  // 0 free, -1 at lo, +1 at hi
+  const double tiny = 1e-14 * (1.0 + g.cwiseAbs().maxCoeff());
+  for (int round = 0; round < 20 * m + 20; ++round) {
+    std::vector<int> free_set;
+    for (int i = 0; i < m; ++i)
+      if (state[i] == 0) free_set.push_back(i);
+    const int f = static_cast<int>(free_set.size());
+    VectorXd candidate = d;
+    if (f > 0) {
+      MatrixXd H_ff(f, f);
+      VectorXd rhs(f);
+      for (int a = 0; a < f; ++a) {
+        rhs(a) = g(free_set[a]);
+        for (int i = 0; i < m; ++i)
+          if (state[i] != 0) rhs(a) -= H(free_set[a], i) * d(i);
+        for (int b = 0; b < f; ++b) H_ff(a, b) = H(free_set[a], free_set[b]);
+      }
+      const VectorXd y = H_ff.llt().solve(rhs);
+      for (int a = 0; a < f; ++a) candidate(free_set[a]) = y(a);
+    }
+    // Feasible: optimal on this active set; check the multipliers.
+    double alpha = 1.0;
+    int blocking = -1, blocking_side = 0;
+    for (int i : free_set) {
+      const double step = candidate(i) - d(i);
+      if (candidate(i) < lo(i) && step < 0.0) {
+        const double a = (lo(i) - d(i)) / step;
+        if (a < alpha) alpha = a, blocking = i, blocking_side = -1;
+      } else if (candidate(i) > hi(i) && step > 0.0) {
+        const double a = (hi(i) - d(i)) / step;
+        if (a < alpha) alpha = a, blocking = i, blocking_side = 1;
+      }
+    }
+    if (blocking < 0) {
+      d = candidate;
+      const VectorXd gradient = H * d - g;
+      int worst = -1;
+      double worst_violation = tiny;
+      for (int i = 0; i < m; ++i) {
+        // At lo the objective must not fall by moving up (gradient >= 0); at hi likewise down.
+        const double violation = state[i] < 0 ? -gradient(i) : state[i] > 0 ? gradient(i) : 0.0;
+        if (violation > worst_violation) worst_violation = violation, worst = i;
+      }
+      if (worst < 0) break;
+      state[worst] = 0;
+      continue;
+    }
+    d += std::max(0.0, alpha) * (candidate - d);
+    d(blocking) = blocking_side < 0 ? lo(blocking) : hi(blocking);
+    state[blocking] = blocking_side;
+  }
+  return d.cwiseMax(lo).cwiseMin(hi);
+}
+
+PoseResult tipOf(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
+                 Workspace& ws, int robot) {
+  return extractSolution(system, q, options, ws, 0).robots[robot].tip;
+}
+
+/// Pose change from `from` to `to`: position (mm), world rotation vector (rad).
+Vec6 poseDelta(const PoseResult& from, const PoseResult& to) {
+  Vec6 d;
+  d.head<3>() = to.position_mm - from.position_mm;
+  d.tail<3>() = so3Log(to.orientation.normalized().toRotationMatrix() *
+                       from.orientation.normalized().toRotationMatrix().transpose());
+  return d;
+}
+
+/// Everything a local run needs, fixed for one solveIk call.
+struct IkProblem {
+  IkProblem(const System& s, const SolveOptions& o, const IkOptions& i, const IkTarget& t)
+      : system(s), options(o), ik(i), target(t) {}
+  const System& system;
+  const SolveOptions& options;
+  const IkOptions& ik;
+  const IkTarget& target;
+  Mat3 R_target = Mat3::Identity();
+  std::vector<ActuationRef> free;  // movable free inputs
+  VectorXd range;                  // their limit ranges (the normalisation)
+  bool with_orientation = false;
+  double w_o = 1.0;  // mm per rad in the cost
+  int rows = 3;
+
+  VectorXd errorOf(const PoseResult& pose) const {
+    VectorXd e(rows);
+    e.head<3>() = target.position_mm - pose.position_mm;
+    if (with_orientation)
+      e.tail<3>() = w_o * so3Log(R_target * pose.orientation.normalized().toRotationMatrix().transpose());
+    return e;
+  }
+  double orientationError(const PoseResult& pose) const {
+    return with_orientation
+               ? so3Log(R_target * pose.orientation.normalized().toRotationMatrix().transpose()).norm()
+               : 0.0;
+  }
+  bool reached(const PoseResult& pose) const {
+    return (target.position_mm - pose.position_mm).norm() <= ik.position_tolerance_mm &&
+           orientationError(pose) <= ik.orientation_tolerance_rad;
+  }
+};
+
+/// One trust-region run from q_start (inside the limits) with `warm` (or a
+/// cold solve). Adds its counts to `out` and fills its answer.
+void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* warm, int max_iterations,
+             Workspace& ws, IkSummary& out) {
+  const System& system = P.system;
+  const SolveOptions& options = P.options;
+  const IkOptions& ik = P.ik;
+  const std::vector<ActuationRef>& free = P.free;
+  const VectorXd& range = P.range;
+  const int m = static_cast<int>(free.size());
+  const int rows = P.rows;
+  const int iterations_before = out.iterations;
+  SolveSummary solved = solve(system, q, options, ws, warm);
+  ++out.solves;
+  if (!solved.converged && warm && solved.termination != Termination::kCancelled) {
+    solved = solve(system, q, options, ws);
+    ++out.solves;
+  }
+  PoseResult tip = tipOf(system, q, options, ws, ik.tip_robot);
+  auto finish = [&](IkTermination termination) {
+    out.termination = termination;
+    out.converged = termination == IkTermination::kConverged;
+    out.actuation = q;
+    out.tip = tip;
+    out.position_error_mm = (P.target.position_mm - tip.position_mm).norm();
+    out.orientation_error_rad = P.orientationError(tip);
+  };
+  if (!solved.converged) {
+    out.state = ws.state();
+    finish(solved.termination == Termination::kCancelled ? IkTermination::kCancelled
+                                                         : IkTermination::kStartNotConverged);
+    return;
+  }
+  SolverState state = ws.state();
+  VectorXd e = P.errorOf(tip);
+  auto reached = [&]() { return P.reached(tip); };
+
+  // Jacobian of the (unweighted) pose in normalised inputs: column i is
+  // d pose / d z_i with q_i = lo_i + range_i z_i.
+  MatrixXd Jz(6, m);
+  bool fresh = false;
+  bool ws_at_q = true;  // does ws hold the converged solve at q?
+  auto exactJacobian = [&]() {
+    if (!ws_at_q) {
+      solve(system, q, options, ws, &state);  // already converged: one sweep
+      ++out.solves;
+      ws_at_q = true;
+    }
+    const TipJacobian tj = tipJacobian(system, q, options, ws, ik.tip_robot);
+    ++out.jacobians;
+    for (int i = 0; i < m; ++i) Jz.col(i) = tj.actuation.col(free[i].column()) * range(i);
+    fresh = true;
+  };
+  VectorXd weights = VectorXd::Ones(rows);
+  if (P.with_orientation) weights.tail<3>().setConstant(P.w_o);
+
+  IkTermination termination = IkTermination::kMaxIterations;
+  // Error norms after accepted steps: a far target makes Gauss-Newton crawl
+  // (a large residual), so progress below a relative 1e-4 over five
+  // accepted steps counts as having found the closest point.
+  std::vector<double> accepted_errors = {e.norm()};
+  constexpr int kStallWindow = 5;
+  constexpr double kStallRelative = 1e-4;
+  if (m == 0) termination = reached() ? IkTermination::kConverged : IkTermination::kUnreachable;
+  double radius = ik.initial_trust_radius;
+  bool need_exact = m > 0;
+  while (m > 0) {
+    if (reached()) {
+      termination = IkTermination::kConverged;
+      break;
+    }
+    if (out.iterations - iterations_before >= max_iterations) break;
+    if (need_exact) {
+      exactJacobian();
+      need_exact = false;
+    }
+    const MatrixXd A = weights.asDiagonal() * Jz.topRows(rows);
+    MatrixXd H = A.transpose() * A;
+    const VectorXd g = A.transpose() * e;
+    // A whisper of damping keeps H definite with redundant inputs (the
+    // step then has no component the cost cannot see).
+    H.diagonal().array() += 1e-12 * (1.0 + H.diagonal().maxCoeff());
+    VectorXd lo(m), hi(m);
+    for (int i = 0; i < m; ++i) {
+      const Range r = actuationLimit(system, free[i]);
+      const double z = actuationValue(q, free[i]);
+      lo(i) = std::min(0.0, std::max(-radius, (r.lo - z) / range(i)));
+      hi(i) = std::max(0.0, std::min(radius, (r.hi - z) / range(i)));
+    }
+    if (fresh) {
+      // First-order optimality within the limits: the projected gradient
+      // vanishes against the size of the error and of the Jacobian.
+      double projected = 0.0;
+      for (int i = 0; i < m; ++i) {
+        const bool at_lo = lo(i) == 0.0 && g(i) < 0.0, at_hi = hi(i) == 0.0 && g(i) > 0.0;
+        if (!at_lo && !at_hi) projected = std::max(projected, std::abs(g(i)));
+      }
+      if (projected <= 1e-9 * e.norm() * std::sqrt(H.diagonal().maxCoeff())) {
+        termination = IkTermination::kUnreachable;
+        break;
+      }
+    }
+    const VectorXd d = boundedQuadraticMin(H, g, lo, hi);
+    const VectorXd Ad = A * d;
+    const double cost = 0.5 * e.squaredNorm();
+    const double predicted = e.dot(Ad) - 0.5 * Ad.squaredNorm();
+    const double step = d.size() ? d.cwiseAbs().maxCoeff() : 0.0;
+    if (!(predicted > 1e-15 * cost) || step < 1e-15) {
+      // No descent left in the linear model within the limits.
+      if (fresh) {
+        termination = IkTermination::kUnreachable;
+        break;
+      }
+      need_exact = true;
+      continue;
+    }
+    ++out.iterations;
+    std::vector<Actuation> q_trial = q;
+    for (int i = 0; i < m; ++i) {
+      const Range r = actuationLimit(system, free[i]);
+      double& v = actuationValue(q_trial, free[i]);
+      v = std::clamp(v + range(i) * d(i), r.lo, r.hi);
+    }
+    const SolveSummary trial = solve(system, q_trial, options, ws, &state);
+    ++out.solves;
+    ws_at_q = false;
+    if (trial.termination == Termination::kCancelled) {
+      termination = IkTermination::kCancelled;
+      break;
+    }
+    if (!trial.converged) {
+      // Never accept an unconverged equilibrium: shrink and retry.
+      ++out.failed_solves;
+      radius = 0.25 * step;
+      if (radius < ik.min_trust_radius) {
+        termination = IkTermination::kUnreachable;
+        break;
+      }
+      continue;
+    }
+    const PoseResult tip_trial = tipOf(system, q_trial, options, ws, ik.tip_robot);
+    const VectorXd e_trial = P.errorOf(tip_trial);
+    const double actual = cost - 0.5 * e_trial.squaredNorm();
+    const double rho = actual / predicted;
+    if (actual > 0.0 && rho > 1e-4) {
+      // Broyden's update in the normalised inputs: J += (dpose - J d) d^T / d^T d.
+      const Vec6 moved = poseDelta(tip, tip_trial);
+      Jz += ((moved - Jz * d) / d.squaredNorm()) * d.transpose();
+      fresh = false;
+      q = std::move(q_trial);
+      tip = tip_trial;
+      e = e_trial;
+      state = ws.state();
+      ws_at_q = true;
+      if (rho > 0.75 && step > 0.5 * radius)
+        radius = std::min(1.0, 2.0 * radius);
+      else if (rho < 0.25)
+        radius = std::max(0.25 * step, ik.min_trust_radius);
+      // A Broyden Jacobian that predicts poorly is replaced by an exact one.
+      if (rho < 0.25) need_exact = true;
+      accepted_errors.push_back(e.norm());
+      const size_t count = accepted_errors.size();
+      if (count > kStallWindow && !reached() &&
+          accepted_errors[count - 1 - kStallWindow] - accepted_errors.back() <
+              kStallRelative * accepted_errors.back()) {
+        termination = IkTermination::kUnreachable;
+        break;
+      }
+    } else if (!fresh) {
+      need_exact = true;  // the model was stale, not necessarily the radius too large
+    } else {
+      radius = 0.25 * step;
+      if (radius < ik.min_trust_radius) {
+        termination = IkTermination::kUnreachable;
+        break;
+      }
+    }
+  }
+  if (!ws_at_q) {
+    solve(system, q, options, ws, &state);
+    ++out.solves;
+  }
+  out.state = std::move(state);
+  finish(termination);
+}
+
+}  // namespace
+
+std::string IkOptions::validate() const {
+  auto bad = [](const char* field, double v, const char* why) {
+    char text[128];
+    std::snprintf(text, sizeof text, "%s: %g %s", field, v, why);
+    return std::string(text);
+  };
+  if (tip_robot < 0) return bad("tip_robot", tip_robot, "is negative");
+  if (!(position_tolerance_mm > 0.0) || !std::isfinite(position_tolerance_mm))
+    return bad("position_tolerance_mm", position_tolerance_mm, "must be positive and finite");
+  if (!(orientation_tolerance_rad > 0.0) || !std::isfinite(orientation_tolerance_rad))
+    return bad("orientation_tolerance_rad", orientation_tolerance_rad, "must be positive and finite");
+  if (!(orientation_weight_mm >= 0.0) || !std::isfinite(orientation_weight_mm))
+    return bad("orientation_weight_mm", orientation_weight_mm, "must be non-negative and finite");
+  if (max_iterations < 1) return bad("max_iterations", max_iterations, "must be at least 1");
+  if (max_restarts < 0) return bad("max_restarts", max_restarts, "is negative");
+  if (seed_samples_on_failure < 0 || seed_samples_on_failure > 10000000)
+    return bad("seed_samples_on_failure", static_cast<double>(seed_samples_on_failure),
+               "is outside [0, 1e7]");
+  if (!(initial_trust_radius > 0.0) || !(initial_trust_radius <= 1.0))
+    return bad("initial_trust_radius", initial_trust_radius, "must lie in (0, 1]");
+  if (!(min_trust_radius > 0.0) || !(min_trust_radius < initial_trust_radius))
+    return bad("min_trust_radius", min_trust_radius, "must lie in (0, initial_trust_radius)");
+  return {};
+}
+
+const char* ikTerminationName(IkTermination t) {
+  switch (t) {
+    case IkTermination::kConverged:
+      return "CONVERGED";
+    case IkTermination::kUnreachable:
+      return "UNREACHABLE";
+    case IkTermination::kMaxIterations:
+      return "MAX_ITERATIONS";
+    case IkTermination::kStartNotConverged:
+      return "START_NOT_CONVERGED";
+    case IkTermination::kCancelled:
+      return "CANCELLED";
+  }
+  return "?";
+}
+
+std::string IkSummary::briefReport() const {
+  char text[256];
+  std::snprintf(text, sizeof text,
+                "%s after %d iterations (%d solves, %d failed, %d Jacobians): %.3g mm, %.3g rad",
+                ikTerminationName(termination), iterations, solves, failed_solves, jacobians,
+                position_error_mm, orientation_error_rad);
+  return text;
+}
+
+IkSummary solveIk(const System& system, const std::vector<Actuation>& q_start, const IkTarget& target,
+                  const SolveOptions& options, const IkOptions& ik, Workspace& ws, const SolverState* warm) {
+  const auto start_time = std::chrono::steady_clock::now();
+  if (const std::string error = ik.validate(); !error.empty()) {
+    const size_t colon = error.find(':');
+    throw InvalidInput({"ik_options." + error.substr(0, colon), error.substr(colon + 2)});
+  }
+  const int robots = static_cast<int>(system.robots().size());
+  if (ik.tip_robot >= robots)
+    throw InvalidInput({"ik_options.tip_robot", std::to_string(ik.tip_robot) + " is not a robot index (" +
+                                                    std::to_string(robots) + " robots)"});
+  for (int i = 0; i < 3; ++i)
+    if (!std::isfinite(target.position_mm[i]))
+      throw InvalidInput({"target.position_mm[" + std::to_string(i) + "]", "must be a finite number"});
+  Mat3 R_target = Mat3::Identity();
+  if (target.orientation) {
+    const Quat& q = *target.orientation;
+    const double wxyz[4] = {q.w(), q.x(), q.y(), q.z()};
+    for (int i = 0; i < 4; ++i)
+      if (!std::isfinite(wxyz[i]))
+        throw InvalidInput({"target.orientation_wxyz[" + std::to_string(i) + "]", "must be a finite number"});
+    if (!(q.norm() > 1e-12))
+      throw InvalidInput({"target.orientation_wxyz", "a rotation needs a non-zero quaternion"});
+    R_target = q.normalized().toRotationMatrix();
+  }
+  if (auto error = system.checkActuation(q_start)) throw InvalidInput(*error);
+  for (const ActuationRef& ref : ik.free)
+    if (ref.robot < 0 || ref.robot >= robots)
+      throw InvalidInput({"ik_options.free", "robot index " + std::to_string(ref.robot) + " out of range"});
+
+  IkProblem P(system, options, ik, target);
+  P.R_target = R_target;
+  for (const ActuationRef& ref : ik.free.empty() ? allActuations(system) : ik.free)
+    if (actuationLimit(system, ref).lo < actuationLimit(system, ref).hi) P.free.push_back(ref);
+  const int m = static_cast<int>(P.free.size());
+  P.range.resize(m);
+  for (int i = 0; i < m; ++i)
+    P.range(i) = actuationLimit(system, P.free[i]).hi - actuationLimit(system, P.free[i]).lo;
+  P.with_orientation = target.orientation.has_value();
+  P.w_o = ik.orientation_weight_mm > 0.0 ? ik.orientation_weight_mm : system.sndLengthScale_mm();
+  P.rows = P.with_orientation ? 6 : 3;
+
+  IkSummary out;
+  const std::vector<Actuation> q0 = clampToLimits(system, q_start);
+  localIk(P, q0, warm, ik.max_iterations, ws, out);
+  std::vector<IkSeed> own_seeds;
+  const std::vector<IkSeed>* seeds = ik.seeds;
+  const bool failed = !out.converged && out.termination != IkTermination::kCancelled;
+  bool ws_at_out = true;  // does ws still hold the solve at out.actuation?
+  if (failed && !seeds && ik.seed_samples_on_failure > 0 && ik.max_restarts > 0 && m > 0) {
+    own_seeds = buildIkSeeds(system, options, ik.seed_samples_on_failure, ik.tip_robot, ws, P.free, &q0);
+    seeds = &own_seeds;
+    ws_at_out = false;
+  }
+  if (!out.converged && seeds && ik.max_restarts > 0 &&
+      (out.termination == IkTermination::kUnreachable || out.termination == IkTermination::kMaxIterations ||
+       out.termination == IkTermination::kStartNotConverged)) {
+    // The start's basin holds no solution (typically a minimum on a limit):
+    // restart from the seeds nearest the target whose fixed inputs match the
+    // start's, and keep the best answer.
+    auto weightedError = [&](const PoseResult& pose) { return P.errorOf(pose).norm(); };
+    std::vector<std::pair<double, const IkSeed*>> candidates;
+    for (const IkSeed& seed : *seeds) {
+      if (seed.actuation.size() != q0.size()) continue;
+      bool compatible = true;
+      for (const ActuationRef& ref : allActuations(system)) {
+        if (std::find(P.free.begin(), P.free.end(), ref) != P.free.end()) continue;
+        const Range r = actuationLimit(system, ref);
+        compatible = compatible && std::abs(actuationValue(seed.actuation, ref) - actuationValue(q0, ref)) <=
+                                       1e-12 * (1.0 + std::abs(r.hi) + std::abs(r.lo));
+      }
+      if (compatible && withinLimits(system, seed.actuation))
+        candidates.emplace_back(weightedError(seed.tip), &seed);
+    }
+    const size_t tries = std::min<size_t>(candidates.size(), ik.max_restarts);
+    std::partial_sort(candidates.begin(), candidates.begin() + tries, candidates.end(),
+                      [](const auto& a, const auto& b) { return a.first < b.first; });
+    IkSummary best = out;
+    double best_error =
+        out.termination == IkTermination::kStartNotConverged ? INFINITY : weightedError(out.tip);
+    bool ws_at_best = ws_at_out;
+    for (size_t k = 0; k < tries && !best.converged; ++k) {
+      IkSummary run;
+      ++best.restarts;
+      localIk(P, candidates[k].second->actuation, &candidates[k].second->state, ik.max_iterations, ws, run);
+      best.iterations += run.iterations;
+      best.solves += run.solves;
+      best.failed_solves += run.failed_solves;
+      best.jacobians += run.jacobians;
+      ws_at_best = false;
+      if (run.termination == IkTermination::kCancelled) break;
+      if (run.termination != IkTermination::kStartNotConverged &&
+          (run.converged || weightedError(run.tip) < best_error)) {
+        best_error = weightedError(run.tip);
+        const IkSummary counts = best;
+        best = std::move(run);
+        best.iterations = counts.iterations, best.solves = counts.solves, best.restarts = counts.restarts;
+        best.failed_solves = counts.failed_solves, best.jacobians = counts.jacobians;
+        ws_at_best = true;
+      }
+    }
+    out = std::move(best);
+    ws_at_out = ws_at_best;
+  }
+  if (!ws_at_out) {
+    // Already converged there: one sweep.
+    solve(system, out.actuation, options, ws, out.state.valid() ? &out.state : nullptr);
+    ++out.solves;
+  }
+  out.time_us =
+      std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start_time).count();
+  return out;
+}
+
+}  // namespace ccr

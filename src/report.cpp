@@ -1,0 +1,431 @@
+// `ccr report`: the paper's Fig. 3, 4, 5 and Table II from scratch (see
+// report.hpp). Everything here is built from the public model API: solve,
+// the workspace and dexterity sampling, and ccr's SVG writer.
+#include "ccr/report.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+#include "ccr/ik.hpp"
+#include "ccr/solver.hpp"
+#include "ccr/svg.hpp"
+#include "ccr/system.hpp"
+#include "ccr/workspace.hpp"
+
+namespace ccr {
+namespace {
+
+SegmentSpec segment(const std::string& name, double length_mm, double ei1, double ei2, double gj,
+                    bool steerable) {
+  SegmentSpec s;
+  s.name = name;
+  s.length_mm = length_mm;
+  s.ei1_nmm2 = ei1;
+  s.ei2_nmm2 = ei2;
+  s.gj_nmm2 = gj;
+  s.steerable = steerable;
+  return s;
+}
+
+RobotSpec steeroCath(const std::string& name, const Vec3& base_mm, const Actuation& q) {
+  RobotSpec r;
+  r.name = name;
+  r.base.position_mm = base_mm;
+  // Table I of the paper (model.md Sec. 5).
+  r.segments = {segment("proximal", 1000.0, 620.0, 810.0, 540.0, false),
+                segment("distal", 77.0, 190.0, 420.0, 230.0, true),
+                segment("tip", 20.0, 1850.0, 2420.0, 1160.0, false)};
+  r.actuation = q;
+  return r;
+}
+
+std::string fmt(const char* format, double v) {
+  char text[64];
+  std::snprintf(text, sizeof text, format, v);
+  return text;
+}
+
+void writeFile(const std::string& path, const std::string& text) {
+  std::ofstream file(path, std::ios::binary);
+  file << text;
+  file.close();
+  if (!file) throw std::runtime_error("cannot write " + path);
+}
+
+double median(std::vector<double> v) {
+  if (v.empty()) return NAN;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+/// One initial guess of the coupling wrench (paper Fig. 3, Table II), as a
+/// multiple of the assembled equilibrium's wrench plus an offset, in the
+/// local frame of the coupling's point b (physical units).
+struct Guess {
+  std::string label;
+  double factor;
+  Vec3 force_offset_n, moment_offset_nmm;
+};
+
+struct ConvergenceRun {
+  std::vector<double> residual;  // dimensionless residual after k iterations, k = 0..
+  SolveSummary summary;          // the uncapped solve
+  double time_ms = NAN;
+  Vec3 tip_mm = Vec3::Constant(NAN);
+  bool assembled = false;  // ended on the assembly path's equilibrium
+};
+
+ConvergenceRun convergence(const System& system, const std::vector<Actuation>& q, SolveOptions options,
+                           const std::vector<InitialWrench>& guess, int max_k, int repeats,
+                           const Vec3& assembled_tip) {
+  ConvergenceRun run;
+  Workspace ws(system);
+  options.initial_wrench = guess;
+  // The residual after exactly k iterations: the same deterministic LM stopped at k.
+  for (int k = 0; k <= max_k; ++k) {
+    SolveOptions capped = options;
+    capped.max_iterations = k;
+    const SolveSummary s = solve(system, q, capped, ws);
+    run.residual.push_back(s.residual_dimensionless);
+    if (s.converged || (k > 0 && s.iterations < k)) break;  // converged or stopped by itself
+  }
+  std::vector<double> times;
+  for (int r = 0; r < repeats; ++r) {
+    const auto t0 = std::chrono::steady_clock::now();
+    run.summary = solve(system, q, options, ws);
+    times.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  }
+  run.time_ms = median(times);
+  const Solution solution = extractSolution(system, q, options, ws, 0);
+  run.tip_mm = solution.robots.front().tip.position_mm;
+  run.assembled = run.summary.converged && (run.tip_mm - assembled_tip).norm() < 1e-3;
+  return run;
+}
+
+svg::Points2 project(const SectionPlane& plane, const std::vector<Vec3>& points, bool across) {
+  svg::Points2 xy;
+  xy.reserve(points.size());
+  const Vec3 n = plane.normal();
+  for (const Vec3& p : points) {
+    const Vec3 d = p - plane.origin;
+    xy.emplace_back(plane.u.dot(d), across ? n.dot(d) : plane.v.dot(d));
+  }
+  return xy;
+}
+
+std::string axisName(const Vec3& axis, const std::string& fallback) {
+  static const char* const kNames[3] = {"x", "y", "z"};
+  for (int i = 0; i < 3; ++i)
+    if (std::abs(std::abs(axis[i]) - 1.0) < 1e-9)
+      return std::string(axis[i] < 0 ? "-" : "") + kNames[i] + " (mm)";
+  return fallback + " (mm)";
+}
+
+std::vector<ActuationRef> refs(const System& system,
+                               const std::vector<std::pair<int, ActuationInput>>& list) {
+  std::vector<ActuationRef> out;
+  for (const auto& [robot, input] : list)
+    if (robot < static_cast<int>(system.robots().size())) out.push_back({robot, input});
+  return out;
+}
+
+std::string rangeText(const Range& r, const char* format) {
+  return "[" + fmt(format, r.lo) + ", " + fmt(format, r.hi) + "]";
+}
+
+}  // namespace
+
+CaseSpec paperCase() {
+  CaseSpec spec;
+  spec.robots = {steeroCath("operative", Vec3(0, 0, 0), {100.0, 0.0, 0.02}),
+                 steeroCath("supportive", Vec3(40, 0, 0), {40.0, 0.0, -0.02})};
+  CouplingSpec weld;
+  weld.kind = CouplingKind::kWeld;
+  weld.a.robot = "operative";
+  weld.a.segment_end = "proximal";
+  weld.b.robot = "supportive";
+  weld.b.segment_end = "tip";
+  weld.offset_mm = Vec3(2.4, 0, 0);
+  spec.couplings = {weld};
+  return spec;
+}
+
+CaseSpec withReportLimits(CaseSpec spec) {
+  // Around the paper's planar study: the operative 60-140 mm in, the
+  // supportive 20-80 mm in (the weld stays reachable), knobs over their
+  // default +-pi/L (a half turn of the steerable segment).
+  const Range insertion[2] = {{60.0, 140.0}, {20.0, 80.0}};
+  for (size_t i = 0; i < spec.robots.size() && i < 2; ++i) {
+    ActuationLimitsSpec& limits = spec.robots[i].limits;
+    const double first = spec.robots[i].segments.front().length_mm;
+    if (!limits.insertion_mm && insertion[i].hi <= first) limits.insertion_mm = insertion[i];
+  }
+  return spec;
+}
+
+ReportResult writeReport(const CaseSpec& input, const std::string& out_dir, const ReportOptions& options) {
+  if (input.robots.size() < 2 || input.couplings.empty())
+    throw InvalidInput(
+        {"robots", "the report needs a coupled case (two robots or more, one coupling at least)"});
+  auto stage = [&](const std::string& name) {
+    if (options.progress) options.progress(name);
+  };
+  const CaseSpec spec = withReportLimits(input);
+  const System system = System::build(spec);
+  const std::vector<Actuation> q = clampToLimits(system, system.nominalActuation());
+  const SolveOptions base_options = [&] {
+    SolveOptions o = spec.solver;
+    o.initial_wrench.clear();
+    return o;
+  }();
+  ReportResult result;
+  auto path = [&](const std::string& name) {
+    return (out_dir.empty() ? std::string(".") : out_dir) + "/" + name;
+  };
+  std::ostringstream readme;
+  readme << "# ccr report\n\nRegenerated by `ccr report` from the case's " << system.robots().size()
+         << " robots (" << system.robots()[0].name << " first). Integrator "
+         << (base_options.integrator == Integrator::kMagnus ? "Magnus/RK4"
+             : base_options.integrator == Integrator::kRk4  ? "RK4"
+                                                            : "Euler")
+         << ", max step " << fmt("%g", base_options.max_step_mm) << " mm, tolerance "
+         << fmt("%g", base_options.tolerance) << ".\n\n";
+
+  // ---- Fig. 3 and Table II: six initial guesses, both formulations -------
+  stage("Fig. 3 / Table II: convergence from six initial guesses");
+  Workspace ws(system);
+  const SolveSummary cold = solve(system, q, base_options, ws);
+  const Solution assembled = extractSolution(system, q, base_options, ws, 0);
+  const Vec3 assembled_tip = assembled.robots.front().tip.position_mm;
+  // The assembled equilibrium's coupling wrenches in each point b's frame:
+  // the solver's unknowns (physical units).
+  std::vector<InitialWrench> exact(system.couplings().size());
+  const SolverState assembled_state = ws.state();
+  for (const UnknownBlock& block : system.unknownBlocks()) {
+    if (block.kind != UnknownBlock::kCoupling) continue;
+    exact[block.index].force_n = assembled_state.unknowns.segment<3>(block.offset);
+    exact[block.index].moment_nmm = assembled_state.unknowns.segment<3>(block.offset + 3);
+    if (system.couplings()[block.index].kind == CouplingKind::kAxialRevolute)
+      exact[block.index].moment_nmm.z() = 0.0;  // the sixth unknown is an angle there
+  }
+  const std::vector<Guess> guesses = {
+      {"1: 0.9 x equilibrium", 0.9, Vec3::Zero(), Vec3::Zero()},
+      {"2: 1.2 x equilibrium", 1.2, Vec3::Zero(), Vec3::Zero()},
+      {"3: 0.6 x equilibrium", 0.6, Vec3::Zero(), Vec3::Zero()},
+      {"4: -1 x equilibrium", -1.0, Vec3::Zero(), Vec3::Zero()},
+      {"5: 4 x equilibrium", 4.0, Vec3::Zero(), Vec3::Zero()},
+      {"6: 2 x eq. + (0.5 N, 50 N mm)", 2.0, Vec3(0.5, 0.5, 0.5), Vec3(50, 50, 50)},
+  };
+  std::vector<ConvergenceRun> runs[2];  // [0] unscaled, [1] SND
+  for (int f = 0; f < 2; ++f) {
+    SolveOptions o = base_options;
+    o.formulation = f == 0 ? Formulation::kUnscaled : Formulation::kSnd;
+    for (const Guess& g : guesses) {
+      std::vector<InitialWrench> w = exact;
+      for (InitialWrench& c : w) {
+        c.force_n = g.factor * c.force_n + g.force_offset_n;
+        c.moment_nmm = g.factor * c.moment_nmm + g.moment_offset_nmm;
+      }
+      runs[f].push_back(convergence(system, q, o, w, options.convergence_iterations, options.timing_repeats,
+                                    assembled_tip));
+    }
+  }
+  {
+    std::vector<svg::Plot> plots;
+    for (int f = 0; f < 2; ++f) {
+      svg::Plot plot(f == 0 ? "(a) unscaled (the paper's initial algorithm)" : "(b) SND", "LM iteration",
+                     "residual (dimensionless, SND units)");
+      plot.logY();
+      for (size_t g = 0; g < guesses.size(); ++g) {
+        svg::Points2 xy;
+        for (size_t k = 0; k < runs[f][g].residual.size(); ++k)
+          xy.emplace_back(static_cast<double>(k), std::max(runs[f][g].residual[k], 1e-16));
+        plot.line(guesses[g].label, xy, {svg::paletteColour(static_cast<int>(g)), 1.8, 1.5, false, 1.0});
+      }
+      svg::Points2 bar = {{0.0, base_options.tolerance},
+                          {static_cast<double>(options.convergence_iterations), base_options.tolerance}};
+      plot.line("tolerance", bar, {"#000000", 1.0, 1.0, true, 0.7});
+      plots.push_back(std::move(plot));
+    }
+    writeFile(path("fig3_convergence.svg"),
+              svg::figure(plots, 2, 640, 480, "Fig. 3: convergence from six initial guesses"));
+    result.files.push_back(path("fig3_convergence.svg"));
+  }
+  {
+    std::ostringstream t;
+    t << "| case | initial guess (coupling wrench, frame of point b) | unscaled: iterations | sweeps | time "
+         "(ms) "
+         "| result | SND: iterations | sweeps | time (ms) | result |\n"
+      << "|---|---|---|---|---|---|---|---|---|---|\n";
+    for (size_t g = 0; g < guesses.size(); ++g) {
+      t << "| " << g + 1 << " | " << guesses[g].label.substr(3) << " |";
+      for (int f = 0; f < 2; ++f) {
+        const ConvergenceRun& r = runs[f][g];
+        std::string outcome =
+            !r.summary.converged
+                ? std::string("not converged (") + terminationName(r.summary.termination) + ")"
+            : r.assembled ? "assembled equilibrium"
+                          : "another equilibrium, tip (" + fmt("%.1f", r.tip_mm.x()) + ", " +
+                                fmt("%.1f", r.tip_mm.y()) + ", " + fmt("%.1f", r.tip_mm.z()) + ") mm";
+        t << " " << r.summary.iterations << " | " << r.summary.sweeps << " | " << fmt("%.3f", r.time_ms)
+          << " | " << outcome << " |";
+      }
+      t << "\n";
+    }
+    t << "\nCold solve along the assembly path (no initial guess, model.md Sec. 9): " << cold.iterations
+      << " iterations, " << cold.sweeps << " sweeps, " << cold.continuation_steps
+      << " continuation steps; operative tip (" << fmt("%.3f", assembled_tip.x()) << ", "
+      << fmt("%.3f", assembled_tip.y()) << ", " << fmt("%.3f", assembled_tip.z()) << ") mm.\n";
+    result.table_markdown = t.str();
+    writeFile(path("table2.md"),
+              "# Table II: the SND and the unscaled formulation\n\n" + result.table_markdown);
+    result.files.push_back(path("table2.md"));
+  }
+
+  // ---- Fig. 4 and 5a: workspaces ------------------------------------------
+  stage("Fig. 4 / 5a: workspaces");
+  const SectionPlane plane = midPlane(system);
+  const CaseSpec single_spec = singleRobotCase(spec, system.robots()[0].name);
+  const System single = System::build(single_spec);
+  WorkspaceOptions wo;
+  wo.samples = options.workspace_samples;
+  // One catheter: insertion x rotation x knob; the CCR (paper Sec. IV-B):
+  // the operative's insertion and knob and the supportive's insertion.
+  wo.vary = refs(
+      single,
+      {{0, ActuationInput::kInsertion}, {0, ActuationInput::kRotation}, {0, ActuationInput::kCurvature}});
+  Workspace single_ws(single);
+  const WorkspaceResult single_w = sampleWorkspace(single, single_spec.solver, wo, single_ws);
+  WorkspaceOptions co = wo;
+  co.vary = refs(
+      system,
+      {{0, ActuationInput::kInsertion}, {0, ActuationInput::kCurvature}, {1, ActuationInput::kInsertion}});
+  const WorkspaceResult ccr_w = sampleWorkspace(system, base_options, co, ws);
+  {
+    const std::string u = axisName(plane.u, "lateral u"), v = axisName(plane.v, "insertion v"),
+                      n = axisName(plane.normal(), "normal n");
+    std::vector<svg::Plot> plots;
+    const WorkspaceResult* sets[2] = {&single_w, &ccr_w};
+    const char* names[2] = {"(a) single catheter", "(b) CCR"};
+    for (int s = 0; s < 2; ++s)
+      for (int view = 0; view < 2; ++view) {
+        svg::Plot plot(std::string(names[s]) + (view == 0 ? ", side view" : ", top view"), u,
+                       view == 0 ? v : n);
+        plot.equalAspect().points("operative tip", project(plane, sets[s]->tips_mm, view == 1),
+                                  {svg::paletteColour(s), 1.5, 1.2, false, 0.5});
+        svg::Points2 bases;
+        for (const Robot& r : (s == 0 ? single : system).robots())
+          bases.push_back(project(plane, {r.base.p}, view == 1)[0]);
+        plot.points("entry points", bases, {"#000000", 1.5, 4.0, false, 1.0});
+        plots.push_back(std::move(plot));
+      }
+    writeFile(path("fig4_workspaces.svg"),
+              svg::figure(plots, 2, 560, 520, "Fig. 4: workspaces of the operative tip"));
+    result.files.push_back(path("fig4_workspaces.svg"));
+
+    svg::Plot section("Fig. 5(a): mid-plane section of both workspaces", u, v);
+    section.equalAspect()
+        .points("single catheter", sectionPoints(plane, single_w.tips_mm),
+                {svg::paletteColour(0), 1.5, 1.3, false, 0.55})
+        .points("CCR", sectionPoints(plane, ccr_w.tips_mm), {svg::paletteColour(1), 1.5, 1.3, false, 0.55});
+    svg::Points2 bases;
+    for (const Robot& r : system.robots()) bases.push_back(plane.project(r.base.p));
+    section.points("entry points", bases, {"#000000", 1.5, 4.0, false, 1.0});
+    writeFile(path("fig5a_section.svg"), section.render(720, 640));
+    result.files.push_back(path("fig5a_section.svg"));
+  }
+  auto extent = [&](const WorkspaceResult& w) {
+    double lo = INFINITY, hi = -INFINITY;
+    for (const auto& p : sectionPoints(plane, w.tips_mm))
+      lo = std::min(lo, p.first), hi = std::max(hi, p.first);
+    return std::make_pair(lo, hi);
+  };
+  const auto single_extent = extent(single_w), ccr_extent = extent(ccr_w);
+
+  // ---- Fig. 5b: dexterity ---------------------------------------------------
+  stage("Fig. 5b: dexterity");
+  // The point: the single catheter's tip at the nominal actuation, so both
+  // structures can reach it; both stay in the bending plane (no rotation).
+  Workspace single_solve(single);
+  const std::vector<Actuation> single_q = clampToLimits(single, single.nominalActuation());
+  solve(single, single_q, single_spec.solver, single_solve);
+  const Vec3 point =
+      extractSolution(single, single_q, single_spec.solver, single_solve, 0).robots[0].tip.position_mm;
+  DexterityOptions dopt;
+  dopt.samples = options.dexterity_samples;
+  dopt.vary = refs(system, {{1, ActuationInput::kInsertion}, {1, ActuationInput::kCurvature}});
+  dopt.ik.free = refs(system, {{0, ActuationInput::kInsertion}, {0, ActuationInput::kCurvature}});
+  const DexterityResult dex = sampleDexterity(system, q, point, base_options, dopt, ws);
+  DexterityOptions sopt;
+  sopt.samples = 1;
+  sopt.ik.free = refs(single, {{0, ActuationInput::kInsertion}, {0, ActuationInput::kCurvature}});
+  Workspace single_dex_ws(single);
+  const DexterityResult single_dex =
+      sampleDexterity(single, single_q, point, single_spec.solver, sopt, single_dex_ws);
+  {
+    svg::Plot plot("Fig. 5(b): tip orientations at one point", axisName(plane.u, "lateral u"),
+                   axisName(plane.v, "insertion v"));
+    plot.equalAspect();
+    for (size_t s = 0; s < dex.shapes.size(); ++s)
+      for (size_t r = 0; r < dex.shapes[s].size(); ++r)
+        plot.line(
+            r == 0 ? "CCR: operative" : (s == 0 ? "CCR: supportive" : ""),
+            project(plane, dex.shapes[s][r], false),
+            {r == 0 ? svg::paletteColour(1) : "#888888", r == 0 ? 1.6 : 1.0, 1.5, false, r == 0 ? 0.9 : 0.6});
+    for (const auto& shape : single_dex.shapes)
+      plot.line("single catheter", project(plane, shape[0], false),
+                {svg::paletteColour(0), 2.0, 1.5, true, 1.0});
+    plot.points("target point", {plane.project(point)}, {"#000000", 1.5, 4.5, false, 1.0});
+    writeFile(path("fig5b_dexterity.svg"), plot.render(720, 640));
+    result.files.push_back(path("fig5b_dexterity.svg"));
+  }
+
+  // ---- README ----------------------------------------------------------------
+  readme
+      << "## Fig. 3 and Table II (`fig3_convergence.svg`, `table2.md`)\n\n"
+      << "Plain Levenberg-Marquardt from six initial guesses of the coupling wrench (multiples of the "
+         "assembled equilibrium's, in the frame of the coupling's point b), both formulations. The residual "
+         "after k iterations is that of the same deterministic solve stopped at k (max_iterations = k), in "
+         "SND units for both, so the curves compare directly. The paper's own six guesses are not published; "
+         "these span near (1-3) to far (4-6).\n\n"
+      << result.table_markdown << "\n"
+      << "## Fig. 4 and 5(a) (`fig4_workspaces.svg`, `fig5a_section.svg`)\n\n"
+      << "Operative tip positions on a serpentine grid of " << wo.samples
+      << " samples each, every sample warm-started from its neighbour. Single catheter: insertion x rotation "
+         "x knob. CCR: the operative's insertion and knob and the supportive's insertion (paper Sec. IV-B). "
+         "Limits: operative insertion "
+      << rangeText(actuationLimit(system, {0, ActuationInput::kInsertion}), "%g") << " mm, knob "
+      << rangeText(actuationLimit(system, {0, ActuationInput::kCurvature}), "%.4f") << " 1/mm, rotation "
+      << rangeText(actuationLimit(system, {0, ActuationInput::kRotation}), "%.3f")
+      << " rad; supportive insertion "
+      << rangeText(actuationLimit(system, {1, ActuationInput::kInsertion}), "%g") << " mm.\n\n"
+      << "| workspace | samples | converged | convex hull volume (mm^3) | lateral extent in the section (mm) "
+         "|\n"
+      << "|---|---|---|---|---|\n"
+      << "| single catheter | " << single_w.samples << " | " << single_w.converged << " | "
+      << fmt("%.4g", single_w.hull_volume_mm3) << " | " << fmt("%.1f", single_extent.first) << " to "
+      << fmt("%.1f", single_extent.second) << " |\n"
+      << "| CCR | " << ccr_w.samples << " | " << ccr_w.converged << " | "
+      << fmt("%.4g", ccr_w.hull_volume_mm3) << " | " << fmt("%.1f", ccr_extent.first) << " to "
+      << fmt("%.1f", ccr_extent.second) << " |\n\n"
+      << "## Fig. 5(b) (`fig5b_dexterity.svg`)\n\n"
+      << "Point (" << fmt("%.2f", point.x()) << ", " << fmt("%.2f", point.y()) << ", "
+      << fmt("%.2f", point.z())
+      << ") mm (the single catheter's tip at the nominal actuation). The CCR sweeps the supportive insertion "
+         "and knob over "
+      << dex.samples
+      << " samples while IK on the operative's insertion and knob holds the tip there: " << dex.converged
+      << " reached it, tip directions within a cone of half-angle " << fmt("%.2f", dex.cone_half_angle_deg)
+      << " deg. The single catheter reaches it in " << single_dex.converged << " way (one orientation).\n";
+  writeFile(path("README.md"), readme.str());
+  result.files.push_back(path("README.md"));
+  return result;
+}
+
+}  // namespace ccr

@@ -1,0 +1,630 @@
+// Workspace sampling with continuation along a serpentine grid path, the
+// convex hull volume, the paper's section plane, and dexterity (see
+// workspace.hpp).
+#include "ccr/workspace.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <unordered_map>
+
+namespace ccr {
+
+// ---------------------------------------------------------------- the grid
+
+long long ActuationGrid::points() const {
+  long long p = 1;
+  for (int c : counts) p *= c;
+  return p;
+}
+
+std::vector<int> ActuationGrid::indicesAt(long long k) const {
+  // Reflected mixed-radix counting: index i runs backwards whenever the
+  // number of completed passes of indices 0..i is odd, so that each step of
+  // k changes exactly one index by one.
+  const int d = static_cast<int>(counts.size());
+  std::vector<int> index(d);
+  long long below = 1;  // product of counts of the faster indices
+  for (int i = 0; i < d; ++i) {
+    const long long raw = (k / below) % counts[i];
+    const long long passes = k / (below * counts[i]);
+    index[i] = static_cast<int>(passes % 2 ? counts[i] - 1 - raw : raw);
+    below *= counts[i];
+  }
+  return index;
+}
+
+std::vector<Actuation> ActuationGrid::actuationAt(const System& system, long long k) const {
+  std::vector<Actuation> q = base;
+  const std::vector<int> index = indicesAt(k);
+  for (size_t i = 0; i < inputs.size(); ++i) {
+    if (counts[i] < 2) continue;  // base holds the clamped nominal value
+    const Range r = actuationLimit(system, inputs[i]);
+    actuationValue(q, inputs[i]) =
+        index[i] == counts[i] - 1 ? r.hi : r.lo + (r.hi - r.lo) * index[i] / (counts[i] - 1);
+  }
+  return q;
+}
+
+ActuationGrid makeGrid(const System& system, const std::vector<ActuationRef>& inputs, long long samples) {
+  ActuationGrid grid;
+  grid.inputs = inputs.empty() ? movableActuations(system) : inputs;
+  grid.base = clampToLimits(system, system.nominalActuation());
+  const int d = static_cast<int>(grid.inputs.size());
+  samples = std::max<long long>(1, samples);
+  if (d == 0) return grid;
+  // Equal counts n = ceil(samples^(1/d)), then lower them one input at a
+  // time while the product still covers `samples`.
+  int n = std::max(1, static_cast<int>(std::ceil(std::pow(static_cast<double>(samples), 1.0 / d) - 1e-9)));
+  auto product = [&](const std::vector<int>& c) {
+    long double p = 1;
+    for (int v : c) p *= v;
+    return p;
+  };
+  while (n > 1 && std::pow(static_cast<long double>(n - 1), d) >= samples) --n;
+  while (std::pow(static_cast<long double>(n), d) < samples) ++n;
+  grid.counts.assign(d, n);
+  for (bool lowered = true; lowered;) {
+    lowered = false;
+    for (int i = d - 1; i >= 0; --i) {
+      if (grid.counts[i] <= 1) continue;
+      --grid.counts[i];
+      if (product(grid.counts) >= samples) {
+        lowered = true;
+      } else {
+        ++grid.counts[i];
+      }
+    }
+  }
+  return grid;
+}
+
+std::vector<long long> pathPositions(const ActuationGrid& grid, long long samples) {
+  const long long total = grid.points();
+  std::vector<long long> positions;
+  positions.reserve(samples);
+  if (samples == 1) {
+    positions.push_back(0);
+    return positions;
+  }
+  for (long long k = 0; k < samples; ++k) {
+    const long double exact = static_cast<long double>(k) * (total - 1) / (samples - 1);
+    positions.push_back(std::min<long long>(total - 1, std::llround(exact)));
+  }
+  return positions;
+}
+
+// ---------------------------------------------------------------- workspace
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double secondsSince(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+/// q0 + s (q1 - q0) over every input.
+std::vector<Actuation> blend(const std::vector<Actuation>& q0, const std::vector<Actuation>& q1, double s) {
+  std::vector<Actuation> q = q0;
+  for (size_t i = 0; i < q.size(); ++i) {
+    q[i].insertion_mm += s * (q1[i].insertion_mm - q0[i].insertion_mm);
+    q[i].rotation_rad += s * (q1[i].rotation_rad - q0[i].rotation_rad);
+    q[i].curvature_per_mm += s * (q1[i].curvature_per_mm - q0[i].curvature_per_mm);
+  }
+  return q;
+}
+
+/// q2 - q1 == q1 - q0 (the same step again), to rounding.
+bool sameStep(const std::vector<Actuation>& q0, const std::vector<Actuation>& q1,
+              const std::vector<Actuation>& q2) {
+  if (q0.size() != q1.size() || q1.size() != q2.size()) return false;
+  auto same = [](double a0, double a1, double a2) {
+    return std::abs((a2 - a1) - (a1 - a0)) <= 1e-12 * (1.0 + std::abs(a0) + std::abs(a2));
+  };
+  for (size_t i = 0; i < q0.size(); ++i)
+    if (!same(q0[i].insertion_mm, q1[i].insertion_mm, q2[i].insertion_mm) ||
+        !same(q0[i].rotation_rad, q1[i].rotation_rad, q2[i].rotation_rad) ||
+        !same(q0[i].curvature_per_mm, q1[i].curvature_per_mm, q2[i].curvature_per_mm))
+      return false;
+  return true;
+}
+
+/// What continuation cost (WorkspaceResult's counters).
+struct ContinuationCounts {
+  long long solves = 0, cold_solves = 0, substeps = 0, sweeps = 0;
+};
+
+/// Solves at q by continuation from a converged (q_from, from): one warm
+/// solve, then 2, 4, ... sub-steps, then cold.
+bool continueTo(const System& system, const std::vector<Actuation>& q, const std::vector<Actuation>* q_from,
+                const SolverState* from, const SolveOptions& warm_options, const SolveOptions& cold_options,
+                int halvings, Workspace& ws, ContinuationCounts& counts,
+                const SolverState* predicted = nullptr) {
+  auto run = [&](const std::vector<Actuation>& qq, const SolveOptions& o, const SolverState* warm) {
+    const SolveSummary s = solve(system, qq, o, ws, warm);
+    ++counts.solves;
+    counts.sweeps += s.sweeps;
+    return s.converged;
+  };
+  if (system.unknownCount() == 0) return run(q, warm_options, nullptr);  // uncoupled: one sweep, no state
+  if (from && from->valid()) {
+    if (predicted && run(q, warm_options, predicted)) {
+      // The corrector must land near the secant prediction (as on the
+      // assembly path), else it may have jumped to another branch.
+      const Eigen::VectorXd x = ws.state().unknowns;
+      const double moved = (predicted->unknowns - from->unknowns).norm();
+      if ((x - predicted->unknowns).norm() <= 0.5 * moved + 1e-9 * (1.0 + from->unknowns.norm())) return true;
+    }
+    if (run(q, warm_options, from)) return true;
+    for (int h = 1; h <= halvings; ++h) {
+      const int pieces = 1 << h;
+      SolverState state = *from;
+      bool ok = true;
+      for (int p = 1; p <= pieces && ok; ++p) {
+        const std::vector<Actuation> q_p =
+            p == pieces ? q : blend(*q_from, q, static_cast<double>(p) / pieces);
+        ++counts.substeps;
+        ok = run(q_p, warm_options, &state);
+        if (ok && p < pieces) state = ws.state();
+      }
+      if (ok) return true;
+    }
+  }
+  ++counts.cold_solves;
+  return run(q, cold_options, nullptr);
+}
+
+Vec3 tipPosition(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
+                 Workspace& ws, int robot) {
+  return extractSolution(system, q, options, ws, 0).robots[robot].tip.position_mm;
+}
+
+}  // namespace
+
+WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& options, const WorkspaceOptions& wo,
+                                Workspace& ws) {
+  const auto start = Clock::now();
+  if (wo.samples < 1 || wo.samples > kMaxWorkspaceSamples)
+    throw InvalidInput({"workspace_options.samples", std::to_string(wo.samples) + " is outside [1, " +
+                                                         std::to_string(kMaxWorkspaceSamples) + "]"});
+  if (wo.tip_robot < 0 || wo.tip_robot >= static_cast<int>(system.robots().size()))
+    throw InvalidInput(
+        {"workspace_options.tip_robot", std::to_string(wo.tip_robot) + " is not a robot index"});
+  if (wo.warm_max_iterations < 1)
+    throw InvalidInput({"workspace_options.warm_max_iterations", "must be at least 1"});
+
+  const ActuationGrid grid = makeGrid(system, wo.vary, wo.samples);
+  WorkspaceResult result;
+  result.varied = grid.inputs;
+  result.grid_counts = grid.counts;
+  result.samples = wo.samples;
+  result.tips_mm.reserve(static_cast<size_t>(std::min<long long>(wo.samples, 1 << 20)));
+  SolveOptions warm_options = options;
+  warm_options.max_iterations = std::min(options.max_iterations, wo.warm_max_iterations);
+
+  std::vector<long long> positions = pathPositions(grid, wo.samples);
+  ContinuationCounts counts;
+  std::vector<Actuation> last_q, previous_q;
+  SolverState last_state, previous_state, predicted;
+  for (long long k = 0; k < wo.samples; ++k) {
+    const std::vector<Actuation> q = grid.actuationAt(system, positions[k]);
+    // Secant predictor when this step repeats the last one (along a row of
+    // the serpentine): the unknowns extrapolated linearly.
+    const bool repeat = previous_state.valid() && last_state.valid() && sameStep(previous_q, last_q, q);
+    if (repeat) {
+      predicted = last_state;
+      predicted.unknowns = 2.0 * last_state.unknowns - previous_state.unknowns;
+    }
+    const bool ok = continueTo(system, q, last_state.valid() ? &last_q : nullptr, &last_state, warm_options,
+                               options, wo.max_substep_halvings, ws, counts, repeat ? &predicted : nullptr);
+    if (ok) {
+      ++result.converged;
+      result.tips_mm.push_back(tipPosition(system, q, options, ws, wo.tip_robot));
+      previous_q = std::move(last_q);
+      previous_state = std::move(last_state);
+      last_q = q;
+      last_state = ws.state();
+    } else {
+      previous_state = SolverState{};  // no secant across a failure
+    }
+    if (wo.progress) wo.progress(k + 1, wo.samples);
+  }
+  for (const Vec3& p : result.tips_mm) {
+    if (&p == &result.tips_mm.front()) {
+      result.min_mm = result.max_mm = p;
+    } else {
+      result.min_mm = result.min_mm.cwiseMin(p);
+      result.max_mm = result.max_mm.cwiseMax(p);
+    }
+  }
+  result.solves = counts.solves;
+  result.cold_solves = counts.cold_solves;
+  result.substeps = counts.substeps;
+  result.sweeps = counts.sweeps;
+  result.hull_volume_mm3 = convexHullVolume(result.tips_mm);
+  result.time_s = secondsSince(start);
+  return result;
+}
+
+std::vector<IkSeed> buildIkSeeds(const System& system, const SolveOptions& options, long long samples,
+                                 int tip_robot, Workspace& ws, const std::vector<ActuationRef>& inputs,
+                                 const std::vector<Actuation>* base) {
+  if (samples < 1 || samples > kMaxWorkspaceSamples)
+    throw InvalidInput({"samples", std::to_string(samples) + " is outside [1, " +
+                                       std::to_string(kMaxWorkspaceSamples) + "]"});
+  if (tip_robot < 0 || tip_robot >= static_cast<int>(system.robots().size()))
+    throw InvalidInput({"tip_robot", std::to_string(tip_robot) + " is not a robot index"});
+  ActuationGrid grid = makeGrid(system, inputs, samples);
+  if (base) {
+    if (auto error = system.checkActuation(*base)) throw InvalidInput(*error);
+    grid.base = clampToLimits(system, *base);
+  }
+  SolveOptions warm_options = options;
+  warm_options.max_iterations = std::min(options.max_iterations, 30);
+  std::vector<IkSeed> seeds;
+  std::vector<Actuation> last_q;
+  SolverState last_state;
+  ContinuationCounts counts;
+  for (long long k : pathPositions(grid, samples)) {
+    std::vector<Actuation> q = grid.actuationAt(system, k);
+    if (!continueTo(system, q, last_state.valid() ? &last_q : nullptr, &last_state, warm_options, options, 3,
+                    ws, counts))
+      continue;
+    IkSeed seed;
+    seed.state = ws.state();
+    seed.tip = extractSolution(system, q, options, ws, 0).robots[tip_robot].tip;
+    seed.actuation = q;
+    last_q = q;
+    last_state = seed.state;
+    seeds.push_back(std::move(seed));
+  }
+  return seeds;
+}
+
+CaseSpec singleRobotCase(const CaseSpec& spec, const std::string& name, const std::string& field) {
+  const RobotSpec* robot = nullptr;
+  for (const RobotSpec& r : spec.robots)
+    if (r.name == name) robot = &r;
+  if (!robot) {
+    std::string names;
+    for (const RobotSpec& r : spec.robots) names += (names.empty() ? "" : ", ") + r.name;
+    throw InvalidInput({field, "no robot named \"" + name + "\" (robots: " + names + ")"});
+  }
+  CaseSpec single;
+  single.robots = {*robot};
+  for (const LoadSpec& load : spec.loads)
+    if (!load.at.isObject() && load.at.robot == name) single.loads.push_back(load);
+  single.solver = spec.solver;
+  single.solver.initial_wrench.clear();  // per coupling; there are none now
+  single.shape_points = spec.shape_points;
+  return single;
+}
+
+// ---------------------------------------------------------------- convex hull
+
+double convexHullVolume(const std::vector<Vec3>& points) {
+  const int n = static_cast<int>(points.size());
+  if (n < 4) return 0.0;
+  Vec3 lo = points[0], hi = points[0];
+  for (const Vec3& p : points) lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
+  const double size = (hi - lo).norm();
+  if (!(size > 0.0) || !std::isfinite(size)) return 0.0;
+  const double eps = 1e-9 * size;
+
+  // A first tetrahedron of well separated points.
+  int i0 = 0;
+  for (int i = 1; i < n; ++i)
+    if (points[i].x() < points[i0].x()) i0 = i;
+  int i1 = i0;
+  double best = 0.0;
+  for (int i = 0; i < n; ++i)
+    if (double d = (points[i] - points[i0]).norm(); d > best) best = d, i1 = i;
+  if (best <= eps) return 0.0;
+  const Vec3 axis = (points[i1] - points[i0]).normalized();
+  int i2 = i0;
+  best = 0.0;
+  for (int i = 0; i < n; ++i) {
+    const Vec3 w = points[i] - points[i0];
+    if (double d = (w - axis * axis.dot(w)).norm(); d > best) best = d, i2 = i;
+  }
+  if (best <= eps) return 0.0;
+  const Vec3 plane_normal = (points[i1] - points[i0]).cross(points[i2] - points[i0]).normalized();
+  int i3 = i0;
+  best = 0.0;
+  for (int i = 0; i < n; ++i)
+    if (double d = std::abs(plane_normal.dot(points[i] - points[i0])); d > best) best = d, i3 = i;
+  if (best <= eps) return 0.0;
+
+  // Quickhull: faces with neighbour links; each point outside the hull sits
+  // in the outside set of one face it lies above.
+  struct Face {
+    int v[3];
+    int neighbour[3];  // across edge v[e] -> v[e+1]
+    Vec3 normal;
+    double offset;
+    bool alive;
+    int visited;
+    std::vector<int> outside;
+  };
+  std::vector<Face> faces;
+  const Vec3 inner = 0.25 * (points[i0] + points[i1] + points[i2] + points[i3]);
+  auto makeFace = [&](int a, int b, int c) {
+    Face f;
+    f.v[0] = a, f.v[1] = b, f.v[2] = c;
+    f.neighbour[0] = f.neighbour[1] = f.neighbour[2] = -1;
+    f.normal = (points[b] - points[a]).cross(points[c] - points[a]);
+    const double len = f.normal.norm();
+    f.normal = len > 0.0 ? Vec3(f.normal / len) : Vec3::Zero();
+    f.offset = f.normal.dot(points[a]);
+    f.alive = true;
+    f.visited = -1;
+    return f;
+  };
+  {
+    const int tetra[4][3] = {{i0, i1, i2}, {i0, i1, i3}, {i0, i2, i3}, {i1, i2, i3}};
+    for (const auto& t : tetra) {
+      Face f = makeFace(t[0], t[1], t[2]);
+      if (f.normal.dot(inner) - f.offset > 0.0) f = makeFace(t[0], t[2], t[1]);  // outward
+      faces.push_back(std::move(f));
+    }
+    for (int f = 0; f < 4; ++f)
+      for (int e = 0; e < 3; ++e)
+        for (int g = 0; g < 4; ++g)
+          for (int k = 0; k < 3; ++k)
+            if (g != f && faces[g].v[k] == faces[f].v[(e + 1) % 3] &&
+                faces[g].v[(k + 1) % 3] == faces[f].v[e])
+              faces[f].neighbour[e] = g;
+  }
+  auto height = [&](const Face& f, int p) { return f.normal.dot(points[p]) - f.offset; };
+  for (int p = 0; p < n; ++p) {
+    if (p == i0 || p == i1 || p == i2 || p == i3) continue;
+    for (Face& f : faces)
+      if (height(f, p) > eps) {
+        f.outside.push_back(p);
+        break;
+      }
+  }
+  std::vector<int> pending = {0, 1, 2, 3};
+  std::vector<int> visible, stack, orphans;
+  struct HorizonEdge {
+    int a, b, beyond;
+  };
+  std::vector<HorizonEdge> horizon;
+  int round = 0;
+  while (!pending.empty()) {
+    const int fi = pending.back();
+    pending.pop_back();
+    if (!faces[fi].alive || faces[fi].outside.empty()) continue;
+    int apex = faces[fi].outside.front();
+    double far = -1.0;
+    for (int p : faces[fi].outside)
+      if (double h = height(faces[fi], p); h > far) far = h, apex = p;
+    // The faces the apex sees, by a search over neighbours from fi; the
+    // edges to faces it does not see form the horizon.
+    ++round;
+    visible.clear();
+    horizon.clear();
+    stack.assign(1, fi);
+    faces[fi].visited = round;
+    while (!stack.empty()) {
+      const int f = stack.back();
+      stack.pop_back();
+      visible.push_back(f);
+      for (int e = 0; e < 3; ++e) {
+        const int g = faces[f].neighbour[e];
+        if (faces[g].visited == round) continue;
+        if (height(faces[g], apex) > eps) {
+          faces[g].visited = round;
+          stack.push_back(g);
+        } else {
+          horizon.push_back({faces[f].v[e], faces[f].v[(e + 1) % 3], g});
+        }
+      }
+    }
+    // A face reached twice through different edges is still one visible face:
+    // drop horizon edges whose far side turned out visible after all.
+    horizon.erase(std::remove_if(horizon.begin(), horizon.end(),
+                                 [&](const HorizonEdge& h) { return faces[h.beyond].visited == round; }),
+                  horizon.end());
+    orphans.clear();
+    for (int f : visible) {
+      faces[f].alive = false;
+      for (int p : faces[f].outside)
+        if (p != apex) orphans.push_back(p);
+      std::vector<int>().swap(faces[f].outside);
+    }
+    const int first_new = static_cast<int>(faces.size());
+    std::unordered_map<int, int> starting_at, ending_at;
+    for (const HorizonEdge& h : horizon) {
+      const int id = static_cast<int>(faces.size());
+      Face nf = makeFace(h.a, h.b, apex);  // keeps the outward winding of the removed face
+      nf.neighbour[0] = h.beyond;
+      Face& beyond = faces[h.beyond];
+      for (int k = 0; k < 3; ++k)
+        if (beyond.v[k] == h.b && beyond.v[(k + 1) % 3] == h.a) beyond.neighbour[k] = id;
+      starting_at[h.a] = id;
+      ending_at[h.b] = id;
+      faces.push_back(std::move(nf));
+    }
+    for (int id = first_new; id < static_cast<int>(faces.size()); ++id) {
+      Face& f = faces[id];
+      f.neighbour[1] = starting_at[f.v[1]];  // edge b -> apex: the face whose horizon edge starts at b
+      f.neighbour[2] = ending_at[f.v[0]];    // edge apex -> a: the face whose horizon edge ends at a
+    }
+    for (int p : orphans)
+      for (int f = first_new; f < static_cast<int>(faces.size()); ++f)
+        if (height(faces[f], p) > eps) {
+          faces[f].outside.push_back(p);
+          break;
+        }
+    for (int f = first_new; f < static_cast<int>(faces.size()); ++f) pending.push_back(f);
+  }
+  double volume = 0.0;
+  for (const Face& f : faces) {
+    if (!f.alive) continue;
+    const Vec3 a = points[f.v[0]] - inner, b = points[f.v[1]] - inner, c = points[f.v[2]] - inner;
+    volume += a.dot(b.cross(c)) / 6.0;
+  }
+  return std::abs(volume);
+}
+
+// ---------------------------------------------------------------- section plane
+
+SectionPlane midPlane(const System& system) {
+  SectionPlane plane;
+  const Robot& first = system.robots().front();
+  plane.origin = first.base.p;
+  plane.v = first.base.R.col(2);
+  Vec3 lateral = first.base.R.col(0);
+  if (system.robots().size() > 1) {
+    const Vec3 to_second = system.robots()[1].base.p - first.base.p;
+    const Vec3 across = to_second - plane.v * plane.v.dot(to_second);
+    if (across.norm() > 1e-9 * (1.0 + to_second.norm())) lateral = across;
+  }
+  plane.u = (lateral - plane.v * plane.v.dot(lateral)).normalized();
+  return plane;
+}
+
+std::vector<std::pair<double, double>> sectionPoints(const SectionPlane& plane,
+                                                     const std::vector<Vec3>& points, double half_width_mm) {
+  std::vector<std::pair<double, double>> out;
+  if (points.empty()) return out;
+  const Vec3 normal = plane.normal();
+  if (half_width_mm < 0.0) {
+    Vec3 lo = points[0], hi = points[0];
+    for (const Vec3& p : points) lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
+    half_width_mm = 0.02 * (hi - lo).norm() + 1e-9;
+  }
+  for (const Vec3& p : points)
+    if (std::abs(normal.dot(p - plane.origin)) <= half_width_mm) out.push_back(plane.project(p));
+  return out;
+}
+
+// ---------------------------------------------------------------- dexterity
+
+std::pair<Vec3, double> enclosingCone(const std::vector<Vec3>& directions) {
+  if (directions.empty()) return {Vec3::UnitZ(), 0.0};
+  auto halfAngle = [&](const Vec3& axis) {
+    double worst = 0.0;
+    for (const Vec3& d : directions) worst = std::max(worst, std::atan2(axis.cross(d).norm(), axis.dot(d)));
+    return worst;
+  };
+  Vec3 mean = Vec3::Zero();
+  for (const Vec3& d : directions) mean += d;
+  Vec3 best = mean.norm() > 1e-12 ? Vec3(mean.normalized()) : directions.front();
+  double best_angle = halfAngle(best);
+  // Badoiu-Clarkson: step toward the farthest direction by 1/(k+1).
+  Vec3 axis = best;
+  for (int k = 1; k <= 200; ++k) {
+    const Vec3* far = &directions.front();
+    double far_angle = -1.0;
+    for (const Vec3& d : directions)
+      if (double a = std::atan2(axis.cross(d).norm(), axis.dot(d)); a > far_angle) far_angle = a, far = &d;
+    const Vec3 moved = axis + (*far - axis) / (k + 1.0);
+    if (moved.norm() < 1e-12) break;
+    axis = moved.normalized();
+    if (double a = halfAngle(axis); a < best_angle) best_angle = a, best = axis;
+  }
+  return {best, best_angle};
+}
+
+std::vector<std::vector<Vec3>> robotCentrelines(const System& system, const std::vector<Actuation>& q,
+                                                const SolveOptions& options, Workspace& ws, int points) {
+  const Solution solution = extractSolution(system, q, options, ws, points);
+  std::vector<std::vector<Vec3>> lines;
+  for (const RobotResult& robot : solution.robots) {
+    std::vector<Vec3> line;
+    for (const ShapeSample& s : robot.shape) line.push_back(s.position_mm);
+    lines.push_back(std::move(line));
+  }
+  return lines;
+}
+
+DexterityResult sampleDexterity(const System& system, const std::vector<Actuation>& q_start,
+                                const Vec3& point_mm, const SolveOptions& options,
+                                const DexterityOptions& dopt, Workspace& ws) {
+  const auto start = Clock::now();
+  for (int i = 0; i < 3; ++i)
+    if (!std::isfinite(point_mm[i]))
+      throw InvalidInput({"point_mm[" + std::to_string(i) + "]", "must be a finite number"});
+  if (dopt.samples < 1 || dopt.samples > kMaxWorkspaceSamples)
+    throw InvalidInput({"dexterity_options.samples", std::to_string(dopt.samples) + " is outside [1, " +
+                                                         std::to_string(kMaxWorkspaceSamples) + "]"});
+  const int robots = static_cast<int>(system.robots().size());
+  if (dopt.tip_robot < 0 || dopt.tip_robot >= robots)
+    throw InvalidInput(
+        {"dexterity_options.tip_robot", std::to_string(dopt.tip_robot) + " is not a robot index"});
+
+  // Swept inputs: the others' movable ones by default; IK: the tip robot's.
+  std::vector<ActuationRef> swept = dopt.vary;
+  if (swept.empty())
+    for (const ActuationRef& ref : movableActuations(system))
+      if (ref.robot != dopt.tip_robot) swept.push_back(ref);
+  IkOptions ik = dopt.ik;
+  ik.tip_robot = dopt.tip_robot;
+  if (ik.free.empty())
+    for (const ActuationRef& ref : movableActuations(system))
+      if (std::find(swept.begin(), swept.end(), ref) == swept.end()) ik.free.push_back(ref);
+
+  DexterityResult result;
+  result.samples = dopt.samples;
+  IkTarget target;
+  target.position_mm = point_mm;
+
+  // Onto the point first, with everything free, from the start actuation.
+  IkOptions first = ik;
+  first.free.clear();
+  IkSummary at_point = solveIk(system, q_start, target, options, first, ws);
+  ActuationGrid grid = makeGrid(system, swept, swept.empty() ? 1 : dopt.samples);
+  const long long samples = swept.empty() ? 1 : dopt.samples;
+  result.samples = samples;
+  std::vector<long long> positions = pathPositions(grid, samples);
+  std::vector<Actuation> last_q = at_point.converged ? at_point.actuation : clampToLimits(system, q_start);
+  SolverState last_state = at_point.state;
+  std::vector<SolverState> reached_states;  // for the shapes, each on its own branch
+  for (long long k = 0; k < samples; ++k) {
+    std::vector<Actuation> q = last_q;
+    const std::vector<Actuation> grid_q = grid.actuationAt(system, positions[k]);
+    for (const ActuationRef& ref : swept) actuationValue(q, ref) = actuationValue(grid_q, ref);
+    // Move the swept inputs by continuation, then IK holds the point.
+    ContinuationCounts counts;
+    SolveOptions warm_options = options;
+    warm_options.max_iterations = std::min(options.max_iterations, 30);
+    bool ok = continueTo(system, q, last_state.valid() ? &last_q : nullptr, &last_state, warm_options,
+                         options, 3, ws, counts);
+    if (ok) {
+      const SolverState moved = ws.state();
+      const IkSummary s = solveIk(system, q, target, options, ik, ws, &moved);
+      ok = s.converged;
+      if (ok) {
+        DexteritySample sample;
+        sample.actuation = s.actuation;
+        sample.tip_mm = s.tip.position_mm;
+        sample.direction = s.tip.orientation.normalized().toRotationMatrix().col(2);
+        result.reached.push_back(sample);
+        reached_states.push_back(s.state);
+        last_q = s.actuation;
+        last_state = s.state;
+      }
+    }
+    if (dopt.progress) dopt.progress(k + 1, samples);
+  }
+  result.converged = static_cast<long long>(result.reached.size());
+  std::vector<Vec3> directions;
+  for (const DexteritySample& s : result.reached) directions.push_back(s.direction);
+  const auto [axis, half_angle] = enclosingCone(directions);
+  result.cone_axis = axis;
+  result.cone_half_angle_deg = half_angle * 180.0 / M_PI;
+  // Shapes of a few reached samples, spread over the sweep.
+  const int kept = std::min<int>(dopt.shapes_kept, static_cast<int>(result.reached.size()));
+  for (int j = 0; j < kept; ++j) {
+    const size_t idx = kept == 1 ? 0 : j * (result.reached.size() - 1) / (kept - 1);
+    const std::vector<Actuation>& q = result.reached[idx].actuation;
+    if (solve(system, q, options, ws, &reached_states[idx]).converged)
+      result.shapes.push_back(robotCentrelines(system, q, options, ws, dopt.shape_points));
+  }
+  result.time_s = secondsSince(start);
+  return result;
+}
+
+}  // namespace ccr
