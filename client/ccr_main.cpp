@@ -2,26 +2,39 @@
 //
 //   ccr solve CASE.json [--shape-points N] [--pretty]
 //   ccr bench CASE.json [--repeats N]
+//   ccr jacobian | ik | workspace | dexterity CASE.json [...]   (analysis)
+//   ccr report [CASE.json] --out DIR                      (the paper's figures)
 //
 // Exit status: 0 converged, 3 solved but not converged (the JSON is still
 // printed), 2 bad input (one line on stderr naming the field, nothing on
 // stdout), 1 an internal error.
+#include <unistd.h>
+
 #include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <functional>
 #include <iostream>
+#include <memory>
 #include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
 
 #include "ccr/case_io.hpp"
+#include "ccr/ik.hpp"
+#include "ccr/jacobian.hpp"
+#include "ccr/report.hpp"
 #include "ccr/solver.hpp"
+#include "ccr/svg.hpp"
 #include "ccr/system.hpp"
 #include "ccr/validate.hpp"
+#include "ccr/workspace.hpp"
 #include "remote.hpp"
 
 namespace {
@@ -42,6 +55,34 @@ constexpr const char* kUsage =
     "      time cold solves (the assembly path), warm solves (from the equilibrium with\n"
     "      every insertion 1 mm shorter) and a forward-difference tip Jacobian, on one\n"
     "      thread after a warm-up; N timed runs of each (default 30)\n"
+    "  jacobian CASE.json [--tip ROBOT]\n"
+    "      the exact 6 x N Jacobian of a tip pose (px py pz mm, rx ry rz world rotation\n"
+    "      vector rad) with respect to every actuation, and its 6 x 6 compliance to a\n"
+    "      world force (N) and moment (N mm) on that tip; default tip: the first robot\n"
+    "  ik CASE.json --target-position-mm X,Y,Z [--target-orientation-wxyz W,X,Y,Z]\n"
+    "         [--free ROBOT.INPUT,...] [--tip ROBOT] [--tolerance-mm T] [--restarts N]\n"
+    "      the actuation within the limits that puts the tip on the target, from the\n"
+    "      case's actuation; INPUT is insertion_mm, rotation_rad or curvature_per_mm, a\n"
+    "      bare ROBOT frees its three (default: all of every robot); tolerance 1e-4 mm;\n"
+    "      on a local minimum, N restarts (default 6) from a 729-sample grid over the\n"
+    "      free inputs. Unreachable: exit 3 with the closest point and its error\n"
+    "  workspace CASE.json [--samples N] [--robot NAME] [--vary ROBOT.INPUT,...]\n"
+    "         [--csv FILE] [--svg FILE]\n"
+    "      tip positions over a serpentine grid of N actuations (default 1000, at most\n"
+    "      1e7) inside the limits, each warm-started from its neighbour; --vary picks\n"
+    "      the inputs (default: every one whose limits are not a single value); with\n"
+    "      --robot that robot alone, uncoupled. volume_mm3 is the convex hull's volume.\n"
+    "      --csv: one x,y,z per converged sample; --svg: the mid-plane section, the\n"
+    "      first robot alone overlaid on the cooperative workspace\n"
+    "  dexterity CASE.json --point-mm X,Y,Z [--samples N] [--vary ...] [--free ...]\n"
+    "         [--tip ROBOT] [--svg FILE]\n"
+    "      sweeps the redundant inputs (default: the other robots') over N samples\n"
+    "      (default 50) while IK on the tip robot holds the point; prints the tip\n"
+    "      directions and the half-angle of the cone holding them, and the tip robot\n"
+    "      alone at the same point; --svg draws the shapes\n"
+    "  report [CASE.json] --out DIR [--samples N]\n"
+    "      regenerates the paper's Fig. 3, 4, 5 (SVG), Table II and a README in DIR,\n"
+    "      from the paper's case study unless CASE.json is given\n"
     "\n"
     "exit status: 0 converged, 3 not converged (result still printed), 2 bad input\n"
     "(one line on stderr naming the field), 1 internal error\n";
@@ -326,6 +367,399 @@ int runBench(const CommandLine& line) {
   return figures.cold_summary.converged ? kExitConverged : kExitNotConverged;
 }
 
+// ---------------------------------------------------------------------------
+// analysis: jacobian, ik, workspace, dexterity, report
+// ---------------------------------------------------------------------------
+
+/// Full precision for model outputs (17 significant digits round-trip).
+std::string jsonExact(double value) {
+  if (!std::isfinite(value)) return "null";
+  char buffer[32];
+  std::snprintf(buffer, sizeof buffer, "%.17g", value);
+  return buffer;
+}
+
+std::string jsonString(const std::string& text) {
+  std::string out = "\"";
+  for (char c : text) {
+    if (c == '"' || c == '\\') {
+      out += '\\';
+      out += c;
+    } else if (static_cast<unsigned char>(c) < 0x20) {
+      char escaped[8];
+      std::snprintf(escaped, sizeof escaped, "\\u%04x", c);
+      out += escaped;
+    } else {
+      out += c;
+    }
+  }
+  return out + "\"";
+}
+
+template <typename Vector>
+std::string jsonArray(const Vector& v, int n) {
+  std::string out = "[";
+  for (int i = 0; i < n; ++i) out += (i ? ", " : "") + jsonExact(v[i]);
+  return out + "]";
+}
+
+std::string jsonQuat(const ccr::Quat& q) {
+  const ccr::Quat u = q.normalized();
+  const double wxyz[4] = {u.w(), u.x(), u.y(), u.z()};
+  return jsonArray(wxyz, 4);
+}
+
+/// "X,Y,Z" (exactly `count` finite numbers) for flag `option`.
+std::vector<double> parseNumbers(const std::string& option, const std::string& text, int count,
+                                 const char* shape) {
+  std::vector<double> values;
+  size_t start = 0;
+  for (;;) {
+    const size_t comma = text.find(',', start);
+    const std::string part =
+        text.substr(start, comma == std::string::npos ? std::string::npos : comma - start);
+    char* end = nullptr;
+    errno = 0;
+    const double v = std::strtod(part.c_str(), &end);
+    if (part.empty() || *end != '\0')
+      throw UsageError{option + ": \"" + text + "\" is not " + std::to_string(count) +
+                       " comma-separated numbers " + shape};
+    if (!std::isfinite(v) || errno == ERANGE)
+      throw UsageError{option + ": component " + std::to_string(values.size()) + " (\"" + part +
+                       "\") is not a finite number"};
+    values.push_back(v);
+    if (comma == std::string::npos) break;
+    start = comma + 1;
+  }
+  if (static_cast<int>(values.size()) != count)
+    throw UsageError{option + ": expected " + std::to_string(count) + " comma-separated numbers " + shape +
+                     ", got " + std::to_string(values.size())};
+  return values;
+}
+
+std::optional<std::string> optionValue(const CommandLine& line, const std::string& name) {
+  std::optional<std::string> value;
+  for (const auto& [option, text] : line.options)
+    if (option == name) value = text;
+  return value;
+}
+
+int robotArgument(const ccr::System& system, const std::string& option, const std::string& name) {
+  const int index = system.robotIndex(name);
+  if (index >= 0) return index;
+  std::string robots;
+  for (const ccr::Robot& r : system.robots()) robots += (robots.empty() ? "" : ", ") + r.name;
+  throw UsageError{option + ": no robot named \"" + name + "\" (robots: " + robots + ")"};
+}
+
+/// Opens an output file before any long computation, so that a bad path is
+/// a usage error at once.
+std::FILE* openOutput(const std::string& option, const std::string& path) {
+  std::FILE* file = std::fopen(path.c_str(), "wb");
+  if (!file) throw UsageError{option + ": cannot write \"" + path + "\": " + std::strerror(errno)};
+  return file;
+}
+
+void writeAndClose(std::FILE* file, const std::string& option, const std::string& path,
+                   const std::string& text) {
+  const bool ok = std::fwrite(text.data(), 1, text.size(), file) == text.size();
+  if (std::fclose(file) != 0 || !ok) throw UsageError{option + ": cannot write \"" + path + "\""};
+}
+
+/// A progress bar on stderr, only when stderr is a terminal.
+std::function<void(long long, long long)> progressBar(const std::string& label) {
+  if (!isatty(STDERR_FILENO)) return nullptr;
+  auto last = std::make_shared<int>(-1);
+  return [label, last](long long done, long long total) {
+    const int percent = static_cast<int>(100 * done / std::max<long long>(1, total));
+    if (percent == *last && done != total) return;
+    *last = percent;
+    const int filled = percent * 30 / 100;
+    std::fprintf(stderr, "\r%s [%s%s] %3d%% %lld/%lld", label.c_str(), std::string(filled, '#').c_str(),
+                 std::string(30 - filled, ' ').c_str(), percent, done, total);
+    if (done == total) std::fprintf(stderr, "\n");
+    std::fflush(stderr);
+  };
+}
+
+std::string actuationJson(const ccr::System& system, const std::vector<ccr::Actuation>& q) {
+  std::string out = "{";
+  for (size_t i = 0; i < q.size(); ++i)
+    out += (i ? ", " : "") + jsonString(system.robots()[i].name) +
+           ": {\"insertion_mm\": " + jsonExact(q[i].insertion_mm) +
+           ", \"rotation_rad\": " + jsonExact(q[i].rotation_rad) +
+           ", \"curvature_per_mm\": " + jsonExact(q[i].curvature_per_mm) + "}";
+  return out + "}";
+}
+
+int runJacobian(const CommandLine& line) {
+  rejectUnknownOptions(line, {"--tip"});
+  const LoadedCase loaded = loadCase(caseFileArgument(line), std::nullopt);
+  int tip = 0;
+  if (auto name = optionValue(line, "--tip")) tip = robotArgument(loaded.system, "--tip", *name);
+  ccr::Workspace workspace(loaded.system);
+  const ccr::SolveSummary summary =
+      ccr::solve(loaded.system, loaded.actuation, loaded.spec.solver, workspace);
+  const ccr::TipJacobian j =
+      ccr::tipJacobian(loaded.system, loaded.actuation, loaded.spec.solver, workspace, tip);
+  std::ostringstream out;
+  out << "{\"converged\": " << jsonBool(summary.converged && j.converged)
+      << ", \"robot\": " << jsonString(loaded.system.robots()[tip].name)
+      << ", \"rows\": [\"px\", \"py\", \"pz\", \"rx\", \"ry\", \"rz\"], "
+         "\"columns\": [";
+  for (size_t c = 0; c < j.columns.size(); ++c) out << (c ? ", " : "") << jsonString(j.columns[c]);
+  out << "], \"jacobian\": [";
+  for (int r = 0; r < 6; ++r) {
+    out << (r ? ", " : "") << "[";
+    for (int c = 0; c < j.actuation.cols(); ++c) out << (c ? ", " : "") << jsonExact(j.actuation(r, c));
+    out << "]";
+  }
+  out << "], \"compliance\": [";
+  for (int r = 0; r < 6; ++r) out << (r ? ", " : "") << jsonArray(j.compliance.row(r), 6);
+  out << "], \"tip_position_mm\": " << jsonArray(j.tip.position_mm, 3)
+      << ", \"tip_orientation_wxyz\": " << jsonQuat(j.tip.orientation) << "}\n";
+  std::cout << out.str();
+  return summary.converged ? kExitConverged : kExitNotConverged;
+}
+
+int runIk(const CommandLine& line) {
+  rejectUnknownOptions(line, {"--target-position-mm", "--target-orientation-wxyz", "--free", "--tip",
+                              "--tolerance-mm", "--max-iterations", "--restarts"});
+  ccr::IkTarget target;
+  const auto position = optionValue(line, "--target-position-mm");
+  if (!position) throw UsageError{"ik: --target-position-mm X,Y,Z is required"};
+  const std::vector<double> p = parseNumbers("--target-position-mm", *position, 3, "X,Y,Z");
+  target.position_mm = ccr::Vec3(p[0], p[1], p[2]);
+  if (auto text = optionValue(line, "--target-orientation-wxyz")) {
+    const std::vector<double> q = parseNumbers("--target-orientation-wxyz", *text, 4, "W,X,Y,Z");
+    const ccr::Quat quat(q[0], q[1], q[2], q[3]);
+    if (!(quat.norm() > 1e-12))
+      throw UsageError{"--target-orientation-wxyz: \"" + *text +
+                       "\" has norm 0; a rotation needs a non-zero "
+                       "quaternion"};
+    target.orientation = quat;
+  }
+  ccr::IkOptions ik;
+  if (auto text = optionValue(line, "--tolerance-mm")) {
+    const double tol = parseNumbers("--tolerance-mm", *text, 1, "T")[0];
+    if (!(tol > 0.0)) throw UsageError{"--tolerance-mm: " + *text + " is not positive"};
+    ik.position_tolerance_mm = tol;
+  }
+  if (auto text = optionValue(line, "--max-iterations"))
+    ik.max_iterations = parseCount("--max-iterations", *text, 1, 100000);
+  // Restarts from a coarse continuation grid over the free inputs, built
+  // only if the run from the case's actuation ends in a local minimum.
+  ik.max_restarts = 6;
+  ik.seed_samples_on_failure = 729;
+  if (auto text = optionValue(line, "--restarts")) ik.max_restarts = parseCount("--restarts", *text, 0, 1000);
+  const LoadedCase loaded = loadCase(caseFileArgument(line), std::nullopt);
+  if (auto name = optionValue(line, "--tip")) ik.tip_robot = robotArgument(loaded.system, "--tip", *name);
+  if (auto list = optionValue(line, "--free"))
+    ik.free = ccr::parseActuationList(loaded.system, *list, "--free");
+  ccr::Workspace workspace(loaded.system);
+  const ccr::IkSummary s =
+      ccr::solveIk(loaded.system, loaded.actuation, target, loaded.spec.solver, ik, workspace);
+  std::cout << "{\"converged\": " << jsonBool(s.converged)
+            << ", \"termination\": " << jsonString(ccr::ikTerminationName(s.termination))
+            << ", \"actuation\": " << actuationJson(loaded.system, s.actuation)
+            << ", \"position_error_mm\": " << jsonExact(s.position_error_mm)
+            << ", \"orientation_error_rad\": " << jsonExact(s.orientation_error_rad)
+            << ", \"tip_position_mm\": " << jsonArray(s.tip.position_mm, 3)
+            << ", \"tip_orientation_wxyz\": " << jsonQuat(s.tip.orientation)
+            << ", \"iterations\": " << s.iterations << ", \"solves\": " << s.solves
+            << ", \"jacobians\": " << s.jacobians << ", \"restarts\": " << s.restarts
+            << ", \"time_us\": " << jsonNumber(s.time_us) << "}\n";
+  return s.converged ? kExitConverged : kExitNotConverged;
+}
+
+/// "x (mm)" when the plane axis is a world axis, else `fallback (mm)`.
+std::string axisLabel(const ccr::Vec3& axis, const std::string& fallback) {
+  static const char* const kNames[3] = {"x", "y", "z"};
+  for (int i = 0; i < 3; ++i)
+    if (std::abs(std::abs(axis[i]) - 1.0) < 1e-9)
+      return std::string(axis[i] < 0 ? "-" : "") + kNames[i] + " (mm)";
+  return fallback + " (mm)";
+}
+
+ccr::svg::Plot sectionPlot(const ccr::SectionPlane& plane, const std::string& title) {
+  return ccr::svg::Plot(title, axisLabel(plane.u, "lateral u"), axisLabel(plane.v, "along insertion v"));
+}
+
+int runWorkspace(const CommandLine& line) {
+  rejectUnknownOptions(line, {"--samples", "--robot", "--csv", "--svg", "--vary"});
+  ccr::WorkspaceOptions wo;
+  if (auto text = optionValue(line, "--samples"))
+    wo.samples = parseCount("--samples", *text, 1, static_cast<int>(ccr::kMaxWorkspaceSamples));
+  LoadedCase loaded = loadCase(caseFileArgument(line), std::nullopt);
+  const auto robot = optionValue(line, "--robot");
+  if (robot) robotArgument(loaded.system, "--robot", *robot);
+  const auto csv_path = optionValue(line, "--csv");
+  const auto svg_path = optionValue(line, "--svg");
+  // The system sampled: the case, or the one robot alone, uncoupled.
+  const ccr::CaseSpec spec = robot ? ccr::singleRobotCase(loaded.spec, *robot, "--robot") : loaded.spec;
+  const ccr::System system = ccr::System::build(spec);
+  if (auto list = optionValue(line, "--vary")) wo.vary = ccr::parseActuationList(system, *list, "--vary");
+  std::FILE* csv = csv_path ? openOutput("--csv", *csv_path) : nullptr;
+  std::FILE* svg = svg_path ? openOutput("--svg", *svg_path) : nullptr;
+
+  wo.progress = progressBar("workspace");
+  ccr::Workspace workspace(system);
+  const ccr::WorkspaceResult w = ccr::sampleWorkspace(system, spec.solver, wo, workspace);
+  if (csv) {
+    std::string text;
+    char row[96];
+    for (const ccr::Vec3& p : w.tips_mm) {
+      std::snprintf(row, sizeof row, "%.9g,%.9g,%.9g\n", p.x(), p.y(), p.z());
+      text += row;
+    }
+    writeAndClose(csv, "--csv", *csv_path, text);
+  }
+  if (svg) {
+    // Mid-plane section (paper Fig. 5a); without --robot the first robot
+    // alone is overlaid on the cooperative workspace.
+    const ccr::SectionPlane plane = ccr::midPlane(loaded.system);
+    ccr::svg::Plot plot = sectionPlot(plane, "Workspace, mid-plane section");
+    plot.equalAspect();
+    if (!robot && loaded.system.robots().size() > 1) {
+      const ccr::CaseSpec single_spec =
+          ccr::singleRobotCase(loaded.spec, loaded.system.robots().front().name);
+      const ccr::System single = ccr::System::build(single_spec);
+      ccr::WorkspaceOptions so = wo;
+      so.vary.clear();
+      so.progress = progressBar("single robot");
+      ccr::Workspace single_ws(single);
+      const ccr::WorkspaceResult sw = ccr::sampleWorkspace(single, single_spec.solver, so, single_ws);
+      plot.points(loaded.system.robots().front().name + " alone", ccr::sectionPoints(plane, sw.tips_mm),
+                  {ccr::svg::paletteColour(0), 1.5, 1.4, false, 0.6});
+      plot.points("cooperative (CCR)", ccr::sectionPoints(plane, w.tips_mm),
+                  {ccr::svg::paletteColour(1), 1.5, 1.4, false, 0.6});
+    } else {
+      plot.points(system.robots().front().name + (robot ? " alone" : ""),
+                  ccr::sectionPoints(plane, w.tips_mm),
+                  {ccr::svg::paletteColour(robot ? 0 : 1), 1.5, 1.4, false, 0.6});
+    }
+    ccr::svg::Points2 bases;
+    for (const ccr::Robot& r : loaded.system.robots()) bases.push_back(plane.project(r.base.p));
+    plot.points("entry points", bases, {"#000000", 1.5, 4.0, false, 1.0});
+    writeAndClose(svg, "--svg", *svg_path, plot.render(720, 640));
+  }
+  std::cout << "{\"samples\": " << w.samples << ", \"converged\": " << w.converged
+            << ", \"not_converged\": " << (w.samples - w.converged)
+            << ", \"bounds_mm\": {\"min\": " << (w.converged ? jsonArray(w.min_mm, 3) : "null")
+            << ", \"max\": " << (w.converged ? jsonArray(w.max_mm, 3) : "null")
+            << "}, \"volume_mm3\": " << jsonExact(w.hull_volume_mm3) << ", \"volume_method\": \"convex_hull\""
+            << ", \"robot\": " << jsonString(system.robots()[wo.tip_robot].name) << ", \"grid\": {";
+  for (size_t i = 0; i < w.varied.size(); ++i)
+    std::cout << (i ? ", " : "") << jsonString(ccr::actuationName(system, w.varied[i])) << ": "
+              << w.grid_counts[i];
+  std::cout << "}, \"cold_solves\": " << w.cold_solves
+            << ", \"sweeps_per_sample\": " << jsonNumber(static_cast<double>(w.sweeps) / w.samples)
+            << ", \"time_s\": " << jsonNumber(w.time_s)
+            << ", \"samples_per_s\": " << jsonNumber(w.samples / std::max(w.time_s, 1e-9)) << "}\n";
+  return w.converged > 0 ? kExitConverged : kExitNotConverged;
+}
+
+int runDexterity(const CommandLine& line) {
+  rejectUnknownOptions(line, {"--point-mm", "--samples", "--svg", "--vary", "--free", "--tip"});
+  const auto point_text = optionValue(line, "--point-mm");
+  if (!point_text) throw UsageError{"dexterity: --point-mm X,Y,Z is required"};
+  const std::vector<double> p = parseNumbers("--point-mm", *point_text, 3, "X,Y,Z");
+  const ccr::Vec3 point(p[0], p[1], p[2]);
+  ccr::DexterityOptions dopt;
+  if (auto text = optionValue(line, "--samples"))
+    dopt.samples = parseCount("--samples", *text, 1, static_cast<int>(ccr::kMaxWorkspaceSamples));
+  const LoadedCase loaded = loadCase(caseFileArgument(line), std::nullopt);
+  const ccr::System& system = loaded.system;
+  if (auto name = optionValue(line, "--tip")) dopt.tip_robot = robotArgument(system, "--tip", *name);
+  if (auto list = optionValue(line, "--vary")) dopt.vary = ccr::parseActuationList(system, *list, "--vary");
+  if (auto list = optionValue(line, "--free"))
+    dopt.ik.free = ccr::parseActuationList(system, *list, "--free");
+  const auto svg_path = optionValue(line, "--svg");
+  std::FILE* svg = svg_path ? openOutput("--svg", *svg_path) : nullptr;
+  dopt.progress = progressBar("dexterity");
+
+  ccr::Workspace workspace(system);
+  const ccr::DexterityResult d =
+      ccr::sampleDexterity(system, loaded.actuation, point, loaded.spec.solver, dopt, workspace);
+  // The tip robot alone at the same point: no redundancy, one orientation.
+  const std::string tip_name = system.robots()[dopt.tip_robot].name;
+  std::optional<ccr::DexterityResult> single;
+  std::optional<ccr::System> single_system;
+  if (system.robots().size() > 1) {
+    const ccr::CaseSpec single_spec = ccr::singleRobotCase(loaded.spec, tip_name);
+    single_system.emplace(ccr::System::build(single_spec));
+    ccr::Workspace single_ws(*single_system);
+    ccr::DexterityOptions so;
+    so.samples = 1;
+    single = ccr::sampleDexterity(*single_system, single_system->nominalActuation(), point,
+                                  single_spec.solver, so, single_ws);
+  }
+  if (svg) {
+    const ccr::SectionPlane plane = ccr::midPlane(system);
+    ccr::svg::Plot plot = sectionPlot(plane, "Tip orientations at one point");
+    plot.equalAspect();
+    for (size_t s = 0; s < d.shapes.size(); ++s)
+      for (size_t r = 0; r < d.shapes[s].size(); ++r) {
+        ccr::svg::Points2 xy;
+        for (const ccr::Vec3& q : d.shapes[s][r]) xy.push_back(plane.project(q));
+        const bool tip_robot = static_cast<int>(r) == dopt.tip_robot;
+        plot.line(tip_robot ? "cooperative: " + tip_name : (s == 0 ? "cooperative: other robots" : ""), xy,
+                  {tip_robot ? ccr::svg::paletteColour(1) : "#888888", tip_robot ? 1.6 : 1.0, 1.5, false,
+                   tip_robot ? 0.9 : 0.6});
+      }
+    if (single)
+      for (const auto& shape : single->shapes)
+        for (const auto& centreline : shape) {
+          ccr::svg::Points2 xy;
+          for (const ccr::Vec3& q : centreline) xy.push_back(plane.project(q));
+          plot.line(tip_name + " alone", xy, {ccr::svg::paletteColour(0), 2.0, 1.5, true, 1.0});
+        }
+    plot.points("target point", {plane.project(point)}, {"#000000", 1.5, 4.5, false, 1.0});
+    writeAndClose(svg, "--svg", *svg_path, plot.render(720, 640));
+  }
+  std::ostringstream out;
+  out << "{\"samples\": " << d.samples << ", \"converged\": " << d.converged
+      << ", \"point_mm\": " << jsonArray(point, 3) << ", \"robot\": " << jsonString(tip_name)
+      << ", \"directions\": [";
+  for (size_t i = 0; i < d.reached.size(); ++i)
+    out << (i ? ", " : "") << jsonArray(d.reached[i].direction, 3);
+  out << "], \"cone_axis\": " << jsonArray(d.cone_axis, 3)
+      << ", \"cone_half_angle_deg\": " << jsonExact(d.cone_half_angle_deg);
+  if (single) {
+    out << ", \"single_robot\": {\"robot\": " << jsonString(tip_name)
+        << ", \"converged\": " << jsonBool(single->converged > 0) << ", \"direction\": "
+        << (single->converged > 0 ? jsonArray(single->reached.front().direction, 3) : "null") << "}";
+  }
+  out << ", \"time_s\": " << jsonNumber(d.time_s) << "}\n";
+  std::cout << out.str();
+  return d.converged > 0 ? kExitConverged : kExitNotConverged;
+}
+
+int runReport(const CommandLine& line) {
+  rejectUnknownOptions(line, {"--out", "--samples"});
+  const auto dir = optionValue(line, "--out");
+  if (!dir) throw UsageError{"report: --out DIR is required"};
+  if (line.positional.size() > 1)
+    throw UsageError{"report: unexpected argument \"" + line.positional[1] + "\""};
+  ccr::ReportOptions options;
+  if (auto text = optionValue(line, "--samples"))
+    options.workspace_samples = parseCount("--samples", *text, 100, 1000000);
+  const ccr::CaseSpec spec =
+      line.positional.empty() ? ccr::paperCase() : ccr::loadCaseFile(line.positional[0]);
+  ccr::System::build(spec);  // validate before any work
+  std::error_code error;
+  std::filesystem::create_directories(*dir, error);
+  if (error || !std::filesystem::is_directory(*dir))
+    throw UsageError{"--out: cannot create directory \"" + *dir + "\": " + error.message()};
+  if (isatty(STDERR_FILENO))
+    options.progress = [](const std::string& stage) { std::fprintf(stderr, "report: %s\n", stage.c_str()); };
+  const ccr::ReportResult report = ccr::writeReport(spec, *dir, options);
+  std::cout << "{\"out\": " << jsonString(*dir) << ", \"files\": [";
+  for (size_t i = 0; i < report.files.size(); ++i)
+    std::cout << (i ? ", " : "") << jsonString(report.files[i]);
+  std::cout << "]}\n";
+  return kExitConverged;
+}
 int run(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
@@ -339,8 +773,11 @@ int run(int argc, char** argv) {
   if (line.command.empty()) throw UsageError{"missing command; try ccr --help"};
   if (line.command == "solve") return runSolve(line);
   if (line.command == "bench") return runBench(line);
-  if (line.command == "jacobian" || line.command == "ik" || line.command == "workspace")
-    throw UsageError{line.command + ": not built yet"};
+  if (line.command == "jacobian") return runJacobian(line);
+  if (line.command == "ik") return runIk(line);
+  if (line.command == "workspace") return runWorkspace(line);
+  if (line.command == "dexterity") return runDexterity(line);
+  if (line.command == "report") return runReport(line);
   throw UsageError{"unknown command \"" + line.command + "\"; try ccr --help"};
 }
 
