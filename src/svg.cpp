@@ -232,7 +232,7 @@ void Plot::renderInto(std::ostream& out, double x0, double y0, double w, double 
   }
   out << "</g>\n";
 
-  // Legend, top right inside the axes.
+  // Legend inside the axes, in the corner that hides the fewest data points.
   std::vector<const Series*> entries;
   for (const Series& s : series_) {
     if (s.legend.empty()) continue;
@@ -244,7 +244,19 @@ void Plot::renderInto(std::ostream& out, double x0, double y0, double w, double 
     size_t longest = 0;
     for (const Series* e : entries) longest = std::max(longest, e->legend.size());
     const double lw = 40 + 7.0 * longest, lh = 8 + 18.0 * entries.size();
-    const double lx = ax + aw - lw - 8, ly = ay + 8;
+    double lx = ax + aw - lw - 8, ly = ay + 8;
+    long fewest = -1;
+    for (int corner = 0; corner < 4; ++corner) {  // top right, bottom right, top left, bottom left
+      const double cx = corner < 2 ? ax + aw - lw - 8 : ax + 8;
+      const double cy = corner % 2 == 0 ? ay + 8 : ay + ah - lh - 8;
+      long hidden = 0;
+      for (const Series& s : series_)
+        for (const auto& p : s.xy) {
+          const double X = px(p.first), Y = py(yValue(p.second));
+          hidden += X >= cx && X <= cx + lw && Y >= cy && Y <= cy + lh;
+        }
+      if (fewest < 0 || hidden < fewest) fewest = hidden, lx = cx, ly = cy;
+    }
     out << "<g class=\"legend\"><rect x=\"" << num(lx) << "\" y=\"" << num(ly) << "\" width=\"" << num(lw)
         << "\" height=\"" << num(lh) << "\" fill=\"white\" fill-opacity=\"0.85\" stroke=\"#999\"/>\n";
     for (size_t i = 0; i < entries.size(); ++i) {
