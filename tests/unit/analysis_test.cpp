@@ -91,7 +91,8 @@ TEST_P(JacobianVsResolves, ColumnsAndComplianceAgreeToOneInAMillion) {
     EXPECT_TRUE(s.converged);
     return tipOf(system, qq, spec.solver, w);
   };
-  const double steps[3] = {2e-2, 2e-4, 2e-5};  // mm, rad, 1/mm
+  double worst_actuation = 0.0, worst_compliance = 0.0;  // relative, per 3-row block
+  const double steps[3] = {2e-2, 2e-4, 2e-5};            // mm, rad, 1/mm
   for (const ActuationRef& ref : allActuations(system)) {
     const double h = steps[static_cast<int>(ref.input)];
     auto central = [&](double step) {
@@ -105,6 +106,7 @@ TEST_P(JacobianVsResolves, ColumnsAndComplianceAgreeToOneInAMillion) {
     // Position and rotation rows are compared as blocks (their units differ).
     for (int block = 0; block < 2; ++block) {
       const double scale = std::max(exact.segment<3>(3 * block).norm(), 1e-9 * exact.norm());
+      worst_actuation = std::max(worst_actuation, (fd - exact).segment<3>(3 * block).norm() / scale);
       EXPECT_LE((fd - exact).segment<3>(3 * block).norm(), 1e-6 * scale + 1e-12)
           << GetParam() << " column " << actuationName(system, ref) << (block ? " rotation" : " position")
           << "\n exact " << exact.transpose() << "\n fd    " << fd.transpose();
@@ -135,11 +137,14 @@ TEST_P(JacobianVsResolves, ColumnsAndComplianceAgreeToOneInAMillion) {
     const Vec6 exact = J.compliance.col(k);
     for (int block = 0; block < 2; ++block) {
       const double scale = std::max(exact.segment<3>(3 * block).norm(), 1e-9 * exact.norm());
+      worst_compliance = std::max(worst_compliance, (fd - exact).segment<3>(3 * block).norm() / scale);
       EXPECT_LE((fd - exact).segment<3>(3 * block).norm(), 1e-6 * scale + 1e-12)
           << GetParam() << " compliance column " << k << (block ? " rotation" : " position") << "\n exact "
           << exact.transpose() << "\n fd    " << fd.transpose();
     }
   }
+  std::cout << GetParam() << ": worst relative difference to re-solves " << worst_actuation
+            << " (actuation), " << worst_compliance << " (compliance)\n";
 }
 
 INSTANTIATE_TEST_SUITE_P(PublicCases, JacobianVsResolves,
