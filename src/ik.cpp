@@ -93,6 +93,8 @@ Vec6 poseDelta(const PoseResult& from, const PoseResult& to) {
   return d;
 }
 
+constexpr int kTrialMaxIterations = 25;
+
 /// Everything a local run needs, fixed for one solveIk call.
 struct IkProblem {
   IkProblem(const System& s, const SolveOptions& o, const IkOptions& i, const IkTarget& t)
@@ -138,6 +140,10 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   const int m = static_cast<int>(free.size());
   const int rows = P.rows;
   const int iterations_before = out.iterations;
+  // A trial warm solve that needs many LM iterations is a step too long
+  // (or onto another branch): give up on it early and shrink the step.
+  SolveOptions trial_options = options;
+  trial_options.max_iterations = std::min(options.max_iterations, kTrialMaxIterations);
   SolveSummary solved = solve(system, q, options, ws, warm);
   ++out.solves;
   if (!solved.converged && warm && solved.termination != Termination::kCancelled) {
@@ -249,7 +255,7 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
       double& v = actuationValue(q_trial, free[i]);
       v = std::clamp(v + range(i) * d(i), r.lo, r.hi);
     }
-    const SolveSummary trial = solve(system, q_trial, options, ws, &state);
+    const SolveSummary trial = solve(system, q_trial, trial_options, ws, &state);
     ++out.solves;
     ws_at_q = false;
     if (trial.termination == Termination::kCancelled) {
