@@ -64,13 +64,14 @@ double median(std::vector<double> v) {
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
-/// One initial guess of the coupling wrench (paper Fig. 3, Table II), as a
-/// multiple of the assembled equilibrium's wrench plus an offset, in the
-/// local frame of the coupling's point b (physical units).
+/// One initial guess of the coupling wrench (paper Fig. 3, Table II) in SND
+/// units (forces in EI/L^2, moments in EI/L) along a direction, in the local
+/// frame of the coupling's point b; the same physical guess for both
+/// formulations.
 struct Guess {
-  std::string label;
-  double factor;
-  Vec3 force_offset_n, moment_offset_nmm;
+  double magnitude_snd;
+  Vec3 force_direction;
+  double moment_sign;
 };
 
 struct ConvergenceRun {
@@ -203,34 +204,32 @@ ReportResult writeReport(const CaseSpec& input, const std::string& out_dir, cons
   const SolveSummary cold = solve(system, q, base_options, ws);
   const Solution assembled = extractSolution(system, q, base_options, ws, 0);
   const Vec3 assembled_tip = assembled.robots.front().tip.position_mm;
-  // The assembled equilibrium's coupling wrenches in each point b's frame:
-  // the solver's unknowns (physical units).
-  std::vector<InitialWrench> exact(system.couplings().size());
-  const SolverState assembled_state = ws.state();
-  for (const UnknownBlock& block : system.unknownBlocks()) {
-    if (block.kind != UnknownBlock::kCoupling) continue;
-    exact[block.index].force_n = assembled_state.unknowns.segment<3>(block.offset);
-    exact[block.index].moment_nmm = assembled_state.unknowns.segment<3>(block.offset + 3);
-    if (system.couplings()[block.index].kind == CouplingKind::kAxialRevolute)
-      exact[block.index].moment_nmm.z() = 0.0;  // the sixth unknown is an angle there
-  }
+  // Six guesses as in the model tests' convergence study: 0.1 SND units
+  // (near, cases 1-3) and 1 SND unit (far, cases 4-6; the solution itself is
+  // a few units), in six directions of the bending plane.
+  const double L = system.sndLengthScale_mm(), EI = system.sndRigidityScale_nmm2();
+  const double force_unit_n = EI / (L * L), moment_unit_nmm = EI / L;
   const std::vector<Guess> guesses = {
-      {"1: 0.9 x equilibrium", 0.9, Vec3::Zero(), Vec3::Zero()},
-      {"2: 1.2 x equilibrium", 1.2, Vec3::Zero(), Vec3::Zero()},
-      {"3: 0.6 x equilibrium", 0.6, Vec3::Zero(), Vec3::Zero()},
-      {"4: -1 x equilibrium", -1.0, Vec3::Zero(), Vec3::Zero()},
-      {"5: 4 x equilibrium", 4.0, Vec3::Zero(), Vec3::Zero()},
-      {"6: 2 x eq. + (0.5 N, 50 N mm)", 2.0, Vec3(0.5, 0.5, 0.5), Vec3(50, 50, 50)},
+      {0.1, Vec3(0.6, 0, -0.8), 1.0},  {0.1, Vec3(-0.8, 0, -0.6), -1.0}, {0.1, Vec3(0.6, 0, 0.8), 1.0},
+      {1.0, Vec3(-0.6, 0, -0.8), 1.0}, {1.0, Vec3(0.8, 0, -0.6), -1.0},  {1.0, Vec3(-0.8, 0, 0.6), 1.0},
+  };
+  auto guessLabel = [&](size_t g) {
+    const Guess& guess = guesses[g];
+    const Vec3 f = guess.magnitude_snd * force_unit_n * guess.force_direction;
+    return std::to_string(g + 1) + ": " + fmt("%g", guess.magnitude_snd) + " SND units, N = (" +
+           fmt("%.3g", f.x()) + ", " + fmt("%.3g", f.y()) + ", " + fmt("%.3g", f.z()) +
+           ") N, M_2 = " + fmt("%.3g", guess.moment_sign * guess.magnitude_snd * moment_unit_nmm) + " N mm";
   };
   std::vector<ConvergenceRun> runs[2];  // [0] unscaled, [1] SND
   for (int f = 0; f < 2; ++f) {
     SolveOptions o = base_options;
     o.formulation = f == 0 ? Formulation::kUnscaled : Formulation::kSnd;
     for (const Guess& g : guesses) {
-      std::vector<InitialWrench> w = exact;
+      // Every coupling gets the same guess.
+      std::vector<InitialWrench> w(system.couplings().size());
       for (InitialWrench& c : w) {
-        c.force_n = g.factor * c.force_n + g.force_offset_n;
-        c.moment_nmm = g.factor * c.moment_nmm + g.moment_offset_nmm;
+        c.force_n = g.magnitude_snd * force_unit_n * g.force_direction;
+        c.moment_nmm = Vec3(0.0, g.moment_sign * g.magnitude_snd * moment_unit_nmm, 0.0);
       }
       runs[f].push_back(convergence(system, q, o, w, options.convergence_iterations, options.timing_repeats,
                                     assembled_tip));
@@ -246,7 +245,7 @@ ReportResult writeReport(const CaseSpec& input, const std::string& out_dir, cons
         svg::Points2 xy;
         for (size_t k = 0; k < runs[f][g].residual.size(); ++k)
           xy.emplace_back(static_cast<double>(k), std::max(runs[f][g].residual[k], 1e-16));
-        plot.line(guesses[g].label, xy, {svg::paletteColour(static_cast<int>(g)), 1.8, 1.5, false, 1.0});
+        plot.line(guessLabel(g), xy, {svg::paletteColour(static_cast<int>(g)), 1.8, 1.5, false, 1.0});
       }
       svg::Points2 bar = {{0.0, base_options.tolerance},
                           {static_cast<double>(options.convergence_iterations), base_options.tolerance}};
@@ -264,7 +263,7 @@ ReportResult writeReport(const CaseSpec& input, const std::string& out_dir, cons
          "| result | SND: iterations | sweeps | time (ms) | result |\n"
       << "|---|---|---|---|---|---|---|---|---|---|\n";
     for (size_t g = 0; g < guesses.size(); ++g) {
-      t << "| " << g + 1 << " | " << guesses[g].label.substr(3) << " |";
+      t << "| " << g + 1 << " | " << guessLabel(g).substr(3) << " |";
       for (int f = 0; f < 2; ++f) {
         const ConvergenceRun& r = runs[f][g];
         std::string outcome =
