@@ -25,6 +25,7 @@ std::shared_ptr<grpc::Channel> Client::makeChannel(const ClientOptions& options,
   grpc::ChannelArguments args = extra;
   args.SetMaxReceiveMessageSize(options.max_message_bytes);
   args.SetMaxSendMessageSize(options.max_message_bytes);
+  if (options.dedicated_connection) args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
   const bool tls = options.tls || !options.tls_ca_file.empty() || !options.tls_cert_file.empty() ||
                    !options.tls_key_file.empty();
   if (!tls) return grpc::CreateCustomChannel(options.target, grpc::InsecureChannelCredentials(), args);

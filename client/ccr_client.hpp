@@ -40,6 +40,9 @@ struct ClientOptions {
   std::chrono::milliseconds timeout{0};
   /// Largest message received (results with long shapes are large).
   int max_message_bytes = 64 << 20;
+  /// A TCP connection of this client's own; else channels to the same
+  /// target with the same options share one (gRPC's subchannel pool).
+  bool dedicated_connection = false;
 };
 
 class Client {

@@ -153,9 +153,19 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals) {
   if (config.shutdown_grace_ms() > 0)
     std::this_thread::sleep_for(std::chrono::milliseconds(config.shutdown_grace_ms()));
   service.stopAdmitting();
-  const auto drain = std::chrono::duration_cast<std::chrono::nanoseconds>(
-      std::chrono::duration<double>(config.drain_timeout_s()));
-  server->Shutdown(std::chrono::system_clock::now() + drain);
+  // Drain: every admitted request (and stream message) finishes, up to the
+  // drain timeout. grpc::Server::Shutdown(deadline) alone would wait out the
+  // whole deadline while any client keeps an idle connection open.
+  const auto drain_until =
+      std::chrono::steady_clock::now() + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                             std::chrono::duration<double>(config.drain_timeout_s()));
+  while (service.inFlight() > 0 && std::chrono::steady_clock::now() < drain_until)
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  if (service.inFlight() > 0)
+    log("drain timeout: cancelling " + std::to_string(service.inFlight()) + " requests still in flight");
+  // What is left (idle connections and streams, or requests past the drain
+  // timeout) is cancelled shortly.
+  server->Shutdown(std::chrono::system_clock::now() + std::chrono::milliseconds(200));
   pool.join();
 
   if (cache_on && !config.cache_file().empty()) {

@@ -264,7 +264,9 @@ bool WarmCache::store(const std::string& system, const std::vector<double>& key,
     nearest_distance = std::sqrt(best_d2);
   }
   if (nearest_distance < options_.min_store_distance) return false;
-  return insert(system, key, std::make_shared<const SolverState>(state), nowStamp());
+  if (!insert(system, key, std::make_shared<const SolverState>(state), nowStamp())) return false;
+  stores_.fetch_add(1, std::memory_order_relaxed);
+  return true;
 }
 
 bool WarmCache::insert(const std::string& system, const std::vector<double>& key,
@@ -294,7 +296,6 @@ bool WarmCache::insert(const std::string& system, const std::vector<double>& key
   bucket.entries.push_back(std::move(entry));
   ++shard.entries;
   shard.bytes += bytes;
-  stores_.fetch_add(1, std::memory_order_relaxed);
   return true;
 }
 

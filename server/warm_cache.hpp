@@ -54,7 +54,7 @@ struct WarmCacheOptions {
 struct WarmCacheStats {
   uint64_t hits = 0;       ///< lookups that found a seed within max_distance
   uint64_t misses = 0;     ///< lookups that did not
-  uint64_t stores = 0;     ///< solutions stored
+  uint64_t stores = 0;     ///< solutions stored (not counting those loaded from a file)
   uint64_t evictions = 0;  ///< entries dropped for the bounds
   uint64_t entries = 0;    ///< entries now
   uint64_t bytes = 0;      ///< their footprint now
