@@ -7,12 +7,15 @@ file(GLOB CCR_UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/un
 file(GLOB CCR_REFERENCE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/reference/*.cpp)
 add_executable(ccr_unit_tests ${CCR_UNIT_TEST_SOURCES} ${CCR_REFERENCE_SOURCES})
 target_include_directories(ccr_unit_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/src)
-target_link_libraries(ccr_unit_tests PRIVATE ccr_io ccr_model GTest::gtest_main Threads::Threads)
+# ccr_warm_cache: ccrd's warm-start cache has no gRPC and is unit-tested here.
+target_link_libraries(ccr_unit_tests PRIVATE ccr_io ccr_model ccr_warm_cache GTest::gtest_main Threads::Threads)
 target_compile_definitions(ccr_unit_tests PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
 gtest_discover_tests(ccr_unit_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
 
 # Integration tests: run the real binaries as processes.
 file(GLOB CCR_INTEGRATION_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/*.cpp)
+# (integration/server_*.cpp, the ccrd tests, are their own executable below.)
+list(FILTER CCR_INTEGRATION_TEST_SOURCES EXCLUDE REGEX "/server_[^/]*\\.cpp$")
 if(CCR_INTEGRATION_TEST_SOURCES)
   add_executable(ccr_integration_tests ${CCR_INTEGRATION_TEST_SOURCES})
   target_include_directories(ccr_integration_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
@@ -22,6 +25,28 @@ if(CCR_INTEGRATION_TEST_SOURCES)
     CCR_CLI="$<TARGET_FILE:ccr>")
   add_dependencies(ccr_integration_tests ccr)
   gtest_discover_tests(ccr_integration_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
+endif()
+
+# ccrd as a process: every test starts a real ccrd on a free loopback port
+# (127.0.0.1 only) and talks to it with ccr::Client, the ccr CLI, ccr-load
+# and the Python example.
+file(GLOB CCR_SERVER_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/server_*.cpp)
+if(CCR_SERVER_TEST_SOURCES)
+  add_executable(ccr_server_tests ${CCR_SERVER_TEST_SOURCES})
+  target_include_directories(ccr_server_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(ccr_server_tests PRIVATE ccr_client ccr_io ccr_model GTest::gtest_main Threads::Threads)
+  target_compile_definitions(ccr_server_tests PRIVATE
+    CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+    CCRD_BIN="$<TARGET_FILE:ccrd>"
+    CCR_CLI="$<TARGET_FILE:ccr>"
+    CCR_LOAD_BIN="$<TARGET_FILE:ccr-load>"
+    CCR_PYTHON_EXAMPLE="${PROJECT_SOURCE_DIR}/client/python/ccr_client_example.py"
+    CCR_PYTHON_STUBS="${PROJECT_BINARY_DIR}/python")
+  add_dependencies(ccr_server_tests ccrd ccr ccr-load)
+  if(TARGET ccr_python_stubs)
+    add_dependencies(ccr_server_tests ccr_python_stubs)
+  endif()
+  gtest_discover_tests(ccr_server_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 300)
 endif()
 
 # Benchmarks (Google Benchmark); built with the tests, run by hand or `ccr bench`.
