@@ -234,7 +234,10 @@ TEST_F(CliTest, BadOptionsCommandsAndFiles) {
   expectBadInvocation({"solve", (dir_ / "missing.json").string()}, "missing.json");
   expectBadInvocation({"frobnicate", paper}, "unknown command");
   expectBadInvocation({}, "command");
-  expectBadInvocation({"--server", "127.0.0.1:50051", "solve", paper}, "--server");
+  // --server works now (remote mode, tests/integration/server_test.cpp); an
+  // empty address is still bad usage.
+  expectBadInvocation({"--server", "", "solve", paper}, "--server");
+  expectBadInvocation({"--server", "127.0.0.1:50051", "frobnicate", paper}, "unknown command");
   expectBadInvocation({"bench", paper, "--repeats", "0"}, "--repeats");
 }
 

@@ -1,0 +1,518 @@
+// ccrd as a process (tests/integration/server_harness.hpp): its answers are
+// the library's, bad input is INVALID_ARGUMENT naming the field while the
+// server keeps serving, registered systems, SolveStream, the remote CLI,
+// metrics, the Python example, ccr-load, and 64 concurrent clients.
+#include <google/protobuf/struct.pb.h>
+#include <google/protobuf/util/json_util.h>
+
+#include <atomic>
+#include <regex>
+
+#include "ccr/jacobian.hpp"
+#include "server_harness.hpp"
+
+namespace ccr::test {
+namespace {
+
+const std::vector<std::string> kReferenceCases = {"paper-supportive.json", "public-comanip.json",
+                                                  "public-revolute-3d.json", "public-single-loaded.json",
+                                                  "public-weld-3d.json"};
+
+/// Tips and wrenches of a warm-started solve agree with a cold one to this
+/// (mm, rad, N, N*mm, relative above 1): far above the solver's tolerance
+/// (1e-10 of the length scale), far below any modelling difference.
+constexpr double kSameEquilibrium = 1e-6;
+
+TEST_F(ServerTest, SolveAnswersAreTheLibrarysForEveryReferenceCase) {
+  Ccrd ccrd(dir_, {});
+  ASSERT_TRUE(ccrd.ok());
+  Client client(ccrd.clientOptions());
+  for (const std::string& name : kReferenceCases) {
+    v1::Case request = caseMessage(name);
+    request.set_shape_points(7);
+    const LibraryAnswer library = librarySolve(caseFromProto(request));
+
+    // First sight: a cold solve, the very computation the library makes.
+    v1::SolveResult first;
+    ASSERT_TRUE(client.solve(request, &first).ok()) << name;
+    EXPECT_FALSE(first.warm_start().warm_started()) << name;
+    EXPECT_EQ(first.warm_start().system_hash().size(), 32u);
+    EXPECT_EQ(comparableJson(library.result), comparableJson(first)) << name;
+
+    // Again: seeded from the cache at distance 0, the same equilibrium.
+    v1::SolveResult again;
+    ASSERT_TRUE(client.solve(request, &again).ok()) << name;
+    EXPECT_TRUE(again.warm_start().warm_started()) << name;
+    EXPECT_EQ(again.warm_start().distance(), 0.0) << name;
+    EXPECT_EQ(again.continuation_steps(), 0) << name;
+    expectSameEquilibrium(library.result, again, kSameEquilibrium, name + " (cached)");
+
+    // Half a millimetre away: warm from the neighbour, equal to the library there.
+    const v1::Case nearby = shifted(request, -0.5);
+    v1::SolveResult near_result;
+    ASSERT_TRUE(client.solve(nearby, &near_result).ok()) << name;
+    EXPECT_TRUE(near_result.warm_start().warm_started()) << name;
+    EXPECT_GT(near_result.warm_start().distance(), 0.0) << name;
+    expectSameEquilibrium(librarySolve(caseFromProto(nearby)).result, near_result, kSameEquilibrium,
+                          name + " (-0.5 mm, warm)");
+  }
+}
+
+TEST_F(ServerTest, JacobianAnswersAreTheLibrarys) {
+  Ccrd ccrd(dir_, {});
+  ASSERT_TRUE(ccrd.ok());
+  Client client(ccrd.clientOptions());
+  for (const std::string& name : {std::string("paper-supportive.json"), std::string("public-weld-3d.json")}) {
+    const v1::Case problem = caseMessage(name);
+    LibraryAnswer library = librarySolve(caseFromProto(problem));
+    for (int tip = 0; tip < 2; ++tip) {
+      const TipJacobian expected =
+          tipJacobian(*library.system, library.q, library.spec.solver, *library.workspace, tip);
+      v1::JacobianRequest request;
+      *request.mutable_problem() = problem;
+      request.set_tip_robot(library.system->robots()[tip].name);
+      v1::JacobianResult j;
+      ASSERT_TRUE(client.jacobian(request, &j).ok()) << name;
+      EXPECT_TRUE(j.converged());
+      EXPECT_EQ(j.robot(), library.system->robots()[tip].name);
+      ASSERT_EQ(j.columns_size(), static_cast<int>(expected.columns.size()));
+      for (int c = 0; c < j.columns_size(); ++c) EXPECT_EQ(j.columns(c), expected.columns[c]);
+      ASSERT_EQ(j.jacobian_size(), 6 * j.columns_size());
+      ASSERT_EQ(j.compliance_size(), 36);
+      // The first request is cold (the library's computation exactly); the
+      // second linearises a warm-started equilibrium a hair away.
+      const double tol = tip == 0 ? 1e-12 : 1e-5;
+      for (int r = 0; r < 6; ++r) {
+        for (int c = 0; c < j.columns_size(); ++c) {
+          const double e = expected.actuation(r, c);
+          EXPECT_NEAR(j.jacobian(r * j.columns_size() + c), e, tol * (1 + std::abs(e)))
+              << name << " " << r << "," << c;
+        }
+        for (int c = 0; c < 6; ++c) {
+          const double e = expected.compliance(r, c);
+          EXPECT_NEAR(j.compliance(r * 6 + c), e, tol * (1 + std::abs(e)))
+              << name << " compliance " << r << "," << c;
+        }
+      }
+      for (int i = 0; i < 3; ++i)
+        EXPECT_NEAR(j.tip().position_mm(i), expected.tip.position_mm[i], kSameEquilibrium);
+    }
+  }
+}
+
+TEST_F(ServerTest, RegisteredSystemsAnswerAsTheirFullCasesDo) {
+  Ccrd ccrd(dir_, {});
+  ASSERT_TRUE(ccrd.ok());
+  Client client(ccrd.clientOptions());
+  const v1::Case weld = caseMessage("public-weld-3d.json");
+  v1::SystemInfo info;
+  ASSERT_TRUE(client.registerSystem("weld", weld, &info).ok());
+  EXPECT_EQ(info.id(), "weld");
+  EXPECT_EQ(info.hash().size(), 32u);
+  ASSERT_EQ(info.robots_size(), 2);
+  EXPECT_EQ(info.limits_size(), 2);
+  // Idempotent for the same description; another one may not take the id.
+  ASSERT_TRUE(client.registerSystem("weld", weld, &info).ok());
+  EXPECT_EQ(client.registerSystem("weld", caseMessage("public-comanip.json"), &info).error_code(),
+            grpc::StatusCode::ALREADY_EXISTS);
+
+  v1::ListSystemsResponse systems;
+  ASSERT_TRUE(client.listSystems(&systems).ok());
+  ASSERT_EQ(systems.systems_size(), 2);
+  EXPECT_EQ(systems.systems(0).id(), "default");
+  EXPECT_TRUE(systems.systems(0).builtin());
+  EXPECT_EQ(systems.systems(0).robots(0), "operative");
+  EXPECT_EQ(systems.systems(1).id(), "weld");
+
+  // By id + actuation = the full case at that actuation.
+  const v1::Case moved = shifted(weld, -2.0);
+  std::vector<Actuation> q;
+  for (const auto& robot : moved.robots())
+    q.push_back({robot.actuation().insertion_mm(), robot.actuation().rotation_rad(),
+                 robot.actuation().curvature_per_mm()});
+  v1::SolveResult by_id;
+  ASSERT_TRUE(client.solveRegistered("weld", q, &by_id).ok());
+  expectSameEquilibrium(librarySolve(caseFromProto(moved)).result, by_id, kSameEquilibrium, "weld by id");
+  // Left out, the actuation is the registered one; "default" is the paper's pair.
+  v1::Case request;
+  request.set_system_id("default");
+  v1::SolveResult default_result;
+  ASSERT_TRUE(client.solve(request, &default_result).ok());
+  expectSameEquilibrium(librarySolve(caseFromProto(caseMessage("paper-supportive.json"))).result,
+                        default_result, kSameEquilibrium, "default");
+
+  request.set_system_id("nope");
+  const grpc::Status missing = client.solve(request, &default_result);
+  EXPECT_EQ(missing.error_code(), grpc::StatusCode::NOT_FOUND);
+  EXPECT_EQ(missing.error_message().rfind("system_id: no system \"nope\"", 0), 0u) << missing.error_message();
+}
+
+TEST_F(ServerTest, BadInputIsInvalidArgumentNamingTheFieldAndTheServerKeepsServing) {
+  Ccrd ccrd(dir_, {"--max-message-bytes", "200000"});
+  ASSERT_TRUE(ccrd.ok());
+  Client client(ccrd.clientOptions());
+  const v1::Case good = caseMessage("paper-supportive.json");
+
+  struct Bad {
+    std::string what;
+    v1::Case request;
+    grpc::StatusCode code;
+    std::string message_start;
+  };
+  std::vector<Bad> bad;
+  auto add = [&](std::string what, grpc::StatusCode code, std::string start, auto edit) {
+    v1::Case request = good;
+    edit(request);
+    bad.push_back({std::move(what), std::move(request), code, std::move(start)});
+  };
+  const auto kInvalid = grpc::StatusCode::INVALID_ARGUMENT;
+  add("negative insertion", kInvalid, "robots[1].actuation.insertion_mm: -5 is below 0",
+      [](v1::Case& c) { c.mutable_robots(1)->mutable_actuation()->set_insertion_mm(-5); });
+  add("NaN off the wire", kInvalid, "robots[0].base.position_mm[1]: NaN is not a finite number",
+      [](v1::Case& c) { c.mutable_robots(0)->mutable_base()->mutable_position_mm()->Set(1, NAN); });
+  add("a 2-vector", kInvalid, "robots[0].base.position_mm: has 2 entries, expected 3",
+      [](v1::Case& c) { c.mutable_robots(0)->mutable_base()->mutable_position_mm()->RemoveLast(); });
+  add("unknown robot", kInvalid, "couplings[0].b.robot",
+      [](v1::Case& c) { c.mutable_couplings(0)->mutable_b()->set_robot("nobody"); });
+  add("bad option", kInvalid, "solver.max_iterations",
+      [](v1::Case& c) { c.mutable_solver()->set_max_iterations(0); });
+  add("id and description", kInvalid, "robots: must be left out with a system_id",
+      [](v1::Case& c) { c.set_system_id("default"); });
+  add("wrong actuation count", kInvalid, "actuation: has 1 entries; system \"default\" has 2 robots",
+      [](v1::Case& c) {
+        c = v1::Case();
+        c.set_system_id("default");
+        c.add_actuation()->set_insertion_mm(10);
+      });
+  add("registered actuation out of range", kInvalid, "actuation[1].insertion_mm: 2000 is above",
+      [](v1::Case& c) {
+        c = v1::Case();
+        c.set_system_id("default");
+        c.add_actuation()->set_insertion_mm(100);
+        c.add_actuation()->set_insertion_mm(2000);
+      });
+  add("actuation without an id", kInvalid, "actuation: goes with a system_id",
+      [](v1::Case& c) { c.add_actuation()->set_insertion_mm(10); });
+  add("too many robots", kInvalid, "robots: 65 robots exceed the limit of 64", [](v1::Case& c) {
+    while (c.robots_size() < 65) {
+      *c.add_robots() = c.robots(0);
+      c.mutable_robots(c.robots_size() - 1)->set_name("r" + std::to_string(c.robots_size()));
+    }
+  });
+  add("too many shape points", kInvalid, "shape_points: 5000 exceeds this server's limit of 2000",
+      [](v1::Case& c) { c.set_shape_points(5000); });
+  add("oversized message", grpc::StatusCode::RESOURCE_EXHAUSTED, "",
+      [](v1::Case& c) { c.mutable_robots(0)->set_name(std::string(300000, 'x')); });
+
+  for (const Bad& b : bad) {
+    v1::SolveResult result;
+    const grpc::Status status = client.solve(b.request, &result);
+    EXPECT_EQ(status.error_code(), b.code) << b.what << ": " << status.error_message();
+    EXPECT_EQ(status.error_message().rfind(b.message_start, 0), 0u)
+        << b.what << ": " << status.error_message();
+    // ...and the next good request is served.
+    ASSERT_TRUE(client.solve(good, &result).ok()) << "after " << b.what;
+    EXPECT_TRUE(result.converged());
+  }
+
+  v1::JacobianRequest jacobian;
+  *jacobian.mutable_problem() = good;
+  jacobian.set_tip_robot("nobody");
+  v1::JacobianResult j;
+  const grpc::Status tip = client.jacobian(jacobian, &j);
+  EXPECT_EQ(tip.error_code(), kInvalid);
+  EXPECT_EQ(tip.error_message().rfind("tip_robot: no robot named \"nobody\"", 0), 0u) << tip.error_message();
+
+  v1::Case bad_description = good;
+  bad_description.mutable_robots(0)->mutable_segments(0)->set_length_mm(-1);
+  v1::SystemInfo info;
+  const grpc::Status registered = client.registerSystem("x", bad_description, &info);
+  EXPECT_EQ(registered.error_code(), kInvalid);
+  EXPECT_EQ(registered.error_message().rfind("system.robots[0].segments[0].length_mm", 0), 0u)
+      << registered.error_message();
+  EXPECT_EQ(client.registerSystem("bad id!", good, &info).error_code(), kInvalid);
+
+  std::string health;
+  ASSERT_TRUE(client.health("", &health).ok());
+  EXPECT_EQ(health, "SERVING");
+  EXPECT_TRUE(ccrd.process().running());
+}
+
+TEST_F(ServerTest, SolveStreamAnswersInOrderAndEndsWithTheFirstBadRequest) {
+  Ccrd ccrd(dir_, {});
+  ASSERT_TRUE(ccrd.ok());
+  Client client(ccrd.clientOptions());
+  const v1::Case paper = caseMessage("paper-supportive.json");
+  auto stream = client.openStream();
+  for (int k = 0; k < 20; ++k) {
+    v1::Case request;
+    request.set_system_id("default");
+    v1::Actuation* a = request.add_actuation();
+    a->set_insertion_mm(100 + 0.25 * k);
+    a->set_curvature_per_mm(0.02);
+    v1::Actuation* b = request.add_actuation();
+    b->set_insertion_mm(40);
+    b->set_curvature_per_mm(-0.02);
+    v1::SolveResult result;
+    ASSERT_TRUE(stream->solve(request, &result)) << k << ": " << stream->finish().error_message();
+    EXPECT_TRUE(result.converged());
+    if (k > 0) {
+      EXPECT_TRUE(result.warm_start().warm_started()) << k;
+    }
+    if (k % 9 == 0) {
+      v1::Case full = paper;
+      full.mutable_robots(0)->mutable_actuation()->set_insertion_mm(100 + 0.25 * k);
+      expectSameEquilibrium(librarySolve(caseFromProto(full)).result, result, kSameEquilibrium,
+                            "stream step " + std::to_string(k));
+    }
+  }
+  v1::Case bad;
+  bad.set_system_id("default");
+  bad.add_actuation();
+  v1::SolveResult result;
+  EXPECT_FALSE(stream->solve(bad, &result));
+  const grpc::Status status = stream->finish();
+  EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(status.error_message().rfind("actuation: has 1 entries", 0), 0u) << status.error_message();
+}
+
+/// The JSON document parsed, for comparisons with a numeric tolerance.
+google::protobuf::Value parseJson(const std::string& text) {
+  google::protobuf::Value value;
+  EXPECT_TRUE(google::protobuf::util::JsonStringToMessage(text, &value).ok()) << text;
+  return value;
+}
+
+void expectJsonNear(const google::protobuf::Value& a, const google::protobuf::Value& b, double tol,
+                    const std::string& path) {
+  ASSERT_EQ(a.kind_case(), b.kind_case()) << path;
+  switch (a.kind_case()) {
+    case google::protobuf::Value::kNumberValue:
+      EXPECT_NEAR(a.number_value(), b.number_value(), tol * (1 + std::abs(a.number_value()))) << path;
+      break;
+    case google::protobuf::Value::kListValue:
+      ASSERT_EQ(a.list_value().values_size(), b.list_value().values_size()) << path;
+      for (int i = 0; i < a.list_value().values_size(); ++i)
+        expectJsonNear(a.list_value().values(i), b.list_value().values(i), tol,
+                       path + "[" + std::to_string(i) + "]");
+      break;
+    case google::protobuf::Value::kStructValue:
+      ASSERT_EQ(a.struct_value().fields_size(), b.struct_value().fields_size()) << path;
+      for (const auto& [key, value] : a.struct_value().fields()) {
+        ASSERT_TRUE(b.struct_value().fields().count(key)) << path << "." << key;
+        expectJsonNear(value, b.struct_value().fields().at(key), tol, path + "." + key);
+      }
+      break;
+    default:
+      EXPECT_EQ(a.DebugString(), b.DebugString()) << path;
+  }
+}
+
+std::string withoutSolveTime(const std::string& json) {
+  return std::regex_replace(json, std::regex("\"solve_time_us\":[^,]*,"), "");
+}
+
+TEST_F(ServerTest, TheRemoteCliPrintsWhatTheInProcessCliPrints) {
+  Ccrd ccrd(dir_, {});
+  ASSERT_TRUE(ccrd.ok());
+  const std::string paper = dataFile("paper-supportive.json");
+  const ProgramRun local = runProgram(dir_, {CCR_CLI, "solve", paper, "--shape-points", "4"});
+  const ProgramRun remote =
+      runProgram(dir_, {CCR_CLI, "--server", ccrd.target(), "solve", paper, "--shape-points", "4"});
+  ASSERT_EQ(local.status, 0) << local.err;
+  EXPECT_EQ(remote.status, 0) << remote.err;
+  EXPECT_EQ(withoutSolveTime(remote.out), withoutSolveTime(local.out));  // a cold solve on a fresh server
+  EXPECT_EQ(remote.err, "");
+
+  const ProgramRun local_j = runProgram(dir_, {CCR_CLI, "jacobian", paper, "--tip", "supportive"});
+  if (local_j.status == 2 && local_j.err.find("not built") != std::string::npos) {
+    std::cout << "(in-process ccr jacobian not built: its comparison skipped)\n";
+  } else {
+    const ProgramRun remote_j =
+        runProgram(dir_, {CCR_CLI, "--server", ccrd.target(), "jacobian", paper, "--tip", "supportive"});
+    ASSERT_EQ(local_j.status, 0) << local_j.err;
+    ASSERT_EQ(remote_j.status, 0) << remote_j.err;
+    // Warm-started from the solve above: equal to well within the solver's tolerance.
+    expectJsonNear(parseJson(local_j.out), parseJson(remote_j.out), 1e-5, "jacobian");
+  }
+
+  const fs::path bad = dir_ / "bad.json";
+  std::string text = readFile(paper);
+  text.replace(text.find("\"insertion_mm\": 40"), 18, "\"insertion_mm\": -5");
+  writeFile(bad, text);
+  const ProgramRun local_bad = runProgram(dir_, {CCR_CLI, "solve", bad.string()});
+  const ProgramRun remote_bad = runProgram(dir_, {CCR_CLI, "--server", ccrd.target(), "solve", bad.string()});
+  EXPECT_EQ(local_bad.status, 2);
+  EXPECT_EQ(remote_bad.status, 2);
+  EXPECT_EQ(remote_bad.err, local_bad.err);
+  EXPECT_EQ(remote_bad.err, "robots[1].actuation.insertion_mm: -5 is below 0\n");
+  EXPECT_EQ(remote_bad.out, "");
+
+  const ProgramRun health = runProgram(dir_, {CCR_CLI, "--server", ccrd.target(), "health"});
+  EXPECT_EQ(health.status, 0) << health.err;
+  EXPECT_EQ(health.out, "{\"service\": \"\", \"status\": \"SERVING\"}\n");
+  const ProgramRun systems = runProgram(dir_, {CCR_CLI, "--server", ccrd.target(), "systems"});
+  EXPECT_EQ(systems.status, 0) << systems.err;
+  EXPECT_NE(systems.out.find("\"id\":\"default\""), std::string::npos) << systems.out;
+
+  // Nothing listens on port 1 of loopback.
+  const ProgramRun unreachable =
+      runProgram(dir_, {CCR_CLI, "--server", "127.0.0.1:1", "--timeout-ms", "3000", "health"});
+  EXPECT_EQ(unreachable.status, 1);
+  EXPECT_NE(unreachable.err.find("UNAVAILABLE"), std::string::npos) << unreachable.err;
+}
+
+TEST_F(ServerTest, MetricsAreServedOverHttpOnLoopback) {
+  Ccrd ccrd(dir_, {"--metrics-listen", "127.0.0.1:0"});
+  ASSERT_TRUE(ccrd.ok());
+  ASSERT_GT(ccrd.metricsPort(), 0);
+  Client client(ccrd.clientOptions());
+  v1::Case request = caseMessage("paper-supportive.json");
+  v1::SolveResult result;
+  for (int i = 0; i < 3; ++i) ASSERT_TRUE(client.solve(shifted(request, -1.0 * i), &result).ok());
+  request.mutable_robots(0)->mutable_actuation()->set_insertion_mm(-1);
+  EXPECT_FALSE(client.solve(request, &result).ok());
+  const std::vector<std::string> expectations = {
+      "ccrd_requests_total{code=\"OK\",rpc=\"Solve\"} 3",
+      "ccrd_requests_total{code=\"INVALID_ARGUMENT\",rpc=\"Solve\"} 1",
+      "ccrd_request_duration_seconds_bucket{code=\"OK\",rpc=\"Solve\",le=\"0.001\"}",
+      "ccrd_request_duration_seconds_count{code=\"OK\",rpc=\"Solve\"} 3",
+      "ccrd_solve_iterations_count{start=\"cold\"} 1",
+      "ccrd_solve_iterations_count{start=\"warm\"} 2",
+      "ccrd_cache_hits_total 2",
+      "ccrd_cache_misses_total 1",
+      "ccrd_cache_entries 3",
+      "ccrd_cache_evictions_total 0",
+      "ccrd_cache_bytes",
+      "ccrd_in_flight 0",
+      "ccrd_rejected_total{rpc=\"Solve\"} 0"};
+  // A request is counted when it is done, just after its response went out:
+  // scrape until the last one shows.
+  std::string metrics;
+  auto missing = [&] {
+    for (const std::string& e : expectations)
+      if (metrics.find(e) == std::string::npos) return e;
+    return std::string();
+  };
+  for (const Clock::time_point until = Clock::now() + std::chrono::seconds(5); Clock::now() < until;) {
+    metrics = httpGet(ccrd.metricsPort(), "/metrics");
+    if (missing().empty()) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  EXPECT_NE(metrics.find("200 OK"), std::string::npos) << metrics.substr(0, 200);
+  EXPECT_EQ(missing(), "") << metrics;
+}
+
+TEST_F(ServerTest, ThePythonClientExampleRuns) {
+  if (!fs::exists("/usr/bin/python3") ||
+      runProgram(dir_, {"/usr/bin/python3", "-c", "import grpc, google.protobuf"}).status != 0)
+    GTEST_SKIP() << "/usr/bin/python3 with grpc (python3-grpcio) is not installed";
+  Ccrd ccrd(dir_, {});
+  ASSERT_TRUE(ccrd.ok());
+  const ProgramRun run =
+      runProgram(dir_, {"/usr/bin/python3", CCR_PYTHON_EXAMPLE, "--server", ccrd.target(), "--case",
+                        dataFile("paper-supportive.json"), "--steps", "6", "--stubs", CCR_PYTHON_STUBS});
+  EXPECT_EQ(run.status, 0) << run.err;
+  EXPECT_NE(run.out.find("\"steps\": 6, \"converged\": 6"), std::string::npos) << run.out << run.err;
+}
+
+TEST_F(ServerTest, TheLoadGeneratorReportsItsFigures) {
+  Ccrd ccrd(dir_, {});
+  ASSERT_TRUE(ccrd.ok());
+  const std::string paper = dataFile("paper-supportive.json");
+  for (const std::vector<std::string>& extra : {std::vector<std::string>{"--rpc", "solve"},
+                                                {"--rpc", "jacobian", "--by-id"},
+                                                {"--rpc", "health"},
+                                                {"--rpc", "solve", "--by-id", "--rate", "200"}}) {
+    std::vector<std::string> argv = {CCR_LOAD_BIN, "--server",     ccrd.target(), "--case",
+                                     paper,        "--duration-s", "0.5",         "--concurrency",
+                                     "4",          "--warmup-s",   "0.1"};
+    argv.insert(argv.end(), extra.begin(), extra.end());
+    const ProgramRun run = runProgram(dir_, argv);
+    EXPECT_EQ(run.status, 0) << run.err << run.out;
+    for (const char* key : {"\"requests\": ", "\"errors\": 0,", "\"throughput_rps\": ", "\"p50\": ",
+                            "\"p90\": ", "\"p99\": ", "\"max\": ", "\"cache_hit_ratio\": "})
+      EXPECT_NE(run.out.find(key), std::string::npos) << key << " in " << run.out;
+  }
+}
+
+TEST_F(ServerTest, SixtyFourConcurrentClientsForTenSecondsWithoutAnError) {
+  // The sanitizer build: the same 64 clients, 3 seconds.
+  const auto duration = std::chrono::seconds(sanitizerBuild() ? 3 : 10);
+  Ccrd ccrd(dir_, {"--max-in-flight", "1024"});
+  ASSERT_TRUE(ccrd.ok());
+  const v1::Case paper = caseMessage("paper-supportive.json");
+  const v1::Case weld = caseMessage("public-weld-3d.json");
+  std::atomic<long> requests{0}, failures{0}, not_converged{0};
+  std::atomic<bool> go{false};
+  std::mutex first_error_mutex;
+  std::string first_error;
+  auto fail = [&](const std::string& what, const grpc::Status& s) {
+    failures.fetch_add(1);
+    std::lock_guard lock(first_error_mutex);
+    if (first_error.empty())
+      first_error = what + ": " + std::to_string(s.error_code()) + " " + s.error_message();
+  };
+  std::vector<std::thread> clients;
+  for (int c = 0; c < 64; ++c) {
+    clients.emplace_back([&, c] {
+      ClientOptions options = ccrd.clientOptions();
+      options.dedicated_connection = true;
+      Client client(options);
+      while (!go.load()) std::this_thread::yield();
+      const Clock::time_point end = Clock::now() + duration;
+      for (long k = 0; Clock::now() < end; ++k) {
+        const double delta = 2.0 * std::sin(0.05 * k + c);  // a trajectory per client
+        switch (c % 4) {
+          case 0: {
+            v1::JacobianRequest request;
+            *request.mutable_problem() = shifted(paper, delta);
+            v1::JacobianResult result;
+            const grpc::Status s = client.jacobian(request, &result);
+            if (!s.ok()) fail("Jacobian", s);
+            if (s.ok() && !result.converged()) not_converged.fetch_add(1);
+            requests.fetch_add(1);
+            break;
+          }
+          case 1: {
+            auto stream = client.openStream();
+            for (int i = 0; i < 10; ++i, ++k) {
+              v1::Case request;
+              request.set_system_id("default");
+              for (const auto& robot : paper.robots()) *request.add_actuation() = robot.actuation();
+              request.mutable_actuation(0)->set_insertion_mm(100 + 2.0 * std::sin(0.05 * k + c));
+              v1::SolveResult result;
+              if (!stream->solve(request, &result)) break;
+              if (!result.converged()) not_converged.fetch_add(1);
+              requests.fetch_add(1);
+            }
+            const grpc::Status s = stream->finish();
+            if (!s.ok()) fail("SolveStream", s);
+            break;
+          }
+          default: {
+            v1::SolveResult result;
+            const grpc::Status s = client.solve(shifted(c % 4 == 2 ? paper : weld, delta), &result);
+            if (!s.ok()) fail("Solve", s);
+            if (s.ok() && !result.converged()) not_converged.fetch_add(1);
+            requests.fetch_add(1);
+          }
+        }
+      }
+    });
+  }
+  go.store(true);
+  for (auto& t : clients) t.join();
+  EXPECT_EQ(failures.load(), 0) << first_error;
+  EXPECT_EQ(not_converged.load(), 0);
+  EXPECT_GT(requests.load(), 64 * (sanitizerBuild() ? 1 : 20));
+  std::cout << "64 clients: " << requests.load() << " requests in " << duration.count() << " s\n";
+  Client client(ccrd.clientOptions());
+  std::string health;
+  ASSERT_TRUE(client.health("", &health).ok());
+  EXPECT_EQ(health, "SERVING");
+  EXPECT_EQ(ccrd.stop(), 0) << ccrd.log();
+}
+
+}  // namespace
+}  // namespace ccr::test
