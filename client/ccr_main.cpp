@@ -80,9 +80,10 @@ constexpr const char* kUsage =
     "      (default 50) while IK on the tip robot holds the point; prints the tip\n"
     "      directions and the half-angle of the cone holding them, and the tip robot\n"
     "      alone at the same point; --svg draws the shapes\n"
-    "  report [CASE.json] --out DIR [--samples N]\n"
+    "  report [CASE.json] --out DIR [--samples N] [--repeats R]\n"
     "      regenerates the paper's Fig. 3, 4, 5 (SVG), Table II and a README in DIR,\n"
-    "      from the paper's case study unless CASE.json is given\n"
+    "      from the paper's case study unless CASE.json is given; N workspace samples\n"
+    "      (default 6000), R timed solves per Table II entry (default 15)\n"
     "\n"
     "exit status: 0 converged, 3 not converged (result still printed), 2 bad input\n"
     "(one line on stderr naming the field), 1 internal error\n";
@@ -736,7 +737,7 @@ int runDexterity(const CommandLine& line) {
 }
 
 int runReport(const CommandLine& line) {
-  rejectUnknownOptions(line, {"--out", "--samples"});
+  rejectUnknownOptions(line, {"--out", "--samples", "--repeats"});
   const auto dir = optionValue(line, "--out");
   if (!dir) throw UsageError{"report: --out DIR is required"};
   if (line.positional.size() > 1)
@@ -744,6 +745,8 @@ int runReport(const CommandLine& line) {
   ccr::ReportOptions options;
   if (auto text = optionValue(line, "--samples"))
     options.workspace_samples = parseCount("--samples", *text, 100, 1000000);
+  if (auto text = optionValue(line, "--repeats"))
+    options.timing_repeats = parseCount("--repeats", *text, 1, 10000);
   const ccr::CaseSpec spec =
       line.positional.empty() ? ccr::paperCase() : ccr::loadCaseFile(line.positional[0]);
   ccr::System::build(spec);  // validate before any work

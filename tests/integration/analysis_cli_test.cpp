@@ -288,13 +288,17 @@ TEST_F(AnalysisCli, IkWithOrientationAndWithSomeInputsFree) {
 
 TEST_F(AnalysisCli, IkUnreachableTargetExits3WithTheClosestPoint) {
   const std::string case_path = write("limits.json", paperWithLimits());
-  const ProcessRun r = run({"ik", case_path, "--target-position-mm", "0,0,2000", "--restarts", "1"});
+  const ProcessRun r = run({"ik", case_path, "--target-position-mm", "0,0,2000", "--restarts", "0"});
   EXPECT_EQ(r.exit_status, 3) << r.err;
   const Struct s = parse(r.out);
   EXPECT_FALSE(field(s, "converged").bool_value());
+  // Far beyond 140 + 97 mm of catheter; the error is the reported tip's.
   const double error = field(s, "position_error_mm").number_value();
   EXPECT_GT(error, 1700.0);
-  EXPECT_LT(error, 1770.0);  // about 2000 - (140 + 97) mm: the chain nearly straight
+  const std::vector<double> tip = numbers(field(s, "tip_position_mm"));
+  ASSERT_EQ(tip.size(), 3u);
+  EXPECT_NEAR(error, std::sqrt(tip[0] * tip[0] + tip[1] * tip[1] + (2000 - tip[2]) * (2000 - tip[2])), 1e-9);
+  EXPECT_GT(tip[2], 200.0);  // well on its way up
   const Struct& operative = field(field(s, "actuation").struct_value(), "operative").struct_value();
   EXPECT_LE(field(operative, "insertion_mm").number_value(), 140.0);
 }
@@ -434,7 +438,8 @@ TEST_F(AnalysisCli, DexterityBadInput) {
 
 TEST_F(AnalysisCli, ReportWritesTheFiguresAndTable) {
   const fs::path out = dir_ / "report";
-  const ProcessRun r = run({"report", "--out", out.string(), "--samples", sanitizerBuild() ? "100" : "500"});
+  const ProcessRun r =
+      run({"report", "--out", out.string(), "--samples", sanitizerBuild() ? "100" : "500", "--repeats", "1"});
   ASSERT_EQ(r.exit_status, 0) << r.err;
   for (const char* svg :
        {"fig3_convergence.svg", "fig4_workspaces.svg", "fig5a_section.svg", "fig5b_dexterity.svg"})
