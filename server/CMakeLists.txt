@@ -61,6 +61,7 @@ add_library(ccrd_core STATIC
   engine.cpp
   metrics.cpp
   service.cpp
+  service_analysis.cpp
   ${CCR_GEN_DIR}/ccrd/config.pb.cc
   ${CCR_GEN_DIR}/ccrd/default_system.cpp)
 target_include_directories(ccrd_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CCR_GEN_DIR}/ccrd)

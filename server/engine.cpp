@@ -74,21 +74,46 @@ Problem resolveProblem(const v1::Case& request, SystemRegistry& registry, const 
                                                       std::to_string(limits.max_shape_points)});
   for (const RobotSpec& robot : spec.robots) p.q.push_back(robot.actuation);
   if (auto error = p.system->system->checkActuation(p.q)) throw InvalidInput(*error);
-  p.options = std::move(spec.solver);
+  p.options = spec.solver;
   p.shape_points = spec.shape_points;
+  p.spec = std::move(spec);
   return p;
 }
 
+namespace {
+
+struct WorkspaceSlot {
+  std::shared_ptr<const System> system;  // keeps the workspace's System alive
+  std::unique_ptr<Workspace> workspace;
+  uint64_t last_used = 0;
+};
+thread_local std::unordered_map<std::string, WorkspaceSlot> tl_slots;
+
+}  // namespace
+
+void Engine::dropWorkspace(const SystemEntry& entry) { tl_slots.erase(entry.hash); }
+
+std::optional<WarmCache::Seed> Engine::seedFor(const SystemEntry& entry,
+                                               const std::vector<Actuation>& q) const {
+  if (!cache_ || cache_->options().max_entries == 0) return std::nullopt;
+  std::optional<WarmCache::Seed> seed = cache_->nearest(entry.hash, entry.cacheKey(q));
+  if (!seed || seed->state->unknowns.size() != entry.system->unknownCount()) return std::nullopt;
+  return seed;
+}
+
+void Engine::offer(const SystemEntry& entry, const std::vector<Actuation>& q,
+                   const SolverState& state) const {
+  if (!cache_ || cache_->options().max_entries == 0) return;
+  SolveSummary converged;
+  converged.converged = true;
+  cache_->store(entry.hash, entry.cacheKey(q), converged, state, std::numeric_limits<double>::infinity());
+}
+
 Workspace& Engine::workspaceFor(const SystemEntry& entry) {
-  struct Slot {
-    std::shared_ptr<const System> system;  // keeps the workspace's System alive
-    std::unique_ptr<Workspace> workspace;
-    uint64_t last_used = 0;
-  };
   constexpr size_t kMaxSlots = 16;
-  thread_local std::unordered_map<std::string, Slot> slots;
+  auto& slots = tl_slots;
   thread_local uint64_t clock = 0;
-  Slot& slot = slots[entry.hash];
+  WorkspaceSlot& slot = slots[entry.hash];
   if (slot.system != entry.system) {  // new, or the registry rebuilt the system
     slot.system = entry.system;
     slot.workspace = std::make_unique<Workspace>(*entry.system);

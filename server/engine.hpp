@@ -37,6 +37,7 @@ struct Problem {
   std::vector<Actuation> q;
   SolveOptions options;
   int shape_points = 0;
+  CaseSpec spec;  ///< the whole case as resolved (actuation q, these options)
 };
 
 /// A full case (caseFromProto, validateCase, the shared System of its
@@ -70,6 +71,15 @@ class Engine {
   /// This worker thread's workspace for a system (one per system per
   /// thread, kept across requests; the least recently used goes past 16).
   static Workspace& workspaceFor(const SystemEntry& system);
+  /// Forgets this thread's workspace for a system (after an analysis was
+  /// abandoned half-way by an exception).
+  static void dropWorkspace(const SystemEntry& system);
+
+  /// The cached seed nearest q within reach, if any (counts a hit or miss;
+  /// none when the cache is off).
+  std::optional<WarmCache::Seed> seedFor(const SystemEntry& system, const std::vector<Actuation>& q) const;
+  /// Offers a converged equilibrium at q to the cache.
+  void offer(const SystemEntry& system, const std::vector<Actuation>& q, const SolverState& state) const;
 
   WarmCache* cache() const { return cache_; }
 

@@ -6,46 +6,10 @@
 #include "ccr/case_io.hpp"
 #include "ccr/jacobian.hpp"
 #include "ccr/validate.hpp"
+#include "service_calls.hpp"
 
 namespace ccr::server {
 namespace {
-
-using Clock = std::chrono::steady_clock;
-
-/// A solve the library stopped: the deadline passed or the client went.
-grpc::Status stoppedStatus(Clock::time_point deadline) {
-  if (Clock::now() >= deadline)
-    return grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "deadline exceeded; the solve was stopped");
-  return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled by the client; the solve was stopped");
-}
-
-/// Runs a handler's work and maps the library's exceptions to statuses.
-template <typename Work>
-grpc::Status guarded(Work&& work) {
-  try {
-    return work();
-  } catch (const InvalidInput& e) {
-    return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, e.what());
-  } catch (const SystemNotFound& e) {
-    return grpc::Status(grpc::StatusCode::NOT_FOUND, e.what());
-  } catch (const std::exception& e) {
-    return grpc::Status(grpc::StatusCode::INTERNAL, std::string("internal error: ") + e.what());
-  }
-}
-
-void fillWarmStart(const SolveRun& run, const SystemEntry& system, v1::WarmStart* out) {
-  out->set_warm_started(run.warm_started);
-  out->set_distance(run.seed_distance);
-  out->set_cold_fallback(run.cold_fallback);
-  out->set_system_hash(system.hash);
-}
-
-void recordIterations(Metrics& metrics, const SolveRun& run) {
-  metrics.solveIterations(run.warm_started    ? "warm"
-                          : run.cold_fallback ? "fallback"
-                                              : "cold",
-                          run.summary.iterations);
-}
 
 /// extractSolution reports the workspace's last solve; after a cold
 /// fallback the work of the failed warm attempt belongs to the request too.
@@ -53,12 +17,6 @@ void countBothAttempts(const SolveRun& run, SolveSummary* summary) {
   summary->iterations = run.summary.iterations;
   summary->sweeps = run.summary.sweeps;
   summary->solve_time_us = run.summary.solve_time_us;
-}
-
-void writeActuation(const Actuation& a, v1::Actuation* out) {
-  out->set_insertion_mm(a.insertion_mm);
-  out->set_rotation_rad(a.rotation_rad);
-  out->set_curvature_per_mm(a.curvature_per_mm);
 }
 
 /// Errors of a registered description name its fields under "system.".
@@ -80,33 +38,6 @@ std::chrono::steady_clock::time_point steadyDeadline(const grpc::ServerContextBa
 // ---------------------------------------------------------------------------
 // Reactors
 // ---------------------------------------------------------------------------
-
-/// One unary call: records its metrics and releases its admission when done.
-class ModelServiceImpl::UnaryCall final : public grpc::ServerUnaryReactor {
- public:
-  UnaryCall(ModelServiceImpl& service, Rpc rpc) : service_(service), rpc_(rpc), start_(Clock::now()) {}
-
-  void OnCancel() override { cancelled_.store(true, std::memory_order_relaxed); }
-  void OnDone() override {
-    if (admitted_) service_.release();
-    service_.finished(rpc_, code_, start_);
-    delete this;
-  }
-
-  void finish(const grpc::Status& status) {
-    code_ = status.error_code();
-    Finish(status);
-  }
-  const std::atomic<bool>* cancelFlag() const { return &cancelled_; }
-  bool admitted_ = false;
-
- private:
-  ModelServiceImpl& service_;
-  Rpc rpc_;
-  Clock::time_point start_;
-  grpc::StatusCode code_ = grpc::StatusCode::OK;
-  std::atomic<bool> cancelled_{false};
-};
 
 /// SolveStream: read one Case, solve it on the pool, write its result, read
 /// the next; the first failing message finishes the stream with its status.
@@ -173,6 +104,7 @@ ModelServiceImpl::ModelServiceImpl(const ccrd::Config& config, SystemRegistry& r
       engine_(engine),
       metrics_(metrics),
       pool_(pool),
+      max_workspace_samples_(config.max_workspace_samples()),
       max_in_flight_(config.max_in_flight()) {
   limits_.max_shape_points = std::min(config.max_shape_points(), kMaxShapePoints);
 }
@@ -201,27 +133,6 @@ void ModelServiceImpl::release() {
 
 void ModelServiceImpl::finished(Rpc rpc, grpc::StatusCode code, Clock::time_point start) {
   metrics_.request(rpc, static_cast<int>(code), std::chrono::duration<double>(Clock::now() - start).count());
-}
-
-template <typename Work>
-grpc::ServerUnaryReactor* ModelServiceImpl::unary(grpc::CallbackServerContext* context, Rpc rpc, bool on_pool,
-                                                  Work work) {
-  auto* call = new UnaryCall(*this, rpc);
-  grpc::Status refusal;
-  if (!admit(rpc, &refusal)) {
-    call->finish(refusal);
-    return call;
-  }
-  call->admitted_ = true;
-  auto task = [call, context, work = std::move(work)]() mutable {
-    call->finish(guarded([&] { return work(call->cancelFlag(), steadyDeadline(*context)); }));
-  };
-  if (on_pool) {
-    boost::asio::post(pool_, std::move(task));
-  } else {
-    task();
-  }
-  return call;
 }
 
 grpc::Status ModelServiceImpl::solveOne(const v1::Case& request, v1::SolveResult* response,

@@ -16,6 +16,7 @@
 #include <atomic>
 #include <boost/asio/thread_pool.hpp>
 #include <chrono>
+#include <functional>
 
 #include "ccr/v1/ccr.grpc.pb.h"
 #include "config.pb.h"
@@ -36,6 +37,13 @@ class ModelServiceImpl final : public v1::ModelService::CallbackService {
       grpc::CallbackServerContext* context) override;
   grpc::ServerUnaryReactor* Jacobian(grpc::CallbackServerContext* context, const v1::JacobianRequest* request,
                                      v1::JacobianResult* response) override;
+  grpc::ServerUnaryReactor* InverseKinematics(grpc::CallbackServerContext* context,
+                                              const v1::IkRequest* request, v1::IkResult* response) override;
+  grpc::ServerWriteReactor<v1::WorkspaceProgress>* Workspace(grpc::CallbackServerContext* context,
+                                                             const v1::WorkspaceRequest* request) override;
+  grpc::ServerUnaryReactor* Dexterity(grpc::CallbackServerContext* context,
+                                      const v1::DexterityRequest* request,
+                                      v1::DexterityResult* response) override;
   grpc::ServerUnaryReactor* RegisterSystem(grpc::CallbackServerContext* context,
                                            const v1::RegisterSystemRequest* request,
                                            v1::SystemInfo* response) override;
@@ -50,6 +58,7 @@ class ModelServiceImpl final : public v1::ModelService::CallbackService {
   // For the reactors (service.cpp).
   class UnaryCall;
   class StreamCall;
+  class WorkspaceCall;
   /// Admits one request or stream message; false with *refusal set if not.
   bool admit(Rpc rpc, grpc::Status* refusal);
   /// A finished admitted request or stream message.
@@ -59,6 +68,12 @@ class ModelServiceImpl final : public v1::ModelService::CallbackService {
   grpc::Status solveOne(const v1::Case& request, v1::SolveResult* response, const std::atomic<bool>* cancel,
                         std::chrono::steady_clock::time_point deadline);
   boost::asio::thread_pool& pool() { return pool_; }
+  /// The Workspace RPC's work (on the pool): samples, progress reports
+  /// through `report(done, total)`, the result into *result.
+  grpc::Status sampleWorkspaceFor(const v1::WorkspaceRequest& request, v1::WorkspaceResult* result,
+                                  const std::function<void(long long, long long)>& report,
+                                  const std::atomic<bool>* cancel,
+                                  std::chrono::steady_clock::time_point deadline);
 
  private:
   template <typename Work>
@@ -70,6 +85,7 @@ class ModelServiceImpl final : public v1::ModelService::CallbackService {
   Metrics& metrics_;
   boost::asio::thread_pool& pool_;
   RequestLimits limits_;
+  long long max_workspace_samples_;
   int max_in_flight_;
   std::atomic<int> in_flight_{0};
   std::atomic<bool> accepting_{true};

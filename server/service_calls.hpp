@@ -1,0 +1,121 @@
+// The pieces every handler of ModelServiceImpl shares (service.cpp,
+// service_analysis.cpp): the unary reactor, status mapping, small writers.
+// Internal to server/.
+#pragma once
+
+#include <boost/asio/post.hpp>
+#include <chrono>
+#include <string>
+
+#include "ccr/case.hpp"
+#include "service.hpp"
+
+namespace ccr::server {
+
+/// Thrown from a long analysis' progress callback once the client went or
+/// the deadline passed: unwinds the library call, carries the status.
+struct Stopped {
+  grpc::Status status;
+};
+
+using Clock = std::chrono::steady_clock;
+
+/// A solve the library stopped: the deadline passed or the client went.
+inline grpc::Status stoppedStatus(Clock::time_point deadline) {
+  if (Clock::now() >= deadline)
+    return grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "deadline exceeded; the solve was stopped");
+  return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled by the client; the solve was stopped");
+}
+
+/// Runs a handler's work and maps the library's exceptions to statuses.
+template <typename Work>
+grpc::Status guarded(Work&& work) {
+  try {
+    return work();
+  } catch (const Stopped& stopped) {
+    return stopped.status;
+  } catch (const InvalidInput& e) {
+    return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, e.what());
+  } catch (const SystemNotFound& e) {
+    return grpc::Status(grpc::StatusCode::NOT_FOUND, e.what());
+  } catch (const std::exception& e) {
+    return grpc::Status(grpc::StatusCode::INTERNAL, std::string("internal error: ") + e.what());
+  }
+}
+
+inline void fillWarmStart(const SolveRun& run, const SystemEntry& system, v1::WarmStart* out) {
+  out->set_warm_started(run.warm_started);
+  out->set_distance(run.seed_distance);
+  out->set_cold_fallback(run.cold_fallback);
+  out->set_system_hash(system.hash);
+}
+
+inline void recordIterations(Metrics& metrics, const SolveRun& run) {
+  metrics.solveIterations(run.warm_started    ? "warm"
+                          : run.cold_fallback ? "fallback"
+                                              : "cold",
+                          run.summary.iterations);
+}
+
+inline void writeActuation(const Actuation& a, v1::Actuation* out) {
+  out->set_insertion_mm(a.insertion_mm);
+  out->set_rotation_rad(a.rotation_rad);
+  out->set_curvature_per_mm(a.curvature_per_mm);
+}
+
+/// The status of a request a stop ended, or OK while it may go on.
+inline grpc::Status checkStop(const std::atomic<bool>* cancel, Clock::time_point deadline) {
+  if ((cancel && cancel->load(std::memory_order_relaxed)) || Clock::now() >= deadline)
+    return stoppedStatus(deadline);
+  return grpc::Status::OK;
+}
+
+/// One unary call: records its metrics and releases its admission when done.
+class ModelServiceImpl::UnaryCall final : public grpc::ServerUnaryReactor {
+ public:
+  UnaryCall(ModelServiceImpl& service, Rpc rpc) : service_(service), rpc_(rpc), start_(Clock::now()) {}
+
+  void OnCancel() override { cancelled_.store(true, std::memory_order_relaxed); }
+  void OnDone() override {
+    if (admitted_) service_.release();
+    service_.finished(rpc_, code_, start_);
+    delete this;
+  }
+
+  void finish(const grpc::Status& status) {
+    code_ = status.error_code();
+    Finish(status);
+  }
+  const std::atomic<bool>* cancelFlag() const { return &cancelled_; }
+  bool admitted_ = false;
+
+ private:
+  ModelServiceImpl& service_;
+  Rpc rpc_;
+  Clock::time_point start_;
+  grpc::StatusCode code_ = grpc::StatusCode::OK;
+  std::atomic<bool> cancelled_{false};
+};
+
+template <typename Work>
+grpc::ServerUnaryReactor* ModelServiceImpl::unary(grpc::CallbackServerContext* context, Rpc rpc, bool on_pool,
+                                                  Work work) {
+  auto* call = new UnaryCall(*this, rpc);
+  grpc::Status refusal;
+  if (!admit(rpc, &refusal)) {
+    call->finish(refusal);
+    return call;
+  }
+  call->admitted_ = true;
+  auto task = [call, context, work = std::move(work)]() mutable {
+    call->finish(guarded([&] { return work(call->cancelFlag(), steadyDeadline(*context)); }));
+  };
+  if (on_pool) {
+    boost::asio::post(pool_, std::move(task));
+  } else {
+    task();
+  }
+  return call;
+}
+
+}  // namespace ccr::server
