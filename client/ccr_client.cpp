@@ -75,6 +75,39 @@ grpc::Status Client::jacobian(const v1::JacobianRequest& request, v1::JacobianRe
   return stub_->Jacobian(&context, request, result);
 }
 
+grpc::Status Client::inverseKinematics(const v1::IkRequest& request, v1::IkResult* result, Timeout timeout) {
+  grpc::ClientContext context;
+  applyTimeout(&context, timeout);
+  return stub_->InverseKinematics(&context, request, result);
+}
+
+grpc::Status Client::workspace(const v1::WorkspaceRequest& request, v1::WorkspaceResult* result,
+                               const std::function<void(long long, long long)>& progress, Timeout timeout) {
+  grpc::ClientContext context;
+  applyTimeout(&context, timeout);
+  auto reader = stub_->Workspace(&context, request);
+  v1::WorkspaceProgress message;
+  bool have_result = false;
+  while (reader->Read(&message)) {
+    if (progress) progress(message.done(), message.total());
+    if (message.has_result()) {
+      *result = message.result();
+      have_result = true;
+    }
+  }
+  const grpc::Status status = reader->Finish();
+  if (status.ok() && !have_result)
+    return grpc::Status(grpc::StatusCode::INTERNAL, "the Workspace stream ended without a result");
+  return status;
+}
+
+grpc::Status Client::dexterity(const v1::DexterityRequest& request, v1::DexterityResult* result,
+                               Timeout timeout) {
+  grpc::ClientContext context;
+  applyTimeout(&context, timeout);
+  return stub_->Dexterity(&context, request, result);
+}
+
 grpc::Status Client::registerSystem(const std::string& id, const v1::Case& description, v1::SystemInfo* info,
                                     Timeout timeout) {
   grpc::ClientContext context;

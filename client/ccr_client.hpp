@@ -16,6 +16,7 @@
 #include <grpcpp/grpcpp.h>
 
 #include <chrono>
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -61,6 +62,15 @@ class Client {
                                v1::SolveResult* result, Timeout timeout = kDefault);
   grpc::Status jacobian(const v1::JacobianRequest& request, v1::JacobianResult* result,
                         Timeout timeout = kDefault);
+  grpc::Status inverseKinematics(const v1::IkRequest& request, v1::IkResult* result,
+                                 Timeout timeout = kDefault);
+  /// The Workspace stream: progress(done, total) for each progress message,
+  /// the result at the end.
+  grpc::Status workspace(const v1::WorkspaceRequest& request, v1::WorkspaceResult* result,
+                         const std::function<void(long long, long long)>& progress = nullptr,
+                         Timeout timeout = kDefault);
+  grpc::Status dexterity(const v1::DexterityRequest& request, v1::DexterityResult* result,
+                         Timeout timeout = kDefault);
   grpc::Status registerSystem(const std::string& id, const v1::Case& description, v1::SystemInfo* info,
                               Timeout timeout = kDefault);
   grpc::Status listSystems(v1::ListSystemsResponse* systems, Timeout timeout = kDefault);

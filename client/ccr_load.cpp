@@ -1,7 +1,7 @@
 // ccr-load: the load generator of ccrd (Debian has no gRPC load tool).
 //
 //   ccr-load --server HOST:PORT --case CASE.json --duration-s D --concurrency C
-//            [--rate R] [--rpc solve|jacobian|health] [--perturb-mm X] [--by-id]
+//            [--rate R] [--rpc solve|jacobian|ik|health] [--perturb-mm X] [--by-id]
 //            [--warmup-s W] [--timeout-ms T] [--tls-ca F [--tls-cert F --tls-key F]]
 //
 // Closed loop by default: C requests outstanding, each answered one replaced
@@ -17,7 +17,11 @@
 // exactly to earlier points, so the warm-start cache is exercised honestly.
 // --by-id registers the case's system once and sends only its id and the
 // actuation (the planning-tool style); otherwise every request carries the
-// whole case. --rpc health is the trivial-RPC baseline.
+// whole case. --rpc ik follows the first robot's tip along the trajectory:
+// each lane's next target is the tip at its next trajectory point (computed
+// in-process once, for 128 points), and each IK starts from the lane's last
+// answer, as a planner tracking a path would. --rpc health is the
+// trivial-RPC baseline.
 //
 // Prints one JSON object: requests, errors, throughput_rps (successful
 // responses per second), latency_us {p50, p90, p99, max, mean}, cache_hit_ratio
@@ -43,6 +47,7 @@
 #include <vector>
 
 #include "ccr/case_io.hpp"
+#include "ccr/solver.hpp"
 #include "ccr/system.hpp"
 #include "ccr_client.hpp"
 #include "grpc/health/v1/health.grpc.pb.h"
@@ -53,14 +58,15 @@ using Clock = std::chrono::steady_clock;
 
 constexpr const char* kUsage =
     "usage: ccr-load --server HOST:PORT --case CASE.json --duration-s D --concurrency C\n"
-    "                [--rate R] [--rpc solve|jacobian|health] [--perturb-mm X] [--by-id]\n"
+    "                [--rate R] [--rpc solve|jacobian|ik|health] [--perturb-mm X] [--by-id]\n"
     "                [--warmup-s W] [--timeout-ms T] [--tls-ca FILE [--tls-cert FILE --tls-key FILE]]\n"
     "                [--tls-server-name NAME]\n"
     "\n"
     "  --duration-s D     measure for D seconds (after the warm-up)\n"
     "  --concurrency C    requests outstanding at once (closed loop), or at most (open loop)\n"
     "  --rate R           open loop: R requests per second on a fixed schedule\n"
-    "  --rpc NAME         solve (default), jacobian, or health (the trivial-RPC baseline)\n"
+    "  --rpc NAME         solve (default), jacobian, ik (tracking the tip's trajectory), or health\n"
+    "                     (the trivial-RPC baseline)\n"
     "  --perturb-mm X     actuation step per request along each lane's trajectory (default 0.1;\n"
     "                     0: every request the same)\n"
     "  --by-id            register the system once, then send its id and the actuation\n"
@@ -125,8 +131,8 @@ Settings parseArgs(int argc, char** argv) {
     } else if (arg == "--rate") {
       s.rate = parseNumber(arg, value, 0.001, 1e7);
     } else if (arg == "--rpc") {
-      if (value != "solve" && value != "jacobian" && value != "health")
-        throw UsageError{"--rpc: \"" + value + "\" is not solve, jacobian or health"};
+      if (value != "solve" && value != "jacobian" && value != "ik" && value != "health")
+        throw UsageError{"--rpc: \"" + value + "\" is not solve, jacobian, ik or health"};
       s.rpc = value;
     } else if (arg == "--perturb-mm") {
       s.perturb_mm = parseNumber(arg, value, 0, 1000);
@@ -161,6 +167,9 @@ struct Lane {
   ccr::v1::SolveResult solve_response;
   ccr::v1::JacobianRequest jacobian_request;
   ccr::v1::JacobianResult jacobian_response;
+  ccr::v1::IkRequest ik_request;
+  ccr::v1::IkResult ik_response;
+  std::vector<ccr::Actuation> ik_start;  ///< the lane's last IK answer
   grpc::health::v1::HealthCheckRequest health_request;
   grpc::health::v1::HealthCheckResponse health_response;
   Clock::time_point due;  ///< when the request was due (open loop) or sent
@@ -214,6 +223,7 @@ class Load {
     nominal_ = system.nominalActuation();
     for (const ccr::Robot& robot : system.robots())
       insertion_max_.push_back(robot.segments.front().length_mm);
+    if (s_.rpc == "ik") prepareTargets(spec, system);
     if (s_.by_id) {
       ccr::Client client(s_.client);
       ccr::v1::SystemInfo info;
@@ -260,6 +270,50 @@ class Load {
     }
   }
 
+  /// The tip of the first robot at the trajectory's points (for --rpc ik).
+  void prepareTargets(const ccr::CaseSpec& spec, const ccr::System& system) {
+    ccr::Workspace ws(system);
+    Lane probe;
+    for (int k = 0; k < kTargets; ++k) {
+      const long long step = static_cast<long long>(std::llround(k * kTargetPeriod / kTargets));
+      const std::vector<ccr::Actuation> q = actuationAt(probe, step);
+      ccr::solve(system, q, spec.solver, ws);
+      targets_.push_back(ccr::extractSolution(system, q, spec.solver, ws, 0).robots.front().tip.position_mm);
+      target_actuation_.push_back(q);
+    }
+  }
+
+  void buildIk(Lane& lane) {
+    // Lanes spread over the trajectory; each tracks it from its last answer.
+    const long long offset = static_cast<long long>(lane.index) * kTargets / s_.concurrency;
+    const size_t k = static_cast<size_t>((lane.step + offset) % kTargets);
+    if (lane.ik_start.empty()) lane.ik_start = target_actuation_[(k + kTargets - 1) % kTargets];
+    ccr::v1::Case* problem = lane.ik_request.mutable_problem();
+    if (s_.by_id) {
+      problem->Clear();
+      problem->set_system_id(system_id_);
+      for (const ccr::Actuation& a : lane.ik_start) {
+        ccr::v1::Actuation* out = problem->add_actuation();
+        out->set_insertion_mm(a.insertion_mm);
+        out->set_rotation_rad(a.rotation_rad);
+        out->set_curvature_per_mm(a.curvature_per_mm);
+      }
+    } else {
+      if (problem->robots_size() == 0) *problem = base_case_;
+      for (size_t r = 0; r < lane.ik_start.size(); ++r) {
+        ccr::v1::Actuation* a = problem->mutable_robots(static_cast<int>(r))->mutable_actuation();
+        a->set_insertion_mm(lane.ik_start[r].insertion_mm);
+        a->set_rotation_rad(lane.ik_start[r].rotation_rad);
+        a->set_curvature_per_mm(lane.ik_start[r].curvature_per_mm);
+      }
+    }
+    lane.ik_request.clear_target_position_mm();
+    for (int i = 0; i < 3; ++i) lane.ik_request.add_target_position_mm(targets_[k][i]);
+    // Tracking: no restart machinery (a step of the path is small).
+    lane.ik_request.set_max_restarts(0);
+    lane.ik_request.set_seed_samples(0);
+  }
+
   /// Sends lane's next request (closed loop: unless time is up).
   void issue(Lane& lane, Clock::time_point due) {
     if (s_.rate <= 0 && Clock::now() >= end_) {
@@ -276,6 +330,9 @@ class Load {
     auto done = [this, &lane](grpc::Status status) { complete(lane, status); };
     if (s_.rpc == "health") {
       health_->async()->Check(lane.context.get(), &lane.health_request, &lane.health_response, done);
+    } else if (s_.rpc == "ik") {
+      buildIk(lane);
+      stub_->async()->InverseKinematics(lane.context.get(), &lane.ik_request, &lane.ik_response, done);
     } else if (s_.rpc == "jacobian") {
       buildCase(lane, lane.jacobian_request.mutable_problem());
       stub_->async()->Jacobian(lane.context.get(), &lane.jacobian_request, &lane.jacobian_response, done);
@@ -292,8 +349,14 @@ class Load {
       lane.latencies_us.push_back(std::chrono::duration<float, std::micro>(now - lane.due).count());
       if (status.ok()) {
         ++lane.ok;
+        if (s_.rpc == "ik" && lane.ik_response.converged()) {
+          lane.ik_start.clear();
+          for (const auto& a : lane.ik_response.actuation())
+            lane.ik_start.push_back({a.insertion_mm(), a.rotation_rad(), a.curvature_per_mm()});
+        }
         const bool warm = s_.rpc == "solve"      ? lane.solve_response.warm_start().warm_started()
                           : s_.rpc == "jacobian" ? lane.jacobian_response.warm_start().warm_started()
+                          : s_.rpc == "ik"       ? lane.ik_response.warm_start().warm_started()
                                                  : false;
         if (warm) ++lane.warm;
       } else {
@@ -403,6 +466,12 @@ class Load {
   std::vector<ccr::Actuation> nominal_;
   std::vector<double> insertion_max_;
   std::string system_id_;
+  static constexpr int kTargets = 128;
+  /// The trajectory's period in steps (2 pi / omega, omega = 0.05): the
+  /// targets cover one period.
+  static constexpr double kTargetPeriod = 2.0 * M_PI / 0.05;
+  std::vector<ccr::Vec3> targets_;
+  std::vector<std::vector<ccr::Actuation>> target_actuation_;
   std::vector<std::unique_ptr<Lane>> lanes_;
   Clock::time_point start_, measure_from_, end_, last_completion_{};
   std::mutex mutex_;

@@ -1,12 +1,14 @@
 #include "remote.hpp"
 
 #include <google/protobuf/util/json_util.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <fstream>
 #include <iostream>
 #include <optional>
@@ -27,6 +29,11 @@ const char* const kRemoteUsage =
     "commands (the same JSON and exit status as in-process):\n"
     "  solve CASE.json [--shape-points N] [--pretty]\n"
     "  jacobian CASE.json [--tip ROBOT]\n"
+    "  ik CASE.json --target-position-mm X,Y,Z [--target-orientation-wxyz W,X,Y,Z] [--free LIST]\n"
+    "     [--tip ROBOT] [--tolerance-mm T] [--max-iterations N] [--restarts N]\n"
+    "  workspace CASE.json [--samples N] [--robot NAME] [--vary LIST] [--csv FILE]\n"
+    "  dexterity CASE.json --point-mm X,Y,Z [--samples N] [--vary LIST] [--free LIST] [--tip ROBOT]\n"
+    "  (--svg plots are drawn in-process only)\n"
     "only against a server:\n"
     "  health [SERVICE]          grpc.health.v1 status ({\"status\": \"SERVING\"}; exit 3 if not serving)\n"
     "  systems                   the registered systems (ListSystems)\n"
@@ -247,6 +254,202 @@ int remoteJacobian(Client& client, const RemoteLine& line) {
   return j.solve().converged() ? kExitOk : kExitNotConverged;
 }
 
+/// "X,Y,Z": exactly `count` finite numbers for flag `option` (as in-process).
+std::vector<double> parseNumbers(const std::string& option, const std::string& text, int count,
+                                 const char* shape) {
+  std::vector<double> values;
+  size_t start = 0;
+  for (;;) {
+    const size_t comma = text.find(',', start);
+    const std::string part =
+        text.substr(start, comma == std::string::npos ? std::string::npos : comma - start);
+    char* end = nullptr;
+    errno = 0;
+    const double v = std::strtod(part.c_str(), &end);
+    if (part.empty() || *end != '\0')
+      throw UsageError{option + ": \"" + text + "\" is not " + std::to_string(count) +
+                       " comma-separated numbers " + shape};
+    if (!std::isfinite(v) || errno == ERANGE)
+      throw UsageError{option + ": component " + std::to_string(values.size()) + " (\"" + part +
+                       "\") is not a finite number"};
+    values.push_back(v);
+    if (comma == std::string::npos) break;
+    start = comma + 1;
+  }
+  if (static_cast<int>(values.size()) != count)
+    throw UsageError{option + ": expected " + std::to_string(count) + " comma-separated numbers " + shape +
+                     ", got " + std::to_string(values.size())};
+  return values;
+}
+
+/// "a,b,c" as the request's repeated names.
+void addNames(const std::string& list, google::protobuf::RepeatedPtrField<std::string>* out) {
+  size_t start = 0;
+  for (;;) {
+    const size_t comma = list.find(',', start);
+    out->Add(list.substr(start, comma == std::string::npos ? std::string::npos : comma - start));
+    if (comma == std::string::npos) break;
+    start = comma + 1;
+  }
+}
+
+std::string jsonNumber(double value) {  // timings: 6 significant digits, as in-process
+  if (!std::isfinite(value)) return "null";
+  char buffer[32];
+  std::snprintf(buffer, sizeof buffer, "%.6g", value);
+  return buffer;
+}
+
+std::string jsonQuat(const google::protobuf::RepeatedField<double>& o) {
+  Quat q = o.size() == 4 ? Quat(o.Get(0), o.Get(1), o.Get(2), o.Get(3)) : Quat::Identity();
+  q.normalize();
+  return "[" + jsonExact(q.w()) + ", " + jsonExact(q.x()) + ", " + jsonExact(q.y()) + ", " +
+         jsonExact(q.z()) + "]";
+}
+
+std::string jsonVec3(const google::protobuf::RepeatedField<double>& v, int first = 0) {
+  return v.size() >= first + 3 ? jsonRow(v, first, 3) : "null";
+}
+
+void rejectSvg(const RemoteLine& line) {
+  if (line.has("--svg"))
+    throw UsageError{line.command +
+                     ": --svg is drawn in-process only (run without --server); --csv works remotely"};
+}
+
+int remoteIk(Client& client, const RemoteLine& line) {
+  allowOnly(line, {"--target-position-mm", "--target-orientation-wxyz", "--free", "--tip", "--tolerance-mm",
+                   "--max-iterations", "--restarts"});
+  v1::IkRequest request;
+  const auto position = line.option("--target-position-mm");
+  if (!position) throw UsageError{"ik: --target-position-mm X,Y,Z is required"};
+  for (double v : parseNumbers("--target-position-mm", *position, 3, "X,Y,Z"))
+    request.add_target_position_mm(v);
+  if (auto text = line.option("--target-orientation-wxyz"))
+    for (double v : parseNumbers("--target-orientation-wxyz", *text, 4, "W,X,Y,Z"))
+      request.add_target_orientation_wxyz(v);
+  if (auto text = line.option("--tolerance-mm")) {
+    const double tol = parseNumbers("--tolerance-mm", *text, 1, "T")[0];
+    if (!(tol > 0.0)) throw UsageError{"--tolerance-mm: " + *text + " is not positive"};
+    request.set_position_tolerance_mm(tol);
+  }
+  if (auto text = line.option("--max-iterations"))
+    request.set_max_iterations(parseCount("--max-iterations", *text, 1, 100000));
+  if (auto text = line.option("--restarts"))
+    request.set_max_restarts(parseCount("--restarts", *text, 0, 1000));
+  *request.mutable_problem() = readCaseMessage(positionalCase(line));
+  request.set_tip_robot(line.option("--tip").value_or(""));
+  if (auto list = line.option("--free")) addNames(*list, request.mutable_free());
+  v1::IkResult s;
+  check(client.inverseKinematics(request, &s));
+  std::ostringstream out;
+  out << "{\"converged\": " << (s.converged() ? "true" : "false")
+      << ", \"termination\": " << jsonString(s.termination()) << ", \"actuation\": {";
+  for (int r = 0; r < s.actuation_size(); ++r) {
+    const v1::Actuation& a = s.actuation(r);
+    out << (r ? ", " : "") << jsonString(s.robots(r))
+        << ": {\"insertion_mm\": " << jsonExact(a.insertion_mm())
+        << ", \"rotation_rad\": " << jsonExact(a.rotation_rad())
+        << ", \"curvature_per_mm\": " << jsonExact(a.curvature_per_mm()) << "}";
+  }
+  out << "}, \"position_error_mm\": " << jsonExact(s.position_error_mm())
+      << ", \"orientation_error_rad\": " << jsonExact(s.orientation_error_rad())
+      << ", \"tip_position_mm\": " << jsonVec3(s.tip().position_mm())
+      << ", \"tip_orientation_wxyz\": " << jsonQuat(s.tip().orientation_wxyz())
+      << ", \"iterations\": " << s.iterations() << ", \"solves\": " << s.solves()
+      << ", \"jacobians\": " << s.jacobians() << ", \"restarts\": " << s.restarts()
+      << ", \"time_us\": " << jsonNumber(s.time_us()) << "}\n";
+  std::cout << out.str();
+  return s.converged() ? kExitOk : kExitNotConverged;
+}
+
+int remoteWorkspace(Client& client, const RemoteLine& line) {
+  allowOnly(line, {"--samples", "--robot", "--csv", "--svg", "--vary"});
+  rejectSvg(line);
+  v1::WorkspaceRequest request;
+  if (auto text = line.option("--samples")) request.set_samples(parseCount("--samples", *text, 1, 10000000));
+  *request.mutable_problem() = readCaseMessage(positionalCase(line));
+  request.set_robot(line.option("--robot").value_or(""));
+  if (auto list = line.option("--vary")) addNames(*list, request.mutable_vary());
+  const auto csv_path = line.option("--csv");
+  std::FILE* csv = nullptr;
+  if (csv_path) {
+    csv = std::fopen(csv_path->c_str(), "wb");  // opened first: a bad path fails before the sampling
+    if (!csv) throw UsageError{"--csv: cannot write \"" + *csv_path + "\": " + std::strerror(errno)};
+    request.set_include_tips(true);
+  }
+  const bool bar = isatty(STDERR_FILENO);
+  v1::WorkspaceResult w;
+  const grpc::Status status = client.workspace(request, &w, [bar](long long done, long long total) {
+    if (!bar) return;
+    const int percent = static_cast<int>(100 * done / std::max<long long>(1, total));
+    std::fprintf(stderr, "\rworkspace (ccrd) %3d%% %lld/%lld", percent, done, total);
+    std::fflush(stderr);
+  });
+  if (bar) std::fprintf(stderr, "\n");
+  if (!status.ok()) {
+    if (csv) std::fclose(csv);
+    check(status);
+  }
+  if (csv) {
+    std::string text;
+    char row[96];
+    for (int i = 0; i + 2 < w.tips_mm_size(); i += 3) {
+      std::snprintf(row, sizeof row, "%.9g,%.9g,%.9g\n", w.tips_mm(i), w.tips_mm(i + 1), w.tips_mm(i + 2));
+      text += row;
+    }
+    const bool ok = std::fwrite(text.data(), 1, text.size(), csv) == text.size();
+    if (std::fclose(csv) != 0 || !ok) throw UsageError{"--csv: cannot write \"" + *csv_path + "\""};
+  }
+  std::ostringstream out;
+  out << "{\"samples\": " << w.samples() << ", \"converged\": " << w.converged()
+      << ", \"not_converged\": " << (w.samples() - w.converged())
+      << ", \"bounds_mm\": {\"min\": " << (w.converged() ? jsonVec3(w.min_mm()) : "null")
+      << ", \"max\": " << (w.converged() ? jsonVec3(w.max_mm()) : "null")
+      << "}, \"volume_mm3\": " << jsonExact(w.volume_mm3()) << ", \"volume_method\": \"convex_hull\""
+      << ", \"robot\": " << jsonString(w.robot()) << ", \"grid\": {";
+  for (int i = 0; i < w.varied_size() && i < w.grid_counts_size(); ++i)
+    out << (i ? ", " : "") << jsonString(w.varied(i)) << ": " << w.grid_counts(i);
+  out << "}, \"cold_solves\": " << w.cold_solves() << ", \"sweeps_per_sample\": "
+      << jsonNumber(static_cast<double>(w.sweeps()) / std::max<long long>(1, w.samples()))
+      << ", \"time_s\": " << jsonNumber(w.time_s())
+      << ", \"samples_per_s\": " << jsonNumber(w.samples() / std::max(w.time_s(), 1e-9)) << "}\n";
+  std::cout << out.str();
+  return w.converged() > 0 ? kExitOk : kExitNotConverged;
+}
+
+int remoteDexterity(Client& client, const RemoteLine& line) {
+  allowOnly(line, {"--point-mm", "--samples", "--svg", "--vary", "--free", "--tip"});
+  rejectSvg(line);
+  v1::DexterityRequest request;
+  const auto point = line.option("--point-mm");
+  if (!point) throw UsageError{"dexterity: --point-mm X,Y,Z is required"};
+  for (double v : parseNumbers("--point-mm", *point, 3, "X,Y,Z")) request.add_point_mm(v);
+  if (auto text = line.option("--samples")) request.set_samples(parseCount("--samples", *text, 1, 10000000));
+  *request.mutable_problem() = readCaseMessage(positionalCase(line));
+  request.set_tip_robot(line.option("--tip").value_or(""));
+  if (auto list = line.option("--vary")) addNames(*list, request.mutable_vary());
+  if (auto list = line.option("--free")) addNames(*list, request.mutable_free());
+  v1::DexterityResult d;
+  check(client.dexterity(request, &d));
+  std::ostringstream out;
+  out << "{\"samples\": " << d.samples() << ", \"converged\": " << d.converged()
+      << ", \"point_mm\": " << jsonVec3(d.point_mm()) << ", \"robot\": " << jsonString(d.robot())
+      << ", \"directions\": [";
+  for (int i = 0; i + 2 < d.directions_size(); i += 3) out << (i ? ", " : "") << jsonVec3(d.directions(), i);
+  out << "], \"cone_axis\": " << jsonVec3(d.cone_axis())
+      << ", \"cone_half_angle_deg\": " << jsonExact(d.cone_half_angle_deg());
+  if (d.has_single_robot_converged()) {
+    out << ", \"single_robot\": {\"robot\": " << jsonString(d.robot())
+        << ", \"converged\": " << (d.single_robot_converged() ? "true" : "false")
+        << ", \"direction\": " << (d.single_robot_converged() ? jsonVec3(d.single_robot_direction()) : "null")
+        << "}";
+  }
+  out << ", \"time_s\": " << jsonNumber(d.time_s()) << "}\n";
+  std::cout << out.str();
+  return d.converged() > 0 ? kExitOk : kExitNotConverged;
+}
+
 int remoteHealth(Client& client, const RemoteLine& line) {
   allowOnly(line, {});
   if (line.positional.size() > 1)
@@ -299,6 +502,9 @@ int runRemote(int argc, char** argv) {
     try {
       if (line.command == "solve") return remoteSolve(client, line);
       if (line.command == "jacobian") return remoteJacobian(client, line);
+      if (line.command == "ik") return remoteIk(client, line);
+      if (line.command == "workspace") return remoteWorkspace(client, line);
+      if (line.command == "dexterity") return remoteDexterity(client, line);
       if (line.command == "health") return remoteHealth(client, line);
       if (line.command == "systems") return remoteSystems(client, line);
       if (line.command == "register") return remoteRegister(client, line);

@@ -362,6 +362,95 @@ TEST_F(ServerTest, TheRemoteCliPrintsWhatTheInProcessCliPrints) {
   EXPECT_NE(unreachable.err.find("UNAVAILABLE"), std::string::npos) << unreachable.err;
 }
 
+/// The document without its wall-clock fields (they differ run to run).
+google::protobuf::Value withoutTimes(google::protobuf::Value v) {
+  for (const char* key : {"time_s", "time_us", "samples_per_s"})
+    v.mutable_struct_value()->mutable_fields()->erase(key);
+  return v;
+}
+
+TEST_F(ServerTest, AnalysisRpcsAnswerAsTheLibraryAndTheInProcessCli) {
+  Ccrd ccrd(dir_, {});
+  ASSERT_TRUE(ccrd.ok());
+  const std::string paper = dataFile("paper-supportive.json");
+  // The same command in-process and through ccrd: the same document, up to
+  // wall times (and, where the server warm-starts, the solver's tolerance).
+  auto both = [&](const std::vector<std::string>& args, double tol) {
+    std::vector<std::string> local = {CCR_CLI}, remote = {CCR_CLI, "--server", ccrd.target()};
+    local.insert(local.end(), args.begin(), args.end());
+    remote.insert(remote.end(), args.begin(), args.end());
+    const ProgramRun l = runProgram(dir_, local), r = runProgram(dir_, remote);
+    EXPECT_EQ(l.status, 0) << l.err;
+    EXPECT_EQ(r.status, l.status) << r.err;
+    if (l.status == 0 && r.status == 0)
+      expectJsonNear(withoutTimes(parseJson(l.out)), withoutTimes(parseJson(r.out)), tol, args.front());
+  };
+  both({"ik", paper, "--target-position-mm", "-60,0,170", "--free", "operative"}, 1e-5);
+  both({"workspace", paper, "--samples", "100", "--vary", "operative.insertion_mm,operative.curvature_per_mm",
+        "--csv", (dir_ / "tips.csv").string()},
+       0.0);  // built per request, as in-process: bit for bit
+  const std::string local_csv = readFile(dir_ / "tips.csv");
+  both({"workspace", paper, "--samples", "100", "--robot", "operative"}, 0.0);
+  both({"dexterity", paper, "--point-mm", "-64.48,0,166.46", "--samples", "8"}, 0.0);
+
+  // The remote --csv wrote the same tips (the second run above overwrote the file).
+  const ProgramRun csv = runProgram(
+      dir_, {CCR_CLI, "--server", ccrd.target(), "workspace", paper, "--samples", "100", "--vary",
+             "operative.insertion_mm,operative.curvature_per_mm", "--csv", (dir_ / "remote.csv").string()});
+  EXPECT_EQ(csv.status, 0) << csv.err;
+  EXPECT_EQ(readFile(dir_ / "remote.csv"), local_csv);
+  EXPECT_EQ(std::count(local_csv.begin(), local_csv.end(), '\n'), 100);
+
+  Client client(ccrd.clientOptions());
+  // Workspace streams progress before its result.
+  v1::WorkspaceRequest workspace;
+  *workspace.mutable_problem() = caseMessage("paper-supportive.json");
+  workspace.set_samples(100);
+  workspace.add_vary("operative.insertion_mm");
+  workspace.add_vary("operative.curvature_per_mm");
+  workspace.set_progress_every(10);
+  std::vector<long long> progress;
+  v1::WorkspaceResult result;
+  ASSERT_TRUE(
+      client.workspace(workspace, &result, [&](long long done, long long) { progress.push_back(done); })
+          .ok());
+  EXPECT_EQ(result.samples(), 100);
+  EXPECT_GE(progress.size(), 2u);  // at least one report, then the result's
+  EXPECT_EQ(progress.back(), 100);
+  // Bad analysis input names its field.
+  workspace.set_samples(300000);
+  EXPECT_EQ(client.workspace(workspace, &result).error_message().rfind("samples: 300000 exceeds", 0), 0u);
+  v1::IkRequest ik;
+  *ik.mutable_problem() = caseMessage("paper-supportive.json");
+  v1::IkResult ik_result;
+  const grpc::Status no_target = client.inverseKinematics(ik, &ik_result);
+  EXPECT_EQ(no_target.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(no_target.error_message().rfind("target_position_mm: has 0 entries", 0), 0u)
+      << no_target.error_message();
+  ik.add_target_position_mm(-60);
+  ik.add_target_position_mm(0);
+  ik.add_target_position_mm(170);
+  ik.add_free("nobody.insertion_mm");
+  EXPECT_EQ(client.inverseKinematics(ik, &ik_result).error_message().rfind("free", 0), 0u);
+  v1::DexterityRequest dexterity;
+  *dexterity.mutable_problem() = caseMessage("paper-supportive.json");
+  dexterity.add_point_mm(NAN);
+  v1::DexterityResult dexterity_result;
+  EXPECT_EQ(client.dexterity(dexterity, &dexterity_result).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+
+  // A deadline stops a long sampling promptly; the server carries on.
+  workspace.set_samples(200000);
+  workspace.clear_vary();
+  const Clock::time_point start = Clock::now();
+  const grpc::Status stopped = client.workspace(workspace, &result, nullptr, std::chrono::milliseconds(200));
+  EXPECT_EQ(stopped.error_code(), grpc::StatusCode::DEADLINE_EXCEEDED);
+  EXPECT_LT(std::chrono::duration<double>(Clock::now() - start).count(), 2.0 * slowdown());
+  v1::SolveResult solved;
+  v1::Case request;
+  request.set_system_id("default");
+  EXPECT_TRUE(client.solve(request, &solved).ok());
+}
+
 TEST_F(ServerTest, MetricsAreServedOverHttpOnLoopback) {
   Ccrd ccrd(dir_, {"--metrics-listen", "127.0.0.1:0"});
   ASSERT_TRUE(ccrd.ok());
