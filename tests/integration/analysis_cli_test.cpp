@@ -400,10 +400,9 @@ TEST_F(AnalysisCli, DexterityCcrReachesARangeOneCatheterOneDirection) {
   char point[128];
   std::snprintf(point, sizeof point, "%.17g,%.17g,%.17g", p.x(), p.y(), p.z());
   const std::string svg = (dir_ / "dexterity.svg").string();
-  const ProcessRun r =
-      run({"dexterity", case_path, "--point-mm", point, "--samples", sanitizerBuild() ? "4" : "12", "--vary",
-           "supportive.insertion_mm,supportive.curvature_per_mm", "--free",
-           "operative.insertion_mm,operative.curvature_per_mm", "--svg", svg});
+  const ProcessRun r = run({"dexterity", case_path, "--point-mm", point, "--samples", "12", "--vary",
+                            "supportive.insertion_mm,supportive.curvature_per_mm", "--free",
+                            "operative.insertion_mm,operative.curvature_per_mm", "--svg", svg});
   ASSERT_EQ(r.exit_status, 0) << r.err;
   const Struct d = parse(r.out);
   const auto& directions = field(d, "directions").list_value().values();
