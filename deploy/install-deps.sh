@@ -21,8 +21,8 @@ PACKAGES=(
   cyclonedds-dev cyclonedds-tools
   # Boost.Asio (header-only) for the server's worker pool
   libboost-dev libboost-system-dev
-  # tests and benchmarks
-  libgtest-dev libgmock-dev libbenchmark-dev
+  # tests and benchmarks (openssl: the throwaway certificates of ccrd's TLS test)
+  libgtest-dev libgmock-dev libbenchmark-dev openssl
   # metrics
   prometheus-cpp-dev
   # Python client (for /usr/bin/python3)

@@ -1,14 +1,17 @@
 #!/usr/bin/env bash
 # The README's run command: on a fresh Debian 12 machine, install the
-# dependencies, build Release into build/ and run the main job. For now that is
-# the in-process solve of the paper's case (supportive framework); it will become
-# the ccrd server once that lands.
+# dependencies, build Release into build/ and run the main job: the ccrd model
+# service, serving its built-in default system (the paper's supportive
+# catheter pair, system id "default") on 127.0.0.1:50051, with Prometheus
+# metrics on 127.0.0.1:9464 and its warm-start cache kept in
+# build/ccrd-warm-cache.bin across runs. It runs until SIGTERM or Ctrl-C
+# (then drains, saves the cache and exits 0).
 #
-#   deploy/run.sh [EXTRA_ARGS...]    # e.g. deploy/run.sh --shape-points 11
+#   deploy/run.sh [CCRD_FLAGS...]    # e.g. deploy/run.sh --listen 127.0.0.1:6000 --workers 2
 #
-# Extra arguments go to `ccr solve` after the case file. Installation and build
-# output goes to stderr, so stdout is exactly the result JSON, and the exit
-# status is ccr's (0 converged, 3 not converged, 2 bad input).
+# Extra arguments go to ccrd (ccrd --help lists them). Installation and build
+# output goes to stderr; ccrd logs to stderr too. Try it from another shell:
+#   build/ccr --server 127.0.0.1:50051 solve tests/data/paper-supportive.json
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -20,7 +23,7 @@ JOBS=${CCR_JOBS:-2}
   # Keep the generator of an existing build directory (cmake refuses to switch).
   [[ -f "$ROOT/build/CMakeCache.txt" ]] || generator=(-G Ninja)
   cmake -S "$ROOT" -B "$ROOT/build" "${generator[@]}" -DCMAKE_BUILD_TYPE=Release -DCCR_SANITIZE=OFF
-  cmake --build "$ROOT/build" -j "$JOBS" --target ccr
+  cmake --build "$ROOT/build" -j "$JOBS" --target ccrd ccr ccr-load
 } >&2
 
-exec "$ROOT/build/ccr" solve "$ROOT/tests/data/paper-supportive.json" "$@"
+exec "$ROOT/build/server/ccrd" --cache-file "$ROOT/build/ccrd-warm-cache.bin" "$@"
