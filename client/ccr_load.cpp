@@ -25,7 +25,8 @@
 //
 // Prints one JSON object: requests, errors, throughput_rps (successful
 // responses per second), latency_us {p50, p90, p99, max, mean}, cache_hit_ratio
-// (responses that were warm-started), error_codes, and the settings.
+// (responses that were warm-started), mean_solve_us (the server's own solve
+// time per response, solve and jacobian), error_codes, and the settings.
 #include <grpcpp/grpcpp.h>
 
 #include <algorithm>
@@ -176,6 +177,7 @@ struct Lane {
   // Results, touched only by this lane's (sequential) completions.
   std::vector<float> latencies_us;
   long long ok = 0, warm = 0;
+  double solve_us = 0.0;  ///< the server's solve_time_us, summed (solve and jacobian)
   std::map<int, long long> errors;
 };
 
@@ -359,6 +361,9 @@ class Load {
                           : s_.rpc == "ik"       ? lane.ik_response.warm_start().warm_started()
                                                  : false;
         if (warm) ++lane.warm;
+        lane.solve_us += s_.rpc == "solve"      ? lane.solve_response.solve_time_us()
+                         : s_.rpc == "jacobian" ? lane.jacobian_response.solve().solve_time_us()
+                                                : 0.0;
       } else {
         ++lane.errors[static_cast<int>(status.error_code())];
       }
@@ -404,11 +409,13 @@ class Load {
   int report() {
     std::vector<float> latencies;
     long long ok = 0, warm = 0, errors = 0;
+    double solve_us = 0.0;
     std::map<int, long long> codes;
     for (const auto& lane : lanes_) {
       latencies.insert(latencies.end(), lane->latencies_us.begin(), lane->latencies_us.end());
       ok += lane->ok;
       warm += lane->warm;
+      solve_us += lane->solve_us;
       for (const auto& [code, n] : lane->errors) {
         codes[code] += n;
         errors += n;
@@ -440,7 +447,13 @@ class Load {
                   ok / std::max(measured_s, 1e-9), quantile(0.5), quantile(0.9), quantile(0.99),
                   latencies.empty() ? 0.0 : latencies.back(), mean,
                   ok > 0 ? static_cast<double>(warm) / static_cast<double>(ok) : 0.0);
-    out << line << ", \"error_codes\": {";
+    out << line;
+    if (s_.rpc == "solve" || s_.rpc == "jacobian") {
+      std::snprintf(line, sizeof line, ", \"mean_solve_us\": %.2f",
+                    ok > 0 ? solve_us / static_cast<double>(ok) : 0.0);
+      out << line;
+    }
+    out << ", \"error_codes\": {";
     bool first = true;
     for (const auto& [code, n] : codes) {
       out << (first ? "" : ", ") << "\"" << (code >= 0 && code <= 16 ? kNames[code] : "UNKNOWN")

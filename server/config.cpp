@@ -109,7 +109,7 @@ ccrd::Config defaultConfig() {
   c.set_cache_max_bytes(int64_t{256} << 20);
   c.set_cache_shards(16);
   c.set_warm_max_distance(0.02);
-  c.set_warm_min_store_distance(2e-4);
+  c.set_warm_min_store_distance(5e-5);
   c.set_default_system("");
   c.set_tls_cert("");
   c.set_tls_key("");

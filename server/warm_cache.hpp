@@ -47,8 +47,10 @@ struct WarmCacheOptions {
   /// is no seed: the solve goes cold. 0.02 is 20 mm on a 1000 mm insertion
   /// range, 0.13 rad of rotation over [-pi, pi].
   double max_distance = 0.02;
-  /// A converged solution nearer than this to a cached one is not stored.
-  double min_store_distance = 2e-4;
+  /// A converged solution nearer than this to a cached one is not stored
+  /// (5e-5: 0.05 mm on a 1000 mm insertion range; a seed that near costs
+  /// two LM iterations).
+  double min_store_distance = 5e-5;
 };
 
 struct WarmCacheStats {
