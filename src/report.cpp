@@ -11,6 +11,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "ccr/catheters.hpp"
 #include "ccr/ik.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/svg.hpp"
@@ -19,30 +20,6 @@
 
 namespace ccr {
 namespace {
-
-SegmentSpec segment(const std::string& name, double length_mm, double ei1, double ei2, double gj,
-                    bool steerable) {
-  SegmentSpec s;
-  s.name = name;
-  s.length_mm = length_mm;
-  s.ei1_nmm2 = ei1;
-  s.ei2_nmm2 = ei2;
-  s.gj_nmm2 = gj;
-  s.steerable = steerable;
-  return s;
-}
-
-RobotSpec steeroCath(const std::string& name, const Vec3& base_mm, const Actuation& q) {
-  RobotSpec r;
-  r.name = name;
-  r.base.position_mm = base_mm;
-  // Table I of the paper (model.md Sec. 5).
-  r.segments = {segment("proximal", 1000.0, 620.0, 810.0, 540.0, false),
-                segment("distal", 77.0, 190.0, 420.0, 230.0, true),
-                segment("tip", 20.0, 1850.0, 2420.0, 1160.0, false)};
-  r.actuation = q;
-  return r;
-}
 
 std::string fmt(const char* format, double v) {
   char text[64];
@@ -144,8 +121,8 @@ std::string rangeText(const Range& r, const char* format) {
 
 CaseSpec paperCase() {
   CaseSpec spec;
-  spec.robots = {steeroCath("operative", Vec3(0, 0, 0), {100.0, 0.0, 0.02}),
-                 steeroCath("supportive", Vec3(40, 0, 0), {40.0, 0.0, -0.02})};
+  spec.robots = {steeroCathT("operative", Vec3(0, 0, 0), {100.0, 0.0, 0.02}),
+                 steeroCathT("supportive", Vec3(40, 0, 0), {40.0, 0.0, -0.02})};
   CouplingSpec weld;
   weld.kind = CouplingKind::kWeld;
   weld.a.robot = "operative";

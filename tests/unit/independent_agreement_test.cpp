@@ -10,6 +10,7 @@
 #include <string>
 
 #include "ccr/case_io.hpp"
+#include "ccr/catheters.hpp"
 #include "ccr/solver.hpp"
 #include "reference/world_frame_solver.hpp"
 
@@ -22,28 +23,6 @@ CaseSpec dataCase(const std::string& name) {
   return loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/" + name);
 }
 
-SegmentSpec segment(const char* name, double length, double ei1, double ei2, double gj,
-                    bool steerable = false) {
-  SegmentSpec s;
-  s.name = name;
-  s.length_mm = length;
-  s.ei1_nmm2 = ei1;
-  s.ei2_nmm2 = ei2;
-  s.gj_nmm2 = gj;
-  s.steerable = steerable;
-  return s;
-}
-
-RobotSpec catheter(const std::string& name, const Vec3& base, const Actuation& actuation) {
-  RobotSpec r;
-  r.name = name;
-  r.base.position_mm = base;
-  r.segments = {segment("proximal", 1000, 620, 810, 540), segment("distal", 77, 190, 420, 230, true),
-                segment("tip", 20, 1850, 2420, 1160)};
-  r.actuation = actuation;
-  return r;
-}
-
 /// Two supportive catheters (bases at +x and +y, each bending towards the
 /// operative one) both welded to the end of its shaft, with a world-frame
 /// load on the operative tip. (The same case with the +y joint AXIAL_REVOLUTE
@@ -51,9 +30,9 @@ RobotSpec catheter(const std::string& name, const Vec3& base, const Actuation& a
 /// neither converges there; see the issue notes.)
 CaseSpec threeRobotCase() {
   CaseSpec c;
-  c.robots = {catheter("operative", Vec3(0, 0, 0), {110.0, 0.2, 0.012}),
-              catheter("right", Vec3(40, 0, 0), {45.0, 0.1, -0.02}),
-              catheter("front", Vec3(0, 40, 0), {42.0, M_PI / 2, -0.02})};
+  c.robots = {steeroCathT("operative", Vec3(0, 0, 0), {110.0, 0.2, 0.012}),
+              steeroCathT("right", Vec3(40, 0, 0), {45.0, 0.1, -0.02}),
+              steeroCathT("front", Vec3(0, 40, 0), {42.0, M_PI / 2, -0.02})};
   CouplingSpec right;
   right.a = {"operative", "proximal", ""};
   right.b = {"right", "tip", ""};

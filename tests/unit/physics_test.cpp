@@ -11,6 +11,7 @@
 
 #include "ccr/case.hpp"
 #include "ccr/case_io.hpp"
+#include "ccr/catheters.hpp"
 #include "ccr/options.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
@@ -20,30 +21,6 @@ namespace {
 
 CaseSpec loadCase(const std::string& name) {
   return loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/" + name + ".json");
-}
-
-SegmentSpec segment(const std::string& name, double length_mm, double ei1, double ei2, double gj,
-                    bool steerable = false) {
-  SegmentSpec s;
-  s.name = name;
-  s.length_mm = length_mm;
-  s.ei1_nmm2 = ei1;
-  s.ei2_nmm2 = ei2;
-  s.gj_nmm2 = gj;
-  s.steerable = steerable;
-  return s;
-}
-
-/// The paper's SteeroCath-T catheter (model.md Sec. 5, Table I).
-RobotSpec catheter(const std::string& name, const Vec3& base_mm, const Actuation& q) {
-  RobotSpec r;
-  r.name = name;
-  r.base.position_mm = base_mm;
-  r.segments = {segment("proximal", 1000.0, 620.0, 810.0, 540.0),
-                segment("distal", 77.0, 190.0, 420.0, 230.0, true),
-                segment("tip", 20.0, 1850.0, 2420.0, 1160.0)};
-  r.actuation = q;
-  return r;
 }
 
 PointSpec robotPoint(const std::string& robot, const std::string& segment_end) {
@@ -184,8 +161,8 @@ TEST(Physics, BaseWrenchesBalanceTheObjectLoad) {
 /// maps as m -> -S m). It is a 3-D case (rotation and an out-of-plane load).
 CaseSpec mirroredPair() {
   CaseSpec spec;
-  spec.robots = {catheter("left", Vec3(-20.0, 0.0, 0.0), {62.0, 0.35, 0.009}),
-                 catheter("right", Vec3(20.0, 0.0, 0.0), {62.0, -0.35, -0.009})};
+  spec.robots = {steeroCathT("left", Vec3(-20.0, 0.0, 0.0), {62.0, 0.35, 0.009}),
+                 steeroCathT("right", Vec3(20.0, 0.0, 0.0), {62.0, -0.35, -0.009})};
   spec.objects = {ObjectSpec{"probe"}};
   PointSpec probe;
   probe.object = "probe";
@@ -290,7 +267,7 @@ TEST(Physics, AnswerDoesNotDependOnTheSndScales) {
 /// add, each with its own EI, and the precurvature does not enter.
 TEST(Physics, ElasticEnergyOfPureMomentArcs) {
   CaseSpec spec;
-  spec.robots = {catheter("rod", Vec3::Zero(), {60.0, 0.0, 0.015})};
+  spec.robots = {steeroCathT("rod", Vec3::Zero(), {60.0, 0.0, 0.015})};
   LoadSpec load;
   load.at = robotPoint("rod", "tip");
   const double M = 3.0;
@@ -308,7 +285,7 @@ TEST(Physics, ElasticEnergyOfPureMomentArcs) {
   CaseSpec rod;
   RobotSpec r;
   r.name = "rod";
-  r.segments = {segment("body", 90.0, 190.0, 420.0, 230.0)};
+  r.segments = {makeSegment("body", 90.0, 190.0, 420.0, 230.0)};
   r.actuation.insertion_mm = 90.0;
   rod.robots = {r};
   load.moment_nmm = Vec3(-2.2, 0.0, 0.0);
@@ -341,7 +318,7 @@ TEST(Physics, ElasticEnergyOfTheElastica) {
     CaseSpec spec;
     RobotSpec r;
     r.name = "rod";
-    r.segments = {segment("body", L, 620.0, EI, 540.0)};
+    r.segments = {makeSegment("body", L, 620.0, EI, 540.0)};
     r.actuation.insertion_mm = L;
     spec.robots = {r};
     LoadSpec load;
