@@ -86,6 +86,8 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals) {
     const WarmCacheLoadReport report = cache.load(config.cache_file());
     if (report.loaded)
       log("warm-start cache: " + std::to_string(report.entries) + " entries from " + config.cache_file());
+    else if (report.missing)
+      log("warm-start cache: " + config.cache_file() + " does not exist yet; starting empty");
     else
       log("warm-start cache: " + config.cache_file() + " ignored (" + report.problem + "); starting empty");
   }

@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <functional>
 #include <limits>
@@ -417,9 +418,15 @@ bool WarmCache::save(const std::string& path, std::string* error) const {
 
 WarmCacheLoadReport WarmCache::load(const std::string& path) {
   WarmCacheLoadReport report;
+  std::error_code ignored;
+  if (!std::filesystem::exists(path, ignored)) {
+    report.missing = true;
+    report.problem = "no such file";
+    return report;
+  }
   std::ifstream file(path, std::ios::binary);
   if (!file) {
-    report.problem = "no such file (or unreadable)";
+    report.problem = "unreadable";
     return report;
   }
   file.seekg(0, std::ios::end);

@@ -64,9 +64,10 @@ struct WarmCacheStats {
 
 /// What load() found in a cache file.
 struct WarmCacheLoadReport {
-  bool loaded = false;  ///< the file was read and its entries taken in
-  size_t entries = 0;   ///< entries taken in (the bounds may drop some)
-  std::string problem;  ///< why it was ignored (missing, corrupt, foreign), if it was
+  bool loaded = false;   ///< the file was read and its entries taken in
+  bool missing = false;  ///< there is no such file (a first start), not an error
+  size_t entries = 0;    ///< entries taken in (the bounds may drop some)
+  std::string problem;   ///< why it was ignored (missing, corrupt, foreign), if it was
 };
 
 class WarmCache {

@@ -6,7 +6,6 @@
 #include <google/protobuf/util/json_util.h>
 
 #include <atomic>
-#include <regex>
 
 #include "ccr/jacobian.hpp"
 #include "server_harness.hpp"
@@ -308,8 +307,14 @@ void expectJsonNear(const google::protobuf::Value& a, const google::protobuf::Va
   }
 }
 
-std::string withoutSolveTime(const std::string& json) {
-  return std::regex_replace(json, std::regex("\"solve_time_us\":[^,]*,"), "");
+/// The document with its "solve_time_us": ..., member taken out.
+std::string withoutSolveTime(std::string json) {
+  const std::string key = "\"solve_time_us\":";
+  for (size_t at = json.find(key); at != std::string::npos; at = json.find(key, at)) {
+    const size_t comma = json.find(',', at);
+    json.erase(at, comma == std::string::npos ? std::string::npos : comma + 1 - at);
+  }
+  return json;
 }
 
 TEST_F(ServerTest, TheRemoteCliPrintsWhatTheInProcessCliPrints) {
