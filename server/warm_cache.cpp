@@ -67,7 +67,7 @@ class Writer {
     out_.append(reinterpret_cast<const char*>(&value), sizeof value);
   }
   void putDoubles(const double* values, size_t count) {
-    out_.append(reinterpret_cast<const char*>(values), sizeof(double) * count);
+    if (count > 0) out_.append(reinterpret_cast<const char*>(values), sizeof(double) * count);
   }
   void putString(const std::string& text) {
     put(static_cast<uint32_t>(text.size()));
@@ -93,7 +93,9 @@ class Reader {
   }
   bool getDoubles(double* values, size_t count, const char* what) {
     if (count > (size_ - pos_) / sizeof(double)) return truncated(what);
-    std::memcpy(values, data_ + pos_, sizeof(double) * count);
+    // An empty Eigen block has data() == nullptr, which memcpy must not see
+    // even for zero bytes (UBSan: nonnull attribute).
+    if (count > 0) std::memcpy(values, data_ + pos_, sizeof(double) * count);
     pos_ += sizeof(double) * count;
     for (size_t i = 0; i < count; ++i)
       if (!std::isfinite(values[i])) return broken(std::string("non-finite number in ") + what);
