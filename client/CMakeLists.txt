@@ -30,6 +30,7 @@ if(CCR_GRPC_PYTHON_PLUGIN)
   add_custom_command(
     OUTPUT ${CCR_PYTHON_OUT}/ccr/v1/ccr_pb2.py ${CCR_PYTHON_OUT}/ccr/v1/ccr_pb2_grpc.py
            ${CCR_PYTHON_OUT}/health_pb2.py ${CCR_PYTHON_OUT}/health_pb2_grpc.py
+           ${CCR_PYTHON_OUT}/reflection_pb2.py ${CCR_PYTHON_OUT}/reflection_pb2_grpc.py
     COMMAND protobuf::protoc -I ${CCR_PROTO_DIR} --python_out=${CCR_PYTHON_OUT} --grpc_python_out=${CCR_PYTHON_OUT}
             --plugin=protoc-gen-grpc_python=${CCR_GRPC_PYTHON_PLUGIN} ${CCR_PROTO_FILES}
     # health.proto compiled from its own folder: a top-level health_pb2
@@ -37,10 +38,16 @@ if(CCR_GRPC_PYTHON_PLUGIN)
     COMMAND protobuf::protoc -I ${CCR_GRPC_HEALTH_PROTO_DIR}/grpc/health/v1 --python_out=${CCR_PYTHON_OUT}
             --grpc_python_out=${CCR_PYTHON_OUT} --plugin=protoc-gen-grpc_python=${CCR_GRPC_PYTHON_PLUGIN}
             ${CCR_GRPC_HEALTH_PROTO_DIR}/grpc/health/v1/health.proto
+    # The reflection service (v1alpha in gRPC 1.51), for clients that list
+    # what a server offers; the tests use it.
+    COMMAND protobuf::protoc -I ${CCR_GRPC_HEALTH_PROTO_DIR}/grpc/reflection/v1alpha --python_out=${CCR_PYTHON_OUT}
+            --grpc_python_out=${CCR_PYTHON_OUT} --plugin=protoc-gen-grpc_python=${CCR_GRPC_PYTHON_PLUGIN}
+            ${CCR_GRPC_HEALTH_PROTO_DIR}/grpc/reflection/v1alpha/reflection.proto
     DEPENDS ${CCR_PROTO_FILES} ${CCR_GRPC_HEALTH_PROTO_DIR}/grpc/health/v1/health.proto
-    COMMENT "Python stubs of ccr/v1/ccr.proto and grpc/health/v1/health.proto")
+            ${CCR_GRPC_HEALTH_PROTO_DIR}/grpc/reflection/v1alpha/reflection.proto
+    COMMENT "Python stubs of ccr/v1/ccr.proto, grpc/health/v1/health.proto, grpc/reflection/v1alpha/reflection.proto")
   add_custom_target(ccr_python_stubs ALL
-    DEPENDS ${CCR_PYTHON_OUT}/ccr/v1/ccr_pb2.py ${CCR_PYTHON_OUT}/health_pb2.py)
+    DEPENDS ${CCR_PYTHON_OUT}/ccr/v1/ccr_pb2.py ${CCR_PYTHON_OUT}/health_pb2.py ${CCR_PYTHON_OUT}/reflection_pb2.py)
 else()
   message(STATUS "grpc_python_plugin not found (protobuf-compiler-grpc): no Python stubs")
 endif()

@@ -497,7 +497,7 @@ TEST_F(ServerTest, MetricsAreServedOverHttpOnLoopback) {
   EXPECT_EQ(missing(), "") << metrics;
 }
 
-TEST_F(ServerTest, ThePythonClientExampleRuns) {
+TEST_F(ServerTest, ThePythonClientExampleRunsAndReflectionListsTheServices) {
   if (!fs::exists("/usr/bin/python3") ||
       runProgram(dir_, {"/usr/bin/python3", "-c", "import grpc, google.protobuf"}).status != 0)
     GTEST_SKIP() << "/usr/bin/python3 with grpc (python3-grpcio) is not installed";
@@ -508,6 +508,20 @@ TEST_F(ServerTest, ThePythonClientExampleRuns) {
                         dataFile("paper-supportive.json"), "--steps", "6", "--stubs", CCR_PYTHON_STUBS});
   EXPECT_EQ(run.status, 0) << run.err;
   EXPECT_NE(run.out.find("\"steps\": 6, \"converged\": 6"), std::string::npos) << run.out << run.err;
+
+  // Server reflection lists the services (what grpcurl-like tools ask first).
+  const std::string script =
+      "import sys; sys.path.insert(0, sys.argv[2])\n"
+      "import grpc, reflection_pb2, reflection_pb2_grpc\n"
+      "stub = reflection_pb2_grpc.ServerReflectionStub(grpc.insecure_channel(sys.argv[1]))\n"
+      "request = reflection_pb2.ServerReflectionRequest(list_services='')\n"
+      "for response in stub.ServerReflectionInfo(iter([request]), timeout=30):\n"
+      "    print(' '.join(sorted(s.name for s in response.list_services_response.service)))\n";
+  const ProgramRun reflection =
+      runProgram(dir_, {"/usr/bin/python3", "-c", script, ccrd.target(), CCR_PYTHON_STUBS});
+  EXPECT_EQ(reflection.status, 0) << reflection.err;
+  EXPECT_NE(reflection.out.find("ccr.v1.ModelService"), std::string::npos) << reflection.out;
+  EXPECT_NE(reflection.out.find("grpc.health.v1.Health"), std::string::npos) << reflection.out;
 }
 
 TEST_F(ServerTest, TheLoadGeneratorReportsItsFigures) {
