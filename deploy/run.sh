@@ -23,7 +23,7 @@ JOBS=${CCR_JOBS:-2}
   # Keep the generator of an existing build directory (cmake refuses to switch).
   [[ -f "$ROOT/build/CMakeCache.txt" ]] || generator=(-G Ninja)
   cmake -S "$ROOT" -B "$ROOT/build" "${generator[@]}" -DCMAKE_BUILD_TYPE=Release -DCCR_SANITIZE=OFF
-  cmake --build "$ROOT/build" -j "$JOBS" --target ccrd ccr ccr-load
+  cmake --build "$ROOT/build" -j "$JOBS" --target ccrd ccr ccr-load ccr_python_stubs
 } >&2
 
 exec "$ROOT/build/server/ccrd" --cache-file "$ROOT/build/ccrd-warm-cache.bin" "$@"
