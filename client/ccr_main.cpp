@@ -84,6 +84,9 @@ constexpr const char* kUsage =
     "      regenerates the paper's Fig. 3, 4, 5 (SVG), Table II and a README in DIR,\n"
     "      from the paper's case study unless CASE.json is given; N workspace samples\n"
     "      (default 6000), R timed solves per Table II entry (default 15)\n"
+    "  --server HOST:PORT <command> ...\n"
+    "      run solve, jacobian, ik, workspace or dexterity on a ccrd instead, with the\n"
+    "      same output; also health, systems, register (ccr --server HOST:PORT --help)\n"
     "\n"
     "exit status: 0 converged, 3 not converged (result still printed), 2 bad input\n"
     "(one line on stderr naming the field), 1 internal error\n";
