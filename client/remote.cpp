@@ -80,7 +80,7 @@ struct RemoteLine {
   bool has(const std::string& name) const { return option(name).has_value(); }
 };
 
-const std::vector<std::string> kFlagsWithoutValue = {"--pretty", "--tls"};
+const std::vector<std::string> kFlagsWithoutValue = {"--pretty", "--tls", "--help"};
 
 RemoteLine parse(int argc, char** argv) {
   RemoteLine line;
