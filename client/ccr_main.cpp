@@ -35,6 +35,7 @@
 #include "ccr/system.hpp"
 #include "ccr/validate.hpp"
 #include "ccr/workspace.hpp"
+#include "cli_args.hpp"
 #include "remote.hpp"
 
 namespace {
@@ -91,10 +92,8 @@ constexpr const char* kUsage =
     "exit status: 0 converged, 3 not converged (result still printed), 2 bad input\n"
     "(one line on stderr naming the field), 1 internal error\n";
 
-/// Bad usage: reported as one line "ccr: <message>" on stderr, exit status 2.
-struct UsageError {
-  std::string message;
-};
+using ccr::cli::parseNumbers;
+using ccr::cli::UsageError;
 
 /// The command line split into the command, its positional arguments and
 /// its --options (each "--name value").
@@ -411,34 +410,6 @@ std::string jsonQuat(const ccr::Quat& q) {
   const ccr::Quat u = q.normalized();
   const double wxyz[4] = {u.w(), u.x(), u.y(), u.z()};
   return jsonArray(wxyz, 4);
-}
-
-/// "X,Y,Z" (exactly `count` finite numbers) for flag `option`.
-std::vector<double> parseNumbers(const std::string& option, const std::string& text, int count,
-                                 const char* shape) {
-  std::vector<double> values;
-  size_t start = 0;
-  for (;;) {
-    const size_t comma = text.find(',', start);
-    const std::string part =
-        text.substr(start, comma == std::string::npos ? std::string::npos : comma - start);
-    char* end = nullptr;
-    errno = 0;
-    const double v = std::strtod(part.c_str(), &end);
-    if (part.empty() || *end != '\0')
-      throw UsageError{option + ": \"" + text + "\" is not " + std::to_string(count) +
-                       " comma-separated numbers " + shape};
-    if (!std::isfinite(v) || errno == ERANGE)
-      throw UsageError{option + ": component " + std::to_string(values.size()) + " (\"" + part +
-                       "\") is not a finite number"};
-    values.push_back(v);
-    if (comma == std::string::npos) break;
-    start = comma + 1;
-  }
-  if (static_cast<int>(values.size()) != count)
-    throw UsageError{option + ": expected " + std::to_string(count) + " comma-separated numbers " + shape +
-                     ", got " + std::to_string(values.size())};
-  return values;
 }
 
 std::optional<std::string> optionValue(const CommandLine& line, const std::string& name) {

@@ -1,4 +1,5 @@
 #include "remote.hpp"
+#include "cli_args.hpp"
 
 #include <google/protobuf/util/json_util.h>
 #include <unistd.h>
@@ -56,10 +57,6 @@ constexpr int kExitOk = 0;
 constexpr int kExitFailed = 1;
 constexpr int kExitBadInput = 2;
 constexpr int kExitNotConverged = 3;
-
-struct UsageError {
-  std::string message;
-};
 
 /// A failed call: its status decides the exit code.
 struct CallFailed {
@@ -252,34 +249,6 @@ int remoteJacobian(Client& client, const RemoteLine& line) {
       << jsonExact(wxyz[2]) << ", " << jsonExact(wxyz[3]) << "]}\n";
   std::cout << out.str();
   return j.solve().converged() ? kExitOk : kExitNotConverged;
-}
-
-/// "X,Y,Z": exactly `count` finite numbers for flag `option` (as in-process).
-std::vector<double> parseNumbers(const std::string& option, const std::string& text, int count,
-                                 const char* shape) {
-  std::vector<double> values;
-  size_t start = 0;
-  for (;;) {
-    const size_t comma = text.find(',', start);
-    const std::string part =
-        text.substr(start, comma == std::string::npos ? std::string::npos : comma - start);
-    char* end = nullptr;
-    errno = 0;
-    const double v = std::strtod(part.c_str(), &end);
-    if (part.empty() || *end != '\0')
-      throw UsageError{option + ": \"" + text + "\" is not " + std::to_string(count) +
-                       " comma-separated numbers " + shape};
-    if (!std::isfinite(v) || errno == ERANGE)
-      throw UsageError{option + ": component " + std::to_string(values.size()) + " (\"" + part +
-                       "\") is not a finite number"};
-    values.push_back(v);
-    if (comma == std::string::npos) break;
-    start = comma + 1;
-  }
-  if (static_cast<int>(values.size()) != count)
-    throw UsageError{option + ": expected " + std::to_string(count) + " comma-separated numbers " + shape +
-                     ", got " + std::to_string(values.size())};
-  return values;
 }
 
 /// "a,b,c" as the request's repeated names.
