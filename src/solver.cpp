@@ -770,11 +770,22 @@ struct Workspace::Impl {
   }
   SolverState state() const {
     SolverState st;
-    st.unknowns = stateToPhysical();
-    st.jacobian = J;
+    saveState(st);
+    return st;
+  }
+  void saveState(SolverState& st) const {
+    st.unknowns.resize(n);
+    const double F = scales.force_n(), M = scales.moment_nmm();
+    for (const UnknownBlock& block : system->unknownBlocks()) {
+      st.unknowns.segment<3>(block.offset) = x.segment<3>(block.offset) * F;
+      st.unknowns.segment<3>(block.offset + 3) = x.segment<3>(block.offset + 3) * M;
+      if (block.kind == UnknownBlock::kCoupling &&
+          system->couplings()[block.index].kind == CouplingKind::kAxialRevolute)
+        st.unknowns(block.offset + 5) = x(block.offset + 5);
+    }
+    st.jacobian = J;  // same size: Eigen reuses the buffer
     st.length_scale_mm = scales.length_mm;
     st.rigidity_scale_nmm2 = scales.rigidity_nmm2;
-    return st;
   }
 
   /// Takes a warm state's Jacobian if it was made with the current scales.
@@ -785,19 +796,6 @@ struct Workspace::Impl {
     J = warm.jacobian;
     jacobian_fresh = false;
     return true;
-  }
-
-  Eigen::VectorXd stateToPhysical() const {
-    Eigen::VectorXd out(n);
-    const double F = scales.force_n(), M = scales.moment_nmm();
-    for (const UnknownBlock& block : system->unknownBlocks()) {
-      out.segment<3>(block.offset) = x.segment<3>(block.offset) * F;
-      out.segment<3>(block.offset + 3) = x.segment<3>(block.offset + 3) * M;
-      if (block.kind == UnknownBlock::kCoupling &&
-          system->couplings()[block.index].kind == CouplingKind::kAxialRevolute)
-        out(block.offset + 5) = x(block.offset + 5);
-    }
-    return out;
   }
 
   /// Plain-LM start from the paper's initial wrench guess: coupling wrenches
@@ -846,6 +844,18 @@ Workspace::Workspace(Workspace&&) noexcept = default;
 Workspace& Workspace::operator=(Workspace&&) noexcept = default;
 
 SolverState Workspace::state() const { return impl_->state(); }
+void Workspace::saveState(SolverState& out) const { impl_->saveState(out); }
+
+PoseResult tipPose(const System& system, const Workspace& ws, int robot) {
+  const Workspace::Impl& w = ws.impl();
+  if (w.system != &system)
+    throw std::invalid_argument("ccr::tipPose: the workspace was made for another System");
+  if (robot < 0 || robot >= static_cast<int>(system.robots().size()))
+    throw std::invalid_argument("ccr::tipPose: no robot " + std::to_string(robot));
+  const RobotWork& work = w.robots[robot];
+  const Transform& tip = work.sweep.pieces[work.piece_count - 1].pose_end;
+  return {tip.p * w.scales.length_mm, Quat(tip.R)};
+}
 
 SolveSummary solve(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
                    Workspace& ws, const SolverState* warm) {
@@ -998,6 +1008,15 @@ Solution solveCase(const CaseSpec& spec) {
 
 TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
                         Workspace& ws, int robot) {
+  TipJacobianOptions request;
+  request.robot = robot;
+  return tipJacobian(system, q, options, ws, request);
+}
+
+TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
+                        Workspace& ws, const TipJacobianOptions& request) {
+  const int robot = request.robot;
+  const int probes = request.compliance ? 6 : 0;
   Workspace::Impl& w = ws.impl();
   if (w.system != &system)
     throw std::invalid_argument("ccr::tipJacobian: the workspace was made for another System");
@@ -1034,7 +1053,7 @@ TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, c
 
   // Right-hand sides: F_q (actuations) and F_w (tip wrench probes), with the
   // direct pose derivatives p_q, p_w; and F_x, p_x for the unknowns.
-  Eigen::MatrixXd F_x(n, n), F_rhs(n, columns + 6), P_x(6, n), P_rhs(6, columns + 6);
+  Eigen::MatrixXd F_x(n, n), F_rhs(n, columns + probes), P_x(6, n), P_rhs(6, columns + probes);
   Eigen::VectorXd r_plus(n), r_minus(n);
   w.savePoses();
   const auto& blocks = system.unknownBlocks();
@@ -1096,7 +1115,7 @@ TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, c
   // world frame below. Around zero extra load the local components of a dead
   // load are R_tip^T W to first order.
   w.probe_robot = robot;
-  for (int k = 0; k < 6; ++k) {
+  for (int k = 0; k < probes; ++k) {
     const double h = 1e-6;
     const uint64_t mask = uint64_t{1} << robot;
     w.probe_wrench.setZero();
@@ -1116,14 +1135,29 @@ TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, c
 
   // Implicit function theorem: d pose = (P_rhs - P_x F_x^-1 F_rhs) d input.
   Eigen::MatrixXd total = P_rhs;
-  if (n > 0) total.noalias() -= P_x * F_x.partialPivLu().solve(F_rhs);
+  Eigen::MatrixXd dx_dinput = Eigen::MatrixXd::Zero(n, columns + probes);
+  if (n > 0) {
+    dx_dinput = -F_x.partialPivLu().solve(F_rhs);
+    total.noalias() += P_x * dx_dinput;
+  }
   out.actuation = total.leftCols(columns);
-  const Mat6 per_local = total.rightCols<6>();
-  // Local solver-unit probe -> world force (N) and moment (N*mm).
-  Mat6 world_to_local = Mat6::Zero();
-  world_to_local.topLeftCorner<3, 3>() = tip.R.transpose() / w.scales.force_n();
-  world_to_local.bottomRightCorner<3, 3>() = tip.R.transpose() / w.scales.moment_nmm();
-  out.compliance = per_local * world_to_local;
+  // The unknowns' sensitivity in SolverState units (N, N*mm, rad).
+  out.unknowns_per_actuation = dx_dinput.leftCols(columns);
+  const double F = w.scales.force_n(), M = w.scales.moment_nmm();
+  for (const UnknownBlock& block : blocks) {
+    out.unknowns_per_actuation.middleRows<3>(block.offset) *= F;
+    const bool angle = block.kind == UnknownBlock::kCoupling &&
+                       system.couplings()[block.index].kind == CouplingKind::kAxialRevolute;
+    out.unknowns_per_actuation.middleRows(block.offset + 3, angle ? 2 : 3) *= M;
+  }
+  if (request.compliance) {
+    const Mat6 per_local = total.rightCols<6>();
+    // Local solver-unit probe -> world force (N) and moment (N*mm).
+    Mat6 world_to_local = Mat6::Zero();
+    world_to_local.topLeftCorner<3, 3>() = tip.R.transpose() / F;
+    world_to_local.bottomRightCorner<3, 3>() = tip.R.transpose() / M;
+    out.compliance = per_local * world_to_local;
+  }
 
   // Leave the workspace describing the solve.
   w.evaluate(w.x, w.r);

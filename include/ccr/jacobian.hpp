@@ -24,8 +24,17 @@ struct TipJacobian {
   /// Same rows, columns: a world-frame force (N) and moment (N*mm, about the
   /// tip) added at the tip.
   Mat6 compliance = Mat6::Zero();
+  /// d unknowns / d actuation (rows: SolverState::unknowns, same units;
+  /// columns as above): the first-order change of the equilibrium, so that a
+  /// solve at q + dq can start from unknowns + this * dq.
+  Eigen::MatrixXd unknowns_per_actuation;
   PoseResult tip;  ///< the pose linearised about
   int sweeps = 0;  ///< backward-forward sweeps spent
+};
+
+struct TipJacobianOptions {
+  int robot = 0;           ///< whose tip
+  bool compliance = true;  ///< also the 6x6 compliance (6 more sweep pairs); IK needs none
 };
 
 /// Linearises the converged solve that `ws` holds for actuation q (call
@@ -34,5 +43,7 @@ struct TipJacobian {
 /// once. Leaves the workspace as the solve left it.
 TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
                         Workspace& ws, int robot = 0);
+TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
+                        Workspace& ws, const TipJacobianOptions& request);
 
 }  // namespace ccr

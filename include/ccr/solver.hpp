@@ -89,9 +89,13 @@ class Workspace {
 
   /// The state of the last solve, physical units.
   SolverState state() const;
+  /// The same into `out`, reusing its buffers: no allocation once `out` has
+  /// held a state of this system (for loops that keep the last good state).
+  void saveState(SolverState& out) const;
 
   struct Impl;
   Impl& impl() { return *impl_; }
+  const Impl& impl() const { return *impl_; }
 
  private:
   std::unique_ptr<Impl> impl_;
@@ -109,6 +113,10 @@ SolveSummary solve(const System& system, const std::vector<Actuation>& q, const 
 /// robot (0: none), wrenches, objects, energy. Allocates; not for hot loops.
 Solution extractSolution(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
                          Workspace& ws, int shape_points);
+
+/// The tip pose of `robot` in the last solve in `ws`, from its own sweep: no
+/// allocation (IK and workspace loops read this, not extractSolution).
+PoseResult tipPose(const System& system, const Workspace& ws, int robot);
 
 /// Convenience: build-free one-shot solve of a case (cold, per its options).
 Solution solveCase(const CaseSpec& spec);
