@@ -14,8 +14,22 @@ endif()
 
 option(CCR_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(CCR_BUILD_TESTS "Build the test suite and benchmarks" ON)
+# The lane sweeps of the Jacobian (include/ccr/rod_lanes.hpp) are written for
+# the vector units: on this lab server's AVX-512 cores eight lanes cost 1.3
+# single sweeps with -march=native and 4.8 without. ccr is built where it
+# runs (deploy/run.sh); turn this off to build a binary for other machines.
+option(CCR_NATIVE_ARCH "Compile for the build machine's instruction set (-march=native)" ON)
 
 add_compile_options(-Wall -Wextra)
+if(CCR_NATIVE_ARCH)
+  add_compile_options(-march=native)
+  # Eigen's own AVX-512 kernels make GCC 12 warn inside avx512fintrin.h
+  # (false positives: masked partial loads of 6-vectors, GCC bug 105593) and
+  # gain nothing measurable on ccr's 3x3 and 6x6 algebra (cold solve 328 vs
+  # 332 us); the compiler still vectorises the lane loops. One definition for
+  # every target, so that Eigen types have one layout everywhere.
+  add_compile_definitions(EIGEN_DONT_VECTORIZE)
+endif()
 if(CCR_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)

@@ -18,6 +18,7 @@
 
 #include "ccr/jacobian.hpp"
 #include "ccr/rod.hpp"
+#include "ccr/rod_lanes.hpp"
 
 namespace ccr {
 namespace {
@@ -65,8 +66,15 @@ void twistSwing(const Mat3& Q, double& twist, Vec3& swing) {
   swing = rotZ(-twist) * swing_first;
 }
 
+/// Forward-difference columns swept together (rod_lanes.hpp): eight fill one
+/// AVX-512 register of doubles; measured, eight lanes cost 1.3 single sweeps
+/// on this machine where six cost 3.2.
+constexpr int kLanes = 8;
+
 struct RobotWork {
   std::vector<RodPiece> pieces;
+  std::vector<rod::LaneJump<kLanes>> lane_jumps;
+  rod::LaneSweep<kLanes> lanes;
   std::vector<Vec6> jumps;            // per piece end, local frame, solver units
   std::vector<int> segment_piece;     // piece whose distal end is segment j's end
   std::vector<Transform> saved_ends;  // poses at piece ends of the base point (FD)
@@ -93,14 +101,17 @@ struct Workspace::Impl {
   std::vector<Vec3> gap_orientation_free;  // free robots: log((R_a R_rel)^T R_b), or the revolute swing
   std::vector<Mat3> transfer_R;            // prescribed relative rotation of b in a's frame
   std::vector<Vec3> transfer_r;            // prescribed offset of b in a's frame
-  std::vector<Vec6> wrench_on_b;           // (N, M), b's frame, solver units
-  std::vector<Vec6> object_wrench;         // on each object, object frame, about its origin
+  std::vector<Mat3> lane_transfer_R;       // the same per lane of evaluateLanes: [lane * couplings + c]
+  std::vector<Vec3> lane_transfer_r;
+  std::vector<Vec6> wrench_on_b;    // (N, M), b's frame, solver units
+  std::vector<Vec6> object_wrench;  // on each object, object frame, about its origin
   std::vector<Transform> object_pose;
   std::vector<uint64_t> block_robots;  // robots each unknown block acts on
   std::vector<int> load_block_offset;  // per load: its block's offset, -1 if LOCAL
 
   Eigen::VectorXd x, r, x_trial, r_trial, x_start, x_pred, tangent, g, dx, diag, weights, r_t;
   Eigen::MatrixXd J, A;
+  Eigen::MatrixXd lane_residuals;  // n x kLanes
   Eigen::LDLT<Eigen::MatrixXd> ldlt;
   Eigen::PartialPivLU<Eigen::MatrixXd> lu;
   Eigen::EigenSolver<Eigen::MatrixXd> eigen;
@@ -121,6 +132,8 @@ struct Workspace::Impl {
     gap_orientation_free.assign(couplings, Vec3::Zero());
     transfer_R.assign(couplings, Mat3::Identity());
     transfer_r.assign(couplings, Vec3::Zero());
+    lane_transfer_R.assign(couplings * kLanes, Mat3::Identity());
+    lane_transfer_r.assign(couplings * kLanes, Vec3::Zero());
     wrench_on_b.assign(couplings, Vec6::Zero());
     object_wrench.assign(sys.objects().size(), Vec6::Zero());
     object_pose.assign(sys.objects().size(), Transform{});
@@ -128,6 +141,7 @@ struct Workspace::Impl {
          {&x, &r, &x_trial, &r_trial, &x_start, &x_pred, &tangent, &g, &dx, &diag, &weights, &r_t})
       v->setZero(n);
     J.setZero(n, n);
+    lane_residuals.setZero(n, kLanes);
     A.setZero(n, n);
     load_block_offset.assign(sys.loads().size(), -1);
     for (const UnknownBlock& block : sys.unknownBlocks())
@@ -181,6 +195,7 @@ struct Workspace::Impl {
         work.pieces.resize(pieces);
         work.jumps.resize(pieces);
         work.saved_ends.resize(pieces);
+        work.lane_jumps.resize(pieces);
       }
       int piece = 0, steps_total = 0;
       double start_mm = 0.0;
@@ -230,6 +245,7 @@ struct Workspace::Impl {
       }
       work.piece_count = piece;
       work.sweep.reserve(piece, steps_total);
+      work.lanes.reserve(piece, steps_total);
       work.base.R = robot.base.R * rotZ(q[i].rotation_rad);
       work.base.p = robot.base.p / L;
     }
@@ -362,6 +378,11 @@ struct Workspace::Impl {
       rod::sweepBackward(w.pieces.data(), w.piece_count, w.jumps.data(), integrator, w.sweep);
       rod::sweepForward(w.pieces.data(), w.piece_count, w.base, integrator, w.sweep);
     }
+    updateObjectPoses();
+  }
+
+  /// Objects follow the point of their defining coupling.
+  void updateObjectPoses() {
     for (const Object& object : system->objects()) {
       const Coupling& cp = system->couplings()[object.defining_coupling];
       const Transform& b1 = robots[cp.b.robot].segmentEnd(cp.b.segment);
@@ -416,28 +437,119 @@ struct Workspace::Impl {
     }
   }
 
+  /// A perturbation of the unknowns per lane: x(columns[l]) += deltas[l].
+  struct UnknownSteps {
+    const int* columns;
+    const double* deltas;
+    double saved = 0.0;
+    void apply(Eigen::VectorXd& xv, int l) {
+      saved = xv(columns[l]);
+      xv(columns[l]) = saved + deltas[l];
+    }
+    void undo(Eigen::VectorXd& xv, int l) { xv(columns[l]) = saved; }
+  };
+
+  /// Residuals of up to kLanes perturbed problems (`perturb.apply(x, l)` /
+  /// `undo`, acting on the robots in `mask` only), swept as lanes (Magnus
+  /// integrator): residual l to out.col(l), and the pose of robot
+  /// tip_robot's tip (if tips) to tips[l]. Leaves the robots in `mask`
+  /// holding the last lane's poses (restorePoses() undoes it) and the loads
+  /// of x. Returns false if a residual is not finite.
+  template <class Perturbation>
+  bool evaluateLanes(Perturbation& perturb, int count, uint64_t mask, Eigen::MatrixXd& out,
+                     int tip_robot = -1, Transform* tips = nullptr) {
+    const size_t couplings = system->couplings().size();
+    for (int l = 0; l < kLanes; ++l) {
+      // Lanes past `count` repeat the last one: valid numbers, results unused.
+      const int source = std::min(l, count - 1);
+      perturb.apply(x, source);
+      assembleLoads(x);
+      perturb.undo(x, source);
+      for (size_t i = 0; i < robots.size(); ++i) {
+        if (!(mask >> i & 1u)) continue;
+        RobotWork& work = robots[i];
+        for (int p = 0; p < work.piece_count; ++p)
+          for (int k = 0; k < 6; ++k) work.lane_jumps[p].w[k][l] = work.jumps[p][k];
+      }
+      for (size_t c = 0; c < couplings; ++c) {
+        lane_transfer_R[l * couplings + c] = transfer_R[c];
+        lane_transfer_r[l * couplings + c] = transfer_r[c];
+      }
+    }
+    for (size_t i = 0; i < robots.size(); ++i) {
+      if (!(mask >> i & 1u)) continue;
+      RobotWork& work = robots[i];
+      rod::sweepBackwardLanes<kLanes>(work.pieces.data(), work.piece_count, work.lane_jumps.data(),
+                                      work.lanes);
+      rod::sweepForwardLanes<kLanes>(work.pieces.data(), work.piece_count, work.base, work.lanes);
+    }
+    summary.sweeps += count;
+    bool finite = true;
+    for (int l = 0; l < count; ++l) {
+      for (size_t i = 0; i < robots.size(); ++i) {
+        if (!(mask >> i & 1u)) continue;
+        RobotWork& work = robots[i];
+        for (int p = 0; p < work.piece_count; ++p) work.sweep.pieces[p].pose_end = work.lanes.end(p, l);
+      }
+      for (size_t c = 0; c < couplings; ++c) {
+        transfer_R[c] = lane_transfer_R[l * couplings + c];
+        transfer_r[c] = lane_transfer_r[l * couplings + c];
+      }
+      updateObjectPoses();
+      perturb.apply(x, l);
+      residual(x, r_trial);
+      perturb.undo(x, l);
+      finite &= r_trial.allFinite();
+      out.col(l) = r_trial;
+      if (tips) tips[l] = robots[tip_robot].sweep.pieces[robots[tip_robot].piece_count - 1].pose_end;
+    }
+    assembleLoads(x);
+    return finite;
+  }
+
   /// Forward-difference Jacobian at (x, t) with r = r(x, t) already known;
-  /// each column re-sweeps only the robots its block acts on.
+  /// each column re-sweeps only the robots its block acts on, the six
+  /// columns of a block as lanes of one sweep (Magnus integrator).
   bool jacobian() {
     savePoses();
     const auto& blocks = system->unknownBlocks();
     bool finite = true;
     for (size_t b = 0; b < blocks.size(); ++b) {
       const uint64_t mask = block_robots[b];
+      int columns[7];
+      double steps[7];
       for (int k = 0; k < 6; ++k) {
         const int j = blocks[b].offset + k;
         const double xj = x(j);
-        const double h = 1e-7 * std::max(1.0, std::abs(xj));
-        x(j) = xj + h;
-        const double step = x(j) - xj;  // exactly representable step
+        columns[k] = j;
+        steps[k] = (xj + 1e-7 * std::max(1.0, std::abs(xj))) - xj;  // exactly representable
+      }
+      if (integrator == Integrator::kMagnus) {
+        // A seventh, unperturbed lane is the base of the differences: the
+        // lanes' rounding then cancels exactly.
+        columns[6] = columns[0];
+        steps[6] = 0.0;
+        UnknownSteps perturb{columns, steps};
+        finite &= evaluateLanes(perturb, 7, mask, lane_residuals);
+        for (int k = 0; k < 6; ++k)
+          J.col(columns[k]) = (lane_residuals.col(k) - lane_residuals.col(6)) / steps[k];
+        restorePoses(mask);
+        updateObjectPoses();
+        continue;
+      }
+      for (int k = 0; k < 6; ++k) {
+        const int j = columns[k];
+        const double xj = x(j);
+        x(j) = xj + steps[k];
         finite &= evaluate(x, r_trial, mask);
-        J.col(j) = (r_trial - r) / step;
+        J.col(j) = (r_trial - r) / steps[k];
         x(j) = xj;
         restorePoses(mask);
       }
     }
     // Leave the workspace describing x itself (loads and transfers).
     assembleLoads(x);
+    updateObjectPoses();
     return finite;
   }
 
@@ -1057,8 +1169,62 @@ TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, c
   Eigen::VectorXd r_plus(n), r_minus(n);
   w.savePoses();
   const auto& blocks = system.unknownBlocks();
+  const bool lanes = w.integrator == Integrator::kMagnus;
+  Eigen::MatrixXd lane_r(n, kLanes);
+  Transform lane_tips[kLanes];
+  // Central differences of 2 * count perturbations acting on `mask`, as
+  // lanes (plus steps first, then minus): column k of the rates to rates.col(k).
+  auto centralLanes = [&](auto& perturb, const double* h, int count, uint64_t mask, Eigen::MatrixXd& rates,
+                          Eigen::MatrixXd& pose_rates, int first_column) {
+    Eigen::MatrixXd res(n, 2 * count);
+    std::vector<Transform> tips(2 * count);
+    for (int start = 0; start < 2 * count; start += kLanes) {
+      const int batch = std::min(kLanes, 2 * count - start);
+      auto shifted = perturb.shifted(start);
+      w.evaluateLanes(shifted, batch, mask, lane_r, robot, lane_tips);
+      w.restorePoses(mask);
+      for (int l = 0; l < batch; ++l) {
+        res.col(start + l) = lane_r.col(l);
+        tips[start + l] = lane_tips[l];
+      }
+    }
+    w.updateObjectPoses();
+    for (int k = 0; k < count; ++k) {
+      rates.col(first_column + k) = (res.col(k) - res.col(count + k)) / (2.0 * h[k]);
+      pose_rates.col(first_column + k) = poseRate(tips[k], tips[count + k], 2.0 * h[k]);
+    }
+  };
   for (size_t b = 0; b < blocks.size(); ++b) {
     const uint64_t mask = w.block_robots[b];
+    if (lanes) {
+      // x +- h e_j for the block's six unknowns.
+      struct Steps {
+        int columns[12];
+        double deltas[12];
+        int offset = 0;
+        double saved = 0.0;
+        Steps shifted(int by) const {
+          Steps s = *this;
+          s.offset = by;
+          return s;
+        }
+        void apply(Eigen::VectorXd& xv, int l) {
+          saved = xv(columns[offset + l]);
+          xv(columns[offset + l]) = saved + deltas[offset + l];
+        }
+        void undo(Eigen::VectorXd& xv, int l) { xv(columns[offset + l]) = saved; }
+      } perturb;
+      double h[6];
+      for (int k = 0; k < 6; ++k) {
+        const int j = blocks[b].offset + k;
+        h[k] = 1e-5 * std::max(1.0, std::abs(w.x(j)));
+        perturb.columns[k] = perturb.columns[6 + k] = j;
+        perturb.deltas[k] = h[k];
+        perturb.deltas[6 + k] = -h[k];
+      }
+      centralLanes(perturb, h, 6, mask, F_x, P_x, blocks[b].offset);
+      continue;
+    }
     for (int k = 0; k < 6; ++k) {
       const int j = blocks[b].offset + k;
       const double xj = w.x(j);
@@ -1115,7 +1281,28 @@ TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, c
   // world frame below. Around zero extra load the local components of a dead
   // load are R_tip^T W to first order.
   w.probe_robot = robot;
-  for (int k = 0; k < probes; ++k) {
+  if (lanes && probes > 0) {
+    // +- h on each of the six wrench components at the tip.
+    struct Probes {
+      Workspace::Impl* impl;
+      double h;
+      int offset = 0;
+      Probes shifted(int by) const {
+        Probes p = *this;
+        p.offset = by;
+        return p;
+      }
+      void apply(Eigen::VectorXd&, int l) {
+        const int k = offset + l;
+        impl->probe_wrench.setZero();
+        impl->probe_wrench(k % 6) = k < 6 ? h : -h;
+      }
+      void undo(Eigen::VectorXd&, int) { impl->probe_wrench.setZero(); }
+    } perturb{&w, 1e-6};
+    const double h[6] = {1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6};
+    centralLanes(perturb, h, 6, uint64_t{1} << robot, F_rhs, P_rhs, columns);
+  }
+  for (int k = 0; k < probes && !lanes; ++k) {
     const double h = 1e-6;
     const uint64_t mask = uint64_t{1} << robot;
     w.probe_wrench.setZero();

@@ -504,6 +504,9 @@ std::vector<std::pair<double, double>> sectionPoints(const SectionPlane& plane,
 
 std::pair<Vec3, double> enclosingCone(const std::vector<Vec3>& directions) {
   if (directions.empty()) return {Vec3::UnitZ(), 0.0};
+  // One direction is its own cone; normalising a mean of one could move it
+  // by an ulp and report a cone of 1e-17 degrees.
+  if (directions.size() == 1) return {directions.front(), 0.0};
   auto halfAngle = [&](const Vec3& axis) {
     double worst = 0.0;
     for (const Vec3& d : directions) worst = std::max(worst, std::atan2(axis.cross(d).norm(), axis.dot(d)));

@@ -1,0 +1,99 @@
+// The lane sweeps (rod_lanes.hpp) must give each lane what the single sweep
+// of rod.hpp gives for that lane's loads: the Jacobian's columns are
+// differences of lanes, its base point a single sweep.
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "ccr/rod_lanes.hpp"
+
+namespace {
+
+using ccr::RodPiece;
+using ccr::Transform;
+using ccr::Vec3;
+using ccr::Vec6;
+
+constexpr int kLanes = 8;
+
+struct Rod {
+  std::vector<RodPiece> pieces;
+  Transform base;
+};
+
+/// Three pieces of different properties; the middle one long-stepped so that
+/// its Magnus steps turn by more than 0.1 rad (se3Exp's sin/cos branch).
+Rod threePieceRod() {
+  Rod rod;
+  RodPiece a;
+  a.length = 0.6;
+  a.steps = 24;
+  a.compliance = Vec3(1.1, 0.9, 1.3);
+  a.precurvature = Vec3(0.0, 0.5, 0.0);
+  RodPiece b = a;
+  b.length = 0.4;
+  b.steps = 2;
+  b.compliance = Vec3(2.0, 1.7, 2.5);
+  b.precurvature = Vec3(0.3, 2.0, 0.1);
+  RodPiece c = a;
+  c.length = 0.1;
+  c.steps = 5;
+  c.compliance = Vec3(0.3, 0.25, 0.4);
+  c.precurvature = Vec3::Zero();
+  rod.pieces = {a, b, c};
+  rod.base.R = ccr::so3Exp(Vec3(0.2, -0.4, 0.7));
+  rod.base.p = Vec3(0.1, -0.3, 0.2);
+  return rod;
+}
+
+double poseDistance(const Transform& x, const Transform& y) {
+  return (x.p - y.p).norm() + (x.R - y.R).norm();
+}
+
+/// Every lane against its own single sweep, loads random per lane.
+void expectLanesMatchSingleSweeps(const Rod& rod, const std::vector<std::vector<Vec6>>& lane_jumps) {
+  const int count = static_cast<int>(rod.pieces.size());
+  int steps = 0;
+  for (const RodPiece& p : rod.pieces) steps += p.steps;
+  ccr::rod::LaneSweep<kLanes> lanes;
+  lanes.reserve(count, steps);
+  std::vector<ccr::rod::LaneJump<kLanes>> jumps(count);
+  for (int j = 0; j < count; ++j)
+    for (int l = 0; l < kLanes; ++l)
+      for (int i = 0; i < 6; ++i) jumps[j].w[i][l] = lane_jumps[l][j][i];
+  ccr::rod::sweepBackwardLanes<kLanes>(rod.pieces.data(), count, jumps.data(), lanes);
+  ccr::rod::sweepForwardLanes<kLanes>(rod.pieces.data(), count, rod.base, lanes);
+
+  ccr::RodSweep single;
+  single.reserve(count, steps);
+  for (int l = 0; l < kLanes; ++l) {
+    ccr::rod::sweepBackward(rod.pieces.data(), count, lane_jumps[l].data(), ccr::Integrator::kMagnus, single);
+    ccr::rod::sweepForward(rod.pieces.data(), count, rod.base, ccr::Integrator::kMagnus, single);
+    for (int j = 0; j < count; ++j)
+      EXPECT_LT(poseDistance(lanes.end(j, l), single.pieces[j].pose_end), 1e-14)
+          << "lane " << l << " piece " << j;
+  }
+}
+
+TEST(RodLanes, EveryLaneIsItsOwnSingleSweep) {
+  const Rod rod = threePieceRod();
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> load(-0.8, 0.8);
+  std::vector<std::vector<Vec6>> lane_jumps(kLanes, std::vector<Vec6>(rod.pieces.size()));
+  for (auto& lane : lane_jumps)
+    for (Vec6& w : lane)
+      for (int i = 0; i < 6; ++i) w[i] = load(rng);
+  expectLanesMatchSingleSweeps(rod, lane_jumps);
+}
+
+TEST(RodLanes, UnloadedLanesAndUnloadedPieces) {
+  // Loads only at the middle piece's end, zero in some lanes: the distal
+  // piece is unloaded in every lane (exact arc), the others in some only.
+  const Rod rod = threePieceRod();
+  std::vector<std::vector<Vec6>> lane_jumps(kLanes, std::vector<Vec6>(rod.pieces.size(), Vec6::Zero()));
+  for (int l = 0; l < kLanes; ++l)
+    if (l % 3 != 0) lane_jumps[l][1] << 0.1 * l, -0.2, 0.05, 0.3, -0.1 * l, 0.02;
+  expectLanesMatchSingleSweeps(rod, lane_jumps);
+}
+
+}  // namespace
