@@ -8,6 +8,7 @@
 // ends as jumps: n(s-) = n(s+) + F, m(s-) = m(s+) + L. No distributed loads.
 #pragma once
 
+#include <algorithm>
 #include <vector>
 
 #include "ccr/math.hpp"
@@ -89,6 +90,27 @@ inline void derivativeRaw(const double* y, const Vec3& compliance, const Vec3& u
   dy[5] = u2 * m1 - u1 * m2;
 }
 
+/// derivativeRaw() at the point at = base - a k, which it also returns, with
+/// U = compliance * m_base + u0 given: u = U - a compliance k_m then needs
+/// one multiply-add after k, not two in a row, which shortens the RK4 chain.
+inline void stageAt(const double* base, const double* U, const Vec3& compliance, double a, const double* k,
+                    double* dy, double* at, double* u) {
+  for (int i = 0; i < 6; ++i) at[i] = base[i] - a * k[i];
+  const double n1 = at[0], n2 = at[1], n3 = at[2], m1 = at[3], m2 = at[4], m3 = at[5];
+  const double u1 = U[0] - (a * compliance[0]) * k[3];
+  const double u2 = U[1] - (a * compliance[1]) * k[4];
+  const double u3 = U[2] - (a * compliance[2]) * k[5];
+  u[0] = u1;
+  u[1] = u2;
+  u[2] = u3;
+  dy[0] = u3 * n2 - u2 * n3;
+  dy[1] = u1 * n3 - u3 * n1;
+  dy[2] = u2 * n1 - u1 * n2;
+  dy[3] = u3 * m2 - u2 * m3 + n2;
+  dy[4] = u1 * m3 - u3 * m1 - n1;
+  dy[5] = u2 * m1 - u1 * m2;
+}
+
 /// Backward sweep from the tip: jumps[j] is the point wrench (local frame)
 /// at the distal end of piece j; jumps[count-1] is the tip load.
 inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, Integrator integrator,
@@ -128,25 +150,24 @@ inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, 
         continue;
       }
       // Classic RK4 with step -h (s decreases towards the base), in plain
-      // arrays so that the compiler keeps the stages in registers.
-      double y0[6], k1[6], k2[6], k3[6], k4[6], tmp[6], u[3];
+      // arrays so that the compiler keeps the stages in registers. Every
+      // stage is the derivative at base - a k (stageAt): the sweep's speed
+      // is the latency of this chain of stages.
+      double y0[6], U0[3], k1[6], k2[6], k3[6], k4[6], partial[6], Up[3], f_lo[6], tmp[6], u[3];
       for (int i = 0; i < 6; ++i) {
         y0[i] = y[i];
         k1[i] = f_hi[i];
-        tmp[i] = y0[i] - 0.5 * h * k1[i];
       }
-      derivativeRaw(tmp, c, u0, k2, u);
-      for (int i = 0; i < 6; ++i) tmp[i] = y0[i] - 0.5 * h * k2[i];
-      derivativeRaw(tmp, c, u0, k3, u);
-      for (int i = 0; i < 6; ++i) tmp[i] = y0[i] - h * k3[i];
-      derivativeRaw(tmp, c, u0, k4, u);
+      for (int i = 0; i < 3; ++i) U0[i] = c[i] * y0[3 + i] + u0[i];
+      stageAt(y0, U0, c, 0.5 * h, k1, k2, tmp, u);
+      stageAt(y0, U0, c, 0.5 * h, k2, k3, tmp, u);
+      // The RK4 sum without its last stage, formed while k4 is computed.
       const double h6 = h * (1.0 / 6.0);
-      for (int i = 0; i < 6; ++i) {
-        y[i] = y0[i] - h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-        tmp[i] = y[i];
-      }
-      double f_lo[6];
-      derivativeRaw(tmp, c, u0, f_lo, u);
+      for (int i = 0; i < 6; ++i) partial[i] = y0[i] - h6 * (k1[i] + 2.0 * (k2[i] + k3[i]));
+      for (int i = 0; i < 3; ++i) Up[i] = c[i] * partial[3 + i] + u0[i];
+      stageAt(y0, U0, c, h, k3, k4, tmp, u);
+      // y(s - h) = partial - h/6 k4, and the derivative there.
+      stageAt(partial, Up, c, h6, k4, f_lo, y.data(), u);
       // Cubic Hermite midpoint from node values and slopes: O(h^4), as RK4.
       const double h8 = h / 8.0;
       step.u_hi = u_hi;
@@ -163,17 +184,69 @@ inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, 
   }
 }
 
-/// One 4th-order Magnus step of g' = g (e3, u)^ on SE(3) with u sampled at the
-/// step's ends and midpoint: Omega = h/6 (xi_a + 4 xi_m + xi_b) + h^2/12 [xi_a, xi_b].
-inline Transform magnusStep(double h, const RodStep& s) {
-  const Vec3 e3(0.0, 0.0, 1.0);
-  // [xi_a, xi_b] for twists (v, w) with v = e3 on both: (w_a x e3 - w_b x e3, w_a x w_b)
-  constexpr double i6 = 1.0 / 6.0, i12 = 1.0 / 12.0;
-  const double c = h * h * i12;
-  const Vec3 dw = s.u_lo - s.u_hi;
-  const Vec3 w = (h * i6) * (s.u_lo + 4.0 * s.u_mid + s.u_hi) + c * s.u_lo.cross(s.u_hi);
-  const Vec3 v = h * e3 + c * Vec3(dw.y(), -dw.x(), 0.0);
-  return se3Exp(v, w);
+/// The Magnus steps of K lanes at once (as a 4th-order Magnus step of g' = g (e3, u)^ on SE(3) with u
+/// sampled at the step's ends and midpoint, then se3Exp()): step
+/// length h, curvature samples u_lo, u_mid, u_hi per lane -> the step's
+/// motion D = (dR column-major, dp) per lane. The lanes may be K rods at one
+/// step or K consecutive steps of one rod.
+template <int K>
+inline void magnusLanes(double h, const double (&u_lo)[3][K], const double (&u_mid)[3][K],
+                        const double (&u_hi)[3][K], double (&dR)[9][K], double (&dp)[3][K]) {
+  constexpr double i6 = 1.0 / 6.0, i12 = 1.0 / 12.0, i20 = 1.0 / 20.0, i30 = 1.0 / 30.0, i42 = 1.0 / 42.0;
+  constexpr double i56 = 1.0 / 56.0, i72 = 1.0 / 72.0, i90 = 1.0 / 90.0, i110 = 1.0 / 110.0;
+  constexpr double i132 = 1.0 / 132.0, i156 = 1.0 / 156.0;
+  const double ch = h * h * i12, h6 = h * i6;
+  // Omega = h/6 (xi_a + 4 xi_m + xi_b) + h^2/12 [xi_a, xi_b],
+  double w[3][K], v[3][K], t2[K];
+  for (int l = 0; l < K; ++l) {
+    const double a0 = u_lo[0][l], a1 = u_lo[1][l], a2 = u_lo[2][l];
+    const double b0 = u_hi[0][l], b1 = u_hi[1][l], b2 = u_hi[2][l];
+    w[0][l] = h6 * (a0 + 4.0 * u_mid[0][l] + b0) + ch * (a1 * b2 - a2 * b1);
+    w[1][l] = h6 * (a1 + 4.0 * u_mid[1][l] + b1) + ch * (a2 * b0 - a0 * b2);
+    w[2][l] = h6 * (a2 + 4.0 * u_mid[2][l] + b2) + ch * (a0 * b1 - a1 * b0);
+    v[0][l] = ch * (a1 - b1);
+    v[1][l] = -ch * (a0 - b0);
+    v[2][l] = h;
+    t2[l] = w[0][l] * w[0][l] + w[1][l] * w[1][l] + w[2][l] * w[2][l];
+  }
+  bool small = true;
+  for (int l = 0; l < K; ++l) small &= t2[l] < 0.01;
+  if (!small) {
+    // A step that turns by more than 0.1 rad somewhere: se3Exp lane by lane.
+    for (int l = 0; l < K; ++l) {
+      const Transform d = se3Exp(Vec3(v[0][l], v[1][l], v[2][l]), Vec3(w[0][l], w[1][l], w[2][l]));
+      for (int i = 0; i < 9; ++i) dR[i][l] = d.R.data()[i];
+      for (int i = 0; i < 3; ++i) dp[i][l] = d.p[i];
+    }
+    return;
+  }
+  for (int l = 0; l < K; ++l) {
+    // se3Exp's Taylor coefficients and formulas, written out.
+    const double q = t2[l];
+    const double A = 1.0 - q * i6 * (1.0 - q * i20 * (1.0 - q * i42 * (1.0 - q * i72 * (1.0 - q * i110))));
+    const double B =
+        0.5 * (1.0 - q * i12 * (1.0 - q * i30 * (1.0 - q * i56 * (1.0 - q * i90 * (1.0 - q * i132)))));
+    const double C =
+        i6 * (1.0 - q * i20 * (1.0 - q * i42 * (1.0 - q * i72 * (1.0 - q * i110 * (1.0 - q * i156)))));
+    const double wx = w[0][l], wy = w[1][l], wz = w[2][l];
+    const double xx = wx * wx, yy = wy * wy, zz = wz * wz, xy = wx * wy, xz = wx * wz, yz = wy * wz;
+    dR[0][l] = 1.0 - B * (yy + zz);
+    dR[1][l] = B * xy + A * wz;
+    dR[2][l] = B * xz - A * wy;
+    dR[3][l] = B * xy - A * wz;
+    dR[4][l] = 1.0 - B * (xx + zz);
+    dR[5][l] = B * yz + A * wx;
+    dR[6][l] = B * xz + A * wy;
+    dR[7][l] = B * yz - A * wx;
+    dR[8][l] = 1.0 - B * (xx + yy);
+    // p = v + b w x v + c w x (w x v)
+    const double vx = v[0][l], vy = v[1][l], vz = v[2][l];
+    const double cx = wy * vz - wz * vy, cy = wz * vx - wx * vz, cz = wx * vy - wy * vx;
+    const double ex = wy * cz - wz * cy, ey = wz * cx - wx * cz, ez = wx * cy - wy * cx;
+    dp[0][l] = vx + B * cx + C * ex;
+    dp[1][l] = vy + B * cy + C * ey;
+    dp[2][l] = vz + B * cz + C * ez;
+  }
 }
 
 /// g <- g * d, written out (the forward sweep's inner loop).
@@ -185,6 +258,33 @@ inline void applyStep(Transform& g, const Transform& d) {
   for (int row = 0; row < 3; ++row)
     g.p[row] += g.R(row, 0) * d.p[0] + g.R(row, 1) * d.p[1] + g.R(row, 2) * d.p[2];
   for (int i = 0; i < 9; ++i) g.R.data()[i] = R[i];
+}
+
+/// g <- g D_0 ... D_{steps-1} for the Magnus steps of one loaded piece. The
+/// steps' motions depend only on their own curvatures, so they are computed
+/// kBatch at a time as lanes (vector instructions); only their composition
+/// is serial.
+inline void magnusPiece(double h, const RodStep* steps, int count, Transform& g) {
+  constexpr int kBatch = 8;
+  for (int k0 = 0; k0 < count; k0 += kBatch) {
+    const int batch = std::min(kBatch, count - k0);
+    double u_lo[3][kBatch], u_mid[3][kBatch], u_hi[3][kBatch], dR[9][kBatch], dp[3][kBatch];
+    for (int l = 0; l < kBatch; ++l) {
+      const RodStep& s = steps[k0 + std::min(l, batch - 1)];
+      for (int i = 0; i < 3; ++i) {
+        u_lo[i][l] = s.u_lo[i];
+        u_mid[i][l] = s.u_mid[i];
+        u_hi[i][l] = s.u_hi[i];
+      }
+    }
+    magnusLanes<kBatch>(h, u_lo, u_mid, u_hi, dR, dp);
+    for (int l = 0; l < batch; ++l) {
+      Transform d;
+      for (int i = 0; i < 9; ++i) d.R.data()[i] = dR[i][l];
+      for (int i = 0; i < 3; ++i) d.p[i] = dp[i][l];
+      applyStep(g, d);
+    }
+  }
 }
 
 /// Forward sweep from the base pose: poses at every piece's ends.
@@ -201,7 +301,7 @@ inline void sweepForward(const RodPiece* pieces, int count, const Transform& bas
     if (state.unloaded && integrator == Integrator::kMagnus) {
       g = g * se3Exp(piece.length * e3, piece.length * piece.precurvature);
     } else if (integrator == Integrator::kMagnus) {
-      for (int k = 0; k < piece.steps; ++k) applyStep(g, magnusStep(h, steps[k]));
+      magnusPiece(h, steps, piece.steps, g);
     } else if (integrator == Integrator::kEuler) {
       for (int k = 0; k < piece.steps; ++k) {
         g.p += h * g.R.col(2);

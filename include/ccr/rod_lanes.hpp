@@ -160,9 +160,6 @@ inline void sweepForwardLanes(const RodPiece* pieces, int count, const Transform
     for (int l = 0; l < K; ++l) gR[i][l] = base.R.data()[i];
   for (int i = 0; i < 3; ++i)
     for (int l = 0; l < K; ++l) gp[i][l] = base.p[i];
-  constexpr double i6 = 1.0 / 6.0, i12 = 1.0 / 12.0, i20 = 1.0 / 20.0, i30 = 1.0 / 30.0, i42 = 1.0 / 42.0;
-  constexpr double i56 = 1.0 / 56.0, i72 = 1.0 / 72.0, i90 = 1.0 / 90.0, i110 = 1.0 / 110.0;
-  constexpr double i132 = 1.0 / 132.0, i156 = 1.0 / 156.0;
   for (int j = 0; j < count; ++j) {
     const RodPiece& piece = pieces[j];
     double dR[9][K], dp[3][K];
@@ -175,66 +172,9 @@ inline void sweepForwardLanes(const RodPiece* pieces, int count, const Transform
       composeLanes<K>(gR, gp, dR, dp);
     } else {
       const double h = piece.length / piece.steps;
-      const double ch = h * h * i12, h6 = h * i6;
       const typename LaneSweep<K>::Step* steps = sweep.steps.data() + sweep.first_step[j];
       for (int k = 0; k < piece.steps; ++k) {
-        const typename LaneSweep<K>::Step& s = steps[k];
-        // Omega = h/6 (xi_a + 4 xi_m + xi_b) + h^2/12 [xi_a, xi_b], as magnusStep().
-        double w[3][K], v[3][K], t2[K];
-        for (int l = 0; l < K; ++l) {
-          const double a0 = s.u_lo[0][l], a1 = s.u_lo[1][l], a2 = s.u_lo[2][l];
-          const double b0 = s.u_hi[0][l], b1 = s.u_hi[1][l], b2 = s.u_hi[2][l];
-          w[0][l] = h6 * (a0 + 4.0 * s.u_mid[0][l] + b0) + ch * (a1 * b2 - a2 * b1);
-          w[1][l] = h6 * (a1 + 4.0 * s.u_mid[1][l] + b1) + ch * (a2 * b0 - a0 * b2);
-          w[2][l] = h6 * (a2 + 4.0 * s.u_mid[2][l] + b2) + ch * (a0 * b1 - a1 * b0);
-          v[0][l] = ch * (a1 - b1);
-          v[1][l] = -ch * (a0 - b0);
-          v[2][l] = h;
-          t2[l] = w[0][l] * w[0][l] + w[1][l] * w[1][l] + w[2][l] * w[2][l];
-        }
-        double a[K], b[K], cc[K];
-        bool small = true;
-        for (int l = 0; l < K; ++l) small &= t2[l] < 0.01;
-        if (small) {
-          for (int l = 0; l < K; ++l) {
-            const double q = t2[l];
-            a[l] = 1.0 - q * i6 * (1.0 - q * i20 * (1.0 - q * i42 * (1.0 - q * i72 * (1.0 - q * i110))));
-            b[l] = 0.5 *
-                   (1.0 - q * i12 * (1.0 - q * i30 * (1.0 - q * i56 * (1.0 - q * i90 * (1.0 - q * i132)))));
-            cc[l] = i6 *
-                    (1.0 - q * i20 * (1.0 - q * i42 * (1.0 - q * i72 * (1.0 - q * i110 * (1.0 - q * i156)))));
-          }
-        } else {
-          for (int l = 0; l < K; ++l) {
-            // se3Exp's own coefficients, lane by lane.
-            const Transform d = se3Exp(Vec3(v[0][l], v[1][l], v[2][l]), Vec3(w[0][l], w[1][l], w[2][l]));
-            for (int i = 0; i < 9; ++i) dR[i][l] = d.R.data()[i];
-            for (int i = 0; i < 3; ++i) dp[i][l] = d.p[i];
-          }
-        }
-        if (small) {
-          for (int l = 0; l < K; ++l) {
-            const double wx = w[0][l], wy = w[1][l], wz = w[2][l];
-            const double xx = wx * wx, yy = wy * wy, zz = wz * wz, xy = wx * wy, xz = wx * wz, yz = wy * wz;
-            const double A = a[l], B = b[l];
-            dR[0][l] = 1.0 - B * (yy + zz);
-            dR[1][l] = B * xy + A * wz;
-            dR[2][l] = B * xz - A * wy;
-            dR[3][l] = B * xy - A * wz;
-            dR[4][l] = 1.0 - B * (xx + zz);
-            dR[5][l] = B * yz + A * wx;
-            dR[6][l] = B * xz + A * wy;
-            dR[7][l] = B * yz - A * wx;
-            dR[8][l] = 1.0 - B * (xx + yy);
-            // p = v + b w x v + c w x (w x v)
-            const double vx = v[0][l], vy = v[1][l], vz = v[2][l];
-            const double cx = wy * vz - wz * vy, cy = wz * vx - wx * vz, cz = wx * vy - wy * vx;
-            const double ex = wy * cz - wz * cy, ey = wz * cx - wx * cz, ez = wx * cy - wy * cx;
-            dp[0][l] = vx + B * cx + cc[l] * ex;
-            dp[1][l] = vy + B * cy + cc[l] * ey;
-            dp[2][l] = vz + B * cz + cc[l] * ez;
-          }
-        }
+        magnusLanes<K>(h, steps[k].u_lo, steps[k].u_mid, steps[k].u_hi, dR, dp);
         composeLanes<K>(gR, gp, dR, dp);
       }
     }
