@@ -135,10 +135,12 @@ struct ContinuationCounts {
 };
 
 /// Solves at q by continuation from a converged (q_from, from): one warm
-/// solve, then 2, 4, ... sub-steps, then cold.
+/// solve (from `predicted` first when given), then 2, 4, ... sub-steps, then
+/// cold. `scratch` holds the corrector's answer for the branch check (reused:
+/// no allocation once it has held a state of this system).
 bool continueTo(const System& system, const std::vector<Actuation>& q, const std::vector<Actuation>* q_from,
                 const SolverState* from, const SolveOptions& warm_options, const SolveOptions& cold_options,
-                int halvings, Workspace& ws, ContinuationCounts& counts,
+                int halvings, Workspace& ws, ContinuationCounts& counts, SolverState& scratch,
                 const SolverState* predicted = nullptr) {
   auto run = [&](const std::vector<Actuation>& qq, const SolveOptions& o, const SolverState* warm) {
     const SolveSummary s = solve(system, qq, o, ws, warm);
@@ -149,11 +151,13 @@ bool continueTo(const System& system, const std::vector<Actuation>& q, const std
   if (system.unknownCount() == 0) return run(q, warm_options, nullptr);  // uncoupled: one sweep, no state
   if (from && from->valid()) {
     if (predicted && run(q, warm_options, predicted)) {
-      // The corrector must land near the secant prediction (as on the
-      // assembly path), else it may have jumped to another branch.
-      const Eigen::VectorXd x = ws.state().unknowns;
+      // The corrector must land near the prediction (as on the assembly
+      // path), else it may have jumped to another branch.
+      ws.saveState(scratch);
       const double moved = (predicted->unknowns - from->unknowns).norm();
-      if ((x - predicted->unknowns).norm() <= 0.5 * moved + 1e-9 * (1.0 + from->unknowns.norm())) return true;
+      if ((scratch.unknowns - predicted->unknowns).norm() <=
+          0.5 * moved + 1e-9 * (1.0 + from->unknowns.norm()))
+        return true;
     }
     if (run(q, warm_options, from)) return true;
     for (int h = 1; h <= halvings; ++h) {
@@ -165,18 +169,13 @@ bool continueTo(const System& system, const std::vector<Actuation>& q, const std
             p == pieces ? q : blend(*q_from, q, static_cast<double>(p) / pieces);
         ++counts.substeps;
         ok = run(q_p, warm_options, &state);
-        if (ok && p < pieces) state = ws.state();
+        if (ok && p < pieces) ws.saveState(state);
       }
       if (ok) return true;
     }
   }
   ++counts.cold_solves;
   return run(q, cold_options, nullptr);
-}
-
-Vec3 tipPosition(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
-                 Workspace& ws, int robot) {
-  return extractSolution(system, q, options, ws, 0).robots[robot].tip.position_mm;
 }
 
 }  // namespace
@@ -204,28 +203,93 @@ WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& option
 
   std::vector<long long> positions = pathPositions(grid, wo.samples);
   ContinuationCounts counts;
-  std::vector<Actuation> last_q, previous_q;
-  SolverState last_state, previous_state, predicted;
+  // The last three converged samples, newest first, and how many of them
+  // (history) follow each other by the same step along the path: the
+  // predictor's memory. Buffers are rotated, not reallocated.
+  std::vector<Actuation> q_hist[3];
+  SolverState s_hist[3];
+  int column_hist[3] = {0, 0, 0};
+  int history = 0;
+  // With every grid point sampled (consecutive path positions), the path
+  // runs along rows of the fastest input, each row next to the one before
+  // (one step in one slower input). The converged states of the previous
+  // row and of the current one, by column, give a better predictor: the
+  // difference between neighbouring rows is small and smooth along the
+  // row, so it is extrapolated instead of the unknowns themselves.
+  const bool whole_grid = !grid.inputs.empty() && wo.samples == grid.points();
+  const int row_length = whole_grid ? grid.counts[0] : 0;
+  std::vector<SolverState> row_previous(row_length), row_current(row_length);
+  std::vector<char> have_previous(row_length, 0), have_current(row_length, 0);
+  SolverState predicted, scratch;
+  Eigen::VectorXd difference;
   for (long long k = 0; k < wo.samples; ++k) {
-    const std::vector<Actuation> q = grid.actuationAt(system, positions[k]);
-    // Secant predictor when this step repeats the last one (along a row of
-    // the serpentine): the unknowns extrapolated linearly.
-    const bool repeat = previous_state.valid() && last_state.valid() && sameStep(previous_q, last_q, q);
-    if (repeat) {
-      predicted = last_state;
-      predicted.unknowns = 2.0 * last_state.unknowns - previous_state.unknowns;
+    std::vector<Actuation> q = grid.actuationAt(system, positions[k]);
+    int column = 0;
+    if (whole_grid) {
+      const long long raw = k % row_length;
+      column = static_cast<int>((k / row_length) % 2 ? row_length - 1 - raw : raw);
+      if (k > 0 && raw == 0) {  // a new row
+        row_previous.swap(row_current);
+        have_previous.swap(have_current);
+        std::fill(have_current.begin(), have_current.end(), 0);
+      }
     }
-    const bool ok = continueTo(system, q, last_state.valid() ? &last_q : nullptr, &last_state, warm_options,
-                               options, wo.max_substep_halvings, ws, counts, repeat ? &predicted : nullptr);
+    const SolverState* prediction = nullptr;
+    const bool along_row = history >= 2 && sameStep(q_hist[1], q_hist[0], q);
+    const bool three = along_row && history >= 3 && sameStep(q_hist[2], q_hist[1], q_hist[0]);
+    // Rows: how many of the last samples lie on this row with their
+    // neighbour in the previous row known.
+    int in_row = 0;
+    if (whole_grid && have_previous[column] && history >= 1 && k % row_length > 0) {
+      in_row = 1;
+      if (along_row && have_previous[column_hist[1]] && k % row_length > 1) in_row = 2;
+      if (three && have_previous[column_hist[2]] && k % row_length > 2) in_row = 3;
+      if (!have_previous[column_hist[0]]) in_row = 0;
+    }
+    if (in_row > 0) {
+      // unknowns(row, c) = unknowns(previous row, c) + D(c), D extrapolated
+      // along the row from the samples before (constant, linear, quadratic).
+      auto D = [&](int j) { return s_hist[j].unknowns - row_previous[column_hist[j]].unknowns; };
+      if (in_row == 3)
+        difference = 3.0 * (D(0) - D(1)) + D(2);
+      else if (in_row == 2)
+        difference = 2.0 * D(0) - D(1);
+      else
+        difference = D(0);
+      predicted = s_hist[0];
+      predicted.unknowns = row_previous[column].unknowns + difference;
+      prediction = &predicted;
+    } else if (along_row) {
+      // Along a row of the serpentine the step repeats: extrapolate the
+      // unknowns, quadratically from three samples (error third order in the
+      // step), else linearly from two (a secant). The prediction keeps the
+      // newest state's coupling Jacobian.
+      predicted = s_hist[0];
+      if (three)
+        predicted.unknowns = 3.0 * (s_hist[0].unknowns - s_hist[1].unknowns) + s_hist[2].unknowns;
+      else
+        predicted.unknowns = 2.0 * s_hist[0].unknowns - s_hist[1].unknowns;
+      prediction = &predicted;
+    }
+    const bool ok = continueTo(system, q, history > 0 ? &q_hist[0] : nullptr, &s_hist[0], warm_options,
+                               options, wo.max_substep_halvings, ws, counts, scratch, prediction);
     if (ok) {
       ++result.converged;
-      result.tips_mm.push_back(tipPosition(system, q, options, ws, wo.tip_robot));
-      previous_q = std::move(last_q);
-      previous_state = std::move(last_state);
-      last_q = q;
-      last_state = ws.state();
-    } else {
-      previous_state = SolverState{};  // no secant across a failure
+      result.tips_mm.push_back(tipPose(system, ws, wo.tip_robot).position_mm);
+      std::swap(q_hist[2], q_hist[1]);
+      std::swap(q_hist[1], q_hist[0]);
+      std::swap(s_hist[2], s_hist[1]);
+      std::swap(s_hist[1], s_hist[0]);
+      column_hist[2] = column_hist[1], column_hist[1] = column_hist[0], column_hist[0] = column;
+      q_hist[0].swap(q);
+      ws.saveState(s_hist[0]);
+      history = std::min(3, history + 1);
+      if (whole_grid) {
+        row_current[column] = s_hist[0];
+        have_current[column] = 1;
+      }
+    } else if (history > 0) {
+      history = 1;  // no extrapolation across a failure; continue from the last converged
     }
     if (wo.progress) wo.progress(k + 1, wo.samples);
   }
@@ -265,14 +329,15 @@ std::vector<IkSeed> buildIkSeeds(const System& system, const SolveOptions& optio
   std::vector<Actuation> last_q;
   SolverState last_state;
   ContinuationCounts counts;
+  SolverState scratch;
   for (long long k : pathPositions(grid, samples)) {
     std::vector<Actuation> q = grid.actuationAt(system, k);
     if (!continueTo(system, q, last_state.valid() ? &last_q : nullptr, &last_state, warm_options, options, 3,
-                    ws, counts))
+                    ws, counts, scratch))
       continue;
     IkSeed seed;
     seed.state = ws.state();
-    seed.tip = extractSolution(system, q, options, ws, 0).robots[tip_robot].tip;
+    seed.tip = tipPose(system, ws, tip_robot);
     seed.actuation = q;
     last_q = q;
     last_state = seed.state;
@@ -593,8 +658,9 @@ DexterityResult sampleDexterity(const System& system, const std::vector<Actuatio
     ContinuationCounts counts;
     SolveOptions warm_options = options;
     warm_options.max_iterations = std::min(options.max_iterations, 30);
+    SolverState scratch;
     bool ok = continueTo(system, q, last_state.valid() ? &last_q : nullptr, &last_state, warm_options,
-                         options, 3, ws, counts);
+                         options, 3, ws, counts, scratch);
     if (ok) {
       const SolverState moved = ws.state();
       const IkSummary s = solveIk(system, q, target, options, ik, ws, &moved);
