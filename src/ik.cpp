@@ -79,11 +79,6 @@ VectorXd boundedQuadraticMin(const MatrixXd& H, const VectorXd& g, const VectorX
   return d.cwiseMax(lo).cwiseMin(hi);
 }
 
-PoseResult tipOf(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
-                 Workspace& ws, int robot) {
-  return extractSolution(system, q, options, ws, 0).robots[robot].tip;
-}
-
 /// Pose change from `from` to `to`: position (mm), world rotation vector (rad).
 Vec6 poseDelta(const PoseResult& from, const PoseResult& to) {
   Vec6 d;
@@ -112,10 +107,14 @@ struct IkProblem {
 
   VectorXd errorOf(const PoseResult& pose) const {
     VectorXd e(rows);
+    errorOf(pose, e);
+    return e;
+  }
+  /// The same into `e` (sized rows): no allocation.
+  void errorOf(const PoseResult& pose, VectorXd& e) const {
     e.head<3>() = target.position_mm - pose.position_mm;
     if (with_orientation)
       e.tail<3>() = w_o * so3Log(R_target * pose.orientation.normalized().toRotationMatrix().transpose());
-    return e;
   }
   double orientationError(const PoseResult& pose) const {
     return with_orientation
@@ -144,13 +143,16 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   // (or onto another branch): give up on it early and shrink the step.
   SolveOptions trial_options = options;
   trial_options.max_iterations = std::min(options.max_iterations, kTrialMaxIterations);
-  SolveSummary solved = solve(system, q, options, ws, warm);
-  ++out.solves;
-  if (!solved.converged && warm && solved.termination != Termination::kCancelled) {
-    solved = solve(system, q, options, ws);
+  auto run = [&](const std::vector<Actuation>& at, const SolveOptions& with, const SolverState* from) {
+    const SolveSummary s = solve(system, at, with, ws, from);
     ++out.solves;
-  }
-  PoseResult tip = tipOf(system, q, options, ws, ik.tip_robot);
+    out.sweeps += s.sweeps;
+    return s;
+  };
+  SolveSummary solved = run(q, options, warm);
+  if (!solved.converged && warm && solved.termination != Termination::kCancelled)
+    solved = run(q, options, nullptr);
+  PoseResult tip = tipPose(system, ws, ik.tip_robot);
   auto finish = [&](IkTermination termination) {
     out.termination = termination;
     out.converged = termination == IkTermination::kConverged;
@@ -160,29 +162,42 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
     out.orientation_error_rad = P.orientationError(tip);
   };
   if (!solved.converged) {
-    out.state = ws.state();
+    ws.saveState(out.state);
     finish(solved.termination == Termination::kCancelled ? IkTermination::kCancelled
                                                          : IkTermination::kStartNotConverged);
     return;
   }
-  SolverState state = ws.state();
-  VectorXd e = P.errorOf(tip);
+  // The accepted equilibrium, a trial's warm start and a trial's answer:
+  // buffers reused across iterations.
+  SolverState state, predicted, trial_state;
+  ws.saveState(state);
+  const int n = static_cast<int>(state.unknowns.size());
+  VectorXd e = P.errorOf(tip), e_trial(rows);
   auto reached = [&]() { return P.reached(tip); };
 
   // Jacobian of the (unweighted) pose in normalised inputs: column i is
-  // d pose / d z_i with q_i = lo_i + range_i z_i.
-  MatrixXd Jz(6, m);
+  // d pose / d z_i with q_i = lo_i + range_i z_i. Uz: the same for the
+  // solver's unknowns (d unknowns / d z, SolverState units) at the last
+  // exact Jacobian, the predictor of a trial's equilibrium.
+  MatrixXd Jz(6, m), Uz = MatrixXd::Zero(n, m);
+  VectorXd unknowns_moved(n);
   bool fresh = false;
   bool ws_at_q = true;  // does ws hold the converged solve at q?
   auto exactJacobian = [&]() {
     if (!ws_at_q) {
-      solve(system, q, options, ws, &state);  // already converged: one sweep
-      ++out.solves;
+      run(q, options, &state);  // already converged: one sweep
       ws_at_q = true;
     }
-    const TipJacobian tj = tipJacobian(system, q, options, ws, ik.tip_robot);
+    TipJacobianOptions request;
+    request.robot = ik.tip_robot;
+    request.compliance = false;  // IK needs only d pose / d q
+    const TipJacobian tj = tipJacobian(system, q, options, ws, request);
     ++out.jacobians;
-    for (int i = 0; i < m; ++i) Jz.col(i) = tj.actuation.col(free[i].column()) * range(i);
+    out.sweeps += tj.sweeps;
+    for (int i = 0; i < m; ++i) {
+      Jz.col(i) = tj.actuation.col(free[i].column()) * range(i);
+      if (n > 0) Uz.col(i) = tj.unknowns_per_actuation.col(free[i].column()) * range(i);
+    }
     fresh = true;
   };
   VectorXd weights = VectorXd::Ones(rows);
@@ -198,6 +213,10 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   if (m == 0) termination = reached() ? IkTermination::kConverged : IkTermination::kUnreachable;
   double radius = ik.initial_trust_radius;
   bool need_exact = m > 0;
+  std::vector<Actuation> q_trial = q;
+  VectorXd lo(m), hi(m), d(m);
+  MatrixXd A(rows, m), H(m, m);
+  VectorXd g(m), Ad(rows);
   while (m > 0) {
     if (reached()) {
       termination = IkTermination::kConverged;
@@ -208,13 +227,12 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
       exactJacobian();
       need_exact = false;
     }
-    const MatrixXd A = weights.asDiagonal() * Jz.topRows(rows);
-    MatrixXd H = A.transpose() * A;
-    const VectorXd g = A.transpose() * e;
+    A.noalias() = weights.asDiagonal() * Jz.topRows(rows);
+    H.noalias() = A.transpose() * A;
+    g.noalias() = A.transpose() * e;
     // A whisper of damping keeps H definite with redundant inputs (the
     // step then has no component the cost cannot see).
     H.diagonal().array() += 1e-12 * (1.0 + H.diagonal().maxCoeff());
-    VectorXd lo(m), hi(m);
     for (int i = 0; i < m; ++i) {
       const Range r = actuationLimit(system, free[i]);
       const double z = actuationValue(q, free[i]);
@@ -234,12 +252,12 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
         break;
       }
     }
-    const VectorXd d = boundedQuadraticMin(H, g, lo, hi);
-    const VectorXd Ad = A * d;
+    d = boundedQuadraticMin(H, g, lo, hi);
+    Ad.noalias() = A * d;
     const double cost = 0.5 * e.squaredNorm();
-    const double predicted = e.dot(Ad) - 0.5 * Ad.squaredNorm();
+    const double predicted_reduction = e.dot(Ad) - 0.5 * Ad.squaredNorm();
     const double step = d.size() ? d.cwiseAbs().maxCoeff() : 0.0;
-    if (!(predicted > 1e-15 * cost) || step < 1e-15) {
+    if (!(predicted_reduction > 1e-15 * cost) || step < 1e-15) {
       // No descent left in the linear model within the limits.
       if (fresh) {
         termination = IkTermination::kUnreachable;
@@ -249,15 +267,39 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
       continue;
     }
     ++out.iterations;
-    std::vector<Actuation> q_trial = q;
+    q_trial = q;
     for (int i = 0; i < m; ++i) {
       const Range r = actuationLimit(system, free[i]);
       double& v = actuationValue(q_trial, free[i]);
       v = std::clamp(v + range(i) * d(i), r.lo, r.hi);
     }
-    const SolveSummary trial = solve(system, q_trial, trial_options, ws, &state);
-    ++out.solves;
+    // Right after an exact Jacobian, warm-start at the predicted equilibrium
+    // state + Uz d (implicit function theorem: first order in the step), with
+    // the accepted state's coupling Jacobian. After Broyden steps Uz belongs
+    // to an older actuation and (measured on the paper's case) predicts worse
+    // than the accepted state itself, so those trials start from the state.
+    // If the corrector ends far from the prediction (more than half the
+    // predicted move away) it may have jumped to another branch: re-solve
+    // from the accepted state, as continuation without a predictor would.
+    predicted = state;
+    if (fresh) {
+      unknowns_moved.noalias() = Uz * d;
+      predicted.unknowns += unknowns_moved;
+    } else {
+      unknowns_moved.setZero();
+    }
+    SolveSummary trial = run(q_trial, trial_options, &predicted);
     ws_at_q = false;
+    if (trial.converged && n > 0) {
+      ws.saveState(trial_state);
+      const double off = (trial_state.unknowns - predicted.unknowns).norm();
+      if (unknowns_moved.norm() > 0 &&
+          off > 0.5 * unknowns_moved.norm() + 1e-9 * (1.0 + state.unknowns.norm())) {
+        ++out.predicted_rejected;
+        trial = run(q_trial, trial_options, &state);
+        if (trial.converged) ws.saveState(trial_state);
+      }
+    }
     if (trial.termination == Termination::kCancelled) {
       termination = IkTermination::kCancelled;
       break;
@@ -272,19 +314,20 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
       }
       continue;
     }
-    const PoseResult tip_trial = tipOf(system, q_trial, options, ws, ik.tip_robot);
-    const VectorXd e_trial = P.errorOf(tip_trial);
+    if (n == 0) ws.saveState(trial_state);
+    const PoseResult tip_trial = tipPose(system, ws, ik.tip_robot);
+    P.errorOf(tip_trial, e_trial);
     const double actual = cost - 0.5 * e_trial.squaredNorm();
-    const double rho = actual / predicted;
+    const double rho = actual / predicted_reduction;
     if (actual > 0.0 && rho > 1e-4) {
       // Broyden's update in the normalised inputs: J += (dpose - J d) d^T / d^T d.
       const Vec6 moved = poseDelta(tip, tip_trial);
       Jz += ((moved - Jz * d) / d.squaredNorm()) * d.transpose();
       fresh = false;
-      q = std::move(q_trial);
+      std::swap(q, q_trial);
       tip = tip_trial;
       e = e_trial;
-      state = ws.state();
+      std::swap(state, trial_state);
       ws_at_q = true;
       if (rho > 0.75 && step > 0.5 * radius)
         radius = std::min(1.0, 2.0 * radius);
@@ -310,10 +353,7 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
       }
     }
   }
-  if (!ws_at_q) {
-    solve(system, q, options, ws, &state);
-    ++out.solves;
-  }
+  if (!ws_at_q) run(q, options, &state);
   out.state = std::move(state);
   finish(termination);
 }
@@ -364,8 +404,8 @@ const char* ikTerminationName(IkTermination t) {
 std::string IkSummary::briefReport() const {
   char text[256];
   std::snprintf(text, sizeof text,
-                "%s after %d iterations (%d solves, %d failed, %d Jacobians): %.3g mm, %.3g rad",
-                ikTerminationName(termination), iterations, solves, failed_solves, jacobians,
+                "%s after %d iterations (%d solves, %d failed, %d Jacobians, %d sweeps): %.3g mm, %.3g rad",
+                ikTerminationName(termination), iterations, solves, failed_solves, jacobians, sweeps,
                 position_error_mm, orientation_error_rad);
   return text;
 }
@@ -459,6 +499,8 @@ IkSummary solveIk(const System& system, const std::vector<Actuation>& q_start, c
       best.solves += run.solves;
       best.failed_solves += run.failed_solves;
       best.jacobians += run.jacobians;
+      best.sweeps += run.sweeps;
+      best.predicted_rejected += run.predicted_rejected;
       ws_at_best = false;
       if (run.termination == IkTermination::kCancelled) break;
       if (run.termination != IkTermination::kStartNotConverged &&
@@ -468,6 +510,7 @@ IkSummary solveIk(const System& system, const std::vector<Actuation>& q_start, c
         best = std::move(run);
         best.iterations = counts.iterations, best.solves = counts.solves, best.restarts = counts.restarts;
         best.failed_solves = counts.failed_solves, best.jacobians = counts.jacobians;
+        best.sweeps = counts.sweeps, best.predicted_rejected = counts.predicted_rejected;
         ws_at_best = true;
       }
     }
@@ -476,7 +519,7 @@ IkSummary solveIk(const System& system, const std::vector<Actuation>& q_start, c
   }
   if (!ws_at_out) {
     // Already converged there: one sweep.
-    solve(system, out.actuation, options, ws, out.state.valid() ? &out.state : nullptr);
+    out.sweeps += solve(system, out.actuation, options, ws, out.state.valid() ? &out.state : nullptr).sweeps;
     ++out.solves;
   }
   out.time_us =

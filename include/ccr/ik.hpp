@@ -93,11 +93,13 @@ const char* ikTerminationName(IkTermination t);
 struct IkSummary {
   bool converged = false;
   IkTermination termination = IkTermination::kMaxIterations;
-  int iterations = 0;                ///< trust-region trials
-  int solves = 0;                    ///< forward solves, all kinds
-  int failed_solves = 0;             ///< warm solves that did not converge (step shrunk)
-  int jacobians = 0;                 ///< exact tip Jacobians taken
-  int restarts = 0;                  ///< runs from seeds after the first
+  int iterations = 0;          ///< trust-region trials
+  int solves = 0;              ///< forward solves, all kinds
+  int failed_solves = 0;       ///< warm solves that did not converge (step shrunk)
+  int jacobians = 0;           ///< exact tip Jacobians taken
+  int sweeps = 0;              ///< backward-forward sweeps of the whole system, solves and Jacobians
+  int predicted_rejected = 0;  ///< predicted warm starts that left the prediction (re-solved unpredicted)
+  int restarts = 0;            ///< runs from seeds after the first
   std::vector<Actuation> actuation;  ///< the answer (the closest point when not converged)
   PoseResult tip;                    ///< tip pose at `actuation`
   double position_error_mm = 0.0;
