@@ -48,6 +48,14 @@ void tipJacobianAndCompliance(benchmark::State& state) {
 }
 BENCHMARK(tipJacobianAndCompliance)->Unit(benchmark::kMicrosecond);
 
+// What one IK cost on average: forward solves, exact Jacobians, sweeps.
+void perIk(benchmark::State& state, long long runs, long long solves, long long jacobians, long long sweeps) {
+  const double per = 1.0 / static_cast<double>(std::max<long long>(1, runs));
+  state.counters["solves"] = solves * per;
+  state.counters["jacobians"] = jacobians * per;
+  state.counters["sweeps"] = sweeps * per;
+}
+
 // IK along a trajectory: each target 2 mm from the last answer, warm from its state.
 void ikNearbyTargets(benchmark::State& state) {
   const ccr::CaseSpec spec = paperWithLimits();
@@ -58,7 +66,7 @@ void ikNearbyTargets(benchmark::State& state) {
   ccr::SolverState st = ws.state();
   const ccr::Vec3 centre = ccr::extractSolution(system, q, spec.solver, ws, 0).robots[0].tip.position_mm;
   double angle = 0.0;
-  long long converged = 0, runs = 0;
+  long long converged = 0, runs = 0, solves = 0, jacobians = 0, sweeps = 0;
   for (auto _ : state) {
     angle += 2.0 / 20.0;  // 2 mm along a circle of radius 20 mm
     ccr::IkTarget target;
@@ -66,12 +74,14 @@ void ikNearbyTargets(benchmark::State& state) {
     const ccr::IkSummary s = ccr::solveIk(system, q, target, spec.solver, ccr::IkOptions{}, ws, &st);
     converged += s.converged;
     ++runs;
+    solves += s.solves, jacobians += s.jacobians, sweeps += s.sweeps;
     if (s.converged) {
       q = s.actuation;
       st = s.state;
     }
   }
   state.counters["converged_fraction"] = static_cast<double>(converged) / std::max<long long>(1, runs);
+  perIk(state, runs, solves, jacobians, sweeps);
 }
 BENCHMARK(ikNearbyTargets)->Unit(benchmark::kMicrosecond);
 
@@ -110,13 +120,16 @@ void ikRandomTargets(benchmark::State& state) {
     problems.push_back(std::move(p));
   }
   size_t i = 0;
-  long long converged = 0, runs = 0;
+  long long converged = 0, runs = 0, solves = 0, jacobians = 0, sweeps = 0;
   for (auto _ : state) {
     const Problem& p = problems[i++ % problems.size()];
-    converged += ccr::solveIk(system, p.start, p.target, spec.solver, ik, ws, &p.state).converged;
+    const ccr::IkSummary s = ccr::solveIk(system, p.start, p.target, spec.solver, ik, ws, &p.state);
+    converged += s.converged;
     ++runs;
+    solves += s.solves, jacobians += s.jacobians, sweeps += s.sweeps;
   }
   state.counters["converged_fraction"] = static_cast<double>(converged) / std::max<long long>(1, runs);
+  perIk(state, runs, solves, jacobians, sweeps);
 }
 BENCHMARK(ikRandomTargets)->Unit(benchmark::kMicrosecond);
 
@@ -133,9 +146,13 @@ void workspaceSampling(benchmark::State& state, bool cooperative) {
       cooperative ? "operative.insertion_mm,operative.curvature_per_mm,supportive.insertion_mm"
                   : "operative.insertion_mm,operative.rotation_rad,operative.curvature_per_mm",
       "vary");
-  long long converged = 0;
-  for (auto _ : state) converged += ccr::sampleWorkspace(system, spec.solver, wo, ws).converged;
+  long long converged = 0, sweeps = 0, samples = 0;
+  for (auto _ : state) {
+    const ccr::WorkspaceResult r = ccr::sampleWorkspace(system, spec.solver, wo, ws);
+    converged += r.converged, sweeps += r.sweeps, samples += r.samples;
+  }
   state.SetItemsProcessed(converged);
+  state.counters["sweeps_per_sample"] = static_cast<double>(sweeps) / std::max<long long>(1, samples);
 }
 BENCHMARK_CAPTURE(workspaceSampling, ccr, true)->Arg(8000)->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(workspaceSampling, single, false)->Arg(8000)->Unit(benchmark::kMillisecond);

@@ -273,6 +273,75 @@ TEST(InverseKinematics, ColdResolveOfTheAnswerFindsTheSameEquilibrium) {
   }
 }
 
+TEST(InverseKinematics, ImplicitFunctionPredictorLandsOnTheBranchEquilibrium) {
+  // IK's trials start at state + (d unknowns / d q) dq: that start must be
+  // closer to the equilibrium at q + dq than the state itself (first order
+  // against zeroth), and the corrector from it must land on the equilibrium
+  // that a sub-stepped continuation from the state reaches (same branch).
+  const CaseSpec spec = paperWithLimits();
+  const System system = System::build(spec);
+  Workspace ws(system);
+  const std::vector<Actuation> q0 = system.nominalActuation();
+  ASSERT_TRUE(solve(system, q0, spec.solver, ws).converged);
+  const SolverState state = ws.state();
+  TipJacobianOptions request;
+  request.compliance = false;
+  const TipJacobian tj = tipJacobian(system, q0, spec.solver, ws, request);
+  ASSERT_EQ(tj.unknowns_per_actuation.rows(), state.unknowns.size());
+  SolveOptions start_only = spec.solver;
+  start_only.max_iterations = 0;  // reports the residual of the start itself
+  int compared = 0;
+  for (const ActuationRef& ref : movableActuations(system)) {
+    const Range r = actuationLimit(system, ref);
+    std::vector<Actuation> q1 = q0;
+    const double dq = 0.02 * (r.hi - r.lo);
+    actuationValue(q1, ref) = std::min(r.hi, actuationValue(q0, ref) + dq);
+    const double moved = actuationValue(q1, ref) - actuationValue(q0, ref);
+    SolverState predicted = state;
+    predicted.unknowns += tj.unknowns_per_actuation.col(ref.column()) * moved;
+    const double r_state = solve(system, q1, start_only, ws, &state).residual_dimensionless;
+    const double r_predicted = solve(system, q1, start_only, ws, &predicted).residual_dimensionless;
+    if (r_state > 1e3 * spec.solver.tolerance) {
+      EXPECT_LT(r_predicted, 0.2 * r_state) << ref.column();
+      ++compared;
+    }
+    ASSERT_TRUE(solve(system, q1, spec.solver, ws, &predicted).converged);
+    const SolverState from_prediction = ws.state();
+    const Vec3 tip_prediction = tipPose(system, ws, 0).position_mm;
+    // Reference: eight sub-steps from the state, no predictor.
+    SolverState walked = state;
+    for (int piece = 1; piece <= 8; ++piece) {
+      std::vector<Actuation> q = q0;
+      actuationValue(q, ref) += moved * piece / 8.0;
+      ASSERT_TRUE(solve(system, q, spec.solver, ws, &walked).converged);
+      walked = ws.state();
+    }
+    EXPECT_LE((from_prediction.unknowns - walked.unknowns).norm(), 1e-6 * (1.0 + walked.unknowns.norm()))
+        << ref.column();
+    EXPECT_LE((tip_prediction - tipPose(system, ws, 0).position_mm).norm(), 1e-5) << ref.column();
+  }
+  EXPECT_GE(compared, 3);
+}
+
+TEST(InverseKinematics, CountsAddUp) {
+  const CaseSpec spec = paperWithLimits();
+  const System system = System::build(spec);
+  Workspace ws(system);
+  const std::vector<Actuation> q0 = system.nominalActuation();
+  ASSERT_TRUE(solve(system, q0, spec.solver, ws).converged);
+  IkTarget target;
+  target.position_mm = tipPose(system, ws, 0).position_mm + Vec3(4, -3, 2);
+  const IkSummary s = solveIk(system, q0, target, spec.solver, IkOptions{}, ws);
+  ASSERT_TRUE(s.converged) << s.briefReport();
+  EXPECT_GE(s.jacobians, 1);
+  EXPECT_GE(s.solves, s.iterations);  // every trial is a solve, plus the start's
+  // Each solve sweeps at least once; each Jacobian (no compliance) twice per unknown and actuation.
+  EXPECT_GE(s.sweeps, s.solves + s.jacobians * 2 * static_cast<int>(s.state.unknowns.size()));
+  EXPECT_LE(s.predicted_rejected, s.solves);
+  // ws holds the answer's solve: its tip is the summary's.
+  EXPECT_LE((tipPose(system, ws, 0).position_mm - s.tip.position_mm).norm(), 1e-12);
+}
+
 TEST(InverseKinematics, PoseTargetsOfTheCcr) {
   // Six inputs, six constraints: position and orientation together.
   const CaseSpec spec = paperWithLimits();
@@ -510,6 +579,64 @@ TEST(Workspace, CcrReachesFartherSidewaysThanOneCatheter) {
   EXPECT_NEAR(one.max_mm.y() - one.min_mm.y(), 0.0, 1e-9);
   const SectionPlane plane = midPlane(ccr);
   EXPECT_EQ(sectionPoints(plane, two.tips_mm).size(), two.tips_mm.size());
+}
+
+TEST(Workspace, PredictedContinuationStaysOnTheNeighboursBranch) {
+  // Sampling predicts each sample's unknowns from its neighbours (along the
+  // row, and from the row before); the equilibria it lands on must be those
+  // of a plain sub-stepped continuation along the same path.
+  struct Study {
+    CaseSpec spec;
+    const char* vary;
+  };
+  // 3-D, with the operative's insertion kept off its short end (where the
+  // chain folds: there even plain continuation jumps, in any path order).
+  CaseSpec awayFromFolds = paperWithLimits(0.3);
+  awayFromFolds.robots[0].limits.insertion_mm = Range{90.0, 140.0};
+  const Study studies[] = {
+      {withReportLimits(paperCase()),
+       "operative.insertion_mm,operative.curvature_per_mm,supportive.insertion_mm"},
+      {awayFromFolds, "operative.insertion_mm,operative.rotation_rad,supportive.rotation_rad"},
+  };
+  const int per_input = sanitizerBuild() ? 3 : 5;
+  for (const Study& study : studies) {
+    const System system = System::build(study.spec);
+    Workspace ws(system);
+    WorkspaceOptions wo;
+    wo.samples = per_input * per_input * per_input;
+    wo.vary = parseActuationList(system, study.vary, "vary");
+    const WorkspaceResult w = sampleWorkspace(system, study.spec.solver, wo, ws);
+    ASSERT_EQ(w.converged, w.samples) << study.vary;
+    const ActuationGrid grid = makeGrid(system, wo.vary, wo.samples);
+    ASSERT_EQ(grid.points(), wo.samples);
+    std::vector<Actuation> last_q;
+    SolverState last;
+    double worst = 0.0;
+    for (long long k = 0; k < wo.samples; ++k) {
+      const std::vector<Actuation> q = grid.actuationAt(system, k);
+      if (!last.valid()) {
+        ASSERT_TRUE(solve(system, q, study.spec.solver, ws).converged);
+      } else {
+        for (int piece = 1; piece <= 8; ++piece) {
+          std::vector<Actuation> qp = q;
+          for (size_t i = 0; i < q.size(); ++i) {
+            qp[i].insertion_mm =
+                last_q[i].insertion_mm + (q[i].insertion_mm - last_q[i].insertion_mm) * piece / 8.0;
+            qp[i].rotation_rad =
+                last_q[i].rotation_rad + (q[i].rotation_rad - last_q[i].rotation_rad) * piece / 8.0;
+            qp[i].curvature_per_mm = last_q[i].curvature_per_mm +
+                                     (q[i].curvature_per_mm - last_q[i].curvature_per_mm) * piece / 8.0;
+          }
+          ASSERT_TRUE(solve(system, qp, study.spec.solver, ws, &last).converged) << k;
+          ws.saveState(last);
+        }
+      }
+      ws.saveState(last);
+      last_q = q;
+      worst = std::max(worst, (tipPose(system, ws, 0).position_mm - w.tips_mm[k]).norm());
+    }
+    EXPECT_LE(worst, 1e-4) << study.vary;
+  }
 }
 
 TEST(Workspace, SingleRobotCaseKeepsOnlyThatRobot) {
