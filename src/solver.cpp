@@ -109,7 +109,8 @@ struct Workspace::Impl {
   std::vector<uint64_t> block_robots;  // robots each unknown block acts on
   std::vector<int> load_block_offset;  // per load: its block's offset, -1 if LOCAL
 
-  Eigen::VectorXd x, r, x_trial, r_trial, x_start, x_pred, tangent, g, dx, diag, weights, r_t;
+  Eigen::VectorXd x, r, x_trial, r_trial, x_start, x_pred, tangent, tangent_before, path_curvature, g, dx,
+      diag, weights, r_t;
   Eigen::MatrixXd J, A;
   Eigen::MatrixXd lane_residuals;  // n x kLanes
   Eigen::LDLT<Eigen::MatrixXd> ldlt;
@@ -137,8 +138,8 @@ struct Workspace::Impl {
     wrench_on_b.assign(couplings, Vec6::Zero());
     object_wrench.assign(sys.objects().size(), Vec6::Zero());
     object_pose.assign(sys.objects().size(), Transform{});
-    for (Eigen::VectorXd* v :
-         {&x, &r, &x_trial, &r_trial, &x_start, &x_pred, &tangent, &g, &dx, &diag, &weights, &r_t})
+    for (Eigen::VectorXd* v : {&x, &r, &x_trial, &r_trial, &x_start, &x_pred, &tangent, &tangent_before,
+                               &path_curvature, &g, &dx, &diag, &weights, &r_t})
       v->setZero(n);
     J.setZero(n, n);
     lane_residuals.setZero(n, kLanes);
@@ -510,10 +511,12 @@ struct Workspace::Impl {
   /// Forward-difference Jacobian at (x, t) with r = r(x, t) already known;
   /// each column re-sweeps only the robots its block acts on, the six
   /// columns of a block as lanes of one sweep (Magnus integrator).
-  bool jacobian() {
+  bool jacobian(bool with_t_rate = false) {
     savePoses();
     const auto& blocks = system->unknownBlocks();
+    const uint64_t all_robots = robots.size() >= 64 ? ~uint64_t{0} : (uint64_t{1} << robots.size()) - 1;
     bool finite = true;
+    t_rate_done = false;
     for (size_t b = 0; b < blocks.size(); ++b) {
       const uint64_t mask = block_robots[b];
       int columns[7];
@@ -526,13 +529,19 @@ struct Workspace::Impl {
       }
       if (integrator == Integrator::kMagnus) {
         // A seventh, unperturbed lane is the base of the differences: the
-        // lanes' rounding then cancels exactly.
+        // lanes' rounding then cancels exactly. The eighth, if asked and
+        // this block's sweep covers every robot, is the path rate dr/dt.
         columns[6] = columns[0];
         steps[6] = 0.0;
-        UnknownSteps perturb{columns, steps};
-        finite &= evaluateLanes(perturb, 7, mask, lane_residuals);
+        const bool t_lane = with_t_rate && !t_rate_done && (mask & all_robots) == all_robots;
+        PathLanes perturb{columns, steps, &t, kTangentStep};
+        finite &= evaluateLanes(perturb, t_lane ? 8 : 7, mask, lane_residuals);
         for (int k = 0; k < 6; ++k)
           J.col(columns[k]) = (lane_residuals.col(k) - lane_residuals.col(6)) / steps[k];
+        if (t_lane) {
+          r_t = (lane_residuals.col(7) - lane_residuals.col(6)) / kTangentStep;
+          t_rate_done = true;
+        }
         restorePoses(mask);
         updateObjectPoses();
         continue;
@@ -552,6 +561,34 @@ struct Workspace::Impl {
     updateObjectPoses();
     return finite;
   }
+
+  /// Forward-difference step in the path parameter for dr/dt.
+  static constexpr double kTangentStep = 1e-7;
+  bool t_rate_done = false;  // the last jacobian(true) left dr/dt in r_t
+
+  /// Lanes 0-6 as UnknownSteps; lane 7 moves the path parameter instead.
+  struct PathLanes {
+    const int* columns;
+    const double* deltas;
+    double* t;
+    double dt;
+    double saved = 0.0;
+    void apply(Eigen::VectorXd& xv, int l) {
+      if (l == 7) {
+        saved = *t;
+        *t = saved + dt;
+        return;
+      }
+      saved = xv(columns[l]);
+      xv(columns[l]) = saved + deltas[l];
+    }
+    void undo(Eigen::VectorXd& xv, int l) {
+      if (l == 7)
+        *t = saved;
+      else
+        xv(columns[l]) = saved;
+    }
+  };
 
   // ---- Levenberg-Marquardt ---------------------------------------------------
 
@@ -690,18 +727,19 @@ struct Workspace::Impl {
   /// fresh forward-difference J (also left in `lu`) and dr/dt by a forward
   /// difference in t at fixed x. Leaves the workspace describing (x, t).
   bool exactTangent() {
-    if (!jacobian()) return false;
+    if (!jacobian(/*with_t_rate=*/true)) return false;
     jacobian_fresh = true;
     lu.compute(J);
-    const double t0 = t;
-    const double dt_fd = 1e-7;
-    t = t0 + dt_fd;
-    evaluate(x, r_t);
-    r_t = (r_t - r) / dt_fd;
-    t = t0;
+    if (!t_rate_done) {
+      const double t0 = t;
+      t = t0 + kTangentStep;
+      evaluate(x, r_t);
+      r_t = (r_t - r) / kTangentStep;
+      t = t0;
+      evaluate(x, r);
+    }
     tangent.noalias() = lu.solve(r_t);
     tangent = -tangent;
-    evaluate(x, r);
     return tangent.allFinite();
   }
 
@@ -756,12 +794,13 @@ struct Workspace::Impl {
     startPath();
     LmResult total;
     // Corrector tolerance on the way: tight enough to stay on the branch.
-    const double path_tolerance = std::max(options.tolerance, 1e-6);
+    const double path_tolerance = std::max(options.tolerance, 1e-4);
     if (!exactTangent()) {
       total.termination = Termination::kNonFinite;
       return total;
     }
     bool tangent_exact = true;
+    bool have_curvature = false;  // path_curvature holds d2x/dt2 from the last step
     Spectrum spectrum_before = spectrum();
     double dt = options.initial_path_step;
     int attempts = 0;
@@ -773,7 +812,12 @@ struct Workspace::Impl {
       const double t0 = t;
       const double t1 = std::min(1.0, t0 + dt);
       t = t1;
+      // Second-order predictor: the exact tangent plus the change of the
+      // tangent over the last accepted step. The path bends (the corrector
+      // moved a predicted point by a fifth of the step on the paper case with
+      // the tangent alone); the curvature term lets the steps be longer.
       x_pred = x + (t1 - t0) * tangent;
+      if (have_curvature) x_pred += (0.5 * (t1 - t0) * (t1 - t0)) * path_curvature;
       x_start = x;
       x = x_pred;
       LmResult step;
@@ -835,10 +879,13 @@ struct Workspace::Impl {
       // Accepted. A fresh Jacobian at the new point gives the exact tangent
       // for the next step, and its spectrum: an eigenvalue that crossed zero
       // means a fold or a bifurcation lies in (t0, t1].
+      tangent_before.swap(tangent);
       if (!exactTangent()) {
         total.termination = Termination::kNonFinite;
         return total;
       }
+      path_curvature = (tangent - tangent_before) / (t1 - t0);
+      have_curvature = true;
       tangent_exact = true;
       const Spectrum spectrum_now = spectrum();
       if (spectrum_now.crossedFrom(spectrum_before)) {
@@ -858,9 +905,13 @@ struct Workspace::Impl {
       spectrum_before = spectrum_now;
       if (!near) flagAmbiguous(0.5 * (t0 + t1));  // a jump at the smallest step
       ++summary.continuation_steps;
-      if (step.iterations <= 3)
+      // Step control on the corrector's work and on how far it had to move
+      // the predicted point (the branch check rejects a half): a long step
+      // that needed a large correction is not lengthened further.
+      const double correction = predicted > 0.0 ? corrected / predicted : 0.0;
+      if (step.iterations <= 3 && correction < 0.15)
         dt = std::min(1.0, 2.0 * dt);
-      else if (step.iterations > 6)
+      else if (step.iterations > 6 || correction > 0.3)
         dt = std::max(options.min_path_step, 0.5 * dt);
     }
     total.converged = true;
