@@ -88,7 +88,15 @@ Vec6 poseDelta(const PoseResult& from, const PoseResult& to) {
   return d;
 }
 
-constexpr int kTrialMaxIterations = 25;
+constexpr int kTrialMaxIterations = 15;
+/// While the tip is this many position tolerances from the target, trials
+/// are solved only to kCoarseTolerance (dimensionless residual; the tip then
+/// sits within ~1e-4 mm of the exact equilibrium, far below the error still
+/// to go): the last LM iterations to 1e-10 are saved on every far trial.
+/// An accepted coarse equilibrium is re-solved to the full tolerance
+/// (polished) before it can be an answer or the point of an exact Jacobian.
+constexpr double kCoarseErrorFactor = 1000.0;
+constexpr double kCoarseTolerance = 1e-6;
 
 /// Everything a local run needs, fixed for one solveIk call.
 struct IkProblem {
@@ -143,6 +151,8 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   // (or onto another branch): give up on it early and shrink the step.
   SolveOptions trial_options = options;
   trial_options.max_iterations = std::min(options.max_iterations, kTrialMaxIterations);
+  SolveOptions coarse_options = trial_options;
+  coarse_options.tolerance = std::max(options.tolerance, kCoarseTolerance);
   auto run = [&](const std::vector<Actuation>& at, const SolveOptions& with, const SolverState* from) {
     const SolveSummary s = solve(system, at, with, ws, from);
     ++out.solves;
@@ -183,7 +193,35 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   VectorXd unknowns_moved(n);
   bool fresh = false;
   bool ws_at_q = true;  // does ws hold the converged solve at q?
+  // Coarse trials: is the accepted state only coarsely converged, and the
+  // last fully converged accepted point to go back to should polishing fail.
+  bool state_coarse = false, coarse_allowed = true;
+  std::vector<Actuation> q_fine;
+  SolverState state_fine;
+  PoseResult tip_fine;
+  bool need_exact = m > 0;
+  auto polish = [&]() {
+    if (!state_coarse) return;
+    state_coarse = false;
+    const SolveSummary s = run(q, options, &state);
+    if (s.converged) {
+      ws.saveState(state);
+      tip = tipPose(system, ws, ik.tip_robot);
+      ws_at_q = true;
+    } else {
+      // Never accept an unconverged equilibrium: back to the last converged
+      // one, without coarse trials from now on.
+      std::swap(q, q_fine);
+      std::swap(state, state_fine);
+      tip = tip_fine;
+      ws_at_q = false;
+      coarse_allowed = false;
+      need_exact = true;
+    }
+    P.errorOf(tip, e);
+  };
   auto exactJacobian = [&]() {
+    polish();
     if (!ws_at_q) {
       run(q, options, &state);  // already converged: one sweep
       ws_at_q = true;
@@ -212,13 +250,16 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   constexpr double kStallRelative = 1e-4;
   if (m == 0) termination = reached() ? IkTermination::kConverged : IkTermination::kUnreachable;
   double radius = ik.initial_trust_radius;
-  bool need_exact = m > 0;
   std::vector<Actuation> q_trial = q;
   VectorXd lo(m), hi(m), d(m);
   MatrixXd A(rows, m), H(m, m);
   VectorXd g(m), Ad(rows);
   while (m > 0) {
     if (reached()) {
+      if (state_coarse) {
+        polish();  // then look again
+        continue;
+      }
       termination = IkTermination::kConverged;
       break;
     }
@@ -288,7 +329,9 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
     } else {
       unknowns_moved.setZero();
     }
-    SolveSummary trial = run(q_trial, trial_options, &predicted);
+    const bool coarse = coarse_allowed && e.norm() > kCoarseErrorFactor * ik.position_tolerance_mm;
+    const SolveOptions& this_trial = coarse ? coarse_options : trial_options;
+    SolveSummary trial = run(q_trial, this_trial, &predicted);
     ws_at_q = false;
     if (trial.converged && n > 0) {
       ws.saveState(trial_state);
@@ -296,7 +339,7 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
       if (unknowns_moved.norm() > 0 &&
           off > 0.5 * unknowns_moved.norm() + 1e-9 * (1.0 + state.unknowns.norm())) {
         ++out.predicted_rejected;
-        trial = run(q_trial, trial_options, &state);
+        trial = run(q_trial, this_trial, &state);
         if (trial.converged) ws.saveState(trial_state);
       }
     }
@@ -324,6 +367,12 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
       const Vec6 moved = poseDelta(tip, tip_trial);
       Jz += ((moved - Jz * d) / d.squaredNorm()) * d.transpose();
       fresh = false;
+      if (coarse && !state_coarse) {
+        q_fine = q;
+        state_fine = state;
+        tip_fine = tip;
+      }
+      state_coarse = coarse;
       std::swap(q, q_trial);
       tip = tip_trial;
       e = e_trial;
@@ -353,6 +402,7 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
       }
     }
   }
+  polish();
   if (!ws_at_q) run(q, options, &state);
   out.state = std::move(state);
   finish(termination);

@@ -12,7 +12,12 @@
 // converge is never accepted: the trust region shrinks and the step is
 // retried. Between exact Jacobians, accepted steps update the Jacobian by
 // Broyden's rank-one formula; an exact one is taken again as soon as a step
-// disappoints.
+// disappoints. Right after an exact Jacobian, a trial starts at the
+// equilibrium it predicts (implicit function theorem). While the tip is far
+// from the target (1000 position tolerances), trials are solved to a coarse
+// residual (1e-6) only; such an iterate is re-solved to the full tolerance
+// before it is taken as the answer, so every answer is a fully converged
+// solve (else IK goes back to the last fully converged iterate).
 //
 //   ccr::IkOptions ik;                       // all inputs free, 1e-4 mm
 //   ccr::IkTarget target{{-60, 0, 170}};

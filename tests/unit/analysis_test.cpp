@@ -228,8 +228,13 @@ TEST(InverseKinematics, RandomReachableTargetsConvergeWithinLimits) {
     }
     ++converged;
     worst_error = std::max(worst_error, s.position_error_mm);
-    // Re-solving the returned actuation from its own state puts the tip there.
+    // The answer's state is converged to the full tolerance (far trials are
+    // solved coarsely, the answer never): zero LM iterations from it suffice.
     Workspace check(system);
+    SolveOptions no_iterations = options;
+    no_iterations.max_iterations = 0;
+    EXPECT_TRUE(solve(system, s.actuation, no_iterations, check, &s.state).converged) << s.briefReport();
+    // Re-solving the returned actuation from its own state puts the tip there.
     ASSERT_TRUE(solve(system, s.actuation, options, check, &s.state).converged);
     const double resolve_error =
         (tipOf(system, s.actuation, options, check).position_mm - target.position_mm).norm();
@@ -323,7 +328,7 @@ TEST(InverseKinematics, ImplicitFunctionPredictorLandsOnTheBranchEquilibrium) {
   EXPECT_GE(compared, 3);
 }
 
-TEST(InverseKinematics, CountsAddUp) {
+TEST(InverseKinematics, CountsAddUpAndTheAnswerIsFullyConverged) {
   const CaseSpec spec = paperWithLimits();
   const System system = System::build(spec);
   Workspace ws(system);
@@ -340,6 +345,11 @@ TEST(InverseKinematics, CountsAddUp) {
   EXPECT_LE(s.predicted_rejected, s.solves);
   // ws holds the answer's solve: its tip is the summary's.
   EXPECT_LE((tipPose(system, ws, 0).position_mm - s.tip.position_mm).norm(), 1e-12);
+  // ...fully converged, and so is the returned state (zero LM iterations from it).
+  EXPECT_LE(solve(system, s.actuation, spec.solver, ws, &s.state).iterations, 0);
+  SolveOptions no_iterations = spec.solver;
+  no_iterations.max_iterations = 0;
+  EXPECT_TRUE(solve(system, s.actuation, no_iterations, ws, &s.state).converged);
 }
 
 TEST(InverseKinematics, PoseTargetsOfTheCcr) {
