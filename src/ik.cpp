@@ -97,6 +97,11 @@ constexpr int kTrialMaxIterations = 15;
 /// (polished) before it can be an answer or the point of an exact Jacobian.
 constexpr double kCoarseErrorFactor = 1000.0;
 constexpr double kCoarseTolerance = 1e-6;
+/// The trust radius grows to at most this fraction of each input's range
+/// (or the initial radius, if larger): on the paper's case trials of half
+/// the range mostly failed or cost 100+ sweeps in their warm solve, more
+/// than the two shorter steps they replace.
+constexpr double kMaxTrustRadius = 0.35;
 
 /// Everything a local run needs, fixed for one solveIk call.
 struct IkProblem {
@@ -250,6 +255,7 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   constexpr double kStallRelative = 1e-4;
   if (m == 0) termination = reached() ? IkTermination::kConverged : IkTermination::kUnreachable;
   double radius = ik.initial_trust_radius;
+  const double max_radius = std::max(ik.initial_trust_radius, kMaxTrustRadius);
   std::vector<Actuation> q_trial = q;
   VectorXd lo(m), hi(m), d(m);
   MatrixXd A(rows, m), H(m, m);
@@ -379,7 +385,7 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
       std::swap(state, trial_state);
       ws_at_q = true;
       if (rho > 0.75 && step > 0.5 * radius)
-        radius = std::min(1.0, 2.0 * radius);
+        radius = std::min(max_radius, 2.0 * radius);
       else if (rho < 0.25)
         radius = std::max(0.25 * step, ik.min_trust_radius);
       // A Broyden Jacobian that predicts poorly is replaced by an exact one.

@@ -63,6 +63,8 @@ struct IkOptions {
   /// Trust-region iterations (accepted and rejected trials) before giving up.
   int max_iterations = 100;
   /// First trust-region radius, as a fraction of each input's limit range.
+  /// It grows up to the larger of this and 0.35 (longer trials cost more in
+  /// their warm solve than they save).
   double initial_trust_radius = 0.25;
   /// Below this radius (same units) without reaching the target, the target
   /// is taken as unreachable from this branch.
