@@ -5,6 +5,7 @@
 #include "ccr/case_io.hpp"
 #include "ccr/jacobian.hpp"
 #include "ccr/rod.hpp"
+#include "ccr/rod_tangent.hpp"
 #include "ccr/solver.hpp"
 
 namespace {
@@ -34,6 +35,49 @@ void rodSweep(benchmark::State& state, ccr::Integrator integrator) {
 }
 BENCHMARK_CAPTURE(rodSweep, rk4_backward_magnus_forward, ccr::Integrator::kMagnus);
 BENCHMARK_CAPTURE(rodSweep, rk4_both, ccr::Integrator::kRk4);
+
+// The residual Jacobian's cost is its sweeps: eight directions through one
+// 100-step rod, by forward differences (eight perturbed rods as lanes, what
+// the solver uses) or by the variational equations (nominal + eight tangents).
+ccr::RodPiece benchRod() {
+  ccr::RodPiece piece;
+  piece.length = 1.0;
+  piece.steps = 100;
+  piece.compliance = ccr::Vec3(1.1, 0.9, 1.3);
+  piece.precurvature = ccr::Vec3(0.0, 2.0, 0.0);
+  return piece;
+}
+void jacobianColumnsForwardDifferenceLanes(benchmark::State& state) {
+  const ccr::RodPiece piece = benchRod();
+  ccr::rod::LaneSweep<8> lanes;
+  lanes.reserve(1, 100);
+  ccr::rod::LaneJump<8> jumps;
+  for (int i = 0; i < 6; ++i)
+    for (int l = 0; l < 8; ++l) jumps.w[i][l] = 0.1 * (i + 1) + (i == l % 6 ? 1e-7 : 0.0);
+  for (auto _ : state) {
+    ccr::rod::sweepBackwardLanes<8>(&piece, 1, &jumps, lanes);
+    ccr::rod::sweepForwardLanes<8>(&piece, 1, ccr::Transform{}, lanes);
+    benchmark::DoNotOptimize(lanes.ends[0].p[0][0]);
+    jumps.w[0][0] += 1e-15;
+  }
+}
+BENCHMARK(jacobianColumnsForwardDifferenceLanes);
+void jacobianColumnsVariational(benchmark::State& state) {
+  const ccr::RodPiece piece = benchRod();
+  ccr::rod::TangentSweep<8> tangent;
+  tangent.reserve(1, 100);
+  ccr::Vec6 tip;
+  tip << 0.1, 0.2, 0.3, 0.4, 0.5, 0.6;
+  ccr::rod::LaneJump<8> directions;
+  for (int i = 0; i < 6; ++i)
+    for (int l = 0; l < 8; ++l) directions.w[i][l] = i == l % 6 ? 1.0 : 0.0;
+  for (auto _ : state) {
+    ccr::rod::sweepTangent<8>(&piece, 1, &tip, &directions, ccr::Transform{}, tangent);
+    benchmark::DoNotOptimize(tangent.ends[0].dp[0][0]);
+    tip(0) += 1e-15;
+  }
+}
+BENCHMARK(jacobianColumnsVariational);
 
 void coldSolve(benchmark::State& state, ccr::Formulation formulation) {
   ccr::CaseSpec spec = paperCase();

@@ -6,6 +6,7 @@
 #include <random>
 
 #include "ccr/rod_lanes.hpp"
+#include "ccr/rod_tangent.hpp"
 
 namespace {
 
@@ -94,6 +95,61 @@ TEST(RodLanes, UnloadedLanesAndUnloadedPieces) {
   for (int l = 0; l < kLanes; ++l)
     if (l % 3 != 0) lane_jumps[l][1] << 0.1 * l, -0.2, 0.05, 0.3, -0.1 * l, 0.02;
   expectLanesMatchSingleSweeps(rod, lane_jumps);
+}
+
+TEST(RodTangent, VariationalEquationsAgreeWithCentralDifferences) {
+  // The tangent sweep differentiates every RK4 stage and Magnus step; central
+  // differences of single sweeps (step 1e-5, error ~1e-10) must agree, and
+  // the nominal it carries must be the single sweep's.
+  const Rod rod = threePieceRod();
+  const int count = static_cast<int>(rod.pieces.size());
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> load(-0.8, 0.8);
+  std::vector<Vec6> jumps(count);
+  for (Vec6& w : jumps)
+    for (int i = 0; i < 6; ++i) w[i] = load(rng);
+  std::vector<ccr::rod::LaneJump<kLanes>> directions(count);
+  for (auto& d : directions)
+    for (int i = 0; i < 6; ++i)
+      for (int l = 0; l < kLanes; ++l) d.w[i][l] = load(rng);
+  int steps = 0;
+  for (const RodPiece& p : rod.pieces) steps += p.steps;
+  ccr::rod::TangentSweep<kLanes> tangent;
+  tangent.reserve(count, steps);
+  ccr::rod::sweepTangent<kLanes>(rod.pieces.data(), count, jumps.data(), directions.data(), rod.base,
+                                 tangent);
+
+  ccr::RodSweep single;
+  single.reserve(count, steps);
+  auto sweepWith = [&](const std::vector<Vec6>& w) {
+    ccr::rod::sweepBackward(rod.pieces.data(), count, w.data(), ccr::Integrator::kMagnus, single);
+    ccr::rod::sweepForward(rod.pieces.data(), count, rod.base, ccr::Integrator::kMagnus, single);
+    std::vector<Transform> ends;
+    for (int j = 0; j < count; ++j) ends.push_back(single.pieces[j].pose_end);
+    return ends;
+  };
+  const std::vector<Transform> nominal = sweepWith(jumps);
+  for (int j = 0; j < count; ++j) EXPECT_LT(poseDistance(tangent.ends[j].g, nominal[j]), 1e-14);
+  const double eps = 1e-5;
+  for (int l = 0; l < kLanes; ++l) {
+    std::vector<Vec6> plus = jumps, minus = jumps;
+    for (int j = 0; j < count; ++j)
+      for (int i = 0; i < 6; ++i) {
+        plus[j][i] += eps * directions[j].w[i][l];
+        minus[j][i] -= eps * directions[j].w[i][l];
+      }
+    const std::vector<Transform> p = sweepWith(plus), m = sweepWith(minus);
+    for (int j = 0; j < count; ++j) {
+      ccr::Mat3 dR;
+      Vec3 dp;
+      for (int i = 0; i < 9; ++i) dR.data()[i] = tangent.ends[j].dR[i][l];
+      for (int i = 0; i < 3; ++i) dp[i] = tangent.ends[j].dp[i][l];
+      const ccr::Mat3 fd_R = (p[j].R - m[j].R) / (2.0 * eps);
+      const Vec3 fd_p = (p[j].p - m[j].p) / (2.0 * eps);
+      const double scale = 1.0 + fd_R.norm() + fd_p.norm();
+      EXPECT_LT(((dR - fd_R).norm() + (dp - fd_p).norm()) / scale, 1e-9) << "lane " << l << " piece " << j;
+    }
+  }
 }
 
 }  // namespace
