@@ -5,10 +5,17 @@
 // its limits. The grid is walked as a serpentine (boustrophedon) path, so
 // consecutive samples differ in one input by one grid step, and each sample
 // is a warm solve from its predecessor's equilibrium: continuation along the
-// sampling path, which keeps the closed chain on one branch (model.md Sec. 9)
-// and costs a few sweeps per sample. A sample whose warm solve fails is
-// retried in sub-steps from the last converged sample, then cold; if that
-// fails too it is counted as not converged and left out of the tips.
+// sampling path, which keeps the closed chain on one branch (model.md Sec. 9).
+// The warm solve starts at a prediction of the sample's unknowns from its
+// neighbours: when every grid point is sampled, the previous row's state at
+// the same column plus the difference between the two rows extrapolated
+// along the row; else extrapolation along the row. On the paper's CCR that
+// start is mostly within the tolerance already (1.5 sweeps per sample). A
+// corrector that lands more than half the predicted move away from the
+// prediction is redone from the predecessor itself (it may have changed
+// branch). A sample whose warm solve fails is retried in sub-steps from the
+// last converged sample, then cold; if that fails too it is counted as not
+// converged and left out of the tips.
 //
 // Dexterity: at a fixed tip position, the tip directions reached while the
 // redundant inputs (by default every input of the robots other than the tip
