@@ -790,11 +790,23 @@ struct Workspace::Impl {
   /// an exact tangent, then halved. Fold/bifurcation detection: the sign of
   /// det J between accepted points (a sign change is confirmed with a fresh
   /// J), and a corrector that still jumps at the smallest step.
-  LmResult followAssemblyPath(const SolveOptions& options) {
+  ///
+  /// The path is followed on a grid path_step_coarsening times coarser than
+  /// the answer's (the same branch, at a fraction of the sweeps); the point
+  /// reached at t = 1 is then polished on the full grid.
+  LmResult followAssemblyPath(const std::vector<Actuation>& q, const SolveOptions& options) {
+    const bool coarse = options.path_step_coarsening > 1.0 && options.integrator != Integrator::kEuler;
+    if (coarse) {
+      SolveOptions path_options = options;
+      path_options.max_step_mm = options.max_step_mm * options.path_step_coarsening;
+      setupRobots(q, path_options);
+    }
     startPath();
     LmResult total;
     // Corrector tolerance on the way: tight enough to stay on the branch.
     const double path_tolerance = std::max(options.tolerance, 1e-4);
+    // At t = 1: the answer's own tolerance, unless a polish follows.
+    const double end_tolerance = coarse ? path_tolerance : options.tolerance;
     if (!exactTangent()) {
       total.termination = Termination::kNonFinite;
       return total;
@@ -828,7 +840,7 @@ struct Workspace::Impl {
       }
       if (ok) {
         step = t1 < 1.0 ? lm(path_tolerance, 12, kCloseLambda, true)
-                        : lm(options.tolerance, options.max_iterations, kCloseLambda, true);
+                        : lm(end_tolerance, options.max_iterations, kCloseLambda, true);
         total.iterations += step.iterations;
         ok = step.converged;
       }
@@ -850,7 +862,7 @@ struct Workspace::Impl {
           t = t1;
           evaluate(x, r);
           const LmResult snap =
-              lm(t1 < 1.0 ? path_tolerance : options.tolerance, options.max_iterations, kBlindLambda, false);
+              lm(t1 < 1.0 ? path_tolerance : end_tolerance, options.max_iterations, kBlindLambda, false);
           total.iterations += snap.iterations;
           if (!snap.converged) {
             total.termination =
@@ -913,6 +925,21 @@ struct Workspace::Impl {
         dt = std::min(1.0, 2.0 * dt);
       else if (step.iterations > 6 || correction > 0.3)
         dt = std::max(options.min_path_step, 0.5 * dt);
+    }
+    if (coarse) {
+      // Polish on the full grid: the coarse answer is within the coarse
+      // grid's discretisation error of it, and the coarse J is a good start.
+      setupRobots(q, options);
+      if (!evaluate(x, r)) {
+        total.termination = Termination::kNonFinite;
+        return total;
+      }
+      const LmResult polish = lm(options.tolerance, options.max_iterations, kCloseLambda, true);
+      total.iterations += polish.iterations;
+      if (!polish.converged) {
+        total.termination = polish.termination;
+        return total;
+      }
     }
     total.converged = true;
     total.termination = Termination::kConverged;
@@ -1051,7 +1078,7 @@ SolveSummary solve(const System& system, const std::vector<Actuation>& q, const 
     w.startFromInitialWrench(options);
     result = w.lm(options.tolerance, options.max_iterations, Workspace::Impl::kBlindLambda, false);
   } else {
-    result = w.followAssemblyPath(options);
+    result = w.followAssemblyPath(q, options);
   }
   if (!w.r.allFinite()) result = {false, Termination::kNonFinite, result.iterations};
   w.summary.converged = result.converged;

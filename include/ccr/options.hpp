@@ -70,6 +70,14 @@ struct SolveOptions {
   int max_continuation_steps = 200;
   double initial_path_step = 0.25;
   double min_path_step = 1.0 / 4096.0;
+  /// The assembly path is followed with steps this many times max_step_mm
+  /// and only its end point is solved on the full grid: the path only has to
+  /// stay on the branch, and a coarser grid's equilibria lie within its
+  /// discretisation error of the fine ones (~0.05 mm at 4x on the public
+  /// revolute case, whose full-grid error is 2e-4 mm). Measured on the paper
+  /// case: cold 146 us at 1, 104 at 2, 84 at 4, 79 at 6. 1 follows the path
+  /// on the full grid. Not used by the Euler preset.
+  double path_step_coarsening = 4.0;
 
   /// Stop early (Termination::kCancelled) once *cancel is true or the
   /// deadline has passed; checked between LM iterations and path steps, so a

@@ -356,6 +356,46 @@ INSTANTIATE_TEST_SUITE_P(SolverBehaviour, WarmStart,
                            return name;
                          });
 
+class CoarsePath : public ::testing::TestWithParam<const char*> {};
+
+/// The assembly path followed on a grid 1x, 2x, 4x and 8x coarser than the
+/// answer's, then polished, ends on one and the same equilibrium: the coarse
+/// grid only has to keep the path on its branch.
+TEST_P(CoarsePath, EndsOnTheFullGridPathsEquilibrium) {
+  const CaseSpec spec = loadCase(GetParam());
+  const System system = System::build(spec);
+  const std::vector<Actuation> q = system.nominalActuation();
+  SolveOptions full = spec.solver;
+  full.path_step_coarsening = 1.0;
+  Workspace ws(system);
+  const SolveSummary reference = solve(system, q, full, ws);
+  ASSERT_TRUE(reference.converged) << reference.briefReport();
+  const Solution expected = extractSolution(system, q, full, ws, 0);
+  for (double coarsening : {2.0, 4.0, 8.0}) {
+    SolveOptions options = spec.solver;
+    options.path_step_coarsening = coarsening;
+    const SolveSummary s = solve(system, q, options, ws);
+    ASSERT_TRUE(s.converged) << coarsening << ": " << s.briefReport();
+    EXPECT_EQ(s.branch_ambiguous, reference.branch_ambiguous);
+    const Solution got = extractSolution(system, q, options, ws, 0);
+    for (size_t i = 0; i < got.robots.size(); ++i)
+      EXPECT_LT((got.robots[i].tip.position_mm - expected.robots[i].tip.position_mm).norm(), 1e-7)
+          << "coarsening " << coarsening << ", robot " << i;
+    for (size_t c = 0; c < got.couplings.size(); ++c)
+      EXPECT_LT((got.couplings[c].force_n - expected.couplings[c].force_n).norm(), 1e-8);
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(SolverBehaviour, CoarsePath,
+                         ::testing::Values("paper-supportive", "public-weld-3d", "public-revolute-3d",
+                                           "public-single-loaded", "public-comanip"),
+                         [](const ::testing::TestParamInfo<const char*>& info) {
+                           std::string name = info.param;
+                           for (char& c : name)
+                             if (c == '-') c = '_';
+                           return name;
+                         });
+
 /// Planning along a trajectory: 1 mm insertion steps, each warm-started
 /// from the previous one, never jump branches, and the last one equals a
 /// warm chain's cold counterpart when that is on the same branch.
