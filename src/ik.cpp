@@ -89,14 +89,18 @@ Vec6 poseDelta(const PoseResult& from, const PoseResult& to) {
 }
 
 constexpr int kTrialMaxIterations = 15;
-/// While the tip is this many position tolerances from the target, trials
-/// are solved only to kCoarseTolerance (dimensionless residual; the tip then
-/// sits within ~1e-4 mm of the exact equilibrium, far below the error still
-/// to go): the last LM iterations to 1e-10 are saved on every far trial.
-/// An accepted coarse equilibrium is re-solved to the full tolerance
-/// (polished) before it can be an answer or the point of an exact Jacobian.
+/// While the tip is far from the target, trials are solved only to a coarse
+/// residual: the last LM iterations to 1e-10 buy nothing there. A residual
+/// r (dimensionless) leaves the tip about r times the SND length scale from
+/// the exact equilibrium (paper case: 0.2 mm at 1e-3, 2e-4 mm at 1e-6), so
+/// a tier is used while the error is kCoarseErrorMargin times that offset
+/// or more, and the 1e-6 tier also only beyond kCoarseErrorFactor position
+/// tolerances. An accepted coarse equilibrium is re-solved to the full
+/// tolerance (polished) before it can be an answer or the point of an exact
+/// Jacobian.
 constexpr double kCoarseErrorFactor = 1000.0;
-constexpr double kCoarseTolerance = 1e-6;
+constexpr double kCoarseErrorMargin = 50.0;
+constexpr double kCoarseTolerance = 1e-6, kFarTolerance = 1e-3;
 /// The trust radius grows to at most this fraction of each input's range
 /// (or the initial radius, if larger): on the paper's case trials of half
 /// the range mostly failed or cost 100+ sweeps in their warm solve, more
@@ -156,8 +160,14 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   // (or onto another branch): give up on it early and shrink the step.
   SolveOptions trial_options = options;
   trial_options.max_iterations = std::min(options.max_iterations, kTrialMaxIterations);
-  SolveOptions coarse_options = trial_options;
+  SolveOptions coarse_options = trial_options, far_options = trial_options;
   coarse_options.tolerance = std::max(options.tolerance, kCoarseTolerance);
+  far_options.tolerance = std::max(options.tolerance, kFarTolerance);
+  const double length_mm =
+      options.length_scale_mm > 0.0 ? options.length_scale_mm : system.sndLengthScale_mm();
+  const double coarse_beyond_mm = std::max(kCoarseErrorFactor * ik.position_tolerance_mm,
+                                           kCoarseErrorMargin * kCoarseTolerance * length_mm);
+  const double far_beyond_mm = std::max(coarse_beyond_mm, kCoarseErrorMargin * kFarTolerance * length_mm);
   auto run = [&](const std::vector<Actuation>& at, const SolveOptions& with, const SolverState* from) {
     const SolveSummary s = solve(system, at, with, ws, from);
     ++out.solves;
@@ -335,8 +345,10 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
     } else {
       unknowns_moved.setZero();
     }
-    const bool coarse = coarse_allowed && e.norm() > kCoarseErrorFactor * ik.position_tolerance_mm;
-    const SolveOptions& this_trial = coarse ? coarse_options : trial_options;
+    const bool coarse = coarse_allowed && e.norm() > coarse_beyond_mm;
+    const SolveOptions& this_trial = !coarse                    ? trial_options
+                                     : e.norm() > far_beyond_mm ? far_options
+                                                                : coarse_options;
     SolveSummary trial = run(q_trial, this_trial, &predicted);
     ws_at_q = false;
     if (trial.converged && n > 0) {
