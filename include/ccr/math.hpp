@@ -59,24 +59,47 @@ struct Transform {
   Transform inverse() const { return {R.transpose(), -(R.transpose() * p)}; }
 };
 
+/// Below this squared angle se3Exp's coefficients come from their Taylor
+/// series (se3ExpSeries): a rod step turns by well under half a radian, and
+/// sin/cos on every step would cost more than the whole series.
+constexpr double kSe3SeriesLimit = 0.25;
+
+/// a = sin(t)/t, b = (1 - cos t)/t^2, c = (t - sin t)/t^3 as functions of
+/// q = t^2 < kSe3SeriesLimit: series to q^7, truncation below 1e-19 there.
+/// Multiplications by reciprocals: a chain of divisions would cost more.
+inline void se3ExpSeries(double q, double& a, double& b, double& c) {
+  // Nested products: factor (2n)(2n+1) for a, (2n+1)(2n+2) for b, (2n+2)(2n+3) for c.
+  constexpr double i6 = 1.0 / 6.0, i12 = 1.0 / 12.0, i20 = 1.0 / 20.0, i30 = 1.0 / 30.0, i42 = 1.0 / 42.0;
+  constexpr double i56 = 1.0 / 56.0, i72 = 1.0 / 72.0, i90 = 1.0 / 90.0, i110 = 1.0 / 110.0;
+  constexpr double i132 = 1.0 / 132.0, i156 = 1.0 / 156.0, i182 = 1.0 / 182.0, i210 = 1.0 / 210.0;
+  constexpr double i240 = 1.0 / 240.0, i272 = 1.0 / 272.0;
+  a = 1.0 -
+      q * i6 *
+          (1.0 -
+           q * i20 *
+               (1.0 - q * i42 * (1.0 - q * i72 * (1.0 - q * i110 * (1.0 - q * i156 * (1.0 - q * i210))))));
+  b = 0.5 *
+      (1.0 -
+       q * i12 *
+           (1.0 -
+            q * i30 *
+                (1.0 - q * i56 * (1.0 - q * i90 * (1.0 - q * i132 * (1.0 - q * i182 * (1.0 - q * i240)))))));
+  c = i6 *
+      (1.0 -
+       q * i20 *
+           (1.0 -
+            q * i42 *
+                (1.0 - q * i72 * (1.0 - q * i110 * (1.0 - q * i156 * (1.0 - q * i210 * (1.0 - q * i272)))))));
+}
+
 /// exp of the se(3) twist (v, w) (body velocity v, angular velocity w over a
 /// unit parameter), exact; used by the Magnus rod step, which is then exact on
 /// arcs of constant curvature.
 inline Transform se3Exp(const Vec3& v, const Vec3& w) {
   const double theta2 = w.squaredNorm();
   double a, b, c;  // R = I + a W + b W^2,  V = I + b W + c W^2
-  if (theta2 < 0.01) {
-    // Rod steps turn by well under 0.1 rad: Taylor series to theta^10 (error
-    // below 3e-18), no sin/cos on the hot path.
-    // Multiplications by reciprocals: a chain of divisions would cost more
-    // than sin and cos.
-    const double t2 = theta2;
-    constexpr double i6 = 1.0 / 6.0, i12 = 1.0 / 12.0, i20 = 1.0 / 20.0, i30 = 1.0 / 30.0, i42 = 1.0 / 42.0;
-    constexpr double i56 = 1.0 / 56.0, i72 = 1.0 / 72.0, i90 = 1.0 / 90.0, i110 = 1.0 / 110.0;
-    constexpr double i132 = 1.0 / 132.0, i156 = 1.0 / 156.0;
-    a = 1.0 - t2 * i6 * (1.0 - t2 * i20 * (1.0 - t2 * i42 * (1.0 - t2 * i72 * (1.0 - t2 * i110))));
-    b = 0.5 * (1.0 - t2 * i12 * (1.0 - t2 * i30 * (1.0 - t2 * i56 * (1.0 - t2 * i90 * (1.0 - t2 * i132)))));
-    c = i6 * (1.0 - t2 * i20 * (1.0 - t2 * i42 * (1.0 - t2 * i72 * (1.0 - t2 * i110 * (1.0 - t2 * i156)))));
+  if (theta2 < kSe3SeriesLimit) {
+    se3ExpSeries(theta2, a, b, c);
   } else {
     const double theta = std::sqrt(theta2);
     const double st = std::sin(theta), ct = std::cos(theta);

@@ -192,9 +192,7 @@ inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, 
 template <int K>
 inline void magnusLanes(double h, const double (&u_lo)[3][K], const double (&u_mid)[3][K],
                         const double (&u_hi)[3][K], double (&dR)[9][K], double (&dp)[3][K]) {
-  constexpr double i6 = 1.0 / 6.0, i12 = 1.0 / 12.0, i20 = 1.0 / 20.0, i30 = 1.0 / 30.0, i42 = 1.0 / 42.0;
-  constexpr double i56 = 1.0 / 56.0, i72 = 1.0 / 72.0, i90 = 1.0 / 90.0, i110 = 1.0 / 110.0;
-  constexpr double i132 = 1.0 / 132.0, i156 = 1.0 / 156.0;
+  constexpr double i6 = 1.0 / 6.0, i12 = 1.0 / 12.0;
   const double ch = h * h * i12, h6 = h * i6;
   // Omega = h/6 (xi_a + 4 xi_m + xi_b) + h^2/12 [xi_a, xi_b],
   double w[3][K], v[3][K], t2[K];
@@ -210,9 +208,9 @@ inline void magnusLanes(double h, const double (&u_lo)[3][K], const double (&u_m
     t2[l] = w[0][l] * w[0][l] + w[1][l] * w[1][l] + w[2][l] * w[2][l];
   }
   bool small = true;
-  for (int l = 0; l < K; ++l) small &= t2[l] < 0.01;
+  for (int l = 0; l < K; ++l) small &= t2[l] < kSe3SeriesLimit;
   if (!small) {
-    // A step that turns by more than 0.1 rad somewhere: se3Exp lane by lane.
+    // A step that turns by more than half a radian somewhere: se3Exp lane by lane.
     for (int l = 0; l < K; ++l) {
       const Transform d = se3Exp(Vec3(v[0][l], v[1][l], v[2][l]), Vec3(w[0][l], w[1][l], w[2][l]));
       for (int i = 0; i < 9; ++i) dR[i][l] = d.R.data()[i];
@@ -223,11 +221,8 @@ inline void magnusLanes(double h, const double (&u_lo)[3][K], const double (&u_m
   for (int l = 0; l < K; ++l) {
     // se3Exp's Taylor coefficients and formulas, written out.
     const double q = t2[l];
-    const double A = 1.0 - q * i6 * (1.0 - q * i20 * (1.0 - q * i42 * (1.0 - q * i72 * (1.0 - q * i110))));
-    const double B =
-        0.5 * (1.0 - q * i12 * (1.0 - q * i30 * (1.0 - q * i56 * (1.0 - q * i90 * (1.0 - q * i132)))));
-    const double C =
-        i6 * (1.0 - q * i20 * (1.0 - q * i42 * (1.0 - q * i72 * (1.0 - q * i110 * (1.0 - q * i156)))));
+    double A, B, C;
+    se3ExpSeries(q, A, B, C);
     const double wx = w[0][l], wy = w[1][l], wz = w[2][l];
     const double xx = wx * wx, yy = wy * wy, zz = wz * wz, xy = wx * wy, xz = wx * wz, yz = wy * wz;
     dR[0][l] = 1.0 - B * (yy + zz);

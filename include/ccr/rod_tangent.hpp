@@ -70,9 +70,9 @@ inline void derivativeAndTangent(const double (&y)[6], const double (&dy)[6][K],
 /// se3Exp's coefficients A, B, C (R = I + A W + B (w w^T - q I), p = v + B w x v
 /// + C w x (w x v), q = |w|^2) and their derivatives in q.
 inline void expCoefficients(double q, double& A, double& B, double& C, double& dA, double& dB, double& dC) {
-  if (q < 0.01) {
+  if (q < kSe3SeriesLimit) {
     // Series: A = sum (-q)^n/(2n+1)!, B = sum (-q)^n/(2n+2)!, C = sum (-q)^n/(2n+3)!,
-    // eight terms (the ninth is below 1e-20 here); derivatives term by term.
+    // eight terms (the ninth is below 1e-19 for q < 0.25); derivatives term by term.
     static constexpr double fact[20] = {1.0,
                                         1.0,
                                         2.0,
