@@ -36,15 +36,24 @@ std::vector<int> ActuationGrid::indicesAt(long long k) const {
 }
 
 std::vector<Actuation> ActuationGrid::actuationAt(const System& system, long long k) const {
-  std::vector<Actuation> q = base;
-  const std::vector<int> index = indicesAt(k);
+  std::vector<Actuation> q;
+  actuationAt(system, k, q);
+  return q;
+}
+
+void ActuationGrid::actuationAt(const System& system, long long k, std::vector<Actuation>& q) const {
+  q = base;
+  long long below = 1;  // as indicesAt, one index at a time
   for (size_t i = 0; i < inputs.size(); ++i) {
+    const long long raw = (k / below) % counts[i];
+    const long long passes = k / (below * counts[i]);
+    const int index = static_cast<int>(passes % 2 ? counts[i] - 1 - raw : raw);
+    below *= counts[i];
     if (counts[i] < 2) continue;  // base holds the clamped nominal value
     const Range r = actuationLimit(system, inputs[i]);
     actuationValue(q, inputs[i]) =
-        index[i] == counts[i] - 1 ? r.hi : r.lo + (r.hi - r.lo) * index[i] / (counts[i] - 1);
+        index == counts[i] - 1 ? r.hi : r.lo + (r.hi - r.lo) * index / (counts[i] - 1);
   }
-  return q;
 }
 
 ActuationGrid makeGrid(const System& system, const std::vector<ActuationRef>& inputs, long long samples) {
@@ -222,8 +231,9 @@ WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& option
   std::vector<char> have_previous(row_length, 0), have_current(row_length, 0);
   SolverState predicted, scratch;
   Eigen::VectorXd difference;
+  std::vector<Actuation> q;
   for (long long k = 0; k < wo.samples; ++k) {
-    std::vector<Actuation> q = grid.actuationAt(system, positions[k]);
+    grid.actuationAt(system, positions[k], q);
     int column = 0;
     if (whole_grid) {
       const long long raw = k % row_length;

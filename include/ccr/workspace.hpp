@@ -47,6 +47,8 @@ struct ActuationGrid {
   std::vector<int> indicesAt(long long k) const;
   /// The actuation at path position k.
   std::vector<Actuation> actuationAt(const System& system, long long k) const;
+  /// The same into `out` (no allocation once `out` has held an actuation of this system).
+  void actuationAt(const System& system, long long k, std::vector<Actuation>& out) const;
 };
 
 /// A grid of at least `samples` points over `inputs` (empty: every input

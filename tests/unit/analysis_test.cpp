@@ -501,6 +501,28 @@ TEST(ActuationGrid, SerpentinePathMovesOneInputOneStepAtATime) {
   for (size_t i = 1; i < positions.size(); ++i) EXPECT_LE(positions[i] - positions[i - 1], 2);
   // Grid values stay inside the limits and reach both ends.
   for (long long k : {0LL, grid.points() - 1}) EXPECT_TRUE(withinLimits(system, grid.actuationAt(system, k)));
+  // The in-place form gives the same actuation as the returning one, and
+  // each input's value is the one its grid index names.
+  std::vector<Actuation> in_place;
+  for (long long k = 0; k < grid.points(); ++k) {
+    grid.actuationAt(system, k, in_place);
+    const std::vector<Actuation> returned = grid.actuationAt(system, k);
+    const std::vector<int> index = grid.indicesAt(k);
+    ASSERT_EQ(in_place.size(), returned.size());
+    for (size_t i = 0; i < grid.inputs.size(); ++i) {
+      EXPECT_EQ(actuationValue(in_place, grid.inputs[i]), actuationValue(returned, grid.inputs[i]));
+      const Range r = actuationLimit(system, grid.inputs[i]);
+      if (grid.counts[i] > 1) {
+        EXPECT_NEAR(actuationValue(in_place, grid.inputs[i]),
+                    r.lo + (r.hi - r.lo) * index[i] / (grid.counts[i] - 1), 1e-12 * (1.0 + std::abs(r.hi)));
+      }
+    }
+    for (size_t j = 0; j < returned.size(); ++j) {
+      EXPECT_EQ(in_place[j].insertion_mm, returned[j].insertion_mm);
+      EXPECT_EQ(in_place[j].rotation_rad, returned[j].rotation_rad);
+      EXPECT_EQ(in_place[j].curvature_per_mm, returned[j].curvature_per_mm);
+    }
+  }
 }
 
 // ------------------------------------------------------------ convex hull
