@@ -126,8 +126,8 @@ inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, 
     RodPieceState& state = sweep.pieces[j];
     y += jumps[j];
     state.y_end = y;
-    const Vec3& c = piece.compliance;
-    const Vec3& u0 = piece.precurvature;
+    const Vec3 c = piece.compliance;  // copies: the step stores below cannot alias them
+    const Vec3 u0 = piece.precurvature;
     RodStep* steps = sweep.steps.data() + state.first_step;
     state.unloaded = (y.array() == 0.0).all();
     if (state.unloaded) {
@@ -138,17 +138,23 @@ inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, 
     const double h = piece.length / piece.steps;
     Vec3 u_hi;
     Vec6 f_hi = derivative(y, c, u0, u_hi);
-    for (int k = piece.steps - 1; k >= 0; --k) {
-      RodStep& step = steps[k];
-      if (integrator == Integrator::kEuler) {
+    if (integrator == Integrator::kEuler) {
+      for (int k = piece.steps - 1; k >= 0; --k) {
         // Explicit Euler towards the base; the forward sweep uses u_lo.
+        RodStep& step = steps[k];
         step.u_hi = u_hi;
         y -= h * f_hi;
         f_hi = derivative(y, c, u0, u_hi);
         step.u_lo = u_hi;
         step.u_mid = 0.5 * (step.u_lo + step.u_hi);
-        continue;
       }
+      state.y_start = y;
+      continue;
+    }
+    // (The integrator is tested once per piece, not per step: a test in the
+    // loop costs a fifth of the sweep where the compiler cannot hoist it.)
+    for (int k = piece.steps - 1; k >= 0; --k) {
+      RodStep& step = steps[k];
       // Classic RK4 with step -h (s decreases towards the base), in plain
       // arrays so that the compiler keeps the stages in registers. Every
       // stage is the derivative at base - a k (stageAt): the sweep's speed

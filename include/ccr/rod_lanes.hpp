@@ -94,9 +94,9 @@ inline void sweepBackwardLanes(const RodPiece* pieces, int count, const LaneJump
         zero &= y[i][l] == 0.0;
       }
     sweep.unloaded[j] = zero;
-    if (zero) continue;  // the forward sweep takes the exact arc
-    const Vec3& c = piece.compliance;
-    const Vec3& u0 = piece.precurvature;
+    if (zero) continue;               // the forward sweep takes the exact arc
+    const Vec3 c = piece.compliance;  // copies: the step stores below cannot alias them
+    const Vec3 u0 = piece.precurvature;
     typename LaneSweep<K>::Step* steps = sweep.steps.data() + sweep.first_step[j];
     const double h = piece.length / piece.steps;
     const double h2 = 0.5 * h, h6 = h * (1.0 / 6.0), h8 = h * 0.125;

@@ -147,8 +147,8 @@ inline void sweepTangent(const RodPiece* pieces, int count, const Vec6* jumps, c
     }
     sweep.idle[j] = zero;
     if (zero) continue;
-    const Vec3& c = piece.compliance;
-    const Vec3& u0 = piece.precurvature;
+    const Vec3 c = piece.compliance;  // copies: the step stores below cannot alias them
+    const Vec3 u0 = piece.precurvature;
     const double h = piece.length / piece.steps, h2 = 0.5 * h, h6 = h / 6.0, h8 = h / 8.0;
     typename TangentSweep<K>::Step* steps = sweep.steps.data() + sweep.first_step[j];
     double f[6], df[6][K], u[3], du[3][K];
