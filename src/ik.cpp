@@ -251,6 +251,9 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
       Jz.col(i) = tj.actuation.col(free[i].column()) * range(i);
       if (n > 0) Uz.col(i) = tj.unknowns_per_actuation.col(free[i].column()) * range(i);
     }
+    // The exact coupling Jacobian at q replaces the state's Broyden-aged one:
+    // the predicted trial starts from a first-order point with an exact J.
+    if (n > 0 && tj.coupling_jacobian.rows() == n) state.jacobian = tj.coupling_jacobian;
     fresh = true;
   };
   VectorXd weights = VectorXd::Ones(rows);

@@ -1408,6 +1408,7 @@ TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, c
   out.actuation = total.leftCols(columns);
   // The unknowns' sensitivity in SolverState units (N, N*mm, rad).
   out.unknowns_per_actuation = dx_dinput.leftCols(columns);
+  out.coupling_jacobian = F_x;
   const double F = w.scales.force_n(), M = w.scales.moment_nmm();
   for (const UnknownBlock& block : blocks) {
     out.unknowns_per_actuation.middleRows<3>(block.offset) *= F;

@@ -28,6 +28,11 @@ struct TipJacobian {
   /// columns as above): the first-order change of the equilibrium, so that a
   /// solve at q + dq can start from unknowns + this * dq.
   Eigen::MatrixXd unknowns_per_actuation;
+  /// The coupling residual's Jacobian F_x at the solve (central differences,
+  /// solver units): what SolverState::jacobian holds, so that a warm start
+  /// from this state after a move along unknowns_per_actuation begins with
+  /// an exact Jacobian rather than a Broyden-aged one.
+  Eigen::MatrixXd coupling_jacobian;
   PoseResult tip;  ///< the pose linearised about
   int sweeps = 0;  ///< backward-forward sweeps spent
 };
