@@ -641,6 +641,12 @@ struct Workspace::Impl {
         }
         jacobian_fresh = true;
         need_jacobian = false;
+        // A fresh Jacobian is the longest stretch without a look at the stop
+        // request: look again before the trial sweep.
+        if (stopRequested()) {
+          res.termination = Termination::kCancelled;
+          return res;
+        }
       }
       A.noalias() = J.transpose() * J;
       g.noalias() = J.transpose() * r;

@@ -30,7 +30,7 @@ double probeMs(Client& client) {
 /// status it saw) must leave the only worker free within 10 ms.
 template <typename Stop>
 void expectTheSolveStopsWithinTenMilliseconds(const fs::path& dir, Stop stop, grpc::StatusCode expected) {
-  // No cache: every slow solve is cold (the assembly path, ~100 ms in
+  // No cache: every slow solve is cold (the assembly path, ~70 ms in
   // Release) and a probe is a cold solve of the default system (~1 ms).
   Ccrd ccrd(dir, {"--workers", "1", "--cache-max-entries", "0"});
   ASSERT_TRUE(ccrd.ok());
@@ -39,10 +39,12 @@ void expectTheSolveStopsWithinTenMilliseconds(const fs::path& dir, Stop stop, gr
   for (int i = 0; i < 5; ++i) probes.push_back(probeMs(client));
   std::sort(probes.begin(), probes.end());
   const double baseline = probes[2];
-  // The slow case alone takes ~60 ms in Release (steps 80 times finer than
-  // the default), in LM iterations of at most ~4 ms: the solver looks at the
-  // cancel flag and the deadline between iterations.
-  const v1::Case slow = slowCase(0.03);
+  // The slow case takes ~250 ms in Release the first time (the workspace's
+  // buffers are touched), well over 20 ms later (steps 1000 times finer
+  // than the default), in stretches of at most ~4 ms: the
+  // solver looks at the cancel flag and the deadline between LM iterations
+  // and after every fresh Jacobian.
+  const v1::Case slow = slowCase(0.0025);
   v1::SolveResult unused;
   const Clock::time_point start = Clock::now();
   ASSERT_TRUE(client.solve(slow, &unused).ok());
@@ -107,7 +109,7 @@ TEST_F(ServerTest, PastTheInFlightLimitRequestsFailFastWithResourceExhausted) {
       while (!go.load()) std::this_thread::yield();
       v1::SolveResult result;
       const Clock::time_point start = Clock::now();
-      statuses[i] = client.solve(shifted(slowCase(), -1.0 * i), &result);  // each ~100 ms on the one worker
+      statuses[i] = client.solve(shifted(slowCase(), -1.0 * i), &result);  // each ~30 ms on the one worker
       latency_ms[i] = msSince(start);
     });
   }
@@ -144,7 +146,7 @@ TEST_F(ServerTest, SigtermDrainsInFlightRequestsThenSavesTheCache) {
   for (int i = 0; i < kInFlight; ++i) {
     threads.emplace_back([&, i] {
       v1::SolveResult result;
-      statuses[i] = client.solve(shifted(slowCase(0.03), -1.0 * i), &result);  // ~2 x 150 ms on 2 workers
+      statuses[i] = client.solve(shifted(slowCase(0.0025), -1.0 * i), &result);  // ~2 x 40 ms on 2 workers
     });
   }
   std::this_thread::sleep_for(std::chrono::milliseconds(static_cast<int>(40 * slowdown())));
