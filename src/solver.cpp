@@ -439,16 +439,38 @@ struct Workspace::Impl {
     }
   }
 
-  /// A perturbation of the unknowns per lane: x(columns[l]) += deltas[l].
-  struct UnknownSteps {
+  /// A perturbation per lane for evaluateLanes: lane l moves the unknown
+  /// columns[first + l] by deltas[first + l], except lane t_lane (if >= 0),
+  /// which moves the path parameter *t by dt instead.
+  struct ColumnSteps {
     const int* columns;
     const double* deltas;
+    int first = 0;
+    int t_lane = -1;
+    double* t = nullptr;
+    double dt = 0.0;
     double saved = 0.0;
-    void apply(Eigen::VectorXd& xv, int l) {
-      saved = xv(columns[l]);
-      xv(columns[l]) = saved + deltas[l];
+    /// The same steps from entry `by` on (lanes of a later batch).
+    ColumnSteps shifted(int by) const {
+      ColumnSteps s = *this;
+      s.first = by;
+      return s;
     }
-    void undo(Eigen::VectorXd& xv, int l) { xv(columns[l]) = saved; }
+    void apply(Eigen::VectorXd& xv, int l) {
+      if (l == t_lane) {
+        saved = *t;
+        *t = saved + dt;
+        return;
+      }
+      saved = xv(columns[first + l]);
+      xv(columns[first + l]) = saved + deltas[first + l];
+    }
+    void undo(Eigen::VectorXd& xv, int l) {
+      if (l == t_lane)
+        *t = saved;
+      else
+        xv(columns[first + l]) = saved;
+    }
   };
 
   /// Residuals of up to kLanes perturbed problems (`perturb.apply(x, l)` /
@@ -535,7 +557,12 @@ struct Workspace::Impl {
         columns[6] = columns[0];
         steps[6] = 0.0;
         const bool t_lane = with_t_rate && !t_rate_done && (mask & all_robots) == all_robots;
-        PathLanes perturb{columns, steps, &t, kTangentStep};
+        ColumnSteps perturb{columns, steps};
+        if (t_lane) {
+          perturb.t_lane = 7;
+          perturb.t = &t;
+          perturb.dt = kTangentStep;
+        }
         finite &= evaluateLanes(perturb, t_lane ? 8 : 7, mask, lane_residuals);
         for (int k = 0; k < 6; ++k)
           J.col(columns[k]) = (lane_residuals.col(k) - lane_residuals.col(6)) / steps[k];
@@ -566,30 +593,6 @@ struct Workspace::Impl {
   /// Forward-difference step in the path parameter for dr/dt.
   static constexpr double kTangentStep = 1e-7;
   bool t_rate_done = false;  // the last jacobian(true) left dr/dt in r_t
-
-  /// Lanes 0-6 as UnknownSteps; lane 7 moves the path parameter instead.
-  struct PathLanes {
-    const int* columns;
-    const double* deltas;
-    double* t;
-    double dt;
-    double saved = 0.0;
-    void apply(Eigen::VectorXd& xv, int l) {
-      if (l == 7) {
-        saved = *t;
-        *t = saved + dt;
-        return;
-      }
-      saved = xv(columns[l]);
-      xv(columns[l]) = saved + deltas[l];
-    }
-    void undo(Eigen::VectorXd& xv, int l) {
-      if (l == 7)
-        *t = saved;
-      else
-        xv(columns[l]) = saved;
-    }
-  };
 
   // ---- Levenberg-Marquardt ---------------------------------------------------
 
@@ -1287,30 +1290,17 @@ TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, c
     const uint64_t mask = w.block_robots[b];
     if (lanes) {
       // x +- h e_j for the block's six unknowns.
-      struct Steps {
-        int columns[12];
-        double deltas[12];
-        int offset = 0;
-        double saved = 0.0;
-        Steps shifted(int by) const {
-          Steps s = *this;
-          s.offset = by;
-          return s;
-        }
-        void apply(Eigen::VectorXd& xv, int l) {
-          saved = xv(columns[offset + l]);
-          xv(columns[offset + l]) = saved + deltas[offset + l];
-        }
-        void undo(Eigen::VectorXd& xv, int l) { xv(columns[offset + l]) = saved; }
-      } perturb;
+      int columns_pm[12];
+      double deltas_pm[12];
       double h[6];
       for (int k = 0; k < 6; ++k) {
         const int j = blocks[b].offset + k;
         h[k] = 1e-5 * std::max(1.0, std::abs(w.x(j)));
-        perturb.columns[k] = perturb.columns[6 + k] = j;
-        perturb.deltas[k] = h[k];
-        perturb.deltas[6 + k] = -h[k];
+        columns_pm[k] = columns_pm[6 + k] = j;
+        deltas_pm[k] = h[k];
+        deltas_pm[6 + k] = -h[k];
       }
+      Workspace::Impl::ColumnSteps perturb{columns_pm, deltas_pm};
       centralLanes(perturb, h, 6, mask, F_x, P_x, blocks[b].offset);
       continue;
     }
