@@ -54,40 +54,25 @@ struct RodSweep {
 
 namespace rod {
 
-/// Local-frame balance laws (eq. 13-14 with N = M = 0), d/ds of (n, m), with
-/// the curvature u = K^-1 m + u0 (eq. 15) returned too.
-inline Vec6 derivative(const Vec6& y, const Vec3& compliance, const Vec3& u0, Vec3& u) {
-  // Written out in scalars: this is the innermost loop of every solve.
+/// Local-frame balance laws (eq. 13-14 with N = M = 0): d/ds of y = (n, m)
+/// given the curvature u. Written out in scalars: this is the innermost loop
+/// of every solve.
+inline void balanceLaws(const double* y, const double* u, double* dy) {
   const double n1 = y[0], n2 = y[1], n3 = y[2], m1 = y[3], m2 = y[4], m3 = y[5];
-  const double u1 = compliance[0] * m1 + u0[0];
-  const double u2 = compliance[1] * m2 + u0[1];
-  const double u3 = compliance[2] * m3 + u0[2];
-  u = Vec3(u1, u2, u3);
-  Vec6 dy;
+  const double u1 = u[0], u2 = u[1], u3 = u[2];
   dy[0] = u3 * n2 - u2 * n3;  // -u x n
   dy[1] = u1 * n3 - u3 * n1;
   dy[2] = u2 * n1 - u1 * n2;
   dy[3] = u3 * m2 - u2 * m3 + n2;  // -u x m - e3 x n, with -e3 x n = (n2, -n1, 0)
   dy[4] = u1 * m3 - u3 * m1 - n1;
   dy[5] = u2 * m1 - u1 * m2;
-  return dy;
 }
 
-/// derivative() on raw arrays (the RK4 stages), same equations.
+/// balanceLaws() at y with the curvature u = K^-1 m + u0 (eq. 15), which it
+/// also returns.
 inline void derivativeRaw(const double* y, const Vec3& compliance, const Vec3& u0, double* dy, double* u) {
-  const double n1 = y[0], n2 = y[1], n3 = y[2], m1 = y[3], m2 = y[4], m3 = y[5];
-  const double u1 = compliance[0] * m1 + u0[0];
-  const double u2 = compliance[1] * m2 + u0[1];
-  const double u3 = compliance[2] * m3 + u0[2];
-  u[0] = u1;
-  u[1] = u2;
-  u[2] = u3;
-  dy[0] = u3 * n2 - u2 * n3;
-  dy[1] = u1 * n3 - u3 * n1;
-  dy[2] = u2 * n1 - u1 * n2;
-  dy[3] = u3 * m2 - u2 * m3 + n2;
-  dy[4] = u1 * m3 - u3 * m1 - n1;
-  dy[5] = u2 * m1 - u1 * m2;
+  for (int i = 0; i < 3; ++i) u[i] = compliance[i] * y[3 + i] + u0[i];
+  balanceLaws(y, u, dy);
 }
 
 /// derivativeRaw() at the point at = base - a k, which it also returns, with
@@ -96,19 +81,15 @@ inline void derivativeRaw(const double* y, const Vec3& compliance, const Vec3& u
 inline void stageAt(const double* base, const double* U, const Vec3& compliance, double a, const double* k,
                     double* dy, double* at, double* u) {
   for (int i = 0; i < 6; ++i) at[i] = base[i] - a * k[i];
-  const double n1 = at[0], n2 = at[1], n3 = at[2], m1 = at[3], m2 = at[4], m3 = at[5];
-  const double u1 = U[0] - (a * compliance[0]) * k[3];
-  const double u2 = U[1] - (a * compliance[1]) * k[4];
-  const double u3 = U[2] - (a * compliance[2]) * k[5];
-  u[0] = u1;
-  u[1] = u2;
-  u[2] = u3;
-  dy[0] = u3 * n2 - u2 * n3;
-  dy[1] = u1 * n3 - u3 * n1;
-  dy[2] = u2 * n1 - u1 * n2;
-  dy[3] = u3 * m2 - u2 * m3 + n2;
-  dy[4] = u1 * m3 - u3 * m1 - n1;
-  dy[5] = u2 * m1 - u1 * m2;
+  for (int i = 0; i < 3; ++i) u[i] = U[i] - (a * compliance[i]) * k[3 + i];
+  balanceLaws(at, u, dy);
+}
+
+/// derivativeRaw() for Eigen vectors.
+inline Vec6 derivative(const Vec6& y, const Vec3& compliance, const Vec3& u0, Vec3& u) {
+  Vec6 dy;
+  derivativeRaw(y.data(), compliance, u0, dy.data(), u.data());
+  return dy;
 }
 
 /// Backward sweep from the tip: jumps[j] is the point wrench (local frame)

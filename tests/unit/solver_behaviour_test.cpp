@@ -300,6 +300,16 @@ std::vector<Actuation> shorter(std::vector<Actuation> q, double mm) {
   return q;
 }
 
+/// The cases under tests/data, as test parameters, and their test names.
+const auto kEveryCaseInTestData = ::testing::Values(
+    "paper-supportive", "public-weld-3d", "public-revolute-3d", "public-single-loaded", "public-comanip");
+std::string caseTestName(const ::testing::TestParamInfo<const char*>& info) {
+  std::string name = info.param;
+  for (char& c : name)
+    if (c == '-') c = '_';
+  return name;
+}
+
 class WarmStart : public ::testing::TestWithParam<const char*> {};
 
 /// From the converged state at q, a solve at every insertion 1 mm shorter
@@ -346,15 +356,7 @@ TEST_P(WarmStart, NearbyActuationStaysOnTheBranch) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(SolverBehaviour, WarmStart,
-                         ::testing::Values("paper-supportive", "public-weld-3d", "public-revolute-3d",
-                                           "public-single-loaded", "public-comanip"),
-                         [](const ::testing::TestParamInfo<const char*>& info) {
-                           std::string name = info.param;
-                           for (char& c : name)
-                             if (c == '-') c = '_';
-                           return name;
-                         });
+INSTANTIATE_TEST_SUITE_P(SolverBehaviour, WarmStart, kEveryCaseInTestData, caseTestName);
 
 class CoarsePath : public ::testing::TestWithParam<const char*> {};
 
@@ -386,15 +388,7 @@ TEST_P(CoarsePath, EndsOnTheFullGridPathsEquilibrium) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(SolverBehaviour, CoarsePath,
-                         ::testing::Values("paper-supportive", "public-weld-3d", "public-revolute-3d",
-                                           "public-single-loaded", "public-comanip"),
-                         [](const ::testing::TestParamInfo<const char*>& info) {
-                           std::string name = info.param;
-                           for (char& c : name)
-                             if (c == '-') c = '_';
-                           return name;
-                         });
+INSTANTIATE_TEST_SUITE_P(SolverBehaviour, CoarsePath, kEveryCaseInTestData, caseTestName);
 
 /// Planning along a trajectory: 1 mm insertion steps, each warm-started
 /// from the previous one, never jump branches, and the last one equals a
