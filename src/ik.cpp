@@ -101,6 +101,14 @@ constexpr int kTrialMaxIterations = 15;
 constexpr double kCoarseErrorFactor = 1000.0;
 constexpr double kCoarseErrorMargin = 50.0;
 constexpr double kCoarseTolerance = 1e-6, kFarTolerance = 1e-3;
+/// Far trials also run on a grid this much coarser (as the assembly path
+/// does, SolveOptions::path_step_coarsening): its discretisation error (0.003
+/// mm on the paper case, 0.05 mm on the public revolute one at 4x) is far
+/// below the far tier's error, and a polish on the full grid follows.
+constexpr double kFarStepCoarsening = 4.0;
+/// Coarse-tier trials (error beyond ~0.1 mm) on a 2x coarser grid: 16x less
+/// discretisation error than at 4x (0.003 mm on the public revolute case).
+constexpr double kCoarseStepCoarsening = 2.0;
 /// The trust radius grows to at most this fraction of each input's range
 /// (or the initial radius, if larger): on the paper's case trials of half
 /// the range mostly failed or cost 100+ sweeps in their warm solve, more
@@ -162,7 +170,9 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   trial_options.max_iterations = std::min(options.max_iterations, kTrialMaxIterations);
   SolveOptions coarse_options = trial_options, far_options = trial_options;
   coarse_options.tolerance = std::max(options.tolerance, kCoarseTolerance);
+  coarse_options.max_step_mm = options.max_step_mm * kCoarseStepCoarsening;
   far_options.tolerance = std::max(options.tolerance, kFarTolerance);
+  far_options.max_step_mm = options.max_step_mm * kFarStepCoarsening;
   const double length_mm =
       options.length_scale_mm > 0.0 ? options.length_scale_mm : system.sndLengthScale_mm();
   const double coarse_beyond_mm = std::max(kCoarseErrorFactor * ik.position_tolerance_mm,
