@@ -14,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include "case_test_names.hpp"
 #include "ccr/actuation.hpp"
 #include "ccr/case_io.hpp"
 #include "ccr/ik.hpp"
@@ -150,12 +151,7 @@ TEST_P(JacobianVsResolves, ColumnsAndComplianceAgreeToOneInAMillion) {
 INSTANTIATE_TEST_SUITE_P(PublicCases, JacobianVsResolves,
                          ::testing::Values("public-weld-3d", "public-revolute-3d", "public-single-loaded",
                                            "public-comanip"),
-                         [](const ::testing::TestParamInfo<const char*>& info) {
-                           std::string name = info.param;
-                           for (char& c : name)
-                             if (c == '-') c = '_';
-                           return name;
-                         });
+                         ccr::test::caseTestName);
 
 // ------------------------------------------------------------ actuation names
 

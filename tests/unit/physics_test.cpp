@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "case_test_names.hpp"
 #include "ccr/case.hpp"
 #include "ccr/case_io.hpp"
 #include "ccr/catheters.hpp"
@@ -83,12 +84,7 @@ TEST_P(UnloadedBalance, BaseWrenchesSumToZero) {
 
 INSTANTIATE_TEST_SUITE_P(Physics, UnloadedBalance,
                          ::testing::Values("paper-supportive", "public-weld-3d", "public-revolute-3d"),
-                         [](const ::testing::TestParamInfo<const char*>& info) {
-                           std::string name = info.param;
-                           for (char& c : name)
-                             if (c == '-') c = '_';
-                           return name;
-                         });
+                         ccr::test::caseTestName);
 
 /// The imbalance is discretisation error of 4th order, not a modelling one:
 /// at the default step it is small, and it drops by ~2.5^4 from 2.5 to 1 mm.
@@ -386,10 +382,7 @@ INSTANTIATE_TEST_SUITE_P(
                       ReferenceAnswer{"public-comanip", Vec3(40.140540, 76.060092, 121.880495),
                                       Vec3(0.01319777, 0.02143110, -0.01626940)}),
     [](const ::testing::TestParamInfo<ReferenceAnswer>& info) {
-      std::string name = info.param.name;
-      for (char& c : name)
-        if (c == '-') c = '_';
-      return name;
+      return ccr::test::testNameOfCase(info.param.name);
     });
 
 /// The paper case in full (model.md Sec. 9): the assembled equilibrium, with

@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "case_test_names.hpp"
 #include "ccr/case.hpp"
 #include "ccr/case_io.hpp"
 #include "ccr/options.hpp"
@@ -300,15 +301,9 @@ std::vector<Actuation> shorter(std::vector<Actuation> q, double mm) {
   return q;
 }
 
-/// The cases under tests/data, as test parameters, and their test names.
+/// The cases under tests/data, as test parameters.
 const auto kEveryCaseInTestData = ::testing::Values(
     "paper-supportive", "public-weld-3d", "public-revolute-3d", "public-single-loaded", "public-comanip");
-std::string caseTestName(const ::testing::TestParamInfo<const char*>& info) {
-  std::string name = info.param;
-  for (char& c : name)
-    if (c == '-') c = '_';
-  return name;
-}
 
 class WarmStart : public ::testing::TestWithParam<const char*> {};
 
@@ -356,7 +351,7 @@ TEST_P(WarmStart, NearbyActuationStaysOnTheBranch) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(SolverBehaviour, WarmStart, kEveryCaseInTestData, caseTestName);
+INSTANTIATE_TEST_SUITE_P(SolverBehaviour, WarmStart, kEveryCaseInTestData, ccr::test::caseTestName);
 
 class CoarsePath : public ::testing::TestWithParam<const char*> {};
 
@@ -388,7 +383,7 @@ TEST_P(CoarsePath, EndsOnTheFullGridPathsEquilibrium) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(SolverBehaviour, CoarsePath, kEveryCaseInTestData, caseTestName);
+INSTANTIATE_TEST_SUITE_P(SolverBehaviour, CoarsePath, kEveryCaseInTestData, ccr::test::caseTestName);
 
 /// Planning along a trajectory: 1 mm insertion steps, each warm-started
 /// from the previous one, never jump branches, and the last one equals a
@@ -585,12 +580,7 @@ TEST_P(NoAllocation, RepeatedSolvesDoNotTouchTheHeap) {
 INSTANTIATE_TEST_SUITE_P(SolverBehaviour, NoAllocation,
                          ::testing::Values("paper-supportive", "public-revolute-3d", "public-single-loaded",
                                            "public-comanip"),
-                         [](const ::testing::TestParamInfo<const char*>& info) {
-                           std::string name = info.param;
-                           for (char& c : name)
-                             if (c == '-') c = '_';
-                           return name;
-                         });
+                         ccr::test::caseTestName);
 
 /// The counter itself works (else the test above proves nothing).
 TEST(SolverBehaviour, AllocationCounterCounts) {
