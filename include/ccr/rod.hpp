@@ -76,12 +76,13 @@ inline void derivativeRaw(const double* y, const Vec3& compliance, const Vec3& u
 }
 
 /// derivativeRaw() at the point at = base - a k, which it also returns, with
-/// U = compliance * m_base + u0 given: u = U - a compliance k_m then needs
-/// one multiply-add after k, not two in a row, which shortens the RK4 chain.
-inline void stageAt(const double* base, const double* U, const Vec3& compliance, double a, const double* k,
+/// U = compliance * m_base + u0 and a_compliance = a * compliance given:
+/// u = U - a_compliance k_m then needs one multiply-add after k, not two in
+/// a row, which shortens the RK4 chain.
+inline void stageAt(const double* base, const double* U, const Vec3& a_compliance, double a, const double* k,
                     double* dy, double* at, double* u) {
   for (int i = 0; i < 6; ++i) at[i] = base[i] - a * k[i];
-  for (int i = 0; i < 3; ++i) u[i] = U[i] - (a * compliance[i]) * k[3 + i];
+  for (int i = 0; i < 3; ++i) u[i] = U[i] - a_compliance[i] * k[3 + i];
   balanceLaws(at, u, dy);
 }
 
@@ -134,38 +135,37 @@ inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, 
     }
     // (The integrator is tested once per piece, not per step: a test in the
     // loop costs a fifth of the sweep where the compiler cannot hoist it.)
+    // The stage weights times the compliance are per-piece constants.
+    const double h2 = 0.5 * h, h6 = h * (1.0 / 6.0), h3 = 2.0 * h6, h8 = 0.125 * h;
+    const Vec3 c_h2 = h2 * c, c_h = h * c, c_h6 = h6 * c, c_h8 = h8 * c;
     for (int k = piece.steps - 1; k >= 0; --k) {
       RodStep& step = steps[k];
       // Classic RK4 with step -h (s decreases towards the base), in plain
       // arrays so that the compiler keeps the stages in registers. Every
       // stage is the derivative at base - a k (stageAt): the sweep's speed
-      // is the latency of this chain of stages.
-      double y0[6], U0[3], k1[6], k2[6], k3[6], k4[6], partial[6], Up[3], f_lo[6], tmp[6], u[3];
-      for (int i = 0; i < 6; ++i) {
-        y0[i] = y[i];
-        k1[i] = f_hi[i];
-      }
+      // is the latency and the multiply-add count of this chain of stages.
+      double y0[6], U0[3], k2[6], k3[6], k4[6], partial[6], Up[3], f_lo[6], tmp[6], u[3];
+      for (int i = 0; i < 6; ++i) y0[i] = y[i];
       for (int i = 0; i < 3; ++i) U0[i] = c[i] * y0[3 + i] + u0[i];
-      stageAt(y0, U0, c, 0.5 * h, k1, k2, tmp, u);
-      stageAt(y0, U0, c, 0.5 * h, k2, k3, tmp, u);
-      // The RK4 sum without its last stage, formed while k4 is computed.
-      const double h6 = h * (1.0 / 6.0);
-      for (int i = 0; i < 6; ++i) partial[i] = y0[i] - h6 * (k1[i] + 2.0 * (k2[i] + k3[i]));
+      stageAt(y0, U0, c_h2, h2, f_hi.data(), k2, tmp, u);
+      // The RK4 sum without its last stage, accumulated while the later
+      // stages are computed.
+      for (int i = 0; i < 6; ++i) partial[i] = y0[i] - h6 * f_hi[i] - h3 * k2[i];
+      stageAt(y0, U0, c_h2, h2, k2, k3, tmp, u);
+      for (int i = 0; i < 6; ++i) partial[i] -= h3 * k3[i];
       for (int i = 0; i < 3; ++i) Up[i] = c[i] * partial[3 + i] + u0[i];
-      stageAt(y0, U0, c, h, k3, k4, tmp, u);
+      stageAt(y0, U0, c_h, h, k3, k4, tmp, u);
       // y(s - h) = partial - h/6 k4, and the derivative there.
-      stageAt(partial, Up, c, h6, k4, f_lo, y.data(), u);
-      // Cubic Hermite midpoint from node values and slopes: O(h^4), as RK4.
-      const double h8 = h / 8.0;
-      step.u_hi = u_hi;
-      step.u_lo = Vec3(u[0], u[1], u[2]);
+      stageAt(partial, Up, c_h6, h6, k4, f_lo, y.data(), u);
+      // Cubic Hermite midpoint from node values and slopes: O(h^4), as RK4;
+      // u_mid = c m_mid + u0 = (u_lo + u_hi) / 2 + c h/8 (m'_lo - m'_hi).
       for (int i = 0; i < 3; ++i) {
-        const double m_mid = 0.5 * (y[3 + i] + y0[3 + i]) + h8 * (f_lo[3 + i] - k1[3 + i]);
-        step.u_mid[i] = c[i] * m_mid + u0[i];
-        f_hi[i] = f_lo[i];
-        f_hi[3 + i] = f_lo[3 + i];
+        step.u_hi[i] = u_hi[i];
+        step.u_lo[i] = u[i];
+        step.u_mid[i] = 0.5 * (u[i] + u_hi[i]) + c_h8[i] * (f_lo[3 + i] - f_hi[3 + i]);
+        u_hi[i] = u[i];
       }
-      u_hi = step.u_lo;
+      for (int i = 0; i < 6; ++i) f_hi[i] = f_lo[i];
     }
     state.y_start = y;
   }
@@ -242,12 +242,42 @@ inline void applyStep(Transform& g, const Transform& d) {
   for (int i = 0; i < 9; ++i) g.R.data()[i] = R[i];
 }
 
+/// A pose held as four 4-wide vectors (the columns of R and p, last lane
+/// unused) for the forward sweep's serial composition g <- g D: each column
+/// of the product is then three vector multiply-adds instead of nine
+/// scalar ones, which halves the forward sweep (the composition is bound by
+/// arithmetic throughput, not by its latency). GCC/Clang vector extensions;
+/// without AVX the compiler splits them into SSE pairs.
+struct PoseColumns {
+  typedef double Column __attribute__((vector_size(32)));
+  Column c[4];  // R's columns 0..2, then p
+
+  explicit PoseColumns(const Transform& g) {
+    for (int j = 0; j < 3; ++j) c[j] = Column{g.R(0, j), g.R(1, j), g.R(2, j), 0.0};
+    c[3] = Column{g.p[0], g.p[1], g.p[2], 0.0};
+  }
+  void store(Transform& g) const {
+    for (int j = 0; j < 3; ++j)
+      for (int i = 0; i < 3; ++i) g.R(i, j) = c[j][i];
+    for (int i = 0; i < 3; ++i) g.p[i] = c[3][i];
+  }
+  /// g <- g D with D = (dR column-major, dp).
+  void apply(const double* dR, const double* dp) {
+    const Column r0 = c[0], r1 = c[1], r2 = c[2];
+    c[0] = r0 * dR[0] + r1 * dR[1] + r2 * dR[2];
+    c[1] = r0 * dR[3] + r1 * dR[4] + r2 * dR[5];
+    c[2] = r0 * dR[6] + r1 * dR[7] + r2 * dR[8];
+    c[3] += r0 * dp[0] + r1 * dp[1] + r2 * dp[2];
+  }
+};
+
 /// g <- g D_0 ... D_{steps-1} for the Magnus steps of one loaded piece. The
 /// steps' motions depend only on their own curvatures, so they are computed
 /// kBatch at a time as lanes (vector instructions); only their composition
 /// is serial.
 inline void magnusPiece(double h, const RodStep* steps, int count, Transform& g) {
   constexpr int kBatch = 8;
+  PoseColumns pose(g);
   for (int k0 = 0; k0 < count; k0 += kBatch) {
     const int batch = std::min(kBatch, count - k0);
     double u_lo[3][kBatch], u_mid[3][kBatch], u_hi[3][kBatch], dR[9][kBatch], dp[3][kBatch];
@@ -261,12 +291,13 @@ inline void magnusPiece(double h, const RodStep* steps, int count, Transform& g)
     }
     magnusLanes<kBatch>(h, u_lo, u_mid, u_hi, dR, dp);
     for (int l = 0; l < batch; ++l) {
-      Transform d;
-      for (int i = 0; i < 9; ++i) d.R.data()[i] = dR[i][l];
-      for (int i = 0; i < 3; ++i) d.p[i] = dp[i][l];
-      applyStep(g, d);
+      double dR_l[9], dp_l[3];
+      for (int i = 0; i < 9; ++i) dR_l[i] = dR[i][l];
+      for (int i = 0; i < 3; ++i) dp_l[i] = dp[i][l];
+      pose.apply(dR_l, dp_l);
     }
   }
+  pose.store(g);
 }
 
 /// Forward sweep from the base pose: poses at every piece's ends.
