@@ -28,6 +28,8 @@ std::string SolveOptions::validate() const {
     return "solver.initial_path_step: must lie in (0, 1]";
   if (!(min_path_step > 0.0 && min_path_step <= initial_path_step))
     return "solver.min_path_step: must lie in (0, initial_path_step]";
+  if (!(path_tolerance > 0.0 && path_tolerance <= 1e-2))
+    return "solver.path_tolerance: must lie in (0, 1e-2]";
   if (!(path_step_coarsening >= 1.0 && path_step_coarsening <= 16.0))
     return "solver.path_step_coarsening: must lie in [1, 16]";
   return {};

@@ -818,7 +818,7 @@ struct Workspace::Impl {
     startPath();
     LmResult total;
     // Corrector tolerance on the way: tight enough to stay on the branch.
-    const double path_tolerance = std::max(options.tolerance, 1e-4);
+    const double path_tolerance = std::max(options.tolerance, options.path_tolerance);
     // At t = 1: the answer's own tolerance, unless a polish follows.
     const double end_tolerance = coarse ? path_tolerance : options.tolerance;
     if (!exactTangent()) {
