@@ -99,9 +99,13 @@ struct Workspace::Impl {
   // Path data, per coupling (solver units).
   std::vector<Vec3> gap_position_free;
   std::vector<Vec3> gap_orientation_free;  // free robots: log((R_a R_rel)^T R_b), or the revolute swing
-  std::vector<Mat3> transfer_R;            // prescribed relative rotation of b in a's frame
-  std::vector<Vec3> transfer_r;            // prescribed offset of b in a's frame
-  std::vector<Mat3> lane_transfer_R;       // the same per lane of evaluateLanes: [lane * couplings + c]
+  // exp((1 - t) gap_orientation_free) at open_rotation_t: the same for every
+  // lane and corrector iteration at one t, so computed once per t.
+  std::vector<Mat3> open_rotation;
+  double open_rotation_t = NAN;
+  std::vector<Mat3> transfer_R;       // prescribed relative rotation of b in a's frame
+  std::vector<Vec3> transfer_r;       // prescribed offset of b in a's frame
+  std::vector<Mat3> lane_transfer_R;  // the same per lane of evaluateLanes: [lane * couplings + c]
   std::vector<Vec3> lane_transfer_r;
   std::vector<Vec6> wrench_on_b;    // (N, M), b's frame, solver units
   std::vector<Vec6> object_wrench;  // on each object, object frame, about its origin
@@ -132,6 +136,7 @@ struct Workspace::Impl {
     const size_t couplings = sys.couplings().size();
     gap_position_free.assign(couplings, Vec3::Zero());
     gap_orientation_free.assign(couplings, Vec3::Zero());
+    open_rotation.assign(couplings, Mat3::Identity());
     transfer_R.assign(couplings, Mat3::Identity());
     transfer_r.assign(couplings, Vec3::Zero());
     lane_transfer_R.assign(couplings * kLanes, Mat3::Identity());
@@ -299,6 +304,11 @@ struct Workspace::Impl {
       for (int p = 0; p < work.piece_count; ++p) work.jumps[p].setZero();
     for (Vec6& w : object_wrench) w.setZero();
     const double open = 1.0 - t;  // fraction of each free gap still open
+    if (open != 0.0 && !(open_rotation_t == t)) {
+      for (size_t c = 0; c < sys.couplings().size(); ++c)
+        open_rotation[c] = so3Exp(open * gap_orientation_free[c]);
+      open_rotation_t = t;
+    }
 
     for (const UnknownBlock& block : sys.unknownBlocks()) {
       const Vec6 xb = xv.segment<6>(block.offset);
@@ -313,10 +323,10 @@ struct Workspace::Impl {
           // unknown, in the slot of the axial moment, which is zero).
           const double axial_angle = M.z();
           R_ab = cp.R_rel * rotZ(axial_angle);
-          if (open != 0.0) R_ab = R_ab * so3Exp(open * gap_orientation_free[c]);
+          if (open != 0.0) R_ab = R_ab * open_rotation[c];
           M.z() = 0.0;  // the joint transmits no moment about the shared axis
         } else if (open != 0.0) {
-          R_ab = cp.R_rel * so3Exp(open * gap_orientation_free[c]);
+          R_ab = cp.R_rel * open_rotation[c];
         }
         const Vec3 r_ab = cp.offset_mm / L - open * gap_position_free[c];
         transfer_R[c] = R_ab;
@@ -712,6 +722,7 @@ struct Workspace::Impl {
       gap_position_free[c].setZero();
       gap_orientation_free[c].setZero();
     }
+    open_rotation_t = NAN;
     evaluate(x, r);
     for (const UnknownBlock& block : sys.unknownBlocks()) {
       if (block.kind != UnknownBlock::kCoupling) continue;
@@ -730,6 +741,7 @@ struct Workspace::Impl {
         gap_orientation_free[c] = so3Log(Q);
       }
     }
+    open_rotation_t = NAN;  // the gaps changed
     evaluate(x, r);
   }
 
