@@ -7,13 +7,18 @@
 find_package(gRPC CONFIG REQUIRED)
 set(CCR_GRPC_HEALTH_PROTO_DIR /usr/share/grpc-proto)
 
+# What both front ends of `ccr` share: the command-line splitting.
+add_library(ccr_cli STATIC cli_args.cpp)
+target_include_directories(ccr_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(ccr_cli PUBLIC ccr_model)
+
 add_library(ccr_client STATIC ccr_client.cpp)
 target_include_directories(ccr_client PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(ccr_client PUBLIC ccr_grpc_proto ccr_io gRPC::grpc++)
 
 # The `ccr` target is defined at the top level; its --server mode lives here.
 target_sources(ccr PRIVATE remote.cpp)
-target_link_libraries(ccr PRIVATE ccr_client)
+target_link_libraries(ccr PRIVATE ccr_client ccr_cli)
 
 add_executable(ccr-load ccr_load.cpp)
 target_link_libraries(ccr-load PRIVATE ccr_client Threads::Threads)

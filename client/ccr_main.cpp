@@ -92,65 +92,12 @@ constexpr const char* kUsage =
     "exit status: 0 converged, 3 not converged (result still printed), 2 bad input\n"
     "(one line on stderr naming the field), 1 internal error\n";
 
-using ccr::cli::parseNumbers;
+using ccr::cli::caseFileArgument;
+using ccr::cli::CommandLine;
+using ccr::cli::oneLine;
+using ccr::cli::parseCount;
+using ccr::cli::rejectUnknownOptions;
 using ccr::cli::UsageError;
-
-/// The command line split into the command, its positional arguments and
-/// its --options (each "--name value").
-struct CommandLine {
-  std::string command;
-  std::vector<std::string> positional;
-  std::vector<std::pair<std::string, std::string>> options;
-};
-
-CommandLine parseCommandLine(int argc, char** argv) {
-  CommandLine line;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    if (arg == "--pretty") {
-      line.options.emplace_back(arg, "");
-    } else if (arg.rfind("--", 0) == 0) {
-      const size_t equals = arg.find('=');
-      if (equals != std::string::npos) {
-        line.options.emplace_back(arg.substr(0, equals), arg.substr(equals + 1));
-      } else {
-        if (i + 1 >= argc) throw UsageError{arg + ": needs a value"};
-        line.options.emplace_back(arg, argv[++i]);
-      }
-    } else if (line.command.empty()) {
-      line.command = arg;
-    } else {
-      line.positional.push_back(arg);
-    }
-  }
-  return line;
-}
-
-int parseCount(const std::string& option, const std::string& text, int lo, int hi) {
-  char* end = nullptr;
-  errno = 0;
-  const long value = std::strtol(text.c_str(), &end, 10);
-  if (text.empty() || *end != '\0' || errno == ERANGE)
-    throw UsageError{option + ": \"" + text + "\" is not an integer"};
-  if (value < lo || value > hi)
-    throw UsageError{option + ": " + text + " is outside [" + std::to_string(lo) + ", " + std::to_string(hi) +
-                     "]"};
-  return static_cast<int>(value);
-}
-
-/// The case file of a command: exactly one positional argument.
-std::string caseFileArgument(const CommandLine& line) {
-  if (line.positional.empty()) throw UsageError{line.command + ": missing CASE.json"};
-  if (line.positional.size() > 1)
-    throw UsageError{line.command + ": unexpected argument \"" + line.positional[1] + "\""};
-  return line.positional.front();
-}
-
-void rejectUnknownOptions(const CommandLine& line, const std::vector<std::string>& known) {
-  for (const auto& [name, value] : line.options)
-    if (std::find(known.begin(), known.end(), name) == known.end())
-      throw UsageError{line.command + ": unknown option " + name};
-}
 
 struct LoadedCase {
   ccr::CaseSpec spec;
@@ -412,13 +359,6 @@ std::string jsonQuat(const ccr::Quat& q) {
   return jsonArray(wxyz, 4);
 }
 
-std::optional<std::string> optionValue(const CommandLine& line, const std::string& name) {
-  std::optional<std::string> value;
-  for (const auto& [option, text] : line.options)
-    if (option == name) value = text;
-  return value;
-}
-
 int robotArgument(const ccr::System& system, const std::string& option, const std::string& name) {
   const int index = system.robotIndex(name);
   if (index >= 0) return index;
@@ -471,7 +411,7 @@ int runJacobian(const CommandLine& line) {
   rejectUnknownOptions(line, {"--tip"});
   const LoadedCase loaded = loadCase(caseFileArgument(line), std::nullopt);
   int tip = 0;
-  if (auto name = optionValue(line, "--tip")) tip = robotArgument(loaded.system, "--tip", *name);
+  if (auto name = line.option("--tip")) tip = robotArgument(loaded.system, "--tip", *name);
   ccr::Workspace workspace(loaded.system);
   const ccr::SolveSummary summary =
       ccr::solve(loaded.system, loaded.actuation, loaded.spec.solver, workspace);
@@ -500,37 +440,27 @@ int runJacobian(const CommandLine& line) {
 int runIk(const CommandLine& line) {
   rejectUnknownOptions(line, {"--target-position-mm", "--target-orientation-wxyz", "--free", "--tip",
                               "--tolerance-mm", "--max-iterations", "--restarts"});
+  const ccr::cli::IkArguments args = ccr::cli::parseIkArguments(line);
   ccr::IkTarget target;
-  const auto position = optionValue(line, "--target-position-mm");
-  if (!position) throw UsageError{"ik: --target-position-mm X,Y,Z is required"};
-  const std::vector<double> p = parseNumbers("--target-position-mm", *position, 3, "X,Y,Z");
-  target.position_mm = ccr::Vec3(p[0], p[1], p[2]);
-  if (auto text = optionValue(line, "--target-orientation-wxyz")) {
-    const std::vector<double> q = parseNumbers("--target-orientation-wxyz", *text, 4, "W,X,Y,Z");
-    const ccr::Quat quat(q[0], q[1], q[2], q[3]);
+  target.position_mm =
+      ccr::Vec3(args.target_position_mm[0], args.target_position_mm[1], args.target_position_mm[2]);
+  if (const auto& q = args.target_orientation_wxyz) {
+    const ccr::Quat quat((*q)[0], (*q)[1], (*q)[2], (*q)[3]);
     if (!(quat.norm() > 1e-12))
-      throw UsageError{"--target-orientation-wxyz: \"" + *text +
-                       "\" has norm 0; a rotation needs a non-zero "
-                       "quaternion"};
+      throw UsageError{"--target-orientation-wxyz: \"" + *line.option("--target-orientation-wxyz") +
+                       "\" has norm 0; a rotation needs a non-zero quaternion"};
     target.orientation = quat;
   }
   ccr::IkOptions ik;
-  if (auto text = optionValue(line, "--tolerance-mm")) {
-    const double tol = parseNumbers("--tolerance-mm", *text, 1, "T")[0];
-    if (!(tol > 0.0)) throw UsageError{"--tolerance-mm: " + *text + " is not positive"};
-    ik.position_tolerance_mm = tol;
-  }
-  if (auto text = optionValue(line, "--max-iterations"))
-    ik.max_iterations = parseCount("--max-iterations", *text, 1, 100000);
+  if (args.tolerance_mm) ik.position_tolerance_mm = *args.tolerance_mm;
+  if (args.max_iterations) ik.max_iterations = *args.max_iterations;
   // Restarts from a coarse continuation grid over the free inputs, built
   // only if the run from the case's actuation ends in a local minimum.
-  ik.max_restarts = 6;
+  ik.max_restarts = args.restarts.value_or(6);
   ik.seed_samples_on_failure = 729;
-  if (auto text = optionValue(line, "--restarts")) ik.max_restarts = parseCount("--restarts", *text, 0, 1000);
   const LoadedCase loaded = loadCase(caseFileArgument(line), std::nullopt);
-  if (auto name = optionValue(line, "--tip")) ik.tip_robot = robotArgument(loaded.system, "--tip", *name);
-  if (auto list = optionValue(line, "--free"))
-    ik.free = ccr::parseActuationList(loaded.system, *list, "--free");
+  if (auto name = line.option("--tip")) ik.tip_robot = robotArgument(loaded.system, "--tip", *name);
+  if (auto list = line.option("--free")) ik.free = ccr::parseActuationList(loaded.system, *list, "--free");
   ccr::Workspace workspace(loaded.system);
   const ccr::IkSummary s =
       ccr::solveIk(loaded.system, loaded.actuation, target, loaded.spec.solver, ik, workspace);
@@ -563,17 +493,16 @@ ccr::svg::Plot sectionPlot(const ccr::SectionPlane& plane, const std::string& ti
 int runWorkspace(const CommandLine& line) {
   rejectUnknownOptions(line, {"--samples", "--robot", "--csv", "--svg", "--vary"});
   ccr::WorkspaceOptions wo;
-  if (auto text = optionValue(line, "--samples"))
-    wo.samples = parseCount("--samples", *text, 1, static_cast<int>(ccr::kMaxWorkspaceSamples));
+  if (auto samples = ccr::cli::sampleCount(line)) wo.samples = *samples;
   LoadedCase loaded = loadCase(caseFileArgument(line), std::nullopt);
-  const auto robot = optionValue(line, "--robot");
+  const auto robot = line.option("--robot");
   if (robot) robotArgument(loaded.system, "--robot", *robot);
-  const auto csv_path = optionValue(line, "--csv");
-  const auto svg_path = optionValue(line, "--svg");
+  const auto csv_path = line.option("--csv");
+  const auto svg_path = line.option("--svg");
   // The system sampled: the case, or the one robot alone, uncoupled.
   const ccr::CaseSpec spec = robot ? ccr::singleRobotCase(loaded.spec, *robot, "--robot") : loaded.spec;
   const ccr::System system = ccr::System::build(spec);
-  if (auto list = optionValue(line, "--vary")) wo.vary = ccr::parseActuationList(system, *list, "--vary");
+  if (auto list = line.option("--vary")) wo.vary = ccr::parseActuationList(system, *list, "--vary");
   std::FILE* csv = csv_path ? openOutput("--csv", *csv_path) : nullptr;
   std::FILE* svg = svg_path ? openOutput("--svg", *svg_path) : nullptr;
 
@@ -636,20 +565,16 @@ int runWorkspace(const CommandLine& line) {
 
 int runDexterity(const CommandLine& line) {
   rejectUnknownOptions(line, {"--point-mm", "--samples", "--svg", "--vary", "--free", "--tip"});
-  const auto point_text = optionValue(line, "--point-mm");
-  if (!point_text) throw UsageError{"dexterity: --point-mm X,Y,Z is required"};
-  const std::vector<double> p = parseNumbers("--point-mm", *point_text, 3, "X,Y,Z");
+  const std::vector<double> p = ccr::cli::dexterityPoint(line);
   const ccr::Vec3 point(p[0], p[1], p[2]);
   ccr::DexterityOptions dopt;
-  if (auto text = optionValue(line, "--samples"))
-    dopt.samples = parseCount("--samples", *text, 1, static_cast<int>(ccr::kMaxWorkspaceSamples));
+  if (auto samples = ccr::cli::sampleCount(line)) dopt.samples = *samples;
   const LoadedCase loaded = loadCase(caseFileArgument(line), std::nullopt);
   const ccr::System& system = loaded.system;
-  if (auto name = optionValue(line, "--tip")) dopt.tip_robot = robotArgument(system, "--tip", *name);
-  if (auto list = optionValue(line, "--vary")) dopt.vary = ccr::parseActuationList(system, *list, "--vary");
-  if (auto list = optionValue(line, "--free"))
-    dopt.ik.free = ccr::parseActuationList(system, *list, "--free");
-  const auto svg_path = optionValue(line, "--svg");
+  if (auto name = line.option("--tip")) dopt.tip_robot = robotArgument(system, "--tip", *name);
+  if (auto list = line.option("--vary")) dopt.vary = ccr::parseActuationList(system, *list, "--vary");
+  if (auto list = line.option("--free")) dopt.ik.free = ccr::parseActuationList(system, *list, "--free");
+  const auto svg_path = line.option("--svg");
   std::FILE* svg = svg_path ? openOutput("--svg", *svg_path) : nullptr;
   dopt.progress = progressBar("dexterity");
 
@@ -712,15 +637,14 @@ int runDexterity(const CommandLine& line) {
 
 int runReport(const CommandLine& line) {
   rejectUnknownOptions(line, {"--out", "--samples", "--repeats"});
-  const auto dir = optionValue(line, "--out");
+  const auto dir = line.option("--out");
   if (!dir) throw UsageError{"report: --out DIR is required"};
   if (line.positional.size() > 1)
     throw UsageError{"report: unexpected argument \"" + line.positional[1] + "\""};
   ccr::ReportOptions options;
-  if (auto text = optionValue(line, "--samples"))
+  if (auto text = line.option("--samples"))
     options.workspace_samples = parseCount("--samples", *text, 100, 1000000);
-  if (auto text = optionValue(line, "--repeats"))
-    options.timing_repeats = parseCount("--repeats", *text, 1, 10000);
+  if (auto text = line.option("--repeats")) options.timing_repeats = parseCount("--repeats", *text, 1, 10000);
   const ccr::CaseSpec spec =
       line.positional.empty() ? ccr::paperCase() : ccr::loadCaseFile(line.positional[0]);
   ccr::System::build(spec);  // validate before any work
@@ -746,7 +670,7 @@ int run(int argc, char** argv) {
     }
     if (arg == "--server" || arg.rfind("--server=", 0) == 0) return ccr::cli::runRemote(argc, argv);
   }
-  const CommandLine line = parseCommandLine(argc, argv);
+  const CommandLine line = ccr::cli::parseCommandLine(argc, argv, {"--pretty"});
   if (line.command.empty()) throw UsageError{"missing command; try ccr --help"};
   if (line.command == "solve") return runSolve(line);
   if (line.command == "bench") return runBench(line);
@@ -756,13 +680,6 @@ int run(int argc, char** argv) {
   if (line.command == "dexterity") return runDexterity(line);
   if (line.command == "report") return runReport(line);
   throw UsageError{"unknown command \"" + line.command + "\"; try ccr --help"};
-}
-
-/// Errors go out as exactly one line, whatever a name quoted in them holds.
-std::string oneLine(std::string message) {
-  for (char& c : message)
-    if (c == '\n' || c == '\r') c = ' ';
-  return message;
 }
 
 }  // namespace

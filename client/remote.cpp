@@ -63,73 +63,15 @@ struct CallFailed {
   grpc::Status status;
 };
 
-struct RemoteLine {
-  std::string command;
-  std::vector<std::string> positional;
-  std::vector<std::pair<std::string, std::string>> options;
-
-  std::optional<std::string> option(const std::string& name) const {
-    std::optional<std::string> value;
-    for (const auto& [n, v] : options)
-      if (n == name) value = v;
-    return value;
-  }
-  bool has(const std::string& name) const { return option(name).has_value(); }
-};
-
 const std::vector<std::string> kFlagsWithoutValue = {"--pretty", "--tls", "--help"};
-
-RemoteLine parse(int argc, char** argv) {
-  RemoteLine line;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
-    if (arg.rfind("--", 0) == 0) {
-      const size_t equals = arg.find('=');
-      if (equals != std::string::npos) {
-        line.options.emplace_back(arg.substr(0, equals), arg.substr(equals + 1));
-      } else if (std::find(kFlagsWithoutValue.begin(), kFlagsWithoutValue.end(), arg) !=
-                 kFlagsWithoutValue.end()) {
-        line.options.emplace_back(arg, "");
-      } else {
-        if (i + 1 >= argc) throw UsageError{arg + ": needs a value"};
-        line.options.emplace_back(arg, argv[++i]);
-      }
-    } else if (line.command.empty()) {
-      line.command = arg;
-    } else {
-      line.positional.push_back(arg);
-    }
-  }
-  return line;
-}
 
 const std::vector<std::string> kConnectionOptions = {
     "--server", "--timeout-ms", "--tls", "--tls-ca", "--tls-cert", "--tls-key", "--tls-server-name"};
 
-void allowOnly(const RemoteLine& line, std::vector<std::string> known) {
+/// Refuses options of `line` other than `known` and the connection's.
+void allowOnly(const CommandLine& line, std::vector<std::string> known) {
   known.insert(known.end(), kConnectionOptions.begin(), kConnectionOptions.end());
-  for (const auto& [name, value] : line.options)
-    if (std::find(known.begin(), known.end(), name) == known.end())
-      throw UsageError{line.command + ": unknown option " + name};
-}
-
-int parseCount(const std::string& option, const std::string& text, int lo, int hi) {
-  char* end = nullptr;
-  errno = 0;
-  const long value = std::strtol(text.c_str(), &end, 10);
-  if (text.empty() || *end != '\0' || errno == ERANGE)
-    throw UsageError{option + ": \"" + text + "\" is not an integer"};
-  if (value < lo || value > hi)
-    throw UsageError{option + ": " + text + " is outside [" + std::to_string(lo) + ", " + std::to_string(hi) +
-                     "]"};
-  return static_cast<int>(value);
-}
-
-std::string positionalCase(const RemoteLine& line, size_t index = 0) {
-  if (line.positional.size() <= index) throw UsageError{line.command + ": missing CASE.json"};
-  if (line.positional.size() > index + 1)
-    throw UsageError{line.command + ": unexpected argument \"" + line.positional[index + 1] + "\""};
-  return line.positional[index];
+  rejectUnknownOptions(line, known);
 }
 
 /// The case file as the message the server reads; a malformed document is
@@ -142,7 +84,7 @@ v1::Case readCaseMessage(const std::string& path) {
   return caseMessageFromJson(text.str());
 }
 
-ClientOptions connection(const RemoteLine& line) {
+ClientOptions connection(const CommandLine& line) {
   ClientOptions options;
   options.target = *line.option("--server");
   if (options.target.empty()) throw UsageError{"--server: needs HOST:PORT"};
@@ -207,9 +149,9 @@ std::string messageJson(const google::protobuf::Message& message, bool pretty) {
 // commands
 // ---------------------------------------------------------------------------
 
-int remoteSolve(Client& client, const RemoteLine& line) {
+int remoteSolve(Client& client, const CommandLine& line) {
   allowOnly(line, {"--shape-points", "--pretty"});
-  v1::Case request = readCaseMessage(positionalCase(line));
+  v1::Case request = readCaseMessage(caseFileArgument(line));
   if (auto n = line.option("--shape-points"))
     request.set_shape_points(parseCount("--shape-points", *n, 0, kMaxShapePoints));
   v1::SolveResult result;
@@ -221,10 +163,10 @@ int remoteSolve(Client& client, const RemoteLine& line) {
   return result.converged() ? kExitOk : kExitNotConverged;
 }
 
-int remoteJacobian(Client& client, const RemoteLine& line) {
+int remoteJacobian(Client& client, const CommandLine& line) {
   allowOnly(line, {"--tip"});
   v1::JacobianRequest request;
-  *request.mutable_problem() = readCaseMessage(positionalCase(line));
+  *request.mutable_problem() = readCaseMessage(caseFileArgument(line));
   request.set_tip_robot(line.option("--tip").value_or(""));
   v1::JacobianResult j;
   check(client.jacobian(request, &j));
@@ -253,13 +195,7 @@ int remoteJacobian(Client& client, const RemoteLine& line) {
 
 /// "a,b,c" as the request's repeated names.
 void addNames(const std::string& list, google::protobuf::RepeatedPtrField<std::string>* out) {
-  size_t start = 0;
-  for (;;) {
-    const size_t comma = list.find(',', start);
-    out->Add(list.substr(start, comma == std::string::npos ? std::string::npos : comma - start));
-    if (comma == std::string::npos) break;
-    start = comma + 1;
-  }
+  for (const std::string& name : splitList(list)) out->Add(std::string(name));
 }
 
 std::string jsonNumber(double value) {  // timings: 6 significant digits, as in-process
@@ -280,33 +216,24 @@ std::string jsonVec3(const google::protobuf::RepeatedField<double>& v, int first
   return v.size() >= first + 3 ? jsonRow(v, first, 3) : "null";
 }
 
-void rejectSvg(const RemoteLine& line) {
+void rejectSvg(const CommandLine& line) {
   if (line.has("--svg"))
     throw UsageError{line.command +
                      ": --svg is drawn in-process only (run without --server); --csv works remotely"};
 }
 
-int remoteIk(Client& client, const RemoteLine& line) {
+int remoteIk(Client& client, const CommandLine& line) {
   allowOnly(line, {"--target-position-mm", "--target-orientation-wxyz", "--free", "--tip", "--tolerance-mm",
                    "--max-iterations", "--restarts"});
   v1::IkRequest request;
-  const auto position = line.option("--target-position-mm");
-  if (!position) throw UsageError{"ik: --target-position-mm X,Y,Z is required"};
-  for (double v : parseNumbers("--target-position-mm", *position, 3, "X,Y,Z"))
-    request.add_target_position_mm(v);
-  if (auto text = line.option("--target-orientation-wxyz"))
-    for (double v : parseNumbers("--target-orientation-wxyz", *text, 4, "W,X,Y,Z"))
-      request.add_target_orientation_wxyz(v);
-  if (auto text = line.option("--tolerance-mm")) {
-    const double tol = parseNumbers("--tolerance-mm", *text, 1, "T")[0];
-    if (!(tol > 0.0)) throw UsageError{"--tolerance-mm: " + *text + " is not positive"};
-    request.set_position_tolerance_mm(tol);
-  }
-  if (auto text = line.option("--max-iterations"))
-    request.set_max_iterations(parseCount("--max-iterations", *text, 1, 100000));
-  if (auto text = line.option("--restarts"))
-    request.set_max_restarts(parseCount("--restarts", *text, 0, 1000));
-  *request.mutable_problem() = readCaseMessage(positionalCase(line));
+  const IkArguments args = parseIkArguments(line);
+  for (double v : args.target_position_mm) request.add_target_position_mm(v);
+  if (args.target_orientation_wxyz)
+    for (double v : *args.target_orientation_wxyz) request.add_target_orientation_wxyz(v);
+  if (args.tolerance_mm) request.set_position_tolerance_mm(*args.tolerance_mm);
+  if (args.max_iterations) request.set_max_iterations(*args.max_iterations);
+  if (args.restarts) request.set_max_restarts(*args.restarts);
+  *request.mutable_problem() = readCaseMessage(caseFileArgument(line));
   request.set_tip_robot(line.option("--tip").value_or(""));
   if (auto list = line.option("--free")) addNames(*list, request.mutable_free());
   v1::IkResult s;
@@ -332,12 +259,12 @@ int remoteIk(Client& client, const RemoteLine& line) {
   return s.converged() ? kExitOk : kExitNotConverged;
 }
 
-int remoteWorkspace(Client& client, const RemoteLine& line) {
+int remoteWorkspace(Client& client, const CommandLine& line) {
   allowOnly(line, {"--samples", "--robot", "--csv", "--svg", "--vary"});
   rejectSvg(line);
   v1::WorkspaceRequest request;
-  if (auto text = line.option("--samples")) request.set_samples(parseCount("--samples", *text, 1, 10000000));
-  *request.mutable_problem() = readCaseMessage(positionalCase(line));
+  if (auto samples = sampleCount(line)) request.set_samples(*samples);
+  *request.mutable_problem() = readCaseMessage(caseFileArgument(line));
   request.set_robot(line.option("--robot").value_or(""));
   if (auto list = line.option("--vary")) addNames(*list, request.mutable_vary());
   const auto csv_path = line.option("--csv");
@@ -387,15 +314,13 @@ int remoteWorkspace(Client& client, const RemoteLine& line) {
   return w.converged() > 0 ? kExitOk : kExitNotConverged;
 }
 
-int remoteDexterity(Client& client, const RemoteLine& line) {
+int remoteDexterity(Client& client, const CommandLine& line) {
   allowOnly(line, {"--point-mm", "--samples", "--svg", "--vary", "--free", "--tip"});
   rejectSvg(line);
   v1::DexterityRequest request;
-  const auto point = line.option("--point-mm");
-  if (!point) throw UsageError{"dexterity: --point-mm X,Y,Z is required"};
-  for (double v : parseNumbers("--point-mm", *point, 3, "X,Y,Z")) request.add_point_mm(v);
-  if (auto text = line.option("--samples")) request.set_samples(parseCount("--samples", *text, 1, 10000000));
-  *request.mutable_problem() = readCaseMessage(positionalCase(line));
+  for (double v : dexterityPoint(line)) request.add_point_mm(v);
+  if (auto samples = sampleCount(line)) request.set_samples(*samples);
+  *request.mutable_problem() = readCaseMessage(caseFileArgument(line));
   request.set_tip_robot(line.option("--tip").value_or(""));
   if (auto list = line.option("--vary")) addNames(*list, request.mutable_vary());
   if (auto list = line.option("--free")) addNames(*list, request.mutable_free());
@@ -419,7 +344,7 @@ int remoteDexterity(Client& client, const RemoteLine& line) {
   return d.converged() > 0 ? kExitOk : kExitNotConverged;
 }
 
-int remoteHealth(Client& client, const RemoteLine& line) {
+int remoteHealth(Client& client, const CommandLine& line) {
   allowOnly(line, {});
   if (line.positional.size() > 1)
     throw UsageError{"health: unexpected argument \"" + line.positional[1] + "\""};
@@ -430,7 +355,7 @@ int remoteHealth(Client& client, const RemoteLine& line) {
   return status == "SERVING" ? kExitOk : kExitNotConverged;
 }
 
-int remoteSystems(Client& client, const RemoteLine& line) {
+int remoteSystems(Client& client, const CommandLine& line) {
   allowOnly(line, {"--pretty"});
   if (!line.positional.empty())
     throw UsageError{"systems: unexpected argument \"" + line.positional[0] + "\""};
@@ -440,27 +365,21 @@ int remoteSystems(Client& client, const RemoteLine& line) {
   return kExitOk;
 }
 
-int remoteRegister(Client& client, const RemoteLine& line) {
+int remoteRegister(Client& client, const CommandLine& line) {
   allowOnly(line, {"--pretty"});
   if (line.positional.empty()) throw UsageError{"register: missing ID"};
-  const v1::Case description = readCaseMessage(positionalCase(line, 1));
+  const v1::Case description = readCaseMessage(caseFileArgument(line, 1));
   v1::SystemInfo info;
   check(client.registerSystem(line.positional[0], description, &info));
   std::cout << messageJson(info, line.has("--pretty")) << "\n";
   return kExitOk;
 }
 
-std::string oneLine(std::string message) {
-  for (char& c : message)
-    if (c == '\n' || c == '\r') c = ' ';
-  return message;
-}
-
 }  // namespace
 
 int runRemote(int argc, char** argv) {
   try {
-    const RemoteLine line = parse(argc, argv);
+    const CommandLine line = parseCommandLine(argc, argv, kFlagsWithoutValue);
     if (line.has("--help")) {
       std::cout << kRemoteUsage;
       return kExitOk;
