@@ -7,8 +7,9 @@
 find_package(gRPC CONFIG REQUIRED)
 set(CCR_GRPC_HEALTH_PROTO_DIR /usr/share/grpc-proto)
 
-# What both front ends of `ccr` share: the command-line splitting.
-add_library(ccr_cli STATIC cli_args.cpp)
+# What both front ends of `ccr` share: the command-line splitting and the
+# analysis commands' JSON (in-process and --server print the same bytes).
+add_library(ccr_cli STATIC cli_args.cpp analysis_json.cpp)
 target_include_directories(ccr_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(ccr_cli PUBLIC ccr_model)
 

@@ -26,6 +26,7 @@
 #include <string>
 #include <vector>
 
+#include "analysis_json.hpp"
 #include "ccr/case_io.hpp"
 #include "ccr/ik.hpp"
 #include "ccr/jacobian.hpp"
@@ -94,6 +95,9 @@ constexpr const char* kUsage =
 
 using ccr::cli::caseFileArgument;
 using ccr::cli::CommandLine;
+using ccr::cli::jsonBool;
+using ccr::cli::jsonNumber;
+using ccr::cli::jsonString;
 using ccr::cli::oneLine;
 using ccr::cli::parseCount;
 using ccr::cli::rejectUnknownOptions;
@@ -159,20 +163,11 @@ struct Timings {
   }
 };
 
-std::string jsonNumber(double value) {
-  if (!std::isfinite(value)) return "null";
-  char buffer[32];
-  std::snprintf(buffer, sizeof buffer, "%.6g", value);
-  return buffer;
-}
-
 std::string jsonTimings(const Timings& t) {
   if (t.samples_us.empty()) return "null";
   return "{\"median\": " + jsonNumber(t.quantile(0.5)) + ", \"p90\": " + jsonNumber(t.quantile(0.9)) +
          ", \"min\": " + jsonNumber(*std::min_element(t.samples_us.begin(), t.samples_us.end())) + "}";
 }
-
-const char* jsonBool(bool b) { return b ? "true" : "false"; }
 
 /// The operative (first robot's) tip pose of the last solve in `workspace`.
 ccr::PoseResult operativeTip(const ccr::System& system, const std::vector<ccr::Actuation>& q,
@@ -321,44 +316,6 @@ int runBench(const CommandLine& line) {
 // analysis: jacobian, ik, workspace, dexterity, report
 // ---------------------------------------------------------------------------
 
-/// Full precision for model outputs (17 significant digits round-trip).
-std::string jsonExact(double value) {
-  if (!std::isfinite(value)) return "null";
-  char buffer[32];
-  std::snprintf(buffer, sizeof buffer, "%.17g", value);
-  return buffer;
-}
-
-std::string jsonString(const std::string& text) {
-  std::string out = "\"";
-  for (char c : text) {
-    if (c == '"' || c == '\\') {
-      out += '\\';
-      out += c;
-    } else if (static_cast<unsigned char>(c) < 0x20) {
-      char escaped[8];
-      std::snprintf(escaped, sizeof escaped, "\\u%04x", c);
-      out += escaped;
-    } else {
-      out += c;
-    }
-  }
-  return out + "\"";
-}
-
-template <typename Vector>
-std::string jsonArray(const Vector& v, int n) {
-  std::string out = "[";
-  for (int i = 0; i < n; ++i) out += (i ? ", " : "") + jsonExact(v[i]);
-  return out + "]";
-}
-
-std::string jsonQuat(const ccr::Quat& q) {
-  const ccr::Quat u = q.normalized();
-  const double wxyz[4] = {u.w(), u.x(), u.y(), u.z()};
-  return jsonArray(wxyz, 4);
-}
-
 int robotArgument(const ccr::System& system, const std::string& option, const std::string& name) {
   const int index = system.robotIndex(name);
   if (index >= 0) return index;
@@ -397,16 +354,6 @@ std::function<void(long long, long long)> progressBar(const std::string& label) 
   };
 }
 
-std::string actuationJson(const ccr::System& system, const std::vector<ccr::Actuation>& q) {
-  std::string out = "{";
-  for (size_t i = 0; i < q.size(); ++i)
-    out += (i ? ", " : "") + jsonString(system.robots()[i].name) +
-           ": {\"insertion_mm\": " + jsonExact(q[i].insertion_mm) +
-           ", \"rotation_rad\": " + jsonExact(q[i].rotation_rad) +
-           ", \"curvature_per_mm\": " + jsonExact(q[i].curvature_per_mm) + "}";
-  return out + "}";
-}
-
 int runJacobian(const CommandLine& line) {
   rejectUnknownOptions(line, {"--tip"});
   const LoadedCase loaded = loadCase(caseFileArgument(line), std::nullopt);
@@ -417,23 +364,19 @@ int runJacobian(const CommandLine& line) {
       ccr::solve(loaded.system, loaded.actuation, loaded.spec.solver, workspace);
   const ccr::TipJacobian j =
       ccr::tipJacobian(loaded.system, loaded.actuation, loaded.spec.solver, workspace, tip);
-  std::ostringstream out;
-  out << "{\"converged\": " << jsonBool(summary.converged && j.converged)
-      << ", \"robot\": " << jsonString(loaded.system.robots()[tip].name)
-      << ", \"rows\": [\"px\", \"py\", \"pz\", \"rx\", \"ry\", \"rz\"], "
-         "\"columns\": [";
-  for (size_t c = 0; c < j.columns.size(); ++c) out << (c ? ", " : "") << jsonString(j.columns[c]);
-  out << "], \"jacobian\": [";
+  ccr::cli::JacobianView view;
+  view.converged = summary.converged && j.converged;
+  view.robot = loaded.system.robots()[tip].name;
+  view.columns = j.columns;
   for (int r = 0; r < 6; ++r) {
-    out << (r ? ", " : "") << "[";
-    for (int c = 0; c < j.actuation.cols(); ++c) out << (c ? ", " : "") << jsonExact(j.actuation(r, c));
-    out << "]";
+    view.jacobian.emplace_back(j.actuation.cols());
+    for (int c = 0; c < j.actuation.cols(); ++c) view.jacobian.back()[c] = j.actuation(r, c);
+    view.compliance.emplace_back(6);
+    for (int c = 0; c < 6; ++c) view.compliance.back()[c] = j.compliance(r, c);
   }
-  out << "], \"compliance\": [";
-  for (int r = 0; r < 6; ++r) out << (r ? ", " : "") << jsonArray(j.compliance.row(r), 6);
-  out << "], \"tip_position_mm\": " << jsonArray(j.tip.position_mm, 3)
-      << ", \"tip_orientation_wxyz\": " << jsonQuat(j.tip.orientation) << "}\n";
-  std::cout << out.str();
+  view.tip_position_mm = j.tip.position_mm;
+  view.tip_orientation = j.tip.orientation;
+  std::cout << ccr::cli::jacobianJson(view) << "\n";
   return summary.converged ? kExitConverged : kExitNotConverged;
 }
 
@@ -464,16 +407,22 @@ int runIk(const CommandLine& line) {
   ccr::Workspace workspace(loaded.system);
   const ccr::IkSummary s =
       ccr::solveIk(loaded.system, loaded.actuation, target, loaded.spec.solver, ik, workspace);
-  std::cout << "{\"converged\": " << jsonBool(s.converged)
-            << ", \"termination\": " << jsonString(ccr::ikTerminationName(s.termination))
-            << ", \"actuation\": " << actuationJson(loaded.system, s.actuation)
-            << ", \"position_error_mm\": " << jsonExact(s.position_error_mm)
-            << ", \"orientation_error_rad\": " << jsonExact(s.orientation_error_rad)
-            << ", \"tip_position_mm\": " << jsonArray(s.tip.position_mm, 3)
-            << ", \"tip_orientation_wxyz\": " << jsonQuat(s.tip.orientation)
-            << ", \"iterations\": " << s.iterations << ", \"solves\": " << s.solves
-            << ", \"jacobians\": " << s.jacobians << ", \"restarts\": " << s.restarts
-            << ", \"time_us\": " << jsonNumber(s.time_us) << "}\n";
+  ccr::cli::IkView view;
+  view.converged = s.converged;
+  view.termination = ccr::ikTerminationName(s.termination);
+  for (size_t r = 0; r < s.actuation.size(); ++r)
+    view.actuation.push_back({loaded.system.robots()[r].name, s.actuation[r].insertion_mm,
+                              s.actuation[r].rotation_rad, s.actuation[r].curvature_per_mm});
+  view.position_error_mm = s.position_error_mm;
+  view.orientation_error_rad = s.orientation_error_rad;
+  view.tip_position_mm = s.tip.position_mm;
+  view.tip_orientation = s.tip.orientation;
+  view.iterations = s.iterations;
+  view.solves = s.solves;
+  view.jacobians = s.jacobians;
+  view.restarts = s.restarts;
+  view.time_us = s.time_us;
+  std::cout << ccr::cli::ikJson(view) << "\n";
   return s.converged ? kExitConverged : kExitNotConverged;
 }
 
@@ -547,19 +496,19 @@ int runWorkspace(const CommandLine& line) {
     plot.points("entry points", bases, {"#000000", 1.5, 4.0, false, 1.0});
     writeAndClose(svg, "--svg", *svg_path, plot.render(720, 640));
   }
-  std::cout << "{\"samples\": " << w.samples << ", \"converged\": " << w.converged
-            << ", \"not_converged\": " << (w.samples - w.converged)
-            << ", \"bounds_mm\": {\"min\": " << (w.converged ? jsonArray(w.min_mm, 3) : "null")
-            << ", \"max\": " << (w.converged ? jsonArray(w.max_mm, 3) : "null")
-            << "}, \"volume_mm3\": " << jsonExact(w.hull_volume_mm3) << ", \"volume_method\": \"convex_hull\""
-            << ", \"robot\": " << jsonString(system.robots()[wo.tip_robot].name) << ", \"grid\": {";
+  ccr::cli::WorkspaceView view;
+  view.samples = w.samples;
+  view.converged = w.converged;
+  view.min_mm = w.min_mm;
+  view.max_mm = w.max_mm;
+  view.volume_mm3 = w.hull_volume_mm3;
+  view.robot = system.robots()[wo.tip_robot].name;
   for (size_t i = 0; i < w.varied.size(); ++i)
-    std::cout << (i ? ", " : "") << jsonString(ccr::actuationName(system, w.varied[i])) << ": "
-              << w.grid_counts[i];
-  std::cout << "}, \"cold_solves\": " << w.cold_solves
-            << ", \"sweeps_per_sample\": " << jsonNumber(static_cast<double>(w.sweeps) / w.samples)
-            << ", \"time_s\": " << jsonNumber(w.time_s)
-            << ", \"samples_per_s\": " << jsonNumber(w.samples / std::max(w.time_s, 1e-9)) << "}\n";
+    view.grid.emplace_back(ccr::actuationName(system, w.varied[i]), w.grid_counts[i]);
+  view.cold_solves = w.cold_solves;
+  view.sweeps = w.sweeps;
+  view.time_s = w.time_s;
+  std::cout << ccr::cli::workspaceJson(view) << "\n";
   return w.converged > 0 ? kExitConverged : kExitNotConverged;
 }
 
@@ -617,21 +566,21 @@ int runDexterity(const CommandLine& line) {
     plot.points("target point", {plane.project(point)}, {"#000000", 1.5, 4.5, false, 1.0});
     writeAndClose(svg, "--svg", *svg_path, plot.render(720, 640));
   }
-  std::ostringstream out;
-  out << "{\"samples\": " << d.samples << ", \"converged\": " << d.converged
-      << ", \"point_mm\": " << jsonArray(point, 3) << ", \"robot\": " << jsonString(tip_name)
-      << ", \"directions\": [";
-  for (size_t i = 0; i < d.reached.size(); ++i)
-    out << (i ? ", " : "") << jsonArray(d.reached[i].direction, 3);
-  out << "], \"cone_axis\": " << jsonArray(d.cone_axis, 3)
-      << ", \"cone_half_angle_deg\": " << jsonExact(d.cone_half_angle_deg);
+  ccr::cli::DexterityView view;
+  view.samples = d.samples;
+  view.converged = d.converged;
+  view.point_mm = point;
+  view.robot = tip_name;
+  for (const ccr::DexteritySample& reached : d.reached) view.directions.push_back(reached.direction);
+  view.cone_axis = d.cone_axis;
+  view.cone_half_angle_deg = d.cone_half_angle_deg;
   if (single) {
-    out << ", \"single_robot\": {\"robot\": " << jsonString(tip_name)
-        << ", \"converged\": " << jsonBool(single->converged > 0) << ", \"direction\": "
-        << (single->converged > 0 ? jsonArray(single->reached.front().direction, 3) : "null") << "}";
+    view.single_robot.emplace();
+    view.single_robot->converged = single->converged > 0;
+    if (view.single_robot->converged) view.single_robot->direction = single->reached.front().direction;
   }
-  out << ", \"time_s\": " << jsonNumber(d.time_s) << "}\n";
-  std::cout << out.str();
+  view.time_s = d.time_s;
+  std::cout << ccr::cli::dexterityJson(view) << "\n";
   return d.converged > 0 ? kExitConverged : kExitNotConverged;
 }
 

@@ -1,14 +1,11 @@
 #include "remote.hpp"
-#include "cli_args.hpp"
 
 #include <google/protobuf/util/json_util.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cerrno>
-#include <cmath>
 #include <cstdio>
-#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <iostream>
@@ -17,10 +14,12 @@
 #include <string>
 #include <vector>
 
+#include "analysis_json.hpp"
 #include "ccr/case_io.hpp"
 #include "ccr/math.hpp"
 #include "ccr/validate.hpp"
 #include "ccr_client.hpp"
+#include "cli_args.hpp"
 
 namespace ccr::cli {
 
@@ -104,35 +103,22 @@ void check(const grpc::Status& status) {
   if (!status.ok()) throw CallFailed{status};
 }
 
-// JSON printing as the in-process commands print it (17 significant digits).
-std::string jsonExact(double value) {
-  if (!std::isfinite(value)) return "null";
-  char buffer[32];
-  std::snprintf(buffer, sizeof buffer, "%.17g", value);
-  return buffer;
+// The server's flat repeated numbers as the views of analysis_json.hpp.
+using Numbers = google::protobuf::RepeatedField<double>;
+
+std::vector<double> rowOf(const Numbers& values, int first, int count) {
+  return std::vector<double>(values.begin() + first, values.begin() + first + count);
 }
 
-std::string jsonString(const std::string& text) {
-  std::string out = "\"";
-  for (char c : text) {
-    if (c == '"' || c == '\\') {
-      out += '\\';
-      out += c;
-    } else if (static_cast<unsigned char>(c) < 0x20) {
-      char escaped[8];
-      std::snprintf(escaped, sizeof escaped, "\\u%04x", c);
-      out += escaped;
-    } else {
-      out += c;
-    }
-  }
-  return out + "\"";
+/// Three values from `first` on; none if the reply is short.
+std::optional<Vec3> vec3At(const Numbers& values, int first = 0) {
+  if (values.size() < first + 3) return std::nullopt;
+  return Vec3(values.Get(first), values.Get(first + 1), values.Get(first + 2));
 }
 
-std::string jsonRow(const google::protobuf::RepeatedField<double>& values, int first, int count) {
-  std::string out = "[";
-  for (int i = 0; i < count; ++i) out += (i ? ", " : "") + jsonExact(values.Get(first + i));
-  return out + "]";
+/// [w, x, y, z]; the identity if the reply has none.
+Quat quatOf(const Numbers& wxyz) {
+  return wxyz.size() == 4 ? Quat(wxyz.Get(0), wxyz.Get(1), wxyz.Get(2), wxyz.Get(3)) : Quat::Identity();
 }
 
 std::string messageJson(const google::protobuf::Message& message, bool pretty) {
@@ -171,49 +157,24 @@ int remoteJacobian(Client& client, const CommandLine& line) {
   v1::JacobianResult j;
   check(client.jacobian(request, &j));
   const int columns = j.columns_size();
-  std::ostringstream out;
-  out << "{\"converged\": " << (j.converged() ? "true" : "false") << ", \"robot\": " << jsonString(j.robot())
-      << ", \"rows\": [\"px\", \"py\", \"pz\", \"rx\", \"ry\", \"rz\"], \"columns\": [";
-  for (int c = 0; c < columns; ++c) out << (c ? ", " : "") << jsonString(j.columns(c));
-  out << "], \"jacobian\": [";
+  JacobianView view;
+  view.converged = j.converged();
+  view.robot = j.robot();
+  view.columns.assign(j.columns().begin(), j.columns().end());
+  // A reply whose matrices do not have the announced shape prints no rows.
   for (int r = 0; r < 6 && j.jacobian_size() == 6 * columns; ++r)
-    out << (r ? ", " : "") << jsonRow(j.jacobian(), r * columns, columns);
-  out << "], \"compliance\": [";
+    view.jacobian.push_back(rowOf(j.jacobian(), r * columns, columns));
   for (int r = 0; r < 6 && j.compliance_size() == 36; ++r)
-    out << (r ? ", " : "") << jsonRow(j.compliance(), r * 6, 6);
-  const auto& o = j.tip().orientation_wxyz();
-  Quat q = o.size() == 4 ? Quat(o.Get(0), o.Get(1), o.Get(2), o.Get(3)) : Quat::Identity();
-  q.normalize();
-  const double wxyz[4] = {q.w(), q.x(), q.y(), q.z()};
-  out << "], \"tip_position_mm\": "
-      << (j.tip().position_mm_size() == 3 ? jsonRow(j.tip().position_mm(), 0, 3) : "null")
-      << ", \"tip_orientation_wxyz\": [" << jsonExact(wxyz[0]) << ", " << jsonExact(wxyz[1]) << ", "
-      << jsonExact(wxyz[2]) << ", " << jsonExact(wxyz[3]) << "]}\n";
-  std::cout << out.str();
+    view.compliance.push_back(rowOf(j.compliance(), r * 6, 6));
+  if (j.tip().position_mm_size() == 3) view.tip_position_mm = vec3At(j.tip().position_mm());
+  view.tip_orientation = quatOf(j.tip().orientation_wxyz());
+  std::cout << jacobianJson(view) << "\n";
   return j.solve().converged() ? kExitOk : kExitNotConverged;
 }
 
 /// "a,b,c" as the request's repeated names.
 void addNames(const std::string& list, google::protobuf::RepeatedPtrField<std::string>* out) {
   for (const std::string& name : splitList(list)) out->Add(std::string(name));
-}
-
-std::string jsonNumber(double value) {  // timings: 6 significant digits, as in-process
-  if (!std::isfinite(value)) return "null";
-  char buffer[32];
-  std::snprintf(buffer, sizeof buffer, "%.6g", value);
-  return buffer;
-}
-
-std::string jsonQuat(const google::protobuf::RepeatedField<double>& o) {
-  Quat q = o.size() == 4 ? Quat(o.Get(0), o.Get(1), o.Get(2), o.Get(3)) : Quat::Identity();
-  q.normalize();
-  return "[" + jsonExact(q.w()) + ", " + jsonExact(q.x()) + ", " + jsonExact(q.y()) + ", " +
-         jsonExact(q.z()) + "]";
-}
-
-std::string jsonVec3(const google::protobuf::RepeatedField<double>& v, int first = 0) {
-  return v.size() >= first + 3 ? jsonRow(v, first, 3) : "null";
 }
 
 void rejectSvg(const CommandLine& line) {
@@ -238,24 +199,23 @@ int remoteIk(Client& client, const CommandLine& line) {
   if (auto list = line.option("--free")) addNames(*list, request.mutable_free());
   v1::IkResult s;
   check(client.inverseKinematics(request, &s));
-  std::ostringstream out;
-  out << "{\"converged\": " << (s.converged() ? "true" : "false")
-      << ", \"termination\": " << jsonString(s.termination()) << ", \"actuation\": {";
+  IkView view;
+  view.converged = s.converged();
+  view.termination = s.termination();
   for (int r = 0; r < s.actuation_size(); ++r) {
     const v1::Actuation& a = s.actuation(r);
-    out << (r ? ", " : "") << jsonString(s.robots(r))
-        << ": {\"insertion_mm\": " << jsonExact(a.insertion_mm())
-        << ", \"rotation_rad\": " << jsonExact(a.rotation_rad())
-        << ", \"curvature_per_mm\": " << jsonExact(a.curvature_per_mm()) << "}";
+    view.actuation.push_back({s.robots(r), a.insertion_mm(), a.rotation_rad(), a.curvature_per_mm()});
   }
-  out << "}, \"position_error_mm\": " << jsonExact(s.position_error_mm())
-      << ", \"orientation_error_rad\": " << jsonExact(s.orientation_error_rad())
-      << ", \"tip_position_mm\": " << jsonVec3(s.tip().position_mm())
-      << ", \"tip_orientation_wxyz\": " << jsonQuat(s.tip().orientation_wxyz())
-      << ", \"iterations\": " << s.iterations() << ", \"solves\": " << s.solves()
-      << ", \"jacobians\": " << s.jacobians() << ", \"restarts\": " << s.restarts()
-      << ", \"time_us\": " << jsonNumber(s.time_us()) << "}\n";
-  std::cout << out.str();
+  view.position_error_mm = s.position_error_mm();
+  view.orientation_error_rad = s.orientation_error_rad();
+  view.tip_position_mm = vec3At(s.tip().position_mm());
+  view.tip_orientation = quatOf(s.tip().orientation_wxyz());
+  view.iterations = s.iterations();
+  view.solves = s.solves();
+  view.jacobians = s.jacobians();
+  view.restarts = s.restarts();
+  view.time_us = s.time_us();
+  std::cout << ikJson(view) << "\n";
   return s.converged() ? kExitOk : kExitNotConverged;
 }
 
@@ -297,20 +257,19 @@ int remoteWorkspace(Client& client, const CommandLine& line) {
     const bool ok = std::fwrite(text.data(), 1, text.size(), csv) == text.size();
     if (std::fclose(csv) != 0 || !ok) throw UsageError{"--csv: cannot write \"" + *csv_path + "\""};
   }
-  std::ostringstream out;
-  out << "{\"samples\": " << w.samples() << ", \"converged\": " << w.converged()
-      << ", \"not_converged\": " << (w.samples() - w.converged())
-      << ", \"bounds_mm\": {\"min\": " << (w.converged() ? jsonVec3(w.min_mm()) : "null")
-      << ", \"max\": " << (w.converged() ? jsonVec3(w.max_mm()) : "null")
-      << "}, \"volume_mm3\": " << jsonExact(w.volume_mm3()) << ", \"volume_method\": \"convex_hull\""
-      << ", \"robot\": " << jsonString(w.robot()) << ", \"grid\": {";
+  WorkspaceView view;
+  view.samples = w.samples();
+  view.converged = w.converged();
+  view.min_mm = vec3At(w.min_mm());
+  view.max_mm = vec3At(w.max_mm());
+  view.volume_mm3 = w.volume_mm3();
+  view.robot = w.robot();
   for (int i = 0; i < w.varied_size() && i < w.grid_counts_size(); ++i)
-    out << (i ? ", " : "") << jsonString(w.varied(i)) << ": " << w.grid_counts(i);
-  out << "}, \"cold_solves\": " << w.cold_solves() << ", \"sweeps_per_sample\": "
-      << jsonNumber(static_cast<double>(w.sweeps()) / std::max<long long>(1, w.samples()))
-      << ", \"time_s\": " << jsonNumber(w.time_s())
-      << ", \"samples_per_s\": " << jsonNumber(w.samples() / std::max(w.time_s(), 1e-9)) << "}\n";
-  std::cout << out.str();
+    view.grid.emplace_back(w.varied(i), w.grid_counts(i));
+  view.cold_solves = w.cold_solves();
+  view.sweeps = w.sweeps();
+  view.time_s = w.time_s();
+  std::cout << workspaceJson(view) << "\n";
   return w.converged() > 0 ? kExitOk : kExitNotConverged;
 }
 
@@ -326,21 +285,20 @@ int remoteDexterity(Client& client, const CommandLine& line) {
   if (auto list = line.option("--free")) addNames(*list, request.mutable_free());
   v1::DexterityResult d;
   check(client.dexterity(request, &d));
-  std::ostringstream out;
-  out << "{\"samples\": " << d.samples() << ", \"converged\": " << d.converged()
-      << ", \"point_mm\": " << jsonVec3(d.point_mm()) << ", \"robot\": " << jsonString(d.robot())
-      << ", \"directions\": [";
-  for (int i = 0; i + 2 < d.directions_size(); i += 3) out << (i ? ", " : "") << jsonVec3(d.directions(), i);
-  out << "], \"cone_axis\": " << jsonVec3(d.cone_axis())
-      << ", \"cone_half_angle_deg\": " << jsonExact(d.cone_half_angle_deg());
-  if (d.has_single_robot_converged()) {
-    out << ", \"single_robot\": {\"robot\": " << jsonString(d.robot())
-        << ", \"converged\": " << (d.single_robot_converged() ? "true" : "false")
-        << ", \"direction\": " << (d.single_robot_converged() ? jsonVec3(d.single_robot_direction()) : "null")
-        << "}";
-  }
-  out << ", \"time_s\": " << jsonNumber(d.time_s()) << "}\n";
-  std::cout << out.str();
+  DexterityView view;
+  view.samples = d.samples();
+  view.converged = d.converged();
+  view.point_mm = vec3At(d.point_mm());
+  view.robot = d.robot();
+  for (int i = 0; i + 2 < d.directions_size(); i += 3) view.directions.push_back(*vec3At(d.directions(), i));
+  view.cone_axis = vec3At(d.cone_axis());
+  view.cone_half_angle_deg = d.cone_half_angle_deg();
+  // Set only when the case has other robots to take away.
+  if (d.has_single_robot_converged())
+    view.single_robot =
+        DexterityView::SingleRobot{d.single_robot_converged(), vec3At(d.single_robot_direction())};
+  view.time_s = d.time_s();
+  std::cout << dexterityJson(view) << "\n";
   return d.converged() > 0 ? kExitOk : kExitNotConverged;
 }
 
