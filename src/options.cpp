@@ -28,6 +28,8 @@ std::string SolveOptions::validate() const {
     return "solver.initial_path_step: must lie in (0, 1]";
   if (!(min_path_step > 0.0 && min_path_step <= initial_path_step))
     return "solver.min_path_step: must lie in (0, initial_path_step]";
+  if (!(max_path_step >= min_path_step && max_path_step <= 1.0))
+    return "solver.max_path_step: must lie in [min_path_step, 1]";
   if (!(path_tolerance > 0.0 && path_tolerance <= 1e-2))
     return "solver.path_tolerance: must lie in (0, 1e-2]";
   if (!(path_step_coarsening >= 1.0 && path_step_coarsening <= 16.0))

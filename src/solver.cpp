@@ -771,14 +771,18 @@ struct Workspace::Impl {
   /// crossing within one step (both bending axes of a nearly isotropic column
   /// buckling close together), which the sign of det J cannot see. A complex
   /// pair crossing the imaginary axis changes only the first, a pair meeting
-  /// on the negative real axis only the second; neither is a singular point
-  /// (both happen on the public cases).
+  /// on the negative real axis only the second (by two); neither is a
+  /// singular point (both happen on the public cases). An odd change of the
+  /// real count is a sign change of det J whatever else happened in the
+  /// step: some real eigenvalue crossed zero (with a pair meeting on the
+  /// real axis, the counts change by -1 and +1), or the step jumped to
+  /// another branch; on random actuations of the paper pair both happen.
   struct Spectrum {
     int negative = 0;       // eigenvalues with negative real part
     int real_negative = 0;  // real eigenvalues below zero
     bool crossedFrom(const Spectrum& before) const {
       const int d_all = negative - before.negative, d_real = real_negative - before.real_negative;
-      return d_real != 0 && d_all == d_real;
+      return d_real % 2 != 0 || (d_real != 0 && d_all == d_real);
     }
   };
   Spectrum spectrum() {
@@ -805,8 +809,12 @@ struct Workspace::Impl {
   }
 
   /// A fold or bifurcation found within a longer step is located by crossing
-  /// it again in steps of at most this.
-  static constexpr double kLocateStep = 1.0 / 32.0;
+  /// it again in steps of at most this. Fine, because a path that passes
+  /// close to a bifurcation without crossing it (a nearly planar pair: an
+  /// imperfect pitchfork) seems to cross it in coarse steps: on 3000 random
+  /// actuations of the paper pair, 1/32 flagged 6 such paths that a path of
+  /// 512 equal steps follows without a crossing, 1/256 one.
+  static constexpr double kLocateStep = 1.0 / 256.0;
 
   /// Predictor-corrector continuation from t = 0 to 1 with an adaptive step.
   /// Predictor: the secant through the last two path points (free), or the
@@ -840,7 +848,7 @@ struct Workspace::Impl {
     bool tangent_exact = true;
     bool have_curvature = false;  // path_curvature holds d2x/dt2 from the last step
     Spectrum spectrum_before = spectrum();
-    double dt = options.initial_path_step;
+    double dt = std::min(options.initial_path_step, options.max_path_step);
     int attempts = 0;
     while (t < 1.0) {
       if (++attempts > options.max_continuation_steps) {
@@ -948,7 +956,7 @@ struct Workspace::Impl {
       // that needed a large correction is not lengthened further.
       const double correction = predicted > 0.0 ? corrected / predicted : 0.0;
       if (step.iterations <= 3 && correction < 0.15)
-        dt = std::min(1.0, 2.0 * dt);
+        dt = std::min(options.max_path_step, 2.0 * dt);
       else if (step.iterations > 6 || correction > 0.3)
         dt = std::max(options.min_path_step, 0.5 * dt);
     }

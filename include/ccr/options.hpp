@@ -70,13 +70,17 @@ struct SolveOptions {
   int max_continuation_steps = 200;
   double initial_path_step = 0.25;
   double min_path_step = 1.0 / 4096.0;
+  /// Longest step the step control may take; 1 lets it grow freely. Small
+  /// values give a reference path (tests compare the adaptive path with
+  /// one of 512 equal steps).
+  double max_path_step = 1.0;
   /// Corrector tolerance at the points of the path before its end (and at
   /// its end when a full-grid polish follows): they only have to keep the
-  /// path on its branch, whose check compares corrections with predictor
-  /// moves of 1e-2..1e-1. Measured on the paper case: cold 63 us at 1e-4
-  /// (4 path steps), 53 us at 1e-3 (3 steps), the same equilibrium on every
-  /// public case from 1e-5 to 3e-3.
-  double path_tolerance = 1e-3;
+  /// path on its branch. Measured against a path of 512 equal steps on 3000
+  /// random actuations of the paper pair: 1e-3 ends on another equilibrium
+  /// 9 times (3 unflagged), 1e-4 twice (1 unflagged); on the paper case 1e-3
+  /// would save a path step (cold 53 us instead of 63), not worth it.
+  double path_tolerance = 1e-4;
   /// The assembly path is followed with steps this many times max_step_mm
   /// and only its end point is solved on the full grid: the path only has to
   /// stay on the branch, and a coarser grid's equilibria lie within its

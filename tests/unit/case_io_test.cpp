@@ -633,6 +633,9 @@ TEST(Validate, SolverOptionsAndShapePoints) {
   expectInvalid(
       paperCase(), [](CaseSpec& s) { s.solver.tolerance = NAN; }, "solver.tolerance", "");
   expectInvalid(
+      paperCase(), [](CaseSpec& s) { s.solver.max_path_step = 1e-6; }, "solver.max_path_step",
+      "[min_path_step, 1]");
+  expectInvalid(
       paperCase(), [](CaseSpec& s) { s.solver.path_tolerance = 0.5; }, "solver.path_tolerance", "(0, 1e-2]");
   expectInvalid(
       paperCase(), [](CaseSpec& s) { s.solver.initial_wrench.resize(2); }, "solver.initial_wrench",

@@ -385,6 +385,47 @@ TEST_P(CoarsePath, EndsOnTheFullGridPathsEquilibrium) {
 
 INSTANTIATE_TEST_SUITE_P(SolverBehaviour, CoarsePath, kEveryCaseInTestData, ccr::test::caseTestName);
 
+/// The adaptive assembly path against a path of 512 equal steps on the full
+/// grid, on actuations of the paper pair where it used to end elsewhere:
+/// random draws (insertions 60-140 / 20-80 mm, rotations within 0.5 rad,
+/// knob curvatures within 0.035 /mm) on which large path steps jumped to
+/// another branch unflagged (a sign change of det J hidden by a complex pair
+/// meeting on the real axis in the same step), or flagged a crossing that
+/// the fine path passes without one (an imperfect pitchfork).
+TEST(SolverBehaviour, AdaptivePathEndsWhereAFineEqualStepPathEnds) {
+  const CaseSpec spec = loadCase("paper-supportive");
+  const System system = System::build(spec);
+  const std::vector<std::vector<Actuation>> hard = {
+      {{93.630070783167284, 0.26243658821854621, 0.0031434287332476477},
+       {69.533012547425145, -0.088969286561086769, 0.0054365910449406547}},
+      {{75.613519177492634, 0.043901989260689334, 0.010178387555684612},
+       {67.221196955573575, -0.080354009866798859, 0.030432549653451591}},
+      {{70.475663206257934, -0.034556184369732235, -0.024916468041084765},
+       {56.075891381689296, 0.0042685022495255742, 0.027915928718965966}},
+      {{125.65599625578194, -0.26631341394326752, -0.0053608797847004459},
+       {76.613411180217497, 0.08549895051613543, 0.023806781345858338}},
+      {{65.578868565741303, 0.3880484209984506, 0.01731709452744128},
+       {40.070777315157549, -0.058793767958498999, 0.021593409614683704}},
+  };
+  SolveOptions fine = spec.solver;
+  fine.path_step_coarsening = 1.0;
+  fine.initial_path_step = fine.max_path_step = 1.0 / 512.0;
+  fine.path_tolerance = 1e-8;
+  fine.max_continuation_steps = 5000;
+  Workspace ws(system);
+  for (size_t k = 0; k < hard.size(); ++k) {
+    SCOPED_TRACE("actuation " + std::to_string(k));
+    const SolveSummary reference = solve(system, hard[k], fine, ws);
+    ASSERT_TRUE(reference.converged) << reference.briefReport();
+    ASSERT_FALSE(reference.branch_ambiguous) << reference.briefReport();
+    const Vec3 expected = tipPose(system, ws, 0).position_mm;
+    const SolveSummary s = solve(system, hard[k], spec.solver, ws);
+    ASSERT_TRUE(s.converged) << s.briefReport();
+    EXPECT_FALSE(s.branch_ambiguous) << s.briefReport();
+    EXPECT_LT((tipPose(system, ws, 0).position_mm - expected).norm(), 1e-6) << s.briefReport();
+  }
+}
+
 /// Planning along a trajectory: 1 mm insertion steps, each warm-started
 /// from the previous one, never jump branches, and the last one equals a
 /// warm chain's cold counterpart when that is on the same branch.
