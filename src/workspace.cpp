@@ -253,7 +253,7 @@ WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& option
     if (whole_grid && have_previous[column] && history >= 1 && k % row_length > 0) {
       in_row = 1;
       if (along_row && have_previous[column_hist[1]] && k % row_length > 1) in_row = 2;
-      if (three && have_previous[column_hist[2]] && k % row_length > 2) in_row = 3;
+      if (in_row == 2 && three && have_previous[column_hist[2]] && k % row_length > 2) in_row = 3;
       if (!have_previous[column_hist[0]]) in_row = 0;
     }
     if (in_row > 0) {

@@ -575,6 +575,23 @@ TEST(Workspace, CountsAddUpAndNonConvergedSamplesAreLeftOut) {
   EXPECT_THROW(sampleWorkspace(system, spec.solver, huge, ws), InvalidInput);
 }
 
+TEST(Workspace, FailedSamplesInThePreviousRowDoNotBreakTheRowPredictor) {
+  // The row predictor extrapolates differences to the previous row's
+  // samples; one of them missing (not converged) must drop the
+  // extrapolation's order, not read an empty state (this grid crashed).
+  const CaseSpec spec = loadCase("public-revolute-3d");
+  const System system = System::build(spec);
+  Workspace ws(system);
+  WorkspaceOptions wo;
+  wo.samples = 20;
+  wo.vary = parseActuationList(system, "operative.insertion_mm,operative.rotation_rad", "vary");
+  const WorkspaceResult w = sampleWorkspace(system, spec.solver, wo, ws);
+  EXPECT_EQ(w.samples, 20);
+  EXPECT_LT(w.converged, w.samples);  // the grid has the failures this is about
+  EXPECT_GT(w.converged, 0);
+  EXPECT_EQ(static_cast<long long>(w.tips_mm.size()), w.converged);
+}
+
 TEST(Workspace, CcrReachesFartherSidewaysThanOneCatheter) {
   // Paper Sec. IV-B, Fig. 5a: the operative tip's lateral extent in the
   // bending plane, with the operative's insertion and knob (and, for the
