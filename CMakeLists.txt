@@ -60,6 +60,7 @@ add_library(ccr_model STATIC
   src/options.cpp
   src/system.cpp
   src/solver.cpp
+  src/eigenvalues.cpp
   src/validate.cpp
   src/actuation.cpp src/ik.cpp src/workspace.cpp src/svg.cpp src/report.cpp)
 target_include_directories(ccr_model PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include

@@ -12,13 +12,13 @@
 #include <Eigen/LU>
 #include <chrono>
 #include <cmath>
-#include <complex>
 #include <cstdint>
 #include <stdexcept>
 
 #include "ccr/jacobian.hpp"
 #include "ccr/rod.hpp"
 #include "ccr/rod_lanes.hpp"
+#include "eigenvalues.hpp"
 
 namespace ccr {
 namespace {
@@ -119,15 +119,16 @@ struct Workspace::Impl {
   Eigen::MatrixXd lane_residuals;  // n x kLanes
   Eigen::LDLT<Eigen::MatrixXd> ldlt;
   Eigen::PartialPivLU<Eigen::MatrixXd> lu;
-  Eigen::EigenSolver<Eigen::MatrixXd> eigen;
-  Eigen::EigenSolver<Mat6> eigen6;  // one coupling: fixed size, measured 2x faster
+  // spectrum(): J's copy (overwritten) and its eigenvalues.
+  Eigen::MatrixXd spectrum_scratch;
+  Eigen::VectorXd eigen_re, eigen_im;
 
   SolveSummary summary;
   bool jacobian_fresh = false;
   int probe_robot = -1;              // tipJacobian: an extra tip load on this robot
   Vec6 probe_wrench = Vec6::Zero();  // local frame, solver units  // J is an exact forward difference at x
 
-  explicit Impl(const System& sys) : system(&sys), n(sys.unknownCount()), ldlt(n), lu(n), eigen(n) {
+  explicit Impl(const System& sys) : system(&sys), n(sys.unknownCount()), ldlt(n), lu(n) {
     robots.resize(sys.robots().size());
     for (size_t i = 0; i < robots.size(); ++i) {
       const int segments = static_cast<int>(sys.robots()[i].segments.size());
@@ -148,6 +149,9 @@ struct Workspace::Impl {
                                &path_curvature, &g, &dx, &diag, &weights, &r_t})
       v->setZero(n);
     J.setZero(n, n);
+    spectrum_scratch.setZero(n, n);
+    eigen_re.setZero(n);
+    eigen_im.setZero(n);
     lane_residuals.setZero(n, kLanes);
     A.setZero(n, n);
     load_block_offset.assign(sys.loads().size(), -1);
@@ -788,16 +792,17 @@ struct Workspace::Impl {
   Spectrum spectrum() {
     Spectrum out;
     if (n == 0) return out;
-    if (n == 6) {
-      eigen6.compute(J, /*computeEigenvectors=*/false);
-    } else {
-      eigen.compute(J, /*computeEigenvectors=*/false);
+    spectrum_scratch = J;
+    if (!hessenbergQrEigenvalues(spectrum_scratch.data(), n, eigen_re.data(), eigen_im.data())) {
+      // Not seen on any case; Eigen's general solver as the fallback (allocates).
+      Eigen::EigenSolver<Eigen::MatrixXd> general(J, /*computeEigenvectors=*/false);
+      eigen_re = general.eigenvalues().real();
+      eigen_im = general.eigenvalues().imag();
     }
     for (int i = 0; i < n; ++i) {
-      const std::complex<double> lambda = n == 6 ? eigen6.eigenvalues()(i) : eigen.eigenvalues()(i);
-      if (lambda.real() >= 0.0) continue;
+      if (eigen_re(i) >= 0.0) continue;
       ++out.negative;
-      if (lambda.imag() == 0.0) ++out.real_negative;
+      if (eigen_im(i) == 0.0) ++out.real_negative;
     }
     return out;
   }
