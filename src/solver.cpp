@@ -71,6 +71,40 @@ void twistSwing(const Mat3& Q, double& twist, Vec3& swing) {
 /// on this machine where six cost 3.2.
 constexpr int kLanes = 8;
 
+/// Solves A y = b for symmetric positive definite A by a plain Cholesky
+/// factorisation into `factor` (lower triangle), overwriting b with y: the
+/// LM normal equations of a few unknowns, where Eigen's pivoting LDLT costs
+/// more than the arithmetic. False (b unchanged) if a pivot is not
+/// positive, e.g. a singular J with vanishing damping.
+bool choleskySolveInPlace(const Eigen::MatrixXd& A, Eigen::MatrixXd& factor, Eigen::VectorXd& b) {
+  const int n = static_cast<int>(A.rows());
+  double* L = factor.data();  // column-major, L(i, j) = L[i + n j]
+  for (int j = 0; j < n; ++j) {
+    double d = A(j, j);
+    for (int k = 0; k < j; ++k) d -= L[j + n * k] * L[j + n * k];
+    if (!(d > 0.0)) return false;
+    const double root = std::sqrt(d);
+    L[j + n * j] = root;
+    const double inverse = 1.0 / root;
+    for (int i = j + 1; i < n; ++i) {
+      double v = A(i, j);
+      for (int k = 0; k < j; ++k) v -= L[i + n * k] * L[j + n * k];
+      L[i + n * j] = v * inverse;
+    }
+  }
+  for (int i = 0; i < n; ++i) {  // L z = b
+    double v = b(i);
+    for (int k = 0; k < i; ++k) v -= L[i + n * k] * b(k);
+    b(i) = v / L[i + n * i];
+  }
+  for (int i = n - 1; i >= 0; --i) {  // L^T y = z
+    double v = b(i);
+    for (int k = i + 1; k < n; ++k) v -= L[k + n * i] * b(k);
+    b(i) = v / L[i + n * i];
+  }
+  return true;
+}
+
 struct RobotWork {
   std::vector<RodPiece> pieces;
   std::vector<rod::LaneJump<kLanes>> lane_jumps;
@@ -118,6 +152,7 @@ struct Workspace::Impl {
   Eigen::MatrixXd J, A;
   Eigen::MatrixXd lane_residuals;  // n x kLanes
   Eigen::LDLT<Eigen::MatrixXd> ldlt;
+  Eigen::MatrixXd cholesky;  // choleskySolveInPlace's factor
   Eigen::PartialPivLU<Eigen::MatrixXd> lu;
   // spectrum(): J's copy (overwritten) and its eigenvalues.
   Eigen::MatrixXd spectrum_scratch;
@@ -150,6 +185,7 @@ struct Workspace::Impl {
       v->setZero(n);
     J.setZero(n, n);
     spectrum_scratch.setZero(n, n);
+    cholesky.setZero(n, n);
     eigen_re.setZero(n);
     eigen_im.setZero(n);
     lane_residuals.setZero(n, kLanes);
@@ -671,9 +707,12 @@ struct Workspace::Impl {
       for (int i = 0; i < n; ++i) diag(i) = std::max(diag(i), std::max(A(i, i), 1e-30));
       for (;;) {
         for (int i = 0; i < n; ++i) A(i, i) += lambda * diag(i);
-        ldlt.compute(A);
         dx = -g;
-        ldlt.solveInPlace(dx);
+        if (!choleskySolveInPlace(A, cholesky, dx)) {
+          ldlt.compute(A);  // (nearly) singular: the pivoting factorisation
+          dx = -g;
+          ldlt.solveInPlace(dx);
+        }
         for (int i = 0; i < n; ++i) A(i, i) -= lambda * diag(i);
         x_trial = x + dx;
         const bool finite = dx.allFinite() && evaluate(x_trial, r_trial);
