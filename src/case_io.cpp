@@ -427,7 +427,17 @@ PointSpec readPoint(const v1::PointRef& point) {
   return PointSpec{point.robot(), point.segment_end(), point.object()};
 }
 
+/// Proto3 enums are open: a JSON number outside the enum parses and would
+/// silently read as the default. `what` ("a coupling kind (...)") is for the message.
+void expectEnumValue(bool valid, int value, const std::string& path, const char* what) {
+  if (!valid) fail(path, std::to_string(value) + " is not " + what);
+}
+
 SolveOptions readSolverOptions(const v1::SolverOptions& solver, const std::string& path) {
+  expectEnumValue(v1::SolverOptions::Formulation_IsValid(solver.formulation()), solver.formulation(),
+                  member(path, "formulation"), "a formulation (SND, UNSCALED)");
+  expectEnumValue(v1::SolverOptions::Integrator_IsValid(solver.integrator()), solver.integrator(),
+                  member(path, "integrator"), "an integrator (MAGNUS, RK4, EULER)");
   SolveOptions options;  // every field left out keeps the library's default
   options.formulation =
       solver.formulation() == v1::SolverOptions::UNSCALED ? Formulation::kUnscaled : Formulation::kSnd;
@@ -469,6 +479,8 @@ CaseSpec readCase(const v1::Case& message) {
   for (int i = 0; i < message.couplings_size(); ++i) {
     const v1::Coupling& coupling = message.couplings(i);
     const std::string path = indexed("couplings", i);
+    expectEnumValue(v1::Coupling::Kind_IsValid(coupling.kind()), coupling.kind(), member(path, "kind"),
+                    "a coupling kind (WELD, AXIAL_REVOLUTE)");
     CouplingSpec c;
     c.kind =
         coupling.kind() == v1::Coupling::AXIAL_REVOLUTE ? CouplingKind::kAxialRevolute : CouplingKind::kWeld;
@@ -482,6 +494,8 @@ CaseSpec readCase(const v1::Case& message) {
   for (int i = 0; i < message.loads_size(); ++i) {
     const v1::Load& load = message.loads(i);
     const std::string path = indexed("loads", i);
+    expectEnumValue(v1::Load::Frame_IsValid(load.frame()), load.frame(), member(path, "frame"),
+                    "a load frame (WORLD, LOCAL)");
     LoadSpec l;
     l.at = PointSpec{load.robot(), load.segment_end(), load.object()};
     l.point_mm = readVec3(load.point_mm(), member(path, "point_mm"));

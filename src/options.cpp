@@ -13,10 +13,12 @@ std::string SolveOptions::validate() const {
     return "solver.euler_elements_per_rod: must lie in [1, 100000]";
   if (max_iterations < 1 || max_iterations > 100000) return "solver.max_iterations: must lie in [1, 100000]";
   if (!finite_positive(tolerance) || tolerance >= 1.0) return "solver.tolerance: must lie in (0, 1)";
-  if (!std::isfinite(length_scale_mm) || length_scale_mm < 0.0)
-    return "solver.length_scale_mm: must be finite and >= 0 (0 = automatic)";
-  if (!std::isfinite(rigidity_scale_nmm2) || rigidity_scale_nmm2 < 0.0)
-    return "solver.rigidity_scale_nmm2: must be finite and >= 0 (0 = automatic)";
+  // Scales far outside the physical ones overflow the dimensionless
+  // equations (1e-300 mm gives NaN); results do not depend on them otherwise.
+  if (!(length_scale_mm == 0.0 || (length_scale_mm >= 1e-6 && length_scale_mm <= 1e9)))
+    return "solver.length_scale_mm: must be 0 (automatic) or lie in [1e-6, 1e9]";
+  if (!(rigidity_scale_nmm2 == 0.0 || (rigidity_scale_nmm2 >= 1e-9 && rigidity_scale_nmm2 <= 1e18)))
+    return "solver.rigidity_scale_nmm2: must be 0 (automatic) or lie in [1e-9, 1e18]";
   for (size_t i = 0; i < initial_wrench.size(); ++i) {
     if (!initial_wrench[i].force_n.allFinite())
       return "solver.initial_wrench[" + std::to_string(i) + "].force_n: must be finite";

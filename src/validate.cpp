@@ -31,6 +31,16 @@ Check finitePositive(double value, const std::string& path) {
   return FieldError{path, numberText(value) + " is not positive"};
 }
 
+/// Positive and at most `max`: far beyond any catheter, but finite enough
+/// for the SND scales built from it (1e300 mm overflows them into NaN).
+Check positiveAtMost(double value, double max, const std::string& path) {
+  if (auto error = finitePositive(value, path)) return error;
+  if (value <= max) return std::nullopt;
+  return FieldError{path, numberText(value) + " is above " + numberText(max)};
+}
+constexpr double kMaxLengthMm = 1e5;        // 100 m
+constexpr double kMaxStiffnessNmm2 = 1e15;  // a steel bar of 0.4 m diameter
+
 Check finiteVec3(const Vec3& v, const std::string& path) {
   for (int i = 0; i < 3; ++i)
     if (auto error = finite(v[i], indexed(path, i))) return error;
@@ -83,10 +93,14 @@ Check checkRobot(const RobotSpec& robot, const std::string& path) {
     if (auto [it, inserted] = segment_index.emplace(segment.name, i); !inserted)
       return FieldError{name_path, "duplicate segment name " + quoted(segment.name) + " (also segments[" +
                                        std::to_string(it->second) + "])"};
-    if (auto error = finitePositive(segment.length_mm, member(segment_path, "length_mm"))) return error;
-    if (auto error = finitePositive(segment.ei1_nmm2, member(segment_path, "ei1_nmm2"))) return error;
-    if (auto error = finitePositive(segment.ei2_nmm2, member(segment_path, "ei2_nmm2"))) return error;
-    if (auto error = finitePositive(segment.gj_nmm2, member(segment_path, "gj_nmm2"))) return error;
+    if (auto error = positiveAtMost(segment.length_mm, kMaxLengthMm, member(segment_path, "length_mm")))
+      return error;
+    if (auto error = positiveAtMost(segment.ei1_nmm2, kMaxStiffnessNmm2, member(segment_path, "ei1_nmm2")))
+      return error;
+    if (auto error = positiveAtMost(segment.ei2_nmm2, kMaxStiffnessNmm2, member(segment_path, "ei2_nmm2")))
+      return error;
+    if (auto error = positiveAtMost(segment.gj_nmm2, kMaxStiffnessNmm2, member(segment_path, "gj_nmm2")))
+      return error;
     if (auto error = finiteVec3(segment.precurvature_per_mm, member(segment_path, "precurvature_per_mm")))
       return error;
     if (segment.steerable) {

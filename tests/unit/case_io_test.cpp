@@ -297,6 +297,33 @@ TEST(CaseIoParse, BareNonFiniteLiteralsNameTheField) {
   }
 }
 
+TEST(CaseIoParse, EnumNumbersOutsideTheEnumNameTheField) {
+  // Proto3 enums are open: a JSON number parses whatever its value, and
+  // must not silently read as the default.
+  const std::string two_robots = replaceOnce(kSmallCase, "\n  ]\n}",
+                                             R"(,
+    {"name": "supportive", "base": {"position_mm": [40, 0, 0]},
+     "segments": [{"name": "proximal", "length_mm": 1000, "ei1_nmm2": 620, "ei2_nmm2": 810, "gj_nmm2": 540}],
+     "actuation": {"insertion_mm": 40}}
+  ],
+  "couplings": [{"kind": 1, "a": {"robot": "operative", "segment_end": "proximal"},
+                 "b": {"robot": "supportive", "segment_end": "tip"}}],
+  "loads": [{"robot": "operative", "segment_end": "tip", "force_n": [0, 0, 0.01], "frame": 1}],
+  "solver": {"formulation": 1, "integrator": 2}
+})");
+  EXPECT_NO_THROW(parseCaseJson(two_robots));  // every value in its enum
+  expectParseError(replaceOnce(two_robots, R"("kind": 1)", R"("kind": 7)"), "couplings[0].kind",
+                   "7 is not a coupling kind");
+  expectParseError(replaceOnce(two_robots, R"("kind": 1)", R"("kind": -1)"), "couplings[0].kind",
+                   "-1 is not a coupling kind");
+  expectParseError(replaceOnce(two_robots, R"("frame": 1)", R"("frame": 5)"), "loads[0].frame",
+                   "5 is not a load frame");
+  expectParseError(replaceOnce(two_robots, R"("formulation": 1)", R"("formulation": 9)"),
+                   "solver.formulation", "9 is not a formulation");
+  expectParseError(replaceOnce(two_robots, R"("integrator": 2)", R"("integrator": 7)"), "solver.integrator",
+                   "7 is not an integrator");
+}
+
 TEST(CaseIoParse, OutOfRangeNumbersNameTheField) {
   expectParseError(replaceOnce(kSmallCase, R"("length_mm": 77)", R"("length_mm": 1e999)"),
                    "robots[0].segments[1].length_mm", "1e999");
@@ -632,6 +659,18 @@ TEST(Validate, SolverOptionsAndShapePoints) {
       paperCase(), [](CaseSpec& s) { s.solver.max_iterations = 0; }, "solver.max_iterations", "");
   expectInvalid(
       paperCase(), [](CaseSpec& s) { s.solver.tolerance = NAN; }, "solver.tolerance", "");
+  expectInvalid(
+      paperCase(), [](CaseSpec& s) { s.solver.length_scale_mm = 1e-300; }, "solver.length_scale_mm",
+      "[1e-6, 1e9]");
+  expectInvalid(
+      paperCase(), [](CaseSpec& s) { s.solver.rigidity_scale_nmm2 = 1e300; }, "solver.rigidity_scale_nmm2",
+      "[1e-9, 1e18]");
+  expectInvalid(
+      paperCase(), [](CaseSpec& s) { s.robots[0].segments[1].length_mm = 1e300; },
+      "robots[0].segments[1].length_mm", "is above 100000");
+  expectInvalid(
+      paperCase(), [](CaseSpec& s) { s.robots[1].segments[0].gj_nmm2 = 1e300; },
+      "robots[1].segments[0].gj_nmm2", "is above 1e+15");
   expectInvalid(
       paperCase(), [](CaseSpec& s) { s.solver.max_path_step = 1e-6; }, "solver.max_path_step",
       "[min_path_step, 1]");
