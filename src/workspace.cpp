@@ -640,9 +640,15 @@ DexterityResult sampleDexterity(const System& system, const std::vector<Actuatio
       if (ref.robot != dopt.tip_robot) swept.push_back(ref);
   IkOptions ik = dopt.ik;
   ik.tip_robot = dopt.tip_robot;
-  if (ik.free.empty())
+  if (ik.free.empty()) {
     for (const ActuationRef& ref : movableActuations(system))
       if (std::find(swept.begin(), swept.end(), ref) == swept.end()) ik.free.push_back(ref);
+    // An empty free set means "everything" to the IK, which would then move
+    // the swept inputs too.
+    if (ik.free.empty() && !swept.empty())
+      throw InvalidInput({"dexterity_options.vary",
+                          "sweeps every movable input: none is left for IK to hold the tip on the point"});
+  }
 
   DexterityResult result;
   result.samples = dopt.samples;

@@ -738,6 +738,23 @@ TEST(Dexterity, CcrReachesARangeOfDirectionsOneCatheterOne) {
   EXPECT_FALSE(d2.shapes.empty());
 }
 
+TEST(Dexterity, SweepingEveryInputLeavesNothingForIkAndIsRefused) {
+  // An empty free set means "all free" to the IK, which would move the
+  // swept inputs too: refused, naming the option.
+  const CaseSpec spec = withReportLimits(paperCase());
+  const System system = System::build(spec);
+  Workspace ws(system);
+  DexterityOptions all;
+  all.samples = 4;
+  all.vary = movableActuations(system);
+  try {
+    sampleDexterity(system, system.nominalActuation(), Vec3(-64.5, 0.0, 166.5), spec.solver, all, ws);
+    ADD_FAILURE() << "accepted a sweep of every input";
+  } catch (const InvalidInput& e) {
+    EXPECT_EQ(e.error().path, "dexterity_options.vary") << e.what();
+  }
+}
+
 TEST(Dexterity, EnclosingConeOfKnownDirections) {
   std::vector<Vec3> directions;
   for (int i = 0; i < 36; ++i) {
