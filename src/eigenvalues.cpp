@@ -15,10 +15,12 @@ struct Reflector {
   int m = 0;
 
   Reflector(const double* u, int length) : m(length) {
-    double norm2 = 0.0;
-    for (int i = 0; i < m; ++i) norm2 += u[i] * u[i];
-    const double tail2 = norm2 - u[0] * u[0];
+    // The tail's squares summed directly: near convergence it is tiny next
+    // to u[0]^2, and norm2 - u[0]^2 would be rounding noise.
+    double tail2 = 0.0;
+    for (int i = 1; i < m; ++i) tail2 += u[i] * u[i];
     if (tail2 == 0.0) return;  // nothing below the first entry
+    const double norm2 = u[0] * u[0] + tail2;
     const double alpha = u[0] > 0.0 ? -std::sqrt(norm2) : std::sqrt(norm2);
     for (int i = 0; i < m; ++i) v[i] = u[i];
     v[0] -= alpha;  // no cancellation: alpha has the sign opposite to u[0]
@@ -155,11 +157,11 @@ bool hessenbergQrEigenvalues(double* a, int n, double* re, double* im) {
     if (++iterations > max_iterations) return false;
     ++since_deflation;
     // Shifts: the eigenvalues of the trailing 2 x 2 block, as their sum s and
-    // product t; after 10 and 20 steps without deflation an ad hoc pair
+    // product t; after every 10 steps without deflation an ad hoc pair
     // breaks the cycles that exact shifts can fall into.
     double s = H(hi - 1, hi - 1) + H(hi, hi);
     double t = H(hi - 1, hi - 1) * H(hi, hi) - H(hi - 1, hi) * H(hi, hi - 1);
-    if (since_deflation == 10 || since_deflation == 20) {
+    if (since_deflation % 10 == 0) {
       const double w = std::abs(H(hi, hi - 1)) + std::abs(H(hi - 1, hi - 2));
       s = 1.5 * w + H(hi, hi);
       t = w * w;
