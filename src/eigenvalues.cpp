@@ -7,11 +7,16 @@
 namespace ccr {
 namespace {
 
-/// A Householder reflector P = I - beta v v^T of length m (2 or 3) with
+/// The longest column the reduction reflects: matrices up to this size.
+constexpr int kMaxSize = 64;
+
+/// A Householder reflector P = I - beta v v^T of length m <= Max with
 /// P u = (alpha, 0, ...). beta = 0 means P = I (u is already of that form).
+template <int Max>
 struct Reflector {
-  double v[3] = {0.0, 0.0, 0.0};
+  double v[Max];
   double beta = 0.0;
+  double alpha = 0.0;
   int m = 0;
 
   Reflector(const double* u, int length) : m(length) {
@@ -19,13 +24,13 @@ struct Reflector {
     // to u[0]^2, and norm2 - u[0]^2 would be rounding noise.
     double tail2 = 0.0;
     for (int i = 1; i < m; ++i) tail2 += u[i] * u[i];
+    alpha = u[0];
     if (tail2 == 0.0) return;  // nothing below the first entry
     const double norm2 = u[0] * u[0] + tail2;
-    const double alpha = u[0] > 0.0 ? -std::sqrt(norm2) : std::sqrt(norm2);
+    alpha = u[0] > 0.0 ? -std::sqrt(norm2) : std::sqrt(norm2);
     for (int i = 0; i < m; ++i) v[i] = u[i];
     v[0] -= alpha;  // no cancellation: alpha has the sign opposite to u[0]
-    const double vv = v[0] * v[0] + tail2;
-    beta = 2.0 / vv;
+    beta = 2.0 / (v[0] * v[0] + tail2);
   }
 };
 
@@ -35,7 +40,8 @@ class Hessenberg {
   double& operator()(int i, int j) { return a_[i + n_ * j]; }
 
   /// P from the left on rows r0.., columns c0..c1.
-  void left(const Reflector& p, int r0, int c0, int c1) {
+  template <int Max>
+  void left(const Reflector<Max>& p, int r0, int c0, int c1) {
     if (p.beta == 0.0) return;
     for (int j = c0; j <= c1; ++j) {
       double s = 0.0;
@@ -45,7 +51,8 @@ class Hessenberg {
     }
   }
   /// P from the right on rows q0..q1, columns c0..
-  void right(const Reflector& p, int q0, int q1, int c0) {
+  template <int Max>
+  void right(const Reflector<Max>& p, int q0, int q1, int c0) {
     if (p.beta == 0.0) return;
     for (int i = q0; i <= q1; ++i) {
       double s = 0.0;
@@ -61,38 +68,18 @@ class Hessenberg {
 };
 
 /// Reduction to upper Hessenberg form by Householder similarity transforms
-/// (n - 2 reflectors of the full column below the subdiagonal).
+/// (n - 2 reflectors of the full column below the subdiagonal); n <= kMaxSize.
 void reduceToHessenberg(double* a, int n) {
-  constexpr int kMaxLength = 64;  // the column buffer; longer columns reflect in parts
   Hessenberg H(a, n);
   for (int k = 0; k + 2 < n; ++k) {
     const int m = n - k - 1;  // rows k+1 .. n-1
-    double norm2 = 0.0, tail2 = 0.0;
-    for (int i = 0; i < m; ++i) {
-      const double x = H(k + 1 + i, k);
-      norm2 += x * x;
-      if (i > 0) tail2 += x * x;
-    }
-    if (tail2 == 0.0) continue;
-    const double x0 = H(k + 1, k);
-    const double alpha = x0 > 0.0 ? -std::sqrt(norm2) : std::sqrt(norm2);
-    double v[kMaxLength];
-    for (int i = 0; i < m; ++i) v[i] = H(k + 1 + i, k);
-    v[0] -= alpha;
-    const double beta = 2.0 / (v[0] * v[0] + tail2);
-    for (int j = k; j < n; ++j) {
-      double s = 0.0;
-      for (int i = 0; i < m; ++i) s += v[i] * H(k + 1 + i, j);
-      s *= beta;
-      for (int i = 0; i < m; ++i) H(k + 1 + i, j) -= s * v[i];
-    }
-    for (int i = 0; i < n; ++i) {
-      double s = 0.0;
-      for (int j = 0; j < m; ++j) s += H(i, k + 1 + j) * v[j];
-      s *= beta;
-      for (int j = 0; j < m; ++j) H(i, k + 1 + j) -= s * v[j];
-    }
-    H(k + 1, k) = alpha;
+    double column[kMaxSize];
+    for (int i = 0; i < m; ++i) column[i] = H(k + 1 + i, k);
+    const Reflector<kMaxSize> p(column, m);
+    if (p.beta == 0.0) continue;
+    H.left(p, k + 1, k + 1, n - 1);  // column k is set below
+    H.right(p, 0, n - 1, k + 1);
+    H(k + 1, k) = p.alpha;
     for (int i = 1; i < m; ++i) H(k + 1 + i, k) = 0.0;
   }
 }
@@ -122,7 +109,7 @@ void twoByTwo(double a, double b, double c, double d, double* re, double* im) {
 
 bool hessenbergQrEigenvalues(double* a, int n, double* re, double* im) {
   if (n <= 0) return true;
-  if (n > 64) return false;  // the column buffer of the reduction
+  if (n > kMaxSize) return false;  // the reduction's column buffer
   reduceToHessenberg(a, n);
   Hessenberg H(a, n);
   double norm = 0.0;  // for deflation next to zero diagonal entries
@@ -172,7 +159,7 @@ bool hessenbergQrEigenvalues(double* a, int n, double* re, double* im) {
     u[1] = H(l + 1, l) * (H(l, l) + H(l + 1, l + 1) - s);
     u[2] = H(l + 1, l) * H(l + 2, l + 1);
     for (int k = l; k <= hi - 2; ++k) {
-      const Reflector p(u, 3);
+      const Reflector<3> p(u, 3);
       const int c0 = std::max(l, k - 1);
       H.left(p, k, c0, hi);
       H.right(p, l, std::min(k + 3, hi), k);
@@ -183,7 +170,7 @@ bool hessenbergQrEigenvalues(double* a, int n, double* re, double* im) {
       u[2] = k + 3 <= hi ? H(k + 3, k) : 0.0;
     }
     // Last reflector: rows hi-1, hi.
-    const Reflector p(u, 2);
+    const Reflector<3> p(u, 2);
     H.left(p, hi - 1, hi - 2, hi);
     H.right(p, l, hi, hi - 1);
     H(hi, hi - 2) = 0.0;
