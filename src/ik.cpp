@@ -90,7 +90,7 @@ Vec6 poseDelta(const PoseResult& from, const PoseResult& to) {
 
 constexpr int kTrialMaxIterations = 15;
 /// While the tip is far from the target, trials are solved only to a coarse
-/// residual: the last LM iterations to 1e-10 buy nothing there. A residual
+/// residual: the last LM iterations to the full tolerance buy nothing there. A residual
 /// r (dimensionless) leaves the tip about r times the SND length scale from
 /// the exact equilibrium (paper case: 0.2 mm at 1e-3, 2e-4 mm at 1e-6), so
 /// a tier is used while the error is kCoarseErrorMargin times that offset

@@ -58,7 +58,13 @@ struct SolveOptions {
   /// Convergence bar on the dimensionless residual: position gaps divided by
   /// the SND length scale, orientation gaps in rad, load residuals divided by
   /// the SND force/moment scales. The same physical bar for both formulations.
-  double tolerance = 1e-10;
+  /// 1e-8 leaves the operative tip within 3e-6 mm of a solve to 1e-13 (worst
+  /// of 200 random actuations of the paper pair, cold and warm; 4e-8 mm at
+  /// 1e-10), and up to ~1.6e-4 mm near the workspace limits, where the chain
+  /// is stiff against the residual: inside the 1e-3 mm bar, and below the
+  /// discretisation error of max_step_mm (1.3e-5 mm on the paper case). Each
+  /// factor of 100 tighter costs about one more LM iteration.
+  double tolerance = 1e-8;
   /// SND scales; 0 picks them from the system (mean active robot length and
   /// mean bending rigidity). Results must not depend on them.
   double length_scale_mm = 0.0;

@@ -644,7 +644,12 @@ TEST(Workspace, PredictedContinuationStaysOnTheNeighboursBranch) {
       {awayFromFolds, "operative.insertion_mm,operative.rotation_rad,supportive.rotation_rad"},
   };
   const int per_input = sanitizerBuild() ? 3 : 5;
-  for (const Study& study : studies) {
+  for (Study study : studies) {
+    // Converged far below the default tolerance, so that the comparison sees
+    // which equilibrium, not where each solve stopped (at the default 1e-8 the
+    // two ways differ by up to 1.6e-4 mm near the limits, where the chain is
+    // stiff against the residual).
+    study.spec.solver.tolerance = 1e-10;
     const System system = System::build(study.spec);
     Workspace ws(system);
     WorkspaceOptions wo;

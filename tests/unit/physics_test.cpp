@@ -130,6 +130,7 @@ TEST(Physics, BaseWrenchesBalanceTheObjectLoad) {
   ASSERT_EQ(spec.loads[0].frame, LoadFrame::kWorld);
   ASSERT_EQ(spec.objects.size(), 1u);
   spec.solver.max_step_mm = 0.25;
+  spec.solver.tolerance = 1e-10;  // the balance is checked to 1e-9 relative
   const Solution sol = solveCase(spec);
   ASSERT_TRUE(sol.summary.converged) << sol.summary.briefReport();
   const Wrench w = baseWrenchSum(spec, sol);
@@ -224,7 +225,11 @@ TEST(Physics, MirrorSymmetricCaseGivesAMirrorSymmetricAnswer) {
 /// the same for any of them, and for the unscaled formulation, to far below
 /// the accuracy bar.
 TEST(Physics, AnswerDoesNotDependOnTheSndScales) {
-  const CaseSpec base = loadCase("paper-supportive");
+  CaseSpec base = loadCase("paper-supportive");
+  // Converged far below the default tolerance (1e-8 leaves differences of
+  // ~6e-7 mm between scales): a dependence on the scales would show above
+  // the convergence noise of 1e-10.
+  base.solver.tolerance = 1e-10;
   const Solution reference = solveCase(base);
   ASSERT_TRUE(reference.summary.converged);
   const Vec3 tip = reference.robots[0].tip.position_mm;

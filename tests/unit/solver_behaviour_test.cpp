@@ -229,7 +229,7 @@ TEST(SolverBehaviour, ConvergenceStudyFromInitialWrenches) {
     EXPECT_GE(row.summary.iterations, 1) << label;          // it ran
     if (row.formulation == Formulation::kSnd && row.guess <= 3) {
       EXPECT_TRUE(row.summary.converged) << label;
-      EXPECT_LE(row.summary.residual_dimensionless, 1e-10) << label;
+      EXPECT_LE(row.summary.residual_dimensionless, SolveOptions{}.tolerance) << label;
       EXPECT_LE(row.tip_distance_mm, 1e-3) << label;
     }
   }
@@ -359,7 +359,10 @@ class CoarsePath : public ::testing::TestWithParam<const char*> {};
 /// answer's, then polished, ends on one and the same equilibrium: the coarse
 /// grid only has to keep the path on its branch.
 TEST_P(CoarsePath, EndsOnTheFullGridPathsEquilibrium) {
-  const CaseSpec spec = loadCase(GetParam());
+  CaseSpec spec = loadCase(GetParam());
+  // Far below the default tolerance (which leaves ~1e-6 mm between two
+  // converged answers), so that 1e-7 mm tells one equilibrium from another.
+  spec.solver.tolerance = 1e-10;
   const System system = System::build(spec);
   const std::vector<Actuation> q = system.nominalActuation();
   SolveOptions full = spec.solver;
@@ -566,8 +569,9 @@ TEST_P(Buckling, SubcriticalLoadIsNotAmbiguous) {
   ASSERT_TRUE(sol.summary.converged) << sol.summary.briefReport();
   EXPECT_FALSE(sol.summary.branch_ambiguous);
   EXPECT_LE((sol.robots[0].tip.position_mm - Vec3(0.0, 0.0, 100.0)).norm(), 1e-9);
-  // The load residual converges to 1e-10 of the SND force scale (0.02 N here).
-  EXPECT_LE((sol.robots[0].base_force_n - spec.loads[0].force_n).norm(), 1e-11);
+  // The load residual converges to the tolerance times the SND force scale
+  // (0.02 N here).
+  EXPECT_LE((sol.robots[0].base_force_n - spec.loads[0].force_n).norm(), spec.solver.tolerance * 0.02);
 }
 
 // 1.05: "slightly" anisotropic, both axes buckle on the path; 2.0: only the weak one does.
