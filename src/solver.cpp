@@ -18,6 +18,7 @@
 #include "ccr/jacobian.hpp"
 #include "ccr/rod.hpp"
 #include "ccr/rod_lanes.hpp"
+#include "ccr/rod_pair.hpp"
 #include "eigenvalues.hpp"
 
 namespace ccr {
@@ -424,10 +425,30 @@ struct Workspace::Impl {
   }
 
   void sweepRobots(uint64_t mask) {
+    // Backward sweeps two robots at a time (rod_pair.hpp: about the cost of
+    // one), except the Euler preset's.
+    int waiting = -1;  // a robot in mask whose backward sweep waits for a partner
     for (size_t i = 0; i < robots.size(); ++i) {
       if (!(mask >> i & 1u)) continue;
       RobotWork& w = robots[i];
-      rod::sweepBackward(w.pieces.data(), w.piece_count, w.jumps.data(), integrator, w.sweep);
+      if (integrator == Integrator::kEuler) {
+        rod::sweepBackward(w.pieces.data(), w.piece_count, w.jumps.data(), integrator, w.sweep);
+      } else if (waiting < 0) {
+        waiting = static_cast<int>(i);
+      } else {
+        RobotWork& v = robots[waiting];
+        rod::sweepBackwardPair(v.pieces.data(), v.piece_count, v.jumps.data(), v.sweep, w.pieces.data(),
+                               w.piece_count, w.jumps.data(), w.sweep);
+        waiting = -1;
+      }
+    }
+    if (waiting >= 0) {
+      RobotWork& v = robots[waiting];
+      rod::sweepBackward(v.pieces.data(), v.piece_count, v.jumps.data(), integrator, v.sweep);
+    }
+    for (size_t i = 0; i < robots.size(); ++i) {
+      if (!(mask >> i & 1u)) continue;
+      RobotWork& w = robots[i];
       rod::sweepForward(w.pieces.data(), w.piece_count, w.base, integrator, w.sweep);
     }
     updateObjectPoses();

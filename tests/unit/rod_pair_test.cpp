@@ -1,0 +1,131 @@
+// The paired backward sweep (rod_pair.hpp) must give each of its two rods
+// what the single sweep of rod.hpp gives that rod: the solver sweeps the
+// robots of a system in pairs and everything downstream (forward sweep,
+// residual, tip poses) reads the same RodSweep fields.
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "ccr/rod_pair.hpp"
+
+namespace {
+
+using ccr::RodPiece;
+using ccr::RodSweep;
+using ccr::Vec3;
+using ccr::Vec6;
+
+struct Rod {
+  std::vector<RodPiece> pieces;
+  std::vector<Vec6> jumps;
+  int steps() const {
+    int s = 0;
+    for (const RodPiece& p : pieces) s += p.steps;
+    return s;
+  }
+};
+
+/// A rod of `count` pieces of random properties and step counts; loads at
+/// random piece ends (some left zero, so that tip-side pieces can be
+/// unloaded arcs).
+Rod randomRod(std::mt19937& rng, int count, double load_probability) {
+  std::uniform_real_distribution<double> U(-1.0, 1.0), P(0.0, 1.0);
+  std::uniform_int_distribution<int> steps(1, 30);
+  Rod rod;
+  for (int j = 0; j < count; ++j) {
+    RodPiece p;
+    p.length = 0.05 + 0.5 * P(rng);
+    p.steps = steps(rng);
+    p.compliance = Vec3(1.0 + U(rng) * 0.5, 1.0 + U(rng) * 0.5, 1.2 + U(rng) * 0.5);
+    p.precurvature = Vec3(0.3 * U(rng), 2.0 * U(rng), 0.1 * U(rng));
+    rod.pieces.push_back(p);
+    Vec6 w = Vec6::Zero();
+    if (P(rng) < load_probability)
+      for (int i = 0; i < 6; ++i) w[i] = 0.5 * U(rng);
+    rod.jumps.push_back(w);
+  }
+  return rod;
+}
+
+RodSweep singleSweep(const Rod& rod) {
+  RodSweep sweep;
+  sweep.reserve(static_cast<int>(rod.pieces.size()), rod.steps());
+  ccr::rod::sweepBackward(rod.pieces.data(), static_cast<int>(rod.pieces.size()), rod.jumps.data(),
+                          ccr::Integrator::kMagnus, sweep);
+  return sweep;
+}
+
+/// Largest difference between two sweeps of one rod, over every field the
+/// forward sweep and the solver read.
+double sweepDifference(const Rod& rod, const RodSweep& a, const RodSweep& b, std::string* where) {
+  double worst = 0.0;
+  auto see = [&](double d, const std::string& what) {
+    if (!(d <= worst)) {
+      worst = d;
+      *where = what;
+    }
+  };
+  for (size_t j = 0; j < rod.pieces.size(); ++j) {
+    const std::string piece = "piece " + std::to_string(j);
+    if (a.pieces[j].first_step != b.pieces[j].first_step || a.pieces[j].unloaded != b.pieces[j].unloaded) {
+      *where = piece + ": layout";
+      return INFINITY;
+    }
+    see((a.pieces[j].y_start - b.pieces[j].y_start).norm(), piece + " y_start");
+    see((a.pieces[j].y_end - b.pieces[j].y_end).norm(), piece + " y_end");
+  }
+  for (int k = 0; k < rod.steps(); ++k) {
+    const std::string step = "step " + std::to_string(k);
+    see((a.steps[k].u_lo - b.steps[k].u_lo).norm(), step + " u_lo");
+    see((a.steps[k].u_mid - b.steps[k].u_mid).norm(), step + " u_mid");
+    see((a.steps[k].u_hi - b.steps[k].u_hi).norm(), step + " u_hi");
+  }
+  return worst;
+}
+
+void expectPairMatchesSingles(const Rod& a, const Rod& b, const std::string& label) {
+  const RodSweep single_a = singleSweep(a), single_b = singleSweep(b);
+  RodSweep pair_a, pair_b;
+  pair_a.reserve(static_cast<int>(a.pieces.size()), a.steps());
+  pair_b.reserve(static_cast<int>(b.pieces.size()), b.steps());
+  ccr::rod::sweepBackwardPair(a.pieces.data(), static_cast<int>(a.pieces.size()), a.jumps.data(), pair_a,
+                              b.pieces.data(), static_cast<int>(b.pieces.size()), b.jumps.data(), pair_b);
+  std::string where;
+  // Same operations in the same order; only the contraction into fused
+  // multiply-adds may differ: rounding, relative to values of order one.
+  EXPECT_LE(sweepDifference(a, single_a, pair_a, &where), 1e-12) << label << ", rod a, " << where;
+  EXPECT_LE(sweepDifference(b, single_b, pair_b, &where), 1e-12) << label << ", rod b, " << where;
+}
+
+TEST(RodPair, EachRodGetsItsSingleSweep) {
+  std::mt19937 rng(11);
+  std::uniform_int_distribution<int> pieces(1, 6);
+  for (int trial = 0; trial < 200; ++trial) {
+    const Rod a = randomRod(rng, pieces(rng), trial % 3 == 0 ? 1.0 : 0.5);
+    const Rod b = randomRod(rng, pieces(rng), trial % 5 == 0 ? 1.0 : 0.5);
+    expectPairMatchesSingles(a, b, "trial " + std::to_string(trial));
+  }
+}
+
+TEST(RodPair, AnUnloadedRodIsAllArcsBesideALoadedOne) {
+  std::mt19937 rng(3);
+  Rod a = randomRod(rng, 4, 1.0);
+  Rod b = randomRod(rng, 3, 0.0);
+  for (Vec6& w : b.jumps) w.setZero();
+  expectPairMatchesSingles(a, b, "b unloaded");
+  expectPairMatchesSingles(b, a, "a unloaded");
+  const RodSweep single_b = singleSweep(b);
+  for (size_t j = 0; j < b.pieces.size(); ++j) EXPECT_TRUE(single_b.pieces[j].unloaded);
+}
+
+TEST(RodPair, RodsOfVeryDifferentLengthsFinishApart) {
+  std::mt19937 rng(5);
+  Rod a = randomRod(rng, 1, 1.0);
+  a.pieces[0].steps = 1;
+  Rod b = randomRod(rng, 6, 1.0);
+  for (RodPiece& p : b.pieces) p.steps = 40;
+  expectPairMatchesSingles(a, b, "short a");
+  expectPairMatchesSingles(b, a, "short b");
+}
+
+}  // namespace
