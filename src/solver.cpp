@@ -120,6 +120,44 @@ struct RobotWork {
   const Transform& segmentEnd(int segment) const { return sweep.pieces[segment_piece[segment]].pose_end; }
 };
 
+/// Robot i's actuation input a (0 insertion mm, 1 rotation rad, 2 knob 1/mm).
+template <class Actuations>
+auto& actuationInput(Actuations& q, int i, int a) {
+  return a == 0 ? q[i].insertion_mm : a == 1 ? q[i].rotation_rad : q[i].curvature_per_mm;
+}
+
+/// Sets qp and qm (copies of q) to the two sides of a difference of step h
+/// in robot i's input a: q + h and q - h (central), or q + h and q itself
+/// (forward). One-sided where the insertion would leave [0, shaft length].
+/// Returns qp's input minus qm's.
+double actuationDifference(const System& system, const std::vector<Actuation>& q, int i, int a, double h,
+                           bool central, std::vector<Actuation>& qp, std::vector<Actuation>& qm) {
+  qp = q;
+  qm = q;
+  double& vp = actuationInput(qp, i, a);
+  double& vm = actuationInput(qm, i, a);
+  const double v = vp;
+  if (a != 0) {
+    vp = v + h;
+    if (central) vm = v - h;
+  } else {
+    const double hi = system.robots()[i].segments.front().length_mm;
+    if (central) {
+      vp = std::min(hi, v + h);
+      vm = std::max(0.0, v - h);
+    } else if (v + h <= hi) {
+      vp = v + h;
+    } else {
+      vm = v - h;
+    }
+  }
+  return vp - vm;
+}
+
+/// Actuation steps of the differences: small against each input's range,
+/// large against the rounding of one sweep.
+constexpr double kActuationSteps[3] = {1e-4, 1e-6, 1e-7};  // mm, rad, 1/mm
+
 }  // namespace
 
 struct Workspace::Impl {
@@ -159,6 +197,10 @@ struct Workspace::Impl {
   Eigen::MatrixXd spectrum_scratch;
   Eigen::VectorXd eigen_re, eigen_im;
 
+  std::vector<Actuation> q_solved;  // the actuation of the last solve
+  Eigen::VectorXd x_predicted;      // a warm state's prediction, physical units
+  Eigen::VectorXd dq;               // q - the warm state's actuation
+
   SolveSummary summary;
   bool jacobian_fresh = false;
   int probe_robot = -1;              // tipJacobian: an extra tip load on this robot
@@ -182,8 +224,10 @@ struct Workspace::Impl {
     object_wrench.assign(sys.objects().size(), Vec6::Zero());
     object_pose.assign(sys.objects().size(), Transform{});
     for (Eigen::VectorXd* v : {&x, &r, &x_trial, &r_trial, &x_start, &x_pred, &tangent, &tangent_before,
-                               &path_curvature, &g, &dx, &diag, &weights, &r_t})
+                               &path_curvature, &g, &dx, &diag, &weights, &r_t, &x_predicted})
       v->setZero(n);
+    dq.setZero(3 * static_cast<int>(sys.robots().size()));
+    q_solved.resize(sys.robots().size());
     J.setZero(n, n);
     spectrum_scratch.setZero(n, n);
     cholesky.setZero(n, n);
@@ -1057,6 +1101,18 @@ struct Workspace::Impl {
         x(block.offset + 5) = physical(block.offset + 5);  // an angle: no scale
     }
   }
+  /// Rows of a derivative of the unknowns from solver units to those of
+  /// SolverState::unknowns (N, N*mm, rad).
+  void rowsToPhysical(Eigen::MatrixXd& m) const {
+    const double F = scales.force_n(), M = scales.moment_nmm();
+    for (const UnknownBlock& block : system->unknownBlocks()) {
+      m.middleRows<3>(block.offset) *= F;
+      const bool angle = block.kind == UnknownBlock::kCoupling &&
+                         system->couplings()[block.index].kind == CouplingKind::kAxialRevolute;
+      m.middleRows(block.offset + 3, angle ? 2 : 3) *= M;
+    }
+  }
+
   SolverState state() const {
     SolverState st;
     saveState(st);
@@ -1075,6 +1131,27 @@ struct Workspace::Impl {
     st.jacobian = J;  // same size: Eigen reuses the buffer
     st.length_scale_mm = scales.length_mm;
     st.rigidity_scale_nmm2 = scales.rigidity_nmm2;
+    st.actuation = q_solved;                 // same size: no allocation
+    st.unknowns_per_actuation.resize(0, 0);  // a tangent belongs to the state it was made for
+  }
+
+  /// The start of a warm solve: the state's unknowns, moved along its
+  /// actuation tangent to q if it has one (to x, solver units).
+  void warmStart(const SolverState& warm, const std::vector<Actuation>& q) {
+    const int columns = 3 * static_cast<int>(q.size());
+    if (!warm.hasTangent() || warm.actuation.size() != q.size() || warm.unknowns_per_actuation.rows() != n ||
+        warm.unknowns_per_actuation.cols() != columns) {
+      stateToSolver(warm.unknowns);
+      return;
+    }
+    for (size_t i = 0; i < q.size(); ++i) {
+      dq(3 * i) = q[i].insertion_mm - warm.actuation[i].insertion_mm;
+      dq(3 * i + 1) = q[i].rotation_rad - warm.actuation[i].rotation_rad;
+      dq(3 * i + 2) = q[i].curvature_per_mm - warm.actuation[i].curvature_per_mm;
+    }
+    x_predicted = warm.unknowns;
+    x_predicted.noalias() += warm.unknowns_per_actuation * dq;
+    stateToSolver(x_predicted.allFinite() ? x_predicted : warm.unknowns);
   }
 
   /// Takes a warm state's Jacobian if it was made with the current scales.
@@ -1154,6 +1231,7 @@ SolveSummary solve(const System& system, const std::vector<Actuation>& q, const 
     throw std::invalid_argument("ccr::solve: the workspace was made for another System");
   w.summary = SolveSummary{};
   w.active_options = &options;
+  w.q_solved = q;  // same size: no allocation
   w.setupScales(options);
   w.setupRobots(q, options);
 
@@ -1166,7 +1244,7 @@ SolveSummary solve(const System& system, const std::vector<Actuation>& q, const 
     result.termination = Termination::kConverged;
   } else if (warm && warm->unknowns.size() == w.n) {
     w.t = 1.0;
-    w.stateToSolver(warm->unknowns);
+    w.warmStart(*warm, q);
     w.summary.warm_started = true;
     const bool have_jacobian = w.adoptJacobian(*warm);
     result = w.evaluate(w.x, w.r) ? w.lm(options.tolerance, options.max_iterations,
@@ -1406,27 +1484,11 @@ TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, c
       P_x.col(j) = poseRate(plus, minus, 2.0 * h);
     }
   }
-  // Actuation steps: small against each input's range, large against the
-  // solve's rounding (the residual is converged to ~1e-10).
-  const double steps[3] = {1e-4, 1e-6, 1e-7};  // mm, rad, 1/mm
+  std::vector<Actuation> qp, qm;
   for (int i = 0; i < robots; ++i) {
     const uint64_t mask = uint64_t{1} << i;
     for (int a = 0; a < 3; ++a) {
-      const double h = steps[a];
-      std::vector<Actuation> qp = q, qm = q;
-      double* vp = a == 0 ? &qp[i].insertion_mm : a == 1 ? &qp[i].rotation_rad : &qp[i].curvature_per_mm;
-      double* vm = a == 0 ? &qm[i].insertion_mm : a == 1 ? &qm[i].rotation_rad : &qm[i].curvature_per_mm;
-      double two_h = 2.0 * h;
-      if (a == 0) {
-        // One-sided at the ends of the insertion range.
-        const double hi = system.robots()[i].segments.front().length_mm;
-        *vp = std::min(hi, *vp + h);
-        *vm = std::max(0.0, *vm - h);
-        two_h = *vp - *vm;
-      } else {
-        *vp += h;
-        *vm -= h;
-      }
+      const double two_h = actuationDifference(system, q, i, a, kActuationSteps[a], true, qp, qm);
       // (The layout of robot i may change with its insertion: restore the
       // nominal one before restoring its saved poses.)
       w.setupRobots(qp, options);
@@ -1495,13 +1557,8 @@ TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, c
   // The unknowns' sensitivity in SolverState units (N, N*mm, rad).
   out.unknowns_per_actuation = dx_dinput.leftCols(columns);
   out.coupling_jacobian = F_x;
+  w.rowsToPhysical(out.unknowns_per_actuation);
   const double F = w.scales.force_n(), M = w.scales.moment_nmm();
-  for (const UnknownBlock& block : blocks) {
-    out.unknowns_per_actuation.middleRows<3>(block.offset) *= F;
-    const bool angle = block.kind == UnknownBlock::kCoupling &&
-                       system.couplings()[block.index].kind == CouplingKind::kAxialRevolute;
-    out.unknowns_per_actuation.middleRows(block.offset + 3, angle ? 2 : 3) *= M;
-  }
   if (request.compliance) {
     const Mat6 per_local = total.rightCols<6>();
     // Local solver-unit probe -> world force (N) and moment (N*mm).
@@ -1516,6 +1573,54 @@ TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, c
   out.sweeps = w.summary.sweeps - sweeps_before;
   w.summary.sweeps = sweeps_before;
   return out;
+}
+
+void addActuationTangent(const System& system, const SolveOptions& options, Workspace& ws,
+                         SolverState& state) {
+  Workspace::Impl& w = ws.impl();
+  if (w.system != &system)
+    throw std::invalid_argument("ccr::addActuationTangent: the workspace was made for another System");
+  const int n = w.n;
+  const int robots = static_cast<int>(system.robots().size());
+  if (state.unknowns.size() != n || state.actuation.size() != static_cast<size_t>(robots))
+    throw std::invalid_argument("ccr::addActuationTangent: the state is not one of this system's solves");
+  state.unknowns_per_actuation.resize(0, 0);
+  if (n == 0) return;
+  const std::vector<Actuation> q = w.q_solved;
+  const int sweeps_before = w.summary.sweeps;
+  w.t = 1.0;
+  w.setupRobots(q, options);
+  if (!w.evaluate(w.x, w.r) || !w.jacobian()) {
+    w.summary.sweeps = sweeps_before;
+    return;  // no tangent: a warm start from the state is a plain one
+  }
+  // F_q by forward differences (a predictor needs a few digits, not ten):
+  // one sweep of the robot whose input moves; F_x from jacobian() above.
+  Eigen::MatrixXd F_q(n, 3 * robots);
+  Eigen::VectorXd r_moved(n);
+  std::vector<Actuation> qp, qm;
+  for (int i = 0; i < robots; ++i) {
+    const uint64_t mask = uint64_t{1} << i;
+    for (int a = 0; a < 3; ++a) {
+      const double dv = actuationDifference(system, q, i, a, kActuationSteps[a], false, qp, qm);
+      // q itself is one side: qm, unless the insertion had to step down.
+      const bool up = actuationInput(qm, i, a) == actuationInput(q, i, a);
+      w.setupRobots(up ? qp : qm, options);
+      w.evaluate(w.x, r_moved, mask);
+      w.setupRobots(q, options);
+      w.restorePoses(mask);
+      F_q.col(3 * i + a) = (up ? r_moved - w.r : w.r - r_moved) / dv;
+    }
+  }
+  w.updateObjectPoses();
+  Eigen::MatrixXd tangent = -w.J.partialPivLu().solve(F_q);
+  if (tangent.allFinite()) {
+    w.rowsToPhysical(tangent);
+    state.unknowns_per_actuation = std::move(tangent);
+    state.jacobian = w.J;  // exact at the state, not Broyden-aged
+  }
+  w.evaluate(w.x, w.r);  // leave the workspace describing the solve
+  w.summary.sweeps = sweeps_before;
 }
 
 }  // namespace ccr

@@ -34,7 +34,16 @@ struct SolverState {
   Eigen::MatrixXd jacobian;
   double length_scale_mm = 0.0;
   double rigidity_scale_nmm2 = 0.0;
+  /// The actuation the unknowns belong to (one entry per robot).
+  std::vector<Actuation> actuation;
+  /// Empty, or (made by addActuationTangent) d unknowns / d actuation at
+  /// `actuation`: rows as `unknowns`, columns per robot its insertion (mm),
+  /// rotation (rad) and knob curvature (1/mm). A warm solve at q then starts
+  /// from the first-order prediction unknowns + this * (q - actuation):
+  /// after a 1 mm move of the paper pair, 2 LM iterations instead of 4.
+  Eigen::MatrixXd unknowns_per_actuation;
   bool valid() const { return unknowns.size() > 0; }
+  bool hasTangent() const { return unknowns_per_actuation.size() > 0; }
 };
 
 struct ShapeSample {
@@ -107,6 +116,16 @@ class Workspace {
 /// it. Else: the assembly path from the free robots.
 SolveSummary solve(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
                    Workspace& ws, const SolverState* warm = nullptr);
+
+/// Adds to `state` (saved from `ws` right after its solve, with the same
+/// options) the actuation tangent that lets a later warm start from it begin
+/// at a first-order prediction, and replaces its Jacobian by an exact one:
+/// F_x by one forward-difference lane sweep, F_q by one forward-difference
+/// sweep of one robot per actuation input, dx/dq = -F_x^-1 F_q (about three
+/// full sweeps in all). For caches whose entries seed many solves; a no-op
+/// for a system without unknowns. Leaves `ws` as the solve left it.
+void addActuationTangent(const System& system, const SolveOptions& options, Workspace& ws,
+                         SolverState& state);
 
 /// The full answer of the last solve in `ws` (which must have been made with
 /// the same q and options): poses, shapes with `shape_points` samples per

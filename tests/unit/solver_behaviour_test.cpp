@@ -18,6 +18,7 @@
 #include "case_test_names.hpp"
 #include "ccr/case.hpp"
 #include "ccr/case_io.hpp"
+#include "ccr/jacobian.hpp"
 #include "ccr/options.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
@@ -349,6 +350,67 @@ TEST_P(WarmStart, NearbyActuationStaysOnTheBranch) {
     for (size_t c = 0; c < moved.couplings.size(); ++c)
       EXPECT_LE((moved.couplings[c].force_n - cold_sol.couplings[c].force_n).norm(), 1e-8);
   }
+}
+
+/// A state with its actuation tangent (addActuationTangent) starts a warm
+/// solve at the first-order prediction: the same equilibrium as the plain
+/// warm start, in no more iterations. The tangent itself is the implicit
+/// function theorem's dx/dq (tipJacobian's, by central differences).
+TEST_P(WarmStart, ActuationTangentPredictsTheMovedEquilibrium) {
+  const CaseSpec spec = loadCase(GetParam());
+  const System system = System::build(spec);
+  Workspace ws(system);
+  const std::vector<Actuation> q = system.nominalActuation();
+  ASSERT_TRUE(solve(system, q, spec.solver, ws).converged);
+  const SolverState plain = ws.state();
+  SolverState with_tangent = plain;
+  const PoseResult tip_before = tipPose(system, ws, 0);
+  addActuationTangent(system, spec.solver, ws, with_tangent);
+  // The workspace still describes the solve.
+  EXPECT_EQ((tipPose(system, ws, 0).position_mm - tip_before.position_mm).norm(), 0.0);
+  EXPECT_EQ((ws.state().unknowns - plain.unknowns).norm(), 0.0);
+  if (system.unknownCount() == 0) {
+    EXPECT_FALSE(with_tangent.hasTangent());
+    return;
+  }
+  ASSERT_TRUE(with_tangent.hasTangent());
+  EXPECT_EQ(with_tangent.actuation.size(), q.size());
+
+  TipJacobianOptions request;
+  request.compliance = false;
+  const TipJacobian reference = tipJacobian(system, q, spec.solver, ws, request);
+  const double scale = reference.unknowns_per_actuation.cwiseAbs().maxCoeff();
+  // Forward differences against central ones: first-order agreement.
+  EXPECT_LE((with_tangent.unknowns_per_actuation - reference.unknowns_per_actuation).cwiseAbs().maxCoeff(),
+            1e-3 * scale);
+
+  std::vector<Actuation> q1 = shorter(q, 1.0);
+  q1[0].rotation_rad += 0.01;
+  q1.back().curvature_per_mm *= 1.01;
+  ASSERT_FALSE(system.checkActuation(q1).has_value());
+  const SolveSummary from_plain = solve(system, q1, spec.solver, ws, &plain);
+  ASSERT_TRUE(from_plain.converged) << from_plain.briefReport();
+  const Solution plain_answer = extractSolution(system, q1, spec.solver, ws, 0);
+  const SolveSummary predicted = solve(system, q1, spec.solver, ws, &with_tangent);
+  ASSERT_TRUE(predicted.converged) << predicted.briefReport();
+  EXPECT_TRUE(predicted.warm_started);
+  const Solution predicted_answer = extractSolution(system, q1, spec.solver, ws, 0);
+  std::cout << GetParam() << ": warm " << from_plain.iterations << " it plain, " << predicted.iterations
+            << " it from the tangent's prediction\n";
+  EXPECT_LE(predicted.iterations, from_plain.iterations);
+  EXPECT_LE((predicted_answer.robots[0].tip.position_mm - plain_answer.robots[0].tip.position_mm).norm(),
+            1e-5);
+
+  // A state saved anew carries no tangent (it would belong to another
+  // point); a tangent of the wrong shape is ignored, not trusted.
+  SolverState resaved = with_tangent;
+  ws.saveState(resaved);
+  EXPECT_FALSE(resaved.hasTangent());
+  SolverState broken = with_tangent;
+  broken.unknowns_per_actuation.conservativeResize(Eigen::NoChange, 1);
+  const SolveSummary from_broken = solve(system, q1, spec.solver, ws, &broken);
+  ASSERT_TRUE(from_broken.converged);
+  EXPECT_EQ(from_broken.iterations, from_plain.iterations);
 }
 
 INSTANTIATE_TEST_SUITE_P(SolverBehaviour, WarmStart, kEveryCaseInTestData, ccr::test::caseTestName);
