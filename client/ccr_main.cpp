@@ -216,7 +216,10 @@ JacobianRun forwardDifferenceJacobian(const ccr::System& system, const std::vect
 /// Cold, warm and Jacobian timings of one formulation.
 struct BenchFigures {
   Timings cold, warm, jacobian;
-  ccr::SolveSummary cold_summary, warm_summary;
+  // Warm from the same state as ccrd's cache keeps it (with its actuation
+  // tangent), and what making that tangent costs once per cached state.
+  Timings warm_cached, tangent;
+  ccr::SolveSummary cold_summary, warm_summary, warm_cached_summary;
   bool warm_start_converged = false;
   bool jacobian_converged = false;
 };
@@ -252,6 +255,21 @@ BenchFigures benchFormulation(const LoadedCase& loaded, ccr::SolveOptions option
     const double elapsed_us = microsecondsSince(start);
     if (i >= warmups) figures.warm.samples_us.push_back(elapsed_us);
   }
+  ccr::SolverState cached_state = shorter_state;
+  for (int i = 0; i < warmups + repeats; ++i) {
+    ccr::solve(system, shorter, options, workspace, &shorter_state);  // ws at the shorter solve again
+    cached_state = shorter_state;
+    const Clock::time_point start = Clock::now();
+    ccr::addActuationTangent(system, options, workspace, cached_state);
+    const double elapsed_us = microsecondsSince(start);
+    if (i >= warmups) figures.tangent.samples_us.push_back(elapsed_us);
+  }
+  for (int i = 0; i < warmups + repeats; ++i) {
+    const Clock::time_point start = Clock::now();
+    figures.warm_cached_summary = ccr::solve(system, q, options, workspace, &cached_state);
+    const double elapsed_us = microsecondsSince(start);
+    if (i >= warmups) figures.warm_cached.samples_us.push_back(elapsed_us);
+  }
 
   std::vector<ccr::Vec6> columns;
   figures.jacobian_converged = true;
@@ -270,6 +288,8 @@ std::string figuresJson(const BenchFigures& f, const std::string& indent) {
   std::ostringstream out;
   out << indent << "\"cold_us\": " << jsonTimings(f.cold) << ",\n"
       << indent << "\"warm_us\": " << jsonTimings(f.warm) << ",\n"
+      << indent << "\"warm_cached_us\": " << jsonTimings(f.warm_cached) << ",\n"
+      << indent << "\"tangent_us\": " << jsonTimings(f.tangent) << ",\n"
       << indent << "\"jacobian_us\": " << jsonTimings(f.jacobian) << ",\n"
       << indent << "\"iterations_cold\": " << f.cold_summary.iterations << ",\n"
       << indent << "\"sweeps_cold\": " << f.cold_summary.sweeps << ",\n"
@@ -277,6 +297,8 @@ std::string figuresJson(const BenchFigures& f, const std::string& indent) {
       << indent << "\"converged_cold\": " << jsonBool(f.cold_summary.converged) << ",\n"
       << indent << "\"iterations_warm\": " << f.warm_summary.iterations << ",\n"
       << indent << "\"sweeps_warm\": " << f.warm_summary.sweeps << ",\n"
+      << indent << "\"iterations_warm_cached\": " << f.warm_cached_summary.iterations << ",\n"
+      << indent << "\"converged_warm_cached\": " << jsonBool(f.warm_cached_summary.converged) << ",\n"
       << indent << "\"converged_warm\": " << jsonBool(f.warm_summary.converged && f.warm_start_converged)
       << ",\n"
       << indent << "\"converged_jacobian\": " << jsonBool(f.jacobian_converged);

@@ -175,7 +175,13 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
                            : co.max_distance >= co.min_store_distance
                                ? co.max_distance
                                : std::numeric_limits<double>::infinity();
-    if (nearest >= co.min_store_distance) cache_->store(entry.hash, key, run.summary, ws.state(), nearest);
+    if (nearest >= co.min_store_distance) {
+      // With its actuation tangent (about three sweeps, paid once per entry):
+      // every later seed from it starts at the first-order prediction.
+      SolverState state = ws.state();
+      addActuationTangent(system, options, ws, state);
+      cache_->store(entry.hash, key, run.summary, state, nearest);
+    }
   }
   return run;
 }

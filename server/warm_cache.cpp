@@ -27,8 +27,10 @@ uint64_t nowStamp() {
 size_t stateBytes(const SolverState& state, size_t key_dim) {
   // The payload plus a rough allowance for the entry, its shared_ptr control
   // block and the allocator's headers.
-  return 160 + sizeof(double) * (key_dim + static_cast<size_t>(state.unknowns.size()) +
-                                 static_cast<size_t>(state.jacobian.size()));
+  return 160 + sizeof(double) *
+                   (key_dim + static_cast<size_t>(state.unknowns.size()) +
+                    static_cast<size_t>(state.jacobian.size()) +
+                    static_cast<size_t>(state.unknowns_per_actuation.size()) + 3 * state.actuation.size());
 }
 
 // ---------------------------------------------------------------------------
@@ -39,10 +41,15 @@ size_t stateBytes(const SolverState& state, size_t key_dim) {
 //     u32 length + system hash, u32 dim + dim doubles (normalised key),
 //     u32 n + n doubles (unknowns), u32 rows, u32 cols + rows*cols doubles
 //     (Jacobian, column-major), double length scale, double rigidity scale,
+//     u32 robots + 3 doubles each (the state's actuation: insertion,
+//     rotation, knob), u32 rows, u32 cols + rows*cols doubles (actuation
+//     tangent, column-major; 0 x 0 when none),
 //   u64 FNV-1a of everything before it.
+// Version 2 added the actuation and its tangent; a version-1 file is
+// reported and ignored like any foreign one.
 // ---------------------------------------------------------------------------
 constexpr char kMagic[8] = {'C', 'C', 'R', 'W', 'A', 'R', 'M', '\0'};
-constexpr uint32_t kVersion = 1;
+constexpr uint32_t kVersion = 2;
 constexpr uint32_t kByteOrderMarker = 0x01020304u;
 constexpr size_t kMaxFileBytes = size_t{1} << 30;
 // Bounds of one entry, from the request limits (validate.hpp): anything
@@ -382,6 +389,16 @@ bool WarmCache::save(const std::string& path, std::string* error) const {
     w.putDoubles(state.jacobian.data(), static_cast<size_t>(state.jacobian.size()));
     w.put(state.length_scale_mm);
     w.put(state.rigidity_scale_nmm2);
+    w.put(static_cast<uint32_t>(state.actuation.size()));
+    for (const ccr::Actuation& a : state.actuation) {
+      w.put(a.insertion_mm);
+      w.put(a.rotation_rad);
+      w.put(a.curvature_per_mm);
+    }
+    w.put(static_cast<uint32_t>(state.unknowns_per_actuation.rows()));
+    w.put(static_cast<uint32_t>(state.unknowns_per_actuation.cols()));
+    w.putDoubles(state.unknowns_per_actuation.data(),
+                 static_cast<size_t>(state.unknowns_per_actuation.size()));
   }
   w.put(fnv1a(w.bytes().data(), w.bytes().size()));
 
@@ -511,6 +528,30 @@ WarmCacheLoadReport WarmCache::load(const std::string& path) {
     if (!r.getDoubles(p.state->jacobian.data(), size_t{rows} * cols, "an entry's Jacobian")) break;
     if (!r.get(&p.state->length_scale_mm, "an entry's scales") ||
         !r.get(&p.state->rigidity_scale_nmm2, "an entry's scales"))
+      break;
+    uint32_t robots = 0;
+    if (!r.get(&robots, "an entry's actuation")) break;
+    if (robots > kMaxRobots) {
+      r.broken("bad robot count " + std::to_string(robots));
+      break;
+    }
+    p.state->actuation.resize(robots);
+    bool actuation_read = true;
+    for (ccr::Actuation& a : p.state->actuation)
+      actuation_read = actuation_read && r.get(&a.insertion_mm, "an entry's actuation") &&
+                       r.get(&a.rotation_rad, "an entry's actuation") &&
+                       r.get(&a.curvature_per_mm, "an entry's actuation");
+    if (!actuation_read) break;
+    uint32_t tangent_rows = 0, tangent_cols = 0;
+    if (!r.get(&tangent_rows, "an entry's tangent") || !r.get(&tangent_cols, "an entry's tangent")) break;
+    if (!((tangent_rows == 0 && tangent_cols == 0) ||
+          (tangent_rows == unknowns && tangent_cols == 3 * robots))) {
+      r.broken("bad tangent size " + std::to_string(tangent_rows) + "x" + std::to_string(tangent_cols));
+      break;
+    }
+    p.state->unknowns_per_actuation.resize(tangent_rows, tangent_cols);
+    if (!r.getDoubles(p.state->unknowns_per_actuation.data(), size_t{tangent_rows} * tangent_cols,
+                      "an entry's tangent"))
       break;
     pending.push_back(std::move(p));
   }

@@ -105,6 +105,40 @@ void warmSolve(benchmark::State& state) {
 }
 BENCHMARK(warmSolve)->Unit(benchmark::kMicrosecond);
 
+// The same from that state as ccrd's warm cache keeps it: with its actuation
+// tangent, so the solve starts at the first-order prediction.
+void warmSolveFromCachedState(benchmark::State& state) {
+  const ccr::CaseSpec spec = paperCase();
+  const ccr::System system = ccr::System::build(spec);
+  ccr::Workspace ws(system);
+  const auto q = system.nominalActuation();
+  auto q_near = q;
+  for (auto& a : q_near) a.insertion_mm -= 1.0;
+  ccr::solve(system, q_near, spec.solver, ws);
+  ccr::SolverState near_state = ws.state();
+  ccr::addActuationTangent(system, spec.solver, ws, near_state);
+  for (auto _ : state)
+    benchmark::DoNotOptimize(ccr::solve(system, q, spec.solver, ws, &near_state).converged);
+}
+BENCHMARK(warmSolveFromCachedState)->Unit(benchmark::kMicrosecond);
+
+// What the tangent costs, once per cached state.
+void actuationTangent(benchmark::State& state) {
+  const ccr::CaseSpec spec = paperCase();
+  const ccr::System system = ccr::System::build(spec);
+  ccr::Workspace ws(system);
+  const auto q = system.nominalActuation();
+  ccr::solve(system, q, spec.solver, ws);
+  const ccr::SolverState solved = ws.state();
+  ccr::SolverState with_tangent = solved;
+  for (auto _ : state) {
+    with_tangent = solved;
+    ccr::addActuationTangent(system, spec.solver, ws, with_tangent);
+    benchmark::DoNotOptimize(with_tangent.unknowns_per_actuation.data());
+  }
+}
+BENCHMARK(actuationTangent)->Unit(benchmark::kMicrosecond);
+
 void jacobianAndCompliance(benchmark::State& state) {
   const ccr::CaseSpec spec = paperCase();
   const ccr::System system = ccr::System::build(spec);

@@ -54,6 +54,16 @@ TEST_F(ServerTest, SolveAnswersAreTheLibrarysForEveryReferenceCase) {
     EXPECT_GT(near_result.warm_start().distance(), 0.0) << name;
     expectSameEquilibrium(librarySolve(caseFromProto(nearby)).result, near_result, kSameEquilibrium,
                           name + " (-0.5 mm, warm)");
+    // The cached seed carries its actuation tangent: fewer LM iterations
+    // than the library's warm start from the bare state of the same solve.
+    if (library.system->unknownCount() > 0) {
+      const SolverState bare = library.workspace->state();
+      const std::vector<Actuation> q_near = System::build(caseFromProto(nearby)).nominalActuation();
+      const SolveSummary from_bare =
+          solve(*library.system, q_near, library.spec.solver, *library.workspace, &bare);
+      ASSERT_TRUE(from_bare.converged) << name;
+      EXPECT_LT(near_result.iterations(), from_bare.iterations) << name;
+    }
   }
 }
 

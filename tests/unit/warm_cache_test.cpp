@@ -207,6 +207,26 @@ TEST_F(WarmCacheFiles, StatesWithoutAJacobianRoundTrip) {
   EXPECT_EQ(seed->state->jacobian.size(), 0);
 }
 
+TEST_F(WarmCacheFiles, ActuationAndTangentRoundTrip) {
+  const std::string file = path("cache.bin");
+  WarmCache cache(oneShard(10));
+  SolverState s = state(3, 6);
+  s.actuation = {{100.0, 0.25, 0.02}, {40.0, -3.0, 0.01}};
+  s.unknowns_per_actuation = Eigen::MatrixXd::Random(6, 6);
+  ASSERT_TRUE(cache.store("sys", {0.1}, converged(), s, INFINITY));
+  std::string error;
+  ASSERT_TRUE(cache.save(file, &error)) << error;
+  WarmCache loaded(oneShard(10));
+  ASSERT_TRUE(loaded.load(file).loaded);
+  auto seed = loaded.nearest("sys", {0.1});
+  ASSERT_TRUE(seed);
+  ASSERT_EQ(seed->state->actuation.size(), 2u);
+  EXPECT_EQ(seed->state->actuation[1].insertion_mm, 40.0);
+  EXPECT_EQ(seed->state->actuation[1].rotation_rad, -3.0);
+  EXPECT_EQ(seed->state->actuation[0].curvature_per_mm, 0.02);
+  EXPECT_EQ(seed->state->unknowns_per_actuation, s.unknowns_per_actuation);
+}
+
 TEST_F(WarmCacheFiles, CorruptTruncatedForeignAndMissingFilesAreReportedAndIgnored) {
   const std::string good = path("good.bin");
   {
