@@ -283,7 +283,7 @@ inline v1::Case caseMessage(const std::string& file) { return caseMessageFromJso
 /// Measured in Release (2026-12-12, lanes and the coarse path): a repeated
 /// solve at 0.008 mm takes ~12 ms, and time grows as 1/step; the first solve
 /// in a fresh workspace also pays for touching its buffers (~250 ms at
-/// 0.0025 mm). Keep the solves well above the tests' 20 ms stops.
+/// 0.0025 mm). Keep the solves well above the tests' 20-50 ms stops.
 inline v1::Case slowCase(double max_step_mm = 0.003) {
   v1::Case message = caseMessage("paper-supportive.json");
   message.mutable_solver()->set_max_step_mm(max_step_mm);
