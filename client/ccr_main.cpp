@@ -110,10 +110,13 @@ struct LoadedCase {
 };
 
 /// Reads, validates and builds the case; every problem is an InvalidInput.
+/// `shape_points` (--shape-points) replaces the case's value only after the
+/// case, its own shape_points included, has been validated: a bad value in
+/// the file is a mistake in the file whether or not the flag is given.
 LoadedCase loadCase(const std::string& path, std::optional<int> shape_points) {
   ccr::CaseSpec spec = ccr::loadCaseFile(path);
-  if (shape_points) spec.shape_points = *shape_points;
   ccr::System system = ccr::System::build(spec);
+  if (shape_points) spec.shape_points = *shape_points;
   std::vector<ccr::Actuation> actuation = system.nominalActuation();
   if (auto error = system.checkActuation(actuation)) throw ccr::InvalidInput(*error);
   return LoadedCase{std::move(spec), std::move(system), std::move(actuation)};

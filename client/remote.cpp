@@ -138,8 +138,11 @@ std::string messageJson(const google::protobuf::Message& message, bool pretty) {
 int remoteSolve(Client& client, const CommandLine& line) {
   allowOnly(line, {"--shape-points", "--pretty"});
   v1::Case request = readCaseMessage(caseFileArgument(line));
-  if (auto n = line.option("--shape-points"))
+  if (auto n = line.option("--shape-points")) {
+    // The case's own value is checked before the flag replaces it, as in-process.
+    if (auto error = checkShapePoints(request.shape_points())) throw InvalidInput(*error);
     request.set_shape_points(parseCount("--shape-points", *n, 0, kMaxShapePoints));
+  }
   v1::SolveResult result;
   check(client.solve(request, &result));
   // The document an in-process solve prints: the server's seeding report

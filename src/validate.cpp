@@ -316,8 +316,12 @@ std::optional<FieldError> validateCase(const CaseSpec& spec) {
   if (auto error = checkCouplings(spec, names)) return error;
   if (auto error = checkLoads(spec, names)) return error;
   if (auto error = checkSolver(spec)) return error;
-  if (spec.shape_points < 0 || spec.shape_points > kMaxShapePoints)
-    return FieldError{"shape_points", std::to_string(spec.shape_points) + " is outside [0, " +
+  return checkShapePoints(spec.shape_points);
+}
+
+std::optional<FieldError> checkShapePoints(int shape_points) {
+  if (shape_points < 0 || shape_points > kMaxShapePoints)
+    return FieldError{"shape_points", std::to_string(shape_points) + " is outside [0, " +
                                           std::to_string(kMaxShapePoints) + "]"};
   return std::nullopt;
 }

@@ -23,6 +23,11 @@ inline constexpr int kMaxShapePoints = 10000;
 /// in document order (robots, objects, couplings, loads, solver, shape_points).
 std::optional<FieldError> validateCase(const CaseSpec& spec);
 
+/// The check validateCase makes of `shape_points`, on its own: a client that
+/// overrides a request's value (ccr --server solve --shape-points N) checks
+/// the case's own value first, as an in-process solve does.
+std::optional<FieldError> checkShapePoints(int shape_points);
+
 /// The index of the segment whose distal end `segment_end` names on `robot`
 /// ("tip" is always the last segment), or -1 if none does.
 int resolveSegmentEnd(const RobotSpec& robot, const std::string& segment_end);

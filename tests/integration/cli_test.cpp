@@ -241,6 +241,22 @@ TEST_F(CliTest, BadOptionsCommandsAndFiles) {
   expectBadInvocation({"bench", paper, "--repeats", "0"}, "--repeats");
 }
 
+TEST_F(CliTest, TheCasesOwnShapePointsIsCheckedBeforeTheFlagReplacesIt) {
+  for (const char* bad : {"-1", "10001"}) {
+    const std::string text =
+        paperWith(R"("couplings": [)", std::string(R"("shape_points": )") + bad + R"(, "couplings": [)");
+    expectBadInput(text, "shape_points: " + std::string(bad) + " is outside [0, 10000]");
+    expectBadInput(text, "shape_points: " + std::string(bad) + " is outside [0, 10000]",
+                   {"--shape-points", "5"});
+  }
+  // A valid value in the case is still replaced by the flag.
+  const CliRun r =
+      run({"solve", writeCase(paperWith(R"("couplings": [)", R"("shape_points": 3, "couplings": [)")),
+           "--shape-points", "5"});
+  EXPECT_EQ(r.exit_status, 0) << r.err;
+  EXPECT_EQ(count(r.out, "\"s_mm\""), 10u) << "5 samples for each of the 2 robots";
+}
+
 TEST_F(CliTest, HelpGoesToStdout) {
   const CliRun r = run({"--help"});
   EXPECT_EQ(r.exit_status, 0);

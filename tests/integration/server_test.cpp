@@ -352,6 +352,18 @@ TEST_F(ServerTest, TheRemoteCliPrintsWhatTheInProcessCliPrints) {
   EXPECT_EQ(remote_bad.err, local_bad.err);
   EXPECT_EQ(remote_bad.err, "robots[1].actuation.insertion_mm: -5 is below 0\n");
   EXPECT_EQ(remote_bad.out, "");
+  // The case's own shape_points is checked before --shape-points replaces it.
+  std::string bad_points = readFile(paper);
+  bad_points.replace(bad_points.find("\"couplings\": ["), 14, "\"shape_points\": -1, \"couplings\": [");
+  writeFile(bad, bad_points);
+  const ProgramRun local_points = runProgram(dir_, {CCR_CLI, "solve", bad.string(), "--shape-points", "4"});
+  const ProgramRun remote_points =
+      runProgram(dir_, {CCR_CLI, "--server", ccrd.target(), "solve", bad.string(), "--shape-points", "4"});
+  EXPECT_EQ(local_points.status, 2);
+  EXPECT_EQ(remote_points.status, 2);
+  EXPECT_EQ(local_points.err, "shape_points: -1 is outside [0, 10000]\n");
+  EXPECT_EQ(remote_points.err, local_points.err);
+  EXPECT_EQ(remote_points.out, "");
 
   const ProgramRun health = runProgram(dir_, {CCR_CLI, "--server", ccrd.target(), "health"});
   EXPECT_EQ(health.status, 0) << health.err;
