@@ -68,7 +68,7 @@ target_include_directories(ccr_model PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
 target_link_libraries(ccr_model PUBLIC Eigen3::Eigen)
 
 # --- case I/O: JSON (protobuf JSON mapping) <-> CaseSpec / Solution ---
-add_library(ccr_io STATIC src/case_io.cpp)
+add_library(ccr_io STATIC src/case_io.cpp src/json_scan.cpp)
 target_include_directories(ccr_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(ccr_io PUBLIC ccr_model ccr_proto)
 

@@ -1,17 +1,18 @@
 // JSON <-> ccr.v1 messages <-> CaseSpec / Solution (contract.md).
 //
 // Parsing is protobuf's (JsonStringToMessage, unknown fields rejected); this
-// file adds what its errors lack: the field path. Protobuf fails on a bare
-// NaN / Infinity literal or a number beyond double range (1e999) with only a
-// text snippet, so on failure a small path-tracking JSON scanner diagnoses
-// the document; protobuf accepts "NaN" / "Infinity" strings for doubles, so
-// after success a reflective walk finds every non-finite number.
+// file adds what it lacks. Before it, scanJson (json_scan.hpp) reads the
+// document once for what protobuf either refuses with only a text snippet
+// (syntax errors, a bare NaN / Infinity, a number beyond double range, 1e999)
+// or accepts silently (a key given twice, the last kept; a number written as
+// a string, even "0x64"), naming the field path. Protobuf accepts "NaN" /
+// "Infinity" strings for doubles, so after it a reflective walk finds every
+// non-finite number.
 #include "ccr/case_io.hpp"
 
 #include <google/protobuf/util/json_util.h>
 
 #include <cctype>
-#include <cerrno>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -21,6 +22,7 @@
 #include <vector>
 
 #include "ccr/v1/ccr.pb.h"
+#include "json_scan.hpp"
 #include "number_text.hpp"
 
 namespace ccr {
@@ -54,241 +56,6 @@ std::string oneLine(const std::string& text) {
   }
   return out;
 }
-
-// ---------------------------------------------------------------------------
-// Diagnosis of a document protobuf refused: RFC 8259 JSON plus the trailing
-// commas protobuf tolerates, tracking the path of the value being read.
-// ---------------------------------------------------------------------------
-class JsonDiagnosis {
- public:
-  explicit JsonDiagnosis(const std::string& text) : text_(text) {}
-
-  /// The first non-finite number (named by its path) or syntax error (with
-  /// line and column); empty if the document is well-formed JSON.
-  std::optional<FieldError> firstProblem() {
-    skipSpace();
-    if (value(0)) {
-      skipSpace();
-      if (pos_ < text_.size()) syntaxError("unexpected text after the document");
-    }
-    return problem_;
-  }
-
- private:
-  // Protobuf's own recursion limit is 100; deeper documents are refused
-  // before this scanner runs, so this bound only guards the stack.
-  static constexpr int kMaxDepth = 200;
-
-  std::string path() const {
-    std::string out;
-    for (const std::string& part : path_) out += (part[0] == '[' || out.empty()) ? part : "." + part;
-    return out;
-  }
-
-  bool syntaxError(const std::string& what) {
-    int line = 1, column = 1;
-    for (size_t i = 0; i < pos_ && i < text_.size(); ++i) {
-      if (text_[i] == '\n') {
-        ++line;
-        column = 1;
-      } else {
-        ++column;
-      }
-    }
-    problem_ = FieldError{path(), "invalid JSON at line " + std::to_string(line) + ", column " +
-                                      std::to_string(column) + ": " + what};
-    return false;
-  }
-
-  bool nonFinite(const std::string& token, const std::string& why) {
-    problem_ = FieldError{path(), token + " " + why};
-    return false;
-  }
-
-  void skipSpace() {
-    while (pos_ < text_.size() &&
-           (text_[pos_] == ' ' || text_[pos_] == '\t' || text_[pos_] == '\n' || text_[pos_] == '\r'))
-      ++pos_;
-  }
-
-  bool atEnd() const { return pos_ >= text_.size(); }
-  char peek() const { return atEnd() ? '\0' : text_[pos_]; }
-
-  bool value(int depth) {
-    if (depth > kMaxDepth) {
-      path_.clear();  // a path of kMaxDepth indices would say nothing useful
-      return syntaxError("nested deeper than " + std::to_string(kMaxDepth) + " levels");
-    }
-    if (atEnd()) return syntaxError("expected a value, found the end of the document");
-    const char c = peek();
-    if (c == '{') return object(depth);
-    if (c == '[') return array(depth);
-    if (c == '"') return string(nullptr);
-    if (c == '-' || std::isdigit(static_cast<unsigned char>(c))) return number();
-    return literal();
-  }
-
-  bool object(int depth) {
-    ++pos_;  // '{'
-    skipSpace();
-    if (peek() == '}') {
-      ++pos_;
-      return true;
-    }
-    for (;;) {
-      skipSpace();
-      if (peek() != '"') return syntaxError("expected a quoted field name");
-      std::string key;
-      if (!string(&key)) return false;
-      skipSpace();
-      if (peek() != ':') return syntaxError("expected ':' after the field name \"" + key + "\"");
-      ++pos_;
-      skipSpace();
-      path_.push_back(key);
-      if (!value(depth + 1)) return false;
-      path_.pop_back();
-      skipSpace();
-      if (peek() == ',') {
-        ++pos_;
-        skipSpace();
-        if (peek() == '}') {  // trailing comma, as protobuf allows
-          ++pos_;
-          return true;
-        }
-        continue;
-      }
-      if (peek() == '}') {
-        ++pos_;
-        return true;
-      }
-      return syntaxError(atEnd() ? "unterminated object, expected '}'" : "expected ',' or '}'");
-    }
-  }
-
-  bool array(int depth) {
-    ++pos_;  // '['
-    skipSpace();
-    if (peek() == ']') {
-      ++pos_;
-      return true;
-    }
-    for (int index = 0;; ++index) {
-      skipSpace();
-      path_.push_back("[" + std::to_string(index) + "]");
-      if (!value(depth + 1)) return false;
-      path_.pop_back();
-      skipSpace();
-      if (peek() == ',') {
-        ++pos_;
-        skipSpace();
-        if (peek() == ']') {
-          ++pos_;
-          return true;
-        }
-        continue;
-      }
-      if (peek() == ']') {
-        ++pos_;
-        return true;
-      }
-      return syntaxError(atEnd() ? "unterminated array, expected ']'" : "expected ',' or ']'");
-    }
-  }
-
-  /// A quoted string; its text, escapes as written, into out.
-  bool string(std::string* out) {
-    ++pos_;  // opening quote
-    while (!atEnd()) {
-      const char c = text_[pos_];
-      if (c == '"') {
-        ++pos_;
-        return true;
-      }
-      if (static_cast<unsigned char>(c) < 0x20) return syntaxError("control character inside a string");
-      if (c == '\\') {
-        ++pos_;
-        if (atEnd()) break;
-        const char e = text_[pos_];
-        static const std::string kSimpleEscapes = "\"\\/bfnrt";
-        if (e == 'u') {
-          for (int i = 1; i <= 4; ++i)
-            if (pos_ + i >= text_.size() || !std::isxdigit(static_cast<unsigned char>(text_[pos_ + i])))
-              return syntaxError("bad \\u escape in a string");
-          if (out) *out += text_.substr(pos_ - 1, 6);
-          pos_ += 5;
-          continue;
-        }
-        if (kSimpleEscapes.find(e) == std::string::npos) return syntaxError("bad escape in a string");
-        if (out) *out += text_.substr(pos_ - 1, 2);  // kept as written: a path stays one line
-        ++pos_;
-        continue;
-      }
-      if (out) *out += c;
-      ++pos_;
-    }
-    return syntaxError("unterminated string");
-  }
-
-  static bool isDigit(char c) { return std::isdigit(static_cast<unsigned char>(c)) != 0; }
-
-  bool number() {
-    const size_t start = pos_;
-    if (peek() == '-') {
-      ++pos_;
-      if (std::isalpha(static_cast<unsigned char>(peek()))) {  // "-Infinity"
-        pos_ = start;
-        return literal();
-      }
-    }
-    if (peek() == '0') {
-      ++pos_;
-    } else if (isDigit(peek())) {
-      while (isDigit(peek())) ++pos_;
-    } else {
-      return syntaxError("bad number");
-    }
-    if (peek() == '.') {
-      ++pos_;
-      if (!isDigit(peek())) return syntaxError("bad number: no digit after '.'");
-      while (isDigit(peek())) ++pos_;
-    }
-    if (peek() == 'e' || peek() == 'E') {
-      ++pos_;
-      if (peek() == '+' || peek() == '-') ++pos_;
-      if (!isDigit(peek())) return syntaxError("bad number: no digit in the exponent");
-      while (isDigit(peek())) ++pos_;
-    }
-    const std::string token = text_.substr(start, pos_ - start);
-    errno = 0;
-    const double value = std::strtod(token.c_str(), nullptr);
-    if (std::isinf(value)) return nonFinite(token, "is beyond the range of a double (not a finite number)");
-    return true;
-  }
-
-  /// true / false / null, or a bare word: NaN and Infinity (which Python's
-  /// json.dump writes) are named as non-finite numbers.
-  bool literal() {
-    const size_t start = pos_;
-    if (peek() == '-' || peek() == '+') ++pos_;
-    while (!atEnd() && (std::isalnum(static_cast<unsigned char>(peek())) || peek() == '_' || peek() == '.'))
-      ++pos_;
-    const std::string token = text_.substr(start, pos_ - start);
-    if (token == "true" || token == "false" || token == "null") return true;
-    std::string word;
-    for (char c : token)
-      if (c != '-' && c != '+') word += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-    if (word == "nan" || word == "infinity" || word == "inf")
-      return nonFinite(token, "is not a finite number");
-    pos_ = start;
-    if (token.empty()) return syntaxError(std::string("unexpected character '") + peek() + "'");
-    return syntaxError("unexpected word '" + token + "'");
-  }
-
-  const std::string& text_;
-  size_t pos_ = 0;
-  std::vector<std::string> path_;
-  std::optional<FieldError> problem_;
-};
 
 /// Protobuf's error "(robots[0]) bogus: Cannot find field." or
 /// "(solver.max_iterations): invalid value 1.5 ..." as a FieldError.
@@ -675,13 +442,11 @@ std::string toJson(const pb::Message& message, bool pretty, bool always_print_pr
 
 v1::Case caseMessageFromJson(const std::string& text) {
   v1::Case message;
+  if (auto problem = scanJson(text, v1::Case::descriptor())) throw InvalidInput(*problem);
   pb::util::JsonParseOptions options;
   options.ignore_unknown_fields = false;
   const auto status = pb::util::JsonStringToMessage(text, &message, options);
-  if (!status.ok()) {
-    if (auto problem = JsonDiagnosis(text).firstProblem()) throw InvalidInput(*problem);
-    throw InvalidInput(protobufError(std::string(status.message())));
-  }
+  if (!status.ok()) throw InvalidInput(protobufError(std::string(status.message())));
   if (auto problem = findNonFinite(message, "")) throw InvalidInput(*problem);
   return message;
 }

@@ -192,6 +192,13 @@ TEST_F(CliTest, DuplicateNames) {
       "objects[1].name");
 }
 
+TEST_F(CliTest, DuplicateKeysAndQuotedNumbers) {
+  expectBadInput(paperWith(R"("insertion_mm": 100)", R"("insertion_mm": 100, "insertion_mm": 90)"),
+                 "robots[0].actuation.insertion_mm: duplicate key");
+  expectBadInput(paperWith(R"("insertion_mm": 100)", R"("insertion_mm": "0x5a")"),
+                 "robots[0].actuation.insertion_mm: \"0x5a\" is a string");
+}
+
 TEST_F(CliTest, ZeroQuaternion) {
   expectBadInput(paperWith(R"("position_mm": [40, 0, 0])",
                            R"("position_mm": [40, 0, 0], "orientation_wxyz": [0, 0, 0, 0])"),

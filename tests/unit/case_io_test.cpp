@@ -406,6 +406,79 @@ TEST(CaseIoParse, MissingFileNamesThePath) {
   }
 }
 
+TEST(CaseIoParse, ADuplicateKeyIsRefusedWithItsPath) {
+  // Protobuf alone keeps the last of the two silently.
+  expectParseError(
+      replaceOnce(kSmallCase, R"("insertion_mm": 100)", R"("insertion_mm": 100, "insertion_mm": 90)"),
+      "robots[0].actuation.insertion_mm", "duplicate key");
+  // At the top level, a whole object twice.
+  expectParseError(replaceOnce(kSmallCase, "\n  ]\n}", R"(], "solver": {"tolerance": 1e-9}, "solver": {}})"),
+                   "solver", "duplicate key");
+  expectParseError(replaceOnce(kSmallCase, "\n  ]\n}", R"(], "robots": []})"), "robots", "duplicate key");
+  // Nested in an array of objects: the second segment's own key.
+  expectParseError(
+      replaceOnce(kSmallCase, R"("steerable": true)", R"("steerable": true, "steerable": false)"),
+      "robots[0].segments[1].steerable", "duplicate key");
+  // Equal only once the escape is decoded ("\u0061" is "a"; "\u005f" is "_").
+  expectParseError(replaceOnce(kSmallCase, R"("name": "distal")", R"("name": "distal", "n\u0061me": "d")"),
+                   "robots[0].segments[1].n\\u0061me", "duplicate key");
+  // A field's proto name and its JSON name are one field to protobuf.
+  expectParseError(
+      replaceOnce(kSmallCase, R"("insertion_mm": 100)", R"("insertion_mm": 100, "insertionMm": 90)"),
+      "robots[0].actuation.insertionMm", "the same field as \"insertion_mm\"");
+  // A duplicate comes before a problem further on in the document.
+  expectParseError(
+      replaceOnce(kSmallCase, R"("rotation_rad": 0,)", R"("rotation_rad": 0, "rotation_rad": 1)"),
+      "robots[0].actuation.rotation_rad", "duplicate key");
+}
+
+TEST(CaseIoParse, TheSameKeyInSiblingObjectsIsNoDuplicate) {
+  // Every segment has its own "name", "length_mm"...; the escapes still parse.
+  const CaseSpec spec =
+      parseCaseJson(replaceOnce(kSmallCase, R"("name": "distal")", R"("n\u0061me": "dist\u0061l")"));
+  EXPECT_EQ(spec.robots[0].segments[1].name, "distal");
+  EXPECT_NO_THROW(parseCaseJson(
+      replaceOnce(kSmallCase, "\n  ]\n}", R"(], "solver": {"tolerance": 1e-9, "initial_wrench": [
+        {"force_n": [0, 0, 0], "moment_nmm": [0, 0, 0]}, {"force_n": [0, 0, 0], "moment_nmm": [0, 0, 0]}]}})")));
+  // The same key one level up is another object's: protobuf's unknown
+  // field, not a duplicate.
+  expectParseError(replaceOnce(kSmallCase, R"("base": {"position_mm": [0, 0, 0]})",
+                               R"("base": {"position_mm": [0, 0, 0]}, "position_mm": [0, 0, 0])"),
+                   "robots[0].position_mm", "unknown field");
+}
+
+TEST(CaseIoParse, NumbersWrittenAsStringsAreRefused) {
+  // Protobuf's JSON mapping reads "90" and even "0x5a" as 90 for a double;
+  // the case format writes numbers as numbers.
+  for (const char* quoted : {R"("90")", R"("0x5a")", R"("9e1")"}) {
+    SCOPED_TRACE(quoted);
+    expectParseError(
+        replaceOnce(kSmallCase, R"("insertion_mm": 100)", std::string(R"("insertion_mm": )") + quoted),
+        "robots[0].actuation.insertion_mm", "is a string; write the number without quotes");
+  }
+  expectParseError(replaceOnce(kSmallCase, R"("position_mm": [0, 0, 0])", R"("position_mm": [0, "1", 0])"),
+                   "robots[0].base.position_mm[1]", "is a string");
+  expectParseError(replaceOnce(kSmallCase, "\n  ]\n}", R"(], "shape_points": "5"})"), "shape_points",
+                   "is a string");
+  expectParseError(replaceOnce(kSmallCase, "\n  ]\n}", R"(], "solver": {"max_iterations": "50"}})"),
+                   "solver.max_iterations", "is a string");
+  // Strings stay strings where the field is one (names, enums).
+  EXPECT_NO_THROW(parseCaseJson(replaceOnce(kSmallCase, R"("name": "operative")", R"("name": "100")")));
+  EXPECT_NO_THROW(
+      parseCaseJson(replaceOnce(kSmallCase, "\n  ]\n}", R"(], "solver": {"integrator": "RK4"}})")));
+}
+
+TEST(CaseIoParse, MalformedJsonStillGetsItsPositionAfterTheDuplicateCheck) {
+  expectParseError("{\"robots\": [{\"name\": \"a\", \"name\"", "robots[0]", "invalid JSON at line 1");
+  expectParseError("{\"robots\": [], \"robots\" []}", "", "expected ':' after the field name");
+  expectParseError("{\"a\\x\": 1}", "", "bad escape in a string");
+  // Protobuf's own leniencies (single quotes, bare keys) are not JSON.
+  expectParseError(replaceOnce(kSmallCase, R"("insertion_mm": 100)", R"('insertion_mm': 100)"),
+                   "robots[0].actuation", "expected a quoted field name");
+  expectParseError(replaceOnce(kSmallCase, R"("insertion_mm": 100)", R"(insertion_mm: 100)"),
+                   "robots[0].actuation", "expected a quoted field name");
+}
+
 // --- semantic errors (validateCase) ----------------------------------------
 
 TEST(Validate, Robots) {
