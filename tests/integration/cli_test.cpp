@@ -192,6 +192,13 @@ TEST_F(CliTest, DuplicateNames) {
       "objects[1].name");
 }
 
+TEST_F(CliTest, DuplicateKeysAndQuotedNumbers) {
+  expectBadInput(paperWith(R"("insertion_mm": 100)", R"("insertion_mm": 100, "insertion_mm": 90)"),
+                 "robots[0].actuation.insertion_mm: duplicate key");
+  expectBadInput(paperWith(R"("insertion_mm": 100)", R"("insertion_mm": "0x5a")"),
+                 "robots[0].actuation.insertion_mm: \"0x5a\" is a string");
+}
+
 TEST_F(CliTest, ZeroQuaternion) {
   expectBadInput(paperWith(R"("position_mm": [40, 0, 0])",
                            R"("position_mm": [40, 0, 0], "orientation_wxyz": [0, 0, 0, 0])"),
@@ -239,6 +246,22 @@ TEST_F(CliTest, BadOptionsCommandsAndFiles) {
   expectBadInvocation({"--server", "", "solve", paper}, "--server");
   expectBadInvocation({"--server", "127.0.0.1:50051", "frobnicate", paper}, "unknown command");
   expectBadInvocation({"bench", paper, "--repeats", "0"}, "--repeats");
+}
+
+TEST_F(CliTest, TheCasesOwnShapePointsIsCheckedBeforeTheFlagReplacesIt) {
+  for (const char* bad : {"-1", "10001"}) {
+    const std::string text =
+        paperWith(R"("couplings": [)", std::string(R"("shape_points": )") + bad + R"(, "couplings": [)");
+    expectBadInput(text, "shape_points: " + std::string(bad) + " is outside [0, 10000]");
+    expectBadInput(text, "shape_points: " + std::string(bad) + " is outside [0, 10000]",
+                   {"--shape-points", "5"});
+  }
+  // A valid value in the case is still replaced by the flag.
+  const CliRun r =
+      run({"solve", writeCase(paperWith(R"("couplings": [)", R"("shape_points": 3, "couplings": [)")),
+           "--shape-points", "5"});
+  EXPECT_EQ(r.exit_status, 0) << r.err;
+  EXPECT_EQ(count(r.out, "\"s_mm\""), 10u) << "5 samples for each of the 2 robots";
 }
 
 TEST_F(CliTest, HelpGoesToStdout) {
