@@ -659,6 +659,8 @@ TEST_P(NoAllocation, RepeatedSolvesDoNotTouchTheHeap) {
   plain.initial_wrench.assign(spec.couplings.size(), InitialWrench{});
   ASSERT_TRUE(solve(system, q, spec.solver, ws).converged);
   const SolverState state = ws.state();
+  SolverState with_tangent = state;
+  addActuationTangent(system, spec.solver, ws, with_tangent);
 
   auto measure = [&](const char* label, auto&& call) {
     call();  // warm-up: sizes every buffer
@@ -681,6 +683,7 @@ TEST_P(NoAllocation, RepeatedSolvesDoNotTouchTheHeap) {
   };
   measure("cold path", [&] { return solve(system, q, spec.solver, ws); });
   measure("warm start", [&] { return solve(system, q1, spec.solver, ws, &state); });
+  measure("warm start with tangent", [&] { return solve(system, q1, spec.solver, ws, &with_tangent); });
   if (!spec.couplings.empty()) measure("plain LM", [&] { return solve(system, q, plain, ws); });
 }
 
