@@ -529,6 +529,23 @@ struct Workspace::Impl {
     }
   }
 
+  /// r(x, t) with robot i turned by a further `angle` (rad) about its base's
+  /// axis, from its current poses and without a sweep: the loads of the
+  /// backward sweep are all local, so an axial rotation of the whole catheter
+  /// turns the swept rod rigidly (its base point and axis fixed). Leaves
+  /// robot i's poses turned (restorePoses() undoes it).
+  void turnedResidual(int i, double angle, Eigen::VectorXd& out) {
+    RobotWork& work = robots[i];
+    const Mat3 Q = so3Exp(angle * work.base.R.col(2));
+    for (int p = 0; p < work.piece_count; ++p) {
+      Transform& g = work.sweep.pieces[p].pose_end;
+      g.p = work.base.p + Q * (g.p - work.base.p);
+      g.R = Q * g.R;
+    }
+    updateObjectPoses();
+    residual(x, out);
+  }
+
   /// Full evaluation: r(x, t). Returns false if a sweep went non-finite.
   bool evaluate(const Eigen::VectorXd& xv, Eigen::VectorXd& out, uint64_t mask = ~uint64_t{0}) {
     assembleLoads(xv);
@@ -1489,16 +1506,28 @@ TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, c
     const uint64_t mask = uint64_t{1} << i;
     for (int a = 0; a < 3; ++a) {
       const double two_h = actuationDifference(system, q, i, a, kActuationSteps[a], true, qp, qm);
-      // (The layout of robot i may change with its insertion: restore the
-      // nominal one before restoring its saved poses.)
-      w.setupRobots(qp, options);
-      w.evaluate(w.x, r_plus, mask);
-      const Transform plus = tipPose();
-      w.setupRobots(qm, options);
-      w.evaluate(w.x, r_minus, mask);
-      const Transform minus = tipPose();
-      w.setupRobots(q, options);
-      w.restorePoses(mask);
+      Transform plus, minus;
+      if (a == 1) {
+        // A rotation turns the rod rigidly: no sweep needed.
+        w.turnedResidual(i, two_h / 2.0, r_plus);
+        plus = tipPose();
+        w.restorePoses(mask);
+        w.turnedResidual(i, -two_h / 2.0, r_minus);
+        minus = tipPose();
+        w.restorePoses(mask);
+        w.updateObjectPoses();
+      } else {
+        // (The layout of robot i may change with its insertion: restore the
+        // nominal one before restoring its saved poses.)
+        w.setupRobots(qp, options);
+        w.evaluate(w.x, r_plus, mask);
+        plus = tipPose();
+        w.setupRobots(qm, options);
+        w.evaluate(w.x, r_minus, mask);
+        minus = tipPose();
+        w.setupRobots(q, options);
+        w.restorePoses(mask);
+      }
       F_rhs.col(3 * i + a) = (r_plus - r_minus) / two_h;
       P_rhs.col(3 * i + a) = poseRate(plus, minus, two_h);
     }
@@ -1605,9 +1634,13 @@ void addActuationTangent(const System& system, const SolveOptions& options, Work
       const double dv = actuationDifference(system, q, i, a, kActuationSteps[a], false, qp, qm);
       // q itself is one side: qm, unless the insertion had to step down.
       const bool up = actuationInput(qm, i, a) == actuationInput(q, i, a);
-      w.setupRobots(up ? qp : qm, options);
-      w.evaluate(w.x, r_moved, mask);
-      w.setupRobots(q, options);
+      if (a == 1) {
+        w.turnedResidual(i, dv, r_moved);  // a rigid turn: no sweep needed
+      } else {
+        w.setupRobots(up ? qp : qm, options);
+        w.evaluate(w.x, r_moved, mask);
+        w.setupRobots(q, options);
+      }
       w.restorePoses(mask);
       F_q.col(3 * i + a) = (up ? r_moved - w.r : w.r - r_moved) / dv;
     }
