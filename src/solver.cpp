@@ -722,6 +722,14 @@ struct Workspace::Impl {
     return finite;
   }
 
+  /// Largest angle between the predicted and the exact tangent at the end of
+  /// an accepted path step. Measured against paths of 512 equal steps on
+  /// 2 x 3000 random actuations of the paper pair: without the check 1 draw
+  /// ended on another equilibrium unflagged and 1 flagged; at 45 degrees none
+  /// unflagged and 1 flagged, for 8% more time on those draws (none on the
+  /// paper case); 30 degrees costs 23%.
+  static constexpr double kMaxTangentTurnDeg = 45.0;
+
   /// Forward-difference step in the path parameter for dr/dt.
   static constexpr double kTangentStep = 1e-7;
   bool t_rate_done = false;  // the last jacobian(true) left dr/dt in r_t
@@ -1055,6 +1063,27 @@ struct Workspace::Impl {
       if (!exactTangent()) {
         total.termination = Termination::kNonFinite;
         return total;
+      }
+      {
+        // The path turned faster than the predictor knew: the exact tangent
+        // at t1 is far from the one the second-order model predicted there.
+        // The corrector may then have converged on a neighbouring branch
+        // with a small correction (seen on random draws of the paper pair):
+        // retry with half the step.
+        x_trial = tangent_before;
+        if (have_curvature) x_trial += (t1 - t0) * path_curvature;
+        const double c = tangent.dot(x_trial) / (tangent.norm() * x_trial.norm());
+        const double turn_deg = std::acos(std::max(-1.0, std::min(1.0, c))) * (180.0 / M_PI);
+        if (turn_deg > kMaxTangentTurnDeg && t1 - t0 > options.min_path_step) {
+          t = t0;
+          x = x_start;
+          if (!exactTangent()) {
+            total.termination = Termination::kNonFinite;
+            return total;
+          }
+          dt = std::max(options.min_path_step, 0.5 * (t1 - t0));
+          continue;
+        }
       }
       path_curvature = (tangent - tangent_before) / (t1 - t0);
       have_curvature = true;

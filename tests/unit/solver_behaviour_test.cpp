@@ -487,8 +487,24 @@ TEST(SolverBehaviour, AdaptivePathEndsWhereAFineEqualStepPathEnds) {
     const SolveSummary s = solve(system, hard[k], spec.solver, ws);
     ASSERT_TRUE(s.converged) << s.briefReport();
     EXPECT_FALSE(s.branch_ambiguous) << s.briefReport();
-    EXPECT_LT((tipPose(system, ws, 0).position_mm - expected).norm(), 1e-6) << s.briefReport();
+    // Equilibria apart are millimetres apart; two converged answers at the
+    // default tolerance, micrometre fractions.
+    EXPECT_LT((tipPose(system, ws, 0).position_mm - expected).norm(), 1e-4) << s.briefReport();
   }
+  // A draw whose path turns sharply near t = 0.7: a step of 0.25 went past
+  // the turn with a small correction onto a neighbouring branch, unflagged,
+  // until the check of the exact tangent against the predicted one came in.
+  // The adaptive path still ends elsewhere there, but it says so.
+  const std::vector<Actuation> sharp_turn = {
+      {61.124465663926969, -0.0043171435599241859, -0.0053657397686393202},
+      {67.965563966046759, 0.20087796498659727, -0.032690325776658209}};
+  const SolveSummary reference = solve(system, sharp_turn, fine, ws);
+  ASSERT_TRUE(reference.converged) << reference.briefReport();
+  const Vec3 expected = tipPose(system, ws, 0).position_mm;
+  const SolveSummary s = solve(system, sharp_turn, spec.solver, ws);
+  ASSERT_TRUE(s.converged) << s.briefReport();
+  const bool same = (tipPose(system, ws, 0).position_mm - expected).norm() < 1e-4;
+  EXPECT_TRUE(same || s.branch_ambiguous) << s.briefReport();
 }
 
 /// Planning along a trajectory: 1 mm insertion steps, each warm-started
