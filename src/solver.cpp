@@ -198,6 +198,7 @@ struct Workspace::Impl {
   Eigen::VectorXd eigen_re, eigen_im;
 
   std::vector<Actuation> q_solved;  // the actuation of the last solve
+  RodSweep base_step;               // insertedResidual(): the base's partial step
   Eigen::VectorXd x_predicted;      // a warm state's prediction, physical units
   Eigen::VectorXd dq;               // q - the warm state's actuation
 
@@ -227,6 +228,7 @@ struct Workspace::Impl {
                                &path_curvature, &g, &dx, &diag, &weights, &r_t, &x_predicted})
       v->setZero(n);
     dq.setZero(3 * static_cast<int>(sys.robots().size()));
+    base_step.reserve(1, 1);
     q_solved.resize(sys.robots().size());
     J.setZero(n, n);
     spectrum_scratch.setZero(n, n);
@@ -544,6 +546,42 @@ struct Workspace::Impl {
     }
     updateObjectPoses();
     residual(x, out);
+  }
+
+  /// r(x, t) with robot i's insertion moved from `from_mm` to `to_mm`, from
+  /// its current sweep, when only the partial step at the base changes with
+  /// it (see setupRobots: whole steps from the shaft's distal end, one
+  /// partial step at the base, no load at its end). Then the local-frame
+  /// sweep of every other piece is unchanged: that one step is redone and
+  /// the rest of the rod moves rigidly with its end, as the forward
+  /// composition would move it. Returns false, changing nothing, when the
+  /// layout changes in another way (a whole step more or less, no partial
+  /// step): then a full sweep is needed. Leaves robot i's poses moved
+  /// (restorePoses() undoes it).
+  bool insertedResidual(int i, double from_mm, double to_mm, const SolveOptions& options,
+                        Eigen::VectorXd& out) {
+    if (integrator == Integrator::kEuler) return false;
+    const double step = options.max_step_mm;
+    auto whole = [&](double length_mm) { return std::floor(length_mm / step + 1e-12) * step; };
+    auto hasPartial = [&](double length_mm) {
+      const double w = whole(length_mm);
+      return w > 0.0 && length_mm - w > 1e-12 * step;
+    };
+    if (whole(from_mm) != whole(to_mm) || !hasPartial(from_mm) || !hasPartial(to_mm)) return false;
+    RobotWork& work = robots[i];
+    if (work.piece_count < 2 || work.pieces[0].steps != 1) return false;
+    RodPiece partial = work.pieces[0];
+    partial.length = (to_mm - whole(to_mm)) / scales.length_mm;
+    const Vec6 y_end = work.sweep.pieces[1].y_start + work.jumps[0];
+    rod::sweepBackward(&partial, 1, &y_end, integrator, base_step);
+    rod::sweepForward(&partial, 1, work.base, integrator, base_step);
+    const Transform moved = base_step.pieces[0].pose_end * work.sweep.pieces[0].pose_end.inverse();
+    work.sweep.pieces[0].pose_end = base_step.pieces[0].pose_end;
+    for (int p = 1; p < work.piece_count; ++p)
+      work.sweep.pieces[p].pose_end = moved * work.sweep.pieces[p].pose_end;
+    updateObjectPoses();
+    residual(x, out);
+    return true;
   }
 
   /// Full evaluation: r(x, t). Returns false if a sweep went non-finite.
@@ -1545,6 +1583,18 @@ TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, c
         minus = tipPose();
         w.restorePoses(mask);
         w.updateObjectPoses();
+      } else if (a == 0 && w.insertedResidual(i, q[i].insertion_mm, qp[i].insertion_mm, options, r_plus)) {
+        // Only the base's partial step changes: no full sweep.
+        plus = tipPose();
+        w.restorePoses(mask);
+        if (!w.insertedResidual(i, q[i].insertion_mm, qm[i].insertion_mm, options, r_minus)) {
+          w.setupRobots(qm, options);
+          w.evaluate(w.x, r_minus, mask);
+          w.setupRobots(q, options);
+        }
+        minus = tipPose();
+        w.restorePoses(mask);
+        w.updateObjectPoses();
       } else {
         // (The layout of robot i may change with its insertion: restore the
         // nominal one before restoring its saved poses.)
@@ -1663,8 +1713,11 @@ void addActuationTangent(const System& system, const SolveOptions& options, Work
       const double dv = actuationDifference(system, q, i, a, kActuationSteps[a], false, qp, qm);
       // q itself is one side: qm, unless the insertion had to step down.
       const bool up = actuationInput(qm, i, a) == actuationInput(q, i, a);
+      const double moved_mm = up ? qp[i].insertion_mm : qm[i].insertion_mm;
       if (a == 1) {
         w.turnedResidual(i, dv, r_moved);  // a rigid turn: no sweep needed
+      } else if (a == 0 && w.insertedResidual(i, q[i].insertion_mm, moved_mm, options, r_moved)) {
+        // only the base's partial step changed
       } else {
         w.setupRobots(up ? qp : qm, options);
         w.evaluate(w.x, r_moved, mask);
