@@ -1022,6 +1022,15 @@ struct Workspace::Impl {
     Spectrum spectrum_before = spectrum();
     double dt = std::min(options.initial_path_step, options.max_path_step);
     int attempts = 0;
+    // Back to an accepted step's start (x_start at t_start) after its end was
+    // accepted by the corrector, with the exact tangent there and a shorter
+    // step; false if that tangent is not finite.
+    auto backToStart = [&](double t_start, double step) {
+      t = t_start;
+      x = x_start;
+      dt = std::max(options.min_path_step, step);
+      return exactTangent();
+    };
     while (t < 1.0) {
       if (++attempts > options.max_continuation_steps) {
         total.termination = Termination::kPathFailed;
@@ -1113,13 +1122,10 @@ struct Workspace::Impl {
         const double c = tangent.dot(x_trial) / (tangent.norm() * x_trial.norm());
         const double turn_deg = std::acos(std::max(-1.0, std::min(1.0, c))) * (180.0 / M_PI);
         if (turn_deg > kMaxTangentTurnDeg && t1 - t0 > options.min_path_step) {
-          t = t0;
-          x = x_start;
-          if (!exactTangent()) {
+          if (!backToStart(t0, 0.5 * (t1 - t0))) {
             total.termination = Termination::kNonFinite;
             return total;
           }
-          dt = std::max(options.min_path_step, 0.5 * (t1 - t0));
           continue;
         }
       }
@@ -1130,13 +1136,10 @@ struct Workspace::Impl {
       if (spectrum_now.crossedFrom(spectrum_before)) {
         if (t1 - t0 > kLocateStep) {
           // Go back and cross it again in small steps, to say where it is.
-          t = t0;
-          x = x_start;
-          if (!exactTangent()) {
+          if (!backToStart(t0, 0.25 * (t1 - t0))) {
             total.termination = Termination::kNonFinite;
             return total;
           }
-          dt = std::max(options.min_path_step, 0.25 * (t1 - t0));
           continue;
         }
         flagAmbiguous(0.5 * (t0 + t1));

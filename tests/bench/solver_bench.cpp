@@ -90,24 +90,11 @@ void coldSolve(benchmark::State& state, ccr::Formulation formulation) {
 BENCHMARK_CAPTURE(coldSolve, paper_snd, ccr::Formulation::kSnd)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(coldSolve, paper_unscaled, ccr::Formulation::kUnscaled)->Unit(benchmark::kMicrosecond);
 
-// Warm: from the converged state of the same case with insertions 1 mm shorter.
-void warmSolve(benchmark::State& state) {
-  const ccr::CaseSpec spec = paperCase();
-  const ccr::System system = ccr::System::build(spec);
-  ccr::Workspace ws(system);
-  const auto q = system.nominalActuation();
-  auto q_near = q;
-  for (auto& a : q_near) a.insertion_mm -= 1.0;
-  ccr::solve(system, q_near, spec.solver, ws);
-  const ccr::SolverState near_state = ws.state();
-  for (auto _ : state)
-    benchmark::DoNotOptimize(ccr::solve(system, q, spec.solver, ws, &near_state).converged);
-}
-BENCHMARK(warmSolve)->Unit(benchmark::kMicrosecond);
-
-// The same from that state as ccrd's warm cache keeps it: with its actuation
-// tangent, so the solve starts at the first-order prediction.
-void warmSolveFromCachedState(benchmark::State& state) {
+// Warm: from the converged state of the same case with insertions 1 mm
+// shorter, bare (the contract's warm start) or as ccrd's warm cache keeps it,
+// with its actuation tangent, so that the solve starts at the first-order
+// prediction.
+void warmSolve(benchmark::State& state, bool with_tangent) {
   const ccr::CaseSpec spec = paperCase();
   const ccr::System system = ccr::System::build(spec);
   ccr::Workspace ws(system);
@@ -116,11 +103,12 @@ void warmSolveFromCachedState(benchmark::State& state) {
   for (auto& a : q_near) a.insertion_mm -= 1.0;
   ccr::solve(system, q_near, spec.solver, ws);
   ccr::SolverState near_state = ws.state();
-  ccr::addActuationTangent(system, spec.solver, ws, near_state);
+  if (with_tangent) ccr::addActuationTangent(system, spec.solver, ws, near_state);
   for (auto _ : state)
     benchmark::DoNotOptimize(ccr::solve(system, q, spec.solver, ws, &near_state).converged);
 }
-BENCHMARK(warmSolveFromCachedState)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(warmSolve, bare_state, false)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(warmSolve, cached_state_with_tangent, true)->Unit(benchmark::kMicrosecond);
 
 // What the tangent costs, once per cached state.
 void actuationTangent(benchmark::State& state) {

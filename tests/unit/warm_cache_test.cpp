@@ -58,6 +58,20 @@ class WarmCacheFiles : public ::testing::Test {
   }
   void TearDown() override { fs::remove_all(dir_); }
   std::string path(const std::string& name) const { return (dir_ / name).string(); }
+  /// `s` stored, saved to a file and loaded into a new cache: what comes back
+  /// (null, with a failure recorded, if any step fails).
+  std::shared_ptr<const SolverState> roundTrip(const SolverState& s) {
+    const std::string file = path("cache.bin");
+    WarmCache cache(oneShard(10));
+    EXPECT_TRUE(cache.store("sys", {0.1}, converged(), s, INFINITY));
+    std::string error;
+    EXPECT_TRUE(cache.save(file, &error)) << error;
+    WarmCache loaded(oneShard(10));
+    EXPECT_TRUE(loaded.load(file).loaded);
+    const auto seed = loaded.nearest("sys", {0.1});
+    EXPECT_TRUE(seed);
+    return seed ? seed->state : nullptr;
+  }
   fs::path dir_;
 };
 
@@ -194,37 +208,23 @@ TEST_F(WarmCacheFiles, SaveAndLoadRoundTripKeepsStatesAndRecency) {
 }
 
 TEST_F(WarmCacheFiles, StatesWithoutAJacobianRoundTrip) {
-  const std::string file = path("cache.bin");
-  WarmCache cache(oneShard(10));
-  ASSERT_TRUE(cache.store("sys", {0.1}, converged(), state(4, 12, false), INFINITY));
-  std::string error;
-  ASSERT_TRUE(cache.save(file, &error)) << error;
-  WarmCache loaded(oneShard(10));
-  ASSERT_TRUE(loaded.load(file).loaded);
-  auto seed = loaded.nearest("sys", {0.1});
-  ASSERT_TRUE(seed);
-  EXPECT_EQ(seed->state->unknowns.size(), 12);
-  EXPECT_EQ(seed->state->jacobian.size(), 0);
+  const auto loaded = roundTrip(state(4, 12, false));
+  ASSERT_TRUE(loaded);
+  EXPECT_EQ(loaded->unknowns.size(), 12);
+  EXPECT_EQ(loaded->jacobian.size(), 0);
 }
 
 TEST_F(WarmCacheFiles, ActuationAndTangentRoundTrip) {
-  const std::string file = path("cache.bin");
-  WarmCache cache(oneShard(10));
   SolverState s = state(3, 6);
   s.actuation = {{100.0, 0.25, 0.02}, {40.0, -3.0, 0.01}};
   s.unknowns_per_actuation = Eigen::MatrixXd::Random(6, 6);
-  ASSERT_TRUE(cache.store("sys", {0.1}, converged(), s, INFINITY));
-  std::string error;
-  ASSERT_TRUE(cache.save(file, &error)) << error;
-  WarmCache loaded(oneShard(10));
-  ASSERT_TRUE(loaded.load(file).loaded);
-  auto seed = loaded.nearest("sys", {0.1});
-  ASSERT_TRUE(seed);
-  ASSERT_EQ(seed->state->actuation.size(), 2u);
-  EXPECT_EQ(seed->state->actuation[1].insertion_mm, 40.0);
-  EXPECT_EQ(seed->state->actuation[1].rotation_rad, -3.0);
-  EXPECT_EQ(seed->state->actuation[0].curvature_per_mm, 0.02);
-  EXPECT_EQ(seed->state->unknowns_per_actuation, s.unknowns_per_actuation);
+  const auto loaded = roundTrip(s);
+  ASSERT_TRUE(loaded);
+  ASSERT_EQ(loaded->actuation.size(), 2u);
+  EXPECT_EQ(loaded->actuation[1].insertion_mm, 40.0);
+  EXPECT_EQ(loaded->actuation[1].rotation_rad, -3.0);
+  EXPECT_EQ(loaded->actuation[0].curvature_per_mm, 0.02);
+  EXPECT_EQ(loaded->unknowns_per_actuation, s.unknowns_per_actuation);
 }
 
 TEST_F(WarmCacheFiles, CorruptTruncatedForeignAndMissingFilesAreReportedAndIgnored) {
