@@ -154,6 +154,17 @@ double actuationDifference(const System& system, const std::vector<Actuation>& q
   return vp - vm;
 }
 
+/// The inserted shaft's layout (setupRobots): whole steps of max_step_mm
+/// from its distal end, their total length returned here, and one partial
+/// step at the base for what is left, if anything is.
+double shaftWholeSteps_mm(double length_mm, double max_step_mm) {
+  return std::floor(length_mm / max_step_mm + 1e-12) * max_step_mm;
+}
+bool shaftHasPartialStep(double length_mm, double max_step_mm) {
+  const double whole = shaftWholeSteps_mm(length_mm, max_step_mm);
+  return whole > 0.0 && length_mm - whole > 1e-12 * max_step_mm;
+}
+
 /// Actuation steps of the differences: small against each input's range,
 /// large against the rounding of one sweep.
 constexpr double kActuationSteps[3] = {1e-4, 1e-6, 1e-7};  // mm, rad, 1/mm
@@ -330,8 +341,8 @@ struct Workspace::Impl {
           // continuous in the insertion (a step count that jumped with it
           // would make the tip jump by the discretisation error). The partial
           // step is a piece of its own with no load at its end.
-          const double whole = std::floor(length_mm / options.max_step_mm + 1e-12) * options.max_step_mm;
-          if (whole > 0.0 && length_mm - whole > 1e-12 * options.max_step_mm) addPiece(end_mm - whole);
+          if (shaftHasPartialStep(length_mm, options.max_step_mm))
+            addPiece(end_mm - shaftWholeSteps_mm(length_mm, options.max_step_mm));
         }
         addPiece(end_mm);
         work.segment_piece[j] = piece - 1;
@@ -562,16 +573,14 @@ struct Workspace::Impl {
                         Eigen::VectorXd& out) {
     if (integrator == Integrator::kEuler) return false;
     const double step = options.max_step_mm;
-    auto whole = [&](double length_mm) { return std::floor(length_mm / step + 1e-12) * step; };
-    auto hasPartial = [&](double length_mm) {
-      const double w = whole(length_mm);
-      return w > 0.0 && length_mm - w > 1e-12 * step;
-    };
-    if (whole(from_mm) != whole(to_mm) || !hasPartial(from_mm) || !hasPartial(to_mm)) return false;
+    const double whole_mm = shaftWholeSteps_mm(to_mm, step);
+    if (shaftWholeSteps_mm(from_mm, step) != whole_mm || !shaftHasPartialStep(from_mm, step) ||
+        !shaftHasPartialStep(to_mm, step))
+      return false;
     RobotWork& work = robots[i];
     if (work.piece_count < 2 || work.pieces[0].steps != 1) return false;
     RodPiece partial = work.pieces[0];
-    partial.length = (to_mm - whole(to_mm)) / scales.length_mm;
+    partial.length = (to_mm - whole_mm) / scales.length_mm;
     const Vec6 y_end = work.sweep.pieces[1].y_start + work.jumps[0];
     rod::sweepBackward(&partial, 1, &y_end, integrator, base_step);
     rod::sweepForward(&partial, 1, work.base, integrator, base_step);
