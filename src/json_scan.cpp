@@ -168,22 +168,28 @@ class JsonScan {
       const pb::Descriptor* child = field && !field->is_map() ? field->message_type() : nullptr;
       if (!value(depth + 1, child, field)) return false;
       path_.pop_back();
-      skipSpace();
-      if (peek() == ',') {
-        ++pos_;
-        skipSpace();
-        if (peek() == '}') {  // trailing comma, as protobuf allows
-          ++pos_;
-          return true;
-        }
-        continue;
-      }
-      if (peek() == '}') {
-        ++pos_;
-        return true;
-      }
-      return syntaxError(atEnd() ? "unterminated object, expected '}'" : "expected ',' or '}'");
+      const After after = afterElement('}', "unterminated object, expected '}'", "expected ',' or '}'");
+      if (after != kMore) return after == kClosed;
     }
+  }
+
+  enum After { kMore, kClosed, kBroken };
+  /// After an object member or array element: a ',' and more to come, or
+  /// the closing bracket (also after a trailing comma, as protobuf allows),
+  /// else a syntax error.
+  After afterElement(char close, const char* unterminated, const char* expected) {
+    skipSpace();
+    if (peek() == ',') {
+      ++pos_;
+      skipSpace();
+      if (peek() != close) return kMore;
+    }
+    if (peek() == close) {
+      ++pos_;
+      return kClosed;
+    }
+    syntaxError(atEnd() ? unterminated : expected);
+    return kBroken;
   }
 
   bool array(int depth, const pb::Descriptor* type, const pb::FieldDescriptor* field) {
@@ -198,21 +204,8 @@ class JsonScan {
       path_.push_back("[" + std::to_string(index) + "]");
       if (!value(depth + 1, type, field)) return false;
       path_.pop_back();
-      skipSpace();
-      if (peek() == ',') {
-        ++pos_;
-        skipSpace();
-        if (peek() == ']') {
-          ++pos_;
-          return true;
-        }
-        continue;
-      }
-      if (peek() == ']') {
-        ++pos_;
-        return true;
-      }
-      return syntaxError(atEnd() ? "unterminated array, expected ']'" : "expected ',' or ']'");
+      const After after = afterElement(']', "unterminated array, expected ']'", "expected ',' or ']'");
+      if (after != kMore) return after == kClosed;
     }
   }
 
