@@ -20,6 +20,7 @@
 #include "ccr/rod_lanes.hpp"
 #include "ccr/rod_pair.hpp"
 #include "eigenvalues.hpp"
+#include "normal_equations.hpp"
 
 namespace ccr {
 namespace {
@@ -71,40 +72,6 @@ void twistSwing(const Mat3& Q, double& twist, Vec3& swing) {
 /// AVX-512 register of doubles; measured, eight lanes cost 1.3 single sweeps
 /// on this machine where six cost 3.2.
 constexpr int kLanes = 8;
-
-/// Solves A y = b for symmetric positive definite A by a plain Cholesky
-/// factorisation into `factor` (lower triangle), overwriting b with y: the
-/// LM normal equations of a few unknowns, where Eigen's pivoting LDLT costs
-/// more than the arithmetic. False (b unchanged) if a pivot is not
-/// positive, e.g. a singular J with vanishing damping.
-bool choleskySolveInPlace(const Eigen::MatrixXd& A, Eigen::MatrixXd& factor, Eigen::VectorXd& b) {
-  const int n = static_cast<int>(A.rows());
-  double* L = factor.data();  // column-major, L(i, j) = L[i + n j]
-  for (int j = 0; j < n; ++j) {
-    double d = A(j, j);
-    for (int k = 0; k < j; ++k) d -= L[j + n * k] * L[j + n * k];
-    if (!(d > 0.0)) return false;
-    const double root = std::sqrt(d);
-    L[j + n * j] = root;
-    const double inverse = 1.0 / root;
-    for (int i = j + 1; i < n; ++i) {
-      double v = A(i, j);
-      for (int k = 0; k < j; ++k) v -= L[i + n * k] * L[j + n * k];
-      L[i + n * j] = v * inverse;
-    }
-  }
-  for (int i = 0; i < n; ++i) {  // L z = b
-    double v = b(i);
-    for (int k = 0; k < i; ++k) v -= L[i + n * k] * b(k);
-    b(i) = v / L[i + n * i];
-  }
-  for (int i = n - 1; i >= 0; --i) {  // L^T y = z
-    double v = b(i);
-    for (int k = i + 1; k < n; ++k) v -= L[k + n * i] * b(k);
-    b(i) = v / L[i + n * i];
-  }
-  return true;
-}
 
 struct RobotWork {
   std::vector<RodPiece> pieces;
@@ -202,7 +169,7 @@ struct Workspace::Impl {
   Eigen::MatrixXd J, A;
   Eigen::MatrixXd lane_residuals;  // n x kLanes
   Eigen::LDLT<Eigen::MatrixXd> ldlt;
-  Eigen::MatrixXd cholesky;  // choleskySolveInPlace's factor
+  Eigen::MatrixXd cholesky;  // ldltSolveInPlace's factor
   Eigen::PartialPivLU<Eigen::MatrixXd> lu;
   // spectrum(): J's copy (overwritten) and its eigenvalues.
   Eigen::MatrixXd spectrum_scratch;
@@ -800,17 +767,44 @@ struct Workspace::Impl {
   /// rejected or the residual fell by less than half: most iterations then
   /// cost one sweep instead of n + 1.
   LmResult lm(double tolerance, int max_iterations, double lambda0, bool jacobian_valid) {
+    // The normal equations of a few unknowns cost more in Eigen's
+    // dynamic-size dispatch than in arithmetic: the common sizes (one
+    // coupling; two couplings or a world load) get loops of fixed length.
+    switch (n) {
+      case 6:
+        return lmSized<6>(tolerance, max_iterations, lambda0, jacobian_valid);
+      case 12:
+        return lmSized<12>(tolerance, max_iterations, lambda0, jacobian_valid);
+      default:
+        return lmSized<Eigen::Dynamic>(tolerance, max_iterations, lambda0, jacobian_valid);
+    }
+  }
+
+  /// lm() with the unknown count N fixed at compile time (or Eigen::Dynamic).
+  template <int N>
+  LmResult lmSized(double tolerance, int max_iterations, double lambda0, bool jacobian_valid) {
+    using Matrix = Eigen::Matrix<double, N, N>;
+    using Vector = Eigen::Matrix<double, N, 1>;
+    // Views of the workspace's buffers (x and r swap theirs with the trial's
+    // on an accepted step, so they are viewed where used).
+    const auto view = [this](Eigen::VectorXd& v) { return Eigen::Map<Vector>(v.data(), n); };
+    Eigen::Map<Matrix> Jm(J.data(), n, n), Am(A.data(), n, n);
+    Eigen::Map<Vector> gm(g.data(), n), dxm(dx.data(), n), diagm(diag.data(), n);
+    const Eigen::Map<const Vector> weightm(weights.data(), n);
+    const auto measured = [&](Eigen::VectorXd& v) {
+      return view(v).cwiseProduct(weightm).cwiseAbs().maxCoeff();
+    };
     LmResult res;
     if (stopRequested()) {
       res.termination = Termination::kCancelled;
       return res;
     }
-    double cost = 0.5 * r.squaredNorm();
+    double cost = 0.5 * view(r).squaredNorm();
     double lambda = lambda0, nu = 2.0;
     bool need_jacobian = !jacobian_valid;
-    diag.setZero();
+    diagm.setZero();
     for (;;) {
-      if (measure(r) <= tolerance) {
+      if (measured(r) <= tolerance) {
         res.converged = true;
         res.termination = Termination::kConverged;
         return res;
@@ -839,29 +833,29 @@ struct Workspace::Impl {
           return res;
         }
       }
-      A.noalias() = J.transpose() * J;
-      g.noalias() = J.transpose() * r;
-      for (int i = 0; i < n; ++i) diag(i) = std::max(diag(i), std::max(A(i, i), 1e-30));
+      Am.noalias() = Jm.transpose() * Jm;
+      gm.noalias() = Jm.transpose() * view(r);
+      for (int i = 0; i < n; ++i) diagm(i) = std::max(diagm(i), std::max(Am(i, i), 1e-30));
       for (;;) {
-        for (int i = 0; i < n; ++i) A(i, i) += lambda * diag(i);
-        dx = -g;
-        if (!choleskySolveInPlace(A, cholesky, dx)) {
+        for (int i = 0; i < n; ++i) Am(i, i) += lambda * diagm(i);
+        dxm = -gm;
+        if (!ldltSolveInPlace<N>(A.data(), cholesky.data(), dx.data(), n)) {
           ldlt.compute(A);  // (nearly) singular: the pivoting factorisation
           dx = -g;
           ldlt.solveInPlace(dx);
         }
-        for (int i = 0; i < n; ++i) A(i, i) -= lambda * diag(i);
-        x_trial = x + dx;
-        const bool finite = dx.allFinite() && evaluate(x_trial, r_trial);
-        const double cost_trial = finite ? 0.5 * r_trial.squaredNorm() : INFINITY;
+        for (int i = 0; i < n; ++i) Am(i, i) -= lambda * diagm(i);
+        view(x_trial) = view(x) + dxm;
+        const bool finite = dxm.allFinite() && evaluate(x_trial, r_trial);
+        const double cost_trial = finite ? 0.5 * view(r_trial).squaredNorm() : INFINITY;
         // Predicted reduction of the linear model: dx^T (lambda D dx - g) / 2.
-        const double predicted = 0.5 * dx.dot(lambda * diag.cwiseProduct(dx) - g);
+        const double predicted = 0.5 * dxm.dot(lambda * diagm.cwiseProduct(dxm) - gm);
         const double rho = predicted > 0.0 ? (cost - cost_trial) / predicted : -1.0;
         if (finite && cost_trial < cost && rho > 0.0) {
           // Broyden: J += ((r_trial - r) - J dx) dx^T / dx^T dx.
-          g.noalias() = r_trial - r;
-          g.noalias() -= J * dx;
-          J.noalias() += (g / dx.squaredNorm()) * dx.transpose();
+          gm.noalias() = view(r_trial) - view(r);
+          gm.noalias() -= Jm * dxm;
+          Jm.noalias() += (gm / dxm.squaredNorm()) * dxm.transpose();
           jacobian_fresh = false;
           if (cost_trial > 0.25 * cost) need_jacobian = true;
           x.swap(x_trial);

@@ -64,32 +64,47 @@ struct Transform {
 /// sin/cos on every step would cost more than the whole series.
 constexpr double kSe3SeriesLimit = 0.25;
 
+namespace detail {
+/// 1 / k!, for the series' coefficients.
+constexpr double inverseFactorial(int k) {
+  double f = 1.0;
+  for (int i = 2; i <= k; ++i) f *= i;
+  return 1.0 / f;
+}
+/// The n-th coefficient (-1)^n / (2n + First)! of a series in q = t^2.
+template <int N, int First>
+constexpr double kSeriesCoefficient = (N % 2 == 0 ? 1.0 : -1.0) * inverseFactorial(2 * N + First);
+/// sum_{n = N .. Degree} kSeriesCoefficient<n, First> q^(n - N) by Horner's
+/// rule: one multiply-add per term, coefficients fixed at compile time.
+template <int Degree, int First, int N = 0>
+inline double evenSeries(double q) {
+  if constexpr (N == Degree) {
+    return kSeriesCoefficient<N, First>;
+  } else {
+    return evenSeries<Degree, First, N + 1>(q) * q + kSeriesCoefficient<N, First>;
+  }
+}
+}  // namespace detail
+
 /// a = sin(t)/t, b = (1 - cos t)/t^2, c = (t - sin t)/t^3 as functions of
-/// q = t^2 < kSe3SeriesLimit: series to q^7, truncation below 1e-19 there.
-/// Multiplications by reciprocals: a chain of divisions would cost more.
+/// q = t^2 < kSe3SeriesLimit: series to q^7 (a) and q^8 (b, c); the first
+/// term left out is below 1e-19 there.
 inline void se3ExpSeries(double q, double& a, double& b, double& c) {
-  // Nested products: factor (2n)(2n+1) for a, (2n+1)(2n+2) for b, (2n+2)(2n+3) for c.
-  constexpr double i6 = 1.0 / 6.0, i12 = 1.0 / 12.0, i20 = 1.0 / 20.0, i30 = 1.0 / 30.0, i42 = 1.0 / 42.0;
-  constexpr double i56 = 1.0 / 56.0, i72 = 1.0 / 72.0, i90 = 1.0 / 90.0, i110 = 1.0 / 110.0;
-  constexpr double i132 = 1.0 / 132.0, i156 = 1.0 / 156.0, i182 = 1.0 / 182.0, i210 = 1.0 / 210.0;
-  constexpr double i240 = 1.0 / 240.0, i272 = 1.0 / 272.0;
-  a = 1.0 -
-      q * i6 *
-          (1.0 -
-           q * i20 *
-               (1.0 - q * i42 * (1.0 - q * i72 * (1.0 - q * i110 * (1.0 - q * i156 * (1.0 - q * i210))))));
-  b = 0.5 *
-      (1.0 -
-       q * i12 *
-           (1.0 -
-            q * i30 *
-                (1.0 - q * i56 * (1.0 - q * i90 * (1.0 - q * i132 * (1.0 - q * i182 * (1.0 - q * i240)))))));
-  c = i6 *
-      (1.0 -
-       q * i20 *
-           (1.0 -
-            q * i42 *
-                (1.0 - q * i72 * (1.0 - q * i110 * (1.0 - q * i156 * (1.0 - q * i210 * (1.0 - q * i272)))))));
+  a = detail::evenSeries<7, 1>(q);
+  b = detail::evenSeries<8, 2>(q);
+  c = detail::evenSeries<8, 3>(q);
+}
+
+/// Below this q = t^2 (a step turning by less than 0.1 rad, as nearly every
+/// rod step does) se3ExpSeriesShort's terms to q^4 suffice: the first left
+/// out is below 3e-18.
+constexpr double kSe3ShortSeriesLimit = 0.01;
+
+/// se3ExpSeries() for q < kSe3ShortSeriesLimit, with half the terms.
+inline void se3ExpSeriesShort(double q, double& a, double& b, double& c) {
+  a = detail::evenSeries<4, 1>(q);
+  b = detail::evenSeries<4, 2>(q);
+  c = detail::evenSeries<4, 3>(q);
 }
 
 /// exp of the se(3) twist (v, w) (body velocity v, angular velocity w over a

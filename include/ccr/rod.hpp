@@ -194,8 +194,11 @@ inline void magnusLanes(double h, const double (&u_lo)[3][K], const double (&u_m
     v[2][l] = h;
     t2[l] = w[0][l] * w[0][l] + w[1][l] * w[1][l] + w[2][l] * w[2][l];
   }
-  bool small = true;
-  for (int l = 0; l < K; ++l) small &= t2[l] < kSe3SeriesLimit;
+  bool small = true, tiny = true;
+  for (int l = 0; l < K; ++l) {
+    small &= t2[l] < kSe3SeriesLimit;
+    tiny &= t2[l] < kSe3ShortSeriesLimit;
+  }
   if (!small) {
     // A step that turns by more than half a radian somewhere: se3Exp lane by lane.
     for (int l = 0; l < K; ++l) {
@@ -205,11 +208,17 @@ inline void magnusLanes(double h, const double (&u_lo)[3][K], const double (&u_m
     }
     return;
   }
+  double A_l[K], B_l[K], C_l[K];
+  if (tiny) {
+    // The common case: the short series (a third of this function's work
+    // is the series).
+    for (int l = 0; l < K; ++l) se3ExpSeriesShort(t2[l], A_l[l], B_l[l], C_l[l]);
+  } else {
+    for (int l = 0; l < K; ++l) se3ExpSeries(t2[l], A_l[l], B_l[l], C_l[l]);
+  }
   for (int l = 0; l < K; ++l) {
-    // se3Exp's Taylor coefficients and formulas, written out.
-    const double q = t2[l];
-    double A, B, C;
-    se3ExpSeries(q, A, B, C);
+    // se3Exp's formulas, written out.
+    const double A = A_l[l], B = B_l[l], C = C_l[l];
     const double wx = w[0][l], wy = w[1][l], wz = w[2][l];
     const double xx = wx * wx, yy = wy * wy, zz = wz * wz, xy = wx * wy, xz = wx * wz, yz = wy * wz;
     dR[0][l] = 1.0 - B * (yy + zz);
