@@ -38,9 +38,26 @@ inline Mat3 so3Exp(const Vec3& w) {
   return Mat3::Identity() + a * W + b * (W * W);
 }
 
-/// Rotation vector of R (inverse of so3Exp), angle in [0, pi]. Uses the
+namespace detail {
+/// asin(x) / x as a series in x^2 (binom(2k, k) / (4^k (2k + 1)) x^2k),
+/// terms to x^16: for x^2 < 0.01 the first left out is below 1e-20.
+inline double asinOverX(double x2) {
+  constexpr double c[9] = {1.0,           1.0 / 6.0,       3.0 / 40.0,      5.0 / 112.0,      35.0 / 1152.0,
+                           63.0 / 2816.0, 231.0 / 13312.0, 143.0 / 10240.0, 6435.0 / 557056.0};
+  double s = c[8];
+  for (int k = 7; k >= 0; --k) s = s * x2 + c[k];
+  return s;
+}
+}  // namespace detail
+
+/// Rotation vector of R (inverse of so3Exp), angle in [0, pi]. Rotations of
+/// less than 0.1 rad (every residual of a converging solve) come from R's
+/// skew part, sin(angle) times the axis, and a series; larger ones by the
 /// quaternion route, which stays accurate near both 0 and pi.
 inline Vec3 so3Log(const Mat3& R) {
+  const Vec3 sin_axis = 0.5 * Vec3(R(2, 1) - R(1, 2), R(0, 2) - R(2, 0), R(1, 0) - R(0, 1));
+  const double sin2 = sin_axis.squaredNorm();
+  if (sin2 < 0.01 && R.trace() > 1.0) return detail::asinOverX(sin2) * sin_axis;
   Quat q(R);
   if (q.w() < 0.0) q.coeffs() = -q.coeffs();
   const Vec3 v = q.vec();

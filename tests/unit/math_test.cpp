@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <random>
 
 #include "ccr/math.hpp"
 
@@ -56,6 +57,24 @@ TEST(Se3Series, MatchTheClosedFormsWhereTheyAreAccurate) {
   EXPECT_NEAR(a, std::sin(t) / t, 1e-15);
   EXPECT_NEAR(b, (1.0 - std::cos(t)) / q, 1e-14);
   EXPECT_NEAR(c, (t - std::sin(t)) / (q * t), 1e-13);
+}
+
+/// so3Log inverts so3Exp on both of its routes (the skew-part series below
+/// 0.1 rad, the quaternion above) and across the switch between them.
+TEST(So3Log, InvertsSo3ExpAtEveryAngle) {
+  std::mt19937 rng(5);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  std::vector<double> angles = {0.0, 1e-12, 1e-8, 1e-4, 0.01, 0.05, 0.3, 1.0, 2.0, 3.0, 3.14159};
+  for (double a = 0.095; a < 0.106; a += 0.0005) angles.push_back(a);  // around the switch
+  for (double angle : angles) {
+    for (int trial = 0; trial < 20; ++trial) {
+      ccr::Vec3 axis(normal(rng), normal(rng), normal(rng));
+      axis.normalize();
+      const ccr::Vec3 w = angle * axis;
+      const ccr::Vec3 back = ccr::so3Log(ccr::so3Exp(w));
+      EXPECT_LT((back - w).norm(), 1e-15 + 2e-15 * angle) << "angle " << angle;
+    }
+  }
 }
 
 }  // namespace
