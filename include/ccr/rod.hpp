@@ -30,6 +30,22 @@ struct RodStep {
   Vec3 u_lo, u_mid, u_hi;
 };
 
+/// exp of an unloaded piece, (length e3, length u0)^, and what it was made of.
+struct ArcMotion {
+  double length = -1.0;  ///< none yet
+  Vec3 precurvature = Vec3::Zero();
+  Transform motion;
+
+  const Transform& of(const RodPiece& piece) {
+    if (length != piece.length || precurvature != piece.precurvature) {
+      length = piece.length;
+      precurvature = piece.precurvature;
+      motion = se3Exp(piece.length * Vec3(0.0, 0.0, 1.0), piece.length * piece.precurvature);
+    }
+    return motion;
+  }
+};
+
 /// What the sweeps know about one piece.
 struct RodPieceState {
   Vec6 y_start;  ///< (n, m) at the piece's proximal end, inside the piece
@@ -38,6 +54,10 @@ struct RodPieceState {
   Transform pose_end;
   int first_step = 0;     ///< index into RodSweep::steps
   bool unloaded = false;  ///< n = m = 0 all along: an exact arc of u0
+  /// The unloaded arc's motion, kept for the piece (length, u0) it was made
+  /// for: a piece beyond the last load stays so over a solve's sweeps, and
+  /// its exp (with sin and cos for a long arc) need not be redone by each.
+  ArcMotion arc;
 };
 
 /// Buffers of one rod's sweeps; sized once, reused by every sweep.
@@ -321,7 +341,7 @@ inline void sweepForward(const RodPiece* pieces, int count, const Transform& bas
     const RodStep* steps = sweep.steps.data() + state.first_step;
     const double h = piece.length / piece.steps;
     if (state.unloaded && integrator == Integrator::kMagnus) {
-      g = g * se3Exp(piece.length * e3, piece.length * piece.precurvature);
+      g = g * state.arc.of(piece);
     } else if (integrator == Integrator::kMagnus) {
       magnusPiece(h, steps, piece.steps, g);
     } else if (integrator == Integrator::kEuler) {

@@ -29,13 +29,15 @@ struct LaneSweep {
   std::vector<Step> steps;
   std::vector<Pose> ends;  ///< pose at each piece's distal end
   std::vector<int> first_step;
-  std::vector<char> unloaded;  ///< every lane has n = m = 0 along the piece
+  std::vector<char> unloaded;   ///< every lane has n = m = 0 along the piece
+  std::vector<ArcMotion> arcs;  ///< unloaded pieces' motions, kept between sweeps
 
   void reserve(int piece_count, int step_count) {
     if (static_cast<int>(ends.size()) < piece_count) {
       ends.resize(piece_count);
       first_step.resize(piece_count);
       unloaded.resize(piece_count);
+      arcs.resize(piece_count);
     }
     if (static_cast<int>(steps.size()) < step_count) steps.resize(step_count);
   }
@@ -164,7 +166,7 @@ inline void sweepForwardLanes(const RodPiece* pieces, int count, const Transform
     const RodPiece& piece = pieces[j];
     double dR[9][K], dp[3][K];
     if (sweep.unloaded[j]) {
-      const Transform d = se3Exp(piece.length * Vec3(0.0, 0.0, 1.0), piece.length * piece.precurvature);
+      const Transform& d = sweep.arcs[j].of(piece);
       for (int i = 0; i < 9; ++i)
         for (int l = 0; l < K; ++l) dR[i][l] = d.R.data()[i];
       for (int i = 0; i < 3; ++i)

@@ -97,6 +97,47 @@ TEST(RodLanes, UnloadedLanesAndUnloadedPieces) {
   expectLanesMatchSingleSweeps(rod, lane_jumps);
 }
 
+TEST(RodLanes, ReusedBuffersFollowPiecesThatChanged) {
+  // The sweeps keep an unloaded piece's arc between calls: a piece whose
+  // length or precurvature changed (a new insertion, a knob) must get its
+  // own arc, in the single sweep as in the lanes.
+  Rod rod = threePieceRod();
+  const int count = static_cast<int>(rod.pieces.size());
+  std::vector<std::vector<Vec6>> lane_jumps(kLanes, std::vector<Vec6>(count, Vec6::Zero()));
+  for (int l = 0; l < kLanes; ++l) lane_jumps[l][0] << 0.1, -0.2 * l, 0.05, 0.3, -0.1, 0.02 * l;
+  expectLanesMatchSingleSweeps(rod, lane_jumps);  // pieces 1 and 2 unloaded
+  ccr::RodSweep reused;
+  reused.reserve(count, 40);
+  ccr::rod::sweepBackward(rod.pieces.data(), count, lane_jumps[1].data(), ccr::Integrator::kMagnus, reused);
+  ccr::rod::sweepForward(rod.pieces.data(), count, rod.base, ccr::Integrator::kMagnus, reused);
+  const Transform before = reused.pieces[2].pose_end;
+  rod.pieces[1].precurvature.y() += 0.25;
+  rod.pieces[2].length *= 1.5;
+  ccr::rod::sweepBackward(rod.pieces.data(), count, lane_jumps[1].data(), ccr::Integrator::kMagnus, reused);
+  ccr::rod::sweepForward(rod.pieces.data(), count, rod.base, ccr::Integrator::kMagnus, reused);
+  ccr::RodSweep fresh;
+  fresh.reserve(count, 40);
+  ccr::rod::sweepBackward(rod.pieces.data(), count, lane_jumps[1].data(), ccr::Integrator::kMagnus, fresh);
+  ccr::rod::sweepForward(rod.pieces.data(), count, rod.base, ccr::Integrator::kMagnus, fresh);
+  EXPECT_GT(poseDistance(before, fresh.pieces[2].pose_end), 1e-3);
+  for (int j = 0; j < count; ++j)
+    EXPECT_EQ(poseDistance(reused.pieces[j].pose_end, fresh.pieces[j].pose_end), 0.0) << "piece " << j;
+  expectLanesMatchSingleSweeps(rod, lane_jumps);  // fresh lane buffers inside; see below for reused ones
+  ccr::rod::LaneSweep<kLanes> lanes;
+  lanes.reserve(count, 40);
+  std::vector<ccr::rod::LaneJump<kLanes>> jumps(count);
+  for (int j = 0; j < count; ++j)
+    for (int l = 0; l < kLanes; ++l)
+      for (int i = 0; i < 6; ++i) jumps[j].w[i][l] = lane_jumps[l][j][i];
+  rod.pieces[1].precurvature.y() -= 0.25;
+  ccr::rod::sweepBackwardLanes<kLanes>(rod.pieces.data(), count, jumps.data(), lanes);
+  ccr::rod::sweepForwardLanes<kLanes>(rod.pieces.data(), count, rod.base, lanes);
+  rod.pieces[1].precurvature.y() += 0.25;
+  ccr::rod::sweepBackwardLanes<kLanes>(rod.pieces.data(), count, jumps.data(), lanes);
+  ccr::rod::sweepForwardLanes<kLanes>(rod.pieces.data(), count, rod.base, lanes);
+  EXPECT_LT(poseDistance(lanes.end(2, 1), fresh.pieces[2].pose_end), 1e-14);
+}
+
 TEST(RodTangent, VariationalEquationsAgreeWithCentralDifferences) {
   // The tangent sweep differentiates every RK4 stage and Magnus step; central
   // differences of single sweeps (step 1e-5, error ~1e-10) must agree, and
