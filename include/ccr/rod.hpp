@@ -3,9 +3,8 @@
 // every load is known in the local frame) and the forward sweep of the pose
 // from the base. Quantities are in solver units (SND or unscaled; the
 // equations keep their form, eqs. 13-18), so this file never sees a scale.
-//
-// A rod is a chain of pieces of uniform properties; point loads act at piece
-// ends as jumps: n(s-) = n(s+) + F, m(s-) = m(s+) + L. No distributed loads.
+// The pieces, buffers and balance laws are in rod_state.hpp; the RK4
+// backward sweep itself is rod_pair.hpp's.
 #pragma once
 
 #include <algorithm>
@@ -13,110 +12,23 @@
 
 #include "ccr/math.hpp"
 #include "ccr/options.hpp"
+#include "ccr/rod_pair.hpp"
+#include "ccr/rod_state.hpp"
 
 namespace ccr {
-
-/// A stretch of rod with uniform properties, integrated in `steps` equal steps.
-struct RodPiece {
-  double length = 0.0;  ///< solver units
-  int steps = 1;
-  Vec3 compliance = Vec3::Zero();    ///< K^-1 = 1/(EI1, EI2, GJ), solver units
-  Vec3 precurvature = Vec3::Zero();  ///< u0, solver units
-};
-
-/// Curvature samples of one integration step (proximal end, midpoint, distal
-/// end), written by the backward sweep and read by the forward sweep.
-struct RodStep {
-  Vec3 u_lo, u_mid, u_hi;
-};
-
-/// exp of an unloaded piece, (length e3, length u0)^, and what it was made of.
-struct ArcMotion {
-  double length = -1.0;  ///< none yet
-  Vec3 precurvature = Vec3::Zero();
-  Transform motion;
-
-  const Transform& of(const RodPiece& piece) {
-    if (length != piece.length || precurvature != piece.precurvature) {
-      length = piece.length;
-      precurvature = piece.precurvature;
-      motion = se3Exp(piece.length * Vec3(0.0, 0.0, 1.0), piece.length * piece.precurvature);
-    }
-    return motion;
-  }
-};
-
-/// What the sweeps know about one piece.
-struct RodPieceState {
-  Vec6 y_start;  ///< (n, m) at the piece's proximal end, inside the piece
-  Vec6 y_end;    ///< (n, m) at the distal end, inside the piece (tip side jump applied)
-  Transform pose_start;
-  Transform pose_end;
-  int first_step = 0;     ///< index into RodSweep::steps
-  bool unloaded = false;  ///< n = m = 0 all along: an exact arc of u0
-  /// The unloaded arc's motion, kept for the piece (length, u0) it was made
-  /// for: a piece beyond the last load stays so over a solve's sweeps, and
-  /// its exp (with sin and cos for a long arc) need not be redone by each.
-  ArcMotion arc;
-};
-
-/// Buffers of one rod's sweeps; sized once, reused by every sweep.
-struct RodSweep {
-  std::vector<RodStep> steps;
-  std::vector<RodPieceState> pieces;
-
-  /// Grows (never shrinks) the buffers; the only place a sweep allocates.
-  void reserve(int piece_count, int step_count) {
-    if (static_cast<int>(pieces.size()) < piece_count) pieces.resize(piece_count);
-    if (static_cast<int>(steps.size()) < step_count) steps.resize(step_count);
-  }
-};
-
 namespace rod {
 
-/// Local-frame balance laws (eq. 13-14 with N = M = 0): d/ds of y = (n, m)
-/// given the curvature u. Written out in scalars: this is the innermost loop
-/// of every solve.
-inline void balanceLaws(const double* y, const double* u, double* dy) {
-  const double n1 = y[0], n2 = y[1], n3 = y[2], m1 = y[3], m2 = y[4], m3 = y[5];
-  const double u1 = u[0], u2 = u[1], u3 = u[2];
-  dy[0] = u3 * n2 - u2 * n3;  // -u x n
-  dy[1] = u1 * n3 - u3 * n1;
-  dy[2] = u2 * n1 - u1 * n2;
-  dy[3] = u3 * m2 - u2 * m3 + n2;  // -u x m - e3 x n, with -e3 x n = (n2, -n1, 0)
-  dy[4] = u1 * m3 - u3 * m1 - n1;
-  dy[5] = u2 * m1 - u1 * m2;
-}
-
-/// balanceLaws() at y with the curvature u = K^-1 m + u0 (eq. 15), which it
-/// also returns.
-inline void derivativeRaw(const double* y, const Vec3& compliance, const Vec3& u0, double* dy, double* u) {
-  for (int i = 0; i < 3; ++i) u[i] = compliance[i] * y[3 + i] + u0[i];
-  balanceLaws(y, u, dy);
-}
-
-/// derivativeRaw() at the point at = base - a k, which it also returns, with
-/// U = compliance * m_base + u0 and a_compliance = a * compliance given:
-/// u = U - a_compliance k_m then needs one multiply-add after k, not two in
-/// a row, which shortens the RK4 chain.
-inline void stageAt(const double* base, const double* U, const Vec3& a_compliance, double a, const double* k,
-                    double* dy, double* at, double* u) {
-  for (int i = 0; i < 6; ++i) at[i] = base[i] - a * k[i];
-  for (int i = 0; i < 3; ++i) u[i] = U[i] - a_compliance[i] * k[3 + i];
-  balanceLaws(at, u, dy);
-}
-
-/// derivativeRaw() for Eigen vectors.
-inline Vec6 derivative(const Vec6& y, const Vec3& compliance, const Vec3& u0, Vec3& u) {
-  Vec6 dy;
-  derivativeRaw(y.data(), compliance, u0, dy.data(), u.data());
-  return dy;
-}
-
 /// Backward sweep from the tip: jumps[j] is the point wrench (local frame)
-/// at the distal end of piece j; jumps[count-1] is the tip load.
+/// at the distal end of piece j; jumps[count-1] is the tip load. RK4 (every
+/// integrator but the Euler preset) is rod_pair.hpp's, with the second lane
+/// idle: its 2-wide code sweeps one rod faster than scalar code did, which
+/// the compiler vectorised into shuffles (2.0 against 2.5 us per 100 steps).
 inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, Integrator integrator,
                           RodSweep& sweep) {
+  if (integrator != Integrator::kEuler) {
+    sweepBackwardSingle(pieces, count, jumps, sweep);
+    return;
+  }
   int step_index = 0;
   for (int j = 0; j < count; ++j) {
     sweep.pieces[j].first_step = step_index;
@@ -128,7 +40,7 @@ inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, 
     RodPieceState& state = sweep.pieces[j];
     y += jumps[j];
     state.y_end = y;
-    const Vec3 c = piece.compliance;  // copies: the step stores below cannot alias them
+    const Vec3 c = piece.compliance;
     const Vec3 u0 = piece.precurvature;
     RodStep* steps = sweep.steps.data() + state.first_step;
     state.unloaded = (y.array() == 0.0).all();
@@ -140,52 +52,14 @@ inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, 
     const double h = piece.length / piece.steps;
     Vec3 u_hi;
     Vec6 f_hi = derivative(y, c, u0, u_hi);
-    if (integrator == Integrator::kEuler) {
-      for (int k = piece.steps - 1; k >= 0; --k) {
-        // Explicit Euler towards the base; the forward sweep uses u_lo.
-        RodStep& step = steps[k];
-        step.u_hi = u_hi;
-        y -= h * f_hi;
-        f_hi = derivative(y, c, u0, u_hi);
-        step.u_lo = u_hi;
-        step.u_mid = 0.5 * (step.u_lo + step.u_hi);
-      }
-      state.y_start = y;
-      continue;
-    }
-    // (The integrator is tested once per piece, not per step: a test in the
-    // loop costs a fifth of the sweep where the compiler cannot hoist it.)
-    // The stage weights times the compliance are per-piece constants.
-    const double h2 = 0.5 * h, h6 = h * (1.0 / 6.0), h3 = 2.0 * h6, h8 = 0.125 * h;
-    const Vec3 c_h2 = h2 * c, c_h = h * c, c_h6 = h6 * c, c_h8 = h8 * c;
     for (int k = piece.steps - 1; k >= 0; --k) {
+      // Explicit Euler towards the base; the forward sweep uses u_lo.
       RodStep& step = steps[k];
-      // Classic RK4 with step -h (s decreases towards the base), in plain
-      // arrays so that the compiler keeps the stages in registers. Every
-      // stage is the derivative at base - a k (stageAt): the sweep's speed
-      // is the latency and the multiply-add count of this chain of stages.
-      double y0[6], U0[3], k2[6], k3[6], k4[6], partial[6], Up[3], f_lo[6], tmp[6], u[3];
-      for (int i = 0; i < 6; ++i) y0[i] = y[i];
-      for (int i = 0; i < 3; ++i) U0[i] = c[i] * y0[3 + i] + u0[i];
-      stageAt(y0, U0, c_h2, h2, f_hi.data(), k2, tmp, u);
-      // The RK4 sum without its last stage, accumulated while the later
-      // stages are computed.
-      for (int i = 0; i < 6; ++i) partial[i] = y0[i] - h6 * f_hi[i] - h3 * k2[i];
-      stageAt(y0, U0, c_h2, h2, k2, k3, tmp, u);
-      for (int i = 0; i < 6; ++i) partial[i] -= h3 * k3[i];
-      for (int i = 0; i < 3; ++i) Up[i] = c[i] * partial[3 + i] + u0[i];
-      stageAt(y0, U0, c_h, h, k3, k4, tmp, u);
-      // y(s - h) = partial - h/6 k4, and the derivative there.
-      stageAt(partial, Up, c_h6, h6, k4, f_lo, y.data(), u);
-      // Cubic Hermite midpoint from node values and slopes: O(h^4), as RK4;
-      // u_mid = c m_mid + u0 = (u_lo + u_hi) / 2 + c h/8 (m'_lo - m'_hi).
-      for (int i = 0; i < 3; ++i) {
-        step.u_hi[i] = u_hi[i];
-        step.u_lo[i] = u[i];
-        step.u_mid[i] = 0.5 * (u[i] + u_hi[i]) + c_h8[i] * (f_lo[3 + i] - f_hi[3 + i]);
-        u_hi[i] = u[i];
-      }
-      for (int i = 0; i < 6; ++i) f_hi[i] = f_lo[i];
+      step.u_hi = u_hi;
+      y -= h * f_hi;
+      f_hi = derivative(y, c, u0, u_hi);
+      step.u_lo = u_hi;
+      step.u_mid = 0.5 * (step.u_lo + step.u_hi);
     }
     state.y_start = y;
   }

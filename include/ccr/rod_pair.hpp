@@ -1,11 +1,12 @@
-// The backward sweeps of two different rods side by side: the robots of a
+// The RK4 backward sweep (Hermite midpoint curvature for the forward
+// sweep's Magnus steps), two different rods side by side: the robots of a
 // system are independent in their backward sweeps (each sees only its own
 // point loads), and one sweep is a serial chain of RK4 stages that keeps the
 // arithmetic units half idle. Here every operation is one 2-wide vector
 // instruction across the two rods, so two sweeps cost about what one costs.
-// Equations, step sequence and outputs are those of rod::sweepBackward (RK4
-// with the Hermite midpoint): the results equal two single sweeps' to
-// rounding (tests/unit/rod_pair_test.cpp).
+// rod::sweepBackward of one rod is this with the second lane idle
+// (sweepBackwardSingle): written for 2-wide vectors, it is faster for one
+// rod too than scalar code. Tests: tests/unit/rod_pair_test.cpp.
 //
 // The rods may differ in every respect (pieces, steps, lengths, loads). They
 // advance in lock-step runs over which both keep their piece; a rod that has
@@ -14,7 +15,7 @@
 // and take no steps.
 #pragma once
 
-#include "ccr/rod.hpp"
+#include "ccr/rod_state.hpp"
 
 namespace ccr {
 namespace rod {
@@ -25,7 +26,7 @@ typedef double Pair __attribute__((vector_size(16)));
 
 inline Pair splat(double v) { return Pair{v, v}; }
 
-/// balanceLaws() on pairs.
+/// rod::balanceLaws() on pairs.
 inline void balanceLaws(const Pair* y, const Pair* u, Pair* dy) {
   dy[0] = u[2] * y[1] - u[1] * y[2];
   dy[1] = u[0] * y[2] - u[2] * y[0];
@@ -35,7 +36,10 @@ inline void balanceLaws(const Pair* y, const Pair* u, Pair* dy) {
   dy[5] = u[1] * y[3] - u[0] * y[4];
 }
 
-/// stageAt() on pairs.
+/// balanceLaws() at the point at = base - a k, which it also returns, with
+/// U = compliance * m_base + u0 and a_compliance = a * compliance given:
+/// u = U - a_compliance k_m then needs one multiply-add after k, not two in
+/// a row, which shortens the RK4 chain.
 inline void stageAt(const Pair* base, const Pair* U, const Pair* a_compliance, Pair a, const Pair* k,
                     Pair* dy, Pair* at, Pair* u) {
   for (int i = 0; i < 6; ++i) at[i] = base[i] - a * k[i];
@@ -47,9 +51,9 @@ inline void stageAt(const Pair* base, const Pair* U, const Pair* a_compliance, P
 struct Cursor {
   const RodPiece* pieces = nullptr;
   const Vec6* jumps = nullptr;
-  RodSweep* sweep = nullptr;
-  int piece = -1;  ///< current piece, -1 once the base is reached
-  int step = -1;   ///< next step (counting down to 0) of the current piece
+  RodSweep* sweep = nullptr;  ///< null for a lane with no rod
+  int piece = -1;             ///< current piece, -1 once the base is reached
+  int step = -1;              ///< next step (counting down to 0) of the current piece
   Vec6 y = Vec6::Zero();
 
   bool active() const { return piece >= 0; }
@@ -81,18 +85,19 @@ struct Cursor {
 
 }  // namespace pair_detail
 
-/// rod::sweepBackward (any integrator but Euler) of rod a and rod b at once.
-inline void sweepBackwardPair(const RodPiece* pieces_a, int count_a, const Vec6* jumps_a, RodSweep& sweep_a,
-                              const RodPiece* pieces_b, int count_b, const Vec6* jumps_b, RodSweep& sweep_b) {
-  using pair_detail::Pair;
-  using pair_detail::splat;
+namespace pair_detail {
+
+/// The sweeps of rods a and b; a rod of no pieces (sweep_b may then be
+/// null) leaves its lane idle throughout.
+inline void sweepBoth(const RodPiece* pieces_a, int count_a, const Vec6* jumps_a, RodSweep* sweep_a,
+                      const RodPiece* pieces_b, int count_b, const Vec6* jumps_b, RodSweep* sweep_b) {
   pair_detail::Cursor lanes[2];
   lanes[0].pieces = pieces_a;
   lanes[0].jumps = jumps_a;
-  lanes[0].sweep = &sweep_a;
+  lanes[0].sweep = sweep_a;
   lanes[1].pieces = pieces_b;
   lanes[1].jumps = jumps_b;
-  lanes[1].sweep = &sweep_b;
+  lanes[1].sweep = sweep_b;
   const int counts[2] = {count_a, count_b};
   for (int l = 0; l < 2; ++l) {
     int step_index = 0;
@@ -184,6 +189,19 @@ inline void sweepBackwardPair(const RodPiece* pieces_a, int count_a, const Vec6*
       load(l);
     }
   }
+}
+
+}  // namespace pair_detail
+
+/// rod::sweepBackward (any integrator but Euler) of rod a and rod b at once.
+inline void sweepBackwardPair(const RodPiece* pieces_a, int count_a, const Vec6* jumps_a, RodSweep& sweep_a,
+                              const RodPiece* pieces_b, int count_b, const Vec6* jumps_b, RodSweep& sweep_b) {
+  pair_detail::sweepBoth(pieces_a, count_a, jumps_a, &sweep_a, pieces_b, count_b, jumps_b, &sweep_b);
+}
+
+/// rod::sweepBackward (any integrator but Euler) of one rod, the second lane idle.
+inline void sweepBackwardSingle(const RodPiece* pieces, int count, const Vec6* jumps, RodSweep& sweep) {
+  pair_detail::sweepBoth(pieces, count, jumps, &sweep, nullptr, 0, nullptr, nullptr);
 }
 
 }  // namespace rod

@@ -1,12 +1,14 @@
 // The paired backward sweep (rod_pair.hpp) must give each of its two rods
 // what the single sweep of rod.hpp gives that rod: the solver sweeps the
 // robots of a system in pairs and everything downstream (forward sweep,
-// residual, tip poses) reads the same RodSweep fields.
+// residual, tip poses) reads the same RodSweep fields. The single sweep is
+// the same kernel with one lane idle, so both are also held against a plain
+// textbook RK4 written out here.
 #include <gtest/gtest.h>
 
 #include <random>
 
-#include "ccr/rod_pair.hpp"
+#include "ccr/rod.hpp"
 
 namespace {
 
@@ -55,6 +57,56 @@ RodSweep singleSweep(const Rod& rod) {
   return sweep;
 }
 
+/// Classic RK4 towards the base with the Hermite midpoint curvature, as
+/// plainly as it can be written (model.md Sec. 3: n' = -u x n, m' = -u x m -
+/// e3 x n, u = K^-1 m + u0).
+RodSweep referenceSweep(const Rod& rod) {
+  RodSweep sweep;
+  const int count = static_cast<int>(rod.pieces.size());
+  sweep.reserve(count, rod.steps());
+  int first = 0;
+  for (int j = 0; j < count; ++j) {
+    sweep.pieces[j].first_step = first;
+    first += rod.pieces[j].steps;
+  }
+  const Vec3 e3(0.0, 0.0, 1.0);
+  Vec6 y = Vec6::Zero();
+  for (int j = count - 1; j >= 0; --j) {
+    const RodPiece& p = rod.pieces[j];
+    auto curvature = [&](const Vec6& v) -> Vec3 {
+      return p.compliance.cwiseProduct(v.tail<3>()) + p.precurvature;
+    };
+    auto rate = [&](const Vec6& v) {
+      const Vec3 u = curvature(v), n = v.head<3>(), m = v.tail<3>();
+      Vec6 d;
+      d << -u.cross(n), -u.cross(m) - e3.cross(n);
+      return d;
+    };
+    y += rod.jumps[j];
+    ccr::RodPieceState& state = sweep.pieces[j];
+    state.y_end = y;
+    state.unloaded = y.isZero(0.0);
+    ccr::RodStep* steps = sweep.steps.data() + state.first_step;
+    const double h = p.length / p.steps;
+    for (int k = p.steps - 1; k >= 0; --k) {
+      if (state.unloaded) {
+        steps[k] = {p.precurvature, p.precurvature, p.precurvature};
+        continue;
+      }
+      const Vec6 k1 = rate(y), k2 = rate(y - 0.5 * h * k1), k3 = rate(y - 0.5 * h * k2),
+                 k4 = rate(y - h * k3);
+      const Vec6 y_lo = y - h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+      steps[k].u_hi = curvature(y);
+      steps[k].u_lo = curvature(y_lo);
+      steps[k].u_mid = 0.5 * (steps[k].u_lo + steps[k].u_hi) +
+                       (h / 8.0) * p.compliance.cwiseProduct(rate(y_lo).tail<3>() - k1.tail<3>());
+      y = y_lo;
+    }
+    state.y_start = y;
+  }
+  return sweep;
+}
+
 /// Largest difference between two sweeps of one rod, over every field the
 /// forward sweep and the solver read.
 double sweepDifference(const Rod& rod, const RodSweep& a, const RodSweep& b, std::string* where) {
@@ -95,6 +147,9 @@ void expectPairMatchesSingles(const Rod& a, const Rod& b, const std::string& lab
   // multiply-adds may differ: rounding, relative to values of order one.
   EXPECT_LE(sweepDifference(a, single_a, pair_a, &where), 1e-12) << label << ", rod a, " << where;
   EXPECT_LE(sweepDifference(b, single_b, pair_b, &where), 1e-12) << label << ", rod b, " << where;
+  // Against the textbook RK4: the stages' sums are grouped differently.
+  EXPECT_LE(sweepDifference(a, referenceSweep(a), single_a, &where), 1e-11) << label << ", rod a, " << where;
+  EXPECT_LE(sweepDifference(b, referenceSweep(b), single_b, &where), 1e-11) << label << ", rod b, " << where;
 }
 
 TEST(RodPair, EachRodGetsItsSingleSweep) {
