@@ -219,10 +219,13 @@ JacobianRun forwardDifferenceJacobian(const ccr::System& system, const std::vect
 /// Cold, warm and Jacobian timings of one formulation.
 struct BenchFigures {
   Timings cold, warm, jacobian;
+  // Warm from the same state without any tangent (saveState), and what
+  // Workspace::state() costs with its sweep-free tangent columns.
+  Timings warm_bare, state;
   // Warm from the same state as ccrd's cache keeps it (with its actuation
   // tangent), and what making that tangent costs once per cached state.
   Timings warm_cached, tangent;
-  ccr::SolveSummary cold_summary, warm_summary, warm_cached_summary;
+  ccr::SolveSummary cold_summary, warm_summary, warm_bare_summary, warm_cached_summary;
   bool warm_start_converged = false;
   bool jacobian_converged = false;
 };
@@ -251,12 +254,28 @@ BenchFigures benchFormulation(const LoadedCase& loaded, ccr::SolveOptions option
   std::vector<ccr::Actuation> shorter = q;
   for (ccr::Actuation& a : shorter) a.insertion_mm = std::max(0.0, a.insertion_mm - 1.0);
   figures.warm_start_converged = ccr::solve(system, shorter, options, workspace).converged;
-  const ccr::SolverState shorter_state = workspace.state();
+  // As Workspace::state() returns it: with the actuation tangent's columns
+  // that cost no sweep (timed too), and without any tangent (saveState).
+  ccr::SolverState shorter_state;
+  for (int i = 0; i < warmups + repeats; ++i) {
+    const Clock::time_point start = Clock::now();
+    shorter_state = workspace.state();
+    const double elapsed_us = microsecondsSince(start);
+    if (i >= warmups) figures.state.samples_us.push_back(elapsed_us);
+  }
+  ccr::SolverState bare_state;
+  workspace.saveState(bare_state);
   for (int i = 0; i < warmups + repeats; ++i) {
     const Clock::time_point start = Clock::now();
     figures.warm_summary = ccr::solve(system, q, options, workspace, &shorter_state);
     const double elapsed_us = microsecondsSince(start);
     if (i >= warmups) figures.warm.samples_us.push_back(elapsed_us);
+  }
+  for (int i = 0; i < warmups + repeats; ++i) {
+    const Clock::time_point start = Clock::now();
+    figures.warm_bare_summary = ccr::solve(system, q, options, workspace, &bare_state);
+    const double elapsed_us = microsecondsSince(start);
+    if (i >= warmups) figures.warm_bare.samples_us.push_back(elapsed_us);
   }
   ccr::SolverState cached_state = shorter_state;
   for (int i = 0; i < warmups + repeats; ++i) {
@@ -291,7 +310,9 @@ std::string figuresJson(const BenchFigures& f, const std::string& indent) {
   std::ostringstream out;
   out << indent << "\"cold_us\": " << jsonTimings(f.cold) << ",\n"
       << indent << "\"warm_us\": " << jsonTimings(f.warm) << ",\n"
+      << indent << "\"warm_bare_us\": " << jsonTimings(f.warm_bare) << ",\n"
       << indent << "\"warm_cached_us\": " << jsonTimings(f.warm_cached) << ",\n"
+      << indent << "\"state_us\": " << jsonTimings(f.state) << ",\n"
       << indent << "\"tangent_us\": " << jsonTimings(f.tangent) << ",\n"
       << indent << "\"jacobian_us\": " << jsonTimings(f.jacobian) << ",\n"
       << indent << "\"iterations_cold\": " << f.cold_summary.iterations << ",\n"
@@ -300,6 +321,7 @@ std::string figuresJson(const BenchFigures& f, const std::string& indent) {
       << indent << "\"converged_cold\": " << jsonBool(f.cold_summary.converged) << ",\n"
       << indent << "\"iterations_warm\": " << f.warm_summary.iterations << ",\n"
       << indent << "\"sweeps_warm\": " << f.warm_summary.sweeps << ",\n"
+      << indent << "\"iterations_warm_bare\": " << f.warm_bare_summary.iterations << ",\n"
       << indent << "\"iterations_warm_cached\": " << f.warm_cached_summary.iterations << ",\n"
       << indent << "\"converged_warm_cached\": " << jsonBool(f.warm_cached_summary.converged) << ",\n"
       << indent << "\"converged_warm\": " << jsonBool(f.warm_summary.converged && f.warm_start_converged)

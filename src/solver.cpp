@@ -178,7 +178,11 @@ struct Workspace::Impl {
   std::vector<Actuation> q_solved;  // the actuation of the last solve
   RodSweep base_step;               // insertedResidual(): the base's partial step
   Eigen::VectorXd x_predicted;      // a warm state's prediction, physical units
-  Eigen::VectorXd dq;               // q - the warm state's actuation
+  double max_step_mm = 0.0;         // the step layout of the last setupRobots
+  // motionTangent()'s scratch
+  Eigen::MatrixXd motion_rates, motion_tangent;
+  Eigen::VectorXd r_moved;
+  Eigen::VectorXd dq;  // q - the warm state's actuation
 
   SolveSummary summary;
   bool jacobian_fresh = false;
@@ -254,6 +258,7 @@ struct Workspace::Impl {
   void setupRobots(const std::vector<Actuation>& q, const SolveOptions& options,
                    const std::vector<double>* samples_mm = nullptr) {
     integrator = options.integrator;
+    max_step_mm = options.max_step_mm;
     const double L = scales.length_mm, EI = scales.rigidity_nmm2;
     for (size_t i = 0; i < robots.size(); ++i) {
       const Robot& robot = system->robots()[i];
@@ -536,10 +541,8 @@ struct Workspace::Impl {
   /// layout changes in another way (a whole step more or less, no partial
   /// step): then a full sweep is needed. Leaves robot i's poses moved
   /// (restorePoses() undoes it).
-  bool insertedResidual(int i, double from_mm, double to_mm, const SolveOptions& options,
-                        Eigen::VectorXd& out) {
+  bool insertedResidual(int i, double from_mm, double to_mm, double step, Eigen::VectorXd& out) {
     if (integrator == Integrator::kEuler) return false;
-    const double step = options.max_step_mm;
     const double whole_mm = shaftWholeSteps_mm(to_mm, step);
     if (shaftWholeSteps_mm(from_mm, step) != whole_mm || !shaftHasPartialStep(from_mm, step) ||
         !shaftHasPartialStep(to_mm, step))
@@ -1203,10 +1206,52 @@ struct Workspace::Impl {
     }
   }
 
-  SolverState state() const {
+  /// saveState() and, for a converged solve, the columns of the actuation
+  /// tangent that cost no sweep (motionTangent()).
+  SolverState state() {
     SolverState st;
     saveState(st);
+    if (summary.converged && motionTangent()) st.unknowns_per_actuation = motion_tangent;
     return st;
+  }
+
+  /// motion_tangent <- d unknowns / d actuation (physical units, columns as
+  /// SolverState's) for the inputs whose residual rate needs no sweep: each
+  /// robot's rotation (a rigid turn, turnedResidual) and its insertion when
+  /// the step layout keeps (insertedResidual); the knobs' columns, and an
+  /// insertion that would change the layout, stay zero, so that a warm
+  /// start predicts nothing for them, as from a bare state. J is the solve's
+  /// (Broyden-updated: a predictor needs a few digits). From the converged
+  /// workspace, which it leaves as it found it. About 1 us on the paper
+  /// pair; a warm start after a 1 mm insertion move then needs 2 LM
+  /// iterations instead of 4.
+  bool motionTangent() {
+    if (n == 0 || integrator == Integrator::kEuler || q_solved.size() != robots.size()) return false;
+    const int columns = 3 * static_cast<int>(robots.size());
+    motion_rates.setZero(n, columns);
+    r_moved.resize(n);
+    savePoses();
+    for (int i = 0; i < static_cast<int>(robots.size()); ++i) {
+      const uint64_t mask = uint64_t{1} << i;
+      const double turn = kActuationSteps[1];
+      turnedResidual(i, turn, r_moved);
+      restorePoses(mask);
+      motion_rates.col(3 * i + 1) = (r_moved - r) / turn;
+      const double from = q_solved[i].insertion_mm;
+      for (const double move : {-kActuationSteps[0], kActuationSteps[0]}) {
+        const bool moved = insertedResidual(i, from, from + move, max_step_mm, r_moved);
+        restorePoses(mask);
+        if (!moved) continue;
+        motion_rates.col(3 * i) = (r_moved - r) / move;
+        break;
+      }
+    }
+    updateObjectPoses();
+    lu.compute(J);
+    motion_tangent.noalias() = lu.solve(motion_rates);
+    motion_tangent = -motion_tangent;
+    rowsToPhysical(motion_tangent);
+    return motion_tangent.allFinite();
   }
   void saveState(SolverState& st) const {
     st.unknowns.resize(n);
@@ -1299,7 +1344,7 @@ Workspace::~Workspace() = default;
 Workspace::Workspace(Workspace&&) noexcept = default;
 Workspace& Workspace::operator=(Workspace&&) noexcept = default;
 
-SolverState Workspace::state() const { return impl_->state(); }
+SolverState Workspace::state() const { return impl_->state(); }  // scratch only changes
 void Workspace::saveState(SolverState& out) const { impl_->saveState(out); }
 
 PoseResult tipPose(const System& system, const Workspace& ws, int robot) {
@@ -1589,11 +1634,12 @@ TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, c
         minus = tipPose();
         w.restorePoses(mask);
         w.updateObjectPoses();
-      } else if (a == 0 && w.insertedResidual(i, q[i].insertion_mm, qp[i].insertion_mm, options, r_plus)) {
+      } else if (a == 0 &&
+                 w.insertedResidual(i, q[i].insertion_mm, qp[i].insertion_mm, options.max_step_mm, r_plus)) {
         // Only the base's partial step changes: no full sweep.
         plus = tipPose();
         w.restorePoses(mask);
-        if (!w.insertedResidual(i, q[i].insertion_mm, qm[i].insertion_mm, options, r_minus)) {
+        if (!w.insertedResidual(i, q[i].insertion_mm, qm[i].insertion_mm, options.max_step_mm, r_minus)) {
           w.setupRobots(qm, options);
           w.evaluate(w.x, r_minus, mask);
           w.setupRobots(q, options);
@@ -1722,7 +1768,7 @@ void addActuationTangent(const System& system, const SolveOptions& options, Work
       const double moved_mm = up ? qp[i].insertion_mm : qm[i].insertion_mm;
       if (a == 1) {
         w.turnedResidual(i, dv, r_moved);  // a rigid turn: no sweep needed
-      } else if (a == 0 && w.insertedResidual(i, q[i].insertion_mm, moved_mm, options, r_moved)) {
+      } else if (a == 0 && w.insertedResidual(i, q[i].insertion_mm, moved_mm, options.max_step_mm, r_moved)) {
         // only the base's partial step changed
       } else {
         w.setupRobots(up ? qp : qm, options);

@@ -36,10 +36,11 @@ struct SolverState {
   double rigidity_scale_nmm2 = 0.0;
   /// The actuation the unknowns belong to (one entry per robot).
   std::vector<Actuation> actuation;
-  /// Empty, or (made by addActuationTangent) d unknowns / d actuation at
-  /// `actuation`: rows as `unknowns`, columns per robot its insertion (mm),
-  /// rotation (rad) and knob curvature (1/mm). A warm solve at q then starts
-  /// from the first-order prediction unknowns + this * (q - actuation):
+  /// Empty, or d unknowns / d actuation at `actuation`: rows as `unknowns`,
+  /// columns per robot its insertion (mm), rotation (rad) and knob curvature
+  /// (1/mm); whole from addActuationTangent, from Workspace::state() with
+  /// zero columns where a column would need a sweep. A warm solve at q then
+  /// starts from the first-order prediction unknowns + this * (q - actuation):
   /// after a 1 mm move of the paper pair, 2 LM iterations instead of 4.
   Eigen::MatrixXd unknowns_per_actuation;
   bool valid() const { return unknowns.size() > 0; }
@@ -96,10 +97,17 @@ class Workspace {
   Workspace(Workspace&&) noexcept;
   Workspace& operator=(Workspace&&) noexcept;
 
-  /// The state of the last solve, physical units.
+  /// The state of the last solve, physical units. After a converged solve
+  /// it carries the part of its actuation tangent that costs no sweep (the
+  /// rotation columns, and the insertion columns where the step layout
+  /// keeps; the knob columns zero): about 1 us, and a warm start after an
+  /// insertion or rotation move then starts from the first-order
+  /// prediction (2 LM iterations instead of 4 after a 1 mm move of the paper
+  /// pair). addActuationTangent() makes the whole tangent.
   SolverState state() const;
-  /// The same into `out`, reusing its buffers: no allocation once `out` has
-  /// held a state of this system (for loops that keep the last good state).
+  /// The state without any tangent into `out`, reusing its buffers: no
+  /// allocation once `out` has held a state of this system (for loops that
+  /// keep the last good state).
   void saveState(SolverState& out) const;
 
   struct Impl;

@@ -91,10 +91,12 @@ BENCHMARK_CAPTURE(coldSolve, paper_snd, ccr::Formulation::kSnd)->Unit(benchmark:
 BENCHMARK_CAPTURE(coldSolve, paper_unscaled, ccr::Formulation::kUnscaled)->Unit(benchmark::kMicrosecond);
 
 // Warm: from the converged state of the same case with insertions 1 mm
-// shorter, bare (the contract's warm start) or as ccrd's warm cache keeps it,
-// with its actuation tangent, so that the solve starts at the first-order
-// prediction.
-void warmSolve(benchmark::State& state, bool with_tangent) {
+// shorter: as Workspace::state() returns it (the contract's warm start; it
+// carries the tangent columns that cost no sweep), bare (saveState, no
+// tangent), or as ccrd's warm cache keeps it, with its whole actuation
+// tangent. With a tangent the solve starts at the first-order prediction.
+enum class WarmFrom { kState, kBareState, kCachedState };
+void warmSolve(benchmark::State& state, WarmFrom from) {
   const ccr::CaseSpec spec = paperCase();
   const ccr::System system = ccr::System::build(spec);
   ccr::Workspace ws(system);
@@ -103,12 +105,26 @@ void warmSolve(benchmark::State& state, bool with_tangent) {
   for (auto& a : q_near) a.insertion_mm -= 1.0;
   ccr::solve(system, q_near, spec.solver, ws);
   ccr::SolverState near_state = ws.state();
-  if (with_tangent) ccr::addActuationTangent(system, spec.solver, ws, near_state);
+  if (from == WarmFrom::kBareState) ws.saveState(near_state);
+  if (from == WarmFrom::kCachedState) ccr::addActuationTangent(system, spec.solver, ws, near_state);
   for (auto _ : state)
     benchmark::DoNotOptimize(ccr::solve(system, q, spec.solver, ws, &near_state).converged);
 }
-BENCHMARK_CAPTURE(warmSolve, bare_state, false)->Unit(benchmark::kMicrosecond);
-BENCHMARK_CAPTURE(warmSolve, cached_state_with_tangent, true)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(warmSolve, from_state, WarmFrom::kState)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(warmSolve, from_bare_state, WarmFrom::kBareState)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(warmSolve, cached_state_with_tangent, WarmFrom::kCachedState)
+    ->Unit(benchmark::kMicrosecond);
+
+// What Workspace::state() costs with its sweep-free tangent columns, once
+// per saved state (saveState, without them, copies the unknowns and J).
+void savedState(benchmark::State& state) {
+  const ccr::CaseSpec spec = paperCase();
+  const ccr::System system = ccr::System::build(spec);
+  ccr::Workspace ws(system);
+  ccr::solve(system, system.nominalActuation(), spec.solver, ws);
+  for (auto _ : state) benchmark::DoNotOptimize(ws.state().unknowns_per_actuation.data());
+}
+BENCHMARK(savedState)->Unit(benchmark::kMicrosecond);
 
 // What the tangent costs, once per cached state.
 void actuationTangent(benchmark::State& state) {

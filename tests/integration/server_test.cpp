@@ -57,7 +57,8 @@ TEST_F(ServerTest, SolveAnswersAreTheLibrarysForEveryReferenceCase) {
     // The cached seed carries its actuation tangent: fewer LM iterations
     // than the library's warm start from the bare state of the same solve.
     if (library.system->unknownCount() > 0) {
-      const SolverState bare = library.workspace->state();
+      SolverState bare;
+      library.workspace->saveState(bare);
       const std::vector<Actuation> q_near = System::build(caseFromProto(nearby)).nominalActuation();
       const SolveSummary from_bare =
           solve(*library.system, q_near, library.spec.solver, *library.workspace, &bare);

@@ -284,7 +284,8 @@ TEST(InverseKinematics, ImplicitFunctionPredictorLandsOnTheBranchEquilibrium) {
   Workspace ws(system);
   const std::vector<Actuation> q0 = system.nominalActuation();
   ASSERT_TRUE(solve(system, q0, spec.solver, ws).converged);
-  const SolverState state = ws.state();
+  SolverState state;
+  ws.saveState(state);  // the zeroth-order start: no tangent
   TipJacobianOptions request;
   request.compliance = false;
   const TipJacobian tj = tipJacobian(system, q0, spec.solver, ws, request);

@@ -362,8 +362,10 @@ TEST_P(WarmStart, ActuationTangentPredictsTheMovedEquilibrium) {
   Workspace ws(system);
   const std::vector<Actuation> q = system.nominalActuation();
   ASSERT_TRUE(solve(system, q, spec.solver, ws).converged);
-  const SolverState plain = ws.state();
+  SolverState plain;
+  ws.saveState(plain);  // no tangent at all
   SolverState with_tangent = plain;
+  const SolverState with_motion_tangent = ws.state();  // the columns that cost no sweep
   const PoseResult tip_before = tipPose(system, ws, 0);
   addActuationTangent(system, spec.solver, ws, with_tangent);
   // The workspace still describes the solve.
@@ -399,6 +401,42 @@ TEST_P(WarmStart, ActuationTangentPredictsTheMovedEquilibrium) {
             << " it from the tangent's prediction\n";
   EXPECT_LE(predicted.iterations, from_plain.iterations);
   EXPECT_LE((predicted_answer.robots[0].tip.position_mm - plain_answer.robots[0].tip.position_mm).norm(),
+            1e-5);
+
+  // Workspace::state()'s tangent: the whole tangent's rotation columns, and
+  // its insertion columns where the step layout keeps (forward differences
+  // of the same sweep: within the differences' first-order error), the knob
+  // columns zero; a warm start from it after the insertion and rotation
+  // moves alone lands on the same equilibrium in no more iterations.
+  ASSERT_TRUE(with_motion_tangent.hasTangent());
+  const Eigen::MatrixXd& motion = with_motion_tangent.unknowns_per_actuation;
+  ASSERT_EQ(motion.cols(), with_tangent.unknowns_per_actuation.cols());
+  for (size_t i = 0; i < q.size(); ++i) {
+    const Eigen::VectorXd rotation = with_tangent.unknowns_per_actuation.col(3 * i + 1);
+    EXPECT_LE((motion.col(3 * i + 1) - rotation).cwiseAbs().maxCoeff(),
+              1e-2 * rotation.cwiseAbs().maxCoeff() + 1e-9)
+        << "robot " << i << " rotation";
+    const Eigen::VectorXd insertion = with_tangent.unknowns_per_actuation.col(3 * i);
+    if (motion.col(3 * i).norm() > 0.0) {
+      EXPECT_LE((motion.col(3 * i) - insertion).cwiseAbs().maxCoeff(),
+                1e-2 * insertion.cwiseAbs().maxCoeff() + 1e-9)
+          << "robot " << i << " insertion";
+    }
+    EXPECT_EQ(motion.col(3 * i + 2).norm(), 0.0) << "robot " << i << " knob";
+  }
+  std::vector<Actuation> q2 = shorter(q, 1.0);
+  q2[0].rotation_rad += 0.01;
+  const SolveSummary q2_plain = solve(system, q2, spec.solver, ws, &plain);
+  ASSERT_TRUE(q2_plain.converged);
+  const Solution q2_plain_answer = extractSolution(system, q2, spec.solver, ws, 0);
+  const SolveSummary q2_motion = solve(system, q2, spec.solver, ws, &with_motion_tangent);
+  ASSERT_TRUE(q2_motion.converged);
+  std::cout << GetParam() << ": insertion and rotation move, warm " << q2_plain.iterations << " it plain, "
+            << q2_motion.iterations << " it from Workspace::state()'s tangent\n";
+  EXPECT_LE(q2_motion.iterations, q2_plain.iterations);
+  EXPECT_LE((extractSolution(system, q2, spec.solver, ws, 0).robots[0].tip.position_mm -
+             q2_plain_answer.robots[0].tip.position_mm)
+                .norm(),
             1e-5);
 
   // A state saved anew carries no tangent (it would belong to another
