@@ -178,7 +178,8 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
     if (nearest >= co.min_store_distance) {
       // With its actuation tangent (about three sweeps, paid once per entry):
       // every later seed from it starts at the first-order prediction.
-      SolverState state = ws.state();
+      SolverState state;
+      ws.saveState(state);  // the whole tangent replaces state()'s part of it
       addActuationTangent(system, options, ws, state);
       cache_->store(entry.hash, key, run.summary, state, nearest);
     }
