@@ -207,7 +207,6 @@ inline void magnusPiece(double h, const RodStep* steps, int count, Transform& g)
 inline void sweepForward(const RodPiece* pieces, int count, const Transform& base, Integrator integrator,
                          RodSweep& sweep) {
   Transform g = base;
-  const Vec3 e3(0.0, 0.0, 1.0);
   for (int j = 0; j < count; ++j) {
     const RodPiece& piece = pieces[j];
     RodPieceState& state = sweep.pieces[j];

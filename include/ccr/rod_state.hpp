@@ -10,7 +10,6 @@
 #include <vector>
 
 #include "ccr/math.hpp"
-#include "ccr/options.hpp"
 
 namespace ccr {
 
