@@ -57,3 +57,9 @@ if(benchmark_FOUND AND CCR_BENCH_SOURCES)
   target_link_libraries(ccr_benchmarks PRIVATE ccr_io ccr_model benchmark::benchmark)
   target_compile_definitions(ccr_benchmarks PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
 endif()
+
+# The equilibrium study behind the README's "Which equilibrium" section: run by
+# hand (minutes), not by ctest.
+add_executable(ccr_path_study ${CMAKE_CURRENT_SOURCE_DIR}/study/path_study.cpp)
+target_link_libraries(ccr_path_study PRIVATE ccr_io ccr_model)
+target_compile_definitions(ccr_path_study PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
