@@ -509,7 +509,8 @@ struct Workspace::Impl {
         const Mat3& R = pointPose(load.at).R;
         const Vec6 local = xv.segment<6>(block.offset);
         out.segment<3>(block.offset) = R * local.head<3>() - t * load.force_n / scales.force_n();
-        out.segment<3>(block.offset + 3) = R * local.tail<3>() - t * load.moment_nmm / scales.moment_nmm();
+        out.segment<3>(block.offset + 3) =
+            R * local.tail<3>() - t * load.worldMoment(R) / scales.moment_nmm();
       }
     }
   }
@@ -1321,7 +1322,7 @@ struct Workspace::Impl {
       const Load& load = sys.loads()[block.index];
       const Mat3& R = pointPose(load.at).R;
       x.segment<3>(block.offset) = R.transpose() * load.force_n / scales.force_n();
-      x.segment<3>(block.offset + 3) = R.transpose() * load.moment_nmm / scales.moment_nmm();
+      x.segment<3>(block.offset + 3) = R.transpose() * load.worldMoment(R) / scales.moment_nmm();
     }
     evaluate(x, r);
   }

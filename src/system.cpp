@@ -1,5 +1,6 @@
 #include "ccr/system.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 #include "ccr/validate.hpp"
@@ -93,6 +94,28 @@ System System::build(const CaseSpec& spec) {
     load.force_n = ls.force_n;
     load.moment_nmm = ls.moment_nmm;
     load.frame = ls.frame;
+    // The WORLD loads on one robot point, or on one object, add up to one
+    // WORLD load there: merged, they need one block of unknowns instead of
+    // one each (256 loads would otherwise be 1536 unknowns and a dense solve
+    // of a minute). On an object they act about its origin, their moments
+    // about it through lever_nmm.
+    if (load.frame == LoadFrame::kWorld) {
+      if (load.at.isObject()) {
+        load.lever_nmm = load.force_n * load.point_mm.transpose();
+        load.point_mm.setZero();
+      }
+      auto same_point = [&](const Load& other) {
+        return other.frame == LoadFrame::kWorld && other.at.robot == load.at.robot &&
+               other.at.segment == load.at.segment && other.at.object == load.at.object;
+      };
+      auto merged = std::find_if(sys.loads_.begin(), sys.loads_.end(), same_point);
+      if (merged != sys.loads_.end()) {
+        merged->force_n += load.force_n;
+        merged->moment_nmm += load.moment_nmm;
+        merged->lever_nmm += load.lever_nmm;
+        continue;
+      }
+    }
     sys.loads_.push_back(load);
   }
 

@@ -58,6 +58,17 @@ struct Load {
   Vec3 force_n = Vec3::Zero();
   Vec3 moment_nmm = Vec3::Zero();
   LoadFrame frame = LoadFrame::kWorld;
+  /// WORLD loads on an object act about its origin (point_mm is zero): the
+  /// case's forces F_k at object points p_k enter as sum F_k p_k^T, because
+  /// their moment about the origin, sum (R p_k) x F_k, turns with the object
+  /// (R): it is sum_j R.col(j) x lever.col(j). Zero on robot points.
+  Mat3 lever_nmm = Mat3::Zero();
+
+  /// World-frame moment about the load's point when that point's frame is R.
+  Vec3 worldMoment(const Mat3& R) const {
+    return moment_nmm + R.col(0).cross(lever_nmm.col(0)) + R.col(1).cross(lever_nmm.col(1)) +
+           R.col(2).cross(lever_nmm.col(2));
+  }
 };
 
 struct Object {
@@ -90,6 +101,9 @@ class System {
 
   const std::vector<Robot>& robots() const { return robots_; }
   const std::vector<Coupling>& couplings() const { return couplings_; }
+  /// The case's loads in order, except that the WORLD loads on one robot
+  /// point, or on one object, are summed into the first of them (they share
+  /// one block of unknowns; see Load::lever_nmm).
   const std::vector<Load>& loads() const { return loads_; }
   const std::vector<Object>& objects() const { return objects_; }
   const std::vector<UnknownBlock>& unknownBlocks() const { return blocks_; }

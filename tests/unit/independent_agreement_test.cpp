@@ -98,5 +98,29 @@ TEST(IndependentAgreement, LocalFrameLoadsAndPrecurvature) {
   expectAgreement(spec);
 }
 
+TEST(IndependentAgreement, SeveralWorldLoadsOnTheObjectAndATip) {
+  // WORLD loads at three points of the object (the solver sums them into
+  // one block about the object's origin, the reference applies each where
+  // it acts) and two on one tip (summed there).
+  CaseSpec spec = dataCase("public-comanip.json");
+  ASSERT_EQ(spec.loads.size(), 1u);
+  LoadSpec off_axis = spec.loads[0];
+  off_axis.point_mm = Vec3(4.0, -2.0, 1.0);
+  off_axis.force_n = Vec3(-0.03, 0.01, 0.02);
+  off_axis.moment_nmm = Vec3(0.2, 0.0, -0.1);
+  LoadSpec at_origin = off_axis;
+  at_origin.point_mm = Vec3::Zero();
+  at_origin.force_n = Vec3(0.0, -0.02, 0.01);
+  LoadSpec on_tip;
+  on_tip.at = {spec.robots[1].name, "tip", ""};
+  on_tip.frame = LoadFrame::kWorld;
+  on_tip.force_n = Vec3(0.01, 0.0, -0.015);
+  LoadSpec on_tip_too = on_tip;
+  on_tip_too.force_n = Vec3(0.0, 0.01, 0.0);
+  on_tip_too.moment_nmm = Vec3(0.0, 0.3, 0.0);
+  spec.loads.insert(spec.loads.end(), {off_axis, on_tip, at_origin, on_tip_too});
+  expectAgreement(spec);
+}
+
 }  // namespace
 }  // namespace ccr

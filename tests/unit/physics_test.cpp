@@ -147,6 +147,53 @@ TEST(Physics, BaseWrenchesBalanceTheObjectLoad) {
     EXPECT_LE((sol.robots[i].base_force_n - sol.couplings[i].force_n).norm(), 1e-9 * load.force_n.norm());
 }
 
+/// WORLD loads at one point act as their sum, and share one block of
+/// unknowns: the tip load of public-single-loaded split into 256 parts (the
+/// most a case may have) gives the same answer with the same 6 unknowns;
+/// on an object, loads at different points share one block too (about the
+/// object's origin; IndependentAgreement checks loads at several points).
+TEST(Physics, WorldLoadsAtOnePointActAsTheirSum) {
+  const CaseSpec whole = loadCase("public-single-loaded");
+  ASSERT_EQ(whole.loads.size(), 1u);
+  CaseSpec split = whole;
+  split.loads.assign(256, whole.loads[0]);
+  for (size_t k = 0; k < split.loads.size(); ++k) {
+    // Unequal parts (weights 1..256) summing to the whole load.
+    const double part = static_cast<double>(k + 1) / (256.0 * 257.0 / 2.0);
+    split.loads[k].force_n = part * whole.loads[0].force_n;
+    split.loads[k].moment_nmm = part * whole.loads[0].moment_nmm;
+  }
+  const System whole_system = System::build(whole);
+  const System split_system = System::build(split);
+  EXPECT_EQ(split_system.unknownCount(), whole_system.unknownCount());
+  const Solution a = solveCase(whole);
+  const Solution b = solveCase(split);
+  ASSERT_TRUE(a.summary.converged) << a.summary.briefReport();
+  ASSERT_TRUE(b.summary.converged) << b.summary.briefReport();
+  EXPECT_LT((a.robots[0].tip.position_mm - b.robots[0].tip.position_mm).norm(), 1e-9);
+  EXPECT_LT((a.robots[0].base_force_n - b.robots[0].base_force_n).norm(), 1e-12);
+
+  // On an object: the load split into halves at p + d and p - d, whose
+  // moments about p cancel, is the same load, also in one block.
+  const CaseSpec comanip = loadCase("public-comanip");
+  ASSERT_EQ(comanip.loads.size(), 1u);
+  CaseSpec halves = comanip;
+  halves.loads.assign(2, comanip.loads[0]);
+  for (int k = 0; k < 2; ++k) {
+    halves.loads[k].point_mm += (k == 0 ? 1.0 : -1.0) * Vec3(3.0, -2.0, 1.0);
+    halves.loads[k].force_n *= 0.5;
+    halves.loads[k].moment_nmm *= 0.5;
+  }
+  EXPECT_EQ(System::build(halves).unknownCount(), System::build(comanip).unknownCount());
+  const Solution c = solveCase(comanip);
+  const Solution d = solveCase(halves);
+  ASSERT_TRUE(c.summary.converged) << c.summary.briefReport();
+  ASSERT_TRUE(d.summary.converged) << d.summary.briefReport();
+  EXPECT_LT((c.objects[0].pose.position_mm - d.objects[0].pose.position_mm).norm(), 1e-9);
+  for (size_t k = 0; k < c.couplings.size(); ++k)
+    EXPECT_LT((c.couplings[k].force_n - d.couplings[k].force_n).norm(), 1e-12);
+}
+
 // ------------------------------------------------------- mirror symmetry
 
 /// Two catheters at x = -20 and x = +20 holding one object, everything the
