@@ -154,6 +154,19 @@ inline void composeLanes(double (&gR)[9][K], double (&gp)[3][K], const double (&
     for (int l = 0; l < K; ++l) gR[i][l] = R[i][l];
 }
 
+/// An unloaded piece's motion (the same in every lane) as lanes. Kept out of
+/// line: inlined, the arc's se3Exp made GCC compile the loaded pieces' Magnus
+/// loop beside it 2.8x slower (8 lanes of 100 steps: 6.8 -> 18.9 us).
+template <int K>
+[[gnu::noinline]] void broadcastArc(ArcMotion& arc, const RodPiece& piece, double (&dR)[9][K],
+                                    double (&dp)[3][K]) {
+  const Transform& d = arc.of(piece);
+  for (int i = 0; i < 9; ++i)
+    for (int l = 0; l < K; ++l) dR[i][l] = d.R.data()[i];
+  for (int i = 0; i < 3; ++i)
+    for (int l = 0; l < K; ++l) dp[i][l] = d.p[i];
+}
+
 /// sweepForward (Magnus integrator) for K lanes from a common base pose.
 template <int K>
 inline void sweepForwardLanes(const RodPiece* pieces, int count, const Transform& base, LaneSweep<K>& sweep) {
@@ -166,11 +179,7 @@ inline void sweepForwardLanes(const RodPiece* pieces, int count, const Transform
     const RodPiece& piece = pieces[j];
     double dR[9][K], dp[3][K];
     if (sweep.unloaded[j]) {
-      const Transform& d = sweep.arcs[j].of(piece);
-      for (int i = 0; i < 9; ++i)
-        for (int l = 0; l < K; ++l) dR[i][l] = d.R.data()[i];
-      for (int i = 0; i < 3; ++i)
-        for (int l = 0; l < K; ++l) dp[i][l] = d.p[i];
+      broadcastArc<K>(sweep.arcs[j], piece, dR, dp);
       composeLanes<K>(gR, gp, dR, dp);
     } else {
       const double h = piece.length / piece.steps;
