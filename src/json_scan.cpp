@@ -159,6 +159,9 @@ class JsonScan {
       skipSpace();
       const pb::FieldDescriptor* field = type ? fieldNamed(*type, key.decoded) : nullptr;
       path_.push_back(key.written);
+      // Protobuf refuses it too, but names the last unknown field of the
+      // document, not the first.
+      if (type && !field) return refuse("unknown field (not part of the case format)");
       // A field by its number (either spelling); any other key by its text.
       const std::string identity = field ? "#" + std::to_string(field->number()) : "\"" + key.decoded;
       if (auto [it, inserted] = seen.emplace(identity, key.written); !inserted) {

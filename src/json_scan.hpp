@@ -20,7 +20,9 @@ namespace ccr {
 ///   Keys are compared after decoding their escapes ("a" and "\u0061" are
 ///   one key), and with `schema` a field's two spellings (proto name and
 ///   JSON name, "insertion_mm" / "insertionMm") are one key too;
-/// - with `schema` (the message the document is): a number written as a
+/// - with `schema` (the message the document is): a key that is no field of
+///   its message (protobuf refuses it too, but names the last one);
+/// - with `schema`: a number written as a
 ///   string ("100", "0x64": protobuf would read both) where a 32-bit integer
 ///   or a floating-point field is. "NaN" / "Infinity" strings are left to the
 ///   caller's finiteness check, 64-bit integers may be strings (protobuf

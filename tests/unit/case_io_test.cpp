@@ -369,6 +369,11 @@ TEST(CaseIoParse, UnknownFieldsAreRejectedWithTheirPath) {
       replaceOnce(kSmallCase, R"("insertion_mm": 100)", R"("insertion_mm": 100, "insertion": 3)"),
       "robots[0].actuation.insertion", "unknown field");
   expectParseError(replaceOnce(kSmallCase, "\n  ]\n}", "], \"robotz\": []}"), "robotz", "unknown field");
+  // Of several, the first in the document is named.
+  expectParseError(replaceOnce(replaceOnce(kSmallCase, R"("curvature_per_mm": 0.02)",
+                                           R"("curvature_per_mm": 0.02, "late": 1)"),
+                               R"("steerable": true)", R"("steerable": true, "early": 1)"),
+                   "robots[0].segments[1].early", "unknown field");
 }
 
 TEST(CaseIoParse, TypeAndEnumErrorsNameTheField) {
