@@ -65,6 +65,8 @@ add_library(ccrd_core STATIC
   ${CCR_GEN_DIR}/ccrd/config.pb.cc
   ${CCR_GEN_DIR}/ccrd/default_system.cpp)
 target_include_directories(ccrd_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CCR_GEN_DIR}/ccrd)
+# json_scan.hpp (the config file gets the case files' first look) is private to the library.
+target_include_directories(ccrd_core PRIVATE ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(ccrd_core PUBLIC
   ccr_warm_cache ccr_io ccr_model ccr_grpc_proto
   gRPC::grpc++ gRPC::grpc++_reflection prometheus-cpp::pull Boost::headers OpenSSL::Crypto Threads::Threads)

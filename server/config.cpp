@@ -11,6 +11,8 @@
 #include <sstream>
 #include <thread>
 
+#include "json_scan.hpp"
+
 namespace ccr::server {
 namespace {
 
@@ -78,6 +80,11 @@ ccrd::Config readConfigFile(const std::string& path) {
   if (!file) throw ConfigError("--config " + path + ": cannot open the file");
   std::stringstream text;
   text << file.rdbuf();
+  // The case files' first look: duplicate keys (protobuf keeps the last
+  // silently), numbers as strings, the first unknown key, syntax errors
+  // with line and column.
+  if (const auto problem = ccr::scanJson(text.str(), ccrd::Config::descriptor(), "ccrd config"))
+    throw ConfigError("--config " + path + ": " + problem->message());
   ccrd::Config config;
   pb::util::JsonParseOptions options;
   options.ignore_unknown_fields = false;

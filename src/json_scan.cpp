@@ -65,7 +65,8 @@ const pb::FieldDescriptor* fieldNamed(const pb::Descriptor& type, const std::str
 
 class JsonScan {
  public:
-  JsonScan(const std::string& text, const pb::Descriptor* schema) : text_(text), schema_(schema) {}
+  JsonScan(const std::string& text, const pb::Descriptor* schema, const std::string& format)
+      : text_(text), schema_(schema), format_(format) {}
 
   std::optional<FieldError> firstProblem() {
     skipSpace();
@@ -161,7 +162,7 @@ class JsonScan {
       path_.push_back(key.written);
       // Protobuf refuses it too, but names the last unknown field of the
       // document, not the first.
-      if (type && !field) return refuse("unknown field (not part of the case format)");
+      if (type && !field) return refuse("unknown field (not part of the " + format_ + ")");
       // A field by its number (either spelling); any other key by its text.
       const std::string identity = field ? "#" + std::to_string(field->number()) : "\"" + key.decoded;
       if (auto [it, inserted] = seen.emplace(identity, key.written); !inserted) {
@@ -326,6 +327,7 @@ class JsonScan {
 
   const std::string& text_;
   const pb::Descriptor* schema_;
+  const std::string& format_;
   size_t pos_ = 0;
   std::vector<std::string> path_;
   std::optional<FieldError> problem_;
@@ -333,8 +335,9 @@ class JsonScan {
 
 }  // namespace
 
-std::optional<FieldError> scanJson(const std::string& text, const pb::Descriptor* schema) {
-  return JsonScan(text, schema).firstProblem();
+std::optional<FieldError> scanJson(const std::string& text, const pb::Descriptor* schema,
+                                   const std::string& format) {
+  return JsonScan(text, schema, format).firstProblem();
 }
 
 }  // namespace ccr

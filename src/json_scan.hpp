@@ -1,5 +1,6 @@
-// The first look at a JSON case document, before protobuf's parser: what that
-// parser does not check or does not name. Private to the library (src/).
+// The first look at a JSON case document (or ccrd's config file), before
+// protobuf's parser: what that parser does not check or does not name.
+// Private to the library (src/) and ccrd.
 #pragma once
 
 #include <google/protobuf/descriptor.h>
@@ -21,13 +22,15 @@ namespace ccr {
 ///   one key), and with `schema` a field's two spellings (proto name and
 ///   JSON name, "insertion_mm" / "insertionMm") are one key too;
 /// - with `schema` (the message the document is): a key that is no field of
-///   its message (protobuf refuses it too, but names the last one);
+///   its message ("unknown field (not part of the `format`)"; protobuf
+///   refuses it too, but names the last one);
 /// - with `schema`: a number written as a
 ///   string ("100", "0x64": protobuf would read both) where a 32-bit integer
 ///   or a floating-point field is. "NaN" / "Infinity" strings are left to the
 ///   caller's finiteness check, 64-bit integers may be strings (protobuf
 ///   prints them so).
 std::optional<FieldError> scanJson(const std::string& text,
-                                   const google::protobuf::Descriptor* schema = nullptr);
+                                   const google::protobuf::Descriptor* schema = nullptr,
+                                   const std::string& format = "case format");
 
 }  // namespace ccr

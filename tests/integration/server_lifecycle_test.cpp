@@ -363,6 +363,19 @@ TEST_F(ServerTest, BadConfigurationExitsWithTwoAndHelpExplainsTheFlags) {
   const ProgramRun bad = runProgram(dir_, {CCRD_BIN, "--config", (dir_ / "bad.json").string()});
   EXPECT_EQ(bad.status, 2);
   EXPECT_NE(bad.err.find("bad.json"), std::string::npos) << bad.err;
+  // A key given twice would silently keep the last; an unknown key is named
+  // (a ccrd that started anyway is stopped after 20 s).
+  writeFile(dir_ / "twice.json", "{\"workers\": 1, \"max_in_flight\": 7, \"workers\": 2}");
+  const ProgramRun twice =
+      runProgram(dir_, {CCRD_BIN, "--config", (dir_ / "twice.json").string()}, std::chrono::seconds(20));
+  EXPECT_EQ(twice.status, 2);
+  EXPECT_NE(twice.err.find("workers: duplicate key"), std::string::npos) << twice.err;
+  writeFile(dir_ / "typo.json", "{\"worker\": 1, \"max_inflight\": 7}");
+  const ProgramRun typo =
+      runProgram(dir_, {CCRD_BIN, "--config", (dir_ / "typo.json").string()}, std::chrono::seconds(20));
+  EXPECT_EQ(typo.status, 2);
+  EXPECT_NE(typo.err.find("worker: unknown field (not part of the ccrd config)"), std::string::npos)
+      << typo.err;
 }
 
 }  // namespace
