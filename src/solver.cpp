@@ -748,6 +748,21 @@ struct Workspace::Impl {
   /// paper case); 30 degrees costs 23%.
   static constexpr double kMaxTangentTurnDeg = 45.0;
 
+  /// Largest mismatch, relative to the step's move, between the move x1 - x0
+  /// of an accepted path step and the trapezoidal rule on the exact tangents
+  /// at its ends, (t1 - t0) (x0' + x1') / 2. A smooth piece of one branch
+  /// keeps it small (0.003-0.13 on the steps of the draw the test pins); a
+  /// step past a fold lands on a branch whose tangent has nothing to do
+  /// with the one it left (2.8 there), and the spectrum need not see it.
+  /// At the smallest step it is a snap-through, and flagged. On 2 x 3000
+  /// random draws of the paper pair: no change where a path of 512 equal
+  /// steps converges, except one more flag on a draw that ends on its
+  /// equilibrium; of the 25 draws where that path fails at a fold, one
+  /// that ended unflagged is flagged now (the only unflagged answer left
+  /// that the reference could not confirm), and one flagged answer became a
+  /// failure.
+  static constexpr double kMaxTrapezoidMismatch = 0.5;
+
   /// Forward-difference step in the path parameter for dr/dt.
   static constexpr double kTangentStep = 1e-7;
   bool t_rate_done = false;  // the last jacobian(true) left dr/dt in r_t
@@ -1128,13 +1143,21 @@ struct Workspace::Impl {
         if (have_curvature) x_trial += (t1 - t0) * path_curvature;
         const double c = tangent.dot(x_trial) / (tangent.norm() * x_trial.norm());
         const double turn_deg = std::acos(std::max(-1.0, std::min(1.0, c))) * (180.0 / M_PI);
-        if (turn_deg > kMaxTangentTurnDeg && t1 - t0 > options.min_path_step) {
+        // The move against the trapezoidal rule on the two exact tangents:
+        // a jump across a fold to another branch, which the spectrum may
+        // not see (both branches can have the same count of negative
+        // eigenvalues).
+        x_trial = (x - x_start) - (0.5 * (t1 - t0)) * (tangent_before + tangent);
+        const double move = (x - x_start).norm();
+        const bool jumped = x_trial.norm() > kMaxTrapezoidMismatch * move + 1e-9 * (1.0 + x_start.norm());
+        if ((turn_deg > kMaxTangentTurnDeg || jumped) && t1 - t0 > options.min_path_step) {
           if (!backToStart(t0, 0.5 * (t1 - t0))) {
             total.termination = Termination::kNonFinite;
             return total;
           }
           continue;
         }
+        if (jumped) flagAmbiguous(t0);  // still at the smallest step: a snap-through
       }
       path_curvature = (tangent - tangent_before) / (t1 - t0);
       have_curvature = true;

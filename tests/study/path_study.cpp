@@ -29,10 +29,12 @@ struct Counts {
   int same = 0;
   int other_flagged = 0;
   int other_unflagged = 0;
-  int default_failed = 0;        ///< the reference converged, the default did not
-  int both_failed = 0;           ///< counted in reference_failed too
-  int flagged_but_same = 0;      ///< branch_ambiguous, yet the reference's equilibrium
-  double default_time_us = 0.0;  ///< summed over draws where the reference converged
+  int default_failed = 0;          ///< the reference converged, the default did not
+  int both_failed = 0;             ///< counted in reference_failed too
+  int only_default_flagged = 0;    ///< the reference failed, the default converged, flagged
+  int only_default_unflagged = 0;  ///< the reference failed, the default converged, unflagged
+  int flagged_but_same = 0;        ///< branch_ambiguous, yet the reference's equilibrium
+  double default_time_us = 0.0;    ///< summed over draws where the reference converged
 };
 
 void printActuation(const std::vector<ccr::Actuation>& q) {
@@ -90,7 +92,18 @@ int main(int argc, char** argv) {
     const ccr::Vec3 got = ccr::tipPose(system, ws, 0).position_mm;
     if (!reference.converged) {
       ++n.reference_failed;
-      if (!s.converged) ++n.both_failed;
+      if (!s.converged)
+        ++n.both_failed;
+      else if (s.branch_ambiguous)
+        ++n.only_default_flagged;
+      else
+        ++n.only_default_unflagged;
+      if (list && s.converged) {
+        std::printf("draw %d: the reference failed (%s), the default converged%s:", k,
+                    ccr::terminationName(reference.termination), s.branch_ambiguous ? ", flagged" : "");
+        printActuation(q);
+        std::printf("\n");
+      }
       continue;
     }
     n.default_time_us += s.solve_time_us;
@@ -118,8 +131,10 @@ int main(int argc, char** argv) {
   std::printf(
       "{\"seed\": %u, \"draws\": %d, \"reference_failed\": %d, \"both_failed\": %d, \"compared\": %d, "
       "\"same\": %d, \"same_but_flagged\": %d, \"elsewhere_flagged\": %d, \"elsewhere_unflagged\": %d, "
-      "\"default_failed\": %d, \"default_mean_us\": %.1f}\n",
+      "\"default_failed\": %d, \"only_default_converged_flagged\": %d, "
+      "\"only_default_converged_unflagged\": %d, \"default_mean_us\": %.1f}\n",
       seed, n.draws, n.reference_failed, n.both_failed, compared, n.same, n.flagged_but_same, n.other_flagged,
-      n.other_unflagged, n.default_failed, compared > 0 ? n.default_time_us / compared : 0.0);
+      n.other_unflagged, n.default_failed, n.only_default_flagged, n.only_default_unflagged,
+      compared > 0 ? n.default_time_us / compared : 0.0);
   return 0;
 }

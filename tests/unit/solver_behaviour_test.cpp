@@ -543,6 +543,20 @@ TEST(SolverBehaviour, AdaptivePathEndsWhereAFineEqualStepPathEnds) {
   ASSERT_TRUE(s.converged) << s.briefReport();
   const bool same = (tipPose(system, ws, 0).position_mm - expected).norm() < 1e-4;
   EXPECT_TRUE(same || s.branch_ambiguous) << s.briefReport();
+
+  // A draw whose assembly path meets a fold near t = 0.441: the fine path
+  // stops there (no solution beyond it on its branch, and the snap's LM
+  // does not close). The adaptive path used to step past it onto another
+  // branch with the same count of negative eigenvalues, unflagged; the
+  // trapezoidal check of the step's move against its end tangents sees the
+  // jump, and at the smallest step it is a snap-through: flagged.
+  const std::vector<Actuation> past_a_fold = {
+      {106.73570855156149, -0.35507950956119316, -0.014149030599208655},
+      {23.532231601394511, 0.21185955344805685, 0.030825315903931241}};
+  const SolveSummary fine_at_fold = solve(system, past_a_fold, fine, ws);
+  EXPECT_FALSE(fine_at_fold.converged) << fine_at_fold.briefReport();
+  const SolveSummary at_fold = solve(system, past_a_fold, spec.solver, ws);
+  EXPECT_TRUE(!at_fold.converged || at_fold.branch_ambiguous) << at_fold.briefReport();
 }
 
 /// Planning along a trajectory: 1 mm insertion steps, each warm-started
