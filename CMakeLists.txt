@@ -14,8 +14,11 @@ endif()
 
 option(CCR_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(CCR_BUILD_TESTS "Build the test suite and benchmarks" ON)
+# Benchmarks and the equilibrium study are run by hand, not by ctest: the
+# sanitizer build of deploy/test.sh leaves them out (18 s of its build).
+option(CCR_BUILD_BENCHMARKS "With the tests, also build the benchmarks and the path study" ON)
 # The lane sweeps of the Jacobian (include/ccr/rod_lanes.hpp) are written for
-# the vector units: on this lab server's AVX-512 cores eight lanes cost 1.3
+# the vector units: on this lab server's AVX-512 cores eight lanes cost 1.3-2.5
 # single sweeps with -march=native and 4.8 without. ccr is built where it
 # runs (deploy/run.sh); turn this off to build a binary for other machines.
 option(CCR_NATIVE_ARCH "Compile for the build machine's instruction set (-march=native)" ON)

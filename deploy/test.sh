@@ -172,7 +172,7 @@ export CCR_SANITIZER_BUILD=1
 export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:check_initialization_order=1}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 configure_build_test "asan+ubsan" build-asan -LE no_sanitizer -- \
-  -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCCR_SANITIZE=ON -DCCR_BUILD_TESTS=ON \
+  -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCCR_SANITIZE=ON -DCCR_BUILD_TESTS=ON -DCCR_BUILD_BENCHMARKS=OFF \
   "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG" "-DCMAKE_C_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG"
 
 print_summary

@@ -49,17 +49,19 @@ if(CCR_SERVER_TEST_SOURCES)
   gtest_discover_tests(ccr_server_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 300)
 endif()
 
-# Benchmarks (Google Benchmark); built with the tests, run by hand or `ccr bench`.
-find_package(benchmark QUIET)
-file(GLOB CCR_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench/*.cpp)
-if(benchmark_FOUND AND CCR_BENCH_SOURCES)
-  add_executable(ccr_benchmarks ${CCR_BENCH_SOURCES})
-  target_link_libraries(ccr_benchmarks PRIVATE ccr_io ccr_model benchmark::benchmark)
-  target_compile_definitions(ccr_benchmarks PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
-endif()
+if(CCR_BUILD_BENCHMARKS)
+  # Benchmarks (Google Benchmark); built with the tests, run by hand or `ccr bench`.
+  find_package(benchmark QUIET)
+  file(GLOB CCR_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench/*.cpp)
+  if(benchmark_FOUND AND CCR_BENCH_SOURCES)
+    add_executable(ccr_benchmarks ${CCR_BENCH_SOURCES})
+    target_link_libraries(ccr_benchmarks PRIVATE ccr_io ccr_model benchmark::benchmark)
+    target_compile_definitions(ccr_benchmarks PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+  endif()
 
-# The equilibrium study behind the README's "Which equilibrium" section: run by
-# hand (minutes), not by ctest.
-add_executable(ccr_path_study ${CMAKE_CURRENT_SOURCE_DIR}/study/path_study.cpp)
-target_link_libraries(ccr_path_study PRIVATE ccr_io ccr_model)
-target_compile_definitions(ccr_path_study PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+  # The equilibrium study behind the README's "Which equilibrium" section: run by
+  # hand (about a minute per 3000 draws), not by ctest.
+  add_executable(ccr_path_study ${CMAKE_CURRENT_SOURCE_DIR}/study/path_study.cpp)
+  target_link_libraries(ccr_path_study PRIVATE ccr_io ccr_model)
+  target_compile_definitions(ccr_path_study PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+endif()
