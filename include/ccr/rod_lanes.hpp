@@ -156,7 +156,7 @@ inline void composeLanes(double (&gR)[9][K], double (&gp)[3][K], const double (&
 
 /// An unloaded piece's motion (the same in every lane) as lanes. Kept out of
 /// line: inlined, the arc's se3Exp made GCC compile the loaded pieces' Magnus
-/// loop beside it 2.8x slower (8 lanes of 100 steps: 6.8 -> 18.9 us).
+/// loop beside it 2.2x slower (8 lanes of 100 steps: 18.9 us against 8.6).
 template <int K>
 [[gnu::noinline]] void broadcastArc(ArcMotion& arc, const RodPiece& piece, double (&dR)[9][K],
                                     double (&dp)[3][K]) {
