@@ -26,13 +26,18 @@ typedef double Pair __attribute__((vector_size(16)));
 
 inline Pair splat(double v) { return Pair{v, v}; }
 
-/// rod::balanceLaws() on pairs.
+/// rod::balanceLaws() on pairs. The moment rows are grouped as
+/// u_i y_j + (y_k - u_l y_m): two dependent multiply-adds after the stage's
+/// inputs instead of a multiply, a multiply-add and an add, which shortens
+/// every RK4 stage of the chain by an addition's latency (100-step sweep
+/// 3.13 -> 2.97 us, 2026-12-16). The lanes' kernel is not latency-bound and
+/// keeps the textbook order (grouped there, the cold solve measured slower).
 inline void balanceLaws(const Pair* y, const Pair* u, Pair* dy) {
   dy[0] = u[2] * y[1] - u[1] * y[2];
   dy[1] = u[0] * y[2] - u[2] * y[0];
   dy[2] = u[1] * y[0] - u[0] * y[1];
-  dy[3] = u[2] * y[4] - u[1] * y[5] + y[1];
-  dy[4] = u[0] * y[5] - u[2] * y[3] - y[0];
+  dy[3] = u[2] * y[4] + (y[1] - u[1] * y[5]);
+  dy[4] = u[0] * y[5] - (y[0] + u[2] * y[3]);
   dy[5] = u[1] * y[3] - u[0] * y[4];
 }
 
