@@ -635,13 +635,17 @@ TEST(Workspace, PredictedContinuationStaysOnTheNeighboursBranch) {
     CaseSpec spec;
     const char* vary;
   };
-  // 3-D, with the operative's insertion kept off its short end (where the
-  // chain folds: there even plain continuation jumps, in any path order).
+  // Both with the operative's insertion kept off its short end, where the
+  // chain folds: there even plain continuation jumps, in any path order, and
+  // the planar pair reaches a pitchfork whose side rounding decides (at 60
+  // mm in, the plain continuation left the plane by 49 mm or not depending
+  // on the last bit of the forward sweep's pose products).
+  CaseSpec planar = withReportLimits(paperCase());
+  planar.robots[0].limits.insertion_mm = Range{90.0, 140.0};
   CaseSpec awayFromFolds = paperWithLimits(0.3);
   awayFromFolds.robots[0].limits.insertion_mm = Range{90.0, 140.0};
   const Study studies[] = {
-      {withReportLimits(paperCase()),
-       "operative.insertion_mm,operative.curvature_per_mm,supportive.insertion_mm"},
+      {planar, "operative.insertion_mm,operative.curvature_per_mm,supportive.insertion_mm"},
       {awayFromFolds, "operative.insertion_mm,operative.rotation_rad,supportive.rotation_rad"},
   };
   const int per_input = sanitizerBuild() ? 3 : 5;
