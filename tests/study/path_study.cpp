@@ -20,6 +20,7 @@
 #include "ccr/case_io.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
+#include "reference/reference_path.hpp"
 
 namespace {
 
@@ -67,11 +68,7 @@ int main(int argc, char** argv) {
 
   const ccr::CaseSpec spec = ccr::loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/paper-supportive.json");
   const ccr::System system = ccr::System::build(spec);
-  ccr::SolveOptions reference_options = spec.solver;
-  reference_options.path_step_coarsening = 1.0;
-  reference_options.initial_path_step = reference_options.max_path_step = 1.0 / 512.0;
-  reference_options.path_tolerance = 1e-8;
-  reference_options.max_continuation_steps = 5000;
+  const ccr::SolveOptions reference_options = ccr::referencePathOptions(spec.solver);
   ccr::Workspace ws(system);
 
   // The ranges of the README's study: insertions 60-140 mm (operative) and

@@ -22,6 +22,7 @@
 #include "ccr/options.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
+#include "reference/reference_path.hpp"
 
 // ------------------------------------------------------ allocation counter
 //
@@ -510,11 +511,7 @@ TEST(SolverBehaviour, AdaptivePathEndsWhereAFineEqualStepPathEnds) {
       {{65.578868565741303, 0.3880484209984506, 0.01731709452744128},
        {40.070777315157549, -0.058793767958498999, 0.021593409614683704}},
   };
-  SolveOptions fine = spec.solver;
-  fine.path_step_coarsening = 1.0;
-  fine.initial_path_step = fine.max_path_step = 1.0 / 512.0;
-  fine.path_tolerance = 1e-8;
-  fine.max_continuation_steps = 5000;
+  const SolveOptions fine = referencePathOptions(spec.solver);
   Workspace ws(system);
   for (size_t k = 0; k < hard.size(); ++k) {
     SCOPED_TRACE("actuation " + std::to_string(k));
