@@ -8,6 +8,8 @@
 #pragma once
 
 #include <algorithm>
+#include <cstddef>
+#include <utility>
 #include <vector>
 
 #include "ccr/math.hpp"
@@ -174,32 +176,106 @@ struct PoseColumns {
   }
 };
 
+/// The curvature samples of K steps (lane l: *at[l]) as lanes: u[0] u_lo,
+/// u[1] u_mid, u[2] u_hi. Each lane vector is assembled in registers and
+/// stored whole: magnusLanes' vector loads of eight scalar stores would
+/// wait for those to retire (a third of the forward sweep's time was
+/// that wait).
+template <int K, std::size_t... I>
+inline void gatherCurvatures(const RodStep* const* at, double (&u)[3][3][K], std::index_sequence<I...>) {
+  typedef double Lanes __attribute__((vector_size(8 * K)));
+  for (int i = 0; i < 3; ++i) {
+    *reinterpret_cast<Lanes*>(u[0][i]) = Lanes{at[I]->u_lo[i]...};
+    *reinterpret_cast<Lanes*>(u[1][i]) = Lanes{at[I]->u_mid[i]...};
+    *reinterpret_cast<Lanes*>(u[2][i]) = Lanes{at[I]->u_hi[i]...};
+  }
+}
+
+/// The Magnus steps of `batch` <= K consecutive steps composed onto pose,
+/// their motions computed as K lanes (the last step repeated in the spare ones).
+template <int K>
+inline void magnusBatch(double h, const RodStep* steps, int batch, PoseColumns& pose) {
+  const RodStep* at[K];
+  for (int l = 0; l < K; ++l) at[l] = steps + std::min(l, batch - 1);
+  alignas(8 * K) double u[3][3][K];
+  gatherCurvatures<K>(at, u, std::make_index_sequence<K>());
+  double dR[9][K], dp[3][K];
+  magnusLanes<K>(h, u[0], u[1], u[2], dR, dp);
+  for (int l = 0; l < batch; ++l) {
+    double dR_l[9], dp_l[3];
+    for (int i = 0; i < 9; ++i) dR_l[i] = dR[i][l];
+    for (int i = 0; i < 3; ++i) dp_l[i] = dp[i][l];
+    pose.apply(dR_l, dp_l);
+  }
+}
+
+/// A piece of at least this many steps is composed as eight chunks
+/// (magnusChunks): 100 steps 0.89 -> 0.53 us, 31 steps 0.24 -> 0.20 us
+/// (2026-12-16); at 12 steps it makes no difference.
+constexpr int kChunkedMagnusSteps = 16;
+
+/// The first 8 C steps of a piece (C = count / 8) composed onto pose as
+/// eight chunks of C consecutive steps: lane l multiplies out the motions
+/// of chunk l, all eight lanes at once, and only the eight chunk motions are
+/// composed in series. Composed step by step, the pose is a serial chain of
+/// three dependent multiply-adds per step, which the steps' own arithmetic
+/// cannot hide; here the chain is C steps long. Returns 8 C.
+inline int magnusChunks(double h, const RodStep* steps, int count, PoseColumns& pose) {
+  constexpr int K = 8;
+  typedef double Lanes __attribute__((vector_size(8 * K)));
+  const int chunk = count / K;
+  // Chunk l's motion so far (column-major R, p) and the step's motion.
+  alignas(8 * K) double R[9][K], p[3][K], dR[9][K], dp[3][K];
+  alignas(8 * K) double u[3][3][K];
+  for (int s = 0; s < chunk; ++s) {
+    const RodStep* at[K];
+    for (int l = 0; l < K; ++l) at[l] = steps + l * chunk + s;
+    gatherCurvatures<K>(at, u, std::make_index_sequence<K>());
+    if (s == 0) {
+      magnusLanes<K>(h, u[0], u[1], u[2], R, p);
+      continue;
+    }
+    magnusLanes<K>(h, u[0], u[1], u[2], dR, dp);
+    // (R, p) <- (R, p) (dR, dp), lane by lane.
+    Lanes Rc[9], dRc[9], dpc[3];
+    for (int i = 0; i < 9; ++i) {
+      Rc[i] = *reinterpret_cast<const Lanes*>(R[i]);
+      dRc[i] = *reinterpret_cast<const Lanes*>(dR[i]);
+    }
+    for (int i = 0; i < 3; ++i) dpc[i] = *reinterpret_cast<const Lanes*>(dp[i]);
+    for (int col = 0; col < 3; ++col)
+      for (int row = 0; row < 3; ++row)
+        *reinterpret_cast<Lanes*>(R[row + 3 * col]) =
+            Rc[row] * dRc[3 * col] + Rc[row + 3] * dRc[3 * col + 1] + Rc[row + 6] * dRc[3 * col + 2];
+    for (int row = 0; row < 3; ++row)
+      *reinterpret_cast<Lanes*>(p[row]) += Rc[row] * dpc[0] + Rc[row + 3] * dpc[1] + Rc[row + 6] * dpc[2];
+  }
+  for (int l = 0; l < K; ++l) {
+    double R_l[9], p_l[3];
+    for (int i = 0; i < 9; ++i) R_l[i] = R[i][l];
+    for (int i = 0; i < 3; ++i) p_l[i] = p[i][l];
+    pose.apply(R_l, p_l);
+  }
+  return K * chunk;
+}
+
 /// g <- g D_0 ... D_{steps-1} for the Magnus steps of one loaded piece. The
 /// steps' motions depend only on their own curvatures, so they are computed
-/// kBatch at a time as lanes (vector instructions); only their composition
-/// is serial.
+/// eight at a time as lanes (vector instructions); only their composition
+/// is serial, and a long piece shortens that chain (magnusChunks). A short
+/// remainder (the coarse path grid's pieces have 1-8 steps) takes a
+/// narrower batch instead of eight lanes of mostly repeats.
 inline void magnusPiece(double h, const RodStep* steps, int count, Transform& g) {
-  constexpr int kBatch = 8;
   PoseColumns pose(g);
-  for (int k0 = 0; k0 < count; k0 += kBatch) {
-    const int batch = std::min(kBatch, count - k0);
-    double u_lo[3][kBatch], u_mid[3][kBatch], u_hi[3][kBatch], dR[9][kBatch], dp[3][kBatch];
-    for (int l = 0; l < kBatch; ++l) {
-      const RodStep& s = steps[k0 + std::min(l, batch - 1)];
-      for (int i = 0; i < 3; ++i) {
-        u_lo[i][l] = s.u_lo[i];
-        u_mid[i][l] = s.u_mid[i];
-        u_hi[i][l] = s.u_hi[i];
-      }
-    }
-    magnusLanes<kBatch>(h, u_lo, u_mid, u_hi, dR, dp);
-    for (int l = 0; l < batch; ++l) {
-      double dR_l[9], dp_l[3];
-      for (int i = 0; i < 9; ++i) dR_l[i] = dR[i][l];
-      for (int i = 0; i < 3; ++i) dp_l[i] = dp[i][l];
-      pose.apply(dR_l, dp_l);
-    }
-  }
+  int k0 = count >= kChunkedMagnusSteps ? magnusChunks(h, steps, count, pose) : 0;
+  for (; count - k0 >= 8; k0 += 8) magnusBatch<8>(h, steps + k0, 8, pose);
+  const int rest = count - k0;
+  if (rest > 4)
+    magnusBatch<8>(h, steps + k0, rest, pose);
+  else if (rest > 2)
+    magnusBatch<4>(h, steps + k0, rest, pose);
+  else if (rest > 0)
+    magnusBatch<2>(h, steps + k0, rest, pose);
   pose.store(g);
 }
 
