@@ -22,9 +22,9 @@ namespace rod {
 
 /// Backward sweep from the tip: jumps[j] is the point wrench (local frame)
 /// at the distal end of piece j; jumps[count-1] is the tip load. RK4 (every
-/// integrator but the Euler preset) is rod_pair.hpp's, with the second lane
-/// idle: its 2-wide code sweeps one rod faster than scalar code did, which
-/// the compiler vectorised into shuffles (2.0 against 2.5 us per 100 steps).
+/// integrator but the Euler preset) is rod_pair.hpp's one-rod form: the
+/// rod's force and moment components side by side in 2-wide vectors
+/// (2.06 us per 100 steps; scalar code took 2.5).
 inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, Integrator integrator,
                           RodSweep& sweep) {
   if (integrator != Integrator::kEuler) {

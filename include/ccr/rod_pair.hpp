@@ -1,12 +1,12 @@
 // The RK4 backward sweep (Hermite midpoint curvature for the forward
-// sweep's Magnus steps), two different rods side by side: the robots of a
-// system are independent in their backward sweeps (each sees only its own
-// point loads), and one sweep is a serial chain of RK4 stages that keeps the
-// arithmetic units half idle. Here every operation is one 2-wide vector
-// instruction across the two rods, so two sweeps cost about what one costs.
-// rod::sweepBackward of one rod is this with the second lane idle
-// (sweepBackwardSingle): written for 2-wide vectors, it is faster for one
-// rod too than scalar code. Tests: tests/unit/rod_pair_test.cpp.
+// sweep's Magnus steps) of one rod or of two different rods side by side:
+// the robots of a system are independent in their backward sweeps (each
+// sees only its own point loads), and one sweep is a serial chain of RK4
+// stages that keeps the arithmetic units half idle. Each rod's force and
+// moment share a vector per component (Interleaved below), and two rods
+// fill a 4-wide vector, so two sweeps cost about what one costs.
+// sweepBackwardSingle is the 2-wide form for one rod. Tests:
+// tests/unit/rod_pair_test.cpp.
 //
 // The rods may differ in every respect (pieces, steps, lengths, loads). They
 // advance in lock-step runs over which both keep their piece; a rod that has
@@ -21,36 +21,6 @@ namespace ccr {
 namespace rod {
 
 namespace pair_detail {
-
-typedef double Pair __attribute__((vector_size(16)));
-
-inline Pair splat(double v) { return Pair{v, v}; }
-
-/// rod::balanceLaws() on pairs. The moment rows are grouped as
-/// u_i y_j + (y_k - u_l y_m): two dependent multiply-adds after the stage's
-/// inputs instead of a multiply, a multiply-add and an add, which shortens
-/// every RK4 stage of the chain by an addition's latency (100-step sweep
-/// 3.13 -> 2.97 us, 2026-12-16). The lanes' kernel is not latency-bound and
-/// keeps the textbook order (grouped there, the cold solve measured slower).
-inline void balanceLaws(const Pair* y, const Pair* u, Pair* dy) {
-  dy[0] = u[2] * y[1] - u[1] * y[2];
-  dy[1] = u[0] * y[2] - u[2] * y[0];
-  dy[2] = u[1] * y[0] - u[0] * y[1];
-  dy[3] = u[2] * y[4] + (y[1] - u[1] * y[5]);
-  dy[4] = u[0] * y[5] - (y[0] + u[2] * y[3]);
-  dy[5] = u[1] * y[3] - u[0] * y[4];
-}
-
-/// balanceLaws() at the point at = base - a k, which it also returns, with
-/// U = compliance * m_base + u0 and a_compliance = a * compliance given:
-/// u = U - a_compliance k_m then needs one multiply-add after k, not two in
-/// a row, which shortens the RK4 chain.
-inline void stageAt(const Pair* base, const Pair* U, const Pair* a_compliance, Pair a, const Pair* k,
-                    Pair* dy, Pair* at, Pair* u) {
-  for (int i = 0; i < 6; ++i) at[i] = base[i] - a * k[i];
-  for (int i = 0; i < 3; ++i) u[i] = U[i] - a_compliance[i] * k[3 + i];
-  balanceLaws(at, u, dy);
-}
 
 /// Where one rod of the pair is: its current piece and the next step of it.
 struct Cursor {
@@ -88,106 +58,199 @@ struct Cursor {
   }
 };
 
-}  // namespace pair_detail
+/// The RK4 sweep of `Rods` (1 or 2) rods, each rod's force and moment
+/// interleaved in one vector per component: Y[i] = (n_i, m_i) of rod 0,
+/// then (n_i, m_i) of rod 1. The balance laws' cross products then take one
+/// vector operation per component for n and m together (n x u and m x u
+/// share u), with n x e3 added in the m lanes by a shuffle: 12 arithmetic
+/// vector operations per RK4 stage instead of 21 with the six components
+/// apart, and two rods fill a 4-wide vector where they filled a 2-wide one.
+/// The curvature u, computed in the m lanes, is copied into the n lanes:
+/// one shuffle on the stage's chain.
+typedef double Lanes2 __attribute__((vector_size(16)));
+typedef long long Mask2 __attribute__((vector_size(16)));
+typedef double Lanes4 __attribute__((vector_size(32)));
+typedef long long Mask4 __attribute__((vector_size(32)));
+/// The vector types of Rods rods' interleaved lanes (GCC takes no vector
+/// size that depends on a template parameter).
+template <int Rods>
+struct InterleavedTypes;
+template <>
+struct InterleavedTypes<1> {
+  typedef Lanes2 V;
+  typedef Mask2 Mask;
+};
+template <>
+struct InterleavedTypes<2> {
+  typedef Lanes4 V;
+  typedef Mask4 Mask;
+};
 
-namespace pair_detail {
+template <int Rods>
+struct Interleaved {
+  static constexpr int kWidth = 2 * Rods;
+  typedef typename InterleavedTypes<Rods>::V V;
+  typedef typename InterleavedTypes<Rods>::Mask Mask;
 
-/// The sweeps of rods a and b; a rod of no pieces (sweep_b may then be
-/// null) leaves its lane idle throughout.
-inline void sweepBoth(const RodPiece* pieces_a, int count_a, const Vec6* jumps_a, RodSweep* sweep_a,
-                      const RodPiece* pieces_b, int count_b, const Vec6* jumps_b, RodSweep* sweep_b) {
-  pair_detail::Cursor lanes[2];
-  lanes[0].pieces = pieces_a;
-  lanes[0].jumps = jumps_a;
-  lanes[0].sweep = sweep_a;
-  lanes[1].pieces = pieces_b;
-  lanes[1].jumps = jumps_b;
-  lanes[1].sweep = sweep_b;
-  const int counts[2] = {count_a, count_b};
-  for (int l = 0; l < 2; ++l) {
+  static V splat(double v) {
+    V out;
+    for (int i = 0; i < kWidth; ++i) out[i] = v;
+    return out;
+  }
+  /// Rod l's two lanes.
+  static Lanes2 half(V v, int l) {
+    if constexpr (Rods == 1)
+      return v;
+    else
+      return l == 0 ? __builtin_shufflevector(v, v, 0, 1) : __builtin_shufflevector(v, v, 2, 3);
+  }
+  /// Each rod's m lane copied into its n lane.
+  static V fromMLanes(V v) {
+    if constexpr (Rods == 1)
+      return __builtin_shuffle(v, Mask{1, 1});
+    else
+      return __builtin_shuffle(v, Mask{1, 1, 3, 3});
+  }
+  /// Each rod's n lane of v moved into its m lane, zero in the n lane.
+  static V nIntoMLanes(V v) {
+    const V zero = splat(0.0);
+    if constexpr (Rods == 1)
+      return __builtin_shuffle(zero, v, Mask{0, 2});
+    else
+      return __builtin_shuffle(zero, v, Mask{0, 4, 2, 6});
+  }
+
+  /// The balance laws at = base - a k (also returned) with the curvature
+  /// u = U - a_compliance k (m lanes; returned in both lanes of each rod).
+  static void stage(const V* base, const V* U, const V* a_compliance, V a, const V* k, V* dy, V* at, V* u) {
+    for (int i = 0; i < 3; ++i) at[i] = base[i] - a * k[i];
+    for (int i = 0; i < 3; ++i) u[i] = fromMLanes(U[i] - a_compliance[i] * k[i]);
+    // (n, m)' = (n x u, m x u + n x e3), n x e3 = (n_1, -n_0, 0).
+    const V n1 = nIntoMLanes(at[1]), n0 = nIntoMLanes(at[0]);
+    dy[0] = at[1] * u[2] + (n1 - at[2] * u[1]);
+    dy[1] = at[2] * u[0] - (at[0] * u[2] + n0);
+    dy[2] = at[0] * u[1] - at[1] * u[0];
+  }
+};
+
+/// The sweeps of `Rods` rods (pieces[r], count[r], jumps[r], sweep[r]); a rod
+/// of no pieces (its sweep may then be null) leaves its lanes idle.
+template <int Rods>
+inline void sweepRods(const RodPiece* const* pieces, const int* counts, const Vec6* const* jumps,
+                      RodSweep* const* sweeps) {
+  using K = Interleaved<Rods>;
+  using V = typename K::V;
+  pair_detail::Cursor lanes[Rods];
+  for (int l = 0; l < Rods; ++l) {
+    lanes[l].pieces = pieces[l];
+    lanes[l].jumps = jumps[l];
+    lanes[l].sweep = sweeps[l];
     int step_index = 0;
     for (int j = 0; j < counts[l]; ++j) {
       lanes[l].sweep->pieces[j].first_step = step_index;
       step_index += lanes[l].pieces[j].steps;
     }
-    lanes[l].enter(counts[l] - 1);
+    if (counts[l] > 0) lanes[l].enter(counts[l] - 1);
   }
-  // Per-lane state as pairs; a lane's share of them is (re)loaded when it
-  // enters a piece.
-  Pair y[6], f_hi[6], u_hi[3];
-  Pair c[3], u0[3], c_h2[3], c_h[3], c_h6[3], c_h8[3];
-  Pair h = splat(0.0), h2 = h, h3 = h, h6 = h;
-  RodStep idle_step;  // where an idle lane's steps go
+  // Per-rod state in the rod's two lanes (n, m); (re)loaded when the rod
+  // enters a piece. Compliances are zero in the n lanes.
+  V y[3], f_hi[3], u_hi[3];
+  V c[3], u0[3], c_h2[3], c_h[3], c_h6[3], c_h8[3];
+  V h = K::splat(0.0), h2 = h, h3 = h, h6 = h;
+  for (int i = 0; i < 3; ++i)
+    y[i] = f_hi[i] = u_hi[i] = c[i] = u0[i] = c_h2[i] = c_h[i] = c_h6[i] = c_h8[i] = h;
+  RodStep idle_step;  // where an idle rod's steps go
   auto load = [&](int l) {
     const pair_detail::Cursor& lane = lanes[l];
-    for (int i = 0; i < 6; ++i) y[i][l] = lane.y[i];
+    const int n = 2 * l, m = n + 1;
+    for (int i = 0; i < 3; ++i) {
+      y[i][n] = lane.y[i];
+      y[i][m] = lane.y[3 + i];
+    }
     if (!lane.active()) {
       // Idle: a zero step leaves y exactly as it is.
-      h[l] = h2[l] = h3[l] = h6[l] = 0.0;
-      for (int i = 0; i < 3; ++i) c_h2[i][l] = c_h[i][l] = c_h6[i][l] = c_h8[i][l] = 0.0;
-      for (int i = 0; i < 6; ++i) f_hi[i][l] = 0.0;
-      for (int i = 0; i < 3; ++i) u_hi[i][l] = c[i][l] = u0[i][l] = 0.0;
+      h[n] = h[m] = h2[n] = h2[m] = h3[n] = h3[m] = h6[n] = h6[m] = 0.0;
+      for (int i = 0; i < 3; ++i) {
+        f_hi[i][n] = f_hi[i][m] = u_hi[i][n] = u_hi[i][m] = 0.0;
+        c[i][m] = u0[i][n] = u0[i][m] = c_h2[i][m] = c_h[i][m] = c_h6[i][m] = c_h8[i][m] = 0.0;
+      }
       return;
     }
     const RodPiece& piece = lane.pieces[lane.piece];
     const double hl = piece.length / piece.steps;
-    h[l] = hl;
-    h2[l] = 0.5 * hl;
-    h6[l] = hl * (1.0 / 6.0);
-    h3[l] = 2.0 * h6[l];
+    h[n] = h[m] = hl;
+    h2[n] = h2[m] = 0.5 * hl;
+    h6[n] = h6[m] = hl * (1.0 / 6.0);
+    h3[n] = h3[m] = 2.0 * h6[n];
     Vec3 u;
     const Vec6 f = derivative(lane.y, piece.compliance, piece.precurvature, u);
     for (int i = 0; i < 3; ++i) {
-      c[i][l] = piece.compliance[i];
-      u0[i][l] = piece.precurvature[i];
-      c_h2[i][l] = h2[l] * piece.compliance[i];
-      c_h[i][l] = hl * piece.compliance[i];
-      c_h6[i][l] = h6[l] * piece.compliance[i];
-      c_h8[i][l] = (0.125 * hl) * piece.compliance[i];
-      u_hi[i][l] = u[i];
+      c[i][m] = piece.compliance[i];
+      u0[i][n] = u0[i][m] = piece.precurvature[i];
+      c_h2[i][m] = h2[m] * piece.compliance[i];
+      c_h[i][m] = hl * piece.compliance[i];
+      c_h6[i][m] = h6[m] * piece.compliance[i];
+      c_h8[i][m] = (0.125 * hl) * piece.compliance[i];
+      u_hi[i][n] = u_hi[i][m] = u[i];
+      f_hi[i][n] = f[i];
+      f_hi[i][m] = f[3 + i];
     }
-    for (int i = 0; i < 6; ++i) f_hi[i][l] = f[i];
   };
-  load(0);
-  load(1);
-  while (lanes[0].active() || lanes[1].active()) {
-    // A run over which neither active lane leaves its piece.
+  for (int l = 0; l < Rods; ++l) load(l);
+  auto anyActive = [&] {
+    for (const pair_detail::Cursor& lane : lanes)
+      if (lane.active()) return true;
+    return false;
+  };
+  while (anyActive()) {
+    // A run over which no active rod leaves its piece.
     int run = -1;
     for (const pair_detail::Cursor& lane : lanes)
       if (lane.active() && (run < 0 || lane.step + 1 < run)) run = lane.step + 1;
     for (int s = 0; s < run; ++s) {
-      RodStep* out[2];
-      for (int l = 0; l < 2; ++l)
+      RodStep* out[Rods];
+      for (int l = 0; l < Rods; ++l)
         out[l] = lanes[l].active() ? lanes[l].sweep->steps.data() +
                                          lanes[l].sweep->pieces[lanes[l].piece].first_step + lanes[l].step - s
                                    : &idle_step;
-      // The RK4 step of sweepBackward, on pairs.
-      Pair y0[6], U0[3], k2[6], k3[6], k4[6], partial[6], Up[3], f_lo[6], tmp[6], u[3];
-      for (int i = 0; i < 6; ++i) y0[i] = y[i];
-      for (int i = 0; i < 3; ++i) U0[i] = c[i] * y0[3 + i] + u0[i];
-      pair_detail::stageAt(y0, U0, c_h2, h2, f_hi, k2, tmp, u);
-      for (int i = 0; i < 6; ++i) partial[i] = y0[i] - h6 * f_hi[i] - h3 * k2[i];
-      pair_detail::stageAt(y0, U0, c_h2, h2, k2, k3, tmp, u);
-      for (int i = 0; i < 6; ++i) partial[i] -= h3 * k3[i];
-      for (int i = 0; i < 3; ++i) Up[i] = c[i] * partial[3 + i] + u0[i];
-      pair_detail::stageAt(y0, U0, c_h, h, k3, k4, tmp, u);
-      pair_detail::stageAt(partial, Up, c_h6, h6, k4, f_lo, y, u);
+      // The RK4 step of sweepBackward (towards the base), interleaved.
+      V y0[3], U0[3], k2[3], k3[3], k4[3], partial[3], Up[3], f_lo[3], tmp[3], u[3];
+      for (int i = 0; i < 3; ++i) y0[i] = y[i];
+      for (int i = 0; i < 3; ++i) U0[i] = c[i] * y0[i] + u0[i];
+      K::stage(y0, U0, c_h2, h2, f_hi, k2, tmp, u);
+      for (int i = 0; i < 3; ++i) partial[i] = y0[i] - h6 * f_hi[i] - h3 * k2[i];
+      K::stage(y0, U0, c_h2, h2, k2, k3, tmp, u);
+      for (int i = 0; i < 3; ++i) partial[i] -= h3 * k3[i];
+      for (int i = 0; i < 3; ++i) Up[i] = c[i] * partial[i] + u0[i];
+      K::stage(y0, U0, c_h, h, k3, k4, tmp, u);
+      K::stage(partial, Up, c_h6, h6, k4, f_lo, y, u);
+      V mid[3];
       for (int i = 0; i < 3; ++i) {
-        const Pair mid = 0.5 * (u[i] + u_hi[i]) + c_h8[i] * (f_lo[3 + i] - f_hi[3 + i]);
-        for (int l = 0; l < 2; ++l) {
-          out[l]->u_hi[i] = u_hi[i][l];
-          out[l]->u_lo[i] = u[i][l];
-          out[l]->u_mid[i] = mid[l];
-        }
-        u_hi[i] = u[i];
+        // Hermite midpoint (m lanes): the mean plus h/8 c (m'_lo - m'_hi).
+        mid[i] = 0.5 * (u[i] + u_hi[i]) + c_h8[i] * (f_lo[i] - f_hi[i]);
       }
-      for (int i = 0; i < 6; ++i) f_hi[i] = f_lo[i];
+      for (int l = 0; l < Rods; ++l) {
+        RodStep& o = *out[l];
+        for (int i = 0; i < 3; ++i) {
+          const Lanes2 hi = K::half(u_hi[i], l), lo = K::half(u[i], l), md = K::half(mid[i], l);
+          o.u_hi[i] = hi[0];
+          o.u_lo[i] = lo[0];
+          o.u_mid[i] = md[1];
+        }
+      }
+      for (int i = 0; i < 3; ++i) {
+        u_hi[i] = u[i];
+        f_hi[i] = f_lo[i];
+      }
     }
-    for (int l = 0; l < 2; ++l) {
+    for (int l = 0; l < Rods; ++l) {
       pair_detail::Cursor& lane = lanes[l];
       if (!lane.active()) continue;
       lane.step -= run;
-      for (int i = 0; i < 6; ++i) lane.y[i] = y[i][l];
+      for (int i = 0; i < 3; ++i) {
+        lane.y[i] = y[i][2 * l];
+        lane.y[3 + i] = y[i][2 * l + 1];
+      }
       if (lane.step >= 0) continue;
       lane.sweep->pieces[lane.piece].y_start = lane.y;
       lane.enter(lane.piece - 1);
@@ -201,12 +264,17 @@ inline void sweepBoth(const RodPiece* pieces_a, int count_a, const Vec6* jumps_a
 /// rod::sweepBackward (any integrator but Euler) of rod a and rod b at once.
 inline void sweepBackwardPair(const RodPiece* pieces_a, int count_a, const Vec6* jumps_a, RodSweep& sweep_a,
                               const RodPiece* pieces_b, int count_b, const Vec6* jumps_b, RodSweep& sweep_b) {
-  pair_detail::sweepBoth(pieces_a, count_a, jumps_a, &sweep_a, pieces_b, count_b, jumps_b, &sweep_b);
+  const RodPiece* pieces[2] = {pieces_a, pieces_b};
+  const int counts[2] = {count_a, count_b};
+  const Vec6* jumps[2] = {jumps_a, jumps_b};
+  RodSweep* sweeps[2] = {&sweep_a, &sweep_b};
+  pair_detail::sweepRods<2>(pieces, counts, jumps, sweeps);
 }
 
 /// rod::sweepBackward (any integrator but Euler) of one rod, the second lane idle.
 inline void sweepBackwardSingle(const RodPiece* pieces, int count, const Vec6* jumps, RodSweep& sweep) {
-  pair_detail::sweepBoth(pieces, count, jumps, &sweep, nullptr, 0, nullptr, nullptr);
+  RodSweep* sweeps[1] = {&sweep};
+  pair_detail::sweepRods<1>(&pieces, &count, &jumps, sweeps);
 }
 
 }  // namespace rod

@@ -2,8 +2,8 @@
 // what the single sweep of rod.hpp gives that rod: the solver sweeps the
 // robots of a system in pairs and everything downstream (forward sweep,
 // residual, tip poses) reads the same RodSweep fields. The single sweep is
-// the same kernel with one lane idle, so both are also held against a plain
-// textbook RK4 written out here.
+// the same kernel at half the vector width, so both are also held against a
+// plain textbook RK4 written out here.
 #include <gtest/gtest.h>
 
 #include <random>
