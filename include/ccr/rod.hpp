@@ -180,10 +180,10 @@ struct PoseColumns {
 /// u[1] u_mid, u[2] u_hi. Each lane vector is assembled in registers and
 /// stored whole: magnusLanes' vector loads of eight scalar stores would
 /// wait for those to retire (a third of the forward sweep's time was
-/// that wait).
+/// that wait). The lane type may alias: the arrays are read as doubles.
 template <int K, std::size_t... I>
 inline void gatherCurvatures(const RodStep* const* at, double (&u)[3][3][K], std::index_sequence<I...>) {
-  typedef double Lanes __attribute__((vector_size(8 * K)));
+  typedef double Lanes __attribute__((vector_size(8 * K), may_alias));
   for (int i = 0; i < 3; ++i) {
     *reinterpret_cast<Lanes*>(u[0][i]) = Lanes{at[I]->u_lo[i]...};
     *reinterpret_cast<Lanes*>(u[1][i]) = Lanes{at[I]->u_mid[i]...};
@@ -222,7 +222,7 @@ constexpr int kChunkedMagnusSteps = 16;
 /// cannot hide; here the chain is C steps long. Returns 8 C.
 inline int magnusChunks(double h, const RodStep* steps, int count, PoseColumns& pose) {
   constexpr int K = 8;
-  typedef double Lanes __attribute__((vector_size(8 * K)));
+  typedef double Lanes __attribute__((vector_size(8 * K), may_alias));
   const int chunk = count / K;
   // Chunk l's motion so far (column-major R, p) and the step's motion.
   alignas(8 * K) double R[9][K], p[3][K], dR[9][K], dp[3][K];
