@@ -58,15 +58,6 @@ struct Cursor {
   }
 };
 
-/// The RK4 sweep of `Rods` (1 or 2) rods, each rod's force and moment
-/// interleaved in one vector per component: Y[i] = (n_i, m_i) of rod 0,
-/// then (n_i, m_i) of rod 1. The balance laws' cross products then take one
-/// vector operation per component for n and m together (n x u and m x u
-/// share u), with n x e3 added in the m lanes by a shuffle: 12 arithmetic
-/// vector operations per RK4 stage instead of 21 with the six components
-/// apart, and two rods fill a 4-wide vector where they filled a 2-wide one.
-/// The curvature u, computed in the m lanes, is copied into the n lanes:
-/// one shuffle on the stage's chain.
 typedef double Lanes2 __attribute__((vector_size(16)));
 typedef long long Mask2 __attribute__((vector_size(16)));
 typedef double Lanes4 __attribute__((vector_size(32)));
@@ -86,6 +77,15 @@ struct InterleavedTypes<2> {
   typedef Mask4 Mask;
 };
 
+/// The RK4 sweep of `Rods` (1 or 2) rods, each rod's force and moment
+/// interleaved in one vector per component: Y[i] = (n_i, m_i) of rod 0,
+/// then (n_i, m_i) of rod 1. The balance laws' cross products then take one
+/// vector operation per component for n and m together (n x u and m x u
+/// share u), with n x e3 added in the m lanes by a shuffle: 12 arithmetic
+/// vector operations per RK4 stage instead of 21 with the six components
+/// apart, and two rods fill a 4-wide vector where they filled a 2-wide one.
+/// The curvature u, computed in the m lanes, is copied into the n lanes:
+/// one shuffle on the stage's chain.
 template <int Rods>
 struct Interleaved {
   static constexpr int kWidth = 2 * Rods;
