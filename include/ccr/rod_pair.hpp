@@ -59,22 +59,18 @@ struct Cursor {
 };
 
 typedef double Lanes2 __attribute__((vector_size(16)));
-typedef long long Mask2 __attribute__((vector_size(16)));
 typedef double Lanes4 __attribute__((vector_size(32)));
-typedef long long Mask4 __attribute__((vector_size(32)));
-/// The vector types of Rods rods' interleaved lanes (GCC takes no vector
-/// size that depends on a template parameter).
+/// The vector type of Rods rods' interleaved lanes (GCC takes no vector
+/// size that depends on a template parameter here).
 template <int Rods>
 struct InterleavedTypes;
 template <>
 struct InterleavedTypes<1> {
   typedef Lanes2 V;
-  typedef Mask2 Mask;
 };
 template <>
 struct InterleavedTypes<2> {
   typedef Lanes4 V;
-  typedef Mask4 Mask;
 };
 
 /// The RK4 sweep of `Rods` (1 or 2) rods, each rod's force and moment
@@ -90,7 +86,6 @@ template <int Rods>
 struct Interleaved {
   static constexpr int kWidth = 2 * Rods;
   typedef typename InterleavedTypes<Rods>::V V;
-  typedef typename InterleavedTypes<Rods>::Mask Mask;
 
   static V splat(double v) {
     V out;
@@ -104,20 +99,22 @@ struct Interleaved {
     else
       return l == 0 ? __builtin_shufflevector(v, v, 0, 1) : __builtin_shufflevector(v, v, 2, 3);
   }
+  // The shuffles are __builtin_shufflevector, which GCC (12 on) and Clang
+  // both take; lane indices count through both operands.
   /// Each rod's m lane copied into its n lane.
   static V fromMLanes(V v) {
     if constexpr (Rods == 1)
-      return __builtin_shuffle(v, Mask{1, 1});
+      return __builtin_shufflevector(v, v, 1, 1);
     else
-      return __builtin_shuffle(v, Mask{1, 1, 3, 3});
+      return __builtin_shufflevector(v, v, 1, 1, 3, 3);
   }
   /// Each rod's n lane of v moved into its m lane, zero in the n lane.
   static V nIntoMLanes(V v) {
     const V zero = splat(0.0);
     if constexpr (Rods == 1)
-      return __builtin_shuffle(zero, v, Mask{0, 2});
+      return __builtin_shufflevector(zero, v, 0, 2);
     else
-      return __builtin_shuffle(zero, v, Mask{0, 4, 2, 6});
+      return __builtin_shufflevector(zero, v, 0, 4, 2, 6);
   }
 
   /// The balance laws at = base - a k (also returned) with the curvature
