@@ -137,23 +137,6 @@ inline void sweepBackwardLanes(const RodPiece* pieces, int count, const LaneJump
   }
 }
 
-/// g <- g * D for every lane, D given per lane (column-major R, p).
-template <int K>
-inline void composeLanes(double (&gR)[9][K], double (&gp)[3][K], const double (&dR)[9][K],
-                         const double (&dp)[3][K]) {
-  double R[9][K];
-  for (int col = 0; col < 3; ++col)
-    for (int row = 0; row < 3; ++row)
-      for (int l = 0; l < K; ++l)
-        R[row + 3 * col][l] = gR[row][l] * dR[3 * col][l] + gR[row + 3][l] * dR[1 + 3 * col][l] +
-                              gR[row + 6][l] * dR[2 + 3 * col][l];
-  for (int row = 0; row < 3; ++row)
-    for (int l = 0; l < K; ++l)
-      gp[row][l] += gR[row][l] * dp[0][l] + gR[row + 3][l] * dp[1][l] + gR[row + 6][l] * dp[2][l];
-  for (int i = 0; i < 9; ++i)
-    for (int l = 0; l < K; ++l) gR[i][l] = R[i][l];
-}
-
 /// An unloaded piece's motion (the same in every lane) as lanes. Kept out of
 /// line: inlined, the arc's se3Exp made GCC compile the loaded pieces' Magnus
 /// loop beside it 2.2x slower (8 lanes of 100 steps: 18.9 us against 8.6).

@@ -268,7 +268,7 @@ inline void sweepBackwardPair(const RodPiece* pieces_a, int count_a, const Vec6*
   pair_detail::sweepRods<2>(pieces, counts, jumps, sweeps);
 }
 
-/// rod::sweepBackward (any integrator but Euler) of one rod, the second lane idle.
+/// rod::sweepBackward (any integrator but Euler) of one rod, in 2-wide vectors.
 inline void sweepBackwardSingle(const RodPiece* pieces, int count, const Vec6* jumps, RodSweep& sweep) {
   RodSweep* sweeps[1] = {&sweep};
   pair_detail::sweepRods<1>(&pieces, &count, &jumps, sweeps);
