@@ -20,6 +20,25 @@
 namespace ccr {
 namespace rod {
 
+/// The vector width in doubles of the machine the library is compiled for.
+/// The lane sweeps (here and in rod_lanes.hpp) work on blocks of this many
+/// lanes, whose state then stays in registers: 8 lanes of the backward RK4
+/// fit AVX-512's 32 vector registers, but on AVX2's 16 the compiler spilled
+/// most of them (2026-12-17, AVX2 host: 8 Jacobian lanes through a 100-step
+/// rod 26 -> 18 us in two blocks of 4; the cold solve 0.70 times as long).
+#if defined(__AVX512F__)
+constexpr int kVectorDoubles = 8;
+#elif defined(__AVX__)
+constexpr int kVectorDoubles = 4;
+#else
+constexpr int kVectorDoubles = 2;
+#endif
+
+/// Lanes (and chunks) of one rod's Magnus steps in magnusPiece: 8 with
+/// AVX-512, else 4 (on AVX2, 4 instead of 8: one rod sweep 0.90 times as
+/// long, the warm solve 0.92).
+constexpr int kMagnusLanes = kVectorDoubles >= 8 ? 8 : 4;
+
 /// Backward sweep from the tip: jumps[j] is the point wrench (local frame)
 /// at the distal end of piece j; jumps[count-1] is the tip load. RK4 (every
 /// integrator but the Euler preset) is rod_pair.hpp's one-rod form: the
@@ -236,19 +255,19 @@ inline void magnusBatch(double h, const RodStep* steps, int batch, PoseColumns& 
   for (int l = 0; l < batch; ++l) applyLane<K>(dR, dp, l, pose);
 }
 
-/// A piece of at least this many steps is composed as eight chunks
+/// A piece of at least this many steps is composed as kMagnusLanes chunks
 /// (magnusChunks): 100 steps 0.89 -> 0.53 us, 31 steps 0.24 -> 0.20 us
-/// (2026-12-16); at 12 steps it makes no difference.
+/// (2026-12-16, eight chunks on AVX-512); at 12 steps it makes no difference.
 constexpr int kChunkedMagnusSteps = 16;
 
-/// The first 8 C steps of a piece (C = count / 8) composed onto pose as
-/// eight chunks of C consecutive steps: lane l multiplies out the motions
-/// of chunk l, all eight lanes at once, and only the eight chunk motions are
+/// The first K C steps of a piece (K = kMagnusLanes, C = count / K) composed
+/// onto pose as K chunks of C consecutive steps: lane l multiplies out the
+/// motions of chunk l, all K lanes at once, and only the K chunk motions are
 /// composed in series. Composed step by step, the pose is a serial chain of
 /// three dependent multiply-adds per step, which the steps' own arithmetic
-/// cannot hide; here the chain is C steps long. Returns 8 C.
+/// cannot hide; here the chain is C steps long. Returns K C.
 inline int magnusChunks(double h, const RodStep* steps, int count, PoseColumns& pose) {
-  constexpr int K = 8;
+  constexpr int K = kMagnusLanes;
   const int chunk = count / K;
   // Chunk l's motion so far (column-major R, p) and the step's motion.
   alignas(8 * K) double R[9][K], p[3][K], dR[9][K], dp[3][K];
@@ -270,14 +289,15 @@ inline int magnusChunks(double h, const RodStep* steps, int count, PoseColumns& 
 
 /// g <- g D_0 ... D_{steps-1} for the Magnus steps of one loaded piece. The
 /// steps' motions depend only on their own curvatures, so they are computed
-/// eight at a time as lanes (vector instructions); only their composition
+/// kMagnusLanes at a time as lanes (vector instructions); only their composition
 /// is serial, and a long piece shortens that chain (magnusChunks). A short
 /// remainder (the coarse path grid's pieces have 1-10 steps) takes a
-/// narrower batch instead of eight lanes of mostly repeats.
+/// narrower batch instead of lanes of mostly repeats.
 inline void magnusPiece(double h, const RodStep* steps, int count, Transform& g) {
   PoseColumns pose(g);
   int k0 = count >= kChunkedMagnusSteps ? magnusChunks(h, steps, count, pose) : 0;
-  for (; count - k0 >= 8; k0 += 8) magnusBatch<8>(h, steps + k0, 8, pose);
+  constexpr int K = kMagnusLanes;
+  for (; count - k0 >= K; k0 += K) magnusBatch<K>(h, steps + k0, K, pose);
   const int rest = count - k0;
   if (rest > 4)
     magnusBatch<8>(h, steps + k0, rest, pose);

@@ -77,10 +77,64 @@ inline void derivativeLanes(const double (&y)[6][K], const Vec3& c, const Vec3& 
   }
 }
 
-/// sweepBackward (Magnus integrator) for K lanes.
+/// The RK4 steps of one loaded piece for lanes [offset, offset + W) of K:
+/// y holds every lane's (n, m) at the piece's distal end on entry and at
+/// its proximal end on return.
+template <int W, int K>
+inline void integrateLaneBlock(const RodPiece& piece, int offset, double (&y_all)[6][K],
+                               typename LaneSweep<K>::Step* steps) {
+  const Vec3 c = piece.compliance;  // copies: the step stores below cannot alias them
+  const Vec3 u0 = piece.precurvature;
+  const double h = piece.length / piece.steps;
+  const double h2 = 0.5 * h, h6 = h * (1.0 / 6.0), h8 = h * 0.125;
+  double y[6][W], f_hi[6][W], u_hi[3][W];
+  for (int i = 0; i < 6; ++i)
+    for (int l = 0; l < W; ++l) y[i][l] = y_all[i][offset + l];
+  derivativeLanes<W>(y, c, u0, f_hi, u_hi);
+  for (int k = piece.steps - 1; k >= 0; --k) {
+    double y0[6][W], k2[6][W], k3[6][W], k4[6][W], tmp[6][W], f_lo[6][W], u[3][W];
+    for (int i = 0; i < 6; ++i)
+      for (int l = 0; l < W; ++l) {
+        y0[i][l] = y[i][l];
+        tmp[i][l] = y0[i][l] - h2 * f_hi[i][l];
+      }
+    derivativeLanes<W>(tmp, c, u0, k2, u);
+    for (int i = 0; i < 6; ++i)
+      for (int l = 0; l < W; ++l) tmp[i][l] = y0[i][l] - h2 * k2[i][l];
+    derivativeLanes<W>(tmp, c, u0, k3, u);
+    for (int i = 0; i < 6; ++i)
+      for (int l = 0; l < W; ++l) tmp[i][l] = y0[i][l] - h * k3[i][l];
+    derivativeLanes<W>(tmp, c, u0, k4, u);
+    for (int i = 0; i < 6; ++i)
+      for (int l = 0; l < W; ++l)
+        y[i][l] = y0[i][l] - h6 * (f_hi[i][l] + 2.0 * (k2[i][l] + k3[i][l]) + k4[i][l]);
+    derivativeLanes<W>(y, c, u0, f_lo, u);
+    typename LaneSweep<K>::Step& step = steps[k];
+    for (int i = 0; i < 3; ++i)
+      for (int l = 0; l < W; ++l) {
+        step.u_hi[i][offset + l] = u_hi[i][l];
+        step.u_lo[i][offset + l] = u[i][l];
+        const double m_mid = 0.5 * (y[3 + i][l] + y0[3 + i][l]) + h8 * (f_lo[3 + i][l] - f_hi[3 + i][l]);
+        step.u_mid[i][offset + l] = c[i] * m_mid + u0[i];
+        u_hi[i][l] = u[i][l];
+      }
+    for (int i = 0; i < 6; ++i)
+      for (int l = 0; l < W; ++l) f_hi[i][l] = f_lo[i][l];
+  }
+  for (int i = 0; i < 6; ++i)
+    for (int l = 0; l < W; ++l) y_all[i][offset + l] = y[i][l];
+}
+
+/// The lanes' block width: the machine's vector width, at most K.
 template <int K>
+constexpr int kLaneBlock = K < kVectorDoubles ? K : kVectorDoubles;
+
+/// sweepBackward (Magnus integrator) for K lanes, integrated in blocks of W
+/// lanes (one block after the other along each piece).
+template <int K, int W = kLaneBlock<K>>
 inline void sweepBackwardLanes(const RodPiece* pieces, int count, const LaneJump<K>* jumps,
                                LaneSweep<K>& sweep) {
+  static_assert(K % W == 0, "lanes come in whole blocks");
   int step_index = 0;
   for (int j = 0; j < count; ++j) {
     sweep.first_step[j] = step_index;
@@ -88,7 +142,6 @@ inline void sweepBackwardLanes(const RodPiece* pieces, int count, const LaneJump
   }
   double y[6][K] = {};
   for (int j = count - 1; j >= 0; --j) {
-    const RodPiece& piece = pieces[j];
     bool zero = true;
     for (int i = 0; i < 6; ++i)
       for (int l = 0; l < K; ++l) {
@@ -96,44 +149,9 @@ inline void sweepBackwardLanes(const RodPiece* pieces, int count, const LaneJump
         zero &= y[i][l] == 0.0;
       }
     sweep.unloaded[j] = zero;
-    if (zero) continue;               // the forward sweep takes the exact arc
-    const Vec3 c = piece.compliance;  // copies: the step stores below cannot alias them
-    const Vec3 u0 = piece.precurvature;
+    if (zero) continue;  // the forward sweep takes the exact arc
     typename LaneSweep<K>::Step* steps = sweep.steps.data() + sweep.first_step[j];
-    const double h = piece.length / piece.steps;
-    const double h2 = 0.5 * h, h6 = h * (1.0 / 6.0), h8 = h * 0.125;
-    double f_hi[6][K], u_hi[3][K];
-    derivativeLanes<K>(y, c, u0, f_hi, u_hi);
-    for (int k = piece.steps - 1; k >= 0; --k) {
-      double y0[6][K], k2[6][K], k3[6][K], k4[6][K], tmp[6][K], f_lo[6][K], u[3][K];
-      for (int i = 0; i < 6; ++i)
-        for (int l = 0; l < K; ++l) {
-          y0[i][l] = y[i][l];
-          tmp[i][l] = y0[i][l] - h2 * f_hi[i][l];
-        }
-      derivativeLanes<K>(tmp, c, u0, k2, u);
-      for (int i = 0; i < 6; ++i)
-        for (int l = 0; l < K; ++l) tmp[i][l] = y0[i][l] - h2 * k2[i][l];
-      derivativeLanes<K>(tmp, c, u0, k3, u);
-      for (int i = 0; i < 6; ++i)
-        for (int l = 0; l < K; ++l) tmp[i][l] = y0[i][l] - h * k3[i][l];
-      derivativeLanes<K>(tmp, c, u0, k4, u);
-      for (int i = 0; i < 6; ++i)
-        for (int l = 0; l < K; ++l)
-          y[i][l] = y0[i][l] - h6 * (f_hi[i][l] + 2.0 * (k2[i][l] + k3[i][l]) + k4[i][l]);
-      derivativeLanes<K>(y, c, u0, f_lo, u);
-      typename LaneSweep<K>::Step& step = steps[k];
-      for (int i = 0; i < 3; ++i)
-        for (int l = 0; l < K; ++l) {
-          step.u_hi[i][l] = u_hi[i][l];
-          step.u_lo[i][l] = u[i][l];
-          const double m_mid = 0.5 * (y[3 + i][l] + y0[3 + i][l]) + h8 * (f_lo[3 + i][l] - f_hi[3 + i][l]);
-          step.u_mid[i][l] = c[i] * m_mid + u0[i];
-          u_hi[i][l] = u[i][l];
-        }
-      for (int i = 0; i < 6; ++i)
-        for (int l = 0; l < K; ++l) f_hi[i][l] = f_lo[i][l];
-    }
+    for (int offset = 0; offset < K; offset += W) integrateLaneBlock<W, K>(pieces[j], offset, y, steps);
   }
 }
 
@@ -150,34 +168,50 @@ template <int K>
     for (int l = 0; l < K; ++l) dp[i][l] = d.p[i];
 }
 
-/// sweepForward (Magnus integrator) for K lanes from a common base pose.
-template <int K>
-inline void sweepForwardLanes(const RodPiece* pieces, int count, const Transform& base, LaneSweep<K>& sweep) {
-  double gR[9][K], gp[3][K];
+/// sweepForwardLanes for lanes [offset, offset + W) of K.
+template <int W, int K>
+inline void forwardLaneBlock(const RodPiece* pieces, int count, const Transform& base, int offset,
+                             LaneSweep<K>& sweep) {
+  double gR[9][W], gp[3][W];
   for (int i = 0; i < 9; ++i)
-    for (int l = 0; l < K; ++l) gR[i][l] = base.R.data()[i];
+    for (int l = 0; l < W; ++l) gR[i][l] = base.R.data()[i];
   for (int i = 0; i < 3; ++i)
-    for (int l = 0; l < K; ++l) gp[i][l] = base.p[i];
+    for (int l = 0; l < W; ++l) gp[i][l] = base.p[i];
   for (int j = 0; j < count; ++j) {
     const RodPiece& piece = pieces[j];
-    double dR[9][K], dp[3][K];
+    double dR[9][W], dp[3][W];
     if (sweep.unloaded[j]) {
-      broadcastArc<K>(sweep.arcs[j], piece, dR, dp);
-      composeLanes<K>(gR, gp, dR, dp);
+      broadcastArc<W>(sweep.arcs[j], piece, dR, dp);
+      composeLanes<W>(gR, gp, dR, dp);
     } else {
       const double h = piece.length / piece.steps;
       const typename LaneSweep<K>::Step* steps = sweep.steps.data() + sweep.first_step[j];
       for (int k = 0; k < piece.steps; ++k) {
-        magnusLanes<K>(h, steps[k].u_lo, steps[k].u_mid, steps[k].u_hi, dR, dp);
-        composeLanes<K>(gR, gp, dR, dp);
+        double u_lo[3][W], u_mid[3][W], u_hi[3][W];
+        for (int i = 0; i < 3; ++i)
+          for (int l = 0; l < W; ++l) {
+            u_lo[i][l] = steps[k].u_lo[i][offset + l];
+            u_mid[i][l] = steps[k].u_mid[i][offset + l];
+            u_hi[i][l] = steps[k].u_hi[i][offset + l];
+          }
+        magnusLanes<W>(h, u_lo, u_mid, u_hi, dR, dp);
+        composeLanes<W>(gR, gp, dR, dp);
       }
     }
     typename LaneSweep<K>::Pose& end = sweep.ends[j];
     for (int i = 0; i < 9; ++i)
-      for (int l = 0; l < K; ++l) end.R[i][l] = gR[i][l];
+      for (int l = 0; l < W; ++l) end.R[i][offset + l] = gR[i][l];
     for (int i = 0; i < 3; ++i)
-      for (int l = 0; l < K; ++l) end.p[i][l] = gp[i][l];
+      for (int l = 0; l < W; ++l) end.p[i][offset + l] = gp[i][l];
   }
+}
+
+/// sweepForward (Magnus integrator) for K lanes from a common base pose, in
+/// blocks of W lanes as sweepBackwardLanes.
+template <int K, int W = kLaneBlock<K>>
+inline void sweepForwardLanes(const RodPiece* pieces, int count, const Transform& base, LaneSweep<K>& sweep) {
+  static_assert(K % W == 0, "lanes come in whole blocks");
+  for (int offset = 0; offset < K; offset += W) forwardLaneBlock<W, K>(pieces, count, base, offset, sweep);
 }
 
 }  // namespace rod

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <random>
+#include <string>
 
 #include "ccr/rod_lanes.hpp"
 #include "ccr/rod_tangent.hpp"
@@ -51,8 +52,11 @@ double poseDistance(const Transform& x, const Transform& y) {
   return (x.p - y.p).norm() + (x.R - y.R).norm();
 }
 
-/// Every lane against its own single sweep, loads random per lane.
-void expectLanesMatchSingleSweeps(const Rod& rod, const std::vector<std::vector<Vec6>>& lane_jumps) {
+/// Every lane against its own single sweep, loads random per lane; the
+/// lanes swept in blocks of Block.
+template <int Block>
+void expectLanesMatchSingleSweepsInBlocks(const Rod& rod, const std::vector<std::vector<Vec6>>& lane_jumps) {
+  SCOPED_TRACE("blocks of " + std::to_string(Block) + " lanes");
   const int count = static_cast<int>(rod.pieces.size());
   int steps = 0;
   for (const RodPiece& p : rod.pieces) steps += p.steps;
@@ -62,8 +66,8 @@ void expectLanesMatchSingleSweeps(const Rod& rod, const std::vector<std::vector<
   for (int j = 0; j < count; ++j)
     for (int l = 0; l < kLanes; ++l)
       for (int i = 0; i < 6; ++i) jumps[j].w[i][l] = lane_jumps[l][j][i];
-  ccr::rod::sweepBackwardLanes<kLanes>(rod.pieces.data(), count, jumps.data(), lanes);
-  ccr::rod::sweepForwardLanes<kLanes>(rod.pieces.data(), count, rod.base, lanes);
+  ccr::rod::sweepBackwardLanes<kLanes, Block>(rod.pieces.data(), count, jumps.data(), lanes);
+  ccr::rod::sweepForwardLanes<kLanes, Block>(rod.pieces.data(), count, rod.base, lanes);
 
   ccr::RodSweep single;
   single.reserve(count, steps);
@@ -74,6 +78,14 @@ void expectLanesMatchSingleSweeps(const Rod& rod, const std::vector<std::vector<
       EXPECT_LT(poseDistance(lanes.end(j, l), single.pieces[j].pose_end), 1e-14)
           << "lane " << l << " piece " << j;
   }
+}
+
+/// Every block width a machine may take (the vector width: 2, 4 or 8
+/// doubles), whichever this one compiles by default.
+void expectLanesMatchSingleSweeps(const Rod& rod, const std::vector<std::vector<Vec6>>& lane_jumps) {
+  expectLanesMatchSingleSweepsInBlocks<2>(rod, lane_jumps);
+  expectLanesMatchSingleSweepsInBlocks<4>(rod, lane_jumps);
+  expectLanesMatchSingleSweepsInBlocks<8>(rod, lane_jumps);
 }
 
 TEST(RodLanes, EveryLaneIsItsOwnSingleSweep) {
@@ -94,6 +106,13 @@ TEST(RodLanes, UnloadedLanesAndUnloadedPieces) {
   std::vector<std::vector<Vec6>> lane_jumps(kLanes, std::vector<Vec6>(rod.pieces.size(), Vec6::Zero()));
   for (int l = 0; l < kLanes; ++l)
     if (l % 3 != 0) lane_jumps[l][1] << 0.1 * l, -0.2, 0.05, 0.3, -0.1 * l, 0.02;
+  expectLanesMatchSingleSweeps(rod, lane_jumps);
+  // A whole block of lanes unloaded (lanes 0-3) on pieces the others load.
+  for (int l = 0; l < kLanes; ++l)
+    if (l < 4)
+      lane_jumps[l][1].setZero();
+    else
+      lane_jumps[l][1] << -0.1 * l, 0.2, 0.05, -0.3, 0.1 * l, 0.02;
   expectLanesMatchSingleSweeps(rod, lane_jumps);
 }
 
