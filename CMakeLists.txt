@@ -18,9 +18,11 @@ option(CCR_BUILD_TESTS "Build the test suite and benchmarks" ON)
 # sanitizer build of deploy/test.sh leaves them out (18 s of its build).
 option(CCR_BUILD_BENCHMARKS "With the tests, also build the benchmarks and the path study" ON)
 # The lane sweeps of the Jacobian (include/ccr/rod_lanes.hpp) are written for
-# the vector units: on this lab server's AVX-512 cores eight lanes cost 1.3-2.5
-# single sweeps with -march=native and 4.8 without. ccr is built where it
-# runs (deploy/run.sh); turn this off to build a binary for other machines.
+# the vector units, in blocks of the vector width the compiler targets
+# (rod.hpp's kVectorDoubles): on AVX-512 cores eight lanes cost 1.3-2.5 single
+# sweeps with -march=native and 4.8 without; on an AVX2 host (2026-12-17)
+# about 4. ccr is built where it runs (deploy/run.sh); turn this off to build
+# a binary for other machines.
 option(CCR_NATIVE_ARCH "Compile for the build machine's instruction set (-march=native)" ON)
 
 add_compile_options(-Wall -Wextra)

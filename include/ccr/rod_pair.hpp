@@ -15,6 +15,8 @@
 // and take no steps.
 #pragma once
 
+#include <cstddef>
+
 #include "ccr/rod_state.hpp"
 
 namespace ccr {
@@ -204,12 +206,20 @@ inline void sweepRods(const RodPiece* const* pieces, const int* counts, const Ve
     int run = -1;
     for (const pair_detail::Cursor& lane : lanes)
       if (lane.active() && (run < 0 || lane.step + 1 < run)) run = lane.step + 1;
+    // Where each rod's steps of the run go (an idle rod's to idle_step),
+    // counting down; taken once per run, not reloaded after each step's stores.
+    RodStep* top[Rods];
+    std::ptrdiff_t stride[Rods];
+    for (int l = 0; l < Rods; ++l) {
+      const bool active = lanes[l].active();
+      top[l] = active ? lanes[l].sweep->steps.data() + lanes[l].sweep->pieces[lanes[l].piece].first_step +
+                            lanes[l].step
+                      : &idle_step;
+      stride[l] = active ? 1 : 0;
+    }
     for (int s = 0; s < run; ++s) {
       RodStep* out[Rods];
-      for (int l = 0; l < Rods; ++l)
-        out[l] = lanes[l].active() ? lanes[l].sweep->steps.data() +
-                                         lanes[l].sweep->pieces[lanes[l].piece].first_step + lanes[l].step - s
-                                   : &idle_step;
+      for (int l = 0; l < Rods; ++l) out[l] = top[l] - stride[l] * s;
       // The RK4 step of sweepBackward (towards the base), interleaved.
       V y0[3], U0[3], k2[3], k3[3], k4[3], partial[3], Up[3], f_lo[3], tmp[3], u[3];
       for (int i = 0; i < 3; ++i) y0[i] = y[i];
@@ -228,12 +238,19 @@ inline void sweepRods(const RodPiece* const* pieces, const int* counts, const Ve
       }
       for (int l = 0; l < Rods; ++l) {
         RodStep& o = *out[l];
-        for (int i = 0; i < 3; ++i) {
-          const Lanes2 hi = K::half(u_hi[i], l), lo = K::half(u[i], l), md = K::half(mid[i], l);
-          o.u_hi[i] = hi[0];
-          o.u_lo[i] = lo[0];
-          o.u_mid[i] = md[1];
-        }
+        // The step's nine numbers (u_lo, u_mid, u_hi: contiguous) as four
+        // 2-wide stores and one scalar one.
+        typedef double Pair __attribute__((vector_size(16), may_alias, aligned(8)));
+        const Lanes2 lo0 = K::half(u[0], l), lo1 = K::half(u[1], l), lo2 = K::half(u[2], l);
+        const Lanes2 md0 = K::half(mid[0], l), md1 = K::half(mid[1], l), md2 = K::half(mid[2], l);
+        const Lanes2 hi0 = K::half(u_hi[0], l), hi1 = K::half(u_hi[1], l), hi2 = K::half(u_hi[2], l);
+        double* d = o.u_lo.data();
+        static_assert(sizeof(RodStep) == 9 * sizeof(double), "RodStep is nine contiguous doubles");
+        *reinterpret_cast<Pair*>(d) = __builtin_shufflevector(lo0, lo1, 0, 2);
+        *reinterpret_cast<Pair*>(d + 2) = __builtin_shufflevector(lo2, md0, 0, 3);
+        *reinterpret_cast<Pair*>(d + 4) = __builtin_shufflevector(md1, md2, 1, 3);
+        *reinterpret_cast<Pair*>(d + 6) = __builtin_shufflevector(hi0, hi1, 0, 2);
+        d[8] = hi2[0];
       }
       for (int i = 0; i < 3; ++i) {
         u_hi[i] = u[i];
