@@ -101,6 +101,18 @@ inline double evenSeries(double q) {
     return evenSeries<Degree, First, N + 1>(q) * q + kSeriesCoefficient<N, First>;
   }
 }
+/// evenSeries<Degree, First>(q) for a vector q of lanes (GCC/Clang vector
+/// extensions), the same operations in the same order: acc <- the series.
+/// By reference: vectors passed by value would change the ABI with the
+/// instruction set (GCC warns).
+template <int Degree, int First, int N = Degree - 1, class T>
+inline void evenSeriesLanes(const T& q, T& acc) {
+  if constexpr (N == Degree - 1) acc = T{} + kSeriesCoefficient<Degree, First>;
+  if constexpr (N >= 0) {
+    acc = acc * q + kSeriesCoefficient<N, First>;
+    evenSeriesLanes<Degree, First, N - 1>(q, acc);
+  }
+}
 }  // namespace detail
 
 /// a = sin(t)/t, b = (1 - cos t)/t^2, c = (t - sin t)/t^3 as functions of

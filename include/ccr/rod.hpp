@@ -86,73 +86,98 @@ inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, 
   }
 }
 
+namespace detail {
+/// K doubles as one vector (GCC/Clang vector extensions), for loads and
+/// stores over double arrays: it may alias them and assumes no more than
+/// their alignment. (A vector size that depends on K directly is not taken
+/// by GCC where the type is compared.)
+template <int K>
+struct LaneVector;
+template <>
+struct LaneVector<2> {
+  typedef double type __attribute__((vector_size(16), may_alias, aligned(8)));
+};
+template <>
+struct LaneVector<4> {
+  typedef double type __attribute__((vector_size(32), may_alias, aligned(8)));
+};
+template <>
+struct LaneVector<8> {
+  typedef double type __attribute__((vector_size(64), may_alias, aligned(8)));
+};
+}  // namespace detail
+
 /// The Magnus steps of K lanes at once (as a 4th-order Magnus step of g' = g (e3, u)^ on SE(3) with u
 /// sampled at the step's ends and midpoint, then se3Exp()): step
 /// length h, curvature samples u_lo, u_mid, u_hi per lane -> the step's
 /// motion D = (dR column-major, dp) per lane. The lanes may be K rods at one
-/// step or K consecutive steps of one rod.
+/// step or K consecutive steps of one rod. Written on lane vectors: written
+/// as loops over the lanes, GCC kept w and v on the stack, tested the
+/// arrays for overlap at run time and compared the lanes' turns one by one.
 template <int K>
 inline void magnusLanes(double h, const double (&u_lo)[3][K], const double (&u_mid)[3][K],
                         const double (&u_hi)[3][K], double (&dR)[9][K], double (&dp)[3][K]) {
+  typedef typename detail::LaneVector<K>::type V;
+  const V* lo = reinterpret_cast<const V*>(u_lo[0]);
+  const V* mid = reinterpret_cast<const V*>(u_mid[0]);
+  const V* hi = reinterpret_cast<const V*>(u_hi[0]);
+  V* R = reinterpret_cast<V*>(dR[0]);
+  V* p = reinterpret_cast<V*>(dp[0]);
   constexpr double i6 = 1.0 / 6.0, i12 = 1.0 / 12.0;
   const double ch = h * h * i12, h6 = h * i6;
   // Omega = h/6 (xi_a + 4 xi_m + xi_b) + h^2/12 [xi_a, xi_b],
-  double w[3][K], v[3][K], t2[K];
-  for (int l = 0; l < K; ++l) {
-    const double a0 = u_lo[0][l], a1 = u_lo[1][l], a2 = u_lo[2][l];
-    const double b0 = u_hi[0][l], b1 = u_hi[1][l], b2 = u_hi[2][l];
-    w[0][l] = h6 * (a0 + 4.0 * u_mid[0][l] + b0) + ch * (a1 * b2 - a2 * b1);
-    w[1][l] = h6 * (a1 + 4.0 * u_mid[1][l] + b1) + ch * (a2 * b0 - a0 * b2);
-    w[2][l] = h6 * (a2 + 4.0 * u_mid[2][l] + b2) + ch * (a0 * b1 - a1 * b0);
-    v[0][l] = ch * (a1 - b1);
-    v[1][l] = -ch * (a0 - b0);
-    v[2][l] = h;
-    t2[l] = w[0][l] * w[0][l] + w[1][l] * w[1][l] + w[2][l] * w[2][l];
-  }
+  const V a0 = lo[0], a1 = lo[1], a2 = lo[2];
+  const V b0 = hi[0], b1 = hi[1], b2 = hi[2];
+  const V wx = h6 * (a0 + 4.0 * mid[0] + b0) + ch * (a1 * b2 - a2 * b1);
+  const V wy = h6 * (a1 + 4.0 * mid[1] + b1) + ch * (a2 * b0 - a0 * b2);
+  const V wz = h6 * (a2 + 4.0 * mid[2] + b2) + ch * (a0 * b1 - a1 * b0);
+  const V vx = ch * (a1 - b1), vy = -ch * (a0 - b0);  // vz = h
+  const V t2 = wx * wx + wy * wy + wz * wz;
+  const auto small_lanes = t2 < kSe3SeriesLimit;
+  const auto tiny_lanes = t2 < kSe3ShortSeriesLimit;
   bool small = true, tiny = true;
   for (int l = 0; l < K; ++l) {
-    small &= t2[l] < kSe3SeriesLimit;
-    tiny &= t2[l] < kSe3ShortSeriesLimit;
+    small &= small_lanes[l] != 0;
+    tiny &= tiny_lanes[l] != 0;
   }
   if (!small) {
     // A step that turns by more than half a radian somewhere: se3Exp lane by lane.
     for (int l = 0; l < K; ++l) {
-      const Transform d = se3Exp(Vec3(v[0][l], v[1][l], v[2][l]), Vec3(w[0][l], w[1][l], w[2][l]));
+      const Transform d = se3Exp(Vec3(vx[l], vy[l], h), Vec3(wx[l], wy[l], wz[l]));
       for (int i = 0; i < 9; ++i) dR[i][l] = d.R.data()[i];
       for (int i = 0; i < 3; ++i) dp[i][l] = d.p[i];
     }
     return;
   }
-  double A_l[K], B_l[K], C_l[K];
+  // The common case is the short series (a third of this function's work
+  // is the series).
+  V A, B, C;
   if (tiny) {
-    // The common case: the short series (a third of this function's work
-    // is the series).
-    for (int l = 0; l < K; ++l) se3ExpSeriesShort(t2[l], A_l[l], B_l[l], C_l[l]);
+    ccr::detail::evenSeriesLanes<4, 1>(t2, A);
+    ccr::detail::evenSeriesLanes<4, 2>(t2, B);
+    ccr::detail::evenSeriesLanes<4, 3>(t2, C);
   } else {
-    for (int l = 0; l < K; ++l) se3ExpSeries(t2[l], A_l[l], B_l[l], C_l[l]);
+    ccr::detail::evenSeriesLanes<7, 1>(t2, A);
+    ccr::detail::evenSeriesLanes<8, 2>(t2, B);
+    ccr::detail::evenSeriesLanes<8, 3>(t2, C);
   }
-  for (int l = 0; l < K; ++l) {
-    // se3Exp's formulas, written out.
-    const double A = A_l[l], B = B_l[l], C = C_l[l];
-    const double wx = w[0][l], wy = w[1][l], wz = w[2][l];
-    const double xx = wx * wx, yy = wy * wy, zz = wz * wz, xy = wx * wy, xz = wx * wz, yz = wy * wz;
-    dR[0][l] = 1.0 - B * (yy + zz);
-    dR[1][l] = B * xy + A * wz;
-    dR[2][l] = B * xz - A * wy;
-    dR[3][l] = B * xy - A * wz;
-    dR[4][l] = 1.0 - B * (xx + zz);
-    dR[5][l] = B * yz + A * wx;
-    dR[6][l] = B * xz + A * wy;
-    dR[7][l] = B * yz - A * wx;
-    dR[8][l] = 1.0 - B * (xx + yy);
-    // p = v + b w x v + c w x (w x v)
-    const double vx = v[0][l], vy = v[1][l], vz = v[2][l];
-    const double cx = wy * vz - wz * vy, cy = wz * vx - wx * vz, cz = wx * vy - wy * vx;
-    const double ex = wy * cz - wz * cy, ey = wz * cx - wx * cz, ez = wx * cy - wy * cx;
-    dp[0][l] = vx + B * cx + C * ex;
-    dp[1][l] = vy + B * cy + C * ey;
-    dp[2][l] = vz + B * cz + C * ez;
-  }
+  // se3Exp's formulas, written out.
+  const V xx = wx * wx, yy = wy * wy, zz = wz * wz, xy = wx * wy, xz = wx * wz, yz = wy * wz;
+  R[0] = 1.0 - B * (yy + zz);
+  R[1] = B * xy + A * wz;
+  R[2] = B * xz - A * wy;
+  R[3] = B * xy - A * wz;
+  R[4] = 1.0 - B * (xx + zz);
+  R[5] = B * yz + A * wx;
+  R[6] = B * xz + A * wy;
+  R[7] = B * yz - A * wx;
+  R[8] = 1.0 - B * (xx + yy);
+  // p = v + b w x v + c w x (w x v)
+  const V cx = wy * h - wz * vy, cy = wz * vx - wx * h, cz = wx * vy - wy * vx;
+  const V ex = wy * cz - wz * cy, ey = wz * cx - wx * cz, ez = wx * cy - wy * cx;
+  p[0] = vx + B * cx + C * ex;
+  p[1] = vy + B * cy + C * ey;
+  p[2] = h + B * cz + C * ez;
 }
 
 /// g <- g * d, written out (the forward sweep's inner loop).
