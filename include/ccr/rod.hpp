@@ -87,23 +87,27 @@ inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, 
 }
 
 namespace detail {
-/// K doubles as one vector (GCC/Clang vector extensions), for loads and
-/// stores over double arrays: it may alias them and assumes no more than
-/// their alignment. (A vector size that depends on K directly is not taken
-/// by GCC where the type is compared.)
+/// K doubles as one vector (GCC/Clang vector extensions): `type` for loads
+/// and stores over double arrays (it may alias them and assumes no more
+/// than their alignment), `value` for values in registers (naturally
+/// aligned, so that a reference to one is what it claims). A vector size
+/// that depends on K directly is not taken by GCC where the type is compared.
 template <int K>
 struct LaneVector;
 template <>
 struct LaneVector<2> {
   typedef double type __attribute__((vector_size(16), may_alias, aligned(8)));
+  typedef double value __attribute__((vector_size(16)));
 };
 template <>
 struct LaneVector<4> {
   typedef double type __attribute__((vector_size(32), may_alias, aligned(8)));
+  typedef double value __attribute__((vector_size(32)));
 };
 template <>
 struct LaneVector<8> {
   typedef double type __attribute__((vector_size(64), may_alias, aligned(8)));
+  typedef double value __attribute__((vector_size(64)));
 };
 }  // namespace detail
 
@@ -117,12 +121,13 @@ struct LaneVector<8> {
 template <int K>
 inline void magnusLanes(double h, const double (&u_lo)[3][K], const double (&u_mid)[3][K],
                         const double (&u_hi)[3][K], double (&dR)[9][K], double (&dp)[3][K]) {
-  typedef typename detail::LaneVector<K>::type V;
-  const V* lo = reinterpret_cast<const V*>(u_lo[0]);
-  const V* mid = reinterpret_cast<const V*>(u_mid[0]);
-  const V* hi = reinterpret_cast<const V*>(u_hi[0]);
-  V* R = reinterpret_cast<V*>(dR[0]);
-  V* p = reinterpret_cast<V*>(dp[0]);
+  typedef typename detail::LaneVector<K>::type Stored;
+  typedef typename detail::LaneVector<K>::value V;
+  const Stored* lo = reinterpret_cast<const Stored*>(u_lo[0]);
+  const Stored* mid = reinterpret_cast<const Stored*>(u_mid[0]);
+  const Stored* hi = reinterpret_cast<const Stored*>(u_hi[0]);
+  Stored* R = reinterpret_cast<Stored*>(dR[0]);
+  Stored* p = reinterpret_cast<Stored*>(dp[0]);
   constexpr double i6 = 1.0 / 6.0, i12 = 1.0 / 12.0;
   const double ch = h * h * i12, h6 = h * i6;
   // Omega = h/6 (xi_a + 4 xi_m + xi_b) + h^2/12 [xi_a, xi_b],
@@ -227,7 +232,7 @@ struct PoseColumns {
 /// that wait). The lane type may alias: the arrays are read as doubles.
 template <int K, std::size_t... I>
 inline void gatherCurvatures(const RodStep* const* at, double (&u)[3][3][K], std::index_sequence<I...>) {
-  typedef double Lanes __attribute__((vector_size(8 * K), may_alias));
+  typedef typename detail::LaneVector<K>::type Lanes;
   for (int i = 0; i < 3; ++i) {
     *reinterpret_cast<Lanes*>(u[0][i]) = Lanes{at[I]->u_lo[i]...};
     *reinterpret_cast<Lanes*>(u[1][i]) = Lanes{at[I]->u_mid[i]...};
@@ -243,8 +248,8 @@ inline void gatherCurvatures(const RodStep* const* at, double (&u)[3][3][K], std
 template <int K>
 inline void composeLanes(double (&gR)[9][K], double (&gp)[3][K], const double (&dR)[9][K],
                          const double (&dp)[3][K]) {
-  typedef double Lanes __attribute__((vector_size(8 * K), may_alias, aligned(8)));
-  Lanes g[9], d[9], t[3];
+  typedef typename detail::LaneVector<K>::type Lanes;
+  typename detail::LaneVector<K>::value g[9], d[9], t[3];
   for (int i = 0; i < 9; ++i) {
     g[i] = *reinterpret_cast<const Lanes*>(gR[i]);
     d[i] = *reinterpret_cast<const Lanes*>(dR[i]);
@@ -324,8 +329,8 @@ inline void magnusPiece(double h, const RodStep* steps, int count, Transform& g)
   constexpr int K = kMagnusLanes;
   for (; count - k0 >= K; k0 += K) magnusBatch<K>(h, steps + k0, K, pose);
   const int rest = count - k0;
-  if (rest > 4)
-    magnusBatch<8>(h, steps + k0, rest, pose);
+  if (rest > 4)  // only with 8 lanes: fewer than 4 are left otherwise
+    magnusBatch<K>(h, steps + k0, rest, pose);
   else if (rest > 2)
     magnusBatch<4>(h, steps + k0, rest, pose);
   else if (rest > 0)
