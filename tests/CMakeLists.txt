@@ -6,6 +6,9 @@ file(GLOB CCR_UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/un
 # The independent world-frame formulation used as a reference by the tests.
 file(GLOB CCR_REFERENCE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/reference/*.cpp)
 add_executable(ccr_unit_tests ${CCR_UNIT_TEST_SOURCES} ${CCR_REFERENCE_SOURCES})
+# Compiled in batches (CMake unity build): each file alone parses and
+# instantiates the same Eigen and GoogleTest code again.
+set_target_properties(ccr_unit_tests PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 4)
 target_include_directories(ccr_unit_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/src)
 # ccr_warm_cache: ccrd's warm-start cache has no gRPC and is unit-tested here.
 target_link_libraries(ccr_unit_tests PRIVATE ccr_io ccr_model ccr_warm_cache GTest::gtest_main Threads::Threads)

@@ -40,7 +40,7 @@ std::vector<RodStep> randomSteps(std::mt19937& rng, int count, double curvature)
   return steps;
 }
 
-double poseDistance(const Transform& a, const Transform& b) {
+double maxPoseDifference(const Transform& a, const Transform& b) {
   return std::max((a.R - b.R).cwiseAbs().maxCoeff(), (a.p - b.p).cwiseAbs().maxCoeff());
 }
 
@@ -60,7 +60,7 @@ TEST(RodForward, EveryGroupingOfStepsIsTheProductInOrder) {
       for (const RodStep& s : steps) expected = expected * textbookStep(h, s);
       Transform g = base;
       ccr::rod::magnusPiece(h, steps.data(), count, g);
-      EXPECT_LT(poseDistance(g, expected), 1e-13) << count << " steps, curvature " << curvature;
+      EXPECT_LT(maxPoseDifference(g, expected), 1e-13) << count << " steps, curvature " << curvature;
       // Still a rotation: the chunks' products are not renormalised.
       EXPECT_LT((g.R.transpose() * g.R - ccr::Mat3::Identity()).cwiseAbs().maxCoeff(), 1e-13);
     }
@@ -77,7 +77,7 @@ TEST(RodForward, AGroupingDoesNotLeakBetweenPieces) {
   for (const RodStep& s : second) expected = expected * textbookStep(0.03, s);
   ccr::rod::magnusPiece(0.02, first.data(), 37, g);
   ccr::rod::magnusPiece(0.03, second.data(), 5, g);
-  EXPECT_LT(poseDistance(g, expected), 1e-13);
+  EXPECT_LT(maxPoseDifference(g, expected), 1e-13);
 }
 
 }  // namespace

@@ -17,7 +17,7 @@ using ccr::RodSweep;
 using ccr::Vec3;
 using ccr::Vec6;
 
-struct Rod {
+struct LoadedRod {
   std::vector<RodPiece> pieces;
   std::vector<Vec6> jumps;
   int steps() const {
@@ -30,10 +30,10 @@ struct Rod {
 /// A rod of `count` pieces of random properties and step counts; loads at
 /// random piece ends (some left zero, so that tip-side pieces can be
 /// unloaded arcs).
-Rod randomRod(std::mt19937& rng, int count, double load_probability) {
+LoadedRod randomRod(std::mt19937& rng, int count, double load_probability) {
   std::uniform_real_distribution<double> U(-1.0, 1.0), P(0.0, 1.0);
   std::uniform_int_distribution<int> steps(1, 30);
-  Rod rod;
+  LoadedRod rod;
   for (int j = 0; j < count; ++j) {
     RodPiece p;
     p.length = 0.05 + 0.5 * P(rng);
@@ -49,7 +49,7 @@ Rod randomRod(std::mt19937& rng, int count, double load_probability) {
   return rod;
 }
 
-RodSweep singleSweep(const Rod& rod) {
+RodSweep singleSweep(const LoadedRod& rod) {
   RodSweep sweep;
   sweep.reserve(static_cast<int>(rod.pieces.size()), rod.steps());
   ccr::rod::sweepBackward(rod.pieces.data(), static_cast<int>(rod.pieces.size()), rod.jumps.data(),
@@ -60,7 +60,7 @@ RodSweep singleSweep(const Rod& rod) {
 /// Classic RK4 towards the base with the Hermite midpoint curvature, as
 /// plainly as it can be written (model.md Sec. 3: n' = -u x n, m' = -u x m -
 /// e3 x n, u = K^-1 m + u0).
-RodSweep referenceSweep(const Rod& rod) {
+RodSweep referenceSweep(const LoadedRod& rod) {
   RodSweep sweep;
   const int count = static_cast<int>(rod.pieces.size());
   sweep.reserve(count, rod.steps());
@@ -109,7 +109,7 @@ RodSweep referenceSweep(const Rod& rod) {
 
 /// Largest difference between two sweeps of one rod, over every field the
 /// forward sweep and the solver read.
-double sweepDifference(const Rod& rod, const RodSweep& a, const RodSweep& b, std::string* where) {
+double sweepDifference(const LoadedRod& rod, const RodSweep& a, const RodSweep& b, std::string* where) {
   double worst = 0.0;
   auto see = [&](double d, const std::string& what) {
     if (!(d <= worst)) {
@@ -135,7 +135,7 @@ double sweepDifference(const Rod& rod, const RodSweep& a, const RodSweep& b, std
   return worst;
 }
 
-void expectPairMatchesSingles(const Rod& a, const Rod& b, const std::string& label) {
+void expectPairMatchesSingles(const LoadedRod& a, const LoadedRod& b, const std::string& label) {
   const RodSweep single_a = singleSweep(a), single_b = singleSweep(b);
   RodSweep pair_a, pair_b;
   pair_a.reserve(static_cast<int>(a.pieces.size()), a.steps());
@@ -156,16 +156,16 @@ TEST(RodPair, EachRodGetsItsSingleSweep) {
   std::mt19937 rng(11);
   std::uniform_int_distribution<int> pieces(1, 6);
   for (int trial = 0; trial < 200; ++trial) {
-    const Rod a = randomRod(rng, pieces(rng), trial % 3 == 0 ? 1.0 : 0.5);
-    const Rod b = randomRod(rng, pieces(rng), trial % 5 == 0 ? 1.0 : 0.5);
+    const LoadedRod a = randomRod(rng, pieces(rng), trial % 3 == 0 ? 1.0 : 0.5);
+    const LoadedRod b = randomRod(rng, pieces(rng), trial % 5 == 0 ? 1.0 : 0.5);
     expectPairMatchesSingles(a, b, "trial " + std::to_string(trial));
   }
 }
 
 TEST(RodPair, AnUnloadedRodIsAllArcsBesideALoadedOne) {
   std::mt19937 rng(3);
-  Rod a = randomRod(rng, 4, 1.0);
-  Rod b = randomRod(rng, 3, 0.0);
+  LoadedRod a = randomRod(rng, 4, 1.0);
+  LoadedRod b = randomRod(rng, 3, 0.0);
   for (Vec6& w : b.jumps) w.setZero();
   expectPairMatchesSingles(a, b, "b unloaded");
   expectPairMatchesSingles(b, a, "a unloaded");
@@ -175,9 +175,9 @@ TEST(RodPair, AnUnloadedRodIsAllArcsBesideALoadedOne) {
 
 TEST(RodPair, RodsOfVeryDifferentLengthsFinishApart) {
   std::mt19937 rng(5);
-  Rod a = randomRod(rng, 1, 1.0);
+  LoadedRod a = randomRod(rng, 1, 1.0);
   a.pieces[0].steps = 1;
-  Rod b = randomRod(rng, 6, 1.0);
+  LoadedRod b = randomRod(rng, 6, 1.0);
   for (RodPiece& p : b.pieces) p.steps = 40;
   expectPairMatchesSingles(a, b, "short a");
   expectPairMatchesSingles(b, a, "short b");
