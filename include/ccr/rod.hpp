@@ -86,31 +86,6 @@ inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, 
   }
 }
 
-namespace detail {
-/// K doubles as one vector (GCC/Clang vector extensions): `type` for loads
-/// and stores over double arrays (it may alias them and assumes no more
-/// than their alignment), `value` for values in registers (naturally
-/// aligned, so that a reference to one is what it claims). A vector size
-/// that depends on K directly is not taken by GCC where the type is compared.
-template <int K>
-struct LaneVector;
-template <>
-struct LaneVector<2> {
-  typedef double type __attribute__((vector_size(16), may_alias, aligned(8)));
-  typedef double value __attribute__((vector_size(16)));
-};
-template <>
-struct LaneVector<4> {
-  typedef double type __attribute__((vector_size(32), may_alias, aligned(8)));
-  typedef double value __attribute__((vector_size(32)));
-};
-template <>
-struct LaneVector<8> {
-  typedef double type __attribute__((vector_size(64), may_alias, aligned(8)));
-  typedef double value __attribute__((vector_size(64)));
-};
-}  // namespace detail
-
 /// The Magnus steps of K lanes at once (as a 4th-order Magnus step of g' = g (e3, u)^ on SE(3) with u
 /// sampled at the step's ends and midpoint, then se3Exp()): step
 /// length h, curvature samples u_lo, u_mid, u_hi per lane -> the step's

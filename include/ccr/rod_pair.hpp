@@ -60,20 +60,8 @@ struct Cursor {
   }
 };
 
-typedef double Lanes2 __attribute__((vector_size(16)));
-typedef double Lanes4 __attribute__((vector_size(32)));
-/// The vector type of Rods rods' interleaved lanes (GCC takes no vector
-/// size that depends on a template parameter here).
-template <int Rods>
-struct InterleavedTypes;
-template <>
-struct InterleavedTypes<1> {
-  typedef Lanes2 V;
-};
-template <>
-struct InterleavedTypes<2> {
-  typedef Lanes4 V;
-};
+/// One rod's two lanes (n_i, m_i).
+typedef detail::LaneVector<2>::value Lanes2;
 
 /// The RK4 sweep of `Rods` (1 or 2) rods, each rod's force and moment
 /// interleaved in one vector per component: Y[i] = (n_i, m_i) of rod 0,
@@ -87,7 +75,7 @@ struct InterleavedTypes<2> {
 template <int Rods>
 struct Interleaved {
   static constexpr int kWidth = 2 * Rods;
-  typedef typename InterleavedTypes<Rods>::V V;
+  typedef typename detail::LaneVector<kWidth>::value V;
 
   static V splat(double v) {
     V out;
@@ -240,7 +228,7 @@ inline void sweepRods(const RodPiece* const* pieces, const int* counts, const Ve
         RodStep& o = *out[l];
         // The step's nine numbers (u_lo, u_mid, u_hi: contiguous) as four
         // 2-wide stores and one scalar one.
-        typedef double Pair __attribute__((vector_size(16), may_alias, aligned(8)));
+        typedef detail::LaneVector<2>::type Pair;
         const Lanes2 lo0 = K::half(u[0], l), lo1 = K::half(u[1], l), lo2 = K::half(u[2], l);
         const Lanes2 md0 = K::half(mid[0], l), md1 = K::half(mid[1], l), md2 = K::half(mid[2], l);
         const Lanes2 hi0 = K::half(u_hi[0], l), hi1 = K::half(u_hi[1], l), hi2 = K::half(u_hi[2], l);

@@ -1,6 +1,7 @@
 // What the sweeps of one Kirchhoff rod (rod.hpp, rod_pair.hpp) work on: a
 // rod's pieces, the buffers the sweeps fill, and the local-frame balance
-// laws their RK4 stages evaluate. Quantities are in solver units (SND or
+// laws their RK4 stages evaluate, and the lane-vector types their vector
+// code shares. Quantities are in solver units (SND or
 // unscaled; the equations keep their form, eqs. 13-18).
 //
 // A rod is a chain of pieces of uniform properties; point loads act at piece
@@ -12,6 +13,31 @@
 #include "ccr/math.hpp"
 
 namespace ccr {
+
+namespace detail {
+/// K doubles as one vector (GCC/Clang vector extensions): `type` for loads
+/// and stores over double arrays (it may alias them and assumes no more
+/// than their alignment), `value` for values in registers (naturally
+/// aligned, so that a reference to one is what it claims). A vector size
+/// that depends on K directly is not taken by GCC where the type is compared.
+template <int K>
+struct LaneVector;
+template <>
+struct LaneVector<2> {
+  typedef double type __attribute__((vector_size(16), may_alias, aligned(8)));
+  typedef double value __attribute__((vector_size(16)));
+};
+template <>
+struct LaneVector<4> {
+  typedef double type __attribute__((vector_size(32), may_alias, aligned(8)));
+  typedef double value __attribute__((vector_size(32)));
+};
+template <>
+struct LaneVector<8> {
+  typedef double type __attribute__((vector_size(64), may_alias, aligned(8)));
+  typedef double value __attribute__((vector_size(64)));
+};
+}  // namespace detail
 
 /// A stretch of rod with uniform properties, integrated in `steps` equal steps.
 struct RodPiece {
