@@ -91,27 +91,25 @@ constexpr double inverseFactorial(int k) {
 /// The n-th coefficient (-1)^n / (2n + First)! of a series in q = t^2.
 template <int N, int First>
 constexpr double kSeriesCoefficient = (N % 2 == 0 ? 1.0 : -1.0) * inverseFactorial(2 * N + First);
-/// sum_{n = N .. Degree} kSeriesCoefficient<n, First> q^(n - N) by Horner's
-/// rule: one multiply-add per term, coefficients fixed at compile time.
-template <int Degree, int First, int N = 0>
-inline double evenSeries(double q) {
-  if constexpr (N == Degree) {
-    return kSeriesCoefficient<N, First>;
-  } else {
-    return evenSeries<Degree, First, N + 1>(q) * q + kSeriesCoefficient<N, First>;
-  }
-}
-/// evenSeries<Degree, First>(q) for a vector q of lanes (GCC/Clang vector
-/// extensions), the same operations in the same order: acc <- the series.
-/// By reference: vectors passed by value would change the ABI with the
-/// instruction set (GCC warns).
-template <int Degree, int First, int N = Degree - 1, class T>
-inline void evenSeriesLanes(const T& q, T& acc) {
-  if constexpr (N == Degree - 1) acc = T{} + kSeriesCoefficient<Degree, First>;
-  if constexpr (N >= 0) {
+/// acc <- sum_{n = 0 .. Degree} kSeriesCoefficient<n, First> q^n by Horner's
+/// rule: one multiply-add per term, coefficients fixed at compile time. T is
+/// double or a vector of doubles (GCC/Clang vector extensions: the lanes'
+/// Magnus steps), by reference: vectors passed by value would change the ABI
+/// with the instruction set (GCC warns).
+template <int Degree, int First, class T, int N = Degree>
+inline void evenSeriesInto(const T& q, T& acc) {
+  if constexpr (N == Degree)
+    acc = T{} + kSeriesCoefficient<N, First>;
+  else
     acc = acc * q + kSeriesCoefficient<N, First>;
-    evenSeriesLanes<Degree, First, N - 1>(q, acc);
-  }
+  if constexpr (N > 0) evenSeriesInto<Degree, First, T, N - 1>(q, acc);
+}
+/// The series of a scalar q.
+template <int Degree, int First>
+inline double evenSeries(double q) {
+  double acc;
+  evenSeriesInto<Degree, First>(q, acc);
+  return acc;
 }
 }  // namespace detail
 

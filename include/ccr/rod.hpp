@@ -133,13 +133,13 @@ inline void magnusLanes(double h, const double (&u_lo)[3][K], const double (&u_m
   // is the series).
   V A, B, C;
   if (tiny) {
-    ccr::detail::evenSeriesLanes<4, 1>(t2, A);
-    ccr::detail::evenSeriesLanes<4, 2>(t2, B);
-    ccr::detail::evenSeriesLanes<4, 3>(t2, C);
+    ccr::detail::evenSeriesInto<4, 1>(t2, A);
+    ccr::detail::evenSeriesInto<4, 2>(t2, B);
+    ccr::detail::evenSeriesInto<4, 3>(t2, C);
   } else {
-    ccr::detail::evenSeriesLanes<7, 1>(t2, A);
-    ccr::detail::evenSeriesLanes<8, 2>(t2, B);
-    ccr::detail::evenSeriesLanes<8, 3>(t2, C);
+    ccr::detail::evenSeriesInto<7, 1>(t2, A);
+    ccr::detail::evenSeriesInto<8, 2>(t2, B);
+    ccr::detail::evenSeriesInto<8, 3>(t2, C);
   }
   // se3Exp's formulas, written out.
   const V xx = wx * wx, yy = wy * wy, zz = wz * wz, xy = wx * wy, xz = wx * wz, yz = wy * wz;
