@@ -1,8 +1,8 @@
 // What the sweeps of one Kirchhoff rod (rod.hpp, rod_pair.hpp) work on: a
-// rod's pieces, the buffers the sweeps fill, and the local-frame balance
-// laws their RK4 stages evaluate, and the lane-vector types their vector
-// code shares. Quantities are in solver units (SND or
-// unscaled; the equations keep their form, eqs. 13-18).
+// rod's pieces, the buffers the sweeps fill, the local-frame balance laws
+// their RK4 stages evaluate, and the lane-vector types their vector code
+// shares. Quantities are in solver units (SND or unscaled; the equations
+// keep their form, eqs. 13-18).
 //
 // A rod is a chain of pieces of uniform properties; point loads act at piece
 // ends as jumps: n(s-) = n(s+) + F, m(s-) = m(s+) + L. No distributed loads.
