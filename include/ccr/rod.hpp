@@ -90,27 +90,29 @@ inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, 
 /// sampled at the step's ends and midpoint, then se3Exp()): step
 /// length h, curvature samples u_lo, u_mid, u_hi per lane -> the step's
 /// motion D = (dR column-major, dp) per lane. The lanes may be K rods at one
-/// step or K consecutive steps of one rod. Written on lane vectors: written
+/// step or K consecutive steps of one rod. A sample's three components are
+/// rows `Stride` doubles apart (u_lo[i * Stride + l]): a block of K lanes of
+/// wider lane arrays is read where it lies. Written on lane vectors: written
 /// as loops over the lanes, GCC kept w and v on the stack, tested the
 /// arrays for overlap at run time and compared the lanes' turns one by one.
-template <int K>
-inline void magnusLanes(double h, const double (&u_lo)[3][K], const double (&u_mid)[3][K],
-                        const double (&u_hi)[3][K], double (&dR)[9][K], double (&dp)[3][K]) {
+template <int K, int Stride = K>
+inline void magnusLanes(double h, const double* u_lo, const double* u_mid, const double* u_hi,
+                        double (&dR)[9][K], double (&dp)[3][K]) {
   typedef typename detail::LaneVector<K>::type Stored;
   typedef typename detail::LaneVector<K>::value V;
-  const Stored* lo = reinterpret_cast<const Stored*>(u_lo[0]);
-  const Stored* mid = reinterpret_cast<const Stored*>(u_mid[0]);
-  const Stored* hi = reinterpret_cast<const Stored*>(u_hi[0]);
+  const auto row = [](const double* u, int i) -> const Stored& {
+    return *reinterpret_cast<const Stored*>(u + i * Stride);
+  };
   Stored* R = reinterpret_cast<Stored*>(dR[0]);
   Stored* p = reinterpret_cast<Stored*>(dp[0]);
   constexpr double i6 = 1.0 / 6.0, i12 = 1.0 / 12.0;
   const double ch = h * h * i12, h6 = h * i6;
   // Omega = h/6 (xi_a + 4 xi_m + xi_b) + h^2/12 [xi_a, xi_b],
-  const V a0 = lo[0], a1 = lo[1], a2 = lo[2];
-  const V b0 = hi[0], b1 = hi[1], b2 = hi[2];
-  const V wx = h6 * (a0 + 4.0 * mid[0] + b0) + ch * (a1 * b2 - a2 * b1);
-  const V wy = h6 * (a1 + 4.0 * mid[1] + b1) + ch * (a2 * b0 - a0 * b2);
-  const V wz = h6 * (a2 + 4.0 * mid[2] + b2) + ch * (a0 * b1 - a1 * b0);
+  const V a0 = row(u_lo, 0), a1 = row(u_lo, 1), a2 = row(u_lo, 2);
+  const V b0 = row(u_hi, 0), b1 = row(u_hi, 1), b2 = row(u_hi, 2);
+  const V wx = h6 * (a0 + 4.0 * row(u_mid, 0) + b0) + ch * (a1 * b2 - a2 * b1);
+  const V wy = h6 * (a1 + 4.0 * row(u_mid, 1) + b1) + ch * (a2 * b0 - a0 * b2);
+  const V wz = h6 * (a2 + 4.0 * row(u_mid, 2) + b2) + ch * (a0 * b1 - a1 * b0);
   const V vx = ch * (a1 - b1), vy = -ch * (a0 - b0);  // vz = h
   const V t2 = wx * wx + wy * wy + wz * wz;
   const auto small_lanes = t2 < kSe3SeriesLimit;
@@ -256,7 +258,7 @@ inline void magnusBatch(double h, const RodStep* steps, int batch, PoseColumns& 
   alignas(8 * K) double u[3][3][K];
   gatherCurvatures<K>(at, u, std::make_index_sequence<K>());
   double dR[9][K], dp[3][K];
-  magnusLanes<K>(h, u[0], u[1], u[2], dR, dp);
+  magnusLanes<K>(h, u[0][0], u[1][0], u[2][0], dR, dp);
   for (int l = 0; l < batch; ++l) applyLane<K>(dR, dp, l, pose);
 }
 
@@ -282,10 +284,10 @@ inline int magnusChunks(double h, const RodStep* steps, int count, PoseColumns& 
     for (int l = 0; l < K; ++l) at[l] = steps + l * chunk + s;
     gatherCurvatures<K>(at, u, std::make_index_sequence<K>());
     if (s == 0) {
-      magnusLanes<K>(h, u[0], u[1], u[2], R, p);
+      magnusLanes<K>(h, u[0][0], u[1][0], u[2][0], R, p);
       continue;
     }
-    magnusLanes<K>(h, u[0], u[1], u[2], dR, dp);
+    magnusLanes<K>(h, u[0][0], u[1][0], u[2][0], dR, dp);
     composeLanes<K>(R, p, dR, dp);
   }
   for (int l = 0; l < K; ++l) applyLane<K>(R, p, l, pose);

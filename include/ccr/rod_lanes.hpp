@@ -187,14 +187,8 @@ inline void forwardLaneBlock(const RodPiece* pieces, int count, const Transform&
       const double h = piece.length / piece.steps;
       const typename LaneSweep<K>::Step* steps = sweep.steps.data() + sweep.first_step[j];
       for (int k = 0; k < piece.steps; ++k) {
-        double u_lo[3][W], u_mid[3][W], u_hi[3][W];
-        for (int i = 0; i < 3; ++i)
-          for (int l = 0; l < W; ++l) {
-            u_lo[i][l] = steps[k].u_lo[i][offset + l];
-            u_mid[i][l] = steps[k].u_mid[i][offset + l];
-            u_hi[i][l] = steps[k].u_hi[i][offset + l];
-          }
-        magnusLanes<W>(h, u_lo, u_mid, u_hi, dR, dp);
+        magnusLanes<W, K>(h, steps[k].u_lo[0] + offset, steps[k].u_mid[0] + offset, steps[k].u_hi[0] + offset,
+                          dR, dp);
         composeLanes<W>(gR, gp, dR, dp);
       }
     }
