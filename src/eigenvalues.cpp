@@ -7,19 +7,17 @@
 namespace ccr {
 namespace {
 
-/// The longest column the reduction reflects: matrices up to this size.
-constexpr int kMaxSize = 64;
-
-/// A Householder reflector P = I - beta v v^T of length m <= Max with
-/// P u = (alpha, 0, ...). beta = 0 means P = I (u is already of that form).
-template <int Max>
+/// A Householder reflector P = I - beta v v^T with P u = (alpha, 0, ...),
+/// made in place: v overwrites u (the caller's column below the
+/// subdiagonal, or the bulge's three entries), so any size needs no buffer.
+/// beta = 0 means P = I (u is already of that form; v is then unset).
 struct Reflector {
-  double v[Max];
+  const double* v = nullptr;
+  int m = 0;
   double beta = 0.0;
   double alpha = 0.0;
-  int m = 0;
 
-  Reflector(const double* u, int length) : m(length) {
+  Reflector(double* u, int length) : v(u), m(length) {
     // The tail's squares summed directly: near convergence it is tiny next
     // to u[0]^2, and norm2 - u[0]^2 would be rounding noise.
     double tail2 = 0.0;
@@ -28,9 +26,8 @@ struct Reflector {
     if (tail2 == 0.0) return;  // nothing below the first entry
     const double norm2 = u[0] * u[0] + tail2;
     alpha = u[0] > 0.0 ? -std::sqrt(norm2) : std::sqrt(norm2);
-    for (int i = 0; i < m; ++i) v[i] = u[i];
-    v[0] -= alpha;  // no cancellation: alpha has the sign opposite to u[0]
-    beta = 2.0 / (v[0] * v[0] + tail2);
+    u[0] -= alpha;  // no cancellation: alpha has the sign opposite to u[0]
+    beta = 2.0 / (u[0] * u[0] + tail2);
   }
 };
 
@@ -38,10 +35,10 @@ class Hessenberg {
  public:
   Hessenberg(double* a, int n) : a_(a), n_(n) {}
   double& operator()(int i, int j) { return a_[i + n_ * j]; }
+  double* column(int i, int j) { return a_ + i + n_ * j; }
 
   /// P from the left on rows r0.., columns c0..c1.
-  template <int Max>
-  void left(const Reflector<Max>& p, int r0, int c0, int c1) {
+  void left(const Reflector& p, int r0, int c0, int c1) {
     if (p.beta == 0.0) return;
     for (int j = c0; j <= c1; ++j) {
       double s = 0.0;
@@ -51,8 +48,7 @@ class Hessenberg {
     }
   }
   /// P from the right on rows q0..q1, columns c0..
-  template <int Max>
-  void right(const Reflector<Max>& p, int q0, int q1, int c0) {
+  void right(const Reflector& p, int q0, int q1, int c0) {
     if (p.beta == 0.0) return;
     for (int i = q0; i <= q1; ++i) {
       double s = 0.0;
@@ -68,16 +64,17 @@ class Hessenberg {
 };
 
 /// Reduction to upper Hessenberg form by Householder similarity transforms
-/// (n - 2 reflectors of the full column below the subdiagonal); n <= kMaxSize.
+/// (n - 2 reflectors of the full column below the subdiagonal). Reflector k
+/// lives in column k below the subdiagonal while it is applied: neither
+/// product reads or writes column k (the left one starts at column k + 1,
+/// the right one acts on columns k + 1..), which is set afterwards.
 void reduceToHessenberg(double* a, int n) {
   Hessenberg H(a, n);
   for (int k = 0; k + 2 < n; ++k) {
     const int m = n - k - 1;  // rows k+1 .. n-1
-    double column[kMaxSize];
-    for (int i = 0; i < m; ++i) column[i] = H(k + 1 + i, k);
-    const Reflector<kMaxSize> p(column, m);
+    const Reflector p(H.column(k + 1, k), m);
     if (p.beta == 0.0) continue;
-    H.left(p, k + 1, k + 1, n - 1);  // column k is set below
+    H.left(p, k + 1, k + 1, n - 1);
     H.right(p, 0, n - 1, k + 1);
     H(k + 1, k) = p.alpha;
     for (int i = 1; i < m; ++i) H(k + 1 + i, k) = 0.0;
@@ -109,7 +106,6 @@ void twoByTwo(double a, double b, double c, double d, double* re, double* im) {
 
 bool hessenbergQrEigenvalues(double* a, int n, double* re, double* im) {
   if (n <= 0) return true;
-  if (n > kMaxSize) return false;  // the reduction's column buffer
   reduceToHessenberg(a, n);
   Hessenberg H(a, n);
   double norm = 0.0;  // for deflation next to zero diagonal entries
@@ -159,7 +155,7 @@ bool hessenbergQrEigenvalues(double* a, int n, double* re, double* im) {
     u[1] = H(l + 1, l) * (H(l, l) + H(l + 1, l + 1) - s);
     u[2] = H(l + 1, l) * H(l + 2, l + 1);
     for (int k = l; k <= hi - 2; ++k) {
-      const Reflector<3> p(u, 3);
+      const Reflector p(u, 3);
       const int c0 = std::max(l, k - 1);
       H.left(p, k, c0, hi);
       H.right(p, l, std::min(k + 3, hi), k);
@@ -170,7 +166,7 @@ bool hessenbergQrEigenvalues(double* a, int n, double* re, double* im) {
       u[2] = k + 3 <= hi ? H(k + 3, k) : 0.0;
     }
     // Last reflector: rows hi-1, hi.
-    const Reflector<3> p(u, 2);
+    const Reflector p(u, 2);
     H.left(p, hi - 1, hi - 2, hi);
     H.right(p, l, hi, hi - 1);
     H(hi, hi - 2) = 0.0;

@@ -1,10 +1,11 @@
-// Eigenvalues of a small dense real matrix, for the assembly path's branch
+// Eigenvalues of a dense real matrix of any size, for the assembly path's branch
 // check (the spectrum of the coupling Jacobian at every accepted path point).
 // Eigen's EigenSolver spends a tenth of a cold solve there on 6 x 6
 // matrices; this is the textbook route without its generality: Householder
 // reduction to upper Hessenberg form, then Francis double-shift QR steps on
 // the unreduced window only (eigenvalues, no Schur vectors), in plain loops
-// over a caller-owned buffer (no allocation).
+// over a caller-owned buffer (no allocation; the reflectors are built in
+// place, so there is no size limit).
 #pragma once
 
 namespace ccr {

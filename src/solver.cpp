@@ -8,7 +8,6 @@
 #include "ccr/solver.hpp"
 
 #include <Eigen/Cholesky>
-#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <chrono>
 #include <cmath>
@@ -971,6 +970,7 @@ struct Workspace::Impl {
   /// real axis, the counts change by -1 and +1), or the step jumped to
   /// another branch; on random actuations of the paper pair both happen.
   struct Spectrum {
+    bool known = true;      // false: the QR iteration did not converge
     int negative = 0;       // eigenvalues with negative real part
     int real_negative = 0;  // real eigenvalues below zero
     bool crossedFrom(const Spectrum& before) const {
@@ -983,10 +983,11 @@ struct Workspace::Impl {
     if (n == 0) return out;
     spectrum_scratch = J;
     if (!hessenbergQrEigenvalues(spectrum_scratch.data(), n, eigen_re.data(), eigen_im.data())) {
-      // Not seen on any case; Eigen's general solver as the fallback (allocates).
-      Eigen::EigenSolver<Eigen::MatrixXd> general(J, /*computeEigenvectors=*/false);
-      eigen_re = general.eigenvalues().real();
-      eigen_im = general.eigenvalues().imag();
+      // Not seen on any case. No second eigenvalue routine behind it (Eigen's
+      // general one allocates, and was a third of this file's compile time):
+      // the path says the branch could not be checked here instead.
+      out.known = false;
+      return out;
     }
     for (int i = 0; i < n; ++i) {
       if (eigen_re(i) >= 0.0) continue;
@@ -1163,7 +1164,11 @@ struct Workspace::Impl {
       have_curvature = true;
       tangent_exact = true;
       const Spectrum spectrum_now = spectrum();
-      if (spectrum_now.crossedFrom(spectrum_before)) {
+      if (!spectrum_now.known || !spectrum_before.known) {
+        // No count to compare: whether an eigenvalue crossed zero in this
+        // step is not known, and locating a crossing needs the counts.
+        flagAmbiguous(0.5 * (t0 + t1));
+      } else if (spectrum_now.crossedFrom(spectrum_before)) {
         if (t1 - t0 > kLocateStep) {
           // Go back and cross it again in small steps, to say where it is.
           if (!backToStart(t0, 0.25 * (t1 - t0))) {

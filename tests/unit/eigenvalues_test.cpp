@@ -1,7 +1,8 @@
 // The assembly path's eigenvalue routine (src/eigenvalues.hpp) against
 // Eigen's general EigenSolver: the same spectra on random, symmetric,
 // triangular and permutation matrices of sizes 1 to 12 over six orders of
-// magnitude, known spectra exactly where they are exact, and the same
+// magnitude and of sizes past 64 (a system of 11 or more couplings; the
+// reflectors once had a buffer of 64), known spectra exactly where they are exact, and the same
 // counts of eigenvalues left of the imaginary axis and on the negative real
 // axis, which is what the branch check reads.
 #include <gtest/gtest.h>
@@ -123,4 +124,28 @@ TEST(Eigenvalues, KnownSpectra) {
   // The zero matrix, and a 1 x 1.
   EXPECT_LT(mismatch(ours(Eigen::MatrixXd::Zero(6, 6)), Spectrum(6, 0.0)), 1e-300);
   EXPECT_LT(mismatch(ours(Eigen::MatrixXd::Constant(1, 1, -4.5)), {{-4.5, 0}}), 1e-300);
+}
+
+TEST(Eigenvalues, LargeMatricesOfManyCouplings) {
+  // 65 and 66 straddle the old buffer; 150 is 25 couplings, 400 is 66 and
+  // a world load (a case may hold up to 256 couplings).
+  std::mt19937 rng(20261217);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  for (const int n : {65, 66, 150, 400}) {
+    Eigen::MatrixXd a(n, n);
+    for (int i = 0; i < n; ++i)
+      for (int j = 0; j < n; ++j) a(i, j) = normal(rng);
+    // A coupling Jacobian is dominated by its diagonal blocks: shift part of
+    // the spectrum left so both counts are exercised.
+    a.diagonal().array() -= 0.5 * std::sqrt(static_cast<double>(n));
+    SCOPED_TRACE("n " + std::to_string(n));
+    const Spectrum mine = ours(a), reference = eigens(a);
+    EXPECT_LT(mismatch(mine, reference), 1e-9 * a.norm());
+    const Counts c1 = counts(mine, a.norm()), c2 = counts(reference, a.norm());
+    EXPECT_GT(c1.negative, 0);
+    EXPECT_LT(c1.negative, n);
+    if (c1.near_an_axis || c2.near_an_axis) continue;
+    EXPECT_EQ(c1.negative, c2.negative);
+    EXPECT_EQ(c1.real_negative, c2.real_negative);
+  }
 }
