@@ -757,6 +757,69 @@ INSTANTIATE_TEST_SUITE_P(SolverBehaviour, NoAllocation,
                                            "public-comanip"),
                          ccr::test::caseTestName);
 
+/// `copies` paper pairs side by side in one system, 150 mm apart, the
+/// operative of pair i turned by 0.05 i rad: independent closed chains, so
+/// each pair's answer is the one it has alone.
+CaseSpec paperPairs(int copies) {
+  const CaseSpec one = loadCase("paper-supportive");
+  CaseSpec many = one;
+  many.robots.clear();
+  many.couplings.clear();
+  for (int i = 0; i < copies; ++i) {
+    const std::string suffix = "_" + std::to_string(i);
+    for (RobotSpec robot : one.robots) {
+      robot.name += suffix;
+      robot.base.position_mm.y() += 150.0 * i;
+      if (robot.name == "operative" + suffix) robot.actuation.rotation_rad += 0.05 * i;
+      many.robots.push_back(robot);
+    }
+    for (CouplingSpec coupling : one.couplings) {
+      coupling.a.robot += suffix;
+      coupling.b.robot += suffix;
+      many.couplings.push_back(coupling);
+    }
+  }
+  return many;
+}
+
+/// Eleven pairs: 66 unknowns, past the 64 the spectrum routine once held
+/// (beyond it the path called Eigen's general eigensolver, which
+/// allocates). The cold path still allocates nothing, and every pair lands
+/// where it lands alone.
+TEST(SolverBehaviour, ElevenPairsSolveTogetherAsAloneWithoutTheHeap) {
+  constexpr int kPairs = 11;
+  const CaseSpec spec = paperPairs(kPairs);
+  const System system = System::build(spec);
+  ASSERT_EQ(system.unknownCount(), 6 * kPairs);
+  Workspace ws(system);
+  const std::vector<Actuation> q = system.nominalActuation();
+  ASSERT_TRUE(solve(system, q, spec.solver, ws).converged);  // sizes every buffer
+  g_allocations.store(0);
+  g_counting.store(true);
+  const SolveSummary summary = solve(system, q, spec.solver, ws);
+  g_counting.store(false);
+  EXPECT_EQ(g_allocations.load(), 0);
+  ASSERT_TRUE(summary.converged) << summary.briefReport();
+  EXPECT_FALSE(summary.branch_ambiguous);
+  const Solution together = extractSolution(system, q, spec.solver, ws, /*shape_points=*/0);
+
+  const CaseSpec one = loadCase("paper-supportive");
+  for (int i = 0; i < kPairs; ++i) {
+    CaseSpec alone = one;
+    alone.robots[0].actuation.rotation_rad += 0.05 * i;
+    const Solution sol = solveCase(alone);
+    ASSERT_TRUE(sol.summary.converged) << "pair " << i;
+    for (int r = 0; r < 2; ++r) {
+      const Vec3 offset(0.0, 150.0 * i, 0.0);
+      EXPECT_LE((together.robots[2 * i + r].tip.position_mm - offset - sol.robots[r].tip.position_mm).norm(),
+                1e-6)
+          << "pair " << i << ", robot " << r;
+    }
+  }
+  // Pair 0 is the paper case itself.
+  EXPECT_LE((together.robots[0].tip.position_mm - kAssembledTip).norm(), 1e-3);
+}
+
 /// The counter itself works (else the test above proves nothing).
 TEST(SolverBehaviour, AllocationCounterCounts) {
   g_allocations.store(0);
