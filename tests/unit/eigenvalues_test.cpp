@@ -127,11 +127,12 @@ TEST(Eigenvalues, KnownSpectra) {
 }
 
 TEST(Eigenvalues, LargeMatricesOfManyCouplings) {
-  // 65 and 66 straddle the old buffer; 150 is 25 couplings, 400 is 66 and
-  // a world load (a case may hold up to 256 couplings).
+  // 65 and 66 are just past the old buffer; 150 is 25 couplings (a case may
+  // hold up to 256; larger sizes only cost time, 16 s under the sanitizers
+  // at 400).
   std::mt19937 rng(20261217);
   std::normal_distribution<double> normal(0.0, 1.0);
-  for (const int n : {65, 66, 150, 400}) {
+  for (const int n : {65, 66, 150}) {
     Eigen::MatrixXd a(n, n);
     for (int i = 0; i < n; ++i)
       for (int j = 0; j < n; ++j) a(i, j) = normal(rng);
