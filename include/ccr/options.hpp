@@ -129,8 +129,10 @@ struct SolveSummary {
   double residual_dimensionless = 0.0;    ///< the norm the tolerance is on
   double solve_time_us = 0.0;
   double elastic_energy_nmm = 0.0;
-  bool branch_ambiguous = false;  ///< the path crossed a fold/bifurcation
-  double ambiguous_at_t = 0.0;    ///< path parameter where it did
+  /// The path crossed a fold/bifurcation, or (never seen) a step whose
+  /// spectrum could not be computed, so whether it crossed one is unknown.
+  bool branch_ambiguous = false;
+  double ambiguous_at_t = 0.0;  ///< path parameter where it did
   bool warm_started = false;
 
   /// One line: "converged in 4 it / 20 sweeps, residual 1e-12 mm ...".
