@@ -1,17 +1,34 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
+# The sanitizer build (deploy/test.sh's second, at -O1) compiles the test code
+# itself without optimisation: that halves the compile of its units (a unit-test
+# batch 126 -> 59 s), the longest part of the 2-core CI run, while what the tests
+# exercise, the libraries and the independent reference, keeps -O1.
+function(ccr_unoptimised_under_sanitizers target)
+  if(CCR_SANITIZE)
+    target_compile_options(${target} PRIVATE -O0)
+  endif()
+endfunction()
+
 # Unit tests of the model and I/O: every tests/unit/*.cpp (each file one topic).
 file(GLOB CCR_UNIT_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*.cpp)
-# The independent world-frame formulation used as a reference by the tests.
+# The independent world-frame formulation used as a reference by the tests: a
+# library of its own, so that it keeps the build's optimisation when the test
+# code itself does not (below).
 file(GLOB CCR_REFERENCE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/reference/*.cpp)
-add_executable(ccr_unit_tests ${CCR_UNIT_TEST_SOURCES} ${CCR_REFERENCE_SOURCES})
+add_library(ccr_test_reference STATIC ${CCR_REFERENCE_SOURCES})
+target_include_directories(ccr_test_reference PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(ccr_test_reference PUBLIC ccr_model)
+add_executable(ccr_unit_tests ${CCR_UNIT_TEST_SOURCES})
+ccr_unoptimised_under_sanitizers(ccr_unit_tests)
 # Compiled in batches (CMake unity build): each file alone parses and
 # instantiates the same Eigen and GoogleTest code again.
 set_target_properties(ccr_unit_tests PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 4)
 target_include_directories(ccr_unit_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/src)
 # ccr_warm_cache: ccrd's warm-start cache has no gRPC and is unit-tested here.
-target_link_libraries(ccr_unit_tests PRIVATE ccr_io ccr_model ccr_warm_cache GTest::gtest_main Threads::Threads)
+target_link_libraries(ccr_unit_tests PRIVATE ccr_test_reference ccr_io ccr_model ccr_warm_cache GTest::gtest_main
+                                             Threads::Threads)
 target_compile_definitions(ccr_unit_tests PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
 gtest_discover_tests(ccr_unit_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
 
@@ -21,6 +38,7 @@ file(GLOB CCR_INTEGRATION_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_
 list(FILTER CCR_INTEGRATION_TEST_SOURCES EXCLUDE REGEX "/server_[^/]*\\.cpp$")
 if(CCR_INTEGRATION_TEST_SOURCES)
   add_executable(ccr_integration_tests ${CCR_INTEGRATION_TEST_SOURCES})
+  ccr_unoptimised_under_sanitizers(ccr_integration_tests)
   target_include_directories(ccr_integration_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(ccr_integration_tests PRIVATE ccr_io ccr_model GTest::gtest_main Threads::Threads)
   target_compile_definitions(ccr_integration_tests PRIVATE
@@ -36,6 +54,7 @@ endif()
 file(GLOB CCR_SERVER_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/server_*.cpp)
 if(CCR_SERVER_TEST_SOURCES)
   add_executable(ccr_server_tests ${CCR_SERVER_TEST_SOURCES})
+  ccr_unoptimised_under_sanitizers(ccr_server_tests)
   target_include_directories(ccr_server_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(ccr_server_tests PRIVATE ccr_client ccr_io ccr_model GTest::gtest_main Threads::Threads)
   target_compile_definitions(ccr_server_tests PRIVATE

@@ -24,14 +24,12 @@
 #include "ccr/svg.hpp"
 #include "ccr/system.hpp"
 #include "ccr/workspace.hpp"
+#include "unit/sanitizer_build.hpp"
 
 namespace ccr {
 namespace {
 
-bool sanitizerBuild() {
-  const char* v = std::getenv("CCR_SANITIZER_BUILD");
-  return v && std::string(v) == "1";
-}
+using test::sanitizerBuild;
 
 CaseSpec loadCase(const std::string& name) {
   return loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/" + name + ".json");

@@ -15,8 +15,13 @@
 #include <vector>
 
 #include "eigenvalues.hpp"
+#include "unit/sanitizer_build.hpp"
 
 namespace {
+
+// Under the sanitizer run the test code, Eigen's solver with it, is
+// unoptimised: fewer draws there.
+using ccr::test::sanitizerBuild;
 
 using Spectrum = std::vector<std::complex<double>>;
 
@@ -75,8 +80,9 @@ TEST(Eigenvalues, AgreeWithEigensGeneralSolver) {
   std::normal_distribution<double> normal(0.0, 1.0);
   std::uniform_real_distribution<double> decades(-3.0, 3.0);
   int compared_counts = 0;
+  const int draws = sanitizerBuild() ? 50 : 150;
   for (int n = 1; n <= 12; ++n) {
-    for (int rep = 0; rep < 150; ++rep) {
+    for (int rep = 0; rep < draws; ++rep) {
       Eigen::MatrixXd a(n, n);
       const double scale = std::pow(10.0, decades(rng));
       for (int i = 0; i < n; ++i)
@@ -93,7 +99,7 @@ TEST(Eigenvalues, AgreeWithEigensGeneralSolver) {
       EXPECT_EQ(c1.real_negative, c2.real_negative);
     }
   }
-  EXPECT_GT(compared_counts, 1500);
+  EXPECT_GT(compared_counts, 10 * draws);  // of 12 * draws matrices, most have no eigenvalue near an axis
 }
 
 TEST(Eigenvalues, KnownSpectra) {
@@ -128,11 +134,11 @@ TEST(Eigenvalues, KnownSpectra) {
 
 TEST(Eigenvalues, LargeMatricesOfManyCouplings) {
   // 65 and 66 are just past the old buffer; 150 is 25 couplings (a case may
-  // hold up to 256; larger sizes only cost time, 16 s under the sanitizers
-  // at 400).
+  // hold up to 256; larger sizes only cost time: 16 s under the sanitizers
+  // at 400, 22 s at 150 once the test code there is unoptimised).
   std::mt19937 rng(20261217);
   std::normal_distribution<double> normal(0.0, 1.0);
-  for (const int n : {65, 66, 150}) {
+  for (const int n : {65, 66, sanitizerBuild() ? 100 : 150}) {
     Eigen::MatrixXd a(n, n);
     for (int i = 0; i < n; ++i)
       for (int j = 0; j < n; ++j) a(i, j) = normal(rng);

@@ -23,6 +23,7 @@
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
 #include "reference/reference_path.hpp"
+#include "unit/sanitizer_build.hpp"
 
 // ------------------------------------------------------ allocation counter
 //
@@ -142,10 +143,7 @@ void free(void* p) noexcept { __libc_free(p); }
 namespace ccr {
 namespace {
 
-bool sanitizerBuild() {
-  const char* v = std::getenv("CCR_SANITIZER_BUILD");
-  return v != nullptr && std::string(v) == "1";
-}
+using test::sanitizerBuild;
 
 CaseSpec loadCase(const std::string& name) {
   return loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/" + name + ".json");
