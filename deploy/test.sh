@@ -169,8 +169,9 @@ configure_build_test "release" build -- \
 # Sanitizer build at -O1 with line tables (-g1): reports name file:line, and on
 # this code it both compiles about twice as fast as -O2 -g (the Eigen-heavy solver
 # takes ~3 min at -O2 -g under ASan+UBSan on 2 cores) and runs no slower. Any
-# report fails the test (no recovery, halt on error). The variables stay exported
-# to the end: nothing runs after this build.
+# report fails the test (no recovery, halt on error). The test code itself is
+# compiled at -O0 there (tests/CMakeLists.txt): half the compile of its units, for
+# a slower ctest. The variables stay exported to the end: nothing runs after this build.
 export CCR_SANITIZER_BUILD=1
 export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:check_initialization_order=1}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
