@@ -156,3 +156,15 @@ TEST(Eigenvalues, LargeMatricesOfManyCouplings) {
     EXPECT_EQ(c1.real_negative, c2.real_negative);
   }
 }
+
+TEST(Eigenvalues, GivesUpInsteadOfSpinningOnANonFiniteMatrix) {
+  // The solver's spectrum() relies on a false answer here (it then flags the
+  // path branch_ambiguous rather than trusting counts): with a NaN nothing
+  // ever deflates, so only the 30 n step limit ends the iteration.
+  for (const int n : {3, 6, 12}) {
+    Eigen::MatrixXd a = Eigen::MatrixXd::Identity(n, n);
+    a(n - 1, 0) = std::nan("");
+    std::vector<double> re(n), im(n);
+    EXPECT_FALSE(ccr::hessenbergQrEigenvalues(a.data(), n, re.data(), im.data())) << "n " << n;
+  }
+}
