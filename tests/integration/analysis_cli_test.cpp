@@ -25,6 +25,7 @@
 #include "ccr/jacobian.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/workspace.hpp"
+#include "sanitizer_build.hpp"
 
 extern char** environ;
 
@@ -35,10 +36,7 @@ using google::protobuf::ListValue;
 using google::protobuf::Struct;
 using google::protobuf::Value;
 
-bool sanitizerBuild() {
-  const char* v = std::getenv("CCR_SANITIZER_BUILD");
-  return v && std::string(v) == "1";
-}
+using ccr::test::sanitizerBuild;
 
 std::string slurp(const fs::path& path) {
   std::ifstream file(path, std::ios::binary);

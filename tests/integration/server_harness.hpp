@@ -28,6 +28,7 @@
 #include "ccr/system.hpp"
 #include "ccr/v1/ccr.pb.h"
 #include "ccr_client.hpp"
+#include "sanitizer_build.hpp"
 
 extern char** environ;
 
@@ -36,9 +37,8 @@ namespace ccr::test {
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
-/// The sanitizer build runs the solver 10-30 times slower: tests shorten
-/// their loads and widen their timing bounds when they see it.
-inline bool sanitizerBuild() { return std::getenv("CCR_SANITIZER_BUILD") != nullptr; }
+/// The sanitizer build (sanitizerBuild()) runs the solver 10-30 times
+/// slower: tests shorten their loads and widen their timing bounds by this.
 inline double slowdown() { return sanitizerBuild() ? 20.0 : 1.0; }
 
 inline std::string readFile(const fs::path& path) {

@@ -24,7 +24,7 @@
 #include "ccr/svg.hpp"
 #include "ccr/system.hpp"
 #include "ccr/workspace.hpp"
-#include "unit/sanitizer_build.hpp"
+#include "sanitizer_build.hpp"
 
 namespace ccr {
 namespace {

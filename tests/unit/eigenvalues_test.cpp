@@ -2,9 +2,9 @@
 // Eigen's general EigenSolver: the same spectra on random, symmetric,
 // triangular and permutation matrices of sizes 1 to 12 over six orders of
 // magnitude and of sizes past 64 (a system of 11 or more couplings; the
-// reflectors once had a buffer of 64), known spectra exactly where they are exact, and the same
-// counts of eigenvalues left of the imaginary axis and on the negative real
-// axis, which is what the branch check reads.
+// reflectors once had a buffer of 64), known spectra exactly where they are
+// exact, and the same counts of eigenvalues left of the imaginary axis and on
+// the negative real axis, which is what the branch check reads.
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
@@ -15,7 +15,7 @@
 #include <vector>
 
 #include "eigenvalues.hpp"
-#include "unit/sanitizer_build.hpp"
+#include "sanitizer_build.hpp"
 
 namespace {
 

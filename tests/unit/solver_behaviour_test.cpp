@@ -13,6 +13,7 @@
 #include <iostream>
 #include <new>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "case_test_names.hpp"
@@ -23,7 +24,7 @@
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
 #include "reference/reference_path.hpp"
-#include "unit/sanitizer_build.hpp"
+#include "sanitizer_build.hpp"
 
 // ------------------------------------------------------ allocation counter
 //
@@ -708,6 +709,16 @@ INSTANTIATE_TEST_SUITE_P(SolverBehaviour, Buckling, ::testing::Values(1.05, 2.0)
 
 // ------------------------------------------------------------------ heap
 
+/// A solve and the heap allocations it made (counted only around the call).
+template <class Call>
+std::pair<SolveSummary, long> countingAllocations(Call&& call) {
+  g_allocations.store(0);
+  g_counting.store(true);
+  const SolveSummary s = call();
+  g_counting.store(false);
+  return {s, g_allocations.load()};
+}
+
 /// solve() allocates nothing once the workspace has seen the options: the
 /// cold path, a warm start and plain LM, each measured on its second call.
 class NoAllocation : public ::testing::TestWithParam<const char*> {};
@@ -727,11 +738,7 @@ TEST_P(NoAllocation, RepeatedSolvesDoNotTouchTheHeap) {
 
   auto measure = [&](const char* label, auto&& call) {
     call();  // warm-up: sizes every buffer
-    g_allocations.store(0);
-    g_counting.store(true);
-    const SolveSummary s = call();
-    g_counting.store(false);
-    const long count = g_allocations.load();
+    const auto [s, count] = countingAllocations(call);
     std::cout << GetParam() << ", " << label << ": " << count << " allocations ("
               << (
 #ifdef CCR_TEST_COUNTS_MALLOC
@@ -765,10 +772,11 @@ CaseSpec paperPairs(int copies) {
   many.couplings.clear();
   for (int i = 0; i < copies; ++i) {
     const std::string suffix = "_" + std::to_string(i);
-    for (RobotSpec robot : one.robots) {
+    for (size_t r = 0; r < one.robots.size(); ++r) {
+      RobotSpec robot = one.robots[r];
       robot.name += suffix;
       robot.base.position_mm.y() += 150.0 * i;
-      if (robot.name == "operative" + suffix) robot.actuation.rotation_rad += 0.05 * i;
+      if (r == 0) robot.actuation.rotation_rad += 0.05 * i;  // the operative
       many.robots.push_back(robot);
     }
     for (CouplingSpec coupling : one.couplings) {
@@ -792,11 +800,8 @@ TEST(SolverBehaviour, ElevenPairsSolveTogetherAsAloneWithoutTheHeap) {
   Workspace ws(system);
   const std::vector<Actuation> q = system.nominalActuation();
   ASSERT_TRUE(solve(system, q, spec.solver, ws).converged);  // sizes every buffer
-  g_allocations.store(0);
-  g_counting.store(true);
-  const SolveSummary summary = solve(system, q, spec.solver, ws);
-  g_counting.store(false);
-  EXPECT_EQ(g_allocations.load(), 0);
+  const auto [summary, allocations] = countingAllocations([&] { return solve(system, q, spec.solver, ws); });
+  EXPECT_EQ(allocations, 0);
   ASSERT_TRUE(summary.converged) << summary.briefReport();
   EXPECT_FALSE(summary.branch_ambiguous);
   const Solution together = extractSolution(system, q, spec.solver, ws, /*shape_points=*/0);

@@ -1,6 +1,7 @@
 // Whether the tests run under deploy/test.sh's sanitizer build, which sets
 // CCR_SANITIZER_BUILD=1: the solver runs 10-30 times slower there and the
-// test code itself is unoptimised, so long tests take fewer draws.
+// test code itself is unoptimised, so long tests take fewer draws and timing
+// bounds widen. One definition for every test binary.
 #pragma once
 
 #include <cstdlib>
