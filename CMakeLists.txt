@@ -89,3 +89,6 @@ if(CCR_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
 endif()
+
+# Installation: cmake --install (programs, libccr, headers, CMake package, pkg-config).
+include(deploy/cmake/install.cmake)

@@ -23,6 +23,8 @@ PACKAGES=(
   libboost-dev libboost-system-dev
   # tests and benchmarks (openssl: the throwaway certificates of ccrd's TLS test)
   libgtest-dev libgmock-dev libbenchmark-dev openssl
+  # deployment checks (systemd-analyze verify/security of deploy/ccrd.service)
+  systemd
   # metrics
   prometheus-cpp-dev
   # Python client (for /usr/bin/python3)

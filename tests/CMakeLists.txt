@@ -88,3 +88,16 @@ if(CCR_BUILD_BENCHMARKS)
   target_include_directories(ccr_path_study PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_compile_definitions(ccr_path_study PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
 endif()
+
+# Deployment: the installed tree used by a separate project (find_package(ccr)
+# and pkg-config), and the systemd unit. The install test builds another project
+# against libraries that, in the sanitizer build, need the sanitizer runtime at
+# link time; it checks packaging, which that build does not change.
+add_test(NAME deploy.install_consumer
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install/install_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR}
+                 ${CMAKE_CURRENT_BINARY_DIR}/install-test)
+set_tests_properties(deploy.install_consumer PROPERTIES LABELS no_sanitizer TIMEOUT 300)
+add_test(NAME deploy.systemd_unit
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install/systemd_test.sh $<TARGET_FILE:ccrd> ${PROJECT_SOURCE_DIR}
+                 ${CMAKE_CURRENT_BINARY_DIR}/systemd-test)
+set_tests_properties(deploy.systemd_unit PROPERTIES TIMEOUT 120)

@@ -1,0 +1,77 @@
+# `cmake --install BUILD [--prefix DIR]`: the programs, the model library
+# (libccr: ccr_model, ccr_io and the protobuf code of the case format), its
+# headers, an exported CMake package (find_package(ccr) -> ccr::model,
+# ccr::io) and a pkg-config file (ccr.pc). Included last by the top-level
+# CMakeLists.txt, so that every target exists; the target definitions there
+# stay as they are and only their usage requirements are made relocatable here.
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+
+set(CCR_INSTALL_CMAKEDIR ${CMAKE_INSTALL_LIBDIR}/cmake/ccr)
+
+# Build-tree include directories become install-tree ones in the export.
+set_property(TARGET ccr_model PROPERTY INTERFACE_INCLUDE_DIRECTORIES
+  $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+set_property(TARGET ccr_io PROPERTY INTERFACE_INCLUDE_DIRECTORIES
+  $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+set_property(TARGET ccr_proto PROPERTY INTERFACE_INCLUDE_DIRECTORIES
+  $<BUILD_INTERFACE:${CCR_GEN_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+
+# The library was compiled with -march=native and EIGEN_DONT_VECTORIZE (see
+# the top-level CMakeLists.txt). Both change what the public headers mean:
+# EIGEN_DONT_VECTORIZE sets Eigen's static alignment to 0 (16-64 bytes
+# without it), so every Eigen member in ccr's structs would sit elsewhere in
+# a consumer compiled without it, and -march picks rod.hpp's lane width
+# (kVectorDoubles). A consumer must compile the headers as the library was
+# compiled, so both travel with the targets.
+if(CCR_NATIVE_ARCH)
+  set_property(TARGET ccr_model APPEND PROPERTY INTERFACE_COMPILE_DEFINITIONS EIGEN_DONT_VECTORIZE)
+  set_property(TARGET ccr_model APPEND PROPERTY INTERFACE_COMPILE_OPTIONS -march=native)
+  set(CCR_PC_CFLAGS "-march=native -DEIGEN_DONT_VECTORIZE")
+else()
+  set(CCR_PC_CFLAGS "")
+endif()
+
+set_target_properties(ccr_model PROPERTIES EXPORT_NAME model)
+set_target_properties(ccr_io PROPERTIES EXPORT_NAME io)
+set_target_properties(ccr_proto PROPERTIES EXPORT_NAME proto)
+
+install(TARGETS ccr_model ccr_io ccr_proto
+  EXPORT ccrTargets
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(DIRECTORY ${PROJECT_SOURCE_DIR}/include/ccr DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
+  FILES_MATCHING PATTERN "*.hpp")
+# The case format's protobuf messages (ccr::v1::Case ...), for consumers that
+# build requests themselves.
+install(FILES ${CCR_GEN_DIR}/ccr/v1/ccr.pb.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/ccr/v1)
+install(FILES ${PROJECT_SOURCE_DIR}/proto/ccr/v1/ccr.proto DESTINATION ${CMAKE_INSTALL_DATADIR}/ccr/proto/ccr/v1)
+
+install(EXPORT ccrTargets NAMESPACE ccr:: DESTINATION ${CCR_INSTALL_CMAKEDIR})
+configure_package_config_file(${CMAKE_CURRENT_LIST_DIR}/ccrConfig.cmake.in
+  ${PROJECT_BINARY_DIR}/ccrConfig.cmake INSTALL_DESTINATION ${CCR_INSTALL_CMAKEDIR})
+write_basic_package_version_file(${PROJECT_BINARY_DIR}/ccrConfigVersion.cmake
+  VERSION ${PROJECT_VERSION} COMPATIBILITY SameMinorVersion)
+install(FILES ${PROJECT_BINARY_DIR}/ccrConfig.cmake ${PROJECT_BINARY_DIR}/ccrConfigVersion.cmake
+  DESTINATION ${CCR_INSTALL_CMAKEDIR})
+
+# prefix relative to the .pc file itself, so `cmake --install --prefix DIR`
+# (which changes the prefix after configuring) still gives a right file.
+file(RELATIVE_PATH CCR_PC_TO_PREFIX /prefix/${CMAKE_INSTALL_LIBDIR}/pkgconfig /prefix)
+configure_file(${CMAKE_CURRENT_LIST_DIR}/ccr.pc.in ${PROJECT_BINARY_DIR}/ccr.pc @ONLY)
+install(FILES ${PROJECT_BINARY_DIR}/ccr.pc DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig)
+
+# The programs. Targets that another part of the tree adds later (the DDS
+# simulators) are installed when they exist.
+set(CCR_INSTALLED_PROGRAMS ccrd ccr ccr-load)
+foreach(program ccr-sim-driver ccr-sim-tracker)
+  if(TARGET ${program})
+    list(APPEND CCR_INSTALLED_PROGRAMS ${program})
+  endif()
+endforeach()
+install(TARGETS ${CCR_INSTALLED_PROGRAMS} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+# The service's deployment files: the systemd unit and its environment file,
+# as examples to copy into /etc (a package would put them there itself).
+install(FILES ${PROJECT_SOURCE_DIR}/deploy/ccrd.service ${PROJECT_SOURCE_DIR}/deploy/ccrd.env
+  DESTINATION ${CMAKE_INSTALL_DATADIR}/ccr/systemd)
