@@ -4,7 +4,9 @@
 #include <sstream>
 #include <stdexcept>
 
+#include <grpcpp/support/validate_service_config.h>
 #include "ccr/case_io.hpp"
+
 #include "grpc/health/v1/health.grpc.pb.h"
 
 namespace ccr {
@@ -20,12 +22,46 @@ std::string readPem(const std::string& path, const char* what) {
 
 }  // namespace
 
+const char* const kDefaultServiceConfig = R"({
+  "loadBalancingConfig": [{"round_robin": {}}],
+  "methodConfig": [{
+    "name": [{"service": "ccr.v1.ModelService"}, {"service": "grpc.health.v1.Health"}],
+    "retryPolicy": {
+      "maxAttempts": 5,
+      "initialBackoff": "0.02s",
+      "maxBackoff": "0.5s",
+      "backoffMultiplier": 2,
+      "retryableStatusCodes": ["UNAVAILABLE"]
+    }
+  }]
+})";
+
+std::string serviceConfigFromFlag(const std::string& value) {
+  std::string json = value;
+  if (!value.empty() && value.front() == '@') {
+    std::ifstream file(value.substr(1), std::ios::binary);
+    if (!file) throw std::invalid_argument("--service-config " + value.substr(1) + ": cannot open the file");
+    std::stringstream text;
+    text << file.rdbuf();
+    json = text.str();
+  }
+  if (json.empty()) throw std::invalid_argument("--service-config: empty");
+  const std::string problem = grpc::experimental::ValidateServiceConfigJSON(json);
+  if (!problem.empty()) throw std::invalid_argument("--service-config: " + problem);
+  return json;
+}
+
 std::shared_ptr<grpc::Channel> Client::makeChannel(const ClientOptions& options,
                                                    const grpc::ChannelArguments& extra) {
   grpc::ChannelArguments args = extra;
   args.SetMaxReceiveMessageSize(options.max_message_bytes);
   args.SetMaxSendMessageSize(options.max_message_bytes);
   if (options.dedicated_connection) args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
+  args.SetServiceConfigJSON(options.service_config_json.empty() ? kDefaultServiceConfig
+                                                                : options.service_config_json);
+  args.SetInt(GRPC_ARG_ENABLE_RETRIES, 1);
+  // The config is ours: no DNS TXT record may replace it.
+  args.SetInt(GRPC_ARG_SERVICE_CONFIG_DISABLE_RESOLUTION, 1);
   const bool tls = options.tls || !options.tls_ca_file.empty() || !options.tls_cert_file.empty() ||
                    !options.tls_key_file.empty();
   if (!tls) return grpc::CreateCustomChannel(options.target, grpc::InsecureChannelCredentials(), args);

@@ -28,7 +28,9 @@
 namespace ccr {
 
 struct ClientOptions {
-  std::string target = "127.0.0.1:50051";  ///< host:port of ccrd
+  /// Any gRPC target: host:port, dns:///name:port (every address the name
+  /// resolves to), ipv4:a:p1,b:p2 (a fixed list), unix:path.
+  std::string target = "127.0.0.1:50051";
   /// TLS: on when tls is true or any file below is given. ca: PEM roots to
   /// trust (empty: the system's); cert + key: the client certificate (mTLS).
   bool tls = false;
@@ -44,7 +46,25 @@ struct ClientOptions {
   /// A TCP connection of this client's own; else channels to the same
   /// target with the same options share one (gRPC's subchannel pool).
   bool dedicated_connection = false;
+  /// The channel's gRPC service config (JSON): how calls spread over the
+  /// target's addresses and which failures are retried. Empty:
+  /// kDefaultServiceConfig.
+  std::string service_config_json;
 };
+
+/// round_robin over every address of the target (several ccrd replicas
+/// behind one name), and a call that fails UNAVAILABLE (its replica went
+/// away or is draining) tried again, on another replica, up to 5 attempts in
+/// all with backoff 20 ms doubling to at most 500 ms (gRPC adds jitter). Every
+/// ccr RPC is safe to repeat: none changes state but RegisterSystem, which is
+/// idempotent for the same description.
+extern const char* const kDefaultServiceConfig;
+
+/// The value of a --service-config flag: the JSON itself, or @FILE to read
+/// it from a file. Throws std::invalid_argument naming the flag when the file
+/// cannot be read or gRPC refuses the config (checked here, so that a typo
+/// is a usage error rather than every call failing UNAVAILABLE).
+std::string serviceConfigFromFlag(const std::string& value);
 
 class Client {
  public:

@@ -58,11 +58,13 @@ namespace {
 using Clock = std::chrono::steady_clock;
 
 constexpr const char* kUsage =
-    "usage: ccr-load --server HOST:PORT --case CASE.json --duration-s D --concurrency C\n"
+    "usage: ccr-load --server TARGET --case CASE.json --duration-s D --concurrency C\n"
     "                [--rate R] [--rpc solve|jacobian|ik|health] [--perturb-mm X] [--by-id]\n"
     "                [--warmup-s W] [--timeout-ms T] [--tls-ca FILE [--tls-cert FILE --tls-key FILE]]\n"
-    "                [--tls-server-name NAME]\n"
+    "                [--tls-server-name NAME] [--service-config JSON|@FILE]\n"
     "\n"
+    "  --server TARGET    HOST:PORT, dns:///NAME:PORT or ipv4:A:P1,B:P2,... (round robin over\n"
+    "                     every address; a request failing UNAVAILABLE is retried on another)\n"
     "  --duration-s D     measure for D seconds (after the warm-up)\n"
     "  --concurrency C    requests outstanding at once (closed loop), or at most (open loop)\n"
     "  --rate R           open loop: R requests per second on a fixed schedule\n"
@@ -73,6 +75,7 @@ constexpr const char* kUsage =
     "  --by-id            register the system once, then send its id and the actuation\n"
     "  --warmup-s W       run W seconds before measuring (default 1)\n"
     "  --timeout-ms T     deadline of each request (default none)\n"
+    "  --service-config C gRPC service config of the channel instead of ccr's default\n"
     "\n"
     "prints {\"requests\", \"errors\", \"throughput_rps\", \"latency_us\": {\"p50\", \"p90\", \"p99\", "
     "\"max\",\n"
@@ -149,6 +152,12 @@ Settings parseArgs(int argc, char** argv) {
       s.client.tls_key_file = value;
     } else if (arg == "--tls-server-name") {
       s.client.tls_server_name = value;
+    } else if (arg == "--service-config") {
+      try {
+        s.client.service_config_json = ccr::serviceConfigFromFlag(value);
+      } catch (const std::invalid_argument& e) {
+        throw UsageError{e.what()};
+      }
     } else {
       throw UsageError{"unknown option " + arg};
     }

@@ -24,7 +24,10 @@
 namespace ccr::cli {
 
 const char* const kRemoteUsage =
-    "usage: ccr --server HOST:PORT [connection options] <command> ...\n"
+    "usage: ccr --server TARGET [connection options] <command> ...\n"
+    "\n"
+    "TARGET: HOST:PORT, dns:///NAME:PORT (round robin over every address of NAME),\n"
+    "ipv4:A:P1,B:P2,... (a fixed list of replicas), unix:PATH\n"
     "\n"
     "commands (the same JSON and exit status as in-process):\n"
     "  solve CASE.json [--shape-points N] [--pretty]\n"
@@ -46,6 +49,8 @@ const char* const kRemoteUsage =
     "  --tls-ca FILE             use TLS, trusting this CA (PEM)\n"
     "  --tls-cert FILE --tls-key FILE   client certificate (mutual TLS)\n"
     "  --tls-server-name NAME    the name the server certificate carries, if not HOST\n"
+    "  --service-config JSON|@FILE  gRPC service config of the channel (default: round_robin\n"
+    "                            over the target's addresses, UNAVAILABLE retried up to 5 attempts)\n"
     "\n"
     "exit status: 0 converged / serving, 3 not converged / not serving, 2 bad input (one line on\n"
     "stderr naming the field), 1 the server could not be reached or failed\n";
@@ -64,8 +69,9 @@ struct CallFailed {
 
 const std::vector<std::string> kFlagsWithoutValue = {"--pretty", "--tls", "--help"};
 
-const std::vector<std::string> kConnectionOptions = {
-    "--server", "--timeout-ms", "--tls", "--tls-ca", "--tls-cert", "--tls-key", "--tls-server-name"};
+const std::vector<std::string> kConnectionOptions = {"--server",          "--timeout-ms",    "--tls",
+                                                     "--tls-ca",          "--tls-cert",      "--tls-key",
+                                                     "--tls-server-name", "--service-config"};
 
 /// Refuses options of `line` other than `known` and the connection's.
 void allowOnly(const CommandLine& line, std::vector<std::string> known) {
@@ -96,6 +102,13 @@ ClientOptions connection(const CommandLine& line) {
   options.tls_server_name = line.option("--tls-server-name").value_or("");
   if (options.tls_cert_file.empty() != options.tls_key_file.empty())
     throw UsageError{"--tls-cert and --tls-key: give both or neither"};
+  if (auto config = line.option("--service-config")) {
+    try {
+      options.service_config_json = serviceConfigFromFlag(*config);
+    } catch (const std::invalid_argument& e) {
+      throw UsageError{e.what()};
+    }
+  }
   return options;
 }
 

@@ -18,11 +18,26 @@ import json
 import os
 import sys
 
+# The same default as the C++ client's (client/ccr_client.cpp, kDefaultServiceConfig):
+# round_robin over every address of the target, UNAVAILABLE retried on another replica.
+DEFAULT_SERVICE_CONFIG = json.dumps({
+    "loadBalancingConfig": [{"round_robin": {}}],
+    "methodConfig": [{
+        "name": [{"service": "ccr.v1.ModelService"}, {"service": "grpc.health.v1.Health"}],
+        "retryPolicy": {"maxAttempts": 5, "initialBackoff": "0.02s", "maxBackoff": "0.5s",
+                        "backoffMultiplier": 2, "retryableStatusCodes": ["UNAVAILABLE"]},
+    }],
+})
+
 
 def main():
     here = os.path.dirname(os.path.abspath(__file__))
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--server", default="127.0.0.1:50051", help="ccrd address, HOST:PORT")
+    parser.add_argument("--server", default="127.0.0.1:50051",
+                        help="any gRPC target: HOST:PORT, dns:///NAME:PORT, ipv4:A:P1,B:P2,...")
+    parser.add_argument("--service-config", default=None,
+                        help="gRPC service config JSON (default: as ccr's C++ client, round_robin "
+                             "over the target's addresses, UNAVAILABLE retried up to 5 attempts)")
     parser.add_argument("--case", required=True, help="case file (the JSON form of ccr.v1.Case)")
     parser.add_argument("--steps", type=int, default=20, help="trajectory steps")
     parser.add_argument("--step-mm", type=float, default=0.5, help="insertion step of the first robot, mm")
@@ -39,11 +54,15 @@ def main():
     import health_pb2
     import health_pb2_grpc
 
+    options = [("grpc.service_config", args.service_config or DEFAULT_SERVICE_CONFIG),
+               ("grpc.enable_retries", 1),
+               ("grpc.service_config_disable_resolution", 1)]
     if args.tls_ca:
         with open(args.tls_ca, "rb") as f:
-            channel = grpc.secure_channel(args.server, grpc.ssl_channel_credentials(root_certificates=f.read()))
+            channel = grpc.secure_channel(args.server, grpc.ssl_channel_credentials(root_certificates=f.read()),
+                                          options=options)
     else:
-        channel = grpc.insecure_channel(args.server)
+        channel = grpc.insecure_channel(args.server, options=options)
 
     health = health_pb2_grpc.HealthStub(channel).Check(health_pb2.HealthCheckRequest(service="ccr.v1.ModelService"),
                                                        timeout=args.timeout_s)
