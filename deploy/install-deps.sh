@@ -25,6 +25,8 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev openssl
   # deployment checks (systemd-analyze verify/security of deploy/ccrd.service)
   systemd
+  # the replicas-across-hosts test (ip netns, veth, bridge)
+  iproute2
   # metrics
   prometheus-cpp-dev
   # Python client (for /usr/bin/python3)

@@ -94,10 +94,17 @@ endif()
 # against libraries that, in the sanitizer build, need the sanitizer runtime at
 # link time; it checks packaging, which that build does not change.
 add_test(NAME deploy.install_consumer
-         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install/install_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR}
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy/install_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR}
                  ${CMAKE_CURRENT_BINARY_DIR}/install-test)
 set_tests_properties(deploy.install_consumer PROPERTIES LABELS no_sanitizer TIMEOUT 300)
 add_test(NAME deploy.systemd_unit
-         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/install/systemd_test.sh $<TARGET_FILE:ccrd> ${PROJECT_SOURCE_DIR}
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy/systemd_test.sh $<TARGET_FILE:ccrd> ${PROJECT_SOURCE_DIR}
                  ${CMAKE_CURRENT_BINARY_DIR}/systemd-test)
 set_tests_properties(deploy.systemd_unit PROPERTIES TIMEOUT 120)
+# Replicas across hosts in network namespaces the test makes (root; exit 77,
+# a skip, without it, but a failure under CI=true). About 15 s; what it checks
+# is the network path, which the sanitizer build does not change.
+add_test(NAME deploy.netns_replicas
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy/netns_replicas_test.sh ${PROJECT_BINARY_DIR}
+                 ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/netns-replicas-test)
+set_tests_properties(deploy.netns_replicas PROPERTIES LABELS no_sanitizer TIMEOUT 180 SKIP_RETURN_CODE 77)

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The install test: `cmake --install` of the build tree into a fresh prefix,
-# then a separate consumer project (tests/install/consumer) configured against
+# then a separate consumer project (tests/deploy/consumer) configured against
 # that prefix alone with find_package(ccr), built, and run on the paper case;
 # its tips must equal `ccr solve`'s (the installed ccr program's) to 1e-9 mm.
 # The pkg-config file is checked too: it must name the installed headers and
@@ -25,7 +25,7 @@ done
 "$PREFIX/bin/ccrd" --help >/dev/null
 
 # The consumer sees only the prefix (and Debian's own packages).
-cmake -S "$SOURCE/tests/install/consumer" -B "$WORK/consumer" -DCMAKE_BUILD_TYPE=Release \
+cmake -S "$SOURCE/tests/deploy/consumer" -B "$WORK/consumer" -DCMAKE_BUILD_TYPE=Release \
   -DCMAKE_PREFIX_PATH="$PREFIX" -DCMAKE_FIND_USE_PACKAGE_REGISTRY=OFF >"$WORK/consumer-configure.log"
 cmake --build "$WORK/consumer" >"$WORK/consumer-build.log"
 
@@ -50,7 +50,7 @@ export PKG_CONFIG_PATH=$(dirname "$(find "$PREFIX" -name ccr.pc -print -quit)")
 [[ "$(pkg-config --variable=includedir ccr)" -ef "$PREFIX/include" ]] ||
   { echo "ccr.pc: includedir $(pkg-config --variable=includedir ccr) is not $PREFIX/include"; exit 1; }
 # shellcheck disable=SC2046
-c++ -std=c++17 -O1 -o "$WORK/pc_consumer" "$SOURCE/tests/install/consumer/main.cpp" \
+c++ -std=c++17 -O1 -o "$WORK/pc_consumer" "$SOURCE/tests/deploy/consumer/main.cpp" \
   $(pkg-config --cflags --libs ccr)
 "$WORK/pc_consumer" "$CASE" >"$WORK/pc.json"
 cmp -s <(python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); print([r["tip"] for r in d["robots"]])' "$WORK/pc.json") \
