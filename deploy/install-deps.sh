@@ -27,6 +27,8 @@ PACKAGES=(
   systemd
   # the replicas-across-hosts test (ip netns, veth, bridge)
   iproute2
+  # the container and Kubernetes manifests test (YAML)
+  python3-yaml
   # metrics
   prometheus-cpp-dev
   # Python client (for /usr/bin/python3)

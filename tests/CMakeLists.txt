@@ -108,3 +108,8 @@ add_test(NAME deploy.netns_replicas
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy/netns_replicas_test.sh ${PROJECT_BINARY_DIR}
                  ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/netns-replicas-test)
 set_tests_properties(deploy.netns_replicas PROPERTIES LABELS no_sanitizer TIMEOUT 180 SKIP_RETURN_CODE 77)
+# The container and Kubernetes files against the built ccrd (no engine or cluster here).
+add_test(NAME deploy.k8s_manifests
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/deploy/manifests_test.py --ccrd $<TARGET_FILE:ccrd>
+                 --ccr $<TARGET_FILE:ccr> --source ${PROJECT_SOURCE_DIR} --work ${CMAKE_CURRENT_BINARY_DIR}/manifests-test)
+set_tests_properties(deploy.k8s_manifests PROPERTIES TIMEOUT 180)
