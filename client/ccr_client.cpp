@@ -24,8 +24,23 @@ std::string readPem(const std::string& path, const char* what) {
 
 const char* const kDefaultServiceConfig = R"({
   "loadBalancingConfig": [{"round_robin": {}}],
+  "healthCheckConfig": {"serviceName": "ccr.v1.ModelService"},
   "methodConfig": [{
     "name": [{"service": "ccr.v1.ModelService"}, {"service": "grpc.health.v1.Health"}],
+    "retryPolicy": {
+      "maxAttempts": 5,
+      "initialBackoff": "0.02s",
+      "maxBackoff": "0.5s",
+      "backoffMultiplier": 2,
+      "retryableStatusCodes": ["UNAVAILABLE"]
+    }
+  }]
+})";
+
+const char* const kProbeServiceConfig = R"({
+  "loadBalancingConfig": [{"round_robin": {}}],
+  "methodConfig": [{
+    "name": [{"service": "grpc.health.v1.Health"}],
     "retryPolicy": {
       "maxAttempts": 5,
       "initialBackoff": "0.02s",
@@ -60,6 +75,10 @@ std::shared_ptr<grpc::Channel> Client::makeChannel(const ClientOptions& options,
   args.SetServiceConfigJSON(options.service_config_json.empty() ? kDefaultServiceConfig
                                                                 : options.service_config_json);
   args.SetInt(GRPC_ARG_ENABLE_RETRIES, 1);
+  // A restarted server is dialled again within a second or two, not after
+  // gRPC's default backoff of up to 120 s.
+  args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 250);
+  args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 2000);
   // The config is ours: no DNS TXT record may replace it.
   args.SetInt(GRPC_ARG_SERVICE_CONFIG_DISABLE_RESOLUTION, 1);
   const bool tls = options.tls || !options.tls_ca_file.empty() || !options.tls_cert_file.empty() ||
@@ -163,7 +182,12 @@ grpc::Status Client::listSystems(v1::ListSystemsResponse* systems, Timeout timeo
 grpc::Status Client::health(const std::string& service, std::string* status, Timeout timeout) {
   grpc::ClientContext context;
   applyTimeout(&context, timeout);
-  auto health_stub = grpc::health::v1::Health::NewStub(channel_);
+  std::call_once(probe_once_, [this] {
+    ClientOptions probe = options_;
+    probe.service_config_json = kProbeServiceConfig;
+    probe_channel_ = makeChannel(probe);
+  });
+  auto health_stub = grpc::health::v1::Health::NewStub(probe_channel_);
   grpc::health::v1::HealthCheckRequest request;
   request.set_service(service);
   grpc::health::v1::HealthCheckResponse response;

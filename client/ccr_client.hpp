@@ -18,6 +18,7 @@
 #include <chrono>
 #include <functional>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -53,12 +54,15 @@ struct ClientOptions {
 };
 
 /// round_robin over every address of the target (several ccrd replicas
-/// behind one name), and a call that fails UNAVAILABLE (its replica went
+/// behind one name) that reports SERVING on grpc.health.v1 (a draining
+/// replica is left out at once), and a call that fails UNAVAILABLE (its replica went
 /// away or is draining) tried again, on another replica, up to 5 attempts in
 /// all with backoff 20 ms doubling to at most 500 ms (gRPC adds jitter). Every
 /// ccr RPC is safe to repeat: none changes state but RegisterSystem, which is
 /// idempotent for the same description.
 extern const char* const kDefaultServiceConfig;
+/// The health probe's: the same balancing and retries, no health checking.
+extern const char* const kProbeServiceConfig;
 
 /// The value of a --service-config flag: the JSON itself, or @FILE to read
 /// it from a file. Throws std::invalid_argument naming the flag when the file
@@ -95,7 +99,9 @@ class Client {
                               Timeout timeout = kDefault);
   grpc::Status listSystems(v1::ListSystemsResponse* systems, Timeout timeout = kDefault);
   /// grpc.health.v1.Health/Check of `service` ("" is the whole server);
-  /// *status is "SERVING", "NOT_SERVING", ...
+  /// *status is "SERVING", "NOT_SERVING", ... Asked over a channel of its
+  /// own without client-side health checking (kProbeServiceConfig): the
+  /// calls' channel leaves a NOT_SERVING replica out, so it could never say so.
   grpc::Status health(const std::string& service, std::string* status, Timeout timeout = kDefault);
 
   /// One SolveStream: each solve() writes a case and reads its result.
@@ -131,6 +137,8 @@ class Client {
   ClientOptions options_;
   std::shared_ptr<grpc::Channel> channel_;
   std::unique_ptr<v1::ModelService::Stub> stub_;
+  std::once_flag probe_once_;
+  std::shared_ptr<grpc::Channel> probe_channel_;  ///< for health(), made on first use
 };
 
 }  // namespace ccr

@@ -24,7 +24,9 @@
 // trivial-RPC baseline.
 //
 // Prints one JSON object: requests, errors, throughput_rps (successful
-// responses per second), latency_us {p50, p90, p99, max, mean}, cache_hit_ratio
+// responses per second), latency_us {p50, p90, p99, max, mean} of the calls
+// that succeeded, error_latency_us {p50, p99, max} of those that failed (only
+// when some did: an overloaded server's RESOURCE_EXHAUSTED must be fast), cache_hit_ratio
 // (responses that were warm-started), mean_solve_us (the server's own solve
 // time per response, solve and jacobian), error_codes, and the settings.
 #include <grpcpp/grpcpp.h>
@@ -79,7 +81,8 @@ constexpr const char* kUsage =
     "\n"
     "prints {\"requests\", \"errors\", \"throughput_rps\", \"latency_us\": {\"p50\", \"p90\", \"p99\", "
     "\"max\",\n"
-    "\"mean\"}, \"cache_hit_ratio\", ...}; exit 0 if every request succeeded, 1 otherwise, 2 bad usage\n";
+    "\"mean\"} (of the calls that succeeded), \"error_latency_us\" (of those that failed, if any),\n"
+    "\"cache_hit_ratio\", ...}; exit 0 if every request succeeded, 1 otherwise, 2 bad usage\n";
 
 struct UsageError {
   std::string message;
@@ -184,7 +187,8 @@ struct Lane {
   grpc::health::v1::HealthCheckResponse health_response;
   Clock::time_point due;  ///< when the request was due (open loop) or sent
   // Results, touched only by this lane's (sequential) completions.
-  std::vector<float> latencies_us;
+  std::vector<float> latencies_us;        ///< of the calls that succeeded
+  std::vector<float> error_latencies_us;  ///< of the calls that failed (e.g. RESOURCE_EXHAUSTED)
   long long ok = 0, warm = 0;
   double solve_us = 0.0;  ///< the server's solve_time_us, summed (solve and jacobian)
   std::map<int, long long> errors;
@@ -357,7 +361,8 @@ class Load {
   void complete(Lane& lane, const grpc::Status& status) {
     const Clock::time_point now = Clock::now();
     if (lane.due >= measure_from_ && lane.due < end_) {
-      lane.latencies_us.push_back(std::chrono::duration<float, std::micro>(now - lane.due).count());
+      const float latency_us = std::chrono::duration<float, std::micro>(now - lane.due).count();
+      (status.ok() ? lane.latencies_us : lane.error_latencies_us).push_back(latency_us);
       if (status.ok()) {
         ++lane.ok;
         if (s_.rpc == "ik" && lane.ik_response.converged()) {
@@ -416,12 +421,14 @@ class Load {
   }
 
   int report() {
-    std::vector<float> latencies;
+    std::vector<float> latencies, error_latencies;
     long long ok = 0, warm = 0, errors = 0;
     double solve_us = 0.0;
     std::map<int, long long> codes;
     for (const auto& lane : lanes_) {
       latencies.insert(latencies.end(), lane->latencies_us.begin(), lane->latencies_us.end());
+      error_latencies.insert(error_latencies.end(), lane->error_latencies_us.begin(),
+                             lane->error_latencies_us.end());
       ok += lane->ok;
       warm += lane->warm;
       solve_us += lane->solve_us;
@@ -431,11 +438,13 @@ class Load {
       }
     }
     std::sort(latencies.begin(), latencies.end());
-    auto quantile = [&](double p) -> double {
-      if (latencies.empty()) return 0.0;
-      const size_t rank = static_cast<size_t>(std::ceil(p * latencies.size()));
-      return latencies[std::max<size_t>(rank, 1) - 1];
+    std::sort(error_latencies.begin(), error_latencies.end());
+    auto quantileOf = [](const std::vector<float>& sorted, double p) -> double {
+      if (sorted.empty()) return 0.0;
+      const size_t rank = static_cast<size_t>(std::ceil(p * sorted.size()));
+      return sorted[std::max<size_t>(rank, 1) - 1];
     };
+    auto quantile = [&](double p) { return quantileOf(latencies, p); };
     double mean = 0.0;
     for (float l : latencies) mean += l;
     if (!latencies.empty()) mean /= latencies.size();
@@ -460,6 +469,12 @@ class Load {
     if (s_.rpc == "solve" || s_.rpc == "jacobian") {
       std::snprintf(line, sizeof line, ", \"mean_solve_us\": %.2f",
                     ok > 0 ? solve_us / static_cast<double>(ok) : 0.0);
+      out << line;
+    }
+    if (!error_latencies.empty()) {
+      std::snprintf(
+          line, sizeof line, ", \"error_latency_us\": {\"p50\": %.1f, \"p99\": %.1f, \"max\": %.1f}",
+          quantileOf(error_latencies, 0.5), quantileOf(error_latencies, 0.99), error_latencies.back());
       out << line;
     }
     out << ", \"error_codes\": {";
