@@ -113,3 +113,8 @@ add_test(NAME deploy.k8s_manifests
          COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/deploy/manifests_test.py --ccrd $<TARGET_FILE:ccrd>
                  --ccr $<TARGET_FILE:ccr> --source ${PROJECT_SOURCE_DIR} --work ${CMAKE_CURRENT_BINARY_DIR}/manifests-test)
 set_tests_properties(deploy.k8s_manifests PROPERTIES TIMEOUT 180)
+# A full disk under the cache file (root: a tmpfs in a mount namespace of its own).
+add_test(NAME deploy.full_disk
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy/full_disk_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR}
+                 ${CMAKE_CURRENT_BINARY_DIR}/full-disk-test)
+set_tests_properties(deploy.full_disk PROPERTIES TIMEOUT 180 SKIP_RETURN_CODE 77)
