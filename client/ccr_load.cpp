@@ -1,7 +1,8 @@
 // ccr-load: the load generator of ccrd (Debian has no gRPC load tool).
 //
 //   ccr-load --server HOST:PORT --case CASE.json --duration-s D --concurrency C
-//            [--rate R] [--rpc solve|jacobian|ik|health] [--perturb-mm X] [--by-id]
+//            [--rate R] [--rpc solve|jacobian|ik|workspace|mixed|health] [--walk trajectory|random]
+//            [--perturb-mm X] [--by-id] [--workspace-samples N] [--seed S]
 //            [--warmup-s W] [--timeout-ms T] [--tls-ca F [--tls-cert F --tls-key F]]
 //
 // Closed loop by default: C requests outstanding, each answered one replaced
@@ -15,13 +16,19 @@
 // per request, lanes and robots out of phase. Consecutive requests of a lane
 // are close (as a planning loop's are), and revisits come near but rarely
 // exactly to earlier points, so the warm-start cache is exercised honestly.
+// --walk random instead draws every input of every robot uniformly inside its
+// limits at each request (seeded per lane by --seed): far apart, so nearly
+// every solve is cold, as for a planner sampling its configuration space.
 // --by-id registers the case's system once and sends only its id and the
 // actuation (the planning-tool style); otherwise every request carries the
 // whole case. --rpc ik follows the first robot's tip along the trajectory:
 // each lane's next target is the tip at its next trajectory point (computed
 // in-process once, for 128 points), and each IK starts from the lane's last
 // answer, as a planner tracking a path would. --rpc health is the
-// trivial-RPC baseline.
+// trivial-RPC baseline. --rpc workspace asks for a small workspace (--workspace-samples,
+// default 50, the streamed progress read to the end); --rpc mixed cycles
+// through 20 calls: 14 solve, 3 jacobian, 2 ik, 1 workspace (a planning
+// tool's day), and reports the calls of each kind that succeeded.
 //
 // Prints one JSON object: requests, errors, throughput_rps (successful
 // responses per second), latency_us {p50, p90, p99, max, mean} of the calls
@@ -44,6 +51,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <random>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -61,7 +69,8 @@ using Clock = std::chrono::steady_clock;
 
 constexpr const char* kUsage =
     "usage: ccr-load --server TARGET --case CASE.json --duration-s D --concurrency C\n"
-    "                [--rate R] [--rpc solve|jacobian|ik|health] [--perturb-mm X] [--by-id]\n"
+    "                [--rate R] [--rpc solve|jacobian|ik|workspace|mixed|health] [--walk trajectory|random]\n"
+    "                [--perturb-mm X] [--by-id] [--workspace-samples N] [--seed S]\n"
     "                [--warmup-s W] [--timeout-ms T] [--tls-ca FILE [--tls-cert FILE --tls-key FILE]]\n"
     "                [--tls-server-name NAME] [--service-config JSON|@FILE]\n"
     "\n"
@@ -71,7 +80,12 @@ constexpr const char* kUsage =
     "  --concurrency C    requests outstanding at once (closed loop), or at most (open loop)\n"
     "  --rate R           open loop: R requests per second on a fixed schedule\n"
     "  --rpc NAME         solve (default), jacobian, ik (tracking the tip's trajectory), or health\n"
-    "                     (the trivial-RPC baseline)\n"
+    "                     (the trivial-RPC baseline), workspace (a small Workspace call), mixed\n"
+    "                     (of every 20 calls: 14 solve, 3 jacobian, 2 ik, 1 workspace)\n"
+    "  --walk W           trajectory (default: each lane's insertions along a sine, about X mm per\n"
+    "                     call) or random (every input uniform inside its limits: cold solves)\n"
+    "  --workspace-samples N  samples of each workspace call (default 50)\n"
+    "  --seed S           the random walk's seed (default 1; lane i uses S + i)\n"
     "  --perturb-mm X     actuation step per request along each lane's trajectory (default 0.1;\n"
     "                     0: every request the same)\n"
     "  --by-id            register the system once, then send its id and the actuation\n"
@@ -95,6 +109,9 @@ struct Settings {
   int concurrency = 0;
   double rate = 0.0;
   std::string rpc = "solve";
+  bool random_walk = false;
+  int workspace_samples = 50;
+  unsigned seed = 1;
   double perturb_mm = 0.1;
   bool by_id = false;
   double warmup_s = 1.0;
@@ -138,9 +155,18 @@ Settings parseArgs(int argc, char** argv) {
     } else if (arg == "--rate") {
       s.rate = parseNumber(arg, value, 0.001, 1e7);
     } else if (arg == "--rpc") {
-      if (value != "solve" && value != "jacobian" && value != "ik" && value != "health")
-        throw UsageError{"--rpc: \"" + value + "\" is not solve, jacobian, ik or health"};
+      if (value != "solve" && value != "jacobian" && value != "ik" && value != "workspace" &&
+          value != "mixed" && value != "health")
+        throw UsageError{"--rpc: \"" + value + "\" is not solve, jacobian, ik, workspace, mixed or health"};
       s.rpc = value;
+    } else if (arg == "--walk") {
+      if (value != "trajectory" && value != "random")
+        throw UsageError{"--walk: \"" + value + "\" is not trajectory or random"};
+      s.random_walk = value == "random";
+    } else if (arg == "--workspace-samples") {
+      s.workspace_samples = static_cast<int>(parseNumber(arg, value, 1, 1e6));
+    } else if (arg == "--seed") {
+      s.seed = static_cast<unsigned>(parseNumber(arg, value, 0, 4294967295.0));
     } else if (arg == "--perturb-mm") {
       s.perturb_mm = parseNumber(arg, value, 0, 1000);
     } else if (arg == "--warmup-s") {
@@ -171,6 +197,38 @@ Settings parseArgs(int argc, char** argv) {
   return s;
 }
 
+/// The calls --rpc can make (mixed: one of the first four per call).
+enum class Call { kSolve, kJacobian, kIk, kWorkspace, kHealth };
+constexpr int kCallKinds = 5;
+const char* const kCallNames[kCallKinds] = {"solve", "jacobian", "ik", "workspace", "health"};
+
+/// A Workspace call (server streaming) on the callback API: reads the
+/// progress messages to the last, then reports the status.
+class WorkspaceCall : public grpc::ClientReadReactor<ccr::v1::WorkspaceProgress> {
+ public:
+  WorkspaceCall(ccr::v1::ModelService::Stub* stub, grpc::ClientContext* context,
+                const ccr::v1::WorkspaceRequest* request, std::function<void(grpc::Status)> done)
+      : done_(std::move(done)) {
+    stub->async()->Workspace(context, request, this);
+    StartRead(&progress_);
+    StartCall();
+  }
+  void OnReadDone(bool ok) override {
+    if (!ok) return;
+    if (progress_.has_result()) converged_ = progress_.result().converged();
+    StartRead(&progress_);
+  }
+  // The last callback: the lane may issue its next call from here, so the
+  // reactor itself is released one call later (Lane::previous_workspace).
+  void OnDone(const grpc::Status& status) override { done_(status); }
+  long long converged() const { return converged_; }
+
+ private:
+  std::function<void(grpc::Status)> done_;
+  ccr::v1::WorkspaceProgress progress_;
+  long long converged_ = -1;
+};
+
 /// One outstanding-request slot with its own trajectory.
 struct Lane {
   int index = 0;
@@ -185,11 +243,16 @@ struct Lane {
   std::vector<ccr::Actuation> ik_start;  ///< the lane's last IK answer
   grpc::health::v1::HealthCheckRequest health_request;
   grpc::health::v1::HealthCheckResponse health_response;
-  Clock::time_point due;  ///< when the request was due (open loop) or sent
+  ccr::v1::WorkspaceRequest workspace_request;
+  std::unique_ptr<WorkspaceCall> workspace, previous_workspace;
+  std::mt19937_64 rng;       ///< --walk random
+  Call call = Call::kSolve;  ///< what the outstanding call is
+  Clock::time_point due;     ///< when the request was due (open loop) or sent
   // Results, touched only by this lane's (sequential) completions.
   std::vector<float> latencies_us;        ///< of the calls that succeeded
   std::vector<float> error_latencies_us;  ///< of the calls that failed (e.g. RESOURCE_EXHAUSTED)
   long long ok = 0, warm = 0;
+  long long ok_by_call[kCallKinds] = {};
   double solve_us = 0.0;  ///< the server's solve_time_us, summed (solve and jacobian)
   std::map<int, long long> errors;
 };
@@ -204,6 +267,7 @@ class Load {
     for (int i = 0; i < s_.concurrency; ++i) {
       lanes_.push_back(std::make_unique<Lane>());
       lanes_.back()->index = i;
+      lanes_.back()->rng.seed(s_.seed + static_cast<unsigned>(i));
     }
   }
 
@@ -236,9 +300,11 @@ class Load {
     const ccr::CaseSpec spec = ccr::caseFromProto(base_case_);
     const ccr::System system = ccr::System::build(spec);  // bad input fails here, not 10^5 times
     nominal_ = system.nominalActuation();
-    for (const ccr::Robot& robot : system.robots())
+    for (const ccr::Robot& robot : system.robots()) {
       insertion_max_.push_back(robot.segments.front().length_mm);
-    if (s_.rpc == "ik") prepareTargets(spec, system);
+      limits_.push_back(robot.limits);
+    }
+    if (s_.rpc == "ik" || s_.rpc == "mixed") prepareTargets(spec, system);
     if (s_.by_id) {
       ccr::Client client(s_.client);
       ccr::v1::SystemInfo info;
@@ -263,8 +329,23 @@ class Load {
     return q;
   }
 
-  void buildCase(const Lane& lane, ccr::v1::Case* request) const {
-    const std::vector<ccr::Actuation> q = actuationAt(lane, lane.step);
+  /// The lane's next actuation: along its trajectory, or drawn inside the limits.
+  std::vector<ccr::Actuation> nextActuation(Lane& lane) const {
+    if (!s_.random_walk) return actuationAt(lane, lane.step);
+    std::vector<ccr::Actuation> q = nominal_;
+    auto draw = [&lane](const ccr::Range& range) {
+      return std::uniform_real_distribution<double>(range.lo, range.hi)(lane.rng);
+    };
+    for (size_t r = 0; r < q.size(); ++r) {
+      q[r].insertion_mm = draw(limits_[r].insertion_mm);
+      q[r].rotation_rad = draw(limits_[r].rotation_rad);
+      q[r].curvature_per_mm = draw(limits_[r].curvature_per_mm);
+    }
+    return q;
+  }
+
+  void buildCase(Lane& lane, ccr::v1::Case* request) const {
+    const std::vector<ccr::Actuation> q = nextActuation(lane);
     if (s_.by_id) {
       request->Clear();
       request->set_system_id(system_id_);
@@ -342,20 +423,45 @@ class Load {
     if (s_.timeout_ms > 0)
       lane.context->set_deadline(std::chrono::system_clock::now() + std::chrono::milliseconds(s_.timeout_ms));
     lane.due = due;
+    lane.call = callFor(lane);
+    lane.previous_workspace = std::move(lane.workspace);
     auto done = [this, &lane](grpc::Status status) { complete(lane, status); };
-    if (s_.rpc == "health") {
-      health_->async()->Check(lane.context.get(), &lane.health_request, &lane.health_response, done);
-    } else if (s_.rpc == "ik") {
-      buildIk(lane);
-      stub_->async()->InverseKinematics(lane.context.get(), &lane.ik_request, &lane.ik_response, done);
-    } else if (s_.rpc == "jacobian") {
-      buildCase(lane, lane.jacobian_request.mutable_problem());
-      stub_->async()->Jacobian(lane.context.get(), &lane.jacobian_request, &lane.jacobian_response, done);
-    } else {
-      buildCase(lane, &lane.case_request);
-      stub_->async()->Solve(lane.context.get(), &lane.case_request, &lane.solve_response, done);
+    switch (lane.call) {
+      case Call::kHealth:
+        health_->async()->Check(lane.context.get(), &lane.health_request, &lane.health_response, done);
+        break;
+      case Call::kIk:
+        buildIk(lane);
+        stub_->async()->InverseKinematics(lane.context.get(), &lane.ik_request, &lane.ik_response, done);
+        break;
+      case Call::kJacobian:
+        buildCase(lane, lane.jacobian_request.mutable_problem());
+        stub_->async()->Jacobian(lane.context.get(), &lane.jacobian_request, &lane.jacobian_response, done);
+        break;
+      case Call::kWorkspace:
+        buildCase(lane, lane.workspace_request.mutable_problem());
+        lane.workspace_request.set_samples(s_.workspace_samples);
+        lane.workspace_request.set_progress_every(s_.workspace_samples);
+        lane.workspace =
+            std::make_unique<WorkspaceCall>(stub_.get(), lane.context.get(), &lane.workspace_request, done);
+        break;
+      case Call::kSolve:
+        buildCase(lane, &lane.case_request);
+        stub_->async()->Solve(lane.context.get(), &lane.case_request, &lane.solve_response, done);
+        break;
     }
     ++lane.step;
+  }
+
+  /// --rpc mixed: of every 20 calls of a lane, 14 solve, 3 jacobian, 2 ik, 1 workspace.
+  Call callFor(const Lane& lane) const {
+    if (s_.rpc == "health") return Call::kHealth;
+    if (s_.rpc == "ik") return Call::kIk;
+    if (s_.rpc == "jacobian") return Call::kJacobian;
+    if (s_.rpc == "workspace") return Call::kWorkspace;
+    if (s_.rpc == "solve") return Call::kSolve;
+    const long long k = (lane.step + lane.index) % 20;
+    return k < 14 ? Call::kSolve : k < 17 ? Call::kJacobian : k < 19 ? Call::kIk : Call::kWorkspace;
   }
 
   void complete(Lane& lane, const grpc::Status& status) {
@@ -365,19 +471,20 @@ class Load {
       (status.ok() ? lane.latencies_us : lane.error_latencies_us).push_back(latency_us);
       if (status.ok()) {
         ++lane.ok;
-        if (s_.rpc == "ik" && lane.ik_response.converged()) {
+        ++lane.ok_by_call[static_cast<int>(lane.call)];
+        if (lane.call == Call::kIk && lane.ik_response.converged()) {
           lane.ik_start.clear();
           for (const auto& a : lane.ik_response.actuation())
             lane.ik_start.push_back({a.insertion_mm(), a.rotation_rad(), a.curvature_per_mm()});
         }
-        const bool warm = s_.rpc == "solve"      ? lane.solve_response.warm_start().warm_started()
-                          : s_.rpc == "jacobian" ? lane.jacobian_response.warm_start().warm_started()
-                          : s_.rpc == "ik"       ? lane.ik_response.warm_start().warm_started()
-                                                 : false;
+        const bool warm = lane.call == Call::kSolve      ? lane.solve_response.warm_start().warm_started()
+                          : lane.call == Call::kJacobian ? lane.jacobian_response.warm_start().warm_started()
+                          : lane.call == Call::kIk       ? lane.ik_response.warm_start().warm_started()
+                                                         : false;
         if (warm) ++lane.warm;
-        lane.solve_us += s_.rpc == "solve"      ? lane.solve_response.solve_time_us()
-                         : s_.rpc == "jacobian" ? lane.jacobian_response.solve().solve_time_us()
-                                                : 0.0;
+        lane.solve_us += lane.call == Call::kSolve      ? lane.solve_response.solve_time_us()
+                         : lane.call == Call::kJacobian ? lane.jacobian_response.solve().solve_time_us()
+                                                        : 0.0;
       } else {
         ++lane.errors[static_cast<int>(status.error_code())];
       }
@@ -423,6 +530,7 @@ class Load {
   int report() {
     std::vector<float> latencies, error_latencies;
     long long ok = 0, warm = 0, errors = 0;
+    long long ok_by_call[kCallKinds] = {};
     double solve_us = 0.0;
     std::map<int, long long> codes;
     for (const auto& lane : lanes_) {
@@ -431,6 +539,7 @@ class Load {
                              lane->error_latencies_us.end());
       ok += lane->ok;
       warm += lane->warm;
+      for (int c = 0; c < kCallKinds; ++c) ok_by_call[c] += lane->ok_by_call[c];
       solve_us += lane->solve_us;
       for (const auto& [code, n] : lane->errors) {
         codes[code] += n;
@@ -466,10 +575,17 @@ class Load {
                   latencies.empty() ? 0.0 : latencies.back(), mean,
                   ok > 0 ? static_cast<double>(warm) / static_cast<double>(ok) : 0.0);
     out << line;
-    if (s_.rpc == "solve" || s_.rpc == "jacobian") {
-      std::snprintf(line, sizeof line, ", \"mean_solve_us\": %.2f",
-                    ok > 0 ? solve_us / static_cast<double>(ok) : 0.0);
+    const long long solved =
+        ok_by_call[static_cast<int>(Call::kSolve)] + ok_by_call[static_cast<int>(Call::kJacobian)];
+    if (solved > 0) {
+      std::snprintf(line, sizeof line, ", \"mean_solve_us\": %.2f", solve_us / static_cast<double>(solved));
       out << line;
+    }
+    if (s_.rpc == "mixed") {
+      out << ", \"ok_by_rpc\": {";
+      for (int c = 0; c < kCallKinds - 1; ++c)
+        out << (c ? ", " : "") << "\"" << kCallNames[c] << "\": " << ok_by_call[c];
+      out << "}";
     }
     if (!error_latencies.empty()) {
       std::snprintf(
@@ -487,9 +603,9 @@ class Load {
     std::snprintf(
         line, sizeof line,
         "}, \"rpc\": \"%s\", \"mode\": \"%s\", \"concurrency\": %d, \"rate\": %.1f, \"duration_s\": "
-        "%.3f, \"perturb_mm\": %g, \"by_id\": %s}",
+        "%.3f, \"perturb_mm\": %g, \"walk\": \"%s\", \"by_id\": %s}",
         s_.rpc.c_str(), s_.rate > 0 ? "open" : "closed", s_.concurrency, s_.rate, measured_s, s_.perturb_mm,
-        s_.by_id ? "true" : "false");
+        s_.random_walk ? "random" : "trajectory", s_.by_id ? "true" : "false");
     out << line;
     std::cout << out.str() << std::endl;
     return errors == 0 ? 0 : 1;
@@ -502,6 +618,7 @@ class Load {
   ccr::v1::Case base_case_;
   std::vector<ccr::Actuation> nominal_;
   std::vector<double> insertion_max_;
+  std::vector<ccr::ActuationLimits> limits_;
   std::string system_id_;
   static constexpr int kTargets = 128;
   /// The trajectory's period in steps (2 pi / omega, omega = 0.05): the
