@@ -255,6 +255,7 @@ struct Lane {
   long long ok_by_call[kCallKinds] = {};
   double solve_us = 0.0;  ///< the server's solve_time_us, summed (solve and jacobian)
   std::map<int, long long> errors;
+  std::map<int, std::string> first_error;  ///< the first message of each code
 };
 
 class Load {
@@ -486,7 +487,8 @@ class Load {
                          : lane.call == Call::kJacobian ? lane.jacobian_response.solve().solve_time_us()
                                                         : 0.0;
       } else {
-        ++lane.errors[static_cast<int>(status.error_code())];
+        const int code = static_cast<int>(status.error_code());
+        if (++lane.errors[code] == 1) lane.first_error[code] = status.error_message();
       }
       std::lock_guard lock(mutex_);
       last_completion_ = std::max(last_completion_, now);
@@ -533,6 +535,7 @@ class Load {
     long long ok_by_call[kCallKinds] = {};
     double solve_us = 0.0;
     std::map<int, long long> codes;
+    std::map<int, std::string> messages;
     for (const auto& lane : lanes_) {
       latencies.insert(latencies.end(), lane->latencies_us.begin(), lane->latencies_us.end());
       error_latencies.insert(error_latencies.end(), lane->error_latencies_us.begin(),
@@ -541,6 +544,7 @@ class Load {
       warm += lane->warm;
       for (int c = 0; c < kCallKinds; ++c) ok_by_call[c] += lane->ok_by_call[c];
       solve_us += lane->solve_us;
+      for (const auto& [code, message] : lane->first_error) messages.emplace(code, message);
       for (const auto& [code, n] : lane->errors) {
         codes[code] += n;
         errors += n;
@@ -600,12 +604,28 @@ class Load {
           << "\": " << n;
       first = false;
     }
-    std::snprintf(
-        line, sizeof line,
-        "}, \"rpc\": \"%s\", \"mode\": \"%s\", \"concurrency\": %d, \"rate\": %.1f, \"duration_s\": "
-        "%.3f, \"perturb_mm\": %g, \"walk\": \"%s\", \"by_id\": %s}",
-        s_.rpc.c_str(), s_.rate > 0 ? "open" : "closed", s_.concurrency, s_.rate, measured_s, s_.perturb_mm,
-        s_.random_walk ? "random" : "trajectory", s_.by_id ? "true" : "false");
+    out << "}";
+    if (!messages.empty()) {
+      // What the server (or gRPC) said, once per code: the first seen.
+      out << ", \"error_messages\": {";
+      first = true;
+      for (const auto& [code, message] : messages) {
+        std::string escaped;
+        for (char c : message) {
+          if (c == '"' || c == '\\') escaped += '\\';
+          if (static_cast<unsigned char>(c) >= 0x20) escaped += c;
+        }
+        out << (first ? "" : ", ") << "\"" << (code >= 0 && code <= 16 ? kNames[code] : "UNKNOWN") << "\": \""
+            << escaped << "\"";
+        first = false;
+      }
+      out << "}";
+    }
+    std::snprintf(line, sizeof line,
+                  ", \"rpc\": \"%s\", \"mode\": \"%s\", \"concurrency\": %d, \"rate\": %.1f, \"duration_s\": "
+                  "%.3f, \"perturb_mm\": %g, \"walk\": \"%s\", \"by_id\": %s}",
+                  s_.rpc.c_str(), s_.rate > 0 ? "open" : "closed", s_.concurrency, s_.rate, measured_s,
+                  s_.perturb_mm, s_.random_walk ? "random" : "trajectory", s_.by_id ? "true" : "false");
     out << line;
     std::cout << out.str() << std::endl;
     return errors == 0 ? 0 : 1;

@@ -201,7 +201,7 @@ class ModelServiceImpl::WorkspaceCall final : public grpc::ServerWriteReactor<v1
   }
   void OnCancel() override { cancelled_.store(true, std::memory_order_relaxed); }
   void OnDone() override {
-    if (admitted_) service_.release();
+    if (admitted_) service_.release();  // refused or never finished (see doFinish)
     service_.finished(Rpc::kWorkspace, code_, start_);
     delete this;
   }
@@ -232,6 +232,12 @@ class ModelServiceImpl::WorkspaceCall final : public grpc::ServerWriteReactor<v1
 
   void doFinish() {
     code_ = status_.error_code();
+    // The sampling is over: its admission ends now, not when OnDone comes
+    // (as for unary calls, UnaryCall::finish).
+    if (admitted_) {
+      admitted_ = false;
+      service_.release();
+    }
     if (status_.ok()) {
       final_.set_done(final_.result().samples());
       final_.set_total(final_.result().samples());

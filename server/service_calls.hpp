@@ -77,13 +77,20 @@ class ModelServiceImpl::UnaryCall final : public grpc::ServerUnaryReactor {
 
   void OnCancel() override { cancelled_.store(true, std::memory_order_relaxed); }
   void OnDone() override {
-    if (admitted_) service_.release();
     service_.finished(rpc_, code_, start_);
     delete this;
   }
 
+  /// The work is done, so its admission ends here. OnDone comes only once
+  /// gRPC has sent the response and cleaned up, which on a busy machine lags
+  /// behind: counted until then, a closed-loop client of 32 lanes was refused
+  /// RESOURCE_EXHAUSTED by a limit of 256 (deploy/load-test.sh, warm-full-case).
   void finish(const grpc::Status& status) {
     code_ = status.error_code();
+    if (admitted_) {
+      admitted_ = false;
+      service_.release();
+    }
     Finish(status);
   }
   const std::atomic<bool>* cancelFlag() const { return &cancelled_; }

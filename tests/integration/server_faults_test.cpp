@@ -241,3 +241,24 @@ TEST_F(ServerTest, OverloadAtThreeTimesCapacityIsRefusedFastAndTheAdmittedKeepTh
 
 }  // namespace
 }  // namespace ccr::test
+
+namespace ccr::test {
+namespace {
+
+TEST_F(ServerTest, AClosedLoopClientWithinTheInFlightLimitIsNeverRefused) {
+  // A call's admission ends when its work is done, before the response is
+  // sent, so a client that waits for each answer before its next call can
+  // never be over the limit with at most that many lanes. Counted until
+  // gRPC's OnDone instead (before 2026-12-18), this very run was refused
+  // 1472-2583 of about 10 500 calls in three tries on a busy machine.
+  Ccrd ccrd(dir_, {"--max-in-flight", "8", "--workers", "2"});
+  ASSERT_TRUE(ccrd.ok());
+  const ProgramRun run =
+      runProgram(dir_, {CCR_LOAD_BIN, "--server", ccrd.target(), "--case", dataFile("paper-supportive.json"),
+                        "--duration-s", "2", "--warmup-s", "0.2", "--concurrency", "8", "--rpc", "jacobian"});
+  EXPECT_EQ(run.status, 0) << run.out << run.err;
+  EXPECT_EQ(loadFigure(run.out, "errors"), 0) << run.out;
+}
+
+}  // namespace
+}  // namespace ccr::test
