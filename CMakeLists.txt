@@ -39,6 +39,17 @@ if(CCR_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 endif()
+# Fuzzing (tests/fuzz/, clang's libFuzzer): coverage instrumentation and the
+# sanitizers for every object; only the fuzz targets link the fuzzer's main.
+option(CCR_FUZZ "Build the libFuzzer targets of tests/fuzz (needs clang)" OFF)
+if(CCR_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "CCR_FUZZ needs clang (-DCMAKE_CXX_COMPILER=clang++ -DCMAKE_C_COMPILER=clang)")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 find_package(Threads REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
@@ -84,6 +95,10 @@ target_link_libraries(ccr PRIVATE ccr_io ccr_model)
 # --- ccrd (server/) and its client library, remote CLI and load generator (client/) ---
 add_subdirectory(server)
 add_subdirectory(client)
+
+if(CCR_FUZZ)
+  add_subdirectory(tests/fuzz)
+endif()
 
 if(CCR_BUILD_TESTS)
   enable_testing()

@@ -29,6 +29,8 @@ PACKAGES=(
   iproute2
   # the container and Kubernetes manifests test (YAML)
   python3-yaml
+  # fuzzing (tests/fuzz: clang's libFuzzer and sanitizer runtimes)
+  clang libclang-rt-14-dev
   # metrics
   prometheus-cpp-dev
   # Python client (for /usr/bin/python3)

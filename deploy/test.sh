@@ -3,7 +3,9 @@
 # Debian 12 machine, install the dependencies, then
 #   1. check the formatting of the project's own C/C++ sources (clang-format),
 #   2. build Release into build/ and run every test (ctest),
-#   3. build with AddressSanitizer + UndefinedBehaviorSanitizer into build-asan/
+#   3. build the libFuzzer targets with clang into build-fuzz/ and run each for
+#      a bounded time (CCR_FUZZ_SECONDS, default 20),
+#   4. build with AddressSanitizer + UndefinedBehaviorSanitizer into build-asan/
 #      and run every test again, with CCR_SANITIZER_BUILD=1 in the environment.
 # A failing stage does not stop the independent ones; a summary comes at the end
 # and the exit status is non-zero if anything failed.
@@ -19,7 +21,8 @@
 # runs 10-30 times slower there), so a long test should shorten itself when it sees it;
 # a test labelled `no_sanitizer` (ctest LABELS property) is left out of that run.
 # Tests run two at a time, so none may rely on having a core to itself.
-# The whole script must stay under 15 minutes on 2 cores.
+# The whole script must stay under 20 minutes on 2 cores (CI allows 90; the
+# rest is headroom for a slow host).
 set -uo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -65,7 +68,7 @@ print_summary() {
   echo "==================== summary ===================="
   printf '%s\n' "${SUMMARY[@]}"
   printf 'total: %dm%02ds' $((total / 60)) $((total % 60))
-  if ((total > 900)); then printf '  (over the 15 min budget)'; fi
+  if ((total > 1200)); then printf "  (over the 20 min budget)"; fi
   echo
   if ((${#FAILED[@]} == 0)); then
     echo "RESULT: PASS"
@@ -165,6 +168,23 @@ run_stage "clang-format" format_check
 
 configure_build_test "release" build -- \
   -DCMAKE_BUILD_TYPE=Release -DCCR_SANITIZE=OFF -DCCR_BUILD_TESTS=ON
+
+# Fuzzing, bounded: the libFuzzer targets of tests/fuzz (clang, with ASan and
+# UBSan) over the case JSON parser and validator and over the wire message
+# path, CCR_FUZZ_SECONDS (default 20) each from the reference cases. A long run:
+#   tests/fuzz/run_fuzz.sh build-fuzz . build-fuzz/long -runs=1000000
+fuzz_build() {
+  configure build-fuzz -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_C_COMPILER=clang \
+    -DCCR_FUZZ=ON -DCCR_BUILD_TESTS=OFF "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1" &&
+    cmake --build build-fuzz -j "$JOBS" --target ccr_fuzzers
+}
+FUZZ_SECONDS=${CCR_FUZZ_SECONDS:-20}
+if run_stage "fuzz: build" fuzz_build; then
+  run_stage "fuzz: 2 x ${FUZZ_SECONDS} s" "$ROOT/tests/fuzz/run_fuzz.sh" "$ROOT/build-fuzz" "$ROOT" \
+    "$ROOT/build-fuzz/fuzz-run" "-max_total_time=$FUZZ_SECONDS"
+else
+  skip_stage "fuzz: run" "build failed"
+fi
 
 # Sanitizer build at -O1 with line tables (-g1): reports name file:line, and on
 # this code it both compiles about twice as fast as -O2 -g (the Eigen-heavy solver
