@@ -81,6 +81,11 @@ target_link_libraries(ccr_io PUBLIC ccr_model ccr_proto)
 add_executable(ccr client/ccr_main.cpp)
 target_link_libraries(ccr PRIVATE ccr_io ccr_model)
 
+# --- the DDS types (idl/): Cyclone DDS, found here so that server/, client/
+# --- and tests/ all see its imported targets ---
+find_package(CycloneDDS REQUIRED)
+add_subdirectory(idl)
+
 # --- ccrd (server/) and its client library, remote CLI and load generator (client/) ---
 add_subdirectory(server)
 add_subdirectory(client)

@@ -53,6 +53,12 @@ set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CCR_DEFAULT_SYS
 file(READ ${CCR_DEFAULT_SYSTEM_JSON} CCR_DEFAULT_SYSTEM_TEXT)
 configure_file(default_system.cpp.in ${CCR_GEN_DIR}/ccrd/default_system.cpp @ONLY)
 
+# --- DDS (Cyclone, idl/): the RAII wrappers, topics and sample conversions
+# --- that ccrd's bridge, the DDS tools and the tests share ---
+add_library(ccr_dds STATIC dds_convert.cpp)
+target_include_directories(ccr_dds PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(ccr_dds PUBLIC ccr_dds_types ccr_io ccr_model)
+
 # --- the service, everything but main() (the tests reuse none of it: they
 # --- start the real ccrd) ---
 add_library(ccrd_core STATIC
@@ -62,13 +68,14 @@ add_library(ccrd_core STATIC
   metrics.cpp
   service.cpp
   service_analysis.cpp
+  dds_bridge.cpp
   ${CCR_GEN_DIR}/ccrd/config.pb.cc
   ${CCR_GEN_DIR}/ccrd/default_system.cpp)
 target_include_directories(ccrd_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CCR_GEN_DIR}/ccrd)
 # json_scan.hpp (the config file gets the case files' first look) is private to the library.
 target_include_directories(ccrd_core PRIVATE ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(ccrd_core PUBLIC
-  ccr_warm_cache ccr_io ccr_model ccr_grpc_proto
+  ccr_warm_cache ccr_io ccr_model ccr_grpc_proto ccr_dds
   gRPC::grpc++ gRPC::grpc++_reflection prometheus-cpp::pull Boost::headers OpenSSL::Crypto Threads::Threads)
 set_source_files_properties(${CCR_GEN_DIR}/ccrd/config.pb.cc PROPERTIES COMPILE_OPTIONS -w)
 

@@ -3,7 +3,7 @@
 //   ccrd [--config FILE] [--listen 127.0.0.1:50051] [--option value ...]   (ccrd --help)
 //
 // Start-up: configuration, the warm-start cache file, the built-in default
-// system, metrics, the worker pool, the gRPC server (health SERVING). On
+// system, the DDS bridge (--dds), metrics, the worker pool, the gRPC server (health SERVING). On
 // SIGTERM or SIGINT: health NOT_SERVING, new requests refused, in-flight ones
 // finish (up to --drain-timeout-s), the cache is saved, exit 0. Exit 2 for a
 // bad configuration, 1 when the service cannot start.
@@ -23,6 +23,8 @@
 
 #include "ccr/case_io.hpp"
 #include "config.hpp"
+#include "dds_bridge.hpp"
+#include "dds_entities.hpp"
 #include "engine.hpp"
 #include "metrics.hpp"
 #include "service.hpp"
@@ -107,6 +109,18 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals) {
     }
   }
 
+  // The DDS bridge: its own worker and workspaces, the same registered systems.
+  std::unique_ptr<DdsBridge> bridge;
+  if (config.dds().enabled()) {
+    try {
+      bridge = std::make_unique<DdsBridge>(config, registry);
+    } catch (const ccr::dds::DdsError& e) {
+      log(std::string("cannot start the DDS bridge: ") + e.what());
+      return 1;
+    }
+    log(bridge->describe());
+  }
+
   Metrics metrics(config.metrics_listen(), cache_on ? &cache : nullptr);
   const int workers = workerCount(config);
   boost::asio::thread_pool pool(static_cast<size_t>(workers));
@@ -169,6 +183,7 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals) {
   // timeout) is cancelled shortly.
   server->Shutdown(std::chrono::system_clock::now() + std::chrono::milliseconds(200));
   pool.join();
+  bridge.reset();
 
   if (cache_on && !config.cache_file().empty()) {
     std::string error;

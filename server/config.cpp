@@ -31,7 +31,7 @@ std::string fieldName(const std::string& flag) {
 }
 
 /// Sets one field from its text, by the field's type.
-void setField(ccrd::Config* config, const pb::FieldDescriptor* field, const std::string& text,
+void setField(pb::Message* config, const pb::FieldDescriptor* field, const std::string& text,
               const std::string& flag) {
   const pb::Reflection* reflection = config->GetReflection();
   auto bad = [&](const char* what) { throw ConfigError(flag + ": \"" + text + "\" is not " + what); };
@@ -124,6 +124,16 @@ ccrd::Config defaultConfig() {
   c.set_shutdown_grace_ms(0);
   c.set_drain_timeout_s(10.0);
   c.set_reflection(true);
+  ccrd::DdsConfig* dds = c.mutable_dds();
+  dds->set_enabled(false);
+  dds->set_domain(0);
+  dds->set_cyclone_config("");
+  dds->set_stale_after_ms(500);
+  dds->set_status_period_ms(250);
+  dds->set_shape_points(50);
+  dds->set_coalesce_us(300);
+  dds->set_ros2(true);
+  dds->set_frame_id("world");
   return c;
 }
 
@@ -139,6 +149,11 @@ ccrd::Config parseCommandLine(int argc, const char* const* argv, bool* help) {
       return defaultConfig();
     }
     if (arg.rfind("--", 0) != 0) throw ConfigError("unexpected argument \"" + arg + "\"; try ccrd --help");
+    // The bridge's two flags set fields of the config's "dds" section.
+    if (arg == "--dds" && (i + 1 >= argc || std::string(argv[i + 1]).rfind("--", 0) == 0)) {
+      flags.emplace_back(arg, "true");
+      continue;
+    }
     const size_t equals = arg.find('=');
     std::string name = arg.substr(0, equals);
     if (equals != std::string::npos) {
@@ -160,6 +175,12 @@ ccrd::Config parseCommandLine(int argc, const char* const* argv, bool* help) {
     if (name == "--config") config.MergeFrom(readConfigFile(value));
   for (const auto& [name, value] : flags) {
     if (name == "--config") continue;
+    if (name == "--dds" || name == "--dds-domain") {
+      ccrd::DdsConfig* dds = config.mutable_dds();
+      const pb::Descriptor* d = ccrd::DdsConfig::descriptor();
+      setField(dds, d->FindFieldByName(name == "--dds" ? "enabled" : "domain"), value, name);
+      continue;
+    }
     const pb::FieldDescriptor* field = descriptor->FindFieldByName(fieldName(name));
     if (!field || name.find('_') != std::string::npos)
       throw ConfigError("unknown option " + name + "; try ccrd --help");
@@ -192,6 +213,28 @@ void checkConfig(const ccrd::Config& c) {
     throw ConfigError("--tls-cert and --tls-key: give both (TLS) or neither");
   if (!c.tls_client_ca().empty() && c.tls_cert().empty())
     throw ConfigError("--tls-client-ca: needs --tls-cert and --tls-key (mutual TLS is TLS first)");
+  const ccrd::DdsConfig& d = c.dds();
+  // Cyclone's default port mapping covers domain ids 0..232.
+  if (d.domain() < 0 || d.domain() > 232)
+    throw ConfigError("--dds-domain: " + std::to_string(d.domain()) + " is not in 0..232");
+  if (d.stale_after_ms() < 1) throw ConfigError("dds.stale_after_ms: must be >= 1");
+  if (d.status_period_ms() < 10) throw ConfigError("dds.status_period_ms: must be >= 10");
+  if (d.shape_points() < 2 || d.shape_points() > c.max_shape_points())
+    throw ConfigError("dds.shape_points: " + std::to_string(d.shape_points()) +
+                      " is not in 2..max_shape_points");
+  if (d.coalesce_us() < 0) throw ConfigError("dds.coalesce_us: must be >= 0");
+  for (int i = 0; i < d.systems_size(); ++i) {
+    const std::string at = "dds.systems[" + std::to_string(i) + "]";
+    if (d.systems(i).system().empty()) throw ConfigError(at + ".system: must not be empty");
+    for (int j = 0; j < d.systems(i).sensors_size(); ++j) {
+      const ccrd::DdsSensor& s = d.systems(i).sensors(j);
+      const std::string sat = at + ".sensors[" + std::to_string(j) + "]";
+      if (s.position_mm_size() != 0 && s.position_mm_size() != 3)
+        throw ConfigError(sat + ".position_mm: needs 3 numbers");
+      if (s.orientation_wxyz_size() != 0 && s.orientation_wxyz_size() != 4)
+        throw ConfigError(sat + ".orientation_wxyz: needs 4 numbers");
+    }
+  }
 }
 
 int workerCount(const ccrd::Config& config) {
@@ -276,7 +319,21 @@ std::string helpText() {
          "  --drain-timeout-s X           in-flight requests get this long, then are cancelled (default "
       << d.drain_timeout_s()
       << ")\n"
-         "  --reflection true|false       gRPC server reflection (default true)\n";
+         "  --reflection true|false       gRPC server reflection (default true)\n"
+         "\n"
+         "DDS bridge (Cyclone DDS; topics ccr/actuator_state, ccr/tracker_pose in; ccr/solved_shape,\n"
+         "ccr/model_error, ccr/bridge_status out; ROS 2 Path/PoseStamped/JointState; server/README.md)\n"
+         "  --dds                         run the bridge beside the gRPC service (default off)\n"
+         "  --dds-domain N                DDS domain id (default 0)\n"
+         "                                the rest in the config file's \"dds\" section: cyclone_config,\n"
+         "                                systems (driver and sensor id maps), stale_after_ms ("
+      << d.dds().stale_after_ms()
+      << "),\n"
+         "                                status_period_ms ("
+      << d.dds().status_period_ms() << "), shape_points (" << d.dds().shape_points() << "), coalesce_us ("
+      << d.dds().coalesce_us()
+      << "),\n"
+         "                                ros2 (true), frame_id (world)\n";
   return out.str();
 }
 
