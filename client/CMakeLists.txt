@@ -57,3 +57,13 @@ if(CCR_GRPC_PYTHON_PLUGIN)
 else()
   message(STATUS "grpc_python_plugin not found (protobuf-compiler-grpc): no Python stubs")
 endif()
+
+# --- DDS tools (issue 15): `ccr dds-echo`, the simulated driver and tracker.
+# The simulators start from ccrd's built-in default system (compiled in).
+target_sources(ccr PRIVATE dds_echo.cpp)
+target_link_libraries(ccr PRIVATE ccr_dds)
+foreach(tool ccr-sim-driver ccr-sim-tracker)
+  string(REPLACE "-" "_" source ${tool})
+  add_executable(${tool} ${source}.cpp ${CCR_GEN_DIR}/ccrd/default_system.cpp)
+  target_link_libraries(${tool} PRIVATE ccr_dds ccr_cli ccr_io ccr_model Threads::Threads)
+endforeach()

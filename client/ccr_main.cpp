@@ -37,6 +37,7 @@
 #include "ccr/validate.hpp"
 #include "ccr/workspace.hpp"
 #include "cli_args.hpp"
+#include "dds_echo.hpp"
 #include "remote.hpp"
 
 namespace {
@@ -50,6 +51,10 @@ constexpr const char* kUsage =
     "usage: ccr <command> CASE.json [options]\n"
     "\n"
     "commands:\n"
+    "  dds-echo --dds-domain N --topic shape|error|status [--count K] [--timeout-s T]\n"
+    "      print the DDS bridge's solved shapes (the result format plus \"sequence\",\n"
+    "      timestamps and inputs), model errors or bridge states, one JSON object per\n"
+    "      line; exit 4 if fewer than K came within T s (default 10)\n"
     "  solve CASE.json [--shape-points N] [--pretty]\n"
     "      solve the case in-process and print the result JSON; N samples per robot\n"
     "      in each shape (default: the case's shape_points)\n"
@@ -675,6 +680,7 @@ int run(int argc, char** argv) {
   if (line.command == "workspace") return runWorkspace(line);
   if (line.command == "dexterity") return runDexterity(line);
   if (line.command == "report") return runReport(line);
+  if (line.command == "dds-echo") return ccr::cli::runDdsEcho(line);
   throw UsageError{"unknown command \"" + line.command + "\"; try ccr --help"};
 }
 

@@ -80,7 +80,11 @@ ccr_SolvedShape& ShapeBuffers::fill(const Solution& solution, const SolveSummary
   msg_.converged = summary.converged;
   msg_.warm_started = summary.warm_started;
   msg_.branch_ambiguous = summary.branch_ambiguous;
+  msg_.termination = static_cast<int32_t>(summary.termination);
   msg_.iterations = summary.iterations;
+  msg_.sweeps = summary.sweeps;
+  msg_.continuation_steps = summary.continuation_steps;
+  msg_.elastic_energy_nmm = solution.summary.elastic_energy_nmm;
   msg_.residual_position_mm = summary.residual_position_mm;
   msg_.residual_orientation_rad = summary.residual_orientation_rad;
   msg_.solve_time_us = summary.solve_time_us;
@@ -191,16 +195,16 @@ JointName parseJointName(const System& system, const char* name) {
   return out;
 }
 
-void applyJoint(Actuation& q, ActuationInput input, double si_value) {
+void applyJoint(Actuation& q, ActuationInput input, double position_si) {
   switch (input) {
     case ActuationInput::kInsertion:
-      q.insertion_mm = si_value * 1e3;
+      q.insertion_mm = position_si * 1e3;
       break;
     case ActuationInput::kRotation:
-      q.rotation_rad = si_value;
+      q.rotation_rad = position_si;
       break;
     case ActuationInput::kCurvature:
-      q.curvature_per_mm = si_value * 1e-3;
+      q.curvature_per_mm = position_si * 1e-3;
       break;
   }
 }
@@ -222,7 +226,11 @@ std::string shapeToJson(const ccr_SolvedShape& shape, int64_t received_ns) {
   solution.summary.converged = shape.converged;
   solution.summary.warm_started = shape.warm_started;
   solution.summary.branch_ambiguous = shape.branch_ambiguous;
+  solution.summary.termination = static_cast<Termination>(shape.termination);
   solution.summary.iterations = shape.iterations;
+  solution.summary.sweeps = shape.sweeps;
+  solution.summary.continuation_steps = shape.continuation_steps;
+  solution.summary.elastic_energy_nmm = shape.elastic_energy_nmm;
   solution.summary.residual_position_mm = shape.residual_position_mm;
   solution.summary.residual_orientation_rad = shape.residual_orientation_rad;
   solution.summary.solve_time_us = shape.solve_time_us;

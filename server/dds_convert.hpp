@@ -67,7 +67,7 @@ struct JointName {
 JointName parseJointName(const System& system, const char* name);
 /// Sets one input from a JointState position in SI units: insertion in m,
 /// rotation in rad, knob curvature in 1/m (ccr's inputs are mm, rad, 1/mm).
-void applyJoint(Actuation& q, ActuationInput input, double si_value);
+void applyJoint(Actuation& q, ActuationInput input, double position_si);
 
 /// A shape as the contract's result document, plus "system_id", "sequence",
 /// "actuation_timestamp_ns", "published_ns", "received_ns" (when > 0) and

@@ -88,3 +88,25 @@ if(CCR_BUILD_BENCHMARKS)
   target_include_directories(ccr_path_study PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_compile_definitions(ccr_path_study PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
 endif()
+
+# The DDS bridge (tests/dds/): a real ccrd --dds, the sim tools and Cyclone
+# participants, all on the loopback interface (CYCLONEDDS_URI below); each
+# test has its own DDS domain id, so parallel tests never hear each other.
+file(GLOB CCR_DDS_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/dds/*.cpp)
+if(CCR_DDS_TEST_SOURCES)
+  add_executable(ccr_dds_tests ${CCR_DDS_TEST_SOURCES})
+  ccr_unoptimised_under_sanitizers(ccr_dds_tests)
+  target_include_directories(ccr_dds_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(ccr_dds_tests PRIVATE ccr_dds ccr_client ccr_io ccr_model GTest::gtest_main Threads::Threads)
+  target_compile_definitions(ccr_dds_tests PRIVATE
+    CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+    CCR_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    CCRD_BIN="$<TARGET_FILE:ccrd>"
+    CCR_CLI="$<TARGET_FILE:ccr>"
+    CCR_SIM_DRIVER="$<TARGET_FILE:ccr-sim-driver>"
+    CCR_SIM_TRACKER="$<TARGET_FILE:ccr-sim-tracker>")
+  add_dependencies(ccr_dds_tests ccrd ccr ccr-sim-driver ccr-sim-tracker)
+  gtest_discover_tests(ccr_dds_tests DISCOVERY_TIMEOUT 120
+    PROPERTIES TIMEOUT 300 LABELS dds
+               ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
+endif()

@@ -1,0 +1,175 @@
+// ccr-sim-tracker: a simulated electromagnetic tracker (NDI Aurora class) on
+// one robot's tip. It listens to the drivers' ActuatorState like ccrd does,
+// solves the system itself (its own workspace: an independent solve), puts
+// the sensor on the tip with a known extra offset (the "perturbation" of the
+// model that the bridge's ModelError must report) and Gaussian noise, and
+// publishes TrackerPose at the tracker's rate, stamped with the time of the
+// actuation it measured.
+//
+//   ccr-sim-tracker [--dds-domain N] [--rate-hz 40] [--duration-s 10] [--case CASE.json]
+//                   [--robot-ids a,b] [--sensor-id tip] [--robot NAME]
+//                   [--sensor-position-mm X,Y,Z] [--sensor-orientation-wxyz W,X,Y,Z]
+//                   [--perturb-mm X,Y,Z] [--perturb-deg A] [--noise-mm S] [--noise-deg S]
+//                   [--seed N] [--dropout-s FROM:TO]
+//
+// --sensor-* is the sensor's pose on the tip as ccrd's config has it;
+// --perturb-mm (sensor frame, default 0.5,0,0) and --perturb-deg (about the
+// sensor's x axis, default 0) move the simulated sensor away from it, so the
+// expected ModelError is |perturb-mm| and perturb-deg. Noise (default 0.25
+// mm per axis, 0.1 deg per axis) is normal, independent per sample.
+// Between --dropout-s FROM and TO (seconds after start) samples go out with
+// visible = false.
+#include <chrono>
+#include <cmath>
+#include <mutex>
+#include <random>
+#include <thread>
+
+#include "ccr/solver.hpp"
+#include "ccr/system.hpp"
+#include "dds_convert.hpp"
+#include "dds_tool.hpp"
+#include "dds_topics.hpp"
+
+namespace {
+
+using namespace ccr;
+
+Vec3 vectorOption(const cli::CommandLine& line, const std::string& option, const Vec3& fallback) {
+  auto text = line.option(option);
+  if (!text) return fallback;
+  const std::vector<double> v = cli::parseNumbers(option, *text, 3, "X,Y,Z");
+  return Vec3(v[0], v[1], v[2]);
+}
+
+int run(int argc, char** argv) {
+  const cli::CommandLine line = cli::parseCommandLine(argc, argv, {});
+  cli::rejectUnknownOptions(
+      line, {"--dds-domain", "--rate-hz", "--duration-s", "--case", "--robot-ids", "--sensor-id", "--robot",
+             "--sensor-position-mm", "--sensor-orientation-wxyz", "--perturb-mm", "--perturb-deg",
+             "--noise-mm", "--noise-deg", "--seed", "--dropout-s"});
+  if (!line.command.empty()) throw cli::UsageError{"unexpected argument \"" + line.command + "\""};
+  const int domain = cli::parseCount("--dds-domain", line.option("--dds-domain").value_or("0"), 0, 232);
+  const double rate_hz = tool::positiveNumber(line, "--rate-hz", 40.0);
+  const double duration_s = tool::positiveNumber(line, "--duration-s", 10.0, true);
+  const CaseSpec spec = tool::loadSystemCase(line);
+  const System system = System::build(spec);
+  const std::vector<std::string> ids = tool::driverIds(line, spec);
+  const std::string sensor_id = line.option("--sensor-id").value_or("tip");
+  int robot = 0;
+  if (auto name = line.option("--robot")) {
+    robot = system.robotIndex(*name);
+    if (robot < 0) throw cli::UsageError{"--robot: \"" + *name + "\" is not a robot of the case"};
+  }
+  Transform on_tip;
+  on_tip.p = vectorOption(line, "--sensor-position-mm", Vec3::Zero());
+  if (auto text = line.option("--sensor-orientation-wxyz")) {
+    const std::vector<double> v = cli::parseNumbers("--sensor-orientation-wxyz", *text, 4, "W,X,Y,Z");
+    on_tip.R = Quat(v[0], v[1], v[2], v[3]).normalized().toRotationMatrix();
+  }
+  Transform perturb;
+  perturb.p = vectorOption(line, "--perturb-mm", Vec3(0.5, 0.0, 0.0));
+  const double perturb_deg =
+      line.has("--perturb-deg") ? cli::parseNumbers("--perturb-deg", *line.option("--perturb-deg"), 1, "A")[0]
+                                : 0.0;
+  perturb.R = so3Exp(Vec3(perturb_deg * M_PI / 180.0, 0.0, 0.0));
+  const double noise_mm = tool::positiveNumber(line, "--noise-mm", 0.25, true);
+  const double noise_deg = tool::positiveNumber(line, "--noise-deg", 0.1, true);
+  const int seed = cli::parseCount("--seed", line.option("--seed").value_or("1"), 0, 1 << 30);
+  double dropout_from = -1.0, dropout_to = -1.0;
+  if (auto text = line.option("--dropout-s")) {
+    const size_t colon = text->find(':');
+    if (colon == std::string::npos) throw cli::UsageError{"--dropout-s: \"" + *text + "\" is not FROM:TO"};
+    dropout_from = cli::parseNumbers("--dropout-s", text->substr(0, colon), 1, "FROM")[0];
+    dropout_to = cli::parseNumbers("--dropout-s", text->substr(colon + 1), 1, "TO")[0];
+  }
+
+  // The newest actuation per robot, from the drivers.
+  std::mutex mutex;
+  std::vector<Actuation> latest = system.nominalActuation();
+  std::vector<int64_t> latest_ns(latest.size(), 0);
+  std::vector<char> has(latest.size(), 0);
+
+  tool::stopOnSignals();
+  const dds::Participant participant(static_cast<dds_domainid_t>(domain));
+  const dds::Topic actuator_topic(participant, ccr_ActuatorState_desc, dds::kActuatorTopic);
+  const dds::Topic tracker_topic(participant, ccr_TrackerPose_desc, dds::kTrackerTopic);
+  const dds::Writer<ccr_TrackerPose> writer(participant, tracker_topic, dds::trackerQos());
+  dds::Reader<ccr_ActuatorState> reader(participant, actuator_topic, dds::actuatorQos());
+  reader.listen([&] {
+    std::lock_guard<std::mutex> lock(mutex);
+    reader.takeEach(
+        [&](const ccr_ActuatorState& s, const dds_sample_info_t&) {
+          for (size_t r = 0; r < ids.size(); ++r)
+            if (s.robot_id && ids[r] == s.robot_id) {
+              latest[r] = {s.insertion_mm, s.rotation_rad, s.curvature_per_mm};
+              latest_ns[r] = s.source_timestamp_ns;
+              has[r] = 1;
+            }
+        },
+        1 << 20);
+  });
+
+  std::cerr << "ccr-sim-tracker: domain " << domain << ", sensor \"" << sensor_id << "\" on "
+            << system.robots()[robot].name << "'s tip, " << rate_hz << " Hz, perturbation "
+            << perturb.p.norm() << " mm / " << perturb_deg << " deg, noise " << noise_mm << " mm / "
+            << noise_deg << " deg per axis" << std::endl;
+  std::mt19937_64 random(static_cast<uint64_t>(seed));
+  std::normal_distribution<double> normal(0.0, 1.0);
+  Workspace ws(system);
+  SolverState warm;
+  std::vector<Actuation> q;
+  using Clock = std::chrono::steady_clock;
+  const Clock::time_point start = Clock::now();
+  const auto period =
+      std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(1.0 / rate_hz));
+  uint64_t sequence = 0, published = 0;
+  for (Clock::time_point tick = start; !tool::g_stop; tick += period) {
+    const double t = std::chrono::duration<double>(tick - start).count();
+    if (duration_s > 0 && t > duration_s) break;
+    std::this_thread::sleep_until(tick);
+    int64_t stamp = 0;
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      bool all = true;
+      for (char h : has) all = all && h;
+      if (!all) continue;
+      q = latest;
+      for (int64_t ns : latest_ns) stamp = std::max(stamp, ns);
+    }
+    SolveSummary summary = solve(system, q, spec.solver, ws, warm.valid() ? &warm : nullptr);
+    if (!summary.converged) summary = solve(system, q, spec.solver, ws, nullptr);
+    if (!summary.converged) continue;  // no measurement of a shape the model cannot give
+    ws.saveState(warm);
+    const PoseResult tip = tipPose(system, ws, robot);
+    Transform sensor;
+    sensor.R = tip.orientation.toRotationMatrix();
+    sensor.p = tip.position_mm;
+    sensor = sensor * on_tip * perturb;
+    const Vec3 p = sensor.p + noise_mm * Vec3(normal(random), normal(random), normal(random));
+    const Mat3 R =
+        sensor.R * so3Exp(noise_deg * M_PI / 180.0 * Vec3(normal(random), normal(random), normal(random)));
+    const Quat o(R);
+    ccr_TrackerPose s{};
+    s.sensor_id = const_cast<char*>(sensor_id.c_str());
+    for (int k = 0; k < 3; ++k) s.position_mm[k] = p[k];
+    s.orientation_wxyz[0] = o.w();
+    s.orientation_wxyz[1] = o.x();
+    s.orientation_wxyz[2] = o.y();
+    s.orientation_wxyz[3] = o.z();
+    s.rms_error_mm = noise_mm * std::sqrt(3.0);
+    s.visible = !(t >= dropout_from && t < dropout_to);
+    s.timestamp_ns = stamp;
+    s.sequence_number = ++sequence;
+    if (writer.write(s) == DDS_RETCODE_OK) ++published;
+  }
+  writer.waitForAcks(DDS_MSECS(500));
+  std::cerr << "ccr-sim-tracker: " << published << " samples published" << std::endl;
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  return ccr::tool::guarded("ccr-sim-tracker", [&] { return run(argc, argv); });
+}

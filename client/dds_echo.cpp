@@ -1,0 +1,71 @@
+#include "dds_echo.hpp"
+
+#include <iostream>
+
+#include "dds_convert.hpp"
+#include "dds_topics.hpp"
+
+namespace ccr::cli {
+namespace {
+
+constexpr int kExitTooFew = 4;
+
+template <class T, class Print>
+int echo(const dds::Participant& participant, const dds_topic_descriptor_t& descriptor,
+         const char* topic_name, const dds::Qos& qos, long long count, double timeout_s, Print print) {
+  const dds::Topic topic(participant, descriptor, topic_name);
+  const dds::Reader<T> reader(participant, topic, qos);
+  dds::WaitSet waitset(participant);
+  waitset.attachData(reader.handle());
+  const int64_t until = dds::nowNs() + static_cast<int64_t>(timeout_s * 1e9);
+  long long seen = 0;
+  while (count <= 0 || seen < count) {
+    const int64_t left = until - dds::nowNs();
+    if (left <= 0) break;
+    waitset.wait(left);
+    reader.takeEach(
+        [&](const T& sample, const dds_sample_info_t&) {
+          if (count > 0 && seen >= count) return;
+          std::cout << print(sample, dds::nowNs()) << "\n";
+          ++seen;
+        },
+        1 << 20);
+    std::cout.flush();
+  }
+  if (count > 0 && seen < count) {
+    std::cerr << "ccr dds-echo: " << seen << " of " << count << " samples on " << topic_name << " within "
+              << timeout_s << " s\n";
+    return kExitTooFew;
+  }
+  return 0;
+}
+
+}  // namespace
+
+int runDdsEcho(const CommandLine& line) {
+  rejectUnknownOptions(line, {"--dds-domain", "--topic", "--count", "--timeout-s"});
+  if (!line.positional.empty())
+    throw UsageError{"dds-echo: unexpected argument \"" + line.positional[0] + "\""};
+  const int domain = parseCount("--dds-domain", line.option("--dds-domain").value_or("0"), 0, 232);
+  const std::string topic = line.option("--topic").value_or("shape");
+  const long long count =
+      line.has("--count") ? parseCount("--count", *line.option("--count"), 1, 1 << 30) : 0;
+  double timeout_s = 10.0;
+  if (auto text = line.option("--timeout-s")) {
+    timeout_s = parseNumbers("--timeout-s", *text, 1, "T")[0];
+    if (!(timeout_s > 0.0)) throw UsageError{"--timeout-s: " + *text + " is not a positive number"};
+  }
+  const dds::Participant participant(static_cast<dds_domainid_t>(domain));
+  if (topic == "shape")
+    return echo<ccr_SolvedShape>(participant, ccr_SolvedShape_desc, dds::kShapeTopic, dds::shapeQos(), count,
+                                 timeout_s, dds::shapeToJson);
+  if (topic == "error")
+    return echo<ccr_ModelError>(participant, ccr_ModelError_desc, dds::kErrorTopic, dds::errorQos(), count,
+                                timeout_s, dds::errorToJson);
+  if (topic == "status")
+    return echo<ccr_BridgeStatus>(participant, ccr_BridgeStatus_desc, dds::kStatusTopic, dds::statusQos(),
+                                  count, timeout_s, dds::statusToJson);
+  throw UsageError{"--topic: \"" + topic + "\" is not shape, error or status"};
+}
+
+}  // namespace ccr::cli
