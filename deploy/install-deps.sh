@@ -27,7 +27,30 @@ PACKAGES=(
   prometheus-cpp-dev
   # Python client (for /usr/bin/python3)
   python3-grpcio python3-grpc-tools
+  # the ROS 2 wire test's independent CDR encoder (npm packages pinned by
+  # tests/dds/ros2/package-lock.json, installed below); Debian's npm is added
+  # below unless an npm is there already (a nodejs build that bundles one
+  # conflicts with Debian's npm package)
+  nodejs
 )
+
+# The npm packages of tests/dds/ros2 (Foxglove's ROS 2 CDR encoder), exactly
+# as package-lock.json pins them: `npm ci` when node_modules does not hold
+# that lock yet (npm keeps a copy of the lock it installed in
+# node_modules/.package-lock.json), so a second run touches no network.
+install_npm_packages() {
+  local dir
+  dir="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/tests/dds/ros2"
+  [[ -f "$dir/package-lock.json" ]] || return 0
+  if [[ -f "$dir/node_modules/.package-lock.json" ]] &&
+    node -e 'const a = require(process.argv[1]).packages, b = require(process.argv[2]).packages;
+             for (const k of Object.keys(a)) if (k && (!b[k] || b[k].version !== a[k].version)) process.exit(1);' \
+      "$dir/package-lock.json" "$dir/node_modules/.package-lock.json" 2>/dev/null; then
+    return 0
+  fi
+  echo "install-deps: npm ci in tests/dds/ros2"
+  (cd "$dir" && npm ci --no-audit --no-fund --loglevel=error)
+}
 
 # One dpkg-query for all packages (unknown ones are simply absent from its output).
 declare -A installed=()
@@ -39,9 +62,11 @@ missing=()
 for pkg in "${PACKAGES[@]}"; do
   [[ -n "${installed[$pkg]:-}" ]] || missing+=("$pkg")
 done
+command -v npm >/dev/null 2>&1 || missing+=(npm)
 
 if ((${#missing[@]} == 0)); then
   echo "install-deps: all ${#PACKAGES[@]} packages already installed"
+  install_npm_packages
   exit 0
 fi
 
@@ -64,4 +89,5 @@ apt_opts=(-y -q -o DPkg::Lock::Timeout=600)
 "${as_root[@]}" env DEBIAN_FRONTEND=noninteractive apt-get "${apt_opts[@]}" update
 "${as_root[@]}" env DEBIAN_FRONTEND=noninteractive apt-get "${apt_opts[@]}" install --no-install-recommends "${missing[@]}"
 
+install_npm_packages
 echo "install-deps: done"

@@ -1,0 +1,87 @@
+// ROS 2 CDR (XCDR1) on the wire, checked with an encoder/decoder that is not
+// ccr's: Foxglove's @foxglove/rosmsg2-serialization with the ROS 2 Humble
+// message definitions of @foxglove/rosmsg-msgs-common (versions pinned by
+// package-lock.json). Used by tests/dds/ros2_wire_test.cpp:
+//
+//   node ros2_wire.js encode TYPE MESSAGE.json OUT.bin
+//       writes the CDR bytes (4-byte encapsulation header first) of the message
+//   node ros2_wire.js check TYPE IN.bin EXPECTED.json
+//       decodes IN.bin, compares it with EXPECTED.json (every field given there;
+//       numbers within 1e-12), and checks that encoding the decoded message
+//       gives IN.bin byte for byte (Cyclone may pad the end to 4 bytes).
+//       Exit 0 when all holds; else 1 with the first difference on stderr.
+"use strict";
+const fs = require("fs");
+const { MessageReader, MessageWriter } = require("@foxglove/rosmsg2-serialization");
+const { ros2humble } = require("@foxglove/rosmsg-msgs-common");
+
+function definitions(root) {
+  const out = [];
+  const seen = new Set();
+  const add = (type) => {
+    if (seen.has(type)) return;
+    seen.add(type);
+    const d = ros2humble[type];
+    if (!d) throw new Error(`unknown ROS 2 type ${type}`);
+    out.push(d);
+    for (const f of d.definitions) if (f.isComplex) add(f.type);
+  };
+  add(root);
+  return out;
+}
+
+function plain(value) {
+  if (ArrayBuffer.isView(value)) return Array.from(value);
+  if (Array.isArray(value)) return value.map(plain);
+  if (value && typeof value === "object") {
+    const o = {};
+    for (const [k, v] of Object.entries(value)) o[k] = plain(v);
+    return o;
+  }
+  return value;
+}
+
+function compare(expected, actual, path) {
+  if (typeof expected === "number") {
+    if (typeof actual !== "number" || !(Math.abs(expected - actual) <= 1e-12))
+      throw new Error(`${path}: expected ${expected}, got ${actual}`);
+  } else if (Array.isArray(expected)) {
+    if (!Array.isArray(actual) || actual.length !== expected.length)
+      throw new Error(`${path}: expected ${expected.length} entries, got ${actual && actual.length}`);
+    expected.forEach((e, i) => compare(e, actual[i], `${path}[${i}]`));
+  } else if (expected && typeof expected === "object") {
+    for (const k of Object.keys(expected)) compare(expected[k], actual ? actual[k] : undefined, `${path}.${k}`);
+  } else if (expected !== actual) {
+    throw new Error(`${path}: expected ${JSON.stringify(expected)}, got ${JSON.stringify(actual)}`);
+  }
+}
+
+function main() {
+  const [mode, type, input, other] = process.argv.slice(2);
+  const defs = definitions(type);
+  if (mode === "encode") {
+    const message = JSON.parse(fs.readFileSync(input, "utf8"));
+    fs.writeFileSync(other, new MessageWriter(defs).writeMessage(message));
+    return;
+  }
+  if (mode !== "check") throw new Error("usage: ros2_wire.js encode|check TYPE ...");
+  const bytes = new Uint8Array(fs.readFileSync(input));
+  // XCDR1 little-endian plain CDR: encapsulation kind 0x0001.
+  if (bytes[0] !== 0 || bytes[1] !== 1) throw new Error(`encapsulation ${bytes[0]},${bytes[1]} is not CDR_LE`);
+  const decoded = plain(new MessageReader(defs).readMessage(bytes));
+  compare(JSON.parse(fs.readFileSync(other, "utf8")), decoded, type);
+  const again = new MessageWriter(defs).writeMessage(decoded);
+  const end = again.length;
+  if (bytes.length < end || bytes.length > end + 3) throw new Error(`${bytes.length} bytes, the encoder makes ${end}`);
+  for (let i = 4; i < end; ++i)
+    if (bytes[i] !== again[i]) throw new Error(`byte ${i} is ${bytes[i]}, the encoder makes ${again[i]}`);
+  for (let i = end; i < bytes.length; ++i) if (bytes[i] !== 0) throw new Error(`padding byte ${i} is not 0`);
+  process.stdout.write(JSON.stringify({ ok: true, bytes: bytes.length, poses: decoded.poses ? decoded.poses.length : undefined }) + "\n");
+}
+
+try {
+  main();
+} catch (e) {
+  process.stderr.write(`ros2_wire: ${e.message}\n`);
+  process.exit(1);
+}
