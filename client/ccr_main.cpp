@@ -51,10 +51,11 @@ constexpr const char* kUsage =
     "usage: ccr <command> CASE.json [options]\n"
     "\n"
     "commands:\n"
-    "  dds-echo --dds-domain N --topic shape|error|status [--count K] [--timeout-s T]\n"
+    "  dds-echo --dds-domain N --topic shape|error|status [--count K] [--timeout-s T] [--brief]\n"
     "      print the DDS bridge's solved shapes (the result format plus \"sequence\",\n"
     "      timestamps and inputs), model errors or bridge states, one JSON object per\n"
-    "      line; exit 4 if fewer than K came within T s (default 10)\n"
+    "      line; exit 4 if fewer than K came within T s (default 10); --brief: shapes as\n"
+    "      their sequence, timestamps and convergence only (latency measurements)\n"
     "  solve CASE.json [--shape-points N] [--pretty]\n"
     "      solve the case in-process and print the result JSON; N samples per robot\n"
     "      in each shape (default: the case's shape_points)\n"
@@ -671,7 +672,7 @@ int run(int argc, char** argv) {
     }
     if (arg == "--server" || arg.rfind("--server=", 0) == 0) return ccr::cli::runRemote(argc, argv);
   }
-  const CommandLine line = ccr::cli::parseCommandLine(argc, argv, {"--pretty"});
+  const CommandLine line = ccr::cli::parseCommandLine(argc, argv, {"--pretty", "--brief"});
   if (line.command.empty()) throw UsageError{"missing command; try ccr --help"};
   if (line.command == "solve") return runSolve(line);
   if (line.command == "bench") return runBench(line);

@@ -43,7 +43,7 @@ int echo(const dds::Participant& participant, const dds_topic_descriptor_t& desc
 }  // namespace
 
 int runDdsEcho(const CommandLine& line) {
-  rejectUnknownOptions(line, {"--dds-domain", "--topic", "--count", "--timeout-s"});
+  rejectUnknownOptions(line, {"--dds-domain", "--topic", "--count", "--timeout-s", "--brief"});
   if (!line.positional.empty())
     throw UsageError{"dds-echo: unexpected argument \"" + line.positional[0] + "\""};
   const int domain = parseCount("--dds-domain", line.option("--dds-domain").value_or("0"), 0, 232);
@@ -56,6 +56,9 @@ int runDdsEcho(const CommandLine& line) {
     if (!(timeout_s > 0.0)) throw UsageError{"--timeout-s: " + *text + " is not a positive number"};
   }
   const dds::Participant participant(static_cast<dds_domainid_t>(domain));
+  if (topic == "shape" && line.has("--brief"))
+    return echo<ccr_SolvedShape>(participant, ccr_SolvedShape_desc, dds::kShapeTopic, dds::shapeQos(), count,
+                                 timeout_s, dds::shapeBriefJson);
   if (topic == "shape")
     return echo<ccr_SolvedShape>(participant, ccr_SolvedShape_desc, dds::kShapeTopic, dds::shapeQos(), count,
                                  timeout_s, dds::shapeToJson);

@@ -12,6 +12,7 @@
 #include <thread>
 #include <vector>
 
+#include "ccr/case_io.hpp"
 #include "ccr/solver.hpp"
 #include "dds_convert.hpp"
 #include "dds_topics.hpp"
@@ -168,9 +169,9 @@ struct DdsBridge::Impl {
 
   std::thread worker;
 
-  Impl(const ccrd::Config& full, const SystemRegistry& registry);
+  Impl(const ccrd::Config& full, SystemRegistry& registry);
   ~Impl();
-  void resolveSystems(const SystemRegistry& registry);
+  void resolveSystems(SystemRegistry& registry);
   void startDds();
 
   // Cyclone's receive threads.
@@ -201,7 +202,7 @@ std::string readCycloneConfig(const std::string& path) {
 
 }  // namespace
 
-DdsBridge::Impl::Impl(const ccrd::Config& full, const SystemRegistry& registry) : config(full.dds()) {
+DdsBridge::Impl::Impl(const ccrd::Config& full, SystemRegistry& registry) : config(full.dds()) {
   stale_after_ns = int64_t{config.stale_after_ms()} * 1'000'000;
   resolveSystems(registry);
   startDds();
@@ -238,7 +239,7 @@ DdsBridge::Impl::~Impl() {
   participant.reset();
 }
 
-void DdsBridge::Impl::resolveSystems(const SystemRegistry& registry) {
+void DdsBridge::Impl::resolveSystems(SystemRegistry& registry) {
   auto addDriver = [&](const std::string& id, int system, int robot, const std::string& at) {
     if (id.empty()) throw ConfigError(at + ".driver_id: must not be empty");
     for (const DriverId& d : driver_ids)
@@ -278,6 +279,18 @@ void DdsBridge::Impl::resolveSystems(const SystemRegistry& registry) {
   for (int i = 0; i < config.systems_size(); ++i) {
     const ccrd::DdsSystem& spec = config.systems(i);
     const std::string at = "dds.systems[" + std::to_string(i) + "]";
+    if (!spec.case_file().empty() && !registry.find(spec.system())) {
+      try {
+        SystemRegistry::Outcome outcome;
+        registry.registerSystem(spec.system(), loadCaseFile(spec.case_file()), false, &outcome);
+        if (outcome != SystemRegistry::Outcome::kRegistered &&
+            outcome != SystemRegistry::Outcome::kAlreadyRegistered)
+          throw ConfigError(at + ".case_file " + spec.case_file() + ": cannot register it as \"" +
+                            spec.system() + "\" (id taken, registry full or a bad id)");
+      } catch (const InvalidInput& e) {
+        throw ConfigError(at + ".case_file " + spec.case_file() + ": " + e.what());
+      }
+    }
     auto sys = makeSystem(spec.system(), at);
     const System& system = sys->system();
     if (spec.robots_size() == 0) {
@@ -814,7 +827,7 @@ void DdsBridge::Impl::publishStatus(LiveSystem& sys) {
   status_writer.write(msg);
 }
 
-DdsBridge::DdsBridge(const ccrd::Config& config, const SystemRegistry& registry)
+DdsBridge::DdsBridge(const ccrd::Config& config, SystemRegistry& registry)
     : impl_(std::make_unique<Impl>(config, registry)) {}
 
 DdsBridge::~DdsBridge() = default;

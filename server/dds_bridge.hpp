@@ -20,8 +20,9 @@ class DdsBridge {
  public:
   /// Joins the domain and starts the worker. Throws ConfigError for a bad
   /// "dds" section (unknown system or robot, duplicate ids, unreadable
-  /// Cyclone file) and ccr::dds::DdsError when DDS cannot start.
-  DdsBridge(const ccrd::Config& config, const SystemRegistry& registry);
+  /// Cyclone file) and ccr::dds::DdsError when DDS cannot start. Registers
+  /// the systems the section gives as case files.
+  DdsBridge(const ccrd::Config& config, SystemRegistry& registry);
   ~DdsBridge();
   DdsBridge(const DdsBridge&) = delete;
   DdsBridge& operator=(const DdsBridge&) = delete;

@@ -280,6 +280,15 @@ std::string shapeToJson(const ccr_SolvedShape& shape, int64_t received_ns) {
   return json + extra.str();
 }
 
+std::string shapeBriefJson(const ccr_SolvedShape& shape, int64_t received_ns) {
+  std::ostringstream out;
+  out << "{\"system_id\":" << quoted(shape.system_id) << ",\"sequence\":" << shape.sequence_number
+      << ",\"converged\":" << (shape.converged ? "true" : "false")
+      << ",\"actuation_timestamp_ns\":" << shape.actuation_timestamp_ns
+      << ",\"published_ns\":" << shape.published_ns << ",\"received_ns\":" << received_ns << "}";
+  return out.str();
+}
+
 std::string errorToJson(const ccr_ModelError& e, int64_t received_ns) {
   std::ostringstream out;
   out << "{\"sensor_id\":" << quoted(e.sensor_id) << ",\"system_id\":" << quoted(e.system_id)

@@ -73,6 +73,9 @@ void applyJoint(Actuation& q, ActuationInput input, double position_si);
 /// "actuation_timestamp_ns", "published_ns", "received_ns" (when > 0) and
 /// "inputs": per robot its actuation, source timestamp and driver sequence.
 std::string shapeToJson(const ccr_SolvedShape& shape, int64_t received_ns);
+/// {"system_id", "sequence", "converged", "actuation_timestamp_ns", "published_ns", "received_ns"}:
+/// what a latency measurement needs, cheap enough to print at 1 kHz.
+std::string shapeBriefJson(const ccr_SolvedShape& shape, int64_t received_ns);
 std::string errorToJson(const ccr_ModelError& error, int64_t received_ns);
 std::string statusToJson(const ccr_BridgeStatus& status, int64_t received_ns);
 const char* stateName(ccr_BridgeState state);
