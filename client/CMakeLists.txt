@@ -67,3 +67,8 @@ foreach(tool ccr-sim-driver ccr-sim-tracker)
   add_executable(${tool} ${source}.cpp ${CCR_GEN_DIR}/ccrd/default_system.cpp)
   target_link_libraries(${tool} PRIVATE ccr_dds ccr_cli ccr_io ccr_model Threads::Threads)
 endforeach()
+# The simulated tracker can also be an OpenIGTLink server (libopenigtlink-dev).
+find_package(OpenIGTLink REQUIRED)
+target_include_directories(ccr-sim-tracker SYSTEM PRIVATE ${OpenIGTLink_INCLUDE_DIRS})
+target_link_directories(ccr-sim-tracker PRIVATE ${OpenIGTLink_LIBRARY_DIRS})
+target_link_libraries(ccr-sim-tracker PRIVATE ${OpenIGTLink_LIBRARIES})

@@ -10,7 +10,7 @@
 //                   [--robot-ids a,b] [--sensor-id tip] [--robot NAME]
 //                   [--sensor-position-mm X,Y,Z] [--sensor-orientation-wxyz W,X,Y,Z]
 //                   [--perturb-mm X,Y,Z] [--perturb-deg A] [--noise-mm S] [--noise-deg S]
-//                   [--seed N] [--dropout-s FROM:TO]
+//                   [--seed N] [--dropout-s FROM:TO] [--igtl-listen PORT [--igtl-port-file FILE]]
 //
 // --sensor-* is the sensor's pose on the tip as ccrd's config has it;
 // --perturb-mm (sensor frame, default 0.5,0,0) and --perturb-deg (about the
@@ -19,8 +19,21 @@
 // mm per axis, 0.1 deg per axis) is normal, independent per sample.
 // Between --dropout-s FROM and TO (seconds after start) samples go out with
 // visible = false.
+//
+// --igtl-listen PORT: instead of DDS, be an OpenIGTLink server (as PlusServer
+// is) on 127.0.0.1:PORT (0: a free port, written to --igtl-port-file) and
+// send each sample as a TRANSFORM message named after the sensor id to every
+// connected client; nothing is sent during a dropout.
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <igtlTransformMessage.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <chrono>
 #include <cmath>
+#include <fstream>
 #include <mutex>
 #include <random>
 #include <thread>
@@ -35,6 +48,51 @@ namespace {
 
 using namespace ccr;
 
+/// An OpenIGTLink server on the loopback interface only (igtl::ServerSocket
+/// binds every interface): the socket is ours, the messages the library's.
+class IgtlServer {
+ public:
+  explicit IgtlServer(int port) {
+    listen_fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
+    const int one = 1;
+    ::setsockopt(listen_fd_, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
+    sockaddr_in address{};
+    address.sin_family = AF_INET;
+    address.sin_port = htons(static_cast<uint16_t>(port));
+    address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    if (listen_fd_ < 0 || ::bind(listen_fd_, reinterpret_cast<sockaddr*>(&address), sizeof address) != 0 ||
+        ::listen(listen_fd_, 8) != 0)
+      throw std::runtime_error("--igtl-listen " + std::to_string(port) + ": cannot listen on 127.0.0.1");
+    ::fcntl(listen_fd_, F_SETFL, O_NONBLOCK);
+    socklen_t length = sizeof address;
+    ::getsockname(listen_fd_, reinterpret_cast<sockaddr*>(&address), &length);
+    port_ = ntohs(address.sin_port);
+  }
+  ~IgtlServer() {
+    for (int fd : clients_) ::close(fd);
+    ::close(listen_fd_);
+  }
+  int port() const { return port_; }
+  /// Accepts whoever is waiting, then sends the message to every client.
+  void send(igtl::TransformMessage& message) {
+    for (int fd; (fd = ::accept(listen_fd_, nullptr, nullptr)) >= 0;) clients_.push_back(fd);
+    for (size_t k = 0; k < clients_.size();) {
+      const ssize_t n = ::send(clients_[k], message.GetPackPointer(), message.GetPackSize(), MSG_NOSIGNAL);
+      if (n != static_cast<ssize_t>(message.GetPackSize())) {
+        ::close(clients_[k]);
+        clients_.erase(clients_.begin() + static_cast<long>(k));
+      } else {
+        ++k;
+      }
+    }
+  }
+
+ private:
+  int listen_fd_ = -1;
+  int port_ = 0;
+  std::vector<int> clients_;
+};
+
 Vec3 vectorOption(const cli::CommandLine& line, const std::string& option, const Vec3& fallback) {
   auto text = line.option(option);
   if (!text) return fallback;
@@ -47,7 +105,7 @@ int run(int argc, char** argv) {
   cli::rejectUnknownOptions(
       line, {"--dds-domain", "--rate-hz", "--duration-s", "--case", "--robot-ids", "--sensor-id", "--robot",
              "--sensor-position-mm", "--sensor-orientation-wxyz", "--perturb-mm", "--perturb-deg",
-             "--noise-mm", "--noise-deg", "--seed", "--dropout-s"});
+             "--noise-mm", "--noise-deg", "--seed", "--dropout-s", "--igtl-listen", "--igtl-port-file"});
   if (!line.command.empty()) throw cli::UsageError{"unexpected argument \"" + line.command + "\""};
   const int domain = cli::parseCount("--dds-domain", line.option("--dds-domain").value_or("0"), 0, 232);
   const double rate_hz = tool::positiveNumber(line, "--rate-hz", 40.0);
@@ -83,6 +141,18 @@ int run(int argc, char** argv) {
     dropout_from = cli::parseNumbers("--dropout-s", text->substr(0, colon), 1, "FROM")[0];
     dropout_to = cli::parseNumbers("--dropout-s", text->substr(colon + 1), 1, "TO")[0];
   }
+
+  std::unique_ptr<IgtlServer> igtl_server;
+  if (auto port = line.option("--igtl-listen")) {
+    igtl_server = std::make_unique<IgtlServer>(cli::parseCount("--igtl-listen", *port, 0, 65535));
+    if (auto file = line.option("--igtl-port-file")) {
+      const std::string temp = *file + ".tmp";
+      std::ofstream(temp) << igtl_server->port() << "\n";
+      std::rename(temp.c_str(), file->c_str());
+    }
+  }
+  igtl::TransformMessage::Pointer transform = igtl::TransformMessage::New();
+  transform->SetDeviceName(sensor_id.c_str());
 
   // The newest actuation per robot, from the drivers.
   std::mutex mutex;
@@ -161,7 +231,25 @@ int run(int argc, char** argv) {
     s.visible = !(t >= dropout_from && t < dropout_to);
     s.timestamp_ns = stamp;
     s.sequence_number = ++sequence;
-    if (writer.write(s) == DDS_RETCODE_OK) ++published;
+    if (igtl_server) {
+      if (!s.visible) continue;
+      igtl::Matrix4x4 m;
+      igtl::IdentityMatrix(m);
+      for (int i = 0; i < 3; ++i) {
+        for (int j = 0; j < 3; ++j) m[i][j] = static_cast<float>(R(i, j));
+        m[i][3] = static_cast<float>(p[i]);
+      }
+      transform->SetMatrix(m);
+      igtl::TimeStamp::Pointer ts = igtl::TimeStamp::New();
+      ts->SetTime(static_cast<igtlUint32>(stamp / 1'000'000'000),
+                  static_cast<igtlUint32>(stamp % 1'000'000'000));
+      transform->SetTimeStamp(ts);
+      transform->Pack();
+      igtl_server->send(*transform);
+      ++published;
+    } else if (writer.write(s) == DDS_RETCODE_OK) {
+      ++published;
+    }
   }
   writer.waitForAcks(DDS_MSECS(500));
   std::cerr << "ccr-sim-tracker: " << published << " samples published" << std::endl;

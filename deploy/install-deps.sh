@@ -17,8 +17,8 @@ PACKAGES=(
   libeigen3-dev
   # API: protobuf schema, gRPC service and client stubs, standard health proto
   libprotobuf-dev protobuf-compiler libgrpc++-dev protobuf-compiler-grpc grpc-proto libssl-dev
-  # DDS bridge (C API + idlc)
-  cyclonedds-dev cyclonedds-tools
+  # DDS bridge (C API + idlc); trackers over OpenIGTLink (PlusServer)
+  cyclonedds-dev cyclonedds-tools libopenigtlink-dev
   # Boost.Asio (header-only) for the server's worker pool
   libboost-dev libboost-system-dev
   # tests and benchmarks (openssl: the throwaway certificates of ccrd's TLS test)

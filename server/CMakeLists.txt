@@ -6,6 +6,8 @@ find_package(gRPC CONFIG REQUIRED)
 find_package(OpenSSL REQUIRED)
 find_package(Boost 1.74 REQUIRED)
 find_package(prometheus-cpp CONFIG REQUIRED)
+# libopenigtlink-dev 1.11: variables, no imported targets.
+find_package(OpenIGTLink REQUIRED)
 
 # --- generated gRPC code: ccr.v1.ModelService, grpc.health.v1 (client side),
 # --- the ccrd configuration message ---
@@ -69,6 +71,7 @@ add_library(ccrd_core STATIC
   service.cpp
   service_analysis.cpp
   dds_bridge.cpp
+  dds_igtl.cpp
   ${CCR_GEN_DIR}/ccrd/config.pb.cc
   ${CCR_GEN_DIR}/ccrd/default_system.cpp)
 target_include_directories(ccrd_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CCR_GEN_DIR}/ccrd)
@@ -78,6 +81,9 @@ target_link_libraries(ccrd_core PUBLIC
   ccr_warm_cache ccr_io ccr_model ccr_grpc_proto ccr_dds
   gRPC::grpc++ gRPC::grpc++_reflection prometheus-cpp::pull Boost::headers OpenSSL::Crypto Threads::Threads)
 set_source_files_properties(${CCR_GEN_DIR}/ccrd/config.pb.cc PROPERTIES COMPILE_OPTIONS -w)
+target_include_directories(ccrd_core SYSTEM PRIVATE ${OpenIGTLink_INCLUDE_DIRS})
+target_link_directories(ccrd_core PUBLIC ${OpenIGTLink_LIBRARY_DIRS})
+target_link_libraries(ccrd_core PUBLIC ${OpenIGTLink_LIBRARIES})
 
 add_executable(ccrd ccrd_main.cpp)
 target_link_libraries(ccrd PRIVATE ccrd_core)

@@ -134,6 +134,7 @@ ccrd::Config defaultConfig() {
   dds->set_coalesce_us(300);
   dds->set_ros2(true);
   dds->set_frame_id("world");
+  dds->set_igtl("");
   return c;
 }
 
@@ -175,10 +176,14 @@ ccrd::Config parseCommandLine(int argc, const char* const* argv, bool* help) {
     if (name == "--config") config.MergeFrom(readConfigFile(value));
   for (const auto& [name, value] : flags) {
     if (name == "--config") continue;
-    if (name == "--dds" || name == "--dds-domain") {
+    if (name == "--dds" || name == "--dds-domain" || name == "--igtl") {
       ccrd::DdsConfig* dds = config.mutable_dds();
       const pb::Descriptor* d = ccrd::DdsConfig::descriptor();
-      setField(dds, d->FindFieldByName(name == "--dds" ? "enabled" : "domain"), value, name);
+      setField(dds,
+               d->FindFieldByName(name == "--dds"    ? "enabled"
+                                  : name == "--igtl" ? "igtl"
+                                                     : "domain"),
+               value, name);
       continue;
     }
     const pb::FieldDescriptor* field = descriptor->FindFieldByName(fieldName(name));
@@ -223,6 +228,12 @@ void checkConfig(const ccrd::Config& c) {
     throw ConfigError("dds.shape_points: " + std::to_string(d.shape_points()) +
                       " is not in 2..max_shape_points");
   if (d.coalesce_us() < 0) throw ConfigError("dds.coalesce_us: must be >= 0");
+  if (!d.igtl().empty()) {
+    const size_t colon = d.igtl().rfind(':');
+    if (colon == std::string::npos || colon == 0 || colon + 1 >= d.igtl().size())
+      throw ConfigError("--igtl: \"" + d.igtl() + "\" is not HOST:PORT");
+    if (!d.enabled()) throw ConfigError("--igtl: needs --dds (its trackers feed the DDS bridge)");
+  }
   for (int i = 0; i < d.systems_size(); ++i) {
     const std::string at = "dds.systems[" + std::to_string(i) + "]";
     if (d.systems(i).system().empty()) throw ConfigError(at + ".system: must not be empty");
@@ -333,7 +344,9 @@ std::string helpText() {
       << d.dds().status_period_ms() << "), shape_points (" << d.dds().shape_points() << "), coalesce_us ("
       << d.dds().coalesce_us()
       << "),\n"
-         "                                ros2 (true), frame_id (world)\n";
+         "                                ros2 (true), frame_id (world)\n"
+         "  --igtl HOST:PORT              also take tracker TRANSFORMs from this OpenIGTLink server\n"
+         "                                (PlusServer; device names = configured sensor ids)\n";
   return out.str();
 }
 

@@ -4,6 +4,7 @@
 #include <atomic>
 #include <cmath>
 #include <condition_variable>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <iostream>
@@ -15,6 +16,7 @@
 #include "ccr/case_io.hpp"
 #include "ccr/solver.hpp"
 #include "dds_convert.hpp"
+#include "dds_igtl.hpp"
 #include "dds_topics.hpp"
 
 namespace ccr::server {
@@ -168,6 +170,7 @@ struct DdsBridge::Impl {
   dds::Reader<ccr_TrackerPose> tracker_reader;
 
   std::thread worker;
+  std::unique_ptr<IgtlTrackerClient> igtl;
 
   Impl(const ccrd::Config& full, SystemRegistry& registry);
   ~Impl();
@@ -178,6 +181,9 @@ struct DdsBridge::Impl {
   void onActuators();
   void onJointStates(int system);
   void onTrackers();
+  /// One tracker sample from DDS or OpenIGTLink; caller holds mutex. True if queued.
+  bool acceptTracker(const char* sensor_id, const Vec3& p, const Quat& o, bool visible, int64_t t_ns,
+                     uint64_t sequence, const char* source);
   void onWriterLost(dds_instance_handle_t writer);
   /// Validates q for robot `robot` of `sys`; empty when good. Caller holds mutex.
   std::string checkInput(const LiveSystem& sys, int robot, const Actuation& q) const;
@@ -207,9 +213,29 @@ DdsBridge::Impl::Impl(const ccrd::Config& full, SystemRegistry& registry) : conf
   resolveSystems(registry);
   startDds();
   worker = std::thread([this] { run(); });
+  if (!config.igtl().empty()) {
+    const std::string& address = config.igtl();
+    const size_t colon = address.rfind(':');
+    const int port = std::atoi(address.c_str() + colon + 1);
+    if (port <= 0 || port > 65535) throw ConfigError("--igtl: \"" + address + "\" has no valid port");
+    uint64_t igtl_sequence = 0;
+    igtl = std::make_unique<IgtlTrackerClient>(
+        address.substr(0, colon), port,
+        [this, igtl_sequence](const std::string& device, const Vec3& p, const Quat& o, int64_t t_ns) mutable {
+          bool queued;
+          {
+            std::lock_guard<std::mutex> lock(mutex);
+            queued =
+                acceptTracker(device.c_str(), p, o, true, t_ns, ++igtl_sequence, "OpenIGTLink TRANSFORM");
+          }
+          if (queued) wake.notify_one();
+        },
+        [](const std::string& line) { log(line); });
+  }
 }
 
 DdsBridge::Impl::~Impl() {
+  igtl.reset();  // its sink uses everything below
   {
     std::lock_guard<std::mutex> lock(mutex);
     stop = true;
@@ -539,48 +565,53 @@ void DdsBridge::Impl::onWriterLost(dds_instance_handle_t writer) {
   wake.notify_one();
 }
 
+bool DdsBridge::Impl::acceptTracker(const char* sensor_id, const Vec3& p, const Quat& o, bool visible,
+                                    int64_t t_ns, uint64_t sequence, const char* source) {
+  const SensorId* id = nullptr;
+  for (const SensorId& candidate : sensor_ids)
+    if (sensor_id != nullptr && std::strcmp(candidate.id.c_str(), sensor_id) == 0) {
+      id = &candidate;
+      break;
+    }
+  if (id == nullptr) {
+    unknown_ids.fetch_add(1, std::memory_order_relaxed);
+    unknown_log.bad("ignored", std::string(source) + " from sensor \"" + (sensor_id ? sensor_id : "") +
+                                   "\", which the config does not map");
+    return false;
+  }
+  LiveSystem& sys = *systems[id->system];
+  sys.counters.tracker_received.fetch_add(1, std::memory_order_relaxed);
+  if (!visible) {
+    // A dropout: no comparison, and nothing else changes.
+    sys.counters.tracker_dropouts.fetch_add(1, std::memory_order_relaxed);
+    return false;
+  }
+  if (!p.allFinite() || !o.coeffs().allFinite() || !(o.norm() > 0.5 && o.norm() < 1.5)) {
+    reject(sys, sys.id + " " + source + " " + id->id +
+                    ": position_mm or orientation_wxyz not finite / not a unit quaternion");
+    return false;
+  }
+  if (tracker_queue.size() >= kTrackerQueue) {
+    // The worker is far behind: the oldest goes (counted as unmatched).
+    tracker_queue.erase(tracker_queue.begin());
+    sys.counters.tracker_unmatched.fetch_add(1, std::memory_order_relaxed);
+  }
+  tracker_queue.push_back({id->system, id->sensor, p, o.normalized(), t_ns, sequence, steadyNs()});
+  return true;
+}
+
 void DdsBridge::Impl::onTrackers() {
   bool any = false;
   {
     std::lock_guard<std::mutex> lock(mutex);
     tracker_reader.takeEach(
         [&](const ccr_TrackerPose& s, const dds_sample_info_t&) {
-          const SensorId* id = nullptr;
-          for (const SensorId& candidate : sensor_ids)
-            if (s.sensor_id != nullptr && std::strcmp(candidate.id.c_str(), s.sensor_id) == 0) {
-              id = &candidate;
-              break;
-            }
-          if (id == nullptr) {
-            unknown_ids.fetch_add(1, std::memory_order_relaxed);
-            unknown_log.bad("ignored", std::string("TrackerPose from sensor_id \"") +
-                                           (s.sensor_id ? s.sensor_id : "") +
-                                           "\", which the config does not map");
-            return;
-          }
-          LiveSystem& sys = *systems[id->system];
-          sys.counters.tracker_received.fetch_add(1, std::memory_order_relaxed);
-          if (!s.visible) {
-            // A dropout: no comparison, and nothing else changes.
-            sys.counters.tracker_dropouts.fetch_add(1, std::memory_order_relaxed);
-            return;
-          }
           const Vec3 p(s.position_mm[0], s.position_mm[1], s.position_mm[2]);
           const Quat o(s.orientation_wxyz[0], s.orientation_wxyz[1], s.orientation_wxyz[2],
                        s.orientation_wxyz[3]);
-          if (!p.allFinite() || !o.coeffs().allFinite() || !(o.norm() > 0.5 && o.norm() < 1.5)) {
-            reject(sys, sys.id + " TrackerPose " + id->id +
-                            ": position_mm or orientation_wxyz not finite / not a unit quaternion");
-            return;
-          }
-          if (tracker_queue.size() >= kTrackerQueue) {
-            // The worker is far behind: the oldest goes (counted as unmatched).
-            tracker_queue.erase(tracker_queue.begin());
-            sys.counters.tracker_unmatched.fetch_add(1, std::memory_order_relaxed);
-          }
-          tracker_queue.push_back(
-              {id->system, id->sensor, p, o.normalized(), s.timestamp_ns, s.sequence_number, steadyNs()});
-          any = true;
+          any =
+              acceptTracker(s.sensor_id, p, o, s.visible, s.timestamp_ns, s.sequence_number, "TrackerPose") ||
+              any;
         },
         1 << 20);
   }

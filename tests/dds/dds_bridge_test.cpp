@@ -318,5 +318,64 @@ TEST_F(DdsBridgeTest, AStoppedSubscriberSlowsNeitherTheSolverNorTheOthers) {
   frozen.signal(SIGKILL);
 }
 
+TEST_F(DdsBridgeTest, TrackerOverOpenIgtlinkGivesTheSameErrorAndReconnects) {
+  const int domain = 126;
+  // The simulated tracker as an OpenIGTLink server on 127.0.0.1 (as PlusServer is).
+  const double duration_s = sanitizerBuild() ? 5.0 : 2.5;
+  auto startTracker = [&](const std::string& port, const std::string& name) {
+    std::vector<std::string> argv = {CCR_SIM_TRACKER,
+                                     "--dds-domain",
+                                     std::to_string(domain),
+                                     "--sensor-id",
+                                     "plus-tool",
+                                     "--perturb-mm",
+                                     "0.8,0,0",
+                                     "--noise-mm",
+                                     "0.02",
+                                     "--noise-deg",
+                                     "0.01",
+                                     "--rate-hz",
+                                     "40",
+                                     "--duration-s",
+                                     std::to_string(duration_s),
+                                     "--igtl-listen",
+                                     port,
+                                     "--igtl-port-file",
+                                     (dir_ / (name + ".port")).string()};
+    return std::make_unique<Process>(argv, dir_ / (name + ".out"), dir_ / (name + ".err"));
+  };
+  auto tracker = startTracker("0", "tracker1");
+  std::string port;
+  const Clock::time_point until = Clock::now() + seconds(20);
+  while (port.empty() && Clock::now() < until) {
+    if (fs::exists(dir_ / "tracker1.port")) port = readFile(dir_ / "tracker1.port");
+    std::this_thread::sleep_for(milliseconds(10));
+  }
+  ASSERT_FALSE(port.empty()) << readFile(dir_ / "tracker1.err");
+  port.erase(port.find_last_not_of("\n") + 1);
+  writeFile(dir_ / "ccrd.json", R"({"dds": {"systems": [{"system": "default",
+      "sensors": [{"sensor_id": "plus-tool", "robot": "operative"}]}]}})");
+  std::vector<std::string> args = bridgeArgs(domain, dir_ / "ccrd.json");
+  args.push_back("--igtl");
+  args.push_back("127.0.0.1:" + port);
+  Ccrd ccrd(dir_, args);
+  ASSERT_TRUE(ccrd.ok());
+  BridgePeer peer(domain);
+  Process driver(driverArgs(domain, 100, 0), dir_ / "driver.out", dir_ / "driver.err");
+  ASSERT_TRUE(peer.waitUntil([&] { return !tracker->running(); }, seconds(60)));
+  peer.collectFor(milliseconds(300));
+  ASSERT_GE(peer.errors.size(), 20u) << ccrd.log() << readFile(dir_ / "tracker1.err");
+  double sum = 0;
+  for (const ErrorCopy& e : peer.errors) sum += e.position_error_mm;
+  EXPECT_NEAR(sum / peer.errors.size(), 0.8, 0.02);
+  EXPECT_NE(ccrd.log().find("connection lost; reconnecting"), std::string::npos) << ccrd.log();
+
+  // The server comes back on the same port: ccrd reconnects by itself.
+  const size_t before = peer.errors.size();
+  tracker = startTracker(port, "tracker2");
+  ASSERT_TRUE(peer.waitUntil([&] { return peer.errors.size() >= before + 20; }, seconds(30)))
+      << ccrd.log() << readFile(dir_ / "tracker2.err");
+}
+
 }  // namespace
 }  // namespace ccr::test
