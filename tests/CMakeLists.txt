@@ -109,4 +109,10 @@ if(CCR_DDS_TEST_SOURCES)
   gtest_discover_tests(ccr_dds_tests DISCOVERY_TIMEOUT 120
     PROPERTIES TIMEOUT 300 LABELS dds
                ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
+  # The namespace lab (root; exit 77 = skipped, except under CI=true where it
+  # fails loudly): its own Cyclone configuration, on its own lab0 interfaces.
+  add_test(NAME DdsLab.NamespaceLabLinkDownStaleUpResume
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/dds/lab_netns_test.sh ${PROJECT_BINARY_DIR})
+  set_tests_properties(DdsLab.NamespaceLabLinkDownStaleUpResume PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 240
+                       LABELS "dds;root")
 endif()
