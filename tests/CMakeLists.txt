@@ -115,4 +115,9 @@ if(CCR_DDS_TEST_SOURCES)
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/dds/lab_netns_test.sh ${PROJECT_BINARY_DIR})
   set_tests_properties(DdsLab.NamespaceLabLinkDownStaleUpResume PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 240
                        LABELS "dds;root")
+  # DDS Security with throwaway certificates (openssl): who may publish.
+  add_test(NAME DdsSecurity.UnauthenticatedPublisherNotHeardAuthenticatedOneIs
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/dds/security_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+  set_tests_properties(DdsSecurity.UnauthenticatedPublisherNotHeardAuthenticatedOneIs PROPERTIES TIMEOUT 240
+                       LABELS dds)
 endif()

@@ -32,10 +32,13 @@ WORK=$(mktemp -d)
 PIDS=()
 
 ns() { echo "$TAG-$1"; }
-in_ns() {  # in_ns HOST COMMAND...
-  local host=$1
-  shift
-  ip netns exec "$(ns "$host")" "$@"
+spawn_in() {  # spawn_in HOST OUT ERR COMMAND...: in the background, its pid in PIDS
+  local host=$1 out=$2 err=$3
+  shift 3
+  # ip netns exec execs the command itself: $! is the command's pid, so
+  # cleanup's kill reaches it (a function in the background would add a subshell).
+  ip netns exec "$(ns "$host")" "$@" >"$out" 2>"$err" &
+  PIDS+=($!)
 }
 
 cleanup() {
@@ -105,25 +108,19 @@ cat >"$WORK/ccrd.json" <<'EOF'
 EOF
 
 # ---- the hosts --------------------------------------------------------------
-in_ns server "$CCRD" --dds --dds-domain $DOMAIN --config "$WORK/ccrd.json" --listen 127.0.0.1:0 \
-  --metrics-listen "" --ready-file "$WORK/ready" >"$WORK/ccrd.out" 2>"$WORK/ccrd.err" &
-PIDS+=($!)
+spawn_in server "$WORK/ccrd.out" "$WORK/ccrd.err" "$CCRD" --dds --dds-domain $DOMAIN --config "$WORK/ccrd.json" \
+  --listen 127.0.0.1:0 --metrics-listen "" --ready-file "$WORK/ready"
 for _ in $(seq 600); do [[ -f "$WORK/ready" ]] && break; sleep 0.05; done
 [[ -f "$WORK/ready" ]] || fail "ccrd did not start in the server namespace"
-in_ns workstation "$CCR" dds-echo --dds-domain $DOMAIN --topic shape --brief --timeout-s 300 \
-  >"$WORK/shapes.jsonl" 2>"$WORK/echo-shapes.err" &
-PIDS+=($!)
-in_ns workstation "$CCR" dds-echo --dds-domain $DOMAIN --topic status --timeout-s 300 \
-  >"$WORK/status.jsonl" 2>"$WORK/echo-status.err" &
-PIDS+=($!)
-in_ns workstation "$CCR" dds-echo --dds-domain $DOMAIN --topic error --timeout-s 300 \
-  >"$WORK/errors.jsonl" 2>"$WORK/echo-errors.err" &
-PIDS+=($!)
-in_ns driver "$DRIVER" --dds-domain $DOMAIN --rate-hz 100 --duration-s 0 >"$WORK/driver.out" 2>"$WORK/driver.err" &
-PIDS+=($!)
-in_ns tracker "$TRACKER" --dds-domain $DOMAIN --sensor-id tip --perturb-mm 0.5,0,0 --noise-mm 0.05 \
-  --duration-s 0 >"$WORK/tracker.out" 2>"$WORK/tracker.err" &
-PIDS+=($!)
+spawn_in workstation "$WORK/shapes.jsonl" "$WORK/echo-shapes.err" "$CCR" dds-echo --dds-domain $DOMAIN \
+  --topic shape --brief --timeout-s 300
+spawn_in workstation "$WORK/status.jsonl" "$WORK/echo-status.err" "$CCR" dds-echo --dds-domain $DOMAIN \
+  --topic status --timeout-s 300
+spawn_in workstation "$WORK/errors.jsonl" "$WORK/echo-errors.err" "$CCR" dds-echo --dds-domain $DOMAIN \
+  --topic error --timeout-s 300
+spawn_in driver "$WORK/driver.out" "$WORK/driver.err" "$DRIVER" --dds-domain $DOMAIN --rate-hz 100 --duration-s 0
+spawn_in tracker "$WORK/tracker.out" "$WORK/tracker.err" "$TRACKER" --dds-domain $DOMAIN --sensor-id tip \
+  --perturb-mm 0.5,0,0 --noise-mm 0.05 --duration-s 0
 
 # count FILE: lines so far
 count() { wc -l <"$1" 2>/dev/null || echo 0; }
