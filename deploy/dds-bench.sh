@@ -85,13 +85,17 @@ for line in open(sys.argv[4]):
 status = {s["system_id"]: s for s in map(json.loads, open(sys.argv[5]))}
 ticks = rate * duration
 print(f"\n{n} system(s) at {rate:g} Hz, {duration:g} s ({ticks:.0f} driver ticks each, 2 robots a tick):")
-print(f"  {'system':8} {'shapes':>7} {'solved':>7} {'supersed.':>9} {'p50 us':>8} {'p99 us':>8} {'max us':>9}")
+print(f"  {'system':8} {'shapes':>7} {'solved':>7} {'samples':>8} {'consumed':>8} {'supersed.':>9} {'unaccounted':>11} "
+      f"{'p50 us':>8} {'p99 us':>8} {'max us':>9}")
 for sid in sorted(status):
     lat = sorted(shapes.get(sid, [0.0]))
     q = lambda p: lat[min(len(lat) - 1, int(p * len(lat)))]
     st = status[sid]
-    print(f"  {sid:8} {len(shapes.get(sid, [])):7d} {st['solved']:7d} {st['superseded']:9d} "
-          f"{q(0.5):8.0f} {q(0.99):8.0f} {lat[-1]:9.0f}")
+    # Every accepted sample is consumed by a solve or superseded (or, at the
+    # very end, still pending: at most one per robot).
+    unaccounted = st['received'] - st['rejected'] - st['consumed'] - st['superseded']
+    print(f"  {sid:8} {len(shapes.get(sid, [])):7d} {st['solved']:7d} {st['received']:8d} {st['consumed']:8d} "
+          f"{st['superseded']:9d} {unaccounted:11d} {q(0.5):8.0f} {q(0.99):8.0f} {lat[-1]:9.0f}")
 PY
   rm -f "$WORK/ready"
   DOMAIN=$((DOMAIN + 1))

@@ -87,8 +87,9 @@ struct BurstLog {
 };
 
 struct Counters {
-  std::atomic<uint64_t> received{0}, rejected{0}, solved{0}, superseded{0}, published{0}, not_converged{0},
-      cold_fallbacks{0}, tracker_received{0}, tracker_dropouts{0}, tracker_unmatched{0}, errors_published{0};
+  std::atomic<uint64_t> received{0}, rejected{0}, solved{0}, superseded{0}, consumed{0}, published{0},
+      not_converged{0}, cold_fallbacks{0}, tracker_received{0}, tracker_dropouts{0}, tracker_unmatched{0},
+      errors_published{0};
 };
 
 constexpr size_t kTipHistory = 512;              // solved tips kept (0.5 s at 1 kHz)
@@ -690,6 +691,7 @@ void DdsBridge::Impl::run() {
       }
       for (size_t r = 0; r < sys.slots.size(); ++r) {
         sys.used[r] = sys.slots[r];
+        if (sys.slots[r].pending) sys.counters.consumed.fetch_add(1, std::memory_order_relaxed);
         sys.slots[r].pending = false;
       }
       lock.unlock();
@@ -846,6 +848,7 @@ void DdsBridge::Impl::publishStatus(LiveSystem& sys) {
   msg.unknown_ids = unknown_ids.load();
   msg.solved = c.solved.load();
   msg.superseded = c.superseded.load();
+  msg.consumed = c.consumed.load();
   msg.published = c.published.load();
   msg.not_converged = c.not_converged.load();
   msg.cold_fallbacks = c.cold_fallbacks.load();

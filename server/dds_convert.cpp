@@ -310,11 +310,12 @@ std::string statusToJson(const ccr_BridgeStatus& s, int64_t received_ns) {
   out << "{\"system_id\":" << quoted(s.system_id) << ",\"state\":\"" << stateName(s.state)
       << "\",\"received\":" << s.received << ",\"rejected\":" << s.rejected
       << ",\"unknown_ids\":" << s.unknown_ids << ",\"solved\":" << s.solved
-      << ",\"superseded\":" << s.superseded << ",\"published\":" << s.published
-      << ",\"not_converged\":" << s.not_converged << ",\"cold_fallbacks\":" << s.cold_fallbacks
-      << ",\"tracker_received\":" << s.tracker_received << ",\"tracker_dropouts\":" << s.tracker_dropouts
-      << ",\"tracker_unmatched\":" << s.tracker_unmatched << ",\"errors_published\":" << s.errors_published
-      << ",\"timestamp_ns\":" << s.timestamp_ns << ",\"last_problem\":" << quoted(s.last_problem);
+      << ",\"superseded\":" << s.superseded << ",\"consumed\":" << s.consumed
+      << ",\"published\":" << s.published << ",\"not_converged\":" << s.not_converged
+      << ",\"cold_fallbacks\":" << s.cold_fallbacks << ",\"tracker_received\":" << s.tracker_received
+      << ",\"tracker_dropouts\":" << s.tracker_dropouts << ",\"tracker_unmatched\":" << s.tracker_unmatched
+      << ",\"errors_published\":" << s.errors_published << ",\"timestamp_ns\":" << s.timestamp_ns
+      << ",\"last_problem\":" << quoted(s.last_problem);
   if (received_ns > 0) out << ",\"received_ns\":" << received_ns;
   out << "}";
   return out.str();

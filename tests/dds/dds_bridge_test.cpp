@@ -314,8 +314,34 @@ TEST_F(DdsBridgeTest, AStoppedSubscriberSlowsNeitherTheSolverNorTheOthers) {
   ASSERT_FALSE(latency_ms.empty());
   const double p90 = latency_ms[latency_ms.size() * 9 / 10];
   EXPECT_LT(p90, sanitizerBuild() ? 100.0 : 20.0) << "driver write to shape received, p90";
+  // Every accepted sample was used by a solve or superseded (a tick's samples
+  // may still be pending: at most one per robot).
+  const StatusCopy& last = *peer.lastStatus();
+  EXPECT_LE(last.received - last.rejected - last.consumed - last.superseded, 2u);
+  EXPECT_GT(last.consumed, 0u);
   frozen.signal(SIGCONT);
   frozen.signal(SIGKILL);
+}
+
+TEST_F(DdsBridgeTest, ARos2JointStateDriverDrivesTheBridgeLikeAnActuatorStateOne) {
+  const int domain = 127;
+  Ccrd ccrd(dir_, bridgeArgs(domain));
+  ASSERT_TRUE(ccrd.ok());
+  BridgePeer peer(domain);
+  std::vector<std::string> argv = driverArgs(domain, 100, 0);
+  argv.push_back("--joint-state");
+  argv.push_back("default");
+  Process driver(argv, dir_ / "driver.out", dir_ / "driver.err");
+  ASSERT_TRUE(
+      peer.waitUntil([&] { return peer.shapes.size() >= 20 && peer.lastStateIs(ccr_RUNNING); }, seconds(20)))
+      << ccrd.log() << readFile(dir_ / "driver.err");
+  // Metres and 1/m on the wire, mm and 1/mm in the shape's inputs.
+  const ShapeCopy& shape = peer.shapes.back();
+  EXPECT_NEAR(shape.inputs[0].q.insertion_mm, 100.0, 5.0 + 1e-9);
+  EXPECT_NEAR(shape.inputs[0].q.curvature_per_mm, 0.02, 1e-12);
+  EXPECT_NEAR(shape.inputs[1].q.insertion_mm, 40.0, 2.5 + 1e-9);
+  EXPECT_TRUE(shape.converged);
+  EXPECT_EQ(peer.lastStatus()->rejected, 0u);
 }
 
 TEST_F(DdsBridgeTest, TrackerOverOpenIgtlinkGivesTheSameErrorAndReconnects) {

@@ -30,8 +30,9 @@ struct ShapeCopy {
 
 struct StatusCopy {
   ccr_BridgeState state = ccr_NO_INPUT;
-  uint64_t received = 0, rejected = 0, unknown_ids = 0, solved = 0, superseded = 0, published = 0,
-           not_converged = 0, tracker_dropouts = 0, tracker_unmatched = 0, errors_published = 0;
+  uint64_t received = 0, rejected = 0, unknown_ids = 0, solved = 0, superseded = 0, consumed = 0,
+           published = 0, not_converged = 0, tracker_dropouts = 0, tracker_unmatched = 0,
+           errors_published = 0;
   std::string last_problem;
   int64_t received_ns = 0;
 };
@@ -112,6 +113,7 @@ class BridgePeer {
           c.unknown_ids = s.unknown_ids;
           c.solved = s.solved;
           c.superseded = s.superseded;
+          c.consumed = s.consumed;
           c.published = s.published;
           c.not_converged = s.not_converged;
           c.tracker_dropouts = s.tracker_dropouts;
