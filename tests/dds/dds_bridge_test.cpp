@@ -304,8 +304,9 @@ TEST_F(DdsBridgeTest, AStoppedSubscriberSlowsNeitherTheSolverNorTheOthers) {
   peer.collectFor(seconds(3));
   const size_t received = peer.shapes.size() - before;
   const uint64_t published = peer.lastStatus()->published - published_before;
-  // 200 Hz for 3 s: ~600 actuations; solved or superseded, nothing blocked.
-  EXPECT_GT(published, sanitizerBuild() ? 100u : 450u);
+  // 200 Hz for 3 s: ~600 actuations, solved or superseded; a blocked writer
+  // would publish next to none (half is the bar: CI runs tests two at a time).
+  EXPECT_GT(published, sanitizerBuild() ? 100u : 300u);
   EXPECT_GT(static_cast<double>(received), 0.9 * static_cast<double>(published));
   std::vector<double> latency_ms;
   for (size_t k = before; k < peer.shapes.size(); ++k)
