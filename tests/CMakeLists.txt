@@ -104,8 +104,9 @@ if(CCR_DDS_TEST_SOURCES)
     CCRD_BIN="$<TARGET_FILE:ccrd>"
     CCR_CLI="$<TARGET_FILE:ccr>"
     CCR_SIM_DRIVER="$<TARGET_FILE:ccr-sim-driver>"
-    CCR_SIM_TRACKER="$<TARGET_FILE:ccr-sim-tracker>")
-  add_dependencies(ccr_dds_tests ccrd ccr ccr-sim-driver ccr-sim-tracker)
+    CCR_SIM_TRACKER="$<TARGET_FILE:ccr-sim-tracker>"
+    CCR_LOAD_BIN="$<TARGET_FILE:ccr-load>")
+  add_dependencies(ccr_dds_tests ccrd ccr ccr-sim-driver ccr-sim-tracker ccr-load)
   gtest_discover_tests(ccr_dds_tests DISCOVERY_TIMEOUT 120
     PROPERTIES TIMEOUT 300 LABELS dds
                ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")

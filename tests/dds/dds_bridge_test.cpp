@@ -404,5 +404,39 @@ TEST_F(DdsBridgeTest, TrackerOverOpenIgtlinkGivesTheSameErrorAndReconnects) {
       << ccrd.log() << readFile(dir_ / "tracker2.err");
 }
 
+TEST_F(DdsBridgeTest, GrpcLoadAndTheLiveStreamDoNotStallEachOther) {
+  const int domain = 128;
+  Ccrd ccrd(dir_, bridgeArgs(domain));
+  ASSERT_TRUE(ccrd.ok());
+  BridgePeer peer(domain);
+  Process driver(driverArgs(domain, 200, 0), dir_ / "driver.out", dir_ / "driver.err");
+  ASSERT_TRUE(peer.waitUntil([&] { return peer.shapes.size() >= 50; }, seconds(20))) << ccrd.log();
+  peer.collectFor(milliseconds(100));
+  // Alone: shapes in one second.
+  size_t before = peer.shapes.size();
+  peer.collectFor(seconds(1));
+  const size_t alone = peer.shapes.size() - before;
+  // With gRPC clients solving as fast as they can (closed loop, 4 lanes) on the same ccrd.
+  const std::string load_s = sanitizerBuild() ? "4" : "2";
+  Process load({CCR_LOAD_BIN, "--server", ccrd.target(), "--case", dataFile("paper-supportive.json"),
+                "--duration-s", load_s, "--concurrency", "4", "--warmup-s", "0.2", "--perturb-mm", "2"},
+               dir_ / "load.out", dir_ / "load.err");
+  peer.collectFor(milliseconds(500));
+  before = peer.shapes.size();
+  peer.collectFor(seconds(1));
+  const size_t loaded = peer.shapes.size() - before;
+  ASSERT_EQ(load.wait(seconds(120)), 0) << readFile(dir_ / "load.err");
+  const std::string report = readFile(dir_ / "load.out");
+  std::cout << "shapes per second: " << alone << " alone, " << loaded << " beside the gRPC load " << report;
+  // gRPC answered every request while the stream ran...
+  EXPECT_NE(report.find("\"errors\": 0,"), std::string::npos) << report;
+  EXPECT_EQ(report.find("\"requests\": 0,"), std::string::npos) << report;
+  // ...and the stream kept going beside it: the two share the cores, not a queue.
+  EXPECT_GT(alone, sanitizerBuild() ? 20u : 100u);
+  EXPECT_GT(static_cast<double>(loaded), 0.3 * static_cast<double>(alone))
+      << "alone " << alone << ", loaded " << loaded << "; " << report;
+  EXPECT_TRUE(peer.lastStateIs(ccr_RUNNING));
+}
+
 }  // namespace
 }  // namespace ccr::test

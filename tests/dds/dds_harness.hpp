@@ -17,6 +17,14 @@
 
 namespace ccr::test {
 
+/// Loopback only, also when the binary is run by hand without ctest's
+/// CYCLONEDDS_URI (a given one is kept): Cyclone would otherwise pick the
+/// host's other interface and multicast on it.
+inline const bool kLoopbackPinned = [] {
+  ::setenv("CYCLONEDDS_URI", "file://" CCR_SOURCE_DIR "/deploy/cyclonedds-loopback.xml", 0);
+  return true;
+}();
+
 /// What the tests keep of a SolvedShape.
 struct ShapeCopy {
   uint64_t sequence = 0;
