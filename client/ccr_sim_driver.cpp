@@ -26,6 +26,17 @@ namespace {
 
 using namespace ccr;
 
+constexpr const char* kUsage =
+    "usage: ccr-sim-driver [--dds-domain N] [--rate-hz 100] [--duration-s 10] [--trajectory FILE]\n"
+    "                      [--case CASE.json] [--robot-ids a,b] [--joint-state SYSTEM]\n"
+    "Publishes every robot's actuation at the rate, as ccr ActuatorState (topic ccr/actuator_state)\n"
+    "or, with --joint-state SYSTEM, as ROS 2 sensor_msgs/JointState on rt/ccr/SYSTEM/joint_states.\n"
+    "--trajectory: CSV lines t_s,robot,insertion_mm,rotation_rad,curvature_per_mm (piecewise\n"
+    "linear; '#' comments); without it each insertion swings around the case's actuation.\n"
+    "--case: the system (default: ccrd's built-in paper pair); --robot-ids: driver ids in robot\n"
+    "order (default: the robot names); --duration-s 0: until SIGTERM. Cyclone's configuration\n"
+    "from CYCLONEDDS_URI.\n";
+
 struct Waypoint {
   double t_s;
   Actuation q;
@@ -83,6 +94,11 @@ Actuation at(const std::vector<Waypoint>& w, double t, const Actuation& fallback
 }
 
 int run(int argc, char** argv) {
+  for (int i = 1; i < argc; ++i)
+    if (std::string(argv[i]) == "--help" || std::string(argv[i]) == "-h") {
+      std::cout << kUsage;
+      return 0;
+    }
   const cli::CommandLine line = cli::parseCommandLine(argc, argv, {});
   cli::rejectUnknownOptions(line, {"--dds-domain", "--rate-hz", "--duration-s", "--trajectory", "--case",
                                    "--robot-ids", "--joint-state"});

@@ -48,6 +48,18 @@ namespace {
 
 using namespace ccr;
 
+constexpr const char* kUsage =
+    "usage: ccr-sim-tracker [--dds-domain N] [--rate-hz 40] [--duration-s 10] [--case CASE.json]\n"
+    "                       [--robot-ids a,b] [--sensor-id tip] [--robot NAME]\n"
+    "                       [--sensor-position-mm X,Y,Z] [--sensor-orientation-wxyz W,X,Y,Z]\n"
+    "                       [--perturb-mm X,Y,Z] [--perturb-deg A] [--noise-mm 0.25] [--noise-deg 0.1]\n"
+    "                       [--seed N] [--dropout-s FROM:TO] [--igtl-listen PORT [--igtl-port-file F]]\n"
+    "A simulated EM tracker on a robot's tip: solves the system at the drivers' actuation itself,\n"
+    "moves the sensor (configured pose on the tip) by the perturbation (sensor frame; about its x\n"
+    "axis), adds normal noise per axis, and publishes TrackerPose (ccr/tracker_pose) stamped with\n"
+    "the actuation's time; visible = false during the dropout. --igtl-listen: be an OpenIGTLink\n"
+    "server on 127.0.0.1:PORT instead (TRANSFORM messages named after the sensor id).\n";
+
 /// An OpenIGTLink server on the loopback interface only (igtl::ServerSocket
 /// binds every interface): the socket is ours, the messages the library's.
 class IgtlServer {
@@ -101,6 +113,11 @@ Vec3 vectorOption(const cli::CommandLine& line, const std::string& option, const
 }
 
 int run(int argc, char** argv) {
+  for (int i = 1; i < argc; ++i)
+    if (std::string(argv[i]) == "--help" || std::string(argv[i]) == "-h") {
+      std::cout << kUsage;
+      return 0;
+    }
   const cli::CommandLine line = cli::parseCommandLine(argc, argv, {});
   cli::rejectUnknownOptions(
       line, {"--dds-domain", "--rate-hz", "--duration-s", "--case", "--robot-ids", "--sensor-id", "--robot",
