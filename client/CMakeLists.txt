@@ -57,3 +57,18 @@ if(CCR_GRPC_PYTHON_PLUGIN)
 else()
   message(STATUS "grpc_python_plugin not found (protobuf-compiler-grpc): no Python stubs")
 endif()
+
+# --- DDS tools (issue 15): `ccr dds-echo`, the simulated driver and tracker.
+# The simulators start from ccrd's built-in default system (compiled in).
+target_sources(ccr PRIVATE dds_echo.cpp)
+target_link_libraries(ccr PRIVATE ccr_dds)
+foreach(tool ccr-sim-driver ccr-sim-tracker)
+  string(REPLACE "-" "_" source ${tool})
+  add_executable(${tool} ${source}.cpp ${CCR_GEN_DIR}/ccrd/default_system.cpp)
+  target_link_libraries(${tool} PRIVATE ccr_dds ccr_cli ccr_io ccr_model Threads::Threads)
+endforeach()
+# The simulated tracker can also be an OpenIGTLink server (libopenigtlink-dev).
+find_package(OpenIGTLink REQUIRED)
+target_include_directories(ccr-sim-tracker SYSTEM PRIVATE ${OpenIGTLink_INCLUDE_DIRS})
+target_link_directories(ccr-sim-tracker PRIVATE ${OpenIGTLink_LIBRARY_DIRS})
+target_link_libraries(ccr-sim-tracker PRIVATE ${OpenIGTLink_LIBRARIES})

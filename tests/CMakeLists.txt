@@ -118,3 +118,37 @@ add_test(NAME deploy.full_disk
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy/full_disk_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR}
                  ${CMAKE_CURRENT_BINARY_DIR}/full-disk-test)
 set_tests_properties(deploy.full_disk PROPERTIES TIMEOUT 180 SKIP_RETURN_CODE 77)
+
+# The DDS bridge (tests/dds/): a real ccrd --dds, the sim tools and Cyclone
+# participants, all on the loopback interface (CYCLONEDDS_URI below); each
+# test has its own DDS domain id, so parallel tests never hear each other.
+file(GLOB CCR_DDS_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/dds/*.cpp)
+if(CCR_DDS_TEST_SOURCES)
+  add_executable(ccr_dds_tests ${CCR_DDS_TEST_SOURCES})
+  ccr_unoptimised_under_sanitizers(ccr_dds_tests)
+  target_include_directories(ccr_dds_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(ccr_dds_tests PRIVATE ccr_dds ccr_client ccr_io ccr_model GTest::gtest_main Threads::Threads)
+  target_compile_definitions(ccr_dds_tests PRIVATE
+    CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+    CCR_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    CCRD_BIN="$<TARGET_FILE:ccrd>"
+    CCR_CLI="$<TARGET_FILE:ccr>"
+    CCR_SIM_DRIVER="$<TARGET_FILE:ccr-sim-driver>"
+    CCR_SIM_TRACKER="$<TARGET_FILE:ccr-sim-tracker>"
+    CCR_LOAD_BIN="$<TARGET_FILE:ccr-load>")
+  add_dependencies(ccr_dds_tests ccrd ccr ccr-sim-driver ccr-sim-tracker ccr-load)
+  gtest_discover_tests(ccr_dds_tests DISCOVERY_TIMEOUT 120
+    PROPERTIES TIMEOUT 300 LABELS dds
+               ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
+  # The namespace lab (root; exit 77 = skipped, except under CI=true where it
+  # fails loudly): its own Cyclone configuration, on its own lab0 interfaces.
+  add_test(NAME DdsLab.NamespaceLabLinkDownStaleUpResume
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/dds/lab_netns_test.sh ${PROJECT_BINARY_DIR})
+  set_tests_properties(DdsLab.NamespaceLabLinkDownStaleUpResume PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 240
+                       LABELS "dds;root")
+  # DDS Security with throwaway certificates (openssl): who may publish.
+  add_test(NAME DdsSecurity.UnauthenticatedPublisherNotHeardAuthenticatedOneIs
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/dds/security_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+  set_tests_properties(DdsSecurity.UnauthenticatedPublisherNotHeardAuthenticatedOneIs PROPERTIES TIMEOUT 240
+                       LABELS dds)
+endif()

@@ -1,0 +1,280 @@
+// ccr-sim-tracker: a simulated electromagnetic tracker (NDI Aurora class) on
+// one robot's tip. It listens to the drivers' ActuatorState like ccrd does,
+// solves the system itself (its own workspace: an independent solve), puts
+// the sensor on the tip with a known extra offset (the "perturbation" of the
+// model that the bridge's ModelError must report) and Gaussian noise, and
+// publishes TrackerPose at the tracker's rate, stamped with the time of the
+// actuation it measured.
+//
+//   ccr-sim-tracker [--dds-domain N] [--rate-hz 40] [--duration-s 10] [--case CASE.json]
+//                   [--robot-ids a,b] [--sensor-id tip] [--robot NAME]
+//                   [--sensor-position-mm X,Y,Z] [--sensor-orientation-wxyz W,X,Y,Z]
+//                   [--perturb-mm X,Y,Z] [--perturb-deg A] [--noise-mm S] [--noise-deg S]
+//                   [--seed N] [--dropout-s FROM:TO] [--igtl-listen PORT [--igtl-port-file FILE]]
+//
+// --sensor-* is the sensor's pose on the tip as ccrd's config has it;
+// --perturb-mm (sensor frame, default 0.5,0,0) and --perturb-deg (about the
+// sensor's x axis, default 0) move the simulated sensor away from it, so the
+// expected ModelError is |perturb-mm| and perturb-deg. Noise (default 0.25
+// mm per axis, 0.1 deg per axis) is normal, independent per sample.
+// Between --dropout-s FROM and TO (seconds after start) samples go out with
+// visible = false.
+//
+// --igtl-listen PORT: instead of DDS, be an OpenIGTLink server (as PlusServer
+// is) on 127.0.0.1:PORT (0: a free port, written to --igtl-port-file) and
+// send each sample as a TRANSFORM message named after the sensor id to every
+// connected client; nothing is sent during a dropout.
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <igtlTransformMessage.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <mutex>
+#include <random>
+#include <thread>
+
+#include "ccr/solver.hpp"
+#include "ccr/system.hpp"
+#include "dds_convert.hpp"
+#include "dds_tool.hpp"
+#include "dds_topics.hpp"
+
+namespace {
+
+using namespace ccr;
+
+constexpr const char* kUsage =
+    "usage: ccr-sim-tracker [--dds-domain N] [--rate-hz 40] [--duration-s 10] [--case CASE.json]\n"
+    "                       [--robot-ids a,b] [--sensor-id tip] [--robot NAME]\n"
+    "                       [--sensor-position-mm X,Y,Z] [--sensor-orientation-wxyz W,X,Y,Z]\n"
+    "                       [--perturb-mm X,Y,Z] [--perturb-deg A] [--noise-mm 0.25] [--noise-deg 0.1]\n"
+    "                       [--seed N] [--dropout-s FROM:TO] [--igtl-listen PORT [--igtl-port-file F]]\n"
+    "A simulated EM tracker on a robot's tip: solves the system at the drivers' actuation itself,\n"
+    "moves the sensor (configured pose on the tip) by the perturbation (sensor frame; about its x\n"
+    "axis), adds normal noise per axis, and publishes TrackerPose (ccr/tracker_pose) stamped with\n"
+    "the actuation's time; visible = false during the dropout. --igtl-listen: be an OpenIGTLink\n"
+    "server on 127.0.0.1:PORT instead (TRANSFORM messages named after the sensor id).\n";
+
+/// An OpenIGTLink server on the loopback interface only (igtl::ServerSocket
+/// binds every interface): the socket is ours, the messages the library's.
+class IgtlServer {
+ public:
+  explicit IgtlServer(int port) {
+    listen_fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
+    const int one = 1;
+    ::setsockopt(listen_fd_, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
+    sockaddr_in address{};
+    address.sin_family = AF_INET;
+    address.sin_port = htons(static_cast<uint16_t>(port));
+    address.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    if (listen_fd_ < 0 || ::bind(listen_fd_, reinterpret_cast<sockaddr*>(&address), sizeof address) != 0 ||
+        ::listen(listen_fd_, 8) != 0)
+      throw std::runtime_error("--igtl-listen " + std::to_string(port) + ": cannot listen on 127.0.0.1");
+    ::fcntl(listen_fd_, F_SETFL, O_NONBLOCK);
+    socklen_t length = sizeof address;
+    ::getsockname(listen_fd_, reinterpret_cast<sockaddr*>(&address), &length);
+    port_ = ntohs(address.sin_port);
+  }
+  ~IgtlServer() {
+    for (int fd : clients_) ::close(fd);
+    ::close(listen_fd_);
+  }
+  int port() const { return port_; }
+  /// Accepts whoever is waiting, then sends the message to every client.
+  void send(igtl::TransformMessage& message) {
+    for (int fd; (fd = ::accept(listen_fd_, nullptr, nullptr)) >= 0;) clients_.push_back(fd);
+    for (size_t k = 0; k < clients_.size();) {
+      const ssize_t n = ::send(clients_[k], message.GetPackPointer(), message.GetPackSize(), MSG_NOSIGNAL);
+      if (n != static_cast<ssize_t>(message.GetPackSize())) {
+        ::close(clients_[k]);
+        clients_.erase(clients_.begin() + static_cast<long>(k));
+      } else {
+        ++k;
+      }
+    }
+  }
+
+ private:
+  int listen_fd_ = -1;
+  int port_ = 0;
+  std::vector<int> clients_;
+};
+
+Vec3 vectorOption(const cli::CommandLine& line, const std::string& option, const Vec3& fallback) {
+  auto text = line.option(option);
+  if (!text) return fallback;
+  const std::vector<double> v = cli::parseNumbers(option, *text, 3, "X,Y,Z");
+  return Vec3(v[0], v[1], v[2]);
+}
+
+int run(int argc, char** argv) {
+  for (int i = 1; i < argc; ++i)
+    if (std::string(argv[i]) == "--help" || std::string(argv[i]) == "-h") {
+      std::cout << kUsage;
+      return 0;
+    }
+  const cli::CommandLine line = cli::parseCommandLine(argc, argv, {});
+  cli::rejectUnknownOptions(
+      line, {"--dds-domain", "--rate-hz", "--duration-s", "--case", "--robot-ids", "--sensor-id", "--robot",
+             "--sensor-position-mm", "--sensor-orientation-wxyz", "--perturb-mm", "--perturb-deg",
+             "--noise-mm", "--noise-deg", "--seed", "--dropout-s", "--igtl-listen", "--igtl-port-file"});
+  if (!line.command.empty()) throw cli::UsageError{"unexpected argument \"" + line.command + "\""};
+  const int domain = cli::parseCount("--dds-domain", line.option("--dds-domain").value_or("0"), 0, 232);
+  const double rate_hz = tool::positiveNumber(line, "--rate-hz", 40.0);
+  const double duration_s = tool::positiveNumber(line, "--duration-s", 10.0, true);
+  const CaseSpec spec = tool::loadSystemCase(line);
+  const System system = System::build(spec);
+  const std::vector<std::string> ids = tool::driverIds(line, spec);
+  const std::string sensor_id = line.option("--sensor-id").value_or("tip");
+  int robot = 0;
+  if (auto name = line.option("--robot")) {
+    robot = system.robotIndex(*name);
+    if (robot < 0) throw cli::UsageError{"--robot: \"" + *name + "\" is not a robot of the case"};
+  }
+  Transform on_tip;
+  on_tip.p = vectorOption(line, "--sensor-position-mm", Vec3::Zero());
+  if (auto text = line.option("--sensor-orientation-wxyz")) {
+    const std::vector<double> v = cli::parseNumbers("--sensor-orientation-wxyz", *text, 4, "W,X,Y,Z");
+    on_tip.R = Quat(v[0], v[1], v[2], v[3]).normalized().toRotationMatrix();
+  }
+  Transform perturb;
+  perturb.p = vectorOption(line, "--perturb-mm", Vec3(0.5, 0.0, 0.0));
+  const double perturb_deg =
+      line.has("--perturb-deg") ? cli::parseNumbers("--perturb-deg", *line.option("--perturb-deg"), 1, "A")[0]
+                                : 0.0;
+  perturb.R = so3Exp(Vec3(perturb_deg * M_PI / 180.0, 0.0, 0.0));
+  const double noise_mm = tool::positiveNumber(line, "--noise-mm", 0.25, true);
+  const double noise_deg = tool::positiveNumber(line, "--noise-deg", 0.1, true);
+  const int seed = cli::parseCount("--seed", line.option("--seed").value_or("1"), 0, 1 << 30);
+  double dropout_from = -1.0, dropout_to = -1.0;
+  if (auto text = line.option("--dropout-s")) {
+    const size_t colon = text->find(':');
+    if (colon == std::string::npos) throw cli::UsageError{"--dropout-s: \"" + *text + "\" is not FROM:TO"};
+    dropout_from = cli::parseNumbers("--dropout-s", text->substr(0, colon), 1, "FROM")[0];
+    dropout_to = cli::parseNumbers("--dropout-s", text->substr(colon + 1), 1, "TO")[0];
+  }
+
+  std::unique_ptr<IgtlServer> igtl_server;
+  if (auto port = line.option("--igtl-listen")) {
+    igtl_server = std::make_unique<IgtlServer>(cli::parseCount("--igtl-listen", *port, 0, 65535));
+    if (auto file = line.option("--igtl-port-file")) {
+      const std::string temp = *file + ".tmp";
+      std::ofstream(temp) << igtl_server->port() << "\n";
+      std::rename(temp.c_str(), file->c_str());
+    }
+  }
+  igtl::TransformMessage::Pointer transform = igtl::TransformMessage::New();
+  transform->SetDeviceName(sensor_id.c_str());
+
+  // The newest actuation per robot, from the drivers.
+  std::mutex mutex;
+  std::vector<Actuation> latest = system.nominalActuation();
+  std::vector<int64_t> latest_ns(latest.size(), 0);
+  std::vector<char> has(latest.size(), 0);
+
+  tool::stopOnSignals();
+  const dds::Participant participant(static_cast<dds_domainid_t>(domain));
+  const dds::Topic actuator_topic(participant, ccr_ActuatorState_desc, dds::kActuatorTopic);
+  const dds::Topic tracker_topic(participant, ccr_TrackerPose_desc, dds::kTrackerTopic);
+  const dds::Writer<ccr_TrackerPose> writer(participant, tracker_topic, dds::trackerQos());
+  dds::Reader<ccr_ActuatorState> reader(participant, actuator_topic, dds::actuatorQos());
+  reader.listen([&] {
+    std::lock_guard<std::mutex> lock(mutex);
+    reader.takeEach(
+        [&](const ccr_ActuatorState& s, const dds_sample_info_t&) {
+          for (size_t r = 0; r < ids.size(); ++r)
+            if (s.robot_id && ids[r] == s.robot_id) {
+              latest[r] = {s.insertion_mm, s.rotation_rad, s.curvature_per_mm};
+              latest_ns[r] = s.source_timestamp_ns;
+              has[r] = 1;
+            }
+        },
+        1 << 20);
+  });
+
+  std::cerr << "ccr-sim-tracker: domain " << domain << ", sensor \"" << sensor_id << "\" on "
+            << system.robots()[robot].name << "'s tip, " << rate_hz << " Hz, perturbation "
+            << perturb.p.norm() << " mm / " << perturb_deg << " deg, noise " << noise_mm << " mm / "
+            << noise_deg << " deg per axis" << std::endl;
+  std::mt19937_64 random(static_cast<uint64_t>(seed));
+  std::normal_distribution<double> normal(0.0, 1.0);
+  Workspace ws(system);
+  SolverState warm;
+  std::vector<Actuation> q;
+  using Clock = std::chrono::steady_clock;
+  const Clock::time_point start = Clock::now();
+  const auto period =
+      std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(1.0 / rate_hz));
+  uint64_t sequence = 0, published = 0;
+  for (Clock::time_point tick = start; !tool::g_stop; tick += period) {
+    const double t = std::chrono::duration<double>(tick - start).count();
+    if (duration_s > 0 && t > duration_s) break;
+    std::this_thread::sleep_until(tick);
+    int64_t stamp = 0;
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      bool all = true;
+      for (char h : has) all = all && h;
+      if (!all) continue;
+      q = latest;
+      for (int64_t ns : latest_ns) stamp = std::max(stamp, ns);
+    }
+    SolveSummary summary = solve(system, q, spec.solver, ws, warm.valid() ? &warm : nullptr);
+    if (!summary.converged) summary = solve(system, q, spec.solver, ws, nullptr);
+    if (!summary.converged) continue;  // no measurement of a shape the model cannot give
+    ws.saveState(warm);
+    const PoseResult tip = tipPose(system, ws, robot);
+    Transform sensor;
+    sensor.R = tip.orientation.toRotationMatrix();
+    sensor.p = tip.position_mm;
+    sensor = sensor * on_tip * perturb;
+    const Vec3 p = sensor.p + noise_mm * Vec3(normal(random), normal(random), normal(random));
+    const Mat3 R =
+        sensor.R * so3Exp(noise_deg * M_PI / 180.0 * Vec3(normal(random), normal(random), normal(random)));
+    const Quat o(R);
+    ccr_TrackerPose s{};
+    s.sensor_id = const_cast<char*>(sensor_id.c_str());
+    for (int k = 0; k < 3; ++k) s.position_mm[k] = p[k];
+    s.orientation_wxyz[0] = o.w();
+    s.orientation_wxyz[1] = o.x();
+    s.orientation_wxyz[2] = o.y();
+    s.orientation_wxyz[3] = o.z();
+    s.rms_error_mm = noise_mm * std::sqrt(3.0);
+    s.visible = !(t >= dropout_from && t < dropout_to);
+    s.timestamp_ns = stamp;
+    s.sequence_number = ++sequence;
+    if (igtl_server) {
+      if (!s.visible) continue;
+      igtl::Matrix4x4 m;
+      igtl::IdentityMatrix(m);
+      for (int i = 0; i < 3; ++i) {
+        for (int j = 0; j < 3; ++j) m[i][j] = static_cast<float>(R(i, j));
+        m[i][3] = static_cast<float>(p[i]);
+      }
+      transform->SetMatrix(m);
+      igtl::TimeStamp::Pointer ts = igtl::TimeStamp::New();
+      ts->SetTime(static_cast<igtlUint32>(stamp / 1'000'000'000),
+                  static_cast<igtlUint32>(stamp % 1'000'000'000));
+      transform->SetTimeStamp(ts);
+      transform->Pack();
+      igtl_server->send(*transform);
+      ++published;
+    } else if (writer.write(s) == DDS_RETCODE_OK) {
+      ++published;
+    }
+  }
+  writer.waitForAcks(DDS_MSECS(500));
+  std::cerr << "ccr-sim-tracker: " << published << " samples published" << std::endl;
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  return ccr::tool::guarded("ccr-sim-tracker", [&] { return run(argc, argv); });
+}
