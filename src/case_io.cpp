@@ -398,6 +398,7 @@ v1::SolveResult writeSolution(const Solution& solution) {
     result.set_ambiguous_at_t(summary.ambiguous_at_t);
   }
   result.set_termination(terminationName(summary.termination));
+  result.set_path_outcome(pathOutcomeName(summary.path_outcome));
   for (const RobotResult& robot : solution.robots) {
     v1::RobotResult* r = result.add_robots();
     r->set_name(robot.name);

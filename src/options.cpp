@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <string>
 
 namespace ccr {
 
@@ -57,13 +58,30 @@ const char* terminationName(Termination t) {
   return "UNKNOWN";
 }
 
+const char* pathOutcomeName(PathOutcome outcome) {
+  switch (outcome) {
+    case PathOutcome::kRegular:
+      return "REGULAR";
+    case PathOutcome::kFoldFollowed:
+      return "FOLD_FOLLOWED";
+    case PathOutcome::kAlternatePath:
+      return "ALTERNATE_PATH";
+    case PathOutcome::kRestart:
+      return "RESTART";
+  }
+  return "UNKNOWN";
+}
+
 std::string SolveSummary::briefReport() const {
-  char line[320];
+  char line[360];
   std::snprintf(line, sizeof line,
-                "%s (%s): %d iterations, %d sweeps, %d path steps, residual %.3g mm / %.3g rad, %.1f us%s",
+                "%s (%s): %d iterations, %d sweeps, %d path steps, residual %.3g mm / %.3g rad, %.1f us%s%s",
                 converged ? "converged" : "NOT converged", terminationName(termination), iterations, sweeps,
                 continuation_steps, residual_position_mm, residual_orientation_rad, solve_time_us,
-                branch_ambiguous ? ", branch ambiguous" : "");
+                branch_ambiguous ? ", branch ambiguous" : "",
+                path_outcome == PathOutcome::kRegular
+                    ? ""
+                    : (std::string(", ") + pathOutcomeName(path_outcome)).c_str());
   return line;
 }
 

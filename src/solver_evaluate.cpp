@@ -7,7 +7,8 @@
 
 namespace ccr {
 
-Workspace::Impl::Impl(const System& sys) : system(&sys), n(sys.unknownCount()), ldlt(n), lu(n) {
+Workspace::Impl::Impl(const System& sys)
+    : system(&sys), n(sys.unknownCount()), ldlt(n), lu(n), bordered_lu(n + 1) {
   robots.resize(sys.robots().size());
   for (size_t i = 0; i < robots.size(); ++i) {
     const int segments = static_cast<int>(sys.robots()[i].segments.size());
@@ -28,6 +29,11 @@ Workspace::Impl::Impl(const System& sys) : system(&sys), n(sys.unknownCount()), 
                              &path_curvature, &g, &dx, &diag, &weights, &r_t, &x_predicted})
     v->setZero(n);
   dq.setZero(3 * static_cast<int>(sys.robots().size()));
+  restart_points.setZero(n, kRestartPoints);
+  best_x.setZero(n);
+  bordered.setZero(n + 1, n + 1);
+  for (Eigen::VectorXd* v : {&bordered_rhs, &arc_tangent, &arc_tangent_next, &arc_start, &arc_pred})
+    v->setZero(n + 1);
   base_step.reserve(1, 1);
   q_solved.resize(sys.robots().size());
   J.setZero(n, n);
@@ -176,8 +182,14 @@ void Workspace::Impl::assembleLoads(const Eigen::VectorXd& xv) {
         // e3: the swing is the gap that closes, the axial angle is free (an
         // unknown, in the slot of the axial moment, which is zero).
         const double axial_angle = M.z();
-        R_ab = cp.R_rel * rotZ(axial_angle);
-        if (open != 0.0) R_ab = R_ab * open_rotation[c];
+        if (open != 0.0 && revolute_split == RevoluteSplit::kLogHead) {
+          // The alternate path: log((R_a R_rel)^T R_b) = ((1 - t) g_x, (1 - t) g_y, axial angle).
+          const Vec3& g = gap_orientation_free[c];
+          R_ab = cp.R_rel * so3Exp(Vec3(open * g.x(), open * g.y(), axial_angle));
+        } else {
+          R_ab = cp.R_rel * rotZ(axial_angle);
+          if (open != 0.0) R_ab = R_ab * open_rotation[c];
+        }
         M.z() = 0.0;  // the joint transmits no moment about the shared axis
       } else if (open != 0.0) {
         R_ab = cp.R_rel * open_rotation[c];

@@ -495,6 +495,48 @@ struct Workspace::Impl {
   /// reached at t = 1 is then polished on the full grid.
   LmResult followAssemblyPath(const std::vector<Actuation>& q, const SolveOptions& options);
 
+  // ---- when the assembly path fails (solver_fallbacks.cpp) -------------------
+
+  /// How an open AXIAL_REVOLUTE gap is measured along a path: the swing of
+  /// twistSwing() (the documented path), or the first two components of
+  /// log Q with the axial angle as the third (an alternate path; the two
+  /// agree at t = 1, so both end on equilibria of the same system).
+  enum class RevoluteSplit { kSwing, kLogHead };
+  RevoluteSplit revolute_split = RevoluteSplit::kSwing;
+
+  /// The last accepted path points (columns, solver units, on the path's
+  /// grid) of the paths tried, newest at restart_next - 1: the starts of the
+  /// last-resort restarts. Filled by every path; read only after one failed.
+  static constexpr int kRestartPoints = 8;
+  Eigen::MatrixXd restart_points;
+  int restart_count = 0, restart_next = 0;
+  void recordPathPoint();
+
+  /// After the documented path failed: follow it around its fold
+  /// (followThroughFolds), then the alternate path (regular, then through
+  /// folds), then LM at t = 1 from the recorded path points. Sets
+  /// summary.path_outcome and the flag on success; on failure leaves x at
+  /// the point of smallest residual at t = 1 on the full grid. `regular` is
+  /// what the documented path returned.
+  LmResult coldFallbacks(const std::vector<Actuation>& q, const SolveOptions& options,
+                         const LmResult& regular);
+  /// Pseudo-arclength continuation of the path of the current
+  /// revolute_split in (x, t) from t = 0: through a fold t turns back, and
+  /// on along the branch until it reaches t = 1 again (or the step budget
+  /// runs out). Ends polished on the full grid like followAssemblyPath.
+  LmResult followThroughFolds(const std::vector<Actuation>& q, const SolveOptions& options);
+  /// J and dr/dt at (x, t), r = r(x, t) known: jacobian(true), with a
+  /// separate difference in t when no lane was left for it.
+  bool jacobianAndRate();
+  /// The polish of a path's end at t = 1 on the full grid (after a path on
+  /// the coarse one); `coarse` says whether the path was.
+  LmResult polishOnFullGrid(const std::vector<Actuation>& q, const SolveOptions& options, bool coarse);
+  // followThroughFolds()'s scratch: the bordered matrix [J r_t; v^T] and
+  // the unit tangents v in (x, t), one entry more than x.
+  Eigen::MatrixXd bordered;
+  Eigen::PartialPivLU<Eigen::MatrixXd> bordered_lu;
+  Eigen::VectorXd bordered_rhs, arc_tangent, arc_tangent_next, arc_start, arc_pred, best_x;
+
   // ---- unit conversion of the state ------------------------------------------
 
   void stateToSolver(const Eigen::VectorXd& physical);

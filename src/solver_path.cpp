@@ -49,9 +49,15 @@ void Workspace::Impl::startPath() {
     gap_position_free[c] = cp.offset_mm / scales.length_mm - a.R.transpose() * (b.p - a.p);
     const Mat3 Q = cp.R_rel.transpose() * a.R.transpose() * b.R;
     if (cp.kind == CouplingKind::kAxialRevolute) {
-      double axial_angle = 0.0;
-      twistSwing(Q, axial_angle, gap_orientation_free[c]);
-      x(block.offset + 5) = axial_angle;
+      if (revolute_split == RevoluteSplit::kLogHead) {
+        const Vec3 log_q = so3Log(Q);
+        gap_orientation_free[c] = Vec3(log_q.x(), log_q.y(), 0.0);
+        x(block.offset + 5) = log_q.z();
+      } else {
+        double axial_angle = 0.0;
+        twistSwing(Q, axial_angle, gap_orientation_free[c]);
+        x(block.offset + 5) = axial_angle;
+      }
     } else {
       gap_orientation_free[c] = so3Log(Q);
     }
@@ -222,6 +228,7 @@ Workspace::Impl::LmResult Workspace::Impl::followAssemblyPath(const std::vector<
     spectrum_before = spectrum_now;
     if (!near) flagAmbiguous(0.5 * (t0 + t1));  // a jump at the smallest step
     ++summary.continuation_steps;
+    recordPathPoint();
     // Step control on the corrector's work and on how far it had to move
     // the predicted point (the branch check rejects a half): a long step
     // that needed a large correction is not lengthened further.

@@ -84,7 +84,7 @@ if(CCR_BUILD_BENCHMARKS)
   # The equilibrium study behind the README's "Which equilibrium" section: run by
   # hand (about a minute per 3000 draws), not by ctest.
   add_executable(ccr_path_study ${CMAKE_CURRENT_SOURCE_DIR}/study/path_study.cpp)
-  target_link_libraries(ccr_path_study PRIVATE ccr_io ccr_model)
+  target_link_libraries(ccr_path_study PRIVATE ccr_test_reference ccr_io ccr_model)
   target_include_directories(ccr_path_study PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_compile_definitions(ccr_path_study PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
 endif()

@@ -117,6 +117,30 @@ enum class Termination {
 
 const char* terminationName(Termination t);
 
+/// How a cold solve reached its equilibrium at t = 1 (model.md Sec. 9). The
+/// regular path is tried first and is all a solve costs when it succeeds;
+/// the others run only when it fails, in this order, and each answer they
+/// give is flagged branch_ambiguous: which equilibrium it is depends on a
+/// choice the documented path did not make.
+enum class PathOutcome {
+  /// The documented assembly path, or no path at all (a warm solve, a solve
+  /// from SolveOptions::initial_wrench, a system without unknowns).
+  kRegular,
+  /// The documented path, followed through a fold it could not pass in its
+  /// path parameter (pseudo-arclength continuation: t turns back and on).
+  kFoldFollowed,
+  /// Another path from the free robots: each AXIAL_REVOLUTE gap closed along
+  /// the first two components of log Q instead of the swing, or the
+  /// couplings closed one after another.
+  kAlternatePath,
+  /// Levenberg-Marquardt at t = 1 from points of the failed paths.
+  kRestart,
+};
+
+/// "REGULAR", "FOLD_FOLLOWED", "ALTERNATE_PATH", "RESTART" (the result
+/// JSON's path_outcome).
+const char* pathOutcomeName(PathOutcome outcome);
+
 /// What a solve did. Filled in by solve(); cheap to copy.
 struct SolveSummary {
   bool converged = false;
@@ -133,6 +157,11 @@ struct SolveSummary {
   /// spectrum could not be computed, so whether it crossed one is unknown.
   bool branch_ambiguous = false;
   double ambiguous_at_t = 0.0;  ///< path parameter where it did
+  /// How the equilibrium was reached; anything but kRegular also sets
+  /// branch_ambiguous. On a cold solve that did not converge: kRegular, and
+  /// the residuals are the smallest any strategy reached (the unknowns left
+  /// in the workspace are that point's).
+  PathOutcome path_outcome = PathOutcome::kRegular;
   bool warm_started = false;
 
   /// One line: "converged in 4 it / 20 sweeps, residual 1e-12 mm ...".

@@ -1,46 +1,129 @@
-// Which equilibrium does a cold solve end on? The README's study: random
-// actuations of the paper pair, each solved along the default (adaptive,
-// coarse-grid) assembly path and along a reference path of 512 equal steps
-// on the full grid with a tight corrector. Draws are counted by outcome: the
-// same equilibrium, another one flagged branch_ambiguous, another one
-// unflagged (the case that matters), and failures of either path.
+// Which equilibrium does a cold solve end on? The README's study: seeded
+// random systems (study_draws.hpp: the paper pair, AXIAL_REVOLUTE pairs with
+// offsets and rotated joint frames, WELD at an interior point, three robots,
+// co-manipulation under a load), each solved cold by ccr (the default
+// assembly path and its fallbacks) and by a reference, counted by outcome.
 //
-//   build/tests/ccr_path_study [--draws N] [--seed S] [--list]
+//   build/tests/ccr_path_study [--kind K|all] [--draws N] [--seed S]
+//                              [--against world|fine-path] [--list]
 //
-// Not a test: it takes minutes (the reference path is 512 full-grid
-// corrector solves). --list prints every draw that did not end where the
-// reference ends, with its actuation, for a test to pin.
+// --against world (default): the independent world-frame solver of
+// tests/reference (its own formulation and integrator, 20 equal path steps
+// along the swing split). --against fine-path: ccr's own assembly path in
+// 512 equal steps on the full grid with a tight corrector (the README's
+// original study of the paper pair). One JSON line per kind. --list prints
+// every draw where ccr did not converge or did not end where the reference
+// ends, by index, for a test to rebuild with study::drawCase.
+//
+// The counts: both converged on the same equilibrium (operative tip within
+// kSameMm), elsewhere flagged / unflagged (the case that must not happen),
+// ccr failed where the reference converged (must not happen either), the
+// reference failed and ccr converged (flagged or not), both failed; and how
+// ccr's answers were reached (SolveSummary::path_outcome).
+#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
-#include <random>
 #include <string>
 #include <vector>
 
-#include "ccr/case_io.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
 #include "reference/reference_path.hpp"
+#include "reference/world_frame_solver.hpp"
+#include "study/study_draws.hpp"
 
 namespace {
 
+using ccr::study::DrawKind;
+
+/// Two answers are the same equilibrium when the operative tips agree to
+/// this: far above the discretisation error of max_step_mm (~2e-4 mm on the
+/// public revolute case) and the reference's tolerance, far below the
+/// distance between equilibria of these systems (millimetres and more).
+constexpr double kSameMm = 1e-2;
+
 struct Counts {
   int draws = 0;
-  int reference_failed = 0;
   int same = 0;
-  int other_flagged = 0;
-  int other_unflagged = 0;
-  int default_failed = 0;          ///< the reference converged, the default did not
-  int both_failed = 0;             ///< counted in reference_failed too
-  int only_default_flagged = 0;    ///< the reference failed, the default converged, flagged
-  int only_default_unflagged = 0;  ///< the reference failed, the default converged, unflagged
-  int flagged_but_same = 0;        ///< branch_ambiguous, yet the reference's equilibrium
-  double default_time_us = 0.0;    ///< summed over draws where the reference converged
+  int same_flagged = 0;
+  int elsewhere_flagged = 0;
+  int elsewhere_unflagged = 0;
+  int ccr_failed = 0;  ///< the reference converged, ccr did not
+  int only_ccr_flagged = 0;
+  int only_ccr_unflagged = 0;
+  int both_failed = 0;
+  int outcome[4] = {0, 0, 0, 0};  ///< ccr's converged answers by path_outcome
+  double ccr_time_us = 0.0;
+  double ccr_worst_us = 0.0;
+  double reference_time_s = 0.0;
 };
 
-void printActuation(const std::vector<ccr::Actuation>& q) {
-  for (const ccr::Actuation& a : q)
-    std::printf(" {%.17g, %.17g, %.17g}", a.insertion_mm, a.rotation_rad, a.curvature_per_mm);
+void printActuation(const ccr::CaseSpec& spec) {
+  for (const ccr::RobotSpec& r : spec.robots)
+    std::printf(" {%.17g, %.17g, %.17g}", r.actuation.insertion_mm, r.actuation.rotation_rad,
+                r.actuation.curvature_per_mm);
+}
+
+Counts runKind(DrawKind kind, unsigned seed, int draws, bool against_world, bool list) {
+  Counts n;
+  for (int k = 0; k < draws; ++k) {
+    const ccr::CaseSpec spec = ccr::study::drawCase(kind, seed, k);
+    const ccr::System system = ccr::System::build(spec);
+    ccr::Workspace ws(system);
+    const std::vector<ccr::Actuation> q = system.nominalActuation();
+    ++n.draws;
+    bool reference_converged = false;
+    ccr::Vec3 expected = ccr::Vec3::Zero();
+    const auto reference_start = std::chrono::steady_clock::now();
+    if (against_world) {
+      const ccr::reference::ReferenceResult ref = ccr::reference::solveReference(spec);
+      reference_converged = ref.converged;
+      if (ref.converged) expected = ref.tip_position_mm[0];
+    } else {
+      const ccr::SolveSummary ref = ccr::solve(system, q, ccr::referencePathOptions(spec.solver), ws);
+      reference_converged = ref.converged;
+      expected = ccr::tipPose(system, ws, 0).position_mm;
+    }
+    n.reference_time_s +=
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - reference_start).count();
+    const ccr::SolveSummary s = ccr::solve(system, q, spec.solver, ws);
+    const ccr::Vec3 got = ccr::tipPose(system, ws, 0).position_mm;
+    n.ccr_time_us += s.solve_time_us;
+    n.ccr_worst_us = std::max(n.ccr_worst_us, s.solve_time_us);
+    if (s.converged) ++n.outcome[static_cast<int>(s.path_outcome)];
+    const char* note = nullptr;
+    if (!reference_converged) {
+      if (!s.converged)
+        ++n.both_failed;
+      else if (s.branch_ambiguous)
+        ++n.only_ccr_flagged;
+      else
+        ++n.only_ccr_unflagged;
+      note = !s.converged
+                 ? "both failed"
+                 : (s.branch_ambiguous ? "reference failed, ccr flagged" : "reference failed, ccr ok");
+    } else if (!s.converged) {
+      ++n.ccr_failed;
+      note = "CCR FAILED";
+    } else if ((got - expected).norm() < kSameMm) {
+      ++n.same;
+      if (s.branch_ambiguous) ++n.same_flagged;
+    } else if (s.branch_ambiguous) {
+      ++n.elsewhere_flagged;
+      note = "elsewhere, flagged";
+    } else {
+      ++n.elsewhere_unflagged;
+      note = "ELSEWHERE, UNFLAGGED";
+    }
+    if (list && note) {
+      std::printf("%s draw %d: %s (%.4g mm):", ccr::study::drawKindName(kind), k, note,
+                  reference_converged ? (got - expected).norm() : -1.0);
+      printActuation(spec);
+      std::printf("\n  ccr: %s\n", s.briefReport().c_str());
+    }
+  }
+  return n;
 }
 
 }  // namespace
@@ -48,7 +131,17 @@ void printActuation(const std::vector<ccr::Actuation>& q) {
 int main(int argc, char** argv) {
   int draws = 3000;
   unsigned seed = 7;
-  bool list = false;
+  bool list = false, against_world = true;
+  std::vector<DrawKind> kinds;
+  const DrawKind all[] = {DrawKind::kPaperWeld, DrawKind::kRevolute, DrawKind::kWeldInterior,
+                          DrawKind::kThreeRobots, DrawKind::kComanipulation};
+  auto usage = [&]() {
+    std::fprintf(stderr,
+                 "usage: %s [--kind paper-weld|revolute|weld-interior|three-robots|comanipulation|all] "
+                 "[--draws N] [--seed S] [--against world|fine-path] [--list]\n",
+                 argv[0]);
+    return 2;
+  };
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--draws") && i + 1 < argc) {
       draws = std::atoi(argv[++i]);
@@ -56,82 +149,49 @@ int main(int argc, char** argv) {
       seed = static_cast<unsigned>(std::strtoul(argv[++i], nullptr, 10));
     } else if (!std::strcmp(argv[i], "--list")) {
       list = true;
+    } else if (!std::strcmp(argv[i], "--against") && i + 1 < argc) {
+      const std::string v = argv[++i];
+      if (v != "world" && v != "fine-path") return usage();
+      against_world = v == "world";
+    } else if (!std::strcmp(argv[i], "--kind") && i + 1 < argc) {
+      const std::string v = argv[++i];
+      bool found = false;
+      for (DrawKind k : all)
+        if (v == "all" || v == ccr::study::drawKindName(k)) {
+          kinds.push_back(k);
+          found = true;
+        }
+      if (!found) return usage();
     } else {
-      std::fprintf(stderr, "usage: %s [--draws N] [--seed S] [--list]\n", argv[0]);
-      return 2;
+      return usage();
     }
   }
   if (draws <= 0) {
     std::fprintf(stderr, "--draws: must be positive\n");
     return 2;
   }
+  if (kinds.empty()) kinds.assign(std::begin(all), std::end(all));
 
-  const ccr::CaseSpec spec = ccr::loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/paper-supportive.json");
-  const ccr::System system = ccr::System::build(spec);
-  const ccr::SolveOptions reference_options = ccr::referencePathOptions(spec.solver);
-  ccr::Workspace ws(system);
-
-  // The ranges of the README's study: insertions 60-140 mm (operative) and
-  // 20-80 mm (supportive), rotations within 0.5 rad, knob curvatures within
-  // 0.035 /mm. The operative robot is the first in the paper case.
-  std::mt19937_64 rng(seed);
-  std::uniform_real_distribution<double> operative_insertion(60.0, 140.0), support_insertion(20.0, 80.0),
-      rotation(-0.5, 0.5), curvature(-0.035, 0.035);
-  Counts n;
-  for (int k = 0; k < draws; ++k) {
-    std::vector<ccr::Actuation> q(2);
-    q[0] = {operative_insertion(rng), rotation(rng), curvature(rng)};
-    q[1] = {support_insertion(rng), rotation(rng), curvature(rng)};
-    ++n.draws;
-    const ccr::SolveSummary reference = ccr::solve(system, q, reference_options, ws);
-    const ccr::Vec3 expected = ccr::tipPose(system, ws, 0).position_mm;
-    const ccr::SolveSummary s = ccr::solve(system, q, spec.solver, ws);
-    const ccr::Vec3 got = ccr::tipPose(system, ws, 0).position_mm;
-    if (!reference.converged) {
-      ++n.reference_failed;
-      if (!s.converged)
-        ++n.both_failed;
-      else if (s.branch_ambiguous)
-        ++n.only_default_flagged;
-      else
-        ++n.only_default_unflagged;
-      if (list && s.converged) {
-        std::printf("draw %d: the reference failed (%s), the default converged%s:", k,
-                    ccr::terminationName(reference.termination), s.branch_ambiguous ? ", flagged" : "");
-        printActuation(q);
-        std::printf("\n");
-      }
-      continue;
-    }
-    n.default_time_us += s.solve_time_us;
-    const char* outcome = nullptr;
-    if (!s.converged) {
-      ++n.default_failed;
-      outcome = "default failed";
-    } else if ((got - expected).norm() < 1e-4) {
-      ++n.same;
-      if (s.branch_ambiguous) ++n.flagged_but_same;
-    } else if (s.branch_ambiguous) {
-      ++n.other_flagged;
-      outcome = "elsewhere, flagged";
-    } else {
-      ++n.other_unflagged;
-      outcome = "elsewhere, UNFLAGGED";
-    }
-    if (list && outcome) {
-      std::printf("draw %d: %s (%.4g mm):", k, outcome, (got - expected).norm());
-      printActuation(q);
-      std::printf("\n  default: %s\n", s.briefReport().c_str());
-    }
+  int bad = 0;
+  for (DrawKind kind : kinds) {
+    const Counts n = runKind(kind, seed, draws, against_world, list);
+    bad += n.ccr_failed + n.elsewhere_unflagged;
+    std::printf(
+        "{\"kind\": \"%s\", \"against\": \"%s\", \"seed\": %u, \"draws\": %d, \"same\": %d, "
+        "\"same_flagged\": %d, "
+        "\"elsewhere_flagged\": %d, \"elsewhere_unflagged\": %d, \"ccr_failed\": %d, \"reference_failed\": "
+        "%d, "
+        "\"only_ccr_flagged\": %d, \"only_ccr_unflagged\": %d, \"both_failed\": %d, "
+        "\"regular\": %d, \"fold_followed\": %d, \"alternate_path\": %d, \"restart\": %d, "
+        "\"ccr_mean_us\": %.1f, \"ccr_worst_us\": %.1f, \"reference_s\": %.1f}\n",
+        ccr::study::drawKindName(kind), against_world ? "world" : "fine-path", seed, n.draws, n.same,
+        n.same_flagged, n.elsewhere_flagged, n.elsewhere_unflagged, n.ccr_failed,
+        n.only_ccr_flagged + n.only_ccr_unflagged + n.both_failed, n.only_ccr_flagged, n.only_ccr_unflagged,
+        n.both_failed, n.outcome[0], n.outcome[1], n.outcome[2], n.outcome[3], n.ccr_time_us / n.draws,
+        n.ccr_worst_us, n.reference_time_s);
+    std::fflush(stdout);
   }
-  const int compared = n.draws - n.reference_failed;
-  std::printf(
-      "{\"seed\": %u, \"draws\": %d, \"reference_failed\": %d, \"both_failed\": %d, \"compared\": %d, "
-      "\"same\": %d, \"same_but_flagged\": %d, \"elsewhere_flagged\": %d, \"elsewhere_unflagged\": %d, "
-      "\"default_failed\": %d, \"only_default_converged_flagged\": %d, "
-      "\"only_default_converged_unflagged\": %d, \"default_mean_us\": %.1f}\n",
-      seed, n.draws, n.reference_failed, n.both_failed, compared, n.same, n.flagged_but_same, n.other_flagged,
-      n.other_unflagged, n.default_failed, n.only_default_flagged, n.only_default_unflagged,
-      compared > 0 ? n.default_time_us / compared : 0.0);
-  return 0;
+  // Nonzero when ccr failed where the reference converged, or ended
+  // elsewhere unflagged: what the short ctest run checks.
+  return bad == 0 ? 0 : 1;
 }

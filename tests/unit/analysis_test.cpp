@@ -578,7 +578,12 @@ TEST(Workspace, FailedSamplesInThePreviousRowDoNotBreakTheRowPredictor) {
   // The row predictor extrapolates differences to the previous row's
   // samples; one of them missing (not converged) must drop the
   // extrapolation's order, not read an empty state (this grid crashed).
-  const CaseSpec spec = loadCase("public-revolute-3d");
+  // Since the cold solve's fallbacks (issue 19) every sample of this grid
+  // converges with the default options; paths cut to 8 steps and correctors
+  // to 6 iterations bring failures back (16 of 20 converge).
+  CaseSpec spec = loadCase("public-revolute-3d");
+  spec.solver.max_continuation_steps = 8;
+  spec.solver.max_iterations = 6;
   const System system = System::build(spec);
   Workspace ws(system);
   WorkspaceOptions wo;

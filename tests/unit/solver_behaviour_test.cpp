@@ -25,6 +25,7 @@
 #include "ccr/system.hpp"
 #include "reference/reference_path.hpp"
 #include "sanitizer_build.hpp"
+#include "study/study_draws.hpp"
 
 // ------------------------------------------------------ allocation counter
 //
@@ -549,8 +550,12 @@ TEST(SolverBehaviour, AdaptivePathEndsWhereAFineEqualStepPathEnds) {
   const std::vector<Actuation> past_a_fold = {
       {106.73570855156149, -0.35507950956119316, -0.014149030599208655},
       {23.532231601394511, 0.21185955344805685, 0.030825315903931241}};
+  // (Since issue 19 a cold solve whose path fails goes on by other ways; the
+  // fine path's own answer then comes from one of them, flagged.)
   const SolveSummary fine_at_fold = solve(system, past_a_fold, fine, ws);
-  EXPECT_FALSE(fine_at_fold.converged) << fine_at_fold.briefReport();
+  EXPECT_TRUE(!fine_at_fold.converged ||
+              (fine_at_fold.path_outcome != PathOutcome::kRegular && fine_at_fold.branch_ambiguous))
+      << fine_at_fold.briefReport();
   const SolveSummary at_fold = solve(system, past_a_fold, spec.solver, ws);
   EXPECT_TRUE(!at_fold.converged || at_fold.branch_ambiguous) << at_fold.briefReport();
 }
@@ -755,6 +760,26 @@ TEST_P(NoAllocation, RepeatedSolvesDoNotTouchTheHeap) {
   measure("warm start", [&] { return solve(system, q1, spec.solver, ws, &state); });
   measure("warm start with tangent", [&] { return solve(system, q1, spec.solver, ws, &with_tangent); });
   if (!spec.couplings.empty()) measure("plain LM", [&] { return solve(system, q, plain, ws); });
+}
+
+/// The fallbacks of a cold solve whose documented path fails (issue 19: a
+/// revolute draw of the path study that ends FOLD_FOLLOWED, one that ends
+/// ALTERNATE_PATH, one RESTART) allocate nothing either once the workspace
+/// has seen the options.
+TEST(SolverBehaviour, ColdFallbacksDoNotTouchTheHeap) {
+  for (const int index : {17, 13, 11}) {
+    const CaseSpec spec = study::drawCase(study::DrawKind::kRevolute, 7, index);
+    const System system = System::build(spec);
+    Workspace ws(system);
+    const std::vector<Actuation> q = system.nominalActuation();
+    const SolveSummary first = solve(system, q, spec.solver, ws);
+    ASSERT_TRUE(first.converged) << first.briefReport();
+    ASSERT_NE(first.path_outcome, PathOutcome::kRegular);
+    const auto [s, count] = countingAllocations([&] { return solve(system, q, spec.solver, ws); });
+    EXPECT_TRUE(s.converged);
+    EXPECT_EQ(s.path_outcome, first.path_outcome);
+    EXPECT_EQ(count, 0) << "revolute draw " << index << ": " << s.briefReport();
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(SolverBehaviour, NoAllocation,

@@ -1,0 +1,251 @@
+// When the documented assembly path fails (a fold it cannot pass in t, where
+// the snap-through's LM finds nothing): the strategies a cold solve tries
+// before it gives up, each only after the one before failed, so that a solve
+// the regular path answers costs nothing more. In order:
+//  1. the same path through its folds (pseudo-arclength continuation in
+//     (x, t): at a fold t turns back, and the branch may turn again and
+//     reach t = 1) -> PathOutcome::kFoldFollowed;
+//  2. for systems with an AXIAL_REVOLUTE joint, the alternate path that
+//     closes its gap along the first two components of log Q (the split
+//     model.md Sec. 9 names; the independent reference of tests/reference
+//     converges along it on draws where the swing meets a fold), regular and
+//     then through folds -> kAlternatePath;
+//  3. LM at t = 1 from the last points of those paths -> kRestart.
+// Every answer found so is flagged branch_ambiguous: another path could have
+// ended elsewhere.
+#include "solver_impl.hpp"
+
+namespace ccr {
+
+void Workspace::Impl::recordPathPoint() {
+  if (n == 0) return;
+  restart_points.col(restart_next) = x;
+  restart_next = (restart_next + 1) % kRestartPoints;
+  restart_count = std::min(restart_count + 1, kRestartPoints);
+}
+
+bool Workspace::Impl::jacobianAndRate() {
+  if (!jacobian(/*with_t_rate=*/true)) return false;
+  jacobian_fresh = true;
+  if (!t_rate_done) {
+    const double t0 = t;
+    t = t0 + kTangentStep;
+    evaluate(x, r_t);
+    r_t = (r_t - r) / kTangentStep;
+    t = t0;
+    evaluate(x, r);
+  }
+  return r_t.allFinite();
+}
+
+Workspace::Impl::LmResult Workspace::Impl::polishOnFullGrid(const std::vector<Actuation>& q,
+                                                            const SolveOptions& options, bool coarse) {
+  LmResult out;
+  t = 1.0;
+  if (coarse) setupRobots(q, options);
+  if (!evaluate(x, r)) {
+    out.termination = Termination::kNonFinite;
+    return out;
+  }
+  return lm(options.tolerance, options.max_iterations, kCloseLambda, false);
+}
+
+Workspace::Impl::LmResult Workspace::Impl::followThroughFolds(const std::vector<Actuation>& q,
+                                                              const SolveOptions& options) {
+  LmResult total;
+  total.termination = Termination::kPathFailed;
+  const bool coarse = options.path_step_coarsening > 1.0 && options.integrator != Integrator::kEuler;
+  if (coarse) {
+    SolveOptions path_options = options;
+    path_options.max_step_mm = options.max_step_mm * options.path_step_coarsening;
+    setupRobots(q, path_options);
+  } else {
+    setupRobots(q, options);
+  }
+  startPath();
+  const double path_tolerance = std::max(options.tolerance, options.path_tolerance);
+  // The unit tangent of the path in (x, t) from the bordered system
+  // [J r_t; v_prev^T] w = (0, 1): regular through a simple fold, where J
+  // alone is singular; oriented along v_prev (at the start: increasing t).
+  auto unitTangent = [&](const Eigen::VectorXd& previous, Eigen::VectorXd& out) {
+    bordered.topLeftCorner(n, n) = J;
+    bordered.topRightCorner(n, 1) = r_t;
+    bordered.bottomRows(1) = previous.transpose();
+    bordered_lu.compute(bordered);
+    bordered_rhs.setZero();
+    bordered_rhs(n) = 1.0;
+    out.noalias() = bordered_lu.solve(bordered_rhs);
+    const double norm = out.norm();
+    if (!(norm > 0.0) || !std::isfinite(norm)) return false;
+    out /= norm;
+    if (out.dot(previous) < 0.0) out = -out;
+    return true;
+  };
+  if (!jacobianAndRate()) return total;
+  arc_tangent.setZero();
+  arc_tangent(n) = 1.0;
+  if (!unitTangent(arc_tangent, arc_tangent_next)) return total;
+  arc_tangent.swap(arc_tangent_next);
+  // Arclength steps: the first as long as the regular path's first step in
+  // t would be; the shortest as its shortest.
+  const double first = options.initial_path_step / std::max(1e-12, arc_tangent(n));
+  double h = std::min(first, 1.0);
+  const double h_min = options.min_path_step, h_max = 2.0;
+  // A cos of the angle between the tangents at a step's ends below this:
+  // the step jumped to another branch (the regular path's 45 degrees).
+  const double min_cos = std::cos(kMaxTangentTurnDeg * M_PI / 180.0);
+  constexpr int kNewtonIterations = 10;
+  for (int steps = 0; steps < 4 * options.max_continuation_steps; ++steps) {
+    if (stopRequested()) {
+      total.termination = Termination::kCancelled;
+      return total;
+    }
+    arc_start.head(n) = x;
+    arc_start(n) = t;
+    arc_pred = arc_start + h * arc_tangent;
+    x = arc_pred.head(n);
+    t = arc_pred(n);
+    // Newton on r(x, t) = 0, v^T ((x, t) - predicted) = 0 with a fresh
+    // Jacobian each iteration (one lane sweep on a pair).
+    bool converged = false;
+    for (int it = 0; it < kNewtonIterations; ++it) {
+      if (!x.allFinite() || !std::isfinite(t) || !evaluate(x, r)) break;
+      ++total.iterations;
+      if (measure(r) <= path_tolerance) {
+        converged = true;
+        break;
+      }
+      if (!jacobianAndRate()) break;
+      bordered.topLeftCorner(n, n) = J;
+      bordered.topRightCorner(n, 1) = r_t;
+      bordered.bottomRows(1) = arc_tangent.transpose();
+      bordered_lu.compute(bordered);
+      bordered_rhs.head(n) = -r;
+      bordered_rhs(n) = 0.0;  // the step stays on the plane: the predictor put it there
+      arc_pred.noalias() = bordered_lu.solve(bordered_rhs);
+      x += arc_pred.head(n);
+      t += arc_pred(n);
+    }
+    arc_pred.head(n) = x;
+    arc_pred(n) = t;
+    const double moved = (arc_pred - arc_start).norm();
+    bool accepted = converged && moved <= 2.0 * h;
+    if (accepted) {
+      if (!jacobianAndRate() || !unitTangent(arc_tangent, arc_tangent_next)) {
+        accepted = false;
+      } else if (arc_tangent_next.dot(arc_tangent) < min_cos && h > h_min) {
+        accepted = false;  // turned too fast: perhaps another branch
+      }
+    }
+    if (!accepted) {
+      x = arc_start.head(n);
+      t = arc_start(n);
+      if (h <= h_min) return total;
+      h = std::max(h_min, 0.5 * h);
+      continue;
+    }
+    const double t0 = arc_start(n), t1 = t;
+    arc_tangent.swap(arc_tangent_next);
+    ++summary.continuation_steps;
+    recordPathPoint();
+    if (t1 < -0.5) return total;  // gone back past the free robots: this branch does not close
+    if (t1 >= 1.0) {
+      // Crossed t = 1 in this step: interpolate there and correct at t = 1.
+      const double s = (1.0 - t0) / (t1 - t0);
+      x = arc_start.head(n) + s * (x - arc_start.head(n));
+      t = 1.0;
+      if (!evaluate(x, r)) return total;
+      const LmResult end = lm(path_tolerance, options.max_iterations, kCloseLambda, false);
+      total.iterations += end.iterations;
+      if (!end.converged) return total;
+      const LmResult polish = polishOnFullGrid(q, options, coarse);
+      total.iterations += polish.iterations;
+      total.converged = polish.converged;
+      total.termination = polish.termination;
+      return total;
+    }
+    h = std::min(h_max, 1.5 * h);
+  }
+  return total;
+}
+
+Workspace::Impl::LmResult Workspace::Impl::coldFallbacks(const std::vector<Actuation>& q,
+                                                         const SolveOptions& options,
+                                                         const LmResult& regular) {
+  LmResult total = regular;
+  auto succeed = [&](PathOutcome outcome, const LmResult& step) {
+    total.iterations += step.iterations;
+    total.converged = true;
+    total.termination = Termination::kConverged;
+    summary.path_outcome = outcome;
+    flagAmbiguous(summary.branch_ambiguous ? summary.ambiguous_at_t : 1.0);
+    return total;
+  };
+  auto cancelled = [&](const LmResult& step) {
+    if (step.termination != Termination::kCancelled && !stopRequested()) return false;
+    total.termination = Termination::kCancelled;
+    return true;
+  };
+  const bool revolute = [&] {
+    for (const Coupling& c : system->couplings())
+      if (c.kind == CouplingKind::kAxialRevolute) return true;
+    return false;
+  }();
+
+  // 1. The documented path through its folds.
+  const LmResult folded = followThroughFolds(q, options);
+  if (folded.converged) return succeed(PathOutcome::kFoldFollowed, folded);
+  total.iterations += folded.iterations;
+  if (cancelled(folded)) return total;
+
+  // 2. The alternate split of the revolute gaps, regular and through folds.
+  if (revolute) {
+    revolute_split = RevoluteSplit::kLogHead;
+    LmResult alternate = followAssemblyPath(q, options);
+    if (!alternate.converged && !cancelled(alternate)) {
+      total.iterations += alternate.iterations;
+      alternate = followThroughFolds(q, options);
+    }
+    revolute_split = RevoluteSplit::kSwing;
+    open_rotation_t = NAN;  // gap_orientation_free holds the alternate gaps
+    if (alternate.converged) {
+      // Its gaps are of the alternate split; at t = 1 the problem is the same.
+      return succeed(PathOutcome::kAlternatePath, alternate);
+    }
+    total.iterations += alternate.iterations;
+    if (cancelled(alternate)) return total;
+  }
+
+  // 3. LM at t = 1 on the full grid from the recorded path points, newest
+  // first, and from the free robots' unknowns; keep the smallest residual.
+  t = 1.0;
+  open_rotation_t = NAN;
+  setupRobots(q, options);
+  double best = INFINITY;
+  for (int k = 0; k <= restart_count; ++k) {
+    if (k < restart_count)
+      x = restart_points.col((restart_next - 1 - k + kRestartPoints) % kRestartPoints);
+    else
+      x.setZero();
+    if (!evaluate(x, r)) continue;
+    const LmResult restart = lm(options.tolerance, options.max_iterations, kBlindLambda, false);
+    if (restart.converged) return succeed(PathOutcome::kRestart, restart);
+    total.iterations += restart.iterations;
+    if (cancelled(restart)) return total;
+    const double m = measure(r);
+    if (r.allFinite() && m < best) {
+      best = m;
+      best_x = x;
+    }
+  }
+  // Every strategy failed: the closest point found, at t = 1 on the full grid.
+  if (best < INFINITY) {
+    x = best_x;
+    evaluate(x, r);
+  }
+  total.converged = false;
+  total.termination = best < INFINITY ? Termination::kNoProgress : Termination::kNonFinite;
+  return total;
+}
+
+}  // namespace ccr

@@ -1,0 +1,144 @@
+// Issue 19, item 1: a cold solve ends on an equilibrium where one exists.
+// Random AXIAL_REVOLUTE pairs of paper catheters (offset joint, joint frame
+// turned by the robots' rotation difference; study/study_draws.hpp) on which
+// the documented assembly path meets a fold it cannot pass: before the
+// fallbacks of src/solver_fallbacks.cpp every draw pinned here ended
+// NO_PROGRESS or MAX_ITERATIONS. Now each ends on an equilibrium, says how
+// it got there (path_outcome) and is flagged; the independent world-frame
+// solver of tests/reference confirms that the answer is an equilibrium.
+#include <gtest/gtest.h>
+
+#include <string>
+#include <vector>
+
+#include "ccr/case_io.hpp"
+#include "ccr/solver.hpp"
+#include "ccr/system.hpp"
+#include "reference/world_frame_solver.hpp"
+#include "study/study_draws.hpp"
+
+namespace ccr {
+namespace {
+
+using study::DrawKind;
+
+/// Draws of the path study's revolute kind (seed 7) where the cold solve
+/// before the fallbacks did not converge, one or more per way out: the
+/// index and the outcome they end with now.
+struct PinnedDraw {
+  int index;
+  PathOutcome outcome;
+};
+const PinnedDraw kPinned[] = {
+    {17, PathOutcome::kFoldFollowed},   // the fold followed round to t = 1
+    {29, PathOutcome::kFoldFollowed},   // the reference converges; ccr used to fail
+    {13, PathOutcome::kAlternatePath},  // the log Q split closes without a fold
+    {18, PathOutcome::kAlternatePath},  //
+    {11, PathOutcome::kRestart},        // every path meets a fold; LM from a path point
+};
+
+/// The reference's unknowns (world frame: each robot's base internal wrench,
+/// each coupling's wrench on b) from a ccr answer.
+Eigen::VectorXd referenceUnknowns(const CaseSpec& spec, const Solution& sol) {
+  Eigen::VectorXd u = Eigen::VectorXd::Zero(reference::referenceUnknownCount(spec));
+  int k = 0;
+  for (const RobotResult& robot : sol.robots) {
+    u.segment<3>(k) = robot.base_force_n;
+    u.segment<3>(k + 3) = robot.base_moment_nmm;
+    k += 6;
+  }
+  for (const CouplingResult& c : sol.couplings) {
+    u.segment<3>(k) = c.force_n;
+    u.segment<3>(k + 3) = c.moment_nmm;
+    k += 6;
+  }
+  return u;
+}
+
+/// Newton of the independent reference at t = 1 from ccr's answer: it stays
+/// there only if that answer is an equilibrium of the same system. Within
+/// 5e-3 mm: ccr's grid of 2.5 mm steps is 1-2e-3 mm from the reference's
+/// adaptive integration on these strongly bent, nearly singular chains
+/// (the equilibria of one draw lie millimetres to metres apart).
+void expectReferenceEquilibrium(const CaseSpec& spec, const Solution& sol) {
+  reference::ReferenceOptions options;
+  options.initial_unknowns = referenceUnknowns(spec, sol);
+  const reference::ReferenceResult ref = reference::solveReference(spec, options);
+  ASSERT_TRUE(ref.converged);
+  EXPECT_LE(ref.newton_iterations, 6) << "the reference had to move far from ccr's answer";
+  for (size_t i = 0; i < spec.robots.size(); ++i)
+    EXPECT_LT((sol.robots[i].tip.position_mm - ref.tip_position_mm[i]).norm(), 5e-3)
+        << spec.robots[i].name << ": ccr " << sol.robots[i].tip.position_mm.transpose() << ", reference "
+        << ref.tip_position_mm[i].transpose();
+}
+
+TEST(ColdFallback, RevoluteDrawsThatMeetAFoldEndOnAnEquilibrium) {
+  for (const PinnedDraw& pinned : kPinned) {
+    SCOPED_TRACE("revolute draw " + std::to_string(pinned.index));
+    const CaseSpec spec = study::drawCase(DrawKind::kRevolute, 7, pinned.index);
+    const Solution sol = solveCase(spec);
+    ASSERT_TRUE(sol.summary.converged) << sol.summary.briefReport();
+    EXPECT_EQ(sol.summary.termination, Termination::kConverged);
+    EXPECT_EQ(sol.summary.path_outcome, pinned.outcome) << pathOutcomeName(sol.summary.path_outcome);
+    EXPECT_TRUE(sol.summary.branch_ambiguous) << "an answer off the documented path must be flagged";
+    EXPECT_LE(sol.summary.residual_position_mm, 1e-6);
+    expectReferenceEquilibrium(spec, sol);
+    // The result JSON says how (contract.md: an addition to the result).
+    const std::string json = solutionToJson(sol);
+    EXPECT_NE(json.find(std::string("\"path_outcome\":\"") + pathOutcomeName(pinned.outcome) + "\""),
+              std::string::npos)
+        << json.substr(0, 400);
+  }
+}
+
+/// The regular path answers the public cases by itself: REGULAR, unflagged
+/// where it was, and the fallbacks never run (same sweeps as the path).
+TEST(ColdFallback, PublicCasesStayOnTheRegularPath) {
+  for (const char* name : {"paper-supportive", "public-revolute-3d", "public-weld-3d", "public-comanip",
+                           "public-single-loaded"}) {
+    SCOPED_TRACE(name);
+    const Solution sol = solveCase(loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/" + name + ".json"));
+    ASSERT_TRUE(sol.summary.converged);
+    EXPECT_EQ(sol.summary.path_outcome, PathOutcome::kRegular);
+    EXPECT_FALSE(sol.summary.branch_ambiguous);
+    EXPECT_NE(solutionToJson(sol).find("\"path_outcome\":\"REGULAR\""), std::string::npos);
+  }
+}
+
+/// A warm start reports REGULAR (no path) and the fallbacks do not run for
+/// it: a warm solve that fails stays failed (the caller decides).
+TEST(ColdFallback, WarmSolvesDoNotFallBack) {
+  const CaseSpec spec = study::drawCase(DrawKind::kRevolute, 7, 17);
+  const System system = System::build(spec);
+  Workspace ws(system);
+  const std::vector<Actuation> q = system.nominalActuation();
+  ASSERT_TRUE(solve(system, q, spec.solver, ws).converged);
+  const SolverState state = ws.state();
+  const SolveSummary warm = solve(system, q, spec.solver, ws, &state);
+  EXPECT_TRUE(warm.converged);
+  EXPECT_TRUE(warm.warm_started);
+  EXPECT_EQ(warm.path_outcome, PathOutcome::kRegular);
+  EXPECT_EQ(warm.continuation_steps, 0);
+}
+
+/// Where no strategy finds an equilibrium the solve says NO_PROGRESS and
+/// reports the smallest residual it reached at t = 1: a pair whose joint
+/// cannot close (the supportive tip 300 mm from the operative's shaft end;
+/// no equilibrium of the closed chain exists within the rods' reach).
+TEST(ColdFallback, NoEquilibriumEndsNoProgressWithTheSmallestResidual) {
+  CaseSpec spec = study::revolutePairCase({60.0, 0.0, 0.0}, {20.0, 0.0, 0.0}, Vec3(2.4, 0.0, 0.0));
+  spec.robots[1].base.position_mm = Vec3(400.0, 0.0, 0.0);
+  spec.solver.max_iterations = 30;
+  spec.solver.max_continuation_steps = 40;
+  const System system = System::build(spec);
+  Workspace ws(system);
+  const SolveSummary s = solve(system, system.nominalActuation(), spec.solver, ws);
+  EXPECT_FALSE(s.converged);
+  EXPECT_EQ(s.termination, Termination::kNoProgress) << s.briefReport();
+  EXPECT_EQ(s.path_outcome, PathOutcome::kRegular);
+  EXPECT_GT(s.residual_position_mm, 1.0);
+  EXPECT_TRUE(std::isfinite(s.residual_position_mm));
+}
+
+}  // namespace
+}  // namespace ccr
