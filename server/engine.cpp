@@ -130,44 +130,78 @@ Workspace& Engine::workspaceFor(const SystemEntry& entry) {
   return *slots[entry.hash].workspace;
 }
 
+const char* solveModeName(SolveMode mode) {
+  return mode == SolveMode::kColdEquivalent ? "COLD_EQUIVALENT" : "FOLLOW_HISTORY";
+}
+
+std::string Engine::bucketOf(const SystemEntry& entry, SolveMode mode) {
+  // The history bucket keeps the system's own hash (what cache files written
+  // before issue 19 hold); cold answers live under a suffix.
+  return mode == SolveMode::kFollowHistory ? entry.hash : entry.hash + "/cold";
+}
+
 SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
-                       std::chrono::steady_clock::time_point deadline) const {
+                       std::chrono::steady_clock::time_point deadline, SolveMode mode) const {
   SolveOptions options = p.options;
   options.cancel = cancel;
   options.deadline = deadline;
   const SystemEntry& entry = *p.system;
   const System& system = *entry.system;
   SolveRun run;
+  run.mode = mode;
   run.workspace = &workspaceFor(entry);
   Workspace& ws = *run.workspace;
 
   const bool use_cache = cache_ && cache_->options().max_entries > 0 && options.initial_wrench.empty();
+  const bool cold_equivalent = mode == SolveMode::kColdEquivalent;
+  const std::string bucket = bucketOf(entry, mode);
   std::vector<double> key;
   std::optional<WarmCache::Seed> seed;
   if (use_cache) {
     key = entry.cacheKey(p.q);
-    seed = cache_->nearest(entry.hash, key);
+    seed = cache_->nearest(bucket, key);
     // A seed of another layout (a foreign cache file whose hash matched)
     // is no seed.
     if (seed && seed->state->unknowns.size() != system.unknownCount()) seed.reset();
   }
+  // The work of every attempt is the work of this request.
+  auto addWork = [](SolveSummary& to, const SolveSummary& from) {
+    to.iterations += from.iterations;
+    to.sweeps += from.sweeps;
+    to.solve_time_us += from.solve_time_us;
+  };
+  // kColdEquivalent: only the cold answer at this very actuation seeds a
+  // solve (a warm start from it converges where it starts: it is the cold
+  // answer). A seed elsewhere cannot vouch for the cold answer here, however
+  // near: the cold path at q may meet a fold that the seed's did not and end
+  // on another branch, while a warm move from the seed crosses no fold and
+  // keeps the seed's spectrum (measured on a random walk of the paper pair:
+  // a check of the spectrum and of the first-order prediction, as the
+  // assembly path's, still let 3 of 150 answers land 86-125 mm from the
+  // cold ones). So the cold solve answers, and the cache saves its cost
+  // for a question asked again.
+  if (cold_equivalent && seed && seed->distance > 0.0) seed.reset();
+  SolveSummary earlier;  // attempts whose answer was not kept
   if (seed) {
     run.seed_distance = seed->distance;
     run.summary = ccr::solve(system, p.q, options, ws, seed->state.get());
     run.warm_started = run.summary.converged;
-    if (!run.summary.converged && run.summary.termination != Termination::kCancelled) {
-      const SolveSummary warm = run.summary;
+    if (!run.warm_started && run.summary.termination != Termination::kCancelled) {
       run.cold_fallback = true;
+      earlier = run.summary;
       run.summary = ccr::solve(system, p.q, options, ws);
-      // The work of both attempts is the work of this request.
-      run.summary.iterations += warm.iterations;
-      run.summary.sweeps += warm.sweeps;
-      run.summary.solve_time_us += warm.solve_time_us;
     }
   } else {
     run.summary = ccr::solve(system, p.q, options, ws);
   }
-  if (use_cache && run.summary.converged) {
+  addWork(run.summary, earlier);
+  // kColdEquivalent caches cold answers of a regular, unflagged path only:
+  // a warm solve from one reports what the cold solve would (REGULAR, no
+  // flag), apart from the work done.
+  const bool storable =
+      run.summary.converged && (!cold_equivalent || (!run.warm_started && !run.summary.branch_ambiguous &&
+                                                     run.summary.path_outcome == PathOutcome::kRegular));
+  if (use_cache && storable) {
     // No seed within max_distance means the nearest entry is at least that
     // far: no second scan needed unless the bounds are unusual.
     const WarmCacheOptions& co = cache_->options();
@@ -181,7 +215,7 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
       SolverState state;
       ws.saveState(state);  // the whole tangent replaces state()'s part of it
       addActuationTangent(system, options, ws, state);
-      cache_->store(entry.hash, key, run.summary, state, nearest);
+      cache_->store(bucket, key, run.summary, state, nearest);
     }
   }
   return run;

@@ -45,6 +45,23 @@ struct Problem {
 /// system would be). Throws InvalidInput naming the field, or SystemNotFound.
 Problem resolveProblem(const v1::Case& request, SystemRegistry& registry, const RequestLimits& limits);
 
+/// What a warm start from the cache may change about an answer.
+enum class SolveMode {
+  /// Solve, Jacobian, IK: the answer is the cold solve's equilibrium
+  /// whatever the cache holds (issue 19): the cold solve answers, unless the
+  /// cache holds the cold answer of this very actuation (of a REGULAR,
+  /// unflagged path), which then seeds it: a warm start from it converges
+  /// where it starts. Such entries live in a bucket of their own (bucketOf).
+  kColdEquivalent,
+  /// SolveStream: follow the stream's own history, as a live robot does:
+  /// any converged cached neighbour seeds the solve, warm answers are
+  /// cached and seed the next (the cache's behaviour before issue 19).
+  kFollowHistory,
+};
+
+/// "COLD_EQUIVALENT" / "FOLLOW_HISTORY" (WarmStart.mode).
+const char* solveModeName(SolveMode mode);
+
 /// One solve as the engine ran it.
 struct SolveRun {
   SolveSummary summary;
@@ -52,6 +69,7 @@ struct SolveRun {
   bool warm_started = false;       ///< the result came from a cached seed
   bool cold_fallback = false;      ///< a seed was tried, did not converge, the cold solve followed
   double seed_distance = 0.0;      ///< normalised distance to the seed tried (0: none)
+  SolveMode mode = SolveMode::kColdEquivalent;
 };
 
 class Engine {
@@ -66,7 +84,8 @@ class Engine {
   /// (Termination::kCancelled). A given solver.initial_wrench means the
   /// caller asked for exactly that start: the cache is neither read nor written.
   SolveRun solve(const Problem& p, const std::atomic<bool>* cancel,
-                 std::chrono::steady_clock::time_point deadline) const;
+                 std::chrono::steady_clock::time_point deadline,
+                 SolveMode mode = SolveMode::kColdEquivalent) const;
 
   /// This worker thread's workspace for a system (one per system per
   /// thread, kept across requests; the least recently used goes past 16).
@@ -75,8 +94,13 @@ class Engine {
   /// abandoned half-way by an exception).
   static void dropWorkspace(const SystemEntry& system);
 
-  /// The cached seed nearest q within reach, if any (counts a hit or miss;
-  /// none when the cache is off).
+  /// The cache's bucket of a system for a mode: cold answers
+  /// (kColdEquivalent) and followed histories (kFollowHistory) are kept
+  /// apart, so that a stream's history never seeds a cold-equivalent answer.
+  static std::string bucketOf(const SystemEntry& system, SolveMode mode);
+
+  /// The cached seed nearest q within reach, if any, from the history
+  /// bucket (counts a hit or miss; none when the cache is off).
   std::optional<WarmCache::Seed> seedFor(const SystemEntry& system, const std::vector<Actuation>& q) const;
   /// Offers a converged equilibrium at q to the cache.
   void offer(const SystemEntry& system, const std::vector<Actuation>& q, const SolverState& state) const;

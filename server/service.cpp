@@ -63,7 +63,9 @@ class ModelServiceImpl::StreamCall final : public grpc::ServerBidiReactor<v1::Ca
     boost::asio::post(service_.pool(), [this, start] {
       const grpc::Status status = guarded([&] {
         response_.Clear();
-        return service_.solveOne(request_, &response_, &cancelled_, steadyDeadline(*context_));
+        // A stream follows its own history (a live robot's trajectory).
+        return service_.solveOne(request_, &response_, &cancelled_, steadyDeadline(*context_),
+                                 SolveMode::kFollowHistory);
       });
       service_.release();
       service_.finished(Rpc::kSolveStream, status.error_code(), start);
@@ -136,9 +138,10 @@ void ModelServiceImpl::finished(Rpc rpc, grpc::StatusCode code, Clock::time_poin
 }
 
 grpc::Status ModelServiceImpl::solveOne(const v1::Case& request, v1::SolveResult* response,
-                                        const std::atomic<bool>* cancel, Clock::time_point deadline) {
+                                        const std::atomic<bool>* cancel, Clock::time_point deadline,
+                                        SolveMode mode) {
   const Problem p = resolveProblem(request, registry_, limits_);
-  const SolveRun run = engine_.solve(p, cancel, deadline);
+  const SolveRun run = engine_.solve(p, cancel, deadline, mode);
   if (run.summary.termination == Termination::kCancelled) return stoppedStatus(deadline);
   recordIterations(metrics_, run);
   Solution solution = extractSolution(*p.system->system, p.q, p.options, *run.workspace, p.shape_points);
@@ -214,7 +217,9 @@ void ModelServiceImpl::fillSystemInfo(const SystemEntry& entry, v1::SystemInfo* 
     limits->add_curvature_per_mm(robot.limits.curvature_per_mm.hi);
   }
   if (engine_.cache())
-    info->set_cached_solutions(static_cast<int64_t>(engine_.cache()->entriesOf(entry.hash)));
+    info->set_cached_solutions(
+        static_cast<int64_t>(engine_.cache()->entriesOf(Engine::bucketOf(entry, SolveMode::kColdEquivalent)) +
+                             engine_.cache()->entriesOf(Engine::bucketOf(entry, SolveMode::kFollowHistory))));
 }
 
 grpc::ServerUnaryReactor* ModelServiceImpl::RegisterSystem(grpc::CallbackServerContext* context,

@@ -66,7 +66,8 @@ class ModelServiceImpl final : public v1::ModelService::CallbackService {
   void finished(Rpc rpc, grpc::StatusCode code, std::chrono::steady_clock::time_point start);
   /// One solve of a Case message into a SolveResult (Solve and SolveStream).
   grpc::Status solveOne(const v1::Case& request, v1::SolveResult* response, const std::atomic<bool>* cancel,
-                        std::chrono::steady_clock::time_point deadline);
+                        std::chrono::steady_clock::time_point deadline,
+                        SolveMode mode = SolveMode::kColdEquivalent);
   boost::asio::thread_pool& pool() { return pool_; }
   /// The Workspace RPC's work (on the pool): samples, progress reports
   /// through `report(done, total)`, the result into *result.

@@ -48,6 +48,7 @@ inline void fillWarmStart(const SolveRun& run, const SystemEntry& system, v1::Wa
   out->set_distance(run.seed_distance);
   out->set_cold_fallback(run.cold_fallback);
   out->set_system_hash(system.hash);
+  out->set_mode(solveModeName(run.mode));
 }
 
 inline void recordIterations(Metrics& metrics, const SolveRun& run) {

@@ -46,16 +46,31 @@ TEST_F(ServerTest, SolveAnswersAreTheLibrarysForEveryReferenceCase) {
     EXPECT_EQ(again.continuation_steps(), 0) << name;
     expectSameEquilibrium(library.result, again, kSameEquilibrium, name + " (cached)");
 
-    // Half a millimetre away: warm from the neighbour, equal to the library there.
+    // Half a millimetre away: a Solve is answered by the cold solve there
+    // (issue 19: the cache must not change an answer), the library's
+    // equilibrium (to rounding: the server's System took its SND scales
+    // from the first request's actuation, the library's from this one).
     const v1::Case nearby = shifted(request, -0.5);
     v1::SolveResult near_result;
     ASSERT_TRUE(client.solve(nearby, &near_result).ok()) << name;
-    EXPECT_TRUE(near_result.warm_start().warm_started()) << name;
-    EXPECT_GT(near_result.warm_start().distance(), 0.0) << name;
+    EXPECT_FALSE(near_result.warm_start().warm_started()) << name;
+    EXPECT_EQ(near_result.warm_start().mode(), "COLD_EQUIVALENT") << name;
     expectSameEquilibrium(librarySolve(caseFromProto(nearby)).result, near_result, kSameEquilibrium,
-                          name + " (-0.5 mm, warm)");
-    // The cached seed carries its actuation tangent: fewer LM iterations
-    // than the library's warm start from the bare state of the same solve.
+                          name + " (-0.5 mm, cold)");
+    // A stream follows its history instead: after the request itself, the
+    // nearby one starts warm from it, and the cached seed carries its
+    // actuation tangent: fewer LM iterations than the library's warm start
+    // from the bare state of the same solve.
+    auto stream = client.openStream();
+    v1::SolveResult streamed, streamed_near;
+    ASSERT_TRUE(stream->solve(request, &streamed)) << name;
+    ASSERT_TRUE(stream->solve(nearby, &streamed_near)) << name;
+    ASSERT_TRUE(stream->finish().ok()) << name;
+    EXPECT_EQ(streamed_near.warm_start().mode(), "FOLLOW_HISTORY") << name;
+    EXPECT_TRUE(streamed_near.warm_start().warm_started()) << name;
+    EXPECT_GT(streamed_near.warm_start().distance(), 0.0) << name;
+    expectSameEquilibrium(librarySolve(caseFromProto(nearby)).result, streamed_near, kSameEquilibrium,
+                          name + " (-0.5 mm, streamed warm)");
     if (library.system->unknownCount() > 0) {
       SolverState bare;
       library.workspace->saveState(bare);
@@ -63,7 +78,7 @@ TEST_F(ServerTest, SolveAnswersAreTheLibrarysForEveryReferenceCase) {
       const SolveSummary from_bare =
           solve(*library.system, q_near, library.spec.solver, *library.workspace, &bare);
       ASSERT_TRUE(from_bare.converged) << name;
-      EXPECT_LT(near_result.iterations(), from_bare.iterations) << name;
+      EXPECT_LT(streamed_near.iterations(), from_bare.iterations) << name;
     }
   }
 }
@@ -486,17 +501,21 @@ TEST_F(ServerTest, MetricsAreServedOverHttpOnLoopback) {
   Client client(ccrd.clientOptions());
   v1::Case request = caseMessage("paper-supportive.json");
   v1::SolveResult result;
+  // Three cold solves a millimetre apart (a Solve is answered cold unless
+  // the cache holds the cold answer of that very actuation, issue 19), then
+  // the first again: warm from its cached cold answer.
   for (int i = 0; i < 3; ++i) ASSERT_TRUE(client.solve(shifted(request, -1.0 * i), &result).ok());
+  ASSERT_TRUE(client.solve(request, &result).ok());
   request.mutable_robots(0)->mutable_actuation()->set_insertion_mm(-1);
   EXPECT_FALSE(client.solve(request, &result).ok());
   const std::vector<std::string> expectations = {
-      "ccrd_requests_total{code=\"OK\",rpc=\"Solve\"} 3",
+      "ccrd_requests_total{code=\"OK\",rpc=\"Solve\"} 4",
       "ccrd_requests_total{code=\"INVALID_ARGUMENT\",rpc=\"Solve\"} 1",
       "ccrd_request_duration_seconds_bucket{code=\"OK\",rpc=\"Solve\",le=\"0.001\"}",
-      "ccrd_request_duration_seconds_count{code=\"OK\",rpc=\"Solve\"} 3",
-      "ccrd_solve_iterations_count{start=\"cold\"} 1",
-      "ccrd_solve_iterations_count{start=\"warm\"} 2",
-      "ccrd_cache_hits_total 2",
+      "ccrd_request_duration_seconds_count{code=\"OK\",rpc=\"Solve\"} 4",
+      "ccrd_solve_iterations_count{start=\"cold\"} 3",
+      "ccrd_solve_iterations_count{start=\"warm\"} 1",
+      "ccrd_cache_hits_total 3",
       "ccrd_cache_misses_total 1",
       "ccrd_cache_entries 3",
       "ccrd_cache_evictions_total 0",

@@ -1,0 +1,147 @@
+// Issue 19, item 4: ccrd's answers do not depend on its warm-start cache.
+// Two real ccrd processes on 127.0.0.1, one with the cache and one without
+// (--cache-max-entries 0), are asked the same solves along seeded random
+// walks of the actuation (up to 4 mm per insertion per step, as a planner
+// asks): the paper pair and an AXIAL_REVOLUTE pair of the path study. Every
+// Solve and Jacobian answer must be the same equilibrium to 1e-6 mm. A
+// SolveStream, by contrast, follows the history it is given, and says so.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "ccr/case_io.hpp"
+#include "ccr_client.hpp"
+#include "server_harness.hpp"
+#include "study/study_draws.hpp"
+
+namespace ccr::test {
+namespace {
+
+/// A random walk from the case's actuation: per step each insertion moves by
+/// up to 4 mm, each rotation by up to 0.04 rad, each knob by up to 0.002 /mm,
+/// kept inside the study's ranges.
+std::vector<std::vector<Actuation>> randomWalk(const CaseSpec& spec, int steps, unsigned seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  std::vector<Actuation> q;
+  for (const RobotSpec& r : spec.robots) q.push_back(r.actuation);
+  std::vector<std::vector<Actuation>> walk;
+  for (int k = 0; k < steps; ++k) {
+    for (size_t i = 0; i < q.size(); ++i) {
+      const double lo = i == 0 ? 60.0 : 20.0, hi = i == 0 ? 140.0 : 80.0;
+      q[i].insertion_mm = std::clamp(q[i].insertion_mm + 4.0 * unit(rng), lo, hi);
+      q[i].rotation_rad = std::clamp(q[i].rotation_rad + 0.04 * unit(rng), -0.5, 0.5);
+      q[i].curvature_per_mm = std::clamp(q[i].curvature_per_mm + 0.002 * unit(rng), -0.035, 0.035);
+    }
+    walk.push_back(q);
+  }
+  return walk;
+}
+
+double tipDistance(const v1::SolveResult& a, const v1::SolveResult& b) {
+  double d2 = 0.0;
+  for (int i = 0; i < 3; ++i) {
+    const double d = a.robots(0).tip().position_mm(i) - b.robots(0).tip().position_mm(i);
+    d2 += d * d;
+  }
+  return std::sqrt(d2);
+}
+
+/// Asks both servers every step of the walk; returns how many answers differ.
+int differingAnswers(const Ccrd& cached, const Ccrd& uncached, const CaseSpec& spec,
+                     const std::vector<std::vector<Actuation>>& walk, bool jacobians) {
+  Client with_cache(cached.clientOptions()), without_cache(uncached.clientOptions());
+  int differ = 0, warm = 0;
+  // The walk, then its first tenth again: a question asked again is
+  // answered from the cache's cold answer (warm, distance 0), the same.
+  std::vector<size_t> order;
+  for (size_t k = 0; k < walk.size(); ++k) order.push_back(k);
+  for (size_t k = 0; k < walk.size() / 10; ++k) order.push_back(k);
+  for (size_t step = 0; step < order.size(); ++step) {
+    const size_t k = order[step];
+    const bool again = step >= walk.size();
+    CaseSpec at = spec;
+    for (size_t i = 0; i < at.robots.size(); ++i) at.robots[i].actuation = walk[k][i];
+    v1::SolveResult a, b;
+    const bool jacobian_step = jacobians && k % 5 == 4 && !again;
+    if (jacobian_step) {
+      v1::JacobianRequest request;
+      *request.mutable_problem() = caseToProto(at);
+      v1::JacobianResult ja, jb;
+      EXPECT_TRUE(with_cache.jacobian(request, &ja).ok());
+      EXPECT_TRUE(without_cache.jacobian(request, &jb).ok());
+      a = ja.solve();
+      b = jb.solve();
+      *a.mutable_warm_start() = ja.warm_start();
+      *b.mutable_warm_start() = jb.warm_start();
+      warm += ja.warm_start().warm_started();
+    } else {
+      EXPECT_TRUE(with_cache.solve(at, &a).ok());
+      EXPECT_TRUE(without_cache.solve(at, &b).ok());
+      warm += a.warm_start().warm_started();
+    }
+    EXPECT_FALSE(b.warm_start().warm_started()) << "the cache is off there";
+    EXPECT_EQ(a.warm_start().mode(), "COLD_EQUIVALENT");
+    const bool memoised = a.converged() && a.path_outcome() == "REGULAR" && !a.branch_ambiguous();
+    if (again && memoised) {
+      EXPECT_TRUE(a.warm_start().warm_started() && a.warm_start().distance() == 0.0)
+          << "step " << k << " again";
+    }
+    EXPECT_EQ(a.converged(), b.converged()) << "step " << k;
+    if (!a.converged() || !b.converged()) continue;
+    const double d = tipDistance(a, b);
+    if (d > 1e-6) {
+      ++differ;
+      ADD_FAILURE() << "step " << k << (jacobian_step ? " (Jacobian)" : "") << ": answers " << d
+                    << " mm apart; cached " << (a.warm_start().warm_started() ? "warm" : "cold") << ", path "
+                    << a.path_outcome() << " / " << b.path_outcome();
+    }
+  }
+  std::cout << walk.size() << " steps: " << differ << " answers differ, " << warm
+            << " answered from a warm start\n";
+  return differ;
+}
+
+TEST_F(ServerTest, CachedAndUncachedServersGiveTheSameAnswersAlongRandomWalks) {
+  Ccrd cached(dir_, {}, "cached");
+  Ccrd uncached(dir_, {"--cache-max-entries", "0"}, "uncached");
+  ASSERT_TRUE(cached.ok() && uncached.ok());
+  const int steps = sanitizerBuild() ? 30 : 150;
+  const CaseSpec paper = loadCaseFile(dataFile("paper-supportive.json"));
+  // Walk 1 of the paper pair: before issue 19, 17 of its 150 answers
+  // differed (5 by 86-127 mm: another equilibrium; the rest by 1-2e-6 mm,
+  // warm and cold ends of one equilibrium within the tolerance).
+  EXPECT_EQ(differingAnswers(cached, uncached, paper, randomWalk(paper, steps, 1), true), 0);
+  const CaseSpec revolute = study::drawCase(study::DrawKind::kRevolute, 7, 0);
+  EXPECT_EQ(differingAnswers(cached, uncached, revolute, randomWalk(revolute, steps, 23), true), 0);
+}
+
+/// A SolveStream follows the stream's own history through the cache, and
+/// says so; the same questions as Solve calls say they are cold-equivalent.
+TEST_F(ServerTest, SolveStreamSaysItFollowsHistory) {
+  Ccrd server(dir_, {}, "cached");
+  ASSERT_TRUE(server.ok());
+  Client client(server.clientOptions());
+  const CaseSpec paper = loadCaseFile(dataFile("paper-supportive.json"));
+  const auto walk = randomWalk(paper, 8, 5);
+  auto stream = client.openStream();
+  int warm = 0;
+  for (const std::vector<Actuation>& q : walk) {
+    CaseSpec at = paper;
+    for (size_t i = 0; i < q.size(); ++i) at.robots[i].actuation = q[i];
+    v1::SolveResult streamed, single;
+    ASSERT_TRUE(stream->solve(caseToProto(at), &streamed));
+    EXPECT_EQ(streamed.warm_start().mode(), "FOLLOW_HISTORY");
+    warm += streamed.warm_start().warm_started();
+    ASSERT_TRUE(client.solve(at, &single).ok());
+    EXPECT_EQ(single.warm_start().mode(), "COLD_EQUIVALENT");
+  }
+  EXPECT_TRUE(stream->finish().ok());
+  EXPECT_GT(warm, 0) << "a stream's later solves start from its history";
+}
+
+}  // namespace
+}  // namespace ccr::test
