@@ -63,11 +63,14 @@ constexpr const char* kUsage =
     "      world force (N) and moment (N mm) on that tip; default tip: the first robot\n"
     "  ik CASE.json --target-position-mm X,Y,Z [--target-orientation-wxyz W,X,Y,Z]\n"
     "         [--free ROBOT.INPUT,...] [--tip ROBOT] [--tolerance-mm T] [--restarts N]\n"
+    "         [--time-limit-ms T]\n"
     "      the actuation within the limits that puts the tip on the target, from the\n"
     "      case's actuation; INPUT is insertion_mm, rotation_rad or curvature_per_mm, a\n"
     "      bare ROBOT frees its three (default: all of every robot); tolerance 1e-4 mm;\n"
     "      on a local minimum, N restarts (default 6) from a 729-sample grid over the\n"
-    "      free inputs. Unreachable: exit 3 with the closest point and its error\n"
+    "      free inputs. An answer counts only if a cold solve at it (`ccr solve`)\n"
+    "      puts the tip on the target. Unreachable: exit 3 with the closest point and\n"
+    "      its error; --time-limit-ms: stop after T ms (CANCELLED, exit 3)\n"
     "  workspace CASE.json [--samples N] [--robot NAME] [--vary ROBOT.INPUT,...]\n"
     "         [--csv FILE] [--svg FILE]\n"
     "      tip positions over a serpentine grid of N actuations (default 1000, at most\n"
@@ -429,7 +432,7 @@ int runJacobian(const CommandLine& line) {
 
 int runIk(const CommandLine& line) {
   rejectUnknownOptions(line, {"--target-position-mm", "--target-orientation-wxyz", "--free", "--tip",
-                              "--tolerance-mm", "--max-iterations", "--restarts"});
+                              "--tolerance-mm", "--max-iterations", "--restarts", "--time-limit-ms"});
   const ccr::cli::IkArguments args = ccr::cli::parseIkArguments(line);
   ccr::IkTarget target;
   target.position_mm =
@@ -451,9 +454,20 @@ int runIk(const CommandLine& line) {
   const LoadedCase loaded = loadCase(caseFileArgument(line), std::nullopt);
   if (auto name = line.option("--tip")) ik.tip_robot = robotArgument(loaded.system, "--tip", *name);
   if (auto list = line.option("--free")) ik.free = ccr::parseActuationList(loaded.system, *list, "--free");
+  ccr::SolveOptions options = loaded.spec.solver;
+  if (auto text = line.option("--time-limit-ms")) {
+    // The IK's solves stop at the deadline (SolveOptions::deadline): the
+    // answer is then CANCELLED, not converged.
+    char* end = nullptr;
+    const double ms = std::strtod(text->c_str(), &end);
+    if (end == text->c_str() || *end != '\0' || !(ms > 0.0) || !std::isfinite(ms))
+      throw UsageError{"--time-limit-ms: \"" + *text + "\" is not a positive number of milliseconds"};
+    options.deadline =
+        std::chrono::steady_clock::now() + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                               std::chrono::duration<double, std::milli>(ms));
+  }
   ccr::Workspace workspace(loaded.system);
-  const ccr::IkSummary s =
-      ccr::solveIk(loaded.system, loaded.actuation, target, loaded.spec.solver, ik, workspace);
+  const ccr::IkSummary s = ccr::solveIk(loaded.system, loaded.actuation, target, options, ik, workspace);
   ccr::cli::IkView view;
   view.converged = s.converged;
   view.termination = ccr::ikTerminationName(s.termination);

@@ -439,6 +439,189 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   finish(termination);
 }
 
+/// The cold solve at s.actuation (what `ccr solve` and the Solve RPC answer
+/// there) in place of the answer's own equilibrium: its tip, errors and
+/// state. Returns whether that tip is on the target; ws holds the solve.
+bool coldAnswer(const IkProblem& P, Workspace& ws, IkSummary& s) {
+  const SolveSummary cold = solve(P.system, s.actuation, P.options, ws);
+  ++s.solves;
+  s.sweeps += cold.sweeps;
+  if (!cold.converged) {
+    s.position_error_mm = INFINITY;
+    return false;
+  }
+  s.tip = tipPose(P.system, ws, P.ik.tip_robot);
+  s.position_error_mm = (P.target.position_mm - s.tip.position_mm).norm();
+  s.orientation_error_rad = P.orientationError(s.tip);
+  ws.saveState(s.state);
+  return P.reached(s.tip);
+}
+
+/// Issue 19: an IK answer counts only if a cold solve at its actuation puts
+/// the tip on the target. A run follows the branch of its start by warm
+/// solves; where the cold answer at the end lies on another branch, the
+/// search goes on from that cold equilibrium (a run warm from it moves along
+/// the branch a cold solve gives there), up to kColdChainRuns times. Failing
+/// that, `out` becomes the closest point any cold solve confirmed (the
+/// start's, at worst), not converged, kNotReproducible. Leaves ws holding
+/// the solve at out.actuation.
+constexpr int kColdChainRuns = 4;
+void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Workspace& ws, IkSummary& out) {
+  auto addCounts = [](IkSummary& to, const IkSummary& from) {
+    to.iterations += from.iterations;
+    to.solves += from.solves;
+    to.failed_solves += from.failed_solves;
+    to.jacobians += from.jacobians;
+    to.sweeps += from.sweeps;
+    to.predicted_rejected += from.predicted_rejected;
+  };
+  IkSummary counts = out;  // the work so far; answers come and go
+  IkSummary best;          // the closest point a cold solve confirmed
+  best.position_error_mm = INFINITY;
+  auto weighted = [&](const IkSummary& s) {
+    return std::isfinite(s.position_error_mm) ? P.errorOf(s.tip).norm() : INFINITY;
+  };
+  auto keepIfCloser = [&](const IkSummary& s) {
+    if (weighted(s) >= weighted(best)) return;
+    best = s;
+    best.converged = false;  // a closest point, not an answer
+    best.termination = IkTermination::kNotReproducible;
+  };
+  IkSummary candidate = out;
+  candidate.solves = candidate.sweeps = 0;
+  const bool was_converged = out.converged;
+  if (!was_converged) {
+    // No answer, a closest point: the cold solve's there (its tip and
+    // errors), with the run's termination; on the target after all, an
+    // answer.
+    const bool reached = coldAnswer(P, ws, candidate);
+    counts.solves += candidate.solves;
+    counts.sweeps += candidate.sweeps;
+    if (std::isfinite(candidate.position_error_mm)) {
+      out.tip = candidate.tip;
+      out.position_error_mm = candidate.position_error_mm;
+      out.orientation_error_rad = candidate.orientation_error_rad;
+      out.state = candidate.state;
+      if (reached) {
+        out.converged = true;
+        out.termination = IkTermination::kConverged;
+      }
+    } else {
+      out.termination = IkTermination::kNotReproducible;
+      solve(P.system, out.actuation, P.options, ws, out.state.valid() ? &out.state : nullptr);
+    }
+    out.solves = counts.solves, out.sweeps = counts.sweeps;
+    return;
+  }
+  if (coldAnswer(P, ws, candidate)) {
+    counts.solves += candidate.solves;
+    counts.sweeps += candidate.sweeps;
+    candidate.iterations = counts.iterations, candidate.solves = counts.solves,
+    candidate.sweeps = counts.sweeps;
+    candidate.jacobians = counts.jacobians, candidate.failed_solves = counts.failed_solves;
+    candidate.restarts = counts.restarts, candidate.predicted_rejected = counts.predicted_rejected;
+    candidate.converged = true;  // reproduced as it is (or, not converged, on the target cold)
+    candidate.termination = IkTermination::kConverged;
+    out = candidate;
+    return;
+  }
+  counts.solves += candidate.solves;
+  counts.sweeps += candidate.sweeps;
+  keepIfCloser(candidate);
+  // The cold branch at the answer: runs warm from its cold equilibrium.
+  for (int k = 0; k < kColdChainRuns && std::isfinite(candidate.position_error_mm); ++k) {
+    IkSummary run;
+    const SolverState from = candidate.state;
+    localIk(P, candidate.actuation, &from, P.ik.max_iterations, ws, run);
+    addCounts(counts, run);
+    if (run.termination == IkTermination::kCancelled) break;
+    run.solves = run.sweeps = 0;
+    const bool reproduced = coldAnswer(P, ws, run);
+    counts.solves += run.solves;
+    counts.sweeps += run.sweeps;
+    if (run.converged && reproduced) {
+      best = run;
+      best.converged = true;
+      best.termination = IkTermination::kConverged;
+      break;
+    }
+    keepIfCloser(run);
+    candidate = run;
+  }
+  if (!best.converged && P.ik.seeds && P.ik.max_restarts > 0) {
+    // Restarts from cold equilibria at the seeds nearest the target: runs
+    // that start on a branch a cold solve gives.
+    std::vector<std::pair<double, const IkSeed*>> nearest;
+    for (const IkSeed& seed : *P.ik.seeds)
+      if (seed.actuation.size() == q0.size() && withinLimits(P.system, seed.actuation))
+        nearest.emplace_back(P.errorOf(seed.tip).norm(), &seed);
+    const size_t tries = std::min<size_t>(nearest.size(), P.ik.max_restarts);
+    std::partial_sort(nearest.begin(), nearest.begin() + tries, nearest.end(),
+                      [](const auto& a, const auto& b) { return a.first < b.first; });
+    for (size_t k = 0; k < tries && !best.converged; ++k) {
+      IkSummary from_seed;
+      from_seed.actuation = nearest[k].second->actuation;
+      const bool on_target = coldAnswer(P, ws, from_seed);
+      counts.solves += from_seed.solves;
+      counts.sweeps += from_seed.sweeps;
+      if (!std::isfinite(from_seed.position_error_mm)) continue;
+      if (on_target) {
+        best = from_seed;
+        best.converged = true;
+        best.termination = IkTermination::kConverged;
+        break;
+      }
+      IkSummary run;
+      const SolverState from = from_seed.state;
+      ++counts.restarts;
+      localIk(P, from_seed.actuation, &from, P.ik.max_iterations, ws, run);
+      addCounts(counts, run);
+      if (run.termination == IkTermination::kCancelled) break;
+      run.solves = run.sweeps = 0;
+      const bool reproduced = coldAnswer(P, ws, run);
+      counts.solves += run.solves;
+      counts.sweeps += run.sweeps;
+      if (run.converged && reproduced) {
+        best = run;
+        best.converged = true;
+        best.termination = IkTermination::kConverged;
+        break;
+      }
+      keepIfCloser(run);
+    }
+  }
+  if (!best.converged) {
+    // The start itself, cold: reproducible by definition.
+    IkSummary start;
+    start.actuation = q0;
+    if (coldAnswer(P, ws, start)) {
+      start.converged = true;  // on the target already
+      start.termination = IkTermination::kConverged;
+      best = start;
+    }
+    counts.solves += start.solves;
+    counts.sweeps += start.sweeps;
+    if (!best.converged) keepIfCloser(start);
+  }
+  if (best.actuation.empty()) {
+    // No cold solve converged anywhere (not seen): the branch's answer,
+    // said to be unconfirmed.
+    best = out;
+    best.converged = false;
+    best.termination = IkTermination::kNotReproducible;
+  }
+  best.iterations = counts.iterations, best.solves = counts.solves, best.sweeps = counts.sweeps;
+  best.jacobians = counts.jacobians, best.failed_solves = counts.failed_solves;
+  best.restarts = counts.restarts, best.predicted_rejected = counts.predicted_rejected;
+  out = std::move(best);
+  // ws holds the last cold solve made; put it at the answer.
+  if (!out.actuation.empty()) {
+    const SolveSummary at = solve(P.system, out.actuation, P.options, ws);
+    ++out.solves;
+    out.sweeps += at.sweeps;
+  }
+}
+
 }  // namespace
 
 std::string IkOptions::validate() const {
@@ -478,6 +661,8 @@ const char* ikTerminationName(IkTermination t) {
       return "START_NOT_CONVERGED";
     case IkTermination::kCancelled:
       return "CANCELLED";
+    case IkTermination::kNotReproducible:
+      return "NOT_REPRODUCIBLE";
   }
   return "?";
 }
@@ -597,6 +782,10 @@ IkSummary solveIk(const System& system, const std::vector<Actuation>& q_start, c
     }
     out = std::move(best);
     ws_at_out = ws_at_best;
+  }
+  if (ik.verify_cold && out.termination != IkTermination::kCancelled) {
+    reproducibleAnswer(P, q0, ws, out);
+    ws_at_out = true;
   }
   if (!ws_at_out) {
     // Already converged there: one sweep.

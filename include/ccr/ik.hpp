@@ -83,6 +83,17 @@ struct IkOptions {
   /// for 729 samples of the paper's CCR), so only on failure.
   long long seed_samples_on_failure = 0;
 
+  /// Accept an answer only if a cold solve at its actuation (what `ccr
+  /// solve` and the Solve RPC answer there) puts the tip on the target: a
+  /// run follows its start's branch by warm solves, and the cold answer at
+  /// its end may lie on another (issue 19: 5 of 29 converged answers on the
+  /// path study's first 40 revolute draws, 15% short / 30% low starts, were
+  /// 23-191 mm off). Otherwise the search goes on from that cold
+  /// equilibrium, and failing that returns the closest confirmed point
+  /// (kNotReproducible). The answer's tip, errors and state are the cold
+  /// solve's. Costs one cold solve per answer. false: the answer of the
+  /// branch followed, as before.
+  bool verify_cold = true;
   /// Empty when valid, else "field: reason".
   std::string validate() const;
 };
@@ -93,6 +104,10 @@ enum class IkTermination {
   kMaxIterations,      ///< iteration cap before either
   kStartNotConverged,  ///< no converged solve at the (clamped) start actuation
   kCancelled,          ///< SolveOptions::cancel or deadline
+  /// Every answer found lies on an equilibrium that a cold solve at its
+  /// actuation does not reach (IkOptions::verify_cold): the closest point a
+  /// cold solve confirms is returned instead.
+  kNotReproducible,
 };
 
 const char* ikTerminationName(IkTermination t);

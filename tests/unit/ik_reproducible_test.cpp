@@ -1,0 +1,105 @@
+// Issue 19, item 3: an IK answer is one a cold solve reproduces. The
+// issue's scenario on AXIAL_REVOLUTE pairs of the path study
+// (study/study_draws.hpp): the target is the operative tip of the cold solve
+// at the draw's actuation, the start has every insertion 15% short and every
+// knob 30% low. Before IkOptions::verify_cold, the IK's warm chain ended on
+// another branch on draws 3, 12, 14, 25 and 29 of the first 40: "converged",
+// while `ccr solve` at the answer put the tip 23-191 mm from the target.
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <string>
+#include <vector>
+
+#include "ccr/ik.hpp"
+#include "ccr/solver.hpp"
+#include "ccr/system.hpp"
+#include "sanitizer_build.hpp"
+#include "study/study_draws.hpp"
+
+namespace ccr {
+namespace {
+
+struct IkScenario {
+  CaseSpec spec;
+  System system;
+  IkTarget target;
+  std::vector<Actuation> start;
+};
+
+IkScenario shortAndLowStart(int draw) {
+  CaseSpec spec = study::drawCase(study::DrawKind::kRevolute, 7, draw);
+  System system = System::build(spec);
+  Workspace ws(system);
+  const std::vector<Actuation> q = system.nominalActuation();
+  EXPECT_TRUE(solve(system, q, spec.solver, ws).converged);
+  IkTarget target;
+  target.position_mm = tipPose(system, ws, 0).position_mm;
+  std::vector<Actuation> start = q;
+  for (Actuation& a : start) {
+    a.insertion_mm *= 0.85;
+    a.curvature_per_mm *= 0.7;
+  }
+  return {spec, std::move(system), target, start};
+}
+
+/// The tip of a cold solve at q, from a workspace that has seen nothing.
+Vec3 coldTip(const System& system, const std::vector<Actuation>& q, const SolveOptions& options) {
+  Workspace fresh(system);
+  EXPECT_TRUE(solve(system, q, options, fresh).converged);
+  return tipPose(system, fresh, 0).position_mm;
+}
+
+TEST(IkReproducible, AnswersAreWhatAColdSolveGivesThere) {
+  const std::vector<int> draws =
+      test::sanitizerBuild() ? std::vector<int>{3, 12} : std::vector<int>{3, 12, 14, 25, 29, 0, 2, 4};
+  for (const int draw : draws) {
+    SCOPED_TRACE("revolute draw " + std::to_string(draw));
+    const IkScenario s = shortAndLowStart(draw);
+    Workspace ws(s.system);
+    const IkOptions ik;
+    const IkSummary answer = solveIk(s.system, s.start, s.target, s.spec.solver, ik, ws);
+    if (!answer.converged) {
+      // Not converged: the closest point must be reproducible too.
+      EXPECT_EQ(answer.termination, IkTermination::kNotReproducible) << answer.briefReport();
+      EXPECT_LT((coldTip(s.system, answer.actuation, s.spec.solver) - answer.tip.position_mm).norm(), 1e-6);
+      continue;
+    }
+    EXPECT_LE((coldTip(s.system, answer.actuation, s.spec.solver) - s.target.position_mm).norm(),
+              ik.position_tolerance_mm * (1.0 + 1e-9))
+        << answer.briefReport();
+    // The answer's own tip is the cold solve's.
+    EXPECT_LT((coldTip(s.system, answer.actuation, s.spec.solver) - answer.tip.position_mm).norm(), 1e-9);
+  }
+}
+
+/// Without the check (the branch followed, as before issue 19), draw 3 is
+/// one that lands elsewhere: the check is what makes the test above pass.
+TEST(IkReproducible, WithoutTheCheckTheBranchFollowedMayNotBeTheColdOne) {
+  const IkScenario s = shortAndLowStart(3);
+  Workspace ws(s.system);
+  IkOptions ik;
+  ik.verify_cold = false;
+  const IkSummary answer = solveIk(s.system, s.start, s.target, s.spec.solver, ik, ws);
+  ASSERT_TRUE(answer.converged) << answer.briefReport();
+  EXPECT_GT((coldTip(s.system, answer.actuation, s.spec.solver) - s.target.position_mm).norm(), 1.0);
+}
+
+/// The time limit: SolveOptions::deadline stops the IK's solves (the CLI's
+/// --time-limit-ms, the RPC deadline on the server).
+TEST(IkReproducible, ADeadlineStopsTheSearch) {
+  const IkScenario s = shortAndLowStart(3);
+  Workspace ws(s.system);
+  SolveOptions options = s.spec.solver;
+  options.deadline = std::chrono::steady_clock::now() + std::chrono::microseconds(300);
+  const auto started = std::chrono::steady_clock::now();
+  const IkSummary answer = solveIk(s.system, s.start, s.target, options, IkOptions{}, ws);
+  const double ms =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - started).count();
+  EXPECT_FALSE(answer.converged);
+  EXPECT_EQ(answer.termination, IkTermination::kCancelled) << answer.briefReport();
+  EXPECT_LT(ms, test::sanitizerBuild() ? 2000.0 : 100.0);
+}
+
+}  // namespace
+}  // namespace ccr
