@@ -82,9 +82,14 @@ if(CCR_BUILD_BENCHMARKS)
   endif()
 
   # The equilibrium study behind the README's "Which equilibrium" section: run by
-  # hand (about a minute per 3000 draws), not by ctest.
+  # hand for the long runs; short runs below are tests.
   add_executable(ccr_path_study ${CMAKE_CURRENT_SOURCE_DIR}/study/path_study.cpp)
   target_link_libraries(ccr_path_study PRIVATE ccr_test_reference ccr_io ccr_model)
   target_include_directories(ccr_path_study PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_compile_definitions(ccr_path_study PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+  # Its short run (issue 19): fails if ccr fails where the independent
+  # reference converges, or ends elsewhere unflagged. About 3 s.
+  add_test(NAME PathStudy.RevoluteShortRun COMMAND ccr_path_study --kind revolute --draws 30 --seed 7)
+  add_test(NAME PathStudy.ThreeRobotsShortRun COMMAND ccr_path_study --kind three-robots --draws 8 --seed 7)
+  add_test(NAME PathStudy.ComanipulationShortRun COMMAND ccr_path_study --kind comanipulation --draws 8 --seed 7)
 endif()

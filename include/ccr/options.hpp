@@ -147,14 +147,16 @@ struct SolveSummary {
   Termination termination = Termination::kMaxIterations;
   int iterations = 0;                     ///< LM iterations, all correctors summed
   int sweeps = 0;                         ///< backward-forward sweeps of the whole system
-  int continuation_steps = 0;             ///< accepted steps along the assembly path
+  int continuation_steps = 0;             ///< accepted steps along the assembly path(s), fallbacks included
   double residual_position_mm = 0.0;      ///< largest coupling position gap
   double residual_orientation_rad = 0.0;  ///< largest coupling orientation gap
   double residual_dimensionless = 0.0;    ///< the norm the tolerance is on
   double solve_time_us = 0.0;
   double elastic_energy_nmm = 0.0;
   /// The path crossed a fold/bifurcation, or (never seen) a step whose
-  /// spectrum could not be computed, so whether it crossed one is unknown.
+  /// spectrum could not be computed, so whether it crossed one is unknown;
+  /// or the documented path failed and a fallback (path_outcome) found the
+  /// equilibrium: another path could have ended elsewhere.
   bool branch_ambiguous = false;
   double ambiguous_at_t = 0.0;  ///< path parameter where it did
   /// How the equilibrium was reached; anything but kRegular also sets
