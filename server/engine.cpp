@@ -101,6 +101,16 @@ std::optional<WarmCache::Seed> Engine::seedFor(const SystemEntry& entry,
   return seed;
 }
 
+std::optional<WarmCache::Seed> Engine::coldSeedFor(const SystemEntry& entry,
+                                                   const std::vector<Actuation>& q) const {
+  if (!cache_ || cache_->options().max_entries == 0) return std::nullopt;
+  std::optional<WarmCache::Seed> seed =
+      cache_->nearest(bucketOf(entry, SolveMode::kColdEquivalent), entry.cacheKey(q));
+  if (!seed || seed->distance > 0.0 || seed->state->unknowns.size() != entry.system->unknownCount())
+    return std::nullopt;
+  return seed;
+}
+
 void Engine::offer(const SystemEntry& entry, const std::vector<Actuation>& q,
                    const SolverState& state) const {
   if (!cache_ || cache_->options().max_entries == 0) return;

@@ -102,6 +102,12 @@ class Engine {
   /// The cached seed nearest q within reach, if any, from the history
   /// bucket (counts a hit or miss; none when the cache is off).
   std::optional<WarmCache::Seed> seedFor(const SystemEntry& system, const std::vector<Actuation>& q) const;
+  /// The cached cold answer at exactly q (SolveMode::kColdEquivalent's
+  /// bucket, distance 0), if any: the only seed that leaves an IK's start
+  /// what a cold solve there gives (the IK's answer must not depend on the
+  /// cache either).
+  std::optional<WarmCache::Seed> coldSeedFor(const SystemEntry& system,
+                                             const std::vector<Actuation>& q) const;
   /// Offers a converged equilibrium at q to the cache.
   void offer(const SystemEntry& system, const std::vector<Actuation>& q, const SolverState& state) const;
 

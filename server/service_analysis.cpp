@@ -121,7 +121,9 @@ grpc::ServerUnaryReactor* ModelServiceImpl::InverseKinematics(grpc::CallbackServ
     options.cancel = cancel;
     options.deadline = deadline;
     ccr::Workspace& ws = Engine::workspaceFor(*p.system);
-    const auto seed = engine_.seedFor(*p.system, p.q);
+    // The start as a cold solve gives it (issue 19): only the cached cold
+    // answer at this very actuation seeds it.
+    const auto seed = engine_.coldSeedFor(*p.system, p.q);
     IkSummary s;
     try {
       s = solveIk(system, p.q, target, options, ik, ws, seed ? seed->state.get() : nullptr);

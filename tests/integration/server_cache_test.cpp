@@ -119,6 +119,42 @@ TEST_F(ServerTest, CachedAndUncachedServersGiveTheSameAnswersAlongRandomWalks) {
   EXPECT_EQ(differingAnswers(cached, uncached, revolute, randomWalk(revolute, steps, 23), true), 0);
 }
 
+/// IK through both servers after a walk filled one cache: the same answer
+/// (the start is the cold solve's on both, and an answer must be one a cold
+/// solve reproduces), within the IK's position tolerance.
+TEST_F(ServerTest, IkAnswersDoNotDependOnTheCache) {
+  Ccrd cached(dir_, {}, "cached");
+  Ccrd uncached(dir_, {"--cache-max-entries", "0"}, "uncached");
+  ASSERT_TRUE(cached.ok() && uncached.ok());
+  const CaseSpec paper = loadCaseFile(dataFile("paper-supportive.json"));
+  const auto walk = randomWalk(paper, sanitizerBuild() ? 10 : 40, 1);
+  differingAnswers(cached, uncached, paper, walk, false);  // fills the cache
+  Client with_cache(cached.clientOptions()), without_cache(uncached.clientOptions());
+  for (size_t k = 0; k + 5 < walk.size(); k += sanitizerBuild() ? 5 : 10) {
+    CaseSpec start = paper;
+    for (size_t i = 0; i < start.robots.size(); ++i) start.robots[i].actuation = walk[k][i];
+    v1::SolveResult there;
+    CaseSpec at_target = paper;
+    for (size_t i = 0; i < at_target.robots.size(); ++i) at_target.robots[i].actuation = walk[k + 5][i];
+    ASSERT_TRUE(without_cache.solve(at_target, &there).ok());
+    v1::IkRequest request;
+    *request.mutable_problem() = caseToProto(start);
+    for (int i = 0; i < 3; ++i) request.add_target_position_mm(there.robots(0).tip().position_mm(i));
+    request.set_seed_samples(0);
+    v1::IkResult a, b;
+    ASSERT_TRUE(with_cache.inverseKinematics(request, &a).ok());
+    ASSERT_TRUE(without_cache.inverseKinematics(request, &b).ok());
+    EXPECT_EQ(a.converged(), b.converged()) << "walk step " << k;
+    double d2 = 0.0;
+    for (int i = 0; i < 3; ++i) {
+      const double d = a.tip().position_mm(i) - b.tip().position_mm(i);
+      d2 += d * d;
+    }
+    EXPECT_LT(std::sqrt(d2), 2e-4) << "walk step " << k << ": " << a.termination() << " / "
+                                   << b.termination();
+  }
+}
+
 /// A SolveStream follows the stream's own history through the cache, and
 /// says so; the same questions as Solve calls say they are cold-equivalent.
 TEST_F(ServerTest, SolveStreamSaysItFollowsHistory) {
