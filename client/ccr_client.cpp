@@ -22,34 +22,23 @@ std::string readPem(const std::string& path, const char* what) {
 
 }  // namespace
 
-const char* const kDefaultServiceConfig = R"({
-  "loadBalancingConfig": [{"round_robin": {}}],
-  "healthCheckConfig": {"serviceName": "ccr.v1.ModelService"},
-  "methodConfig": [{
-    "name": [{"service": "ccr.v1.ModelService"}, {"service": "grpc.health.v1.Health"}],
-    "retryPolicy": {
-      "maxAttempts": 5,
-      "initialBackoff": "0.02s",
-      "maxBackoff": "0.5s",
-      "backoffMultiplier": 2,
-      "retryableStatusCodes": ["UNAVAILABLE"]
-    }
-  }]
-})";
+// The one retry policy of both configs below (adjacent string literals are
+// joined by the compiler, so both stay plain constants).
+#define CCR_RETRY_ON_UNAVAILABLE                                                          \
+  R"("retryPolicy": {"maxAttempts": 5, "initialBackoff": "0.02s", "maxBackoff": "0.5s",)" \
+  R"( "backoffMultiplier": 2, "retryableStatusCodes": ["UNAVAILABLE"]})"
 
-const char* const kProbeServiceConfig = R"({
-  "loadBalancingConfig": [{"round_robin": {}}],
-  "methodConfig": [{
-    "name": [{"service": "grpc.health.v1.Health"}],
-    "retryPolicy": {
-      "maxAttempts": 5,
-      "initialBackoff": "0.02s",
-      "maxBackoff": "0.5s",
-      "backoffMultiplier": 2,
-      "retryableStatusCodes": ["UNAVAILABLE"]
-    }
-  }]
-})";
+const char* const kDefaultServiceConfig =
+    R"({"loadBalancingConfig": [{"round_robin": {}}],)"
+    R"( "healthCheckConfig": {"serviceName": "ccr.v1.ModelService"},)"
+    R"( "methodConfig": [{"name": [{"service": "ccr.v1.ModelService"}, {"service": "grpc.health.v1.Health"}], )" CCR_RETRY_ON_UNAVAILABLE
+    "}]}";
+
+const char* const kProbeServiceConfig =
+    R"({"loadBalancingConfig": [{"round_robin": {}}],)"
+    R"( "methodConfig": [{"name": [{"service": "grpc.health.v1.Health"}], )" CCR_RETRY_ON_UNAVAILABLE "}]}";
+
+#undef CCR_RETRY_ON_UNAVAILABLE
 
 std::string serviceConfigFromFlag(const std::string& value) {
   std::string json = value;
