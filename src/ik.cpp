@@ -528,13 +528,13 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
   counts.solves += candidate.solves;
   counts.sweeps += candidate.sweeps;
   keepIfCloser(candidate);
-  // The cold branch at the answer: runs warm from its cold equilibrium.
-  for (int k = 0; k < kColdChainRuns && std::isfinite(candidate.position_error_mm); ++k) {
-    IkSummary run;
-    const SolverState from = candidate.state;
-    localIk(P, candidate.actuation, &from, P.ik.max_iterations, ws, run);
+  // One local IK run from a cold equilibrium `from` at `start`, then the cold
+  // check of where it ends: accepted into `best`, or kept if closer.
+  enum class RunOutcome { kAccepted, kCancelled, kNotReproduced };
+  auto runThenCheckCold = [&](const std::vector<Actuation>& start, const SolverState& from, IkSummary& run) {
+    localIk(P, start, &from, P.ik.max_iterations, ws, run);
     addCounts(counts, run);
-    if (run.termination == IkTermination::kCancelled) break;
+    if (run.termination == IkTermination::kCancelled) return RunOutcome::kCancelled;
     run.solves = run.sweeps = 0;
     const bool reproduced = coldAnswer(P, ws, run);
     counts.solves += run.solves;
@@ -543,9 +543,16 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
       best = run;
       best.converged = true;
       best.termination = IkTermination::kConverged;
-      break;
+      return RunOutcome::kAccepted;
     }
     keepIfCloser(run);
+    return RunOutcome::kNotReproduced;
+  };
+  // The cold branch at the answer: runs warm from its cold equilibrium.
+  for (int k = 0; k < kColdChainRuns && std::isfinite(candidate.position_error_mm); ++k) {
+    IkSummary run;
+    const SolverState from = candidate.state;
+    if (runThenCheckCold(candidate.actuation, from, run) != RunOutcome::kNotReproduced) break;
     candidate = run;
   }
   if (!best.converged && P.ik.seeds && P.ik.max_restarts > 0) {
@@ -574,20 +581,7 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
       IkSummary run;
       const SolverState from = from_seed.state;
       ++counts.restarts;
-      localIk(P, from_seed.actuation, &from, P.ik.max_iterations, ws, run);
-      addCounts(counts, run);
-      if (run.termination == IkTermination::kCancelled) break;
-      run.solves = run.sweeps = 0;
-      const bool reproduced = coldAnswer(P, ws, run);
-      counts.solves += run.solves;
-      counts.sweeps += run.sweeps;
-      if (run.converged && reproduced) {
-        best = run;
-        best.converged = true;
-        best.termination = IkTermination::kConverged;
-        break;
-      }
-      keepIfCloser(run);
+      if (runThenCheckCold(from_seed.actuation, from, run) != RunOutcome::kNotReproduced) break;
     }
   }
   if (!best.converged) {
