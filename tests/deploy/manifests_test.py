@@ -117,7 +117,10 @@ def containerfile_checks(path, help_flags, ccrd):
           "Containerfile: the cache file is not in the VOLUME")
     runtime = text.split("\nFROM ")[-1]
     installed = set(re.findall(r"\b(lib[a-z0-9+.-]+)", runtime.split("apt-get install", 1)[-1].split("&&")[0]))
-    missing = linked_packages(ccrd) - installed - BASE_IMAGE_PACKAGES
+    # A sanitizer build's ccrd (deploy/test.sh's second run) links the
+    # sanitizer runtimes; the image is built without them.
+    linked = {p for p in linked_packages(ccrd) if not re.match(r"lib(asan|ubsan|tsan|lsan)\d*$", p)}
+    missing = linked - installed - BASE_IMAGE_PACKAGES
     check(not missing, f"Containerfile: the runtime stage lacks {sorted(missing)} (ldd of the built ccrd)")
     user = re.search(r"^USER (\d+)", runtime, re.M)
     check(user and int(user.group(1)) != 0, "Containerfile: runs as root")

@@ -196,7 +196,9 @@ TEST_F(ServerTest, OverloadAtThreeTimesCapacityIsRefusedFastAndTheAdmittedKeepTh
   // at most 16 admitted at once: the client can offer three times what the
   // server does without being the bottleneck itself.
   CaseSpec spec = loadCaseFile(dataFile("paper-supportive.json"));
-  spec.solver.max_step_mm = 0.02;
+  // Under the sanitizers the solver runs 10-30 times slower: a coarser step
+  // keeps each solve at a few tens of milliseconds there too.
+  spec.solver.max_step_mm = sanitizerBuild() ? 0.25 : 0.02;
   const fs::path slow_case = dir_ / "slow.json";
   writeFile(slow_case, caseToJson(spec));
   Ccrd ccrd(dir_, {"--workers", "2", "--max-in-flight", "16", "--cache-max-entries", "0"});
