@@ -94,11 +94,7 @@ Actuation at(const std::vector<Waypoint>& w, double t, const Actuation& fallback
 }
 
 int run(int argc, char** argv) {
-  for (int i = 1; i < argc; ++i)
-    if (std::string(argv[i]) == "--help" || std::string(argv[i]) == "-h") {
-      std::cout << kUsage;
-      return 0;
-    }
+  if (tool::printedHelp(argc, argv, kUsage)) return 0;
   const cli::CommandLine line = cli::parseCommandLine(argc, argv, {});
   cli::rejectUnknownOptions(line, {"--dds-domain", "--rate-hz", "--duration-s", "--trajectory", "--case",
                                    "--robot-ids", "--joint-state"});

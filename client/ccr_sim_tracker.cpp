@@ -113,11 +113,7 @@ Vec3 vectorOption(const cli::CommandLine& line, const std::string& option, const
 }
 
 int run(int argc, char** argv) {
-  for (int i = 1; i < argc; ++i)
-    if (std::string(argv[i]) == "--help" || std::string(argv[i]) == "-h") {
-      std::cout << kUsage;
-      return 0;
-    }
+  if (tool::printedHelp(argc, argv, kUsage)) return 0;
   const cli::CommandLine line = cli::parseCommandLine(argc, argv, {});
   cli::rejectUnknownOptions(
       line, {"--dds-domain", "--rate-hz", "--duration-s", "--case", "--robot-ids", "--sensor-id", "--robot",

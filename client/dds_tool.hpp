@@ -58,6 +58,17 @@ inline double positiveNumber(const cli::CommandLine& line, const std::string& op
   return v;
 }
 
+/// True (after printing `usage`) when --help or -h is among the arguments:
+/// the tool then exits 0 without reading the others.
+inline bool printedHelp(int argc, char** argv, const char* usage) {
+  for (int i = 1; i < argc; ++i)
+    if (std::string(argv[i]) == "--help" || std::string(argv[i]) == "-h") {
+      std::cout << usage;
+      return true;
+    }
+  return false;
+}
+
 /// Runs body, mapping errors to the contract's exit codes (2 bad input, 1 other).
 template <class Body>
 int guarded(const char* tool, Body body) {

@@ -183,14 +183,6 @@ TEST_F(ServerTest, SigtermOfOneReplicaOfThreeUnderLoadFailsNoRequest) {
   EXPECT_EQ(failed, 0) << "of " << calls.size() << " calls (health-checked round_robin with retries)";
 }
 
-/// A number in ccr-load's report: "NAME": {... "KEY": x ...} or "NAME": x.
-double loadFigure(const std::string& report, const std::string& name, const std::string& key = "") {
-  const std::string pattern = key.empty() ? "\"" + name + "\": ([0-9.eE+-]+)"
-                                          : "\"" + name + "\": \\{[^}]*\"" + key + "\": ([0-9.eE+-]+)";
-  std::smatch match;
-  return std::regex_search(report, match, std::regex(pattern)) ? std::stod(match[1]) : -1.0;
-}
-
 TEST_F(ServerTest, OverloadAtThreeTimesCapacityIsRefusedFastAndTheAdmittedKeepTheirLatency) {
   // Cold solves of a fine path step (each a millisecond or more) on two workers,
   // at most 16 admitted at once: the client can offer three times what the

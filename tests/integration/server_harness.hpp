@@ -18,6 +18,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <regex>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -309,6 +310,14 @@ inline std::string httpGet(int port, const std::string& path) {
   }
   ::close(fd);
   return response;
+}
+
+/// A number in ccr-load's report: "NAME": {... "KEY": x ...} or "NAME": x.
+inline double loadFigure(const std::string& report, const std::string& name, const std::string& key = "") {
+  const std::string pattern = key.empty() ? "\"" + name + "\": ([0-9.eE+-]+)"
+                                          : "\"" + name + "\": \\{[^}]*\"" + key + "\": ([0-9.eE+-]+)";
+  std::smatch match;
+  return std::regex_search(report, match, std::regex(pattern)) ? std::stod(match[1]) : -1.0;
 }
 
 }  // namespace ccr::test

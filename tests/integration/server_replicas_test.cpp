@@ -31,13 +31,6 @@ std::string ipv4Target(const std::vector<std::unique_ptr<Ccrd>>& replicas) {
   return target;
 }
 
-/// A number field of ccr-load's one-line JSON report (-1 if absent).
-double reportField(const std::string& report, const std::string& name) {
-  const std::regex field("\"" + name + "\": ([0-9.eE+-]+)");
-  std::smatch match;
-  return std::regex_search(report, match, field) ? std::stod(match[1]) : -1.0;
-}
-
 class ReplicaTest : public ServerTest {
  protected:
   void startReplicas(int count) {
@@ -57,7 +50,7 @@ TEST_F(ReplicaTest, RoundRobinSpreadsTheLoadOverEveryReplica) {
       dir_, {CCR_LOAD_BIN, "--server", ipv4Target(replicas_), "--case", dataFile("paper-supportive.json"),
              "--duration-s", "2", "--warmup-s", "0.2", "--concurrency", "6"});
   ASSERT_EQ(run.status, 0) << run.out << run.err;
-  EXPECT_EQ(reportField(run.out, "errors"), 0) << run.out;
+  EXPECT_EQ(loadFigure(run.out, "errors"), 0) << run.out;
   std::vector<long long> answered;
   long long total = 0;
   for (const auto& replica : replicas_) {
@@ -97,8 +90,8 @@ TEST_F(ReplicaTest, KillingOneReplicaUnderLoadFailsNoRequest) {
   const int status = load.wait(std::chrono::seconds(static_cast<int>(60 * slowdown())));
   const std::string report = readFile(dir_ / "load.out");
   ASSERT_EQ(status, 0) << report << readFile(dir_ / "load.err");
-  EXPECT_EQ(reportField(report, "errors"), 0) << report;
-  EXPECT_GT(reportField(report, "requests"), 0) << report;
+  EXPECT_EQ(loadFigure(report, "errors"), 0) << report;
+  EXPECT_GT(loadFigure(report, "requests"), 0) << report;
   // The survivors carried on after the kill.
   const long long survivors_after =
       solvesAnswered(replicas_[0]->metricsPort()) + solvesAnswered(replicas_[2]->metricsPort());
