@@ -95,8 +95,13 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals) {
   }
 
   // The built-in default system.
-  SystemRegistry registry(static_cast<size_t>(config.max_systems()),
-                          static_cast<size_t>(config.max_adhoc_systems()));
+  RegistryLimits registry_limits;
+  registry_limits.max_registered = static_cast<size_t>(config.max_systems());
+  registry_limits.max_adhoc = static_cast<size_t>(config.max_adhoc_systems());
+  registry_limits.max_system_bytes = static_cast<size_t>(config.max_system_bytes());
+  registry_limits.max_registered_bytes = static_cast<size_t>(config.max_registered_bytes());
+  registry_limits.max_per_client = static_cast<size_t>(config.max_systems_per_client());
+  SystemRegistry registry(registry_limits);
   {
     ccr::CaseSpec spec;
     try {
@@ -138,6 +143,10 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals) {
   // Planning clients may keep a connection warm with pings every 10 s.
   builder.AddChannelArgument(GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS, 10000);
   builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1);
+  if (config.max_connection_age_ms() > 0) {
+    builder.AddChannelArgument(GRPC_ARG_MAX_CONNECTION_AGE_MS, config.max_connection_age_ms());
+    builder.AddChannelArgument(GRPC_ARG_MAX_CONNECTION_AGE_GRACE_MS, config.max_connection_age_grace_ms());
+  }
   std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
   if (!server || port == 0) {
     log("cannot listen on " + config.listen() + " (address in use, or not an address of this host?)");

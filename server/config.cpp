@@ -35,6 +35,13 @@ void setField(pb::Message* config, const pb::FieldDescriptor* field, const std::
               const std::string& flag) {
   const pb::Reflection* reflection = config->GetReflection();
   auto bad = [&](const char* what) { throw ConfigError(flag + ": \"" + text + "\" is not " + what); };
+  if (field->is_repeated()) {  // a repeated flag adds one value each time
+    if (field->cpp_type() != pb::FieldDescriptor::CPPTYPE_STRING)
+      throw ConfigError(flag + ": unsupported option type");
+    if (text.empty()) bad("a name");
+    reflection->AddString(config, field, text);
+    return;
+  }
   switch (field->cpp_type()) {
     case pb::FieldDescriptor::CPPTYPE_STRING:
       reflection->SetString(config, field, text);
@@ -124,6 +131,11 @@ ccrd::Config defaultConfig() {
   c.set_shutdown_grace_ms(0);
   c.set_drain_timeout_s(10.0);
   c.set_reflection(true);
+  c.set_max_system_bytes(int64_t{1} << 20);
+  c.set_max_registered_bytes(int64_t{64} << 20);
+  c.set_max_systems_per_client(16);
+  c.set_max_connection_age_ms(0);
+  c.set_max_connection_age_grace_ms(60000);
   ccrd::DdsConfig* dds = c.mutable_dds();
   dds->set_enabled(false);
   dds->set_domain(0);
@@ -186,8 +198,11 @@ ccrd::Config parseCommandLine(int argc, const char* const* argv, bool* help) {
                value, name);
       continue;
     }
-    const pb::FieldDescriptor* field = descriptor->FindFieldByName(fieldName(name));
-    if (!field || name.find('_') != std::string::npos)
+    // A list's flag names one entry: --register-client NAME, again for more.
+    const pb::FieldDescriptor* field = descriptor->FindFieldByName(
+        name == "--register-client" ? std::string("register_clients") : fieldName(name));
+    if (!field || field->is_repeated() != (name == "--register-client") ||
+        name.find('_') != std::string::npos)
       throw ConfigError("unknown option " + name + "; try ccrd --help");
     setField(&config, field, value, name);
   }
@@ -218,6 +233,18 @@ void checkConfig(const ccrd::Config& c) {
     throw ConfigError("--tls-cert and --tls-key: give both (TLS) or neither");
   if (!c.tls_client_ca().empty() && c.tls_cert().empty())
     throw ConfigError("--tls-client-ca: needs --tls-cert and --tls-key (mutual TLS is TLS first)");
+  atLeast(c.max_system_bytes(), 64, "max_system_bytes");
+  atLeast(c.max_registered_bytes(), c.max_system_bytes(), "max_registered_bytes");
+  atLeast(c.max_systems_per_client(), 1, "max_systems_per_client");
+  atLeast(c.max_connection_age_ms(), 0, "max_connection_age_ms");
+  atLeast(c.max_connection_age_grace_ms(), 0, "max_connection_age_grace_ms");
+  if (c.register_clients_size() > 0 && c.tls_client_ca().empty())
+    throw ConfigError(
+        "--register-client: an allow-list of client certificates needs mutual TLS (--tls-client-ca); "
+        "without it no client has a name to check");
+  for (int i = 0; i < c.register_clients_size(); ++i)
+    if (c.register_clients(i).empty())
+      throw ConfigError("register_clients[" + std::to_string(i) + "]: must not be empty");
   const ccrd::DdsConfig& d = c.dds();
   // Cyclone's default port mapping covers domain ids 0..232.
   if (d.domain() < 0 || d.domain() > 232)
@@ -276,6 +303,11 @@ std::string helpText() {
          "  --ready-file FILE             once serving, write \"<grpc port> <metrics port>\" there\n"
          "  --tls-cert FILE --tls-key FILE  serve TLS with this PEM certificate chain and key\n"
          "  --tls-client-ca FILE          also require client certificates signed by this CA (mTLS)\n"
+         "  --max-connection-age-ms N     close connections this old (GOAWAY: clients reconnect and\n"
+         "                                re-resolve, spreading onto new replicas; default 0, never)\n"
+         "  --max-connection-age-grace-ms N  calls on a closing connection get this long (default "
+      << d.max_connection_age_grace_ms()
+      << ")\n"
          "\n"
          "work\n"
          "  --workers N                   solver threads, one workspace each (default 0: one per core)\n"
@@ -298,6 +330,21 @@ std::string helpText() {
          "  --max-adhoc-systems N         systems of full-case requests kept built (default "
       << d.max_adhoc_systems()
       << ")\n"
+         "\n"
+         "who may register systems (RegisterSystem; a client is its certificate's common name under\n"
+         "mTLS, else its address; systems of ccrd's own config are not counted per client)\n"
+         "  --max-system-bytes N          largest description of one system, protobuf bytes (default "
+      << d.max_system_bytes()
+      << ")\n"
+         "  --max-registered-bytes N      all descriptions clients registered, bytes (default "
+      << d.max_registered_bytes()
+      << ")\n"
+         "  --max-systems-per-client N    systems one client may register (default "
+      << d.max_systems_per_client()
+      << ")\n"
+         "  --register-client NAME        with mTLS: only certificates with this common name or subject\n"
+         "                                alternative name may register (repeat for more; default: any\n"
+         "                                authenticated client); the rest of the API is open to all"
          "  --default-system CASE.json    the system served as \"default\" (default: the paper's\n"
          "                                supportive catheter pair, compiled in)\n"
          "\n"

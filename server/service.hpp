@@ -17,6 +17,8 @@
 #include <boost/asio/thread_pool.hpp>
 #include <chrono>
 #include <functional>
+#include <string>
+#include <vector>
 
 #include "ccr/v1/ccr.grpc.pb.h"
 #include "config.pb.h"
@@ -26,30 +28,49 @@
 
 namespace ccr::server {
 
-class ModelServiceImpl final : public v1::ModelService::CallbackService {
+/// ccr.v1.ModelService with every method taking its messages as bytes:
+/// ccrd parses requests itself, so that bytes that are not the method's
+/// request message get INVALID_ARGUMENT saying so. gRPC's own handlers answer
+/// such a unary or server-streaming request with a bare UNIMPLEMENTED, and
+/// end a bidirectional stream's reads as if the client had closed its side.
+using RawModelService = v1::ModelService::WithRawCallbackMethod_Solve<
+    v1::ModelService::WithRawCallbackMethod_SolveStream<v1::ModelService::WithRawCallbackMethod_Jacobian<
+        v1::ModelService::WithRawCallbackMethod_InverseKinematics<
+            v1::ModelService::WithRawCallbackMethod_Workspace<
+                v1::ModelService::WithRawCallbackMethod_Dexterity<
+                    v1::ModelService::WithRawCallbackMethod_RegisterSystem<
+                        v1::ModelService::WithRawCallbackMethod_ListSystems<v1::ModelService::Service>>>>>>>>;
+
+/// Parses a request's bytes as `message`; INVALID_ARGUMENT naming the
+/// message type (and `what`, e.g. "message 3 of the stream") if they are not.
+grpc::Status parseRequest(const grpc::ByteBuffer& bytes, google::protobuf::Message* message,
+                          const std::string& what = "the request");
+/// Serialises a response into gRPC's buffer.
+grpc::Status serializeResponse(const google::protobuf::Message& message, grpc::ByteBuffer* bytes);
+
+class ModelServiceImpl final : public RawModelService {
  public:
   ModelServiceImpl(const ccrd::Config& config, SystemRegistry& registry, const Engine& engine,
                    Metrics& metrics, boost::asio::thread_pool& pool);
 
-  grpc::ServerUnaryReactor* Solve(grpc::CallbackServerContext* context, const v1::Case* request,
-                                  v1::SolveResult* response) override;
-  grpc::ServerBidiReactor<v1::Case, v1::SolveResult>* SolveStream(
+  grpc::ServerUnaryReactor* Solve(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
+                                  grpc::ByteBuffer* response) override;
+  grpc::ServerBidiReactor<grpc::ByteBuffer, grpc::ByteBuffer>* SolveStream(
       grpc::CallbackServerContext* context) override;
-  grpc::ServerUnaryReactor* Jacobian(grpc::CallbackServerContext* context, const v1::JacobianRequest* request,
-                                     v1::JacobianResult* response) override;
+  grpc::ServerUnaryReactor* Jacobian(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
+                                     grpc::ByteBuffer* response) override;
   grpc::ServerUnaryReactor* InverseKinematics(grpc::CallbackServerContext* context,
-                                              const v1::IkRequest* request, v1::IkResult* response) override;
-  grpc::ServerWriteReactor<v1::WorkspaceProgress>* Workspace(grpc::CallbackServerContext* context,
-                                                             const v1::WorkspaceRequest* request) override;
-  grpc::ServerUnaryReactor* Dexterity(grpc::CallbackServerContext* context,
-                                      const v1::DexterityRequest* request,
-                                      v1::DexterityResult* response) override;
+                                              const grpc::ByteBuffer* request,
+                                              grpc::ByteBuffer* response) override;
+  grpc::ServerWriteReactor<grpc::ByteBuffer>* Workspace(grpc::CallbackServerContext* context,
+                                                        const grpc::ByteBuffer* request) override;
+  grpc::ServerUnaryReactor* Dexterity(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
+                                      grpc::ByteBuffer* response) override;
   grpc::ServerUnaryReactor* RegisterSystem(grpc::CallbackServerContext* context,
-                                           const v1::RegisterSystemRequest* request,
-                                           v1::SystemInfo* response) override;
-  grpc::ServerUnaryReactor* ListSystems(grpc::CallbackServerContext* context,
-                                        const v1::ListSystemsRequest* request,
-                                        v1::ListSystemsResponse* response) override;
+                                           const grpc::ByteBuffer* request,
+                                           grpc::ByteBuffer* response) override;
+  grpc::ServerUnaryReactor* ListSystems(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
+                                        grpc::ByteBuffer* response) override;
 
   /// From now on new requests (and new stream messages) get UNAVAILABLE.
   void stopAdmitting() { accepting_.store(false); }
@@ -77,8 +98,12 @@ class ModelServiceImpl final : public v1::ModelService::CallbackService {
                                   std::chrono::steady_clock::time_point deadline);
 
  private:
-  template <typename Work>
-  grpc::ServerUnaryReactor* unary(grpc::CallbackServerContext* context, Rpc rpc, bool on_pool, Work work);
+  /// One unary call: parses the request bytes as a Request, admits it, runs
+  /// work(const Request&, Response*, cancel, deadline) on the pool (or here
+  /// when !on_pool) and serialises the Response into `response`.
+  template <typename Request, typename Response, typename Work>
+  grpc::ServerUnaryReactor* unary(grpc::CallbackServerContext* context, Rpc rpc, bool on_pool,
+                                  const grpc::ByteBuffer* request, grpc::ByteBuffer* response, Work work);
   void fillSystemInfo(const SystemEntry& entry, v1::SystemInfo* info) const;
 
   SystemRegistry& registry_;
@@ -88,9 +113,18 @@ class ModelServiceImpl final : public v1::ModelService::CallbackService {
   RequestLimits limits_;
   long long max_workspace_samples_;
   int max_in_flight_;
+  std::vector<std::string> register_clients_;  ///< empty: any client may register
   std::atomic<int> in_flight_{0};
   std::atomic<bool> accepting_{true};
 };
+
+/// Who a client is, for the registry's per-client limit: "cn:NAME" (its
+/// certificate's common name) when it authenticated with a certificate, else
+/// "addr:HOST" (its address without the port).
+std::string clientIdentity(const grpc::ServerContextBase& context);
+/// Whether an authenticated client's certificate carries one of `names` as
+/// its common name or a subject alternative name.
+bool certificateNamed(const grpc::ServerContextBase& context, const std::vector<std::string>& names);
 
 /// The steady-clock form of a gRPC deadline (max() when there is none).
 std::chrono::steady_clock::time_point steadyDeadline(const grpc::ServerContextBase& context);

@@ -82,80 +82,82 @@ std::function<void(long long, long long)> stopCheck(const std::atomic<bool>* can
 // ---------------------------------------------------------------------------
 
 grpc::ServerUnaryReactor* ModelServiceImpl::InverseKinematics(grpc::CallbackServerContext* context,
-                                                              const v1::IkRequest* request,
-                                                              v1::IkResult* response) {
-  return unary(context, Rpc::kInverseKinematics, true, [this, request, response](auto cancel, auto deadline) {
-    const Problem p = resolveProblem(request->problem(), registry_, limits_);
-    const System& system = *p.system->system;
-    IkTarget target;
-    target.position_mm = vec3Field(request->target_position_mm(), "target_position_mm");
-    if (request->target_orientation_wxyz_size() > 0) {
-      const std::vector<double> q =
-          finiteNumbers(request->target_orientation_wxyz(), 4, "target_orientation_wxyz", "[w, x, y, z]");
-      const Quat quat(q[0], q[1], q[2], q[3]);
-      if (!(quat.norm() > 1e-12))
-        throw InvalidInput(
-            FieldError{"target_orientation_wxyz", "has norm 0; a rotation needs a non-zero quaternion"});
-      target.orientation = quat;
-    }
-    IkOptions ik;
-    ik.tip_robot = robotByName(system, request->tip_robot(), "tip_robot");
-    ik.free = actuationList(system, request->free(), "free");
-    if (request->has_position_tolerance_mm()) ik.position_tolerance_mm = request->position_tolerance_mm();
-    if (request->has_orientation_tolerance_rad())
-      ik.orientation_tolerance_rad = request->orientation_tolerance_rad();
-    if (request->has_max_iterations()) ik.max_iterations = request->max_iterations();
-    // `ccr ik`'s restarts: up to 6 runs from 729 seeds, built only on failure.
-    ik.max_restarts = request->has_max_restarts() ? request->max_restarts() : 6;
-    ik.seed_samples_on_failure = request->has_seed_samples()
-                                     ? request->seed_samples()
-                                     : std::min<long long>(729, max_workspace_samples_);
-    if (ik.seed_samples_on_failure > max_workspace_samples_ || ik.seed_samples_on_failure < 0)
-      throw InvalidInput(FieldError{"seed_samples", std::to_string(ik.seed_samples_on_failure) +
-                                                        " is outside [0, " +
-                                                        std::to_string(max_workspace_samples_) + "]"});
-    if (const std::string problem = ik.validate(); !problem.empty())
-      throw InvalidInput(FieldError{"", problem});
+                                                              const grpc::ByteBuffer* request_bytes,
+                                                              grpc::ByteBuffer* response_bytes) {
+  return unary<v1::IkRequest, v1::IkResult>(
+      context, Rpc::kInverseKinematics, true, request_bytes, response_bytes,
+      [this](const v1::IkRequest& request, v1::IkResult* response, auto cancel, auto deadline) {
+        const Problem p = resolveProblem(request.problem(), registry_, limits_);
+        const System& system = *p.system->system;
+        IkTarget target;
+        target.position_mm = vec3Field(request.target_position_mm(), "target_position_mm");
+        if (request.target_orientation_wxyz_size() > 0) {
+          const std::vector<double> q =
+              finiteNumbers(request.target_orientation_wxyz(), 4, "target_orientation_wxyz", "[w, x, y, z]");
+          const Quat quat(q[0], q[1], q[2], q[3]);
+          if (!(quat.norm() > 1e-12))
+            throw InvalidInput(
+                FieldError{"target_orientation_wxyz", "has norm 0; a rotation needs a non-zero quaternion"});
+          target.orientation = quat;
+        }
+        IkOptions ik;
+        ik.tip_robot = robotByName(system, request.tip_robot(), "tip_robot");
+        ik.free = actuationList(system, request.free(), "free");
+        if (request.has_position_tolerance_mm()) ik.position_tolerance_mm = request.position_tolerance_mm();
+        if (request.has_orientation_tolerance_rad())
+          ik.orientation_tolerance_rad = request.orientation_tolerance_rad();
+        if (request.has_max_iterations()) ik.max_iterations = request.max_iterations();
+        // `ccr ik`'s restarts: up to 6 runs from 729 seeds, built only on failure.
+        ik.max_restarts = request.has_max_restarts() ? request.max_restarts() : 6;
+        ik.seed_samples_on_failure = request.has_seed_samples()
+                                         ? request.seed_samples()
+                                         : std::min<long long>(729, max_workspace_samples_);
+        if (ik.seed_samples_on_failure > max_workspace_samples_ || ik.seed_samples_on_failure < 0)
+          throw InvalidInput(FieldError{"seed_samples", std::to_string(ik.seed_samples_on_failure) +
+                                                            " is outside [0, " +
+                                                            std::to_string(max_workspace_samples_) + "]"});
+        if (const std::string problem = ik.validate(); !problem.empty())
+          throw InvalidInput(FieldError{"", problem});
 
-    SolveOptions options = p.options;
-    options.cancel = cancel;
-    options.deadline = deadline;
-    ccr::Workspace& ws = Engine::workspaceFor(*p.system);
-    // The start as a cold solve gives it (issue 19): only the cached cold
-    // answer at this very actuation seeds it.
-    const auto seed = engine_.coldSeedFor(*p.system, p.q);
-    IkSummary s;
-    try {
-      s = solveIk(system, p.q, target, options, ik, ws, seed ? seed->state.get() : nullptr);
-    } catch (...) {
-      Engine::dropWorkspace(*p.system);
-      throw;
-    }
-    if (s.termination == IkTermination::kCancelled) return stoppedStatus(deadline);
-    // Only a converged IK's state is surely a converged solve.
-    if (s.converged && s.state.valid()) engine_.offer(*p.system, s.actuation, s.state);
+        SolveOptions options = p.options;
+        options.cancel = cancel;
+        options.deadline = deadline;
+        ccr::Workspace& ws = Engine::workspaceFor(*p.system);
+        // The start as a cold solve gives it (issue 19): only the cached cold
+        // answer at this very actuation seeds it.
+        const auto seed = engine_.coldSeedFor(*p.system, p.q);
+        IkSummary s;
+        try {
+          s = solveIk(system, p.q, target, options, ik, ws, seed ? seed->state.get() : nullptr);
+        } catch (...) {
+          Engine::dropWorkspace(*p.system);
+          throw;
+        }
+        if (s.termination == IkTermination::kCancelled) return stoppedStatus(deadline);
+        // Only a converged IK's state is surely a converged solve.
+        if (s.converged && s.state.valid()) engine_.offer(*p.system, s.actuation, s.state);
 
-    response->set_converged(s.converged);
-    response->set_termination(ikTerminationName(s.termination));
-    response->set_robot(system.robots()[ik.tip_robot].name);
-    for (size_t r = 0; r < s.actuation.size(); ++r) {
-      response->add_robots(system.robots()[r].name);
-      writeActuation(s.actuation[r], response->add_actuation());
-    }
-    response->set_position_error_mm(s.position_error_mm);
-    response->set_orientation_error_rad(s.orientation_error_rad);
-    writePose(s.tip, response->mutable_tip());
-    response->set_iterations(s.iterations);
-    response->set_solves(s.solves);
-    response->set_jacobians(s.jacobians);
-    response->set_restarts(s.restarts);
-    response->set_time_us(s.time_us);
-    v1::WarmStart* warm = response->mutable_warm_start();
-    warm->set_warm_started(seed.has_value());
-    warm->set_distance(seed ? seed->distance : 0.0);
-    warm->set_system_hash(p.system->hash);
-    return grpc::Status::OK;
-  });
+        response->set_converged(s.converged);
+        response->set_termination(ikTerminationName(s.termination));
+        response->set_robot(system.robots()[ik.tip_robot].name);
+        for (size_t r = 0; r < s.actuation.size(); ++r) {
+          response->add_robots(system.robots()[r].name);
+          writeActuation(s.actuation[r], response->add_actuation());
+        }
+        response->set_position_error_mm(s.position_error_mm);
+        response->set_orientation_error_rad(s.orientation_error_rad);
+        writePose(s.tip, response->mutable_tip());
+        response->set_iterations(s.iterations);
+        response->set_solves(s.solves);
+        response->set_jacobians(s.jacobians);
+        response->set_restarts(s.restarts);
+        response->set_time_us(s.time_us);
+        v1::WarmStart* warm = response->mutable_warm_start();
+        warm->set_warm_started(seed.has_value());
+        warm->set_distance(seed ? seed->distance : 0.0);
+        warm->set_system_hash(p.system->hash);
+        return grpc::Status::OK;
+      });
 }
 
 // ---------------------------------------------------------------------------
@@ -165,13 +167,17 @@ grpc::ServerUnaryReactor* ModelServiceImpl::InverseKinematics(grpc::CallbackServ
 /// Progress reports are offered from the worker; one write is in flight at a
 /// time and reports that come while one is are dropped (the client sees the
 /// latest it can keep up with). The result goes last, with the status.
-class ModelServiceImpl::WorkspaceCall final : public grpc::ServerWriteReactor<v1::WorkspaceProgress> {
+class ModelServiceImpl::WorkspaceCall final : public grpc::ServerWriteReactor<grpc::ByteBuffer> {
  public:
-  WorkspaceCall(ModelServiceImpl& service, grpc::CallbackServerContext* context,
-                const v1::WorkspaceRequest* request)
-      : service_(service), context_(context), request_(request), start_(Clock::now()) {}
+  WorkspaceCall(ModelServiceImpl& service, grpc::CallbackServerContext* context)
+      : service_(service), context_(context), start_(Clock::now()) {}
 
-  void start() {
+  void start(const grpc::ByteBuffer& request_bytes) {
+    if (const grpc::Status parsed = parseRequest(request_bytes, &request_); !parsed.ok()) {
+      code_ = parsed.error_code();
+      Finish(parsed);
+      return;
+    }
     grpc::Status refusal;
     if (!service_.admit(Rpc::kWorkspace, &refusal)) {
       code_ = refusal.error_code();
@@ -182,7 +188,7 @@ class ModelServiceImpl::WorkspaceCall final : public grpc::ServerWriteReactor<v1
     boost::asio::post(service_.pool(), [this] {
       const grpc::Status status = guarded([&] {
         return service_.sampleWorkspaceFor(
-            *request_, final_.mutable_result(),
+            request_, final_.mutable_result(),
             [this](long long done, long long total) { offer(done, total); }, &cancelled_,
             steadyDeadline(*context_));
       });
@@ -216,8 +222,12 @@ class ModelServiceImpl::WorkspaceCall final : public grpc::ServerWriteReactor<v1
       writing_ = true;
       progress_.set_done(done);
       progress_.set_total(total);
+      if (!serializeResponse(progress_, &progress_bytes_).ok()) {
+        writing_ = false;  // a report less; the result still comes
+        return;
+      }
     }
-    StartWrite(&progress_);
+    StartWrite(&progress_bytes_);
   }
 
   void finishWith(const grpc::Status& status) {
@@ -243,7 +253,11 @@ class ModelServiceImpl::WorkspaceCall final : public grpc::ServerWriteReactor<v1
     if (status_.ok()) {
       final_.set_done(final_.result().samples());
       final_.set_total(final_.result().samples());
-      StartWriteAndFinish(&final_, grpc::WriteOptions(), grpc::Status::OK);
+      status_ = serializeResponse(final_, &final_bytes_);
+      code_ = status_.error_code();
+    }
+    if (status_.ok()) {
+      StartWriteAndFinish(&final_bytes_, grpc::WriteOptions(), grpc::Status::OK);
     } else {
       Finish(status_);
     }
@@ -251,7 +265,7 @@ class ModelServiceImpl::WorkspaceCall final : public grpc::ServerWriteReactor<v1
 
   ModelServiceImpl& service_;
   grpc::CallbackServerContext* context_;
-  const v1::WorkspaceRequest* request_;
+  v1::WorkspaceRequest request_;
   Clock::time_point start_;
   bool admitted_ = false;
   grpc::StatusCode code_ = grpc::StatusCode::OK;
@@ -261,12 +275,13 @@ class ModelServiceImpl::WorkspaceCall final : public grpc::ServerWriteReactor<v1
   grpc::Status status_;
   v1::WorkspaceProgress progress_;
   v1::WorkspaceProgress final_;
+  grpc::ByteBuffer progress_bytes_, final_bytes_;
 };
 
-grpc::ServerWriteReactor<v1::WorkspaceProgress>* ModelServiceImpl::Workspace(
-    grpc::CallbackServerContext* context, const v1::WorkspaceRequest* request) {
-  auto* call = new WorkspaceCall(*this, context, request);
-  call->start();
+grpc::ServerWriteReactor<grpc::ByteBuffer>* ModelServiceImpl::Workspace(grpc::CallbackServerContext* context,
+                                                                        const grpc::ByteBuffer* request) {
+  auto* call = new WorkspaceCall(*this, context);
+  call->start(*request);
   return call;
 }
 
@@ -325,54 +340,56 @@ grpc::Status ModelServiceImpl::sampleWorkspaceFor(const v1::WorkspaceRequest& re
 // ---------------------------------------------------------------------------
 
 grpc::ServerUnaryReactor* ModelServiceImpl::Dexterity(grpc::CallbackServerContext* context,
-                                                      const v1::DexterityRequest* request,
-                                                      v1::DexterityResult* response) {
-  return unary(context, Rpc::kDexterity, true, [this, request, response](auto cancel, auto deadline) {
-    const Problem p = resolveProblem(request->problem(), registry_, limits_);
-    const Vec3 point = vec3Field(request->point_mm(), "point_mm");
-    // Built for this request, as `ccr dexterity` does (see Workspace).
-    const System system = System::build(p.spec);
-    DexterityOptions d;
-    d.samples = sampleCount(request->samples(), 50, max_workspace_samples_, "samples");
-    d.tip_robot = robotByName(system, request->tip_robot(), "tip_robot");
-    d.vary = actuationList(system, request->vary(), "vary");
-    d.ik.free = actuationList(system, request->free(), "free");
-    d.progress = stopCheck(cancel, deadline);
-    SolveOptions options = p.options;
-    options.cancel = cancel;
-    options.deadline = deadline;
-    ccr::Workspace ws(system);
-    const DexterityResult r = sampleDexterity(system, p.q, point, options, d, ws);
-    if (const grpc::Status stopped = checkStop(cancel, deadline); !stopped.ok()) return stopped;
-    const std::string tip_name = system.robots()[d.tip_robot].name;
-    response->set_samples(r.samples);
-    response->set_converged(r.converged);
-    writeVec3(point, response->mutable_point_mm());
-    response->set_robot(tip_name);
-    for (const DexteritySample& sample : r.reached)
-      writeVec3(sample.direction, response->mutable_directions());
-    writeVec3(r.cone_axis, response->mutable_cone_axis());
-    response->set_cone_half_angle_deg(r.cone_half_angle_deg);
-    response->set_time_s(r.time_s);
-    if (system.robots().size() > 1) {
-      // The tip robot alone at the same point: no redundancy, one direction.
-      const CaseSpec single_spec = singleRobotCase(p.spec, tip_name);
-      const System single = System::build(single_spec);
-      ccr::Workspace single_ws(single);
-      DexterityOptions so;
-      so.samples = 1;
-      so.progress = stopCheck(cancel, deadline);
-      SolveOptions single_options = single_spec.solver;
-      single_options.cancel = cancel;
-      single_options.deadline = deadline;
-      const DexterityResult alone =
-          sampleDexterity(single, single.nominalActuation(), point, single_options, so, single_ws);
-      response->set_single_robot_converged(alone.converged > 0);
-      if (alone.converged > 0)
-        writeVec3(alone.reached.front().direction, response->mutable_single_robot_direction());
-    }
-    return grpc::Status::OK;
-  });
+                                                      const grpc::ByteBuffer* request_bytes,
+                                                      grpc::ByteBuffer* response_bytes) {
+  return unary<v1::DexterityRequest, v1::DexterityResult>(
+      context, Rpc::kDexterity, true, request_bytes, response_bytes,
+      [this](const v1::DexterityRequest& request, v1::DexterityResult* response, auto cancel, auto deadline) {
+        const Problem p = resolveProblem(request.problem(), registry_, limits_);
+        const Vec3 point = vec3Field(request.point_mm(), "point_mm");
+        // Built for this request, as `ccr dexterity` does (see Workspace).
+        const System system = System::build(p.spec);
+        DexterityOptions d;
+        d.samples = sampleCount(request.samples(), 50, max_workspace_samples_, "samples");
+        d.tip_robot = robotByName(system, request.tip_robot(), "tip_robot");
+        d.vary = actuationList(system, request.vary(), "vary");
+        d.ik.free = actuationList(system, request.free(), "free");
+        d.progress = stopCheck(cancel, deadline);
+        SolveOptions options = p.options;
+        options.cancel = cancel;
+        options.deadline = deadline;
+        ccr::Workspace ws(system);
+        const DexterityResult r = sampleDexterity(system, p.q, point, options, d, ws);
+        if (const grpc::Status stopped = checkStop(cancel, deadline); !stopped.ok()) return stopped;
+        const std::string tip_name = system.robots()[d.tip_robot].name;
+        response->set_samples(r.samples);
+        response->set_converged(r.converged);
+        writeVec3(point, response->mutable_point_mm());
+        response->set_robot(tip_name);
+        for (const DexteritySample& sample : r.reached)
+          writeVec3(sample.direction, response->mutable_directions());
+        writeVec3(r.cone_axis, response->mutable_cone_axis());
+        response->set_cone_half_angle_deg(r.cone_half_angle_deg);
+        response->set_time_s(r.time_s);
+        if (system.robots().size() > 1) {
+          // The tip robot alone at the same point: no redundancy, one direction.
+          const CaseSpec single_spec = singleRobotCase(p.spec, tip_name);
+          const System single = System::build(single_spec);
+          ccr::Workspace single_ws(single);
+          DexterityOptions so;
+          so.samples = 1;
+          so.progress = stopCheck(cancel, deadline);
+          SolveOptions single_options = single_spec.solver;
+          single_options.cancel = cancel;
+          single_options.deadline = deadline;
+          const DexterityResult alone =
+              sampleDexterity(single, single.nominalActuation(), point, single_options, so, single_ws);
+          response->set_single_robot_converged(alone.converged > 0);
+          if (alone.converged > 0)
+            writeVec3(alone.reached.front().direction, response->mutable_single_robot_direction());
+        }
+        return grpc::Status::OK;
+      });
 }
 
 }  // namespace ccr::server

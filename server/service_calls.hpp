@@ -5,6 +5,7 @@
 
 #include <boost/asio/post.hpp>
 #include <chrono>
+#include <memory>
 #include <string>
 
 #include "ccr/case.hpp"
@@ -71,10 +72,19 @@ inline grpc::Status checkStop(const std::atomic<bool>* cancel, Clock::time_point
   return grpc::Status::OK;
 }
 
-/// One unary call: records its metrics and releases its admission when done.
+/// One unary call: owns its parsed request and its response message,
+/// serialises the response into gRPC's buffer when it finishes, records its
+/// metrics and releases its admission.
 class ModelServiceImpl::UnaryCall final : public grpc::ServerUnaryReactor {
  public:
-  UnaryCall(ModelServiceImpl& service, Rpc rpc) : service_(service), rpc_(rpc), start_(Clock::now()) {}
+  UnaryCall(ModelServiceImpl& service, Rpc rpc, std::unique_ptr<google::protobuf::Message> request,
+            std::unique_ptr<google::protobuf::Message> response, grpc::ByteBuffer* response_bytes)
+      : service_(service),
+        rpc_(rpc),
+        start_(Clock::now()),
+        request_(std::move(request)),
+        response_(std::move(response)),
+        response_bytes_(response_bytes) {}
 
   void OnCancel() override { cancelled_.store(true, std::memory_order_relaxed); }
   void OnDone() override {
@@ -86,7 +96,8 @@ class ModelServiceImpl::UnaryCall final : public grpc::ServerUnaryReactor {
   /// gRPC has sent the response and cleaned up, which on a busy machine lags
   /// behind: counted until then, a closed-loop client of 32 lanes was refused
   /// RESOURCE_EXHAUSTED by a limit of 256 (deploy/load-test.sh, warm-full-case).
-  void finish(const grpc::Status& status) {
+  void finish(grpc::Status status) {
+    if (status.ok()) status = serializeResponse(*response_, response_bytes_);
     code_ = status.error_code();
     if (admitted_) {
       admitted_ = false;
@@ -103,20 +114,32 @@ class ModelServiceImpl::UnaryCall final : public grpc::ServerUnaryReactor {
   Clock::time_point start_;
   grpc::StatusCode code_ = grpc::StatusCode::OK;
   std::atomic<bool> cancelled_{false};
+  std::unique_ptr<google::protobuf::Message> request_, response_;
+  grpc::ByteBuffer* response_bytes_;
 };
 
-template <typename Work>
+template <typename Request, typename Response, typename Work>
 grpc::ServerUnaryReactor* ModelServiceImpl::unary(grpc::CallbackServerContext* context, Rpc rpc, bool on_pool,
-                                                  Work work) {
-  auto* call = new UnaryCall(*this, rpc);
+                                                  const grpc::ByteBuffer* request_bytes,
+                                                  grpc::ByteBuffer* response_bytes, Work work) {
+  auto request = std::make_unique<Request>();
+  auto response = std::make_unique<Response>();
+  const Request* req = request.get();
+  Response* resp = response.get();
+  const grpc::Status parsed = parseRequest(*request_bytes, request.get());
+  auto* call = new UnaryCall(*this, rpc, std::move(request), std::move(response), response_bytes);
+  if (!parsed.ok()) {
+    call->finish(parsed);
+    return call;
+  }
   grpc::Status refusal;
   if (!admit(rpc, &refusal)) {
     call->finish(refusal);
     return call;
   }
   call->admitted_ = true;
-  auto task = [call, context, work = std::move(work)]() mutable {
-    call->finish(guarded([&] { return work(call->cancelFlag(), steadyDeadline(*context)); }));
+  auto task = [call, context, req, resp, work = std::move(work)]() mutable {
+    call->finish(guarded([&] { return work(*req, resp, call->cancelFlag(), steadyDeadline(*context)); }));
   };
   if (on_pool) {
     boost::asio::post(pool_, std::move(task));

@@ -49,11 +49,13 @@ double SystemEntry::distance(const std::vector<Actuation>& a, const std::vector<
   return std::sqrt(d2);
 }
 
-SystemRegistry::SystemRegistry(size_t max_registered, size_t max_adhoc)
-    : max_registered_(std::max<size_t>(max_registered, 1)), max_adhoc_(std::max<size_t>(max_adhoc, 1)) {}
+SystemRegistry::SystemRegistry(const RegistryLimits& limits) : limits_(limits) {
+  limits_.max_registered = std::max<size_t>(limits_.max_registered, 1);
+  limits_.max_adhoc = std::max<size_t>(limits_.max_adhoc, 1);
+}
 
-std::shared_ptr<const SystemEntry> SystemRegistry::build(const CaseSpec& spec, const std::string& hash,
-                                                         const std::string& id, bool builtin) const {
+std::shared_ptr<SystemEntry> SystemRegistry::build(const CaseSpec& spec, const std::string& hash,
+                                                   const std::string& id, bool builtin) const {
   auto entry = std::make_shared<SystemEntry>();
   entry->id = id;
   entry->hash = hash;
@@ -84,7 +86,7 @@ std::shared_ptr<const SystemEntry> SystemRegistry::resolve(const CaseSpec& spec)
   const auto [it, inserted] = by_hash_.emplace(hash, entry);
   if (!inserted) return it->second;
   adhoc_order_.push_back(hash);
-  while (adhoc_order_.size() > max_adhoc_) {
+  while (adhoc_order_.size() > limits_.max_adhoc) {
     // Dropping the registry's reference is enough: requests and worker
     // workspaces still using it hold their own.
     by_hash_.erase(adhoc_order_.front());
@@ -93,9 +95,21 @@ std::shared_ptr<const SystemEntry> SystemRegistry::resolve(const CaseSpec& spec)
   return entry;
 }
 
+SystemRegistry::Outcome SystemRegistry::wouldPassLimit(const std::string& owner, size_t bytes) const {
+  if (by_id_.size() >= limits_.max_registered) return Outcome::kFull;
+  if (registered_bytes_ + bytes > limits_.max_registered_bytes) return Outcome::kBytesFull;
+  if (!owner.empty()) {
+    const auto it = per_owner_.find(owner);
+    if (it != per_owner_.end() && it->second >= limits_.max_per_client) return Outcome::kClientFull;
+  }
+  return Outcome::kRegistered;
+}
+
 std::shared_ptr<const SystemEntry> SystemRegistry::registerSystem(const std::string& requested_id,
                                                                   const CaseSpec& spec, bool builtin,
-                                                                  Outcome* outcome) {
+                                                                  Outcome* outcome,
+                                                                  const std::string& owner) {
+  const std::string description = canonicalDescription(spec);
   const std::string hash = systemHash(spec);
   const std::string id = requested_id.empty() ? hash : requested_id;
   const bool id_ok = id.size() <= 64 && std::all_of(id.begin(), id.end(), [](char c) {
@@ -105,24 +119,46 @@ std::shared_ptr<const SystemEntry> SystemRegistry::registerSystem(const std::str
     *outcome = Outcome::kBadId;
     return nullptr;
   }
+  // ccrd's own systems (the default, the config's case files) are the
+  // operator's choice: only the count limit applies to them.
+  const bool limited = !owner.empty();
+  if (limited && description.size() > limits_.max_system_bytes) {
+    *outcome = Outcome::kTooBig;
+    return nullptr;
+  }
+  // The cheap answers first, under the shared lock; the limits are checked
+  // again under the exclusive one after the (slow) build.
+  auto existing =
+      [&](const std::unordered_map<std::string, std::shared_ptr<const SystemEntry>>::const_iterator& it) {
+        *outcome = it->second->hash == hash ? Outcome::kAlreadyRegistered : Outcome::kIdTaken;
+        return it->second;
+      };
   {
     std::shared_lock lock(mutex_);
     const auto it = by_id_.find(id);
-    if (it != by_id_.end()) {
-      *outcome = it->second->hash == hash ? Outcome::kAlreadyRegistered : Outcome::kIdTaken;
-      return it->second;
-    }
-    if (by_id_.size() >= max_registered_) {
-      *outcome = Outcome::kFull;
+    if (it != by_id_.end()) return existing(it);
+    const Outcome limit = wouldPassLimit(owner, limited ? description.size() : 0);
+    if (limit != Outcome::kRegistered) {
+      *outcome = limit;
       return nullptr;
     }
   }
-  std::shared_ptr<const SystemEntry> entry = build(spec, hash, id, builtin);
+  const std::shared_ptr<SystemEntry> built = build(spec, hash, id, builtin);
+  built->owner = owner;
+  built->description_bytes = description.size();
+  std::shared_ptr<const SystemEntry> entry = built;
   std::unique_lock lock(mutex_);
-  const auto [it, inserted] = by_id_.emplace(id, entry);
-  if (!inserted) {
-    *outcome = it->second->hash == hash ? Outcome::kAlreadyRegistered : Outcome::kIdTaken;
-    return it->second;
+  const auto it = by_id_.find(id);
+  if (it != by_id_.end()) return existing(it);
+  const Outcome limit = wouldPassLimit(owner, limited ? description.size() : 0);
+  if (limit != Outcome::kRegistered) {
+    *outcome = limit;
+    return nullptr;
+  }
+  by_id_.emplace(id, entry);
+  if (limited) {
+    registered_bytes_ += description.size();
+    ++per_owner_[owner];
   }
   // Full-case requests of the same description now share the registered
   // system (and its cache bucket, which is keyed by hash anyway).
@@ -134,6 +170,12 @@ std::shared_ptr<const SystemEntry> SystemRegistry::registerSystem(const std::str
   }
   *outcome = Outcome::kRegistered;
   return entry;
+}
+
+size_t SystemRegistry::registeredBy(const std::string& owner) const {
+  std::shared_lock lock(mutex_);
+  const auto it = per_owner_.find(owner);
+  return it == per_owner_.end() ? 0 : it->second;
 }
 
 std::shared_ptr<const SystemEntry> SystemRegistry::find(const std::string& id) const {

@@ -20,6 +20,11 @@ struct SystemEntry {
   std::string id;    ///< registered id; empty for a full-case request's system
   std::string hash;  ///< hex SHA-256 prefix of the canonical description
   bool builtin = false;
+  /// Who registered it: "" for ccrd itself (the built-in default, the
+  /// config's case files), else the client identity (clientIdentity()).
+  std::string owner;
+  /// Bytes of its canonical description (what the registry limits count).
+  size_t description_bytes = 0;
   /// The description as given (for a registered system: its actuation,
   /// solver options and shape_points are the defaults of requests naming it).
   CaseSpec spec;
@@ -42,18 +47,43 @@ std::string canonicalDescription(const CaseSpec& spec);
 /// Hex SHA-256 (first 128 bits) of canonicalDescription(spec).
 std::string systemHash(const CaseSpec& spec);
 
+/// What the registry holds at most. Systems registered by ccrd itself
+/// (owner "") count towards max_registered only; the byte and per-client
+/// limits are for what clients register.
+struct RegistryLimits {
+  size_t max_registered = 64;              ///< registered systems (--max-systems)
+  size_t max_adhoc = 256;                  ///< full-case systems kept built (--max-adhoc-systems)
+  size_t max_system_bytes = 1 << 20;       ///< one description's canonical bytes (--max-system-bytes)
+  size_t max_registered_bytes = 64 << 20;  ///< all registered descriptions (--max-registered-bytes)
+  size_t max_per_client = 16;              ///< systems one client may register (--max-systems-per-client)
+};
+
 class SystemRegistry {
  public:
-  SystemRegistry(size_t max_registered, size_t max_adhoc);
+  explicit SystemRegistry(const RegistryLimits& limits);
+  const RegistryLimits& limits() const { return limits_; }
 
   /// The shared system of a validated full-case spec (built on first sight;
   /// System::build may throw InvalidInput).
   std::shared_ptr<const SystemEntry> resolve(const CaseSpec& spec);
 
-  enum class Outcome { kRegistered, kAlreadyRegistered, kIdTaken, kFull, kBadId };
-  /// Registers spec under id (empty: its hash). Validates (InvalidInput).
+  enum class Outcome {
+    kRegistered,
+    kAlreadyRegistered,  ///< the same description under the same id: nothing changes
+    kIdTaken,            ///< another description holds the id
+    kFull,               ///< max_registered reached
+    kBadId,
+    kTooBig,      ///< the description alone is over max_system_bytes
+    kBytesFull,   ///< max_registered_bytes would be passed
+    kClientFull,  ///< the owner holds max_per_client systems
+  };
+  /// Registers spec under id (empty: its hash) for `owner` ("" is ccrd
+  /// itself). Validates (InvalidInput). The limits are checked under the
+  /// registry's lock, so concurrent registrations never pass them.
   std::shared_ptr<const SystemEntry> registerSystem(const std::string& id, const CaseSpec& spec, bool builtin,
-                                                    Outcome* outcome);
+                                                    Outcome* outcome, const std::string& owner = "");
+  /// Systems registered by `owner` now.
+  size_t registeredBy(const std::string& owner) const;
 
   /// A registered system by id, or null.
   std::shared_ptr<const SystemEntry> find(const std::string& id) const;
@@ -61,11 +91,16 @@ class SystemRegistry {
   std::vector<std::shared_ptr<const SystemEntry>> registered() const;
 
  private:
-  std::shared_ptr<const SystemEntry> build(const CaseSpec& spec, const std::string& hash,
-                                           const std::string& id, bool builtin) const;
+  std::shared_ptr<SystemEntry> build(const CaseSpec& spec, const std::string& hash, const std::string& id,
+                                     bool builtin) const;
 
-  size_t max_registered_, max_adhoc_;
+  /// The limit a new registration would pass, or kRegistered (under the lock).
+  Outcome wouldPassLimit(const std::string& owner, size_t bytes) const;
+
+  RegistryLimits limits_;
   mutable std::shared_mutex mutex_;
+  size_t registered_bytes_ = 0;
+  std::unordered_map<std::string, size_t> per_owner_;  ///< client owners only
   std::unordered_map<std::string, std::shared_ptr<const SystemEntry>> by_id_;
   /// By hash: registered and full-case systems alike (first one wins).
   std::unordered_map<std::string, std::shared_ptr<const SystemEntry>> by_hash_;

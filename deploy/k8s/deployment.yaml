@@ -42,6 +42,11 @@ spec:
             - --workers=2
             - --shutdown-grace-ms=2000
             - --drain-timeout-s=10
+            # Clients re-resolve the headless Service when a connection goes
+            # away: closing connections after 5 min spreads long-lived
+            # clients onto replicas the autoscaler added.
+            - --max-connection-age-ms=300000
+            - --max-connection-age-grace-ms=60000
           ports:
             - {name: grpc, containerPort: 50051, protocol: TCP}
             - {name: metrics, containerPort: 9464, protocol: TCP}

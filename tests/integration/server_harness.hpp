@@ -194,6 +194,16 @@ inline ProgramRun runProgram(const fs::path& dir, const std::vector<std::string>
   return run;
 }
 
+/// A throwaway self-signed certificate for 127.0.0.1 / localhost.
+inline void makeCertificate(const fs::path& dir, const std::string& name, const std::string& common_name) {
+  const ProgramRun run =
+      runProgram(dir, {"/usr/bin/openssl", "req", "-x509", "-newkey", "ec", "-pkeyopt",
+                       "ec_paramgen_curve:prime256v1", "-nodes", "-keyout", (dir / (name + ".key")).string(),
+                       "-out", (dir / (name + ".pem")).string(), "-days", "1", "-subj", "/CN=" + common_name,
+                       "-addext", "subjectAltName=IP:127.0.0.1,DNS:localhost"});
+  ASSERT_EQ(run.status, 0) << run.err;
+}
+
 /// A per-test scratch folder, removed afterwards.
 class ServerTest : public ::testing::Test {
  protected:

@@ -277,16 +277,6 @@ TEST_F(ServerTest, ACorruptOrForeignCacheFileIsReportedAndIgnored) {
   EXPECT_NE(ccrd.log().find("1 entries from"), std::string::npos) << ccrd.log();
 }
 
-/// A throwaway self-signed certificate for 127.0.0.1 / localhost.
-void makeCertificate(const fs::path& dir, const std::string& name, const std::string& common_name) {
-  const ProgramRun run =
-      runProgram(dir, {"/usr/bin/openssl", "req", "-x509", "-newkey", "ec", "-pkeyopt",
-                       "ec_paramgen_curve:prime256v1", "-nodes", "-keyout", (dir / (name + ".key")).string(),
-                       "-out", (dir / (name + ".pem")).string(), "-days", "1", "-subj", "/CN=" + common_name,
-                       "-addext", "subjectAltName=IP:127.0.0.1,DNS:localhost"});
-  ASSERT_EQ(run.status, 0) << run.err;
-}
-
 TEST_F(ServerTest, TlsAndMutualTlsHandshakes) {
   if (!fs::exists("/usr/bin/openssl")) GTEST_SKIP() << "no /usr/bin/openssl to make a certificate";
   makeCertificate(dir_, "server", "localhost");

@@ -2,7 +2,9 @@
 // default service config (round_robin, UNAVAILABLE retried) spreads the load
 // over every replica, and a replica killed with SIGKILL in the middle of a
 // load run fails no request: the calls it had are retried on the others.
+#include <atomic>
 #include <regex>
+#include <thread>
 
 #include "server_harness.hpp"
 
@@ -96,6 +98,84 @@ TEST_F(ReplicaTest, KillingOneReplicaUnderLoadFailsNoRequest) {
   const long long survivors_after =
       solvesAnswered(replicas_[0]->metricsPort()) + solvesAnswered(replicas_[2]->metricsPort());
   EXPECT_GT(survivors_after, survivors_at_kill + 100) << report;
+}
+
+/// Counts how often a channel leaves READY while `run` goes on (gRPC reports
+/// every change of its connectivity state; none is missed).
+class ReadyDepartures {
+ public:
+  explicit ReadyDepartures(std::shared_ptr<grpc::Channel> channel)
+      : channel_(std::move(channel)), watcher_([this] { watch(); }) {}
+  ~ReadyDepartures() {
+    stop_ = true;
+    watcher_.join();
+  }
+  int count() const { return departures_.load(); }
+
+ private:
+  void watch() {
+    grpc_connectivity_state state = channel_->GetState(false);
+    bool was_ready = false;
+    while (!stop_) {
+      if (state == GRPC_CHANNEL_READY) was_ready = true;
+      if (channel_->WaitForStateChange(state,
+                                       std::chrono::system_clock::now() + std::chrono::milliseconds(50))) {
+        const grpc_connectivity_state next = channel_->GetState(false);
+        if (was_ready && state == GRPC_CHANNEL_READY && next != GRPC_CHANNEL_READY) ++departures_;
+        state = next;
+      }
+    }
+  }
+  std::shared_ptr<grpc::Channel> channel_;
+  std::atomic<bool> stop_{false};
+  std::atomic<int> departures_{0};
+  std::thread watcher_;
+};
+
+/// Solves the default system for `duration` on one client's own connection: failed calls,
+/// and how often the connection went away under them.
+std::pair<int, int> solveThroughAgeing(const Ccrd& ccrd, std::chrono::milliseconds duration) {
+  ClientOptions options = ccrd.clientOptions();
+  options.dedicated_connection = true;
+  Client client(options);
+  v1::Case request;
+  request.set_system_id("default");
+  v1::SolveResult result;
+  EXPECT_TRUE(client.solve(request, &result).ok());  // connected before watching
+  int failed = 0;
+  int departures = 0;
+  {
+    ReadyDepartures watch(client.channel());
+    const Clock::time_point until = Clock::now() + duration;
+    for (int i = 0; Clock::now() < until; ++i) {
+      const grpc::Status status = client.solve(request, &result);
+      if (!status.ok()) {
+        ++failed;
+        ADD_FAILURE() << "call " << i << ": " << status.error_message();
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    departures = watch.count();
+  }
+  return {failed, departures};
+}
+
+TEST_F(ServerTest, OldConnectionsAreClosedWithNoFailedCall) {
+  const auto duration = std::chrono::milliseconds(static_cast<int>(1500 * std::min(slowdown(), 4.0)));
+  {  // With an age limit of 250 ms the connection is replaced several times.
+    Ccrd ccrd(dir_, {"--max-connection-age-ms", "250", "--max-connection-age-grace-ms", "5000"}, "ageing");
+    ASSERT_TRUE(ccrd.ok());
+    const auto [failed, departures] = solveThroughAgeing(ccrd, duration);
+    EXPECT_EQ(failed, 0);
+    EXPECT_GE(departures, 2) << "the connection should have been closed by age at least twice";
+  }
+  {  // Without it the connection stays (the watch sees departures only when they happen).
+    Ccrd ccrd(dir_, {}, "lasting");
+    ASSERT_TRUE(ccrd.ok());
+    const auto [failed, departures] = solveThroughAgeing(ccrd, duration);
+    EXPECT_EQ(failed, 0);
+    EXPECT_EQ(departures, 0);
+  }
 }
 
 TEST_F(ServerTest, ABadServiceConfigIsAUsageErrorNamingTheFlag) {
