@@ -105,9 +105,8 @@ std::optional<WarmCache::Seed> Engine::coldSeedFor(const SystemEntry& entry,
                                                    const std::vector<Actuation>& q) const {
   if (!cache_ || cache_->options().max_entries == 0) return std::nullopt;
   std::optional<WarmCache::Seed> seed =
-      cache_->nearest(bucketOf(entry, SolveMode::kColdEquivalent), entry.cacheKey(q));
-  if (!seed || seed->distance > 0.0 || seed->state->unknowns.size() != entry.system->unknownCount())
-    return std::nullopt;
+      cache_->exact(bucketOf(entry, SolveMode::kColdEquivalent), entry.cacheKey(q));
+  if (!seed || seed->state->unknowns.size() != entry.system->unknownCount()) return std::nullopt;
   return seed;
 }
 
@@ -162,14 +161,17 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
   run.workspace = &workspaceFor(entry);
   Workspace& ws = *run.workspace;
 
-  const bool use_cache = cache_ && cache_->options().max_entries > 0 && options.initial_wrench.empty();
   const bool cold_equivalent = mode == SolveMode::kColdEquivalent;
+  const bool use_cache = cache_ && cache_->options().max_entries > 0 && options.initial_wrench.empty();
   const std::string bucket = bucketOf(entry, mode);
   std::vector<double> key;
   std::optional<WarmCache::Seed> seed;
   if (use_cache) {
     key = entry.cacheKey(p.q);
-    seed = cache_->nearest(bucket, key);
+    // kColdEquivalent takes only the cold answer at this very actuation
+    // (below): an exact lookup scans one shard, where nearest() scanned
+    // every entry (30% of ccrd's time under the warm-trajectory load).
+    seed = cold_equivalent ? cache_->exact(bucket, key) : cache_->nearest(bucket, key);
     // A seed of another layout (a foreign cache file whose hash matched)
     // is no seed.
     if (seed && seed->state->unknowns.size() != system.unknownCount()) seed.reset();
@@ -215,16 +217,21 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
     // No seed within max_distance means the nearest entry is at least that
     // far: no second scan needed unless the bounds are unusual.
     const WarmCacheOptions& co = cache_->options();
-    const double nearest = seed ? seed->distance
+    // A cold answer is stored unless the same actuation's is (exact() just
+    // found none): a neighbour within min_store_distance is another question.
+    const double nearest = cold_equivalent ? co.min_store_distance
+                           : seed          ? seed->distance
                            : co.max_distance >= co.min_store_distance
                                ? co.max_distance
                                : std::numeric_limits<double>::infinity();
     if (nearest >= co.min_store_distance) {
-      // With its actuation tangent (about three sweeps, paid once per entry):
-      // every later seed from it starts at the first-order prediction.
       SolverState state;
       ws.saveState(state);  // the whole tangent replaces state()'s part of it
-      addActuationTangent(system, options, ws, state);
+      // History entries seed solves nearby: with the whole actuation tangent
+      // (about 20 us, paid once per entry) they start at the first-order
+      // prediction. A cold answer seeds only its own actuation, where the
+      // prediction is the answer: no tangent.
+      if (!cold_equivalent) addActuationTangent(system, options, ws, state);
       cache_->store(bucket, key, run.summary, state, nearest);
     }
   }

@@ -155,19 +155,22 @@ struct WarmCache::Shard {
   size_t entries = 0;
   size_t bytes = 0;
 
-  /// Nearest entry of `bucket` to key: index and squared distance.
-  static std::pair<size_t, double> nearestIn(const Bucket& bucket, const std::vector<double>& key) {
+  /// Nearest entry of `bucket` to key within squared distance `bound_d2`:
+  /// index and squared distance (index entries.size() if none). An entry
+  /// is left as soon as its partial sum passes the bound.
+  static std::pair<size_t, double> nearestIn(const Bucket& bucket, const std::vector<double>& key,
+                                             double bound_d2 = std::numeric_limits<double>::infinity()) {
     size_t best = bucket.entries.size();
-    double best_d2 = std::numeric_limits<double>::infinity();
+    double best_d2 = bound_d2;
     const size_t dim = bucket.dim;
     const double* k = bucket.keys.data();
     for (size_t i = 0; i < bucket.entries.size(); ++i, k += dim) {
       double d2 = 0.0;
-      for (size_t j = 0; j < dim && d2 < best_d2; ++j) {
+      for (size_t j = 0; j < dim && d2 <= best_d2; ++j) {
         const double diff = k[j] - key[j];
         d2 += diff * diff;
       }
-      if (d2 < best_d2) {
+      if (d2 < best_d2 || (d2 == best_d2 && best == bucket.entries.size())) {
         best_d2 = d2;
         best = i;
       }
@@ -175,34 +178,47 @@ struct WarmCache::Shard {
     return {best, best_d2};
   }
 
-  /// Drops the least recently used entry of the shard (exclusive lock held).
-  void evictOne() {
-    auto oldest_bucket = buckets.end();
-    size_t oldest_index = 0;
-    uint64_t oldest_stamp = std::numeric_limits<uint64_t>::max();
-    for (auto it = buckets.begin(); it != buckets.end(); ++it) {
-      for (size_t i = 0; i < it->second.entries.size(); ++i) {
-        const uint64_t stamp = it->second.entries[i]->last_used.load(std::memory_order_relaxed);
-        if (stamp < oldest_stamp) {
-          oldest_stamp = stamp;
-          oldest_bucket = it;
-          oldest_index = i;
-        }
+  /// Drops the `count` least recently used entries of the shard (exclusive
+  /// lock held). One scan for many: a full cache evicts on every store, and
+  /// a scan per store was 4.5% of ccrd's time under the warm-trajectory load.
+  /// Returns how many went.
+  size_t evictOldest(size_t count) {
+    struct Victim {
+      uint64_t stamp;
+      Bucket* bucket;
+      size_t index;
+    };
+    std::vector<Victim> all;
+    all.reserve(entries);
+    for (auto& [system, bucket] : buckets)
+      for (size_t i = 0; i < bucket.entries.size(); ++i)
+        all.push_back({bucket.entries[i]->last_used.load(std::memory_order_relaxed), &bucket, i});
+    count = std::min(count, all.size());
+    if (count == 0) return 0;
+    std::nth_element(all.begin(), all.begin() + static_cast<std::ptrdiff_t>(count - 1), all.end(),
+                     [](const Victim& a, const Victim& b) { return a.stamp < b.stamp; });
+    all.resize(count);
+    // Highest index first within a bucket: a swap with the last entry then
+    // never moves another victim.
+    std::sort(all.begin(), all.end(), [](const Victim& a, const Victim& b) {
+      return a.bucket != b.bucket ? a.bucket < b.bucket : a.index > b.index;
+    });
+    for (const Victim& v : all) {
+      Bucket& bucket = *v.bucket;
+      const size_t last = bucket.entries.size() - 1;
+      bytes -= bucket.entries[v.index]->bytes;
+      --entries;
+      if (v.index != last) {
+        bucket.entries[v.index] = std::move(bucket.entries[last]);
+        std::copy_n(bucket.keys.begin() + static_cast<std::ptrdiff_t>(last * bucket.dim), bucket.dim,
+                    bucket.keys.begin() + static_cast<std::ptrdiff_t>(v.index * bucket.dim));
       }
+      bucket.entries.pop_back();
+      bucket.keys.resize(bucket.keys.size() - bucket.dim);
     }
-    if (oldest_bucket == buckets.end()) return;
-    Bucket& bucket = oldest_bucket->second;
-    const size_t last = bucket.entries.size() - 1;
-    bytes -= bucket.entries[oldest_index]->bytes;
-    --entries;
-    if (oldest_index != last) {
-      bucket.entries[oldest_index] = std::move(bucket.entries[last]);
-      std::copy_n(bucket.keys.begin() + static_cast<std::ptrdiff_t>(last * bucket.dim), bucket.dim,
-                  bucket.keys.begin() + static_cast<std::ptrdiff_t>(oldest_index * bucket.dim));
-    }
-    bucket.entries.pop_back();
-    bucket.keys.resize(bucket.keys.size() - bucket.dim);
-    if (bucket.entries.empty()) buckets.erase(oldest_bucket);
+    for (auto it = buckets.begin(); it != buckets.end();)
+      it = it->second.entries.empty() ? buckets.erase(it) : ++it;
+    return count;
   }
 };
 
@@ -239,7 +255,7 @@ std::optional<WarmCache::Seed> WarmCache::nearest(const std::string& system, con
     std::shared_lock lock(shard->mutex);
     const auto it = shard->buckets.find(system);
     if (it == shard->buckets.end() || it->second.dim != key.size()) continue;
-    const auto [index, d2] = Shard::nearestIn(it->second, key);
+    const auto [index, d2] = Shard::nearestIn(it->second, key, best_d2);
     if (index < it->second.entries.size() && d2 <= best_d2) {
       best_d2 = d2;
       best = it->second.entries[index].get();
@@ -254,6 +270,29 @@ std::optional<WarmCache::Seed> WarmCache::nearest(const std::string& system, con
   }
   hits_.fetch_add(1, std::memory_order_relaxed);
   return Seed{std::move(best_state), std::sqrt(best_d2)};
+}
+
+std::optional<WarmCache::Seed> WarmCache::exact(const std::string& system, const std::vector<double>& key) {
+  std::shared_ptr<const SolverState> state;
+  {
+    Shard& shard = shardFor(system, key);
+    std::shared_lock lock(shard.mutex);
+    const auto it = shard.buckets.find(system);
+    if (it != shard.buckets.end() && it->second.dim == key.size()) {
+      const auto [index, d2] = Shard::nearestIn(it->second, key, 0.0);
+      if (index < it->second.entries.size()) {
+        Shard::Entry& entry = *it->second.entries[index];
+        state = entry.state;  // copied under the lock: the entry may go once it is released
+        entry.last_used.store(nowStamp(), std::memory_order_relaxed);
+      }
+    }
+  }
+  if (!state) {
+    misses_.fetch_add(1, std::memory_order_relaxed);
+    return std::nullopt;
+  }
+  hits_.fetch_add(1, std::memory_order_relaxed);
+  return Seed{std::move(state), 0.0};
 }
 
 bool WarmCache::store(const std::string& system, const std::vector<double>& key, const SolveSummary& summary,
@@ -291,10 +330,13 @@ bool WarmCache::insert(const std::string& system, const std::vector<double>& key
     const auto it = shard.buckets.find(system);
     if (it != shard.buckets.end() && it->second.dim != key.size()) return false;
   }
+  // A full shard makes room for this entry and for 1/32 of its entries
+  // more in one scan, so that the next stores need none.
   while (shard.entries > 0 &&
          (shard.entries + 1 > shard_max_entries_ || shard.bytes + bytes > shard_max_bytes_)) {
-    shard.evictOne();
-    evictions_.fetch_add(1, std::memory_order_relaxed);
+    const size_t over = shard.entries + 1 > shard_max_entries_ ? shard.entries + 1 - shard_max_entries_ : 0;
+    const size_t gone = shard.evictOldest(std::max<size_t>({over, shard.entries / 32, 1}));
+    evictions_.fetch_add(gone, std::memory_order_relaxed);
   }
   Shard::Bucket& bucket = shard.buckets[system];
   bucket.dim = key.size();

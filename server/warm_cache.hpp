@@ -86,6 +86,10 @@ class WarmCache {
   /// (same dimension as stored keys of that system; others are skipped).
   /// Counts a hit or a miss and marks the entry as recently used.
   std::optional<Seed> nearest(const std::string& system, const std::vector<double>& key);
+  /// The cached solution of `system` at exactly `key` (distance 0), if any;
+  /// counts a hit or a miss like nearest(). One shard holds every entry of a
+  /// key (shardFor), so this scans a 1/shards part of the entries, not all.
+  std::optional<Seed> exact(const std::string& system, const std::vector<double>& key);
 
   /// Stores the solution of a solve at `key` if it converged, the key is
   /// finite and no stored entry lies within min_store_distance.
