@@ -4,7 +4,10 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
+#include <cctype>
 #include <cerrno>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
@@ -20,6 +23,7 @@
 #include "ccr/validate.hpp"
 #include "ccr_client.hpp"
 #include "cli_args.hpp"
+#include "ik_batch.hpp"
 
 namespace ccr::cli {
 
@@ -34,6 +38,10 @@ const char* const kRemoteUsage =
     "  jacobian CASE.json [--tip ROBOT]\n"
     "  ik CASE.json --target-position-mm X,Y,Z [--target-orientation-wxyz W,X,Y,Z] [--free LIST]\n"
     "     [--tip ROBOT] [--tolerance-mm T] [--max-iterations N] [--restarts N]\n"
+    "  ik CASE.json --targets FILE [--shards N] [the options above]: one IK per line of FILE\n"
+    "     (X,Y,Z or X,Y,Z,W,QX,QY,QZ; # comments), in N blocks at once (default 4) spread over\n"
+    "     the target's replicas, each block starting every IK from its previous answer; prints\n"
+    "     {\"targets\", \"converged\", \"shards\", \"time_s\", \"results\": [one ik JSON each]}\n"
     "  workspace CASE.json [--samples N] [--robot NAME] [--vary LIST] [--csv FILE]\n"
     "  dexterity CASE.json --point-mm X,Y,Z [--samples N] [--vary LIST] [--free LIST] [--tip ROBOT]\n"
     "  (--svg plots are drawn in-process only)\n"
@@ -199,22 +207,7 @@ void rejectSvg(const CommandLine& line) {
                      ": --svg is drawn in-process only (run without --server); --csv works remotely"};
 }
 
-int remoteIk(Client& client, const CommandLine& line) {
-  allowOnly(line, {"--target-position-mm", "--target-orientation-wxyz", "--free", "--tip", "--tolerance-mm",
-                   "--max-iterations", "--restarts"});
-  v1::IkRequest request;
-  const IkArguments args = parseIkArguments(line);
-  for (double v : args.target_position_mm) request.add_target_position_mm(v);
-  if (args.target_orientation_wxyz)
-    for (double v : *args.target_orientation_wxyz) request.add_target_orientation_wxyz(v);
-  if (args.tolerance_mm) request.set_position_tolerance_mm(*args.tolerance_mm);
-  if (args.max_iterations) request.set_max_iterations(*args.max_iterations);
-  if (args.restarts) request.set_max_restarts(*args.restarts);
-  *request.mutable_problem() = readCaseMessage(caseFileArgument(line));
-  request.set_tip_robot(line.option("--tip").value_or(""));
-  if (auto list = line.option("--free")) addNames(*list, request.mutable_free());
-  v1::IkResult s;
-  check(client.inverseKinematics(request, &s));
+IkView ikViewOf(const v1::IkResult& s) {
   IkView view;
   view.converged = s.converged();
   view.termination = s.termination();
@@ -231,8 +224,84 @@ int remoteIk(Client& client, const CommandLine& line) {
   view.jacobians = s.jacobians();
   view.restarts = s.restarts();
   view.time_us = s.time_us();
-  std::cout << ikJson(view) << "\n";
-  return s.converged() ? kExitOk : kExitNotConverged;
+  return view;
+}
+
+/// --targets FILE: one target per line, X,Y,Z (mm) or X,Y,Z,W,QX,QY,QZ;
+/// blank lines and # comments skipped.
+std::vector<IkBatchTarget> readIkTargets(const std::string& path) {
+  std::ifstream file(path);
+  if (!file) throw UsageError{"--targets " + path + ": cannot open the file"};
+  std::vector<IkBatchTarget> targets;
+  int number = 0;
+  for (std::string text; std::getline(file, text);) {
+    ++number;
+    text = text.substr(0, text.find('#'));
+    text.erase(std::remove_if(text.begin(), text.end(), [](unsigned char c) { return std::isspace(c); }),
+               text.end());
+    if (text.empty()) continue;
+    const std::string where = "--targets " + path + " line " + std::to_string(number);
+    const int fields = static_cast<int>(std::count(text.begin(), text.end(), ',')) + 1;
+    if (fields != 3 && fields != 7)
+      throw UsageError{where + ": has " + std::to_string(fields) +
+                       " numbers, expected X,Y,Z or X,Y,Z,W,QX,QY,QZ"};
+    const std::vector<double> v =
+        parseNumbers(where, text, fields, fields == 3 ? "X,Y,Z" : "X,Y,Z,W,QX,QY,QZ");
+    IkBatchTarget target;
+    std::copy_n(v.begin(), 3, target.position_mm.begin());
+    if (fields == 7) {
+      std::array<double, 4> q{v[3], v[4], v[5], v[6]};
+      if (!(std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) > 1e-12))
+        throw UsageError{where + ": the orientation has norm 0"};
+      target.orientation_wxyz = q;
+    }
+    targets.push_back(target);
+  }
+  if (targets.empty()) throw UsageError{"--targets " + path + ": holds no target"};
+  return targets;
+}
+
+int remoteIk(Client& client, const CommandLine& line) {
+  allowOnly(line, {"--target-position-mm", "--target-orientation-wxyz", "--free", "--tip", "--tolerance-mm",
+                   "--max-iterations", "--restarts", "--targets", "--shards"});
+  const auto targets_file = line.option("--targets");
+  if (!targets_file && line.has("--shards")) throw UsageError{"--shards: needs --targets FILE"};
+  if (targets_file && (line.has("--target-position-mm") || line.has("--target-orientation-wxyz")))
+    throw UsageError{
+        "--targets: give the targets in the file, not --target-position-mm / --target-orientation-wxyz"};
+  v1::IkRequest request;
+  // The single target's arguments, or the batch's (a placeholder target).
+  CommandLine single = line;
+  if (targets_file) single.options.emplace_back("--target-position-mm", "0,0,0");
+  const IkArguments args = parseIkArguments(single);
+  for (double v : args.target_position_mm) request.add_target_position_mm(v);
+  if (args.target_orientation_wxyz)
+    for (double v : *args.target_orientation_wxyz) request.add_target_orientation_wxyz(v);
+  if (args.tolerance_mm) request.set_position_tolerance_mm(*args.tolerance_mm);
+  if (args.max_iterations) request.set_max_iterations(*args.max_iterations);
+  if (args.restarts) request.set_max_restarts(*args.restarts);
+  *request.mutable_problem() = readCaseMessage(caseFileArgument(line));
+  request.set_tip_robot(line.option("--tip").value_or(""));
+  if (auto list = line.option("--free")) addNames(*list, request.mutable_free());
+  if (!targets_file) {
+    v1::IkResult s;
+    check(client.inverseKinematics(request, &s));
+    std::cout << ikJson(ikViewOf(s)) << "\n";
+    return s.converged() ? kExitOk : kExitNotConverged;
+  }
+  const std::vector<IkBatchTarget> targets = readIkTargets(*targets_file);
+  IkBatchOptions options;
+  if (auto text = line.option("--shards")) options.shards = parseCount("--shards", *text, 1, 1024);
+  const IkBatch batch = solveIkBatch(client, request, targets, options);
+  check(batch.firstError());
+  std::ostringstream out;
+  out << "{\"targets\": " << targets.size() << ", \"converged\": " << batch.converged
+      << ", \"shards\": " << batch.shards << ", \"time_s\": " << batch.time_s << ", \"results\": [";
+  for (size_t i = 0; i < batch.results.size(); ++i)
+    out << (i ? ",\n  " : "\n  ") << ikJson(ikViewOf(batch.results[i]));
+  out << "]}\n";
+  std::cout << out.str();
+  return batch.converged == static_cast<int>(targets.size()) ? kExitOk : kExitNotConverged;
 }
 
 int remoteWorkspace(Client& client, const CommandLine& line) {

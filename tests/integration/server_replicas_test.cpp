@@ -100,6 +100,82 @@ TEST_F(ReplicaTest, KillingOneReplicaUnderLoadFailsNoRequest) {
   EXPECT_GT(survivors_after, survivors_at_kill + 100) << report;
 }
 
+/// InverseKinematics calls a replica answered OK.
+long long iksAnswered(int metrics_port) {
+  const std::string text = httpGet(metrics_port, "/metrics");
+  static const std::regex line(R"(ccrd_requests_total\{([^}]*)\} ([0-9.e+]+))");
+  long long total = 0;
+  for (std::sregex_iterator it(text.begin(), text.end(), line), end; it != end; ++it) {
+    const std::string labels = (*it)[1];
+    if (labels.find("rpc=\"InverseKinematics\"") != std::string::npos &&
+        labels.find("code=\"OK\"") != std::string::npos)
+      total += static_cast<long long>(std::stod((*it)[2]));
+  }
+  return total;
+}
+
+TEST_F(ReplicaTest, AnIkBatchIsSplitOverTheReplicasAndMergedInOrder) {
+  startReplicas(3);
+  // Reachable targets: the paper pair's operative tip along an insertion and
+  // knob trajectory, solved in-process.
+  const CaseSpec paper = loadCaseFile(dataFile("paper-supportive.json"));
+  const int count = sanitizerBuild() ? 6 : 12;
+  std::vector<Vec3> tips;
+  std::string lines = "# operative tip positions, mm\n";
+  for (int i = 0; i < count; ++i) {
+    CaseSpec at = paper;
+    at.robots[0].actuation.insertion_mm += 1.5 * i;
+    at.robots[0].actuation.curvature_per_mm *= 1.0 - 0.02 * i;
+    const LibraryAnswer answer = librarySolve(at);
+    ASSERT_TRUE(answer.summary.converged) << i;
+    const auto& p = answer.result.robots(0).tip().position_mm();
+    tips.emplace_back(p[0], p[1], p[2]);
+    lines += std::to_string(p[0]) + ", " + std::to_string(p[1]) + ", " + std::to_string(p[2]) + "\n";
+  }
+  writeFile(dir_ / "targets.csv", lines);
+  const std::string target = ipv4Target(replicas_);
+  const ProgramRun run =
+      runProgram(dir_, {CCR_CLI, "--server", target, "ik", dataFile("paper-supportive.json"), "--targets",
+                        (dir_ / "targets.csv").string(), "--shards", "3"});
+  ASSERT_EQ(run.status, 0) << run.out << run.err;
+  EXPECT_NE(run.out.find("\"targets\": " + std::to_string(count) +
+                         ", \"converged\": " + std::to_string(count) + ", \"shards\": 3"),
+            std::string::npos)
+      << run.out;
+  // In target order: the i-th result reaches the i-th target (to_string kept 6 decimals).
+  static const std::regex tip_field(R"("tip_position_mm": \[([-0-9.e+]+), ([-0-9.e+]+), ([-0-9.e+]+)\])");
+  int i = 0;
+  for (std::sregex_iterator it(run.out.begin(), run.out.end(), tip_field), end; it != end; ++it, ++i) {
+    ASSERT_LT(i, count);
+    const Vec3 tip(std::stod((*it)[1]), std::stod((*it)[2]), std::stod((*it)[3]));
+    EXPECT_LT((tip - tips[i]).norm(), 2e-3) << "result " << i;
+  }
+  EXPECT_EQ(i, count);
+  // Every replica took part.
+  long long total = 0;
+  for (const auto& replica : replicas_) {
+    const long long answered = iksAnswered(replica->metricsPort());
+    EXPECT_GT(answered, 0) << replica->log();
+    total += answered;
+  }
+  EXPECT_EQ(total, count);
+
+  // Bad batches are usage errors naming what is wrong.
+  writeFile(dir_ / "bad.csv", "1, 2, 3\n4, 5\n");
+  const std::vector<std::pair<std::vector<std::string>, std::string>> bad = {
+      {{"--targets", (dir_ / "bad.csv").string()}, "line 2: has 2 numbers"},
+      {{"--targets", (dir_ / "targets.csv").string(), "--shards", "0"}, "--shards"},
+      {{"--shards", "2", "--target-position-mm", "1,2,3"}, "--shards: needs --targets FILE"},
+      {{"--targets", (dir_ / "none.csv").string()}, "cannot open the file"}};
+  for (const auto& [args, message] : bad) {
+    std::vector<std::string> argv = {CCR_CLI, "--server", target, "ik", dataFile("paper-supportive.json")};
+    argv.insert(argv.end(), args.begin(), args.end());
+    const ProgramRun refused = runProgram(dir_, argv);
+    EXPECT_EQ(refused.status, 2) << message << ": " << refused.err;
+    EXPECT_NE(refused.err.find(message), std::string::npos) << refused.err;
+  }
+}
+
 /// Counts how often a channel leaves READY while `run` goes on (gRPC reports
 /// every change of its connectivity state; none is missed).
 class ReadyDepartures {
