@@ -119,7 +119,9 @@ TEST_F(ReplicaTest, AnIkBatchIsSplitOverTheReplicasAndMergedInOrder) {
   // Reachable targets: the paper pair's operative tip along an insertion and
   // knob trajectory, solved in-process.
   const CaseSpec paper = loadCaseFile(dataFile("paper-supportive.json"));
-  const int count = sanitizerBuild() ? 6 : 12;
+  // 12 in every build: round_robin uses a replica once its connection is up, and
+  // 4 calls per block outlast the connecting of all three (6 did not under ASan).
+  const int count = 12;
   std::vector<Vec3> tips;
   std::string lines = "# operative tip positions, mm\n";
   for (int i = 0; i < count; ++i) {
