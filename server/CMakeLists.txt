@@ -61,6 +61,58 @@ add_library(ccr_dds STATIC dds_convert.cpp)
 target_include_directories(ccr_dds PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(ccr_dds PUBLIC ccr_dds_types ccr_io ccr_model)
 
+# --- the web view (issue 17, ccrd --http): client/web/ and three.js as
+# --- client/web/package-lock.json pins it (deploy/install-deps.sh runs npm ci
+# --- there), compiled into ccrd as .incbin data: nothing is fetched at run time
+# --- and the installed ccrd alone serves its page (web_assets.hpp says why) ---
+set(CCR_WEB_DIR ${PROJECT_SOURCE_DIR}/client/web)
+set(CCR_THREE_DIR ${CCR_WEB_DIR}/node_modules/three)
+if(NOT EXISTS ${CCR_THREE_DIR}/build/three.module.js)
+  message(FATAL_ERROR "three.js is not installed under ${CCR_WEB_DIR}/node_modules: run deploy/install-deps.sh "
+                      "(it runs npm ci in client/web, as package-lock.json pins it)")
+endif()
+# URL path | file | content type
+set(CCR_WEB_ASSETS
+  "/index.html|${CCR_WEB_DIR}/index.html|text/html"
+  "/ccr-view.js|${CCR_WEB_DIR}/ccr-view.js|text/javascript"
+  "/vendor/three.module.js|${CCR_THREE_DIR}/build/three.module.js|text/javascript"
+  "/vendor/three.core.js|${CCR_THREE_DIR}/build/three.core.js|text/javascript"
+  "/vendor/addons/controls/OrbitControls.js|${CCR_THREE_DIR}/examples/jsm/controls/OrbitControls.js|text/javascript"
+  "/vendor/addons/geometries/ConvexGeometry.js|${CCR_THREE_DIR}/examples/jsm/geometries/ConvexGeometry.js|text/javascript"
+  "/vendor/addons/math/ConvexHull.js|${CCR_THREE_DIR}/examples/jsm/math/ConvexHull.js|text/javascript"
+  "/vendor/LICENSE-three.txt|${CCR_THREE_DIR}/LICENSE|text/plain")
+set(CCR_WEB_ASM "")
+set(CCR_WEB_DECL "")
+set(CCR_WEB_TABLE "")
+set(CCR_WEB_FILES "")
+set(sym_index 0)
+foreach(entry IN LISTS CCR_WEB_ASSETS)
+  string(REPLACE "|" ";" fields "${entry}")
+  list(GET fields 0 url)
+  list(GET fields 1 file)
+  list(GET fields 2 type)
+  if(NOT EXISTS ${file})
+    message(FATAL_ERROR "web asset ${file} is missing (deploy/install-deps.sh installs three.js)")
+  endif()
+  list(APPEND CCR_WEB_FILES ${file})
+  set(sym ccr_web_asset_${sym_index})
+  # Bracket arguments: the C++ escapes below reach the file as written.
+  string(CONFIGURE [=[    ".global @sym@\n@sym@:\n.incbin \"@file@\"\n.global @sym@_end\n@sym@_end:\n.byte 0\n"
+]=] line @ONLY)
+  string(APPEND CCR_WEB_ASM "${line}")
+  string(CONFIGURE [=[extern "C" const char @sym@[], @sym@_end[];
+]=] line @ONLY)
+  string(APPEND CCR_WEB_DECL "${line}")
+  string(CONFIGURE [=[    {"@url@", "@type@; charset=utf-8", @sym@, @sym@_end},
+]=] line @ONLY)
+  string(APPEND CCR_WEB_TABLE "${line}")
+  math(EXPR sym_index "${sym_index} + 1")
+endforeach()
+configure_file(web_assets.cpp.in ${CCR_GEN_DIR}/ccrd/web_assets.cpp @ONLY)
+# .incbin is invisible to the compiler's dependency scan: name the files.
+set_source_files_properties(${CCR_GEN_DIR}/ccrd/web_assets.cpp PROPERTIES OBJECT_DEPENDS "${CCR_WEB_FILES}")
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/client/web/package-lock.json)
+
 # --- the service, everything but main() (the tests reuse none of it: they
 # --- start the real ccrd) ---
 add_library(ccrd_core STATIC
@@ -72,6 +124,10 @@ add_library(ccrd_core STATIC
   service_analysis.cpp
   dds_bridge.cpp
   dds_igtl.cpp
+  web_live.cpp
+  web_protocol.cpp
+  web_server.cpp
+  ${CCR_GEN_DIR}/ccrd/web_assets.cpp
   ${CCR_GEN_DIR}/ccrd/config.pb.cc
   ${CCR_GEN_DIR}/ccrd/default_system.cpp)
 target_include_directories(ccrd_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CCR_GEN_DIR}/ccrd)

@@ -1,12 +1,13 @@
 // ccrd: the ccr model service (ccr.v1.ModelService over gRPC).
 //
-//   ccrd [--config FILE] [--listen 127.0.0.1:50051] [--option value ...]   (ccrd --help)
+//   ccrd [--config FILE] [--listen 127.0.0.1:50051] [--http 127.0.0.1:8080] [--option value ...]   (ccrd
+//   --help)
 //
 // Start-up: configuration, the warm-start cache file, the built-in default
-// system, the DDS bridge (--dds), metrics, the worker pool, the gRPC server (health SERVING). On
-// SIGTERM or SIGINT: health NOT_SERVING, new requests refused, in-flight ones
-// finish (up to --drain-timeout-s), the cache is saved, exit 0. Exit 2 for a
-// bad configuration, 1 when the service cannot start.
+// system, the DDS bridge (--dds), metrics, the worker pool, the web view (--http), the gRPC server (health
+// SERVING). On SIGTERM or SIGINT: health NOT_SERVING, new requests refused, in-flight ones finish (up to
+// --drain-timeout-s), the cache is saved, exit 0. Exit 2 for a bad configuration, 1 when the service cannot
+// start.
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/grpcpp.h>
 #include <grpcpp/health_check_service_interface.h>
@@ -30,6 +31,7 @@
 #include "service.hpp"
 #include "systems.hpp"
 #include "warm_cache.hpp"
+#include "web_server.hpp"
 
 namespace ccr::server {
 extern const char* const kDefaultSystemJson;
@@ -63,18 +65,22 @@ std::shared_ptr<grpc::ServerCredentials> serverCredentials(const ccr::ccrd::Conf
   return grpc::SslServerCredentials(options);
 }
 
-/// "<grpc port> <metrics port>\n", written atomically so a reader never
-/// sees half of it.
-void writeReadyFile(const std::string& path, int grpc_port, int metrics_port) {
+/// "<grpc port> <metrics port>\n" (and " <http port>" with --http), written
+/// atomically so a reader never sees half of it.
+void writeReadyFile(const std::string& path, int grpc_port, int metrics_port, int http_port) {
   const std::string temp = path + ".tmp";
   {
     std::ofstream file(temp, std::ios::trunc);
-    file << grpc_port << " " << metrics_port << "\n";
+    file << grpc_port << " " << metrics_port;
+    if (http_port > 0) file << " " << http_port;
+    file << "\n";
   }
   if (std::rename(temp.c_str(), path.c_str()) != 0) log("cannot write the ready file " + path);
 }
 
-int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals) {
+int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals, const std::string& http_address) {
+  const std::optional<boost::asio::ip::tcp::endpoint> http_endpoint =
+      http_address.empty() ? std::nullopt : std::optional(parseHttpAddress(http_address));
   // The warm-start cache, with what the last run left.
   WarmCacheOptions cache_options;
   cache_options.max_entries = static_cast<size_t>(config.cache_max_entries());
@@ -127,6 +133,18 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals) {
   const Engine engine(cache_on ? &cache : nullptr);
   ModelServiceImpl service(config, registry, engine, metrics, pool);
 
+  // The web view: slider solves on this pool through this engine, the live
+  // stream from the bridge's listener.
+  std::unique_ptr<WebServer> web;
+  if (http_endpoint) {
+    WebOptions web_options;
+    web_options.max_shape_points = config.max_shape_points();
+    web = std::make_unique<WebServer>(*http_endpoint, web_options, registry, engine, pool, bridge != nullptr);
+    if (bridge) bridge->setListener(web->listener());
+    log("web view on http://" + http_endpoint->address().to_string() + ":" + std::to_string(web->port()) +
+        "/" + (bridge ? " (live from the DDS bridge, sliders)" : " (sliders; live needs --dds)"));
+  }
+
   grpc::EnableDefaultHealthCheckService(true);
   if (config.reflection()) grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
@@ -158,7 +176,8 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals) {
     banner << ", metrics http://" << config.metrics_listen().substr(0, config.metrics_listen().rfind(':'))
            << ":" << metrics.port() << "/metrics";
   log(banner.str());
-  if (!config.ready_file().empty()) writeReadyFile(config.ready_file(), port, metrics.port());
+  if (!config.ready_file().empty())
+    writeReadyFile(config.ready_file(), port, metrics.port(), web ? web->port() : 0);
 
   int signal_number = 0;
   sigwait(&stop_signals, &signal_number);
@@ -182,8 +201,10 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals) {
   // What is left (idle connections and streams, or requests past the drain
   // timeout) is cancelled shortly.
   server->Shutdown(std::chrono::system_clock::now() + std::chrono::milliseconds(200));
+  if (web) web->stop();
   pool.join();
   bridge.reset();
+  web.reset();  // after the bridge: its worker may call the listener to the end
 
   if (cache_on && !config.cache_file().empty()) {
     std::string error;
@@ -209,13 +230,14 @@ int main(int argc, char** argv) {
   signal(SIGPIPE, SIG_IGN);
   try {
     bool help = false;
+    const std::string http_address = takeHttpFlag(&argc, argv);  // the one flag outside config.proto
     const ccr::ccrd::Config config = parseCommandLine(argc, argv, &help);
     if (help) {
-      std::cout << helpText();
+      std::cout << helpText() << httpHelpText();
       return 0;
     }
     checkConfig(config);
-    return serve(config, stop_signals);
+    return serve(config, stop_signals, http_address);
   } catch (const ConfigError& e) {
     log(e.what());
     return 2;

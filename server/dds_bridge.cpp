@@ -172,6 +172,7 @@ struct DdsBridge::Impl {
 
   std::thread worker;
   std::unique_ptr<IgtlTrackerClient> igtl;
+  std::atomic<BridgeListener*> listener{nullptr};  ///< ccrd's web view, if any
 
   Impl(const ccrd::Config& full, SystemRegistry& registry);
   ~Impl();
@@ -598,6 +599,8 @@ bool DdsBridge::Impl::acceptTracker(const char* sensor_id, const Vec3& p, const 
     sys.counters.tracker_unmatched.fetch_add(1, std::memory_order_relaxed);
   }
   tracker_queue.push_back({id->system, id->sensor, p, o.normalized(), t_ns, sequence, steadyNs()});
+  if (BridgeListener* l = listener.load(std::memory_order_acquire))
+    l->trackerPose(sys.id, id->id, p, o.normalized(), t_ns);
   return true;
 }
 
@@ -756,6 +759,7 @@ void DdsBridge::Impl::solveAndPublish(LiveSystem& sys) {
   msg.published_ns = dds::nowNs();
   if (shape_writer.write(msg) == DDS_RETCODE_OK)
     sys.counters.published.fetch_add(1, std::memory_order_relaxed);
+  if (BridgeListener* l = listener.load(std::memory_order_acquire)) l->solvedShape(msg);
 
   if (config.ros2()) {
     for (size_t r = 0; r < sys.path_writers.size(); ++r)
@@ -831,6 +835,7 @@ void DdsBridge::Impl::compareTracker(const TrackerSample& sample, int64_t now_st
   msg.tracker_sequence = sample.sequence;
   if (error_writer.write(msg) == DDS_RETCODE_OK)
     sys.counters.errors_published.fetch_add(1, std::memory_order_relaxed);
+  if (BridgeListener* l = listener.load(std::memory_order_acquire)) l->modelError(msg);
 }
 
 void DdsBridge::Impl::publishStatus(LiveSystem& sys) {
@@ -859,12 +864,17 @@ void DdsBridge::Impl::publishStatus(LiveSystem& sys) {
   msg.timestamp_ns = dds::nowNs();
   msg.last_problem = const_cast<char*>(problem.c_str());
   status_writer.write(msg);
+  if (BridgeListener* l = listener.load(std::memory_order_acquire)) l->bridgeStatus(msg);
 }
 
 DdsBridge::DdsBridge(const ccrd::Config& config, SystemRegistry& registry)
     : impl_(std::make_unique<Impl>(config, registry)) {}
 
 DdsBridge::~DdsBridge() = default;
+
+void DdsBridge::setListener(BridgeListener* listener) {
+  impl_->listener.store(listener, std::memory_order_release);
+}
 
 std::string DdsBridge::describe() const {
   std::ostringstream out;

@@ -14,7 +14,29 @@
 #include "config.hpp"
 #include "systems.hpp"
 
+struct ccr_SolvedShape;
+struct ccr_ModelError;
+struct ccr_BridgeStatus;
+
 namespace ccr::server {
+
+/// Sees what the bridge publishes (issue 17: ccrd's web view), in process.
+/// Called on the bridge's own threads right after each write, so an
+/// implementation must return at once: copy what it needs and never wait
+/// for anything slow (a network, a client). The samples are valid only
+/// during the call.
+class BridgeListener {
+ public:
+  virtual ~BridgeListener() = default;
+  /// The bridge's worker, after each SolvedShape / ModelError / BridgeStatus.
+  virtual void solvedShape(const ccr_SolvedShape& shape) = 0;
+  virtual void modelError(const ccr_ModelError& error) = 0;
+  virtual void bridgeStatus(const ccr_BridgeStatus& status) = 0;
+  /// Cyclone's receive threads (or the OpenIGTLink client's), for every
+  /// visible, valid tracker sample of a configured sensor.
+  virtual void trackerPose(const std::string& system_id, const std::string& sensor_id,
+                           const Vec3& position_mm, const Quat& orientation, int64_t timestamp_ns) = 0;
+};
 
 class DdsBridge {
  public:
@@ -29,6 +51,10 @@ class DdsBridge {
 
   /// One line for ccrd's banner: domain, systems, ids.
   std::string describe() const;
+
+  /// Adds a listener (null: none); it must outlive the bridge or be
+  /// removed first. Set it before samples flow or at any time after.
+  void setListener(BridgeListener* listener);
 
   struct Impl;
 

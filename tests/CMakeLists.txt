@@ -157,3 +157,39 @@ if(CCR_DDS_TEST_SOURCES)
   set_tests_properties(DdsSecurity.UnauthenticatedPublisherNotHeardAuthenticatedOneIs PROPERTIES TIMEOUT 240
                        LABELS dds)
 endif()
+
+# The web view (tests/web/, issue 17): a real ccrd --http on 127.0.0.1 (and
+# --dds on the loopback-pinned Cyclone, the real ccr-sim-driver streaming);
+# the test is the page (Beast HTTP/WebSocket clients, a socket that stops
+# reading), ccr::Client for gRPC and a DDS peer. Each test its own DDS domain
+# (171..179). The WebSocket server runs under the sanitizers too.
+file(GLOB CCR_WEB_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/web/*.cpp)
+if(CCR_WEB_TEST_SOURCES)
+  add_executable(ccr_web_tests ${CCR_WEB_TEST_SOURCES})
+  ccr_unoptimised_under_sanitizers(ccr_web_tests)
+  target_include_directories(ccr_web_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(ccr_web_tests PRIVATE ccr_dds ccr_client ccr_io ccr_model Boost::headers GTest::gtest_main
+                                              Threads::Threads)
+  target_compile_definitions(ccr_web_tests PRIVATE
+    CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+    CCR_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    CCRD_BIN="$<TARGET_FILE:ccrd>"
+    CCR_CLI="$<TARGET_FILE:ccr>"
+    CCR_SIM_DRIVER="$<TARGET_FILE:ccr-sim-driver>")
+  add_dependencies(ccr_web_tests ccrd ccr ccr-sim-driver)
+  gtest_discover_tests(ccr_web_tests DISCOVERY_TIMEOUT 120
+    PROPERTIES TIMEOUT 120 LABELS "web;dds"
+               ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
+  # The page in Debian's headless Chromium, driven by playwright-core
+  # (tests/web/package-lock.json, no browser download): live tip, slider =
+  # `ccr solve`, workspace, the README's screenshots (into the build tree).
+  # Exit 77 (skipped) without chromium or the npm packages, a failure under CI=true.
+  add_test(NAME WebBrowser.LiveViewSlidersAndWorkspaceInChromium
+           COMMAND /usr/bin/node ${CMAKE_CURRENT_SOURCE_DIR}/web/browser_test.js
+                   --ccrd $<TARGET_FILE:ccrd> --ccr $<TARGET_FILE:ccr> --driver $<TARGET_FILE:ccr-sim-driver>
+                   --source ${PROJECT_SOURCE_DIR} --work ${CMAKE_CURRENT_BINARY_DIR}/web-browser-test
+                   --screens ${CMAKE_CURRENT_BINARY_DIR}/web-screens --dds-domain 179)
+  set_tests_properties(WebBrowser.LiveViewSlidersAndWorkspaceInChromium PROPERTIES
+                       LABELS "web;dds;no_sanitizer" TIMEOUT 90 SKIP_RETURN_CODE 77
+                       ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
+endif()
