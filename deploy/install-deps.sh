@@ -40,24 +40,36 @@ PACKAGES=(
   # below unless an npm is there already (a nodejs build that bundles one
   # conflicts with Debian's npm package)
   nodejs
+  # the web view's browser test (tests/web: headless, driven by playwright-core
+  # with this executable; no browser is downloaded)
+  chromium
 )
 
-# The npm packages of tests/dds/ros2 (Foxglove's ROS 2 CDR encoder), exactly
-# as package-lock.json pins them: `npm ci` when node_modules does not hold
-# that lock yet (npm keeps a copy of the lock it installed in
-# node_modules/.package-lock.json), so a second run touches no network.
+# The npm packages, exactly as each package-lock.json pins them:
+#   tests/dds/ros2  Foxglove's ROS 2 CDR encoder (the ROS 2 wire test)
+#   client/web      three.js, compiled into ccrd for its web view (the build needs it)
+#   tests/web       playwright-core, which drives Debian's chromium in the browser test
+# `npm ci` when node_modules does not hold that lock yet (npm keeps a copy of
+# the lock it installed in node_modules/.package-lock.json), so a second run
+# touches no network.
+NPM_DIRS=(tests/dds/ros2 client/web tests/web)
 install_npm_packages() {
-  local dir
-  dir="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/tests/dds/ros2"
-  [[ -f "$dir/package-lock.json" ]] || return 0
-  if [[ -f "$dir/node_modules/.package-lock.json" ]] &&
-    node -e 'const a = require(process.argv[1]).packages, b = require(process.argv[2]).packages;
-             for (const k of Object.keys(a)) if (k && (!b[k] || b[k].version !== a[k].version)) process.exit(1);' \
-      "$dir/package-lock.json" "$dir/node_modules/.package-lock.json" 2>/dev/null; then
-    return 0
-  fi
-  echo "install-deps: npm ci in tests/dds/ros2"
-  (cd "$dir" && npm ci --no-audit --no-fund --loglevel=error)
+  local root dir rel
+  root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+  for rel in "${NPM_DIRS[@]}"; do
+    dir="$root/$rel"
+    [[ -f "$dir/package-lock.json" ]] || continue
+    if [[ -f "$dir/node_modules/.package-lock.json" ]] &&
+      node -e 'const a = require(process.argv[1]).packages, b = require(process.argv[2]).packages;
+               for (const k of Object.keys(a)) if (k && (!b[k] || b[k].version !== a[k].version)) process.exit(1);' \
+        "$dir/package-lock.json" "$dir/node_modules/.package-lock.json" 2>/dev/null; then
+      continue
+    fi
+    echo "install-deps: npm ci in $rel"
+    # PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD: playwright-core downloads nothing by
+    # itself; said anyway, so that no install step ever fetches a browser.
+    (cd "$dir" && PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --no-audit --no-fund --loglevel=error)
+  done
 }
 
 # One dpkg-query for all packages (unknown ones are simply absent from its output).

@@ -420,8 +420,12 @@ void WebServer::Impl::onTick() {
     for (const auto& weak : sessions)
       if (auto s = weak.lock()) s->offerLive(frame);
   }
-  tick.expires_at(tick.expiry() + std::chrono::duration_cast<Clock::duration>(
-                                      std::chrono::duration<double>(1.0 / options.live_rate_hz)));
+  // The next tick one period after this one's due time, but never less than
+  // half a period from now: a late tick does not make a burst of frames
+  // (the rate stays at most live_rate_hz, 1.5x for one tick).
+  const auto period =
+      std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(1.0 / options.live_rate_hz));
+  tick.expires_at(std::max(tick.expiry() + period, now + period / 2));
   tick.async_wait([self = shared_from_this()](beast::error_code ec) {
     if (!ec) self->onTick();
   });

@@ -2,7 +2,7 @@
 // (Boost.Beast on Boost.Asio) serving the page and its assets, compiled into
 // ccrd (web_assets.hpp), and a WebSocket at /ws per page:
 //  - live: the DDS bridge's newest shapes, tracker poses, model errors and
-//    states (LiveState), one frame per tick of kLiveRateHz and only when
+//    states (LiveState), one frame per tick of WebOptions::live_rate_hz and only when
 //    something changed; per connection one frame waits at most, replaced by
 //    a newer one (newest wins);
 //  - slider solves: a page's "solve" is validated on the web thread, solved on
@@ -10,8 +10,8 @@
 //    cold-equivalent mode (the answer of `ccr solve` for that actuation), one
 //    at a time per page (a newer request supersedes a waiting one).
 // A page that does not read is dropped, never waited for: its replies are
-// bounded (kMaxReplies) and a write that has not finished in kStallLimit
-// closes it. One thread runs all of it; nothing here is shared with the
+// bounded (WebOptions::max_replies) and a write that has not finished within
+// WebOptions::stall_limit_s closes it. One thread runs all of it; nothing here is shared with the
 // bridge's worker but LiveState's pointer swap.
 #pragma once
 
@@ -44,7 +44,7 @@ struct WebOptions {
   double live_rate_hz = 30.0;     ///< live frames per second at most (30..60 is what a browser needs)
   size_t max_connections = 32;    ///< WebSockets at once; more get HTTP 503
   size_t max_replies = 16;        ///< answers waiting to be written per page; more: the page is dropped
-  double stall_limit_s = 2.0;     ///< a write to a page unfinished this long: the page is dropped
+  double stall_limit_s = 5.0;     ///< a write to a page unfinished this long: the page is dropped
   int socket_send_bytes = 65536;  ///< SO_SNDBUF of a page's socket: bounds what a stalled page holds
   int max_shape_points = 2000;    ///< ccrd's --max-shape-points
 };

@@ -165,6 +165,7 @@ endif()
 # (171..179). The WebSocket server runs under the sanitizers too.
 file(GLOB CCR_WEB_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/web/*.cpp)
 if(CCR_WEB_TEST_SOURCES)
+  find_package(Boost 1.74 REQUIRED)  # Beast: the test's HTTP and WebSocket clients
   add_executable(ccr_web_tests ${CCR_WEB_TEST_SOURCES})
   ccr_unoptimised_under_sanitizers(ccr_web_tests)
   target_include_directories(ccr_web_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
@@ -176,9 +177,9 @@ if(CCR_WEB_TEST_SOURCES)
     CCRD_BIN="$<TARGET_FILE:ccrd>"
     CCR_CLI="$<TARGET_FILE:ccr>"
     CCR_SIM_DRIVER="$<TARGET_FILE:ccr-sim-driver>")
-  add_dependencies(ccr_web_tests ccrd ccr ccr-sim-driver)
+  add_dependencies(ccr_web_tests ccrd ccr ccr-sim-driver ccr-sim-tracker)
   gtest_discover_tests(ccr_web_tests DISCOVERY_TIMEOUT 120
-    PROPERTIES TIMEOUT 120 LABELS "web;dds"
+    PROPERTIES TIMEOUT 120 LABELS web
                ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
   # The page in Debian's headless Chromium, driven by playwright-core
   # (tests/web/package-lock.json, no browser download): live tip, slider =
@@ -187,6 +188,7 @@ if(CCR_WEB_TEST_SOURCES)
   add_test(NAME WebBrowser.LiveViewSlidersAndWorkspaceInChromium
            COMMAND /usr/bin/node ${CMAKE_CURRENT_SOURCE_DIR}/web/browser_test.js
                    --ccrd $<TARGET_FILE:ccrd> --ccr $<TARGET_FILE:ccr> --driver $<TARGET_FILE:ccr-sim-driver>
+                   --tracker $<TARGET_FILE:ccr-sim-tracker>
                    --source ${PROJECT_SOURCE_DIR} --work ${CMAKE_CURRENT_BINARY_DIR}/web-browser-test
                    --screens ${CMAKE_CURRENT_BINARY_DIR}/web-screens --dds-domain 179)
   set_tests_properties(WebBrowser.LiveViewSlidersAndWorkspaceInChromium PROPERTIES

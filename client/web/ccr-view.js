@@ -42,11 +42,24 @@ container.appendChild(renderer.domElement);
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0xf4f5f7);
 const camera = new THREE.PerspectiveCamera(40, container.clientWidth / container.clientHeight, 1, 20000);
+// The left panel covers part of the canvas: centre the picture in the rest.
+function offsetView() {
+  const w = container.clientWidth, h = container.clientHeight, panel = Math.min(350, w / 3);
+  camera.aspect = w / h;
+  camera.setViewOffset(w, h, -panel / 2, 0, w, h);
+  camera.updateProjectionMatrix();
+}
+offsetView();
 camera.up.set(0, 0, 1);
 camera.position.set(260, -320, 220);
 const controls = new OrbitControls(camera, renderer.domElement);
 controls.target.set(20, 0, 60);
 controls.update();
+// Rendered on demand (new data, a camera move, a resize), not every animation
+// frame: an idle or hidden view costs nothing, and in software rendering
+// (a headless browser) it does not eat the cores the solver shares.
+let needsRender = true;
+controls.addEventListener('change', () => { needsRender = true; });
 scene.add(new THREE.AmbientLight(0xffffff, 0.55));
 const sun = new THREE.DirectionalLight(0xffffff, 1.4);
 sun.position.set(200, -300, 500);
@@ -101,6 +114,7 @@ function segmentEndS(systemInfo, r, segment, insertionMm) {
 /// Draws robots (each {points_mm, s_mm, tip, insertion_mm}) into `group`; returns the tip marker positions.
 function drawRobots(group, robots, colour, opacity, objects) {
   disposeGroup(group);
+  needsRender = true;
   const tips = [];
   const material = new THREE.MeshStandardMaterial({ color: colour, roughness: 0.5, metalness: 0.05,
                                                     transparent: opacity < 1, opacity });
@@ -160,6 +174,7 @@ const trackerGroup = new THREE.Group();
 scene.add(trackerGroup);
 function drawTracker(system) {
   disposeGroup(trackerGroup);
+  needsRender = true;
   const out = [];
   for (const e of system.errors || []) {
     const t = new THREE.Vector3(...e.tracker_position_mm);
@@ -316,7 +331,8 @@ function buildSliders() {
   const box = $('sliders');
   box.innerHTML = '';
   if (!info) { box.textContent = `no system "${state.system}" on this ccrd`; return; }
-  sliderValues = info.robots.map((r) => ({ ...r.actuation }));
+  // A reconnect keeps what the sliders were set to.
+  if (sliderValues.length !== info.robots.length) sliderValues = info.robots.map((r) => ({ ...r.actuation }));
   info.robots.forEach((robot, r) => {
     const div = document.createElement('div');
     div.className = 'robot slider';
@@ -327,7 +343,7 @@ function buildSliders() {
       const l = document.createElement('label');
       l.innerHTML = `${label} <span id="${id}-value"></span> <span class="muted">[${fmt(lo, digits)}, ${fmt(hi, digits)}] ${unit}</span>`;
       const input = document.createElement('input');
-      Object.assign(input, { type: 'range', id, min: lo, max: hi, step: 'any', value: robot.actuation[key] });
+      Object.assign(input, { type: 'range', id, min: lo, max: hi, step: 'any', value: sliderValues[r][key] });
       input.dataset.robot = r;
       input.dataset.input = key;
       const show = () => { $(`${id}-value`).textContent = `${fmt(Number(input.value), digits)} ${unit}`; };
@@ -399,12 +415,13 @@ function hullVolume(geometry) {
 
 function showWorkspace(points, report) {
   disposeGroup(workspaceGroup);
+  needsRender = true;
   const ws = { points: points ? points.length : 0, hullFaces: 0, hullVolumeMm3: null,
                reportVolumeMm3: report ? report.volume_mm3 : null };
   if (points && points.length) {
     const vectors = points.map((p) => new THREE.Vector3(...p));
     const cloud = new THREE.BufferGeometry().setFromPoints(vectors);
-    workspaceGroup.add(new THREE.Points(cloud, new THREE.PointsMaterial({ color: 0x2f6fdb, size: 2.5 })));
+    workspaceGroup.add(new THREE.Points(cloud, new THREE.PointsMaterial({ color: 0x2f6fdb, size: 3, sizeAttenuation: false })));
     if (points.length >= 4) {
       const hull = new ConvexGeometry(vectors);
       ws.hullFaces = hull.getAttribute('position').count / 3;
@@ -414,6 +431,15 @@ function showWorkspace(points, report) {
       workspaceGroup.add(new THREE.LineSegments(new THREE.EdgesGeometry(hull),
                                                 new THREE.LineBasicMaterial({ color: 0x1e9e5a })));
     }
+  }
+  if (points && points.length) {
+    // Frame the workspace: look at its middle from a distance of its size.
+    const box = new THREE.Box3().setFromPoints(points.map((p) => new THREE.Vector3(...p)));
+    const centre = box.getCenter(new THREE.Vector3());
+    const size = box.getSize(new THREE.Vector3()).length();
+    controls.target.copy(centre);
+    camera.position.copy(centre).add(new THREE.Vector3(0.9, -1.1, 0.7).multiplyScalar(size * 0.9));
+    controls.update();
   }
   state.workspace = ws;
   $('ws-points').textContent = `${ws.points}`;
@@ -432,6 +458,8 @@ function setMode(mode) {
   $('workspace-panel').hidden = live;
   liveGroup.visible = sliderGroup.visible = trackerGroup.visible = live;
   workspaceGroup.visible = !live;
+  $('chartbox').hidden = !live;
+  needsRender = true;
 }
 for (const radio of document.querySelectorAll('input[name=mode]'))
   radio.addEventListener('change', () => setMode(radio.value));
@@ -442,17 +470,24 @@ $('radius').addEventListener('change', () => {
 });
 
 window.addEventListener('resize', () => {
-  camera.aspect = container.clientWidth / container.clientHeight;
-  camera.updateProjectionMatrix();
+  offsetView();
   renderer.setSize(container.clientWidth, container.clientHeight);
+  needsRender = true;
 });
 
-function loop() {
+let chartDrawnAt = 0;
+function loop(now) {
   controls.update();
-  renderer.render(scene, camera);
-  drawChart();
-  state.renderedFrames = (state.renderedFrames || 0) + 1;
+  if (needsRender) {
+    needsRender = false;
+    renderer.render(scene, camera);
+    state.renderedFrames = (state.renderedFrames || 0) + 1;
+  }
+  if (!(now - chartDrawnAt < 100)) {  // the strip chart at 10 Hz
+    chartDrawnAt = now;
+    drawChart();
+  }
   requestAnimationFrame(loop);
 }
-loop();
+requestAnimationFrame(loop);
 connect();

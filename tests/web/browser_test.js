@@ -2,16 +2,19 @@
 // The web view in a real browser (issue 17): Debian's headless Chromium,
 // driven by playwright-core (tests/web/package-lock.json; executablePath set,
 // no browser download), loads the page from a real ccrd on 127.0.0.1 whose DDS
-// bridge hears the real ccr-sim-driver (Cyclone pinned to lo by CYCLONEDDS_URI).
+// bridge hears the real ccr-sim-driver and ccr-sim-tracker (Cyclone pinned to lo
+// by CYCLONEDDS_URI).
 // Checks, reading the page's scene state (window.ccrScene, not pixels):
 //  1. the scene's tip follows the published shapes: each drawn shape's tip is
 //     the tip of the SolvedShape of that sequence number (as `ccr dds-echo`
 //     received it over DDS), and it moves as the driver moves;
+//     the tracker's marker and error are the bridge's ModelError (3 mm
+//     perturbation), charted;
 //  2. a slider move gives the tip `ccr solve` gives for that actuation (1e-6 mm);
 //  3. the workspace view loads `ccr workspace` output; its hull has the volume ccr reports.
 // Screenshots of the live and the workspace view go to --screens.
 //
-//   node browser_test.js --ccrd BIN --ccr BIN --driver BIN --source DIR --work DIR --screens DIR --dds-domain N
+//   node browser_test.js --ccrd BIN --ccr BIN --driver BIN --tracker BIN --source DIR --work DIR --screens DIR --dds-domain N
 // Exit 0 pass, 1 fail, 77 skipped (no chromium or npm packages; a failure under CI=true).
 'use strict';
 const { spawn, spawnSync } = require('child_process');
@@ -20,7 +23,7 @@ const path = require('path');
 
 const args = {};
 for (let i = 2; i < process.argv.length; i += 2) args[process.argv[i].replace(/^--/, '')] = process.argv[i + 1];
-for (const k of ['ccrd', 'ccr', 'driver', 'source', 'work', 'screens', 'dds-domain'])
+for (const k of ['ccrd', 'ccr', 'driver', 'tracker', 'source', 'work', 'screens', 'dds-domain'])
   if (!args[k]) { console.error(`browser_test: --${k} is required`); process.exit(1); }
 
 const CHROMIUM = '/usr/bin/chromium';
@@ -40,9 +43,10 @@ const started = Date.now();
 const children = [];
 let failures = 0;
 function check(ok, what) {
-  console.log(`${ok ? 'ok  ' : 'FAIL'} ${what}`);
+  console.log(`${ok ? 'ok  ' : 'FAIL'} [${((Date.now() - started) / 1000).toFixed(1)} s] ${what}`);
   if (!ok) failures += 1;
 }
+const note = (what) => console.log(`     [${((Date.now() - started) / 1000).toFixed(1)} s] ${what}`);
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 async function until(what, pred, timeoutMs) {
   const end = Date.now() + timeoutMs;
@@ -57,6 +61,7 @@ function start(name, argv) {
   const out = fs.openSync(path.join(args.work, `${name}.out`), 'w');
   const err = fs.openSync(path.join(args.work, `${name}.err`), 'w');
   const child = spawn(argv[0], argv.slice(1), { stdio: ['ignore', out, err] });
+  child.on('error', (e) => check(false, `${name}: cannot start ${argv[0]} (${e.message})`));
   children.push(child);
   return child;
 }
@@ -70,8 +75,12 @@ async function main() {
   const domain = args['dds-domain'];
   const ready = path.join(args.work, 'ccrd.ready');
 
+  // One tracker sensor 2 mm beyond the operative tip.
+  const config = path.join(args.work, 'ccrd.json');
+  fs.writeFileSync(config, JSON.stringify({ dds: { systems: [{ system: 'default',
+    sensors: [{ sensor_id: 'aurora-1', robot: 'operative', position_mm: [0, 0, 2] }] }] } }));
   const ccrd = start('ccrd', [args.ccrd, '--listen', '127.0.0.1:0', '--metrics-listen', '', '--ready-file', ready,
-                              '--dds', '--dds-domain', domain, '--http', '127.0.0.1:0']);
+                              '--config', config, '--dds', '--dds-domain', domain, '--http', '127.0.0.1:0']);
   const ports = await until('ccrd ready', () => {
     if (ccrd.exitCode !== null) throw new Error(`ccrd exited: ${log('ccrd')}`);
     if (!fs.existsSync(ready)) return null;
@@ -79,15 +88,20 @@ async function main() {
     return p.length === 3 && p[2] > 0 ? p : null;
   }, 30000);
   const url = `http://127.0.0.1:${ports[2]}/`;
+  note(`ccrd serving, the view at ${url}`);
   // What DDS carries: every SolvedShape as ccr dds-echo prints it (one JSON per line).
   start('echo', [args.ccr, 'dds-echo', '--dds-domain', domain, '--topic', 'shape', '--count', '100000',
                  '--timeout-s', '60']);
   start('driver', [args.driver, '--dds-domain', domain, '--rate-hz', '100', '--duration-s', '0']);
+  // The tracker sees the sensor 3 mm off the model along y (a known error).
+  start('tracker', [args.tracker, '--dds-domain', domain, '--sensor-id', 'aurora-1', '--sensor-position-mm', '0,0,2',
+                    '--perturb-mm', '0,3,0', '--noise-mm', '0.02', '--rate-hz', '40', '--duration-s', '0']);
 
   const browser = await chromium.launch({
     executablePath: CHROMIUM,
     args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader'],
   });
+  note('chromium started');
   try {
     const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });
     const pageErrors = [];
@@ -95,6 +109,7 @@ async function main() {
     page.on('requestfailed', (r) => pageErrors.push(`request failed: ${r.url()}`));
     page.on('request', (r) => { if (!r.url().startsWith(url) && !r.url().startsWith('ws://127.0.0.1')) pageErrors.push(`off-site request ${r.url()}`); });
     await page.goto(url);
+    note('page loaded');
     const scene = () => page.evaluate(() => JSON.parse(JSON.stringify(window.ccrScene)));
 
     // 1. The live tip follows the published shapes.
@@ -133,7 +148,15 @@ async function main() {
     check(moved > 0.05, `the drawn tip moves with the driver (${moved.toFixed(3)} mm over ${drawn.length * 0.12} s)`);
     const rate = drawn.at(-1).rate;
     check(rate >= 15 && rate <= 61, `live frames at ${rate.toFixed(1)} Hz (30 Hz view rate)`);
-    await sleep(1500);  // some error-free chart time, tracker-less run: the chart stays empty
+    const withErrors = await until('model errors in the page', async () => {
+      const s = await scene();
+      return s.chart.samples >= 20 && s.live.trackers.length ? s : null;
+    }, 15000);
+    check(Math.abs(withErrors.live.errorMm - 3) < 0.3,
+          `the charted position error is the tracker's 3 mm offset: ${withErrors.live.errorMm.toFixed(3)} mm`);
+    const t = withErrors.live.trackers[0];
+    check(t.sensor === 'aurora-1' && Math.abs(dist(t.tracker_mm, t.model_mm) - t.error_mm) < 1e-6,
+          `the error vector drawn runs from the model's sensor point to the tracker's (${t.error_mm.toFixed(3)} mm)`);
     await page.screenshot({ path: path.join(args.screens, 'live-view.png') });
 
     // 2. A slider move: ccrd solves it; the tip is `ccr solve`'s.
@@ -169,7 +192,7 @@ async function main() {
     // 3. The workspace view.
     const csv = path.join(args.work, 'workspace.csv');
     const ws = spawnSync(args.ccr, ['workspace', path.join(args.source, 'tests/data/paper-supportive.json'),
-                                    '--samples', '400', '--csv', csv], { encoding: 'utf8' });
+                                    '--samples', '200', '--csv', csv], { encoding: 'utf8' });
     check(ws.status === 0, `ccr workspace ran (exit ${ws.status})`);
     fs.writeFileSync(path.join(args.work, 'workspace.json'), ws.stdout);
     const report = JSON.parse(ws.stdout);
@@ -177,10 +200,9 @@ async function main() {
     await page.setInputFiles('#ws-files', [csv, path.join(args.work, 'workspace.json')]);
     const loaded = await until('the workspace in the page', async () => (await scene()).workspace, 10000);
     const rows = fs.readFileSync(csv, 'utf8').split('\n').filter((l) => l.trim()).length;
-    check(loaded.workspace.points === rows && rows > 50, `workspace points drawn: ${loaded.workspace.points} of ${rows}`);
-    const rel = Math.abs(loaded.workspace.hullVolumeMm3 - report.volume_mm3) / report.volume_mm3;
-    check(rel < 1e-6, `page hull volume ${loaded.workspace.hullVolumeMm3.toFixed(1)} mm3 = ccr's ${report.volume_mm3.toFixed(1)} mm3 (rel ${rel.toExponential(2)})`);
-    await page.evaluate(() => { window.ccrScene.fitWorkspace && window.ccrScene.fitWorkspace(); });
+    check(loaded.points === rows && rows > 50, `workspace points drawn: ${loaded.points} of ${rows}`);
+    const rel = Math.abs(loaded.hullVolumeMm3 - report.volume_mm3) / report.volume_mm3;
+    check(rel < 1e-6, `page hull volume ${loaded.hullVolumeMm3.toFixed(1)} mm3 = ccr's ${report.volume_mm3.toFixed(1)} mm3 (rel ${rel.toExponential(2)})`);
     await sleep(300);
     await page.screenshot({ path: path.join(args.screens, 'workspace-view.png') });
 

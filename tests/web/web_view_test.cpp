@@ -531,7 +531,9 @@ TEST_F(WebViewTest, AStalledPageIsDroppedAndSlowsNeitherDdsNorGrpcNorOtherPages)
   // Three frozen tabs.
   std::vector<std::unique_ptr<StalledPage>> stalled;
   for (int k = 0; k < 3; ++k) stalled.push_back(std::make_unique<StalledPage>(port));
-  const Phase beside = measure(milliseconds(4000));
+  // ccrd gives a page 5 s to take a write (WebOptions::stall_limit_s); the
+  // small buffers fill within a second.
+  const Phase beside = measure(milliseconds(7000));
   grpc_stop = true;
   grpc_client.join();
 
@@ -549,8 +551,8 @@ TEST_F(WebViewTest, AStalledPageIsDroppedAndSlowsNeitherDdsNorGrpcNorOtherPages)
   // Each stalled page was dropped (logged), its socket closed by ccrd.
   const std::string log = ccrd.log();
   size_t dropped = 0;
-  for (size_t at = log.find("dropped: has not read"); at != std::string::npos;
-       at = log.find("dropped: has not read", at + 1))
+  for (size_t at = log.find("dropped: has not read for 5 s"); at != std::string::npos;
+       at = log.find("dropped: has not read for 5 s", at + 1))
     ++dropped;
   EXPECT_EQ(dropped, 3u) << log;
   for (auto& page : stalled) EXPECT_TRUE(page->closedByServer());
