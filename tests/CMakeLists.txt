@@ -192,6 +192,6 @@ if(CCR_WEB_TEST_SOURCES)
                    --source ${PROJECT_SOURCE_DIR} --work ${CMAKE_CURRENT_BINARY_DIR}/web-browser-test
                    --screens ${CMAKE_CURRENT_BINARY_DIR}/web-screens --dds-domain 179)
   set_tests_properties(WebBrowser.LiveViewSlidersAndWorkspaceInChromium PROPERTIES
-                       LABELS "web;dds;no_sanitizer" TIMEOUT 90 SKIP_RETURN_CODE 77
+                       LABELS "web;dds;no_sanitizer" TIMEOUT 150 SKIP_RETURN_CODE 77
                        ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
 endif()

@@ -30,12 +30,24 @@ const state = {
   chart: { samples: 0 },
   workspace: null,
   radiusMm: 1.5,
+  timing: { liveMs: 0, renderMs: 0 },  // main-thread time spent on live frames and on rendering
+  softwareRendering: false,
 };
 window.ccrScene = state;
 
 // ---- three.js ----
 const container = $('view');
-const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+// A browser without a GPU (a headless one, a lab PC on llvmpipe) renders in
+// software, where multisampling costs a factor of several: skip it there.
+function softwareRendering() {
+  const gl = document.createElement('canvas').getContext('webgl2');
+  const info = gl && gl.getExtension('WEBGL_debug_renderer_info');
+  const name = info ? String(gl.getParameter(info.UNMASKED_RENDERER_WEBGL)) : '';
+  return /swiftshader|llvmpipe|softpipe|software/i.test(name);
+}
+const software = softwareRendering();
+state.softwareRendering = software;
+const renderer = new THREE.WebGLRenderer({ antialias: !software, preserveDrawingBuffer: true });
 renderer.setPixelRatio(window.devicePixelRatio || 1);
 renderer.setSize(container.clientWidth, container.clientHeight);
 container.appendChild(renderer.domElement);
@@ -116,8 +128,7 @@ function drawRobots(group, robots, colour, opacity, objects) {
   disposeGroup(group);
   needsRender = true;
   const tips = [];
-  const material = new THREE.MeshStandardMaterial({ color: colour, roughness: 0.5, metalness: 0.05,
-                                                    transparent: opacity < 1, opacity });
+  const material = new THREE.MeshLambertMaterial({ color: colour, transparent: opacity < 1, opacity });
   robots.forEach((robot) => {
     const pts = robot.points_mm.map((p) => new THREE.Vector3(p[0], p[1], p[2]));
     if (pts.length >= 2) {
@@ -127,7 +138,7 @@ function drawRobots(group, robots, colour, opacity, objects) {
       group.add(tube);
     }
     const tip = new THREE.Mesh(new THREE.SphereGeometry(state.radiusMm * 1.6, 20, 14),
-                               new THREE.MeshStandardMaterial({ color: colour, transparent: opacity < 1, opacity }));
+                               new THREE.MeshLambertMaterial({ color: colour, transparent: opacity < 1, opacity }));
     tip.position.set(...robot.tip.position_mm);
     tip.name = 'tip';
     group.add(tip);
@@ -146,7 +157,7 @@ function drawRobots(group, robots, colour, opacity, objects) {
         if (!p) continue;
         ends.push(p);
         const m = new THREE.Mesh(new THREE.SphereGeometry(state.radiusMm * 1.25, 14, 10),
-                                 new THREE.MeshStandardMaterial({ color: COLOURS.coupling }));
+                                 new THREE.MeshLambertMaterial({ color: COLOURS.coupling }));
         m.position.set(...p);
         group.add(m);
       }
@@ -161,7 +172,7 @@ function drawRobots(group, robots, colour, opacity, objects) {
         p = [0, 1, 2].map((i) => objectPoints[o].reduce((a, q) => a + q[i], 0) / objectPoints[o].length);
       if (!p) return;
       const box = new THREE.Mesh(new THREE.BoxGeometry(8, 8, 8),
-                                 new THREE.MeshStandardMaterial({ color: 0x495057, transparent: true, opacity: 0.7 }));
+                                 new THREE.MeshLambertMaterial({ color: 0x495057, transparent: true, opacity: 0.7 }));
       box.position.set(...p);
       group.add(box);
     });
@@ -180,7 +191,7 @@ function drawTracker(system) {
     const t = new THREE.Vector3(...e.tracker_position_mm);
     const m = new THREE.Vector3(...e.model_position_mm);
     const marker = new THREE.Mesh(new THREE.SphereGeometry(state.radiusMm * 1.3, 16, 12),
-                                  new THREE.MeshStandardMaterial({ color: COLOURS.tracker }));
+                                  new THREE.MeshLambertMaterial({ color: COLOURS.tracker }));
     marker.position.copy(t);
     trackerGroup.add(marker);
     // The error vector: from the model's sensor position to the tracker's.
@@ -193,7 +204,7 @@ function drawTracker(system) {
   for (const tr of system.trackers || [])
     if (!(system.errors || []).some((e) => e.sensor === tr.sensor)) {
       const marker = new THREE.Mesh(new THREE.SphereGeometry(state.radiusMm * 1.3, 16, 12),
-                                    new THREE.MeshStandardMaterial({ color: COLOURS.tracker }));
+                                    new THREE.MeshLambertMaterial({ color: COLOURS.tracker }));
       marker.position.set(...tr.position_mm);
       trackerGroup.add(marker);
       out.push({ sensor: tr.sensor, tracker_mm: tr.position_mm });
@@ -258,7 +269,11 @@ function connect() {
   socket.onmessage = (event) => {
     const msg = JSON.parse(event.data);
     if (msg.type === 'hello') onHello(msg);
-    else if (msg.type === 'live') onLive(msg);
+    else if (msg.type === 'live') {
+      const t = performance.now();
+      onLive(msg);
+      state.timing.liveMs += performance.now() - t;
+    }
     else if (msg.type === 'solution') onSolution(msg);
     else if (msg.type === 'superseded') state.superseded += 1;
     else if (msg.type === 'error') onError(msg);
@@ -426,7 +441,7 @@ function showWorkspace(points, report) {
       const hull = new ConvexGeometry(vectors);
       ws.hullFaces = hull.getAttribute('position').count / 3;
       ws.hullVolumeMm3 = hullVolume(hull);
-      workspaceGroup.add(new THREE.Mesh(hull, new THREE.MeshStandardMaterial({ color: 0x1e9e5a, transparent: true,
+      workspaceGroup.add(new THREE.Mesh(hull, new THREE.MeshLambertMaterial({ color: 0x1e9e5a, transparent: true,
                                                                                 opacity: 0.18, depthWrite: false })));
       workspaceGroup.add(new THREE.LineSegments(new THREE.EdgesGeometry(hull),
                                                 new THREE.LineBasicMaterial({ color: 0x1e9e5a })));
@@ -476,11 +491,18 @@ window.addEventListener('resize', () => {
 });
 
 let chartDrawnAt = 0;
+let renderedAt = -1e9, lastRenderMs = 0;
 function loop(now) {
   controls.update();
-  if (needsRender) {
+  // Renders at most every 3 render times: a slow (software) renderer keeps
+  // two thirds of the main thread for the data and the controls.
+  if (needsRender && now - renderedAt >= 3 * lastRenderMs) {
     needsRender = false;
+    const t = performance.now();
     renderer.render(scene, camera);
+    lastRenderMs = performance.now() - t;
+    renderedAt = t;
+    state.timing.renderMs += lastRenderMs;
     state.renderedFrames = (state.renderedFrames || 0) + 1;
   }
   if (!(now - chartDrawnAt < 100)) {  // the strip chart at 10 Hz

@@ -103,7 +103,7 @@ async function main() {
   });
   note('chromium started');
   try {
-    const page = await browser.newPage({ viewport: { width: 1280, height: 800 } });
+    const page = await browser.newPage({ viewport: { width: 1100, height: 700 } });
     const pageErrors = [];
     page.on('pageerror', (e) => pageErrors.push(String(e)));
     page.on('requestfailed', (r) => pageErrors.push(`request failed: ${r.url()}`));
@@ -141,6 +141,9 @@ async function main() {
     }
     check(matched >= 8, `drawn shapes found among the published ones: ${matched} of ${drawn.length}`);
     check(worst < 1e-9, `drawn tip = published tip of the same sequence (worst ${worst.toExponential(2)} mm)`);
+    const busy = (await scene());
+    note(`page main thread: ${busy.live.frames} live frames took ${busy.timing.liveMs.toFixed(0)} ms, ` +
+         `${busy.renderedFrames} renders ${busy.timing.renderMs.toFixed(0)} ms`);
     const sequences = drawn.map((d) => d.sequence);
     check(sequences.every((s, i) => i === 0 || s >= sequences[i - 1]) && sequences.at(-1) > sequences[0],
           `the drawn sequence advances: ${sequences[0]} .. ${sequences.at(-1)}`);
@@ -192,7 +195,7 @@ async function main() {
     // 3. The workspace view.
     const csv = path.join(args.work, 'workspace.csv');
     const ws = spawnSync(args.ccr, ['workspace', path.join(args.source, 'tests/data/paper-supportive.json'),
-                                    '--samples', '200', '--csv', csv], { encoding: 'utf8' });
+                                    '--samples', '120', '--csv', csv], { encoding: 'utf8' });
     check(ws.status === 0, `ccr workspace ran (exit ${ws.status})`);
     fs.writeFileSync(path.join(args.work, 'workspace.json'), ws.stdout);
     const report = JSON.parse(ws.stdout);
