@@ -11,7 +11,8 @@
 //     the tracker's marker and error are the bridge's ModelError (3 mm
 //     perturbation), charted;
 //  2. a slider move gives the tip `ccr solve` gives for that actuation (1e-6 mm);
-//  3. the workspace view loads `ccr workspace` output; its hull has the volume ccr reports.
+//  3. the workspace view loads `ccr workspace` output; its hull has the volume ccr reports;
+//  4. the badge turns STALE when the driver goes away.
 // Screenshots of the live and the workspace view go to --screens.
 //
 //   node browser_test.js --ccrd BIN --ccr BIN --driver BIN --tracker BIN --source DIR --work DIR --screens DIR --dds-domain N
@@ -92,7 +93,7 @@ async function main() {
   // What DDS carries: every SolvedShape as ccr dds-echo prints it (one JSON per line).
   start('echo', [args.ccr, 'dds-echo', '--dds-domain', domain, '--topic', 'shape', '--count', '100000',
                  '--timeout-s', '60']);
-  start('driver', [args.driver, '--dds-domain', domain, '--rate-hz', '100', '--duration-s', '0']);
+  const driver = start('driver', [args.driver, '--dds-domain', domain, '--rate-hz', '100', '--duration-s', '0']);
   // The tracker sees the sensor 3 mm off the model along y (a known error).
   start('tracker', [args.tracker, '--dds-domain', domain, '--sensor-id', 'aurora-1', '--sensor-position-mm', '0,0,2',
                     '--perturb-mm', '0,3,0', '--noise-mm', '0.02', '--rate-hz', '40', '--duration-s', '0']);
@@ -208,6 +209,16 @@ async function main() {
     check(rel < 1e-6, `page hull volume ${loaded.hullVolumeMm3.toFixed(1)} mm3 = ccr's ${report.volume_mm3.toFixed(1)} mm3 (rel ${rel.toExponential(2)})`);
     await sleep(300);
     await page.screenshot({ path: path.join(args.screens, 'workspace-view.png') });
+
+    // The driver goes away: the badge says STALE (the bridge's state, within its 500 ms).
+    await page.check('input[name=mode][value=live]');
+    driver.kill('SIGKILL');
+    const stale = await until('STALE in the page', async () => {
+      const s = await scene();
+      return s.live.state === 'STALE' ? s : null;
+    }, 10000);
+    const badge = await page.textContent('#badge');
+    check(stale.live.state === 'STALE' && badge === 'STALE', `the badge shows ${badge} once the driver is gone`);
 
     check(pageErrors.length === 0, `no page errors, no off-site requests ${pageErrors.join('; ')}`);
   } finally {
