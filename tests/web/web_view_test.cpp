@@ -464,11 +464,12 @@ class StalledPage {
   int fd_ = -1;
 };
 
-double median(std::vector<double> v) {
+double quantile(std::vector<double> v, double p) {
   if (v.empty()) return NAN;
   std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
+  return v[std::min(v.size() - 1, static_cast<size_t>(p * v.size()))];
 }
+double median(const std::vector<double>& v) { return quantile(v, 0.5); }
 
 TEST_F(WebViewTest, AStalledPageIsDroppedAndSlowsNeitherDdsNorGrpcNorOtherPages) {
   const int domain = 172;
@@ -502,7 +503,7 @@ TEST_F(WebViewTest, AStalledPageIsDroppedAndSlowsNeitherDdsNorGrpcNorOtherPages)
 
   struct Phase {
     size_t shapes = 0, frames = 0;
-    double bridge_ms = 0, grpc_ms = 0, seconds = 0;
+    double bridge_ms = 0, bridge_p90_ms = 0, grpc_ms = 0, grpc_p90_ms = 0, seconds = 0;
   };
   auto measure = [&](std::chrono::milliseconds span) {
     Phase phase;
@@ -516,6 +517,7 @@ TEST_F(WebViewTest, AStalledPageIsDroppedAndSlowsNeitherDdsNorGrpcNorOtherPages)
     for (size_t k = first; k < peer.shapes.size(); ++k)
       latency.push_back((peer.shapes[k].received_ns - peer.shapes[k].actuation_ns) * 1e-6);
     phase.bridge_ms = median(latency);
+    phase.bridge_p90_ms = quantile(latency, 0.9);
     std::vector<double> calls;
     {
       std::lock_guard<std::mutex> lock(grpc_mutex);
@@ -523,6 +525,7 @@ TEST_F(WebViewTest, AStalledPageIsDroppedAndSlowsNeitherDdsNorGrpcNorOtherPages)
         if (at >= from && at < to) calls.push_back(ms);
     }
     phase.grpc_ms = median(calls);
+    phase.grpc_p90_ms = quantile(calls, 0.9);
     phase.frames = reader.between(from, to);
     return phase;
   };
@@ -537,11 +540,13 @@ TEST_F(WebViewTest, AStalledPageIsDroppedAndSlowsNeitherDdsNorGrpcNorOtherPages)
   grpc_stop = true;
   grpc_client.join();
 
-  std::cout << "alone: " << alone.shapes / alone.seconds << " shapes/s, bridge p50 " << alone.bridge_ms
-            << " ms, gRPC Solve p50 " << alone.grpc_ms << " ms, page " << alone.frames / alone.seconds
-            << " frames/s\nwith 3 stalled pages: " << beside.shapes / beside.seconds
-            << " shapes/s, bridge p50 " << beside.bridge_ms << " ms, gRPC Solve p50 " << beside.grpc_ms
-            << " ms, page " << beside.frames / beside.seconds << " frames/s\n";
+  auto report = [](const char* what, const Phase& p) {
+    std::cout << what << ": " << p.shapes / p.seconds << " shapes/s, driver-to-subscriber p50 " << p.bridge_ms
+              << " ms p90 " << p.bridge_p90_ms << " ms, gRPC Solve p50 " << p.grpc_ms << " ms p90 "
+              << p.grpc_p90_ms << " ms, reading page " << p.frames / p.seconds << " frames/s\n";
+  };
+  report("alone", alone);
+  report("with 3 stalled pages", beside);
   const double slack = sanitizerBuild() ? 4.0 : 1.0;
   EXPECT_GT(beside.shapes / beside.seconds, 0.8 / slack * alone.shapes / alone.seconds);
   EXPECT_LT(beside.bridge_ms, 2.0 * alone.bridge_ms + 2.0 * slack);
