@@ -340,6 +340,42 @@ TEST_F(WebViewTest, ASliderSolveIsTheAnswerOfCcrSolve) {
   EXPECT_EQ(ccrd.stop(), 0) << ccrd.log();
 }
 
+TEST_F(WebViewTest, AFastSliderGetsItsNewestMoveSolvedAndEveryMoveAnswered) {
+  Ccrd ccrd(dir_, {"--http", "127.0.0.1:0"});
+  ASSERT_TRUE(ccrd.ok());
+  Page page(httpPort(dir_));
+  std::vector<Actuation> q = sliderActuation();
+  // Ten moves at once: the first is solved, each later one waits and is
+  // superseded by the next, the last is solved. Every id gets one answer.
+  for (int id = 1; id <= 10; ++id) {
+    q[0].insertion_mm = 110.0 + id;
+    page.send(solveText(id, q));
+  }
+  std::map<int, std::string> answers;
+  pb::Value last;
+  while (answers.size() < 10) {
+    const pb::Value a = page.answer();
+    const int id = static_cast<int>(num(a, "id"));
+    EXPECT_EQ(answers.count(id), 0u) << "two answers for " << id;
+    answers[id] = str(a, "type");
+    if (str(a, "type") == "solution") last = a;
+  }
+  EXPECT_EQ(answers[1], "solution");
+  EXPECT_EQ(answers[10], "solution");
+  for (const auto& [id, type] : answers)
+    EXPECT_TRUE(type == "solution" || type == "superseded") << id << type;
+  EXPECT_EQ(num(last, "id"), 10);
+  std::cout << std::count_if(answers.begin(), answers.end(), [](const auto& a) {
+    return a.second == "superseded";
+  }) << " of 10 moves superseded\n";
+  q[0].insertion_mm = 120.0;
+  const std::vector<Vec3> expected = ccrSolveTips(dir_, q);
+  const std::vector<Vec3> tips = tipsOf(field(last, "result"));
+  ASSERT_EQ(tips.size(), expected.size());
+  for (size_t r = 0; r < tips.size(); ++r) EXPECT_LT((tips[r] - expected[r]).norm(), 1e-6);
+  EXPECT_EQ(ccrd.stop(), 0) << ccrd.log();
+}
+
 /// Reads a page's live frames on a thread of its own: (arrival, shape sequence, operative tip).
 class LiveReader {
  public:
