@@ -1,13 +1,14 @@
 // ccrd: the ccr model service (ccr.v1.ModelService over gRPC).
 //
-//   ccrd [--config FILE] [--listen 127.0.0.1:50051] [--http 127.0.0.1:8080] [--option value ...]   (ccrd
-//   --help)
+//   ccrd [--config FILE] [--listen 127.0.0.1:50051] [--http 127.0.0.1:8080] [--option value ...]
+//   (ccrd --help)
 //
 // Start-up: configuration, the warm-start cache file, the built-in default
-// system, the DDS bridge (--dds), metrics, the worker pool, the web view (--http), the gRPC server (health
-// SERVING). On SIGTERM or SIGINT: health NOT_SERVING, new requests refused, in-flight ones finish (up to
-// --drain-timeout-s), the cache is saved, exit 0. Exit 2 for a bad configuration, 1 when the service cannot
-// start.
+// system, the DDS bridge (--dds), metrics, the worker pool, the web view
+// (--http), the gRPC server (health SERVING). On SIGTERM or SIGINT: health
+// NOT_SERVING, new requests refused, in-flight ones finish (up to
+// --drain-timeout-s), the cache is saved, exit 0. Exit 2 for a bad
+// configuration, 1 when the service cannot start.
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/grpcpp.h>
 #include <grpcpp/health_check_service_interface.h>
