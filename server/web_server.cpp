@@ -443,6 +443,9 @@ WebServer::WebServer(const tcp::endpoint& endpoint, const WebOptions& options, S
   if (!ec) impl_->acceptor.bind(endpoint, ec);
   if (!ec) impl_->acceptor.listen(net::socket_base::max_listen_connections, ec);
   if (ec) throw ConfigError("--http " + where + ": cannot listen there (" + ec.message() + ")");
+  if (!endpoint.address().is_loopback())
+    log("warning: the web view on " + where +
+        " is not loopback; it has no login, so whoever reaches it sees the robots and can ask for solves");
   impl_->accept();
   impl_->tick.expires_after(std::chrono::milliseconds(0));
   impl_->tick.async_wait([self = impl_](beast::error_code e) {

@@ -232,6 +232,15 @@ TEST_F(WebViewTest, ABadHttpAddressIsAClearErrorAtStart) {
   const ProgramRun missing = runProgram(dir_, {CCRD_BIN, "--listen", "127.0.0.1:0", "--http"});
   EXPECT_EQ(missing.status, 2);
   EXPECT_NE(missing.err.find("--http: needs an address"), std::string::npos) << missing.err;
+  // PORT alone is loopback.
+  {
+    Ccrd ccrd(dir_, {"--http", "0"});
+    ASSERT_TRUE(ccrd.ok());
+    EXPECT_NE(ccrd.log().find("web view on http://127.0.0.1:" + std::to_string(httpPort(dir_)) + "/"),
+              std::string::npos)
+        << ccrd.log();
+    EXPECT_EQ(ccrd.stop(), 0);
+  }
   const ProgramRun help = runProgram(dir_, {CCRD_BIN, "--help"});
   EXPECT_NE(help.out.find("--http [IP:]PORT"), std::string::npos);
 }
