@@ -12,7 +12,7 @@
 //     perturbation), charted;
 //  2. a slider move gives the tip `ccr solve` gives for that actuation (1e-6 mm);
 //  3. the workspace view loads `ccr workspace` output; its hull has the volume ccr reports;
-//  4. the badge turns STALE when the driver goes away.
+//  4. the badge says NO_INPUT before the driver starts, STALE when it goes away.
 // Screenshots of the live and the workspace view go to --screens.
 //
 //   node browser_test.js --ccrd BIN --ccr BIN --driver BIN --tracker BIN --source DIR --work DIR --screens DIR --dds-domain N
@@ -93,11 +93,6 @@ async function main() {
   // What DDS carries: every SolvedShape as ccr dds-echo prints it (one JSON per line).
   start('echo', [args.ccr, 'dds-echo', '--dds-domain', domain, '--topic', 'shape', '--count', '100000',
                  '--timeout-s', '60']);
-  const driver = start('driver', [args.driver, '--dds-domain', domain, '--rate-hz', '100', '--duration-s', '0']);
-  // The tracker sees the sensor 3 mm off the model along y (a known error).
-  start('tracker', [args.tracker, '--dds-domain', domain, '--sensor-id', 'aurora-1', '--sensor-position-mm', '0,0,2',
-                    '--perturb-mm', '0,3,0', '--noise-mm', '0.02', '--rate-hz', '40', '--duration-s', '0']);
-
   const browser = await chromium.launch({
     executablePath: CHROMIUM,
     args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader'],
@@ -112,6 +107,18 @@ async function main() {
     await page.goto(url);
     note('page loaded');
     const scene = () => page.evaluate(() => JSON.parse(JSON.stringify(window.ccrScene)));
+
+    // 0. No driver yet: the bridge says NO_INPUT, and so does the badge.
+    const idle = await until('the NO_INPUT state in the page', async () => {
+      const s = await scene();
+      return s.live.frames > 0 && s.live.state === 'NO_INPUT' ? s : null;
+    }, 15000);
+    check(idle.live.drawnSequence === 0 && (await page.textContent('#badge')) === 'NO_INPUT',
+          'before any driver: badge NO_INPUT, nothing drawn');
+    const driver = start('driver', [args.driver, '--dds-domain', domain, '--rate-hz', '100', '--duration-s', '0']);
+    // The tracker sees the sensor 3 mm off the model along y (a known error).
+    start('tracker', [args.tracker, '--dds-domain', domain, '--sensor-id', 'aurora-1', '--sensor-position-mm', '0,0,2',
+                      '--perturb-mm', '0,3,0', '--noise-mm', '0.02', '--rate-hz', '40', '--duration-s', '0']);
 
     // 1. The live tip follows the published shapes.
     await until('a RUNNING live shape in the page', async () => {
