@@ -32,8 +32,10 @@ class CacheCollector : public prometheus::Collectable {
       families.push_back(std::move(family));
     };
     using prometheus::MetricType;
-    add("ccrd_cache_hits_total", "Lookups that found a warm-start seed within reach", MetricType::Counter,
-        static_cast<double>(s.hits));
+    add("ccrd_cache_hits_total",
+        "Lookups that found a seed: the cold answer at the very actuation (Solve, Jacobian, IK), "
+        "or a solution within reach (SolveStream)",
+        MetricType::Counter, static_cast<double>(s.hits));
     add("ccrd_cache_misses_total", "Lookups that found none", MetricType::Counter,
         static_cast<double>(s.misses));
     add("ccrd_cache_stores_total", "Converged solutions stored", MetricType::Counter,

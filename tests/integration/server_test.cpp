@@ -503,7 +503,9 @@ TEST_F(ServerTest, MetricsAreServedOverHttpOnLoopback) {
   v1::SolveResult result;
   // Three cold solves a millimetre apart (a Solve is answered cold unless
   // the cache holds the cold answer of that very actuation, issue 19), then
-  // the first again: warm from its cached cold answer.
+  // the first again: warm from its cached cold answer. A hit is a lookup the
+  // cache answered: the three new actuations miss (their neighbours are no
+  // seed for a cold-equivalent answer), the repeated one hits.
   for (int i = 0; i < 3; ++i) ASSERT_TRUE(client.solve(shifted(request, -1.0 * i), &result).ok());
   ASSERT_TRUE(client.solve(request, &result).ok());
   request.mutable_robots(0)->mutable_actuation()->set_insertion_mm(-1);
@@ -515,8 +517,8 @@ TEST_F(ServerTest, MetricsAreServedOverHttpOnLoopback) {
       "ccrd_request_duration_seconds_count{code=\"OK\",rpc=\"Solve\"} 4",
       "ccrd_solve_iterations_count{start=\"cold\"} 3",
       "ccrd_solve_iterations_count{start=\"warm\"} 1",
-      "ccrd_cache_hits_total 3",
-      "ccrd_cache_misses_total 1",
+      "ccrd_cache_hits_total 1",
+      "ccrd_cache_misses_total 3",
       "ccrd_cache_entries 3",
       "ccrd_cache_evictions_total 0",
       "ccrd_cache_bytes",
