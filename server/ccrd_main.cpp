@@ -204,7 +204,8 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals, const s
   const auto drain_until =
       std::chrono::steady_clock::now() + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
                                              std::chrono::duration<double>(config.drain_timeout_s()));
-  while (service.inFlight() > 0 && std::chrono::steady_clock::now() < drain_until)
+  while ((service.inFlight() > 0 || service.callsOpen() > 0) &&
+         std::chrono::steady_clock::now() < drain_until)
     std::this_thread::sleep_for(std::chrono::milliseconds(1));
   if (service.inFlight() > 0)
     log("drain timeout: cancelling " + std::to_string(service.inFlight()) + " requests still in flight");

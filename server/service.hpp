@@ -75,6 +75,13 @@ class ModelServiceImpl final : public RawModelService {
   /// From now on new requests (and new stream messages) get UNAVAILABLE.
   void stopAdmitting() { accepting_.store(false); }
   int inFlight() const { return in_flight_.load(); }
+  /// Unary and Workspace calls whose reactor gRPC has not released yet:
+  /// finished ones may still be sending their response. The drain waits for
+  /// these too, so that Shutdown cancels no response under way (a busy host
+  /// took longer than Shutdown's grace to send some: CANCELLED at the client).
+  int callsOpen() const { return calls_open_.load(); }
+  void callOpened() { calls_open_.fetch_add(1, std::memory_order_relaxed); }
+  void callDone() { calls_open_.fetch_sub(1, std::memory_order_relaxed); }
 
   // For the reactors (service.cpp).
   class UnaryCall;
@@ -115,6 +122,7 @@ class ModelServiceImpl final : public RawModelService {
   int max_in_flight_;
   std::vector<std::string> register_clients_;  ///< empty: any client may register
   std::atomic<int> in_flight_{0};
+  std::atomic<int> calls_open_{0};
   std::atomic<bool> accepting_{true};
 };
 

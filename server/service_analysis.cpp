@@ -170,7 +170,9 @@ grpc::ServerUnaryReactor* ModelServiceImpl::InverseKinematics(grpc::CallbackServ
 class ModelServiceImpl::WorkspaceCall final : public grpc::ServerWriteReactor<grpc::ByteBuffer> {
  public:
   WorkspaceCall(ModelServiceImpl& service, grpc::CallbackServerContext* context)
-      : service_(service), context_(context), start_(Clock::now()) {}
+      : service_(service), context_(context), start_(Clock::now()) {
+    service_.callOpened();
+  }
 
   void start(const grpc::ByteBuffer& request_bytes) {
     if (const grpc::Status parsed = parseRequest(request_bytes, &request_); !parsed.ok()) {
@@ -211,6 +213,7 @@ class ModelServiceImpl::WorkspaceCall final : public grpc::ServerWriteReactor<gr
   void OnDone() override {
     if (admitted_) service_.release();  // refused or never finished (see doFinish)
     service_.finished(Rpc::kWorkspace, code_, start_);
+    service_.callDone();
     delete this;
   }
 

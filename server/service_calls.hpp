@@ -84,11 +84,14 @@ class ModelServiceImpl::UnaryCall final : public grpc::ServerUnaryReactor {
         start_(Clock::now()),
         request_(std::move(request)),
         response_(std::move(response)),
-        response_bytes_(response_bytes) {}
+        response_bytes_(response_bytes) {
+    service_.callOpened();
+  }
 
   void OnCancel() override { cancelled_.store(true, std::memory_order_relaxed); }
   void OnDone() override {
     service_.finished(rpc_, code_, start_);
+    service_.callDone();
     delete this;
   }
 
