@@ -759,7 +759,7 @@ void DdsBridge::Impl::solveAndPublish(LiveSystem& sys) {
   msg.published_ns = dds::nowNs();
   if (shape_writer.write(msg) == DDS_RETCODE_OK)
     sys.counters.published.fetch_add(1, std::memory_order_relaxed);
-  if (BridgeListener* l = listener.load(std::memory_order_acquire)) l->solvedShape(msg);
+  if (BridgeListener* l = listener.load(std::memory_order_acquire)) l->solvedShape(msg, solution);
 
   if (config.ros2()) {
     for (size_t r = 0; r < sys.path_writers.size(); ++r)

@@ -11,6 +11,7 @@
 #include <memory>
 #include <string>
 
+#include "ccr/solver.hpp"
 #include "config.hpp"
 #include "systems.hpp"
 
@@ -29,7 +30,9 @@ class BridgeListener {
  public:
   virtual ~BridgeListener() = default;
   /// The bridge's worker, after each SolvedShape / ModelError / BridgeStatus.
-  virtual void solvedShape(const ccr_SolvedShape& shape) = 0;
+  /// `solution` is the full answer the shape was made from (objects' poses
+  /// among it, which SolvedShape does not carry).
+  virtual void solvedShape(const ccr_SolvedShape& shape, const Solution& solution) = 0;
   virtual void modelError(const ccr_ModelError& error) = 0;
   virtual void bridgeStatus(const ccr_BridgeStatus& status) = 0;
   /// Cyclone's receive threads (or the OpenIGTLink client's), for every

@@ -30,7 +30,7 @@ const char* stateName(int state) {
 
 LiveState::System& LiveState::systemLocked(const std::string& id) { return systems_[id]; }
 
-void LiveState::solvedShape(const ccr_SolvedShape& s) {
+void LiveState::solvedShape(const ccr_SolvedShape& s, const Solution& solution) {
   auto shape = std::make_shared<LiveShape>();
   shape->sequence = s.sequence_number;
   shape->converged = s.converged;
@@ -59,6 +59,14 @@ void LiveState::solvedShape(const ccr_SolvedShape& s) {
       out.s_mm[k] = sample.s_mm;
       out.points_mm[k] = {sample.position_mm[0], sample.position_mm[1], sample.position_mm[2]};
     }
+  }
+  for (const ObjectResult& object : solution.objects) {
+    LiveShape::Object out;
+    out.name = object.name;
+    for (int k = 0; k < 3; ++k) out.position_mm[k] = object.pose.position_mm[k];
+    const Quat& q = object.pose.orientation;
+    out.orientation_wxyz = {q.w(), q.x(), q.y(), q.z()};
+    shape->objects.push_back(std::move(out));
   }
   const std::string id = s.system_id ? s.system_id : "";
   std::lock_guard<std::mutex> lock(mutex_);
@@ -169,6 +177,15 @@ std::string LiveState::frame(uint64_t frame_sequence) const {
           vec(out, robot.points_mm[k]);
         }
         out << "]}";
+      }
+      out << "],\"objects\":[";
+      for (size_t o = 0; o < sh->objects.size(); ++o) {
+        out << (o ? "," : "") << "{\"name\":" << jsonString(sh->objects[o].name)
+            << ",\"pose\":{\"position_mm\":";
+        vec(out, sh->objects[o].position_mm);
+        out << ",\"orientation_wxyz\":";
+        vec(out, sh->objects[o].orientation_wxyz);
+        out << "}}";
       }
       out << "]}";
     } else {

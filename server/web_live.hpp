@@ -34,6 +34,12 @@ struct LiveShape {
     std::vector<std::array<double, 3>> points_mm;
   };
   std::vector<Robot> robots;
+  struct Object {
+    std::string name;
+    std::array<double, 3> position_mm{};
+    std::array<double, 4> orientation_wxyz{};
+  };
+  std::vector<Object> objects;  ///< the solved poses of the system's objects
 };
 
 struct LiveStatus {
@@ -60,7 +66,7 @@ struct LiveError {
 
 class LiveState : public BridgeListener {
  public:
-  void solvedShape(const ccr_SolvedShape& shape) override;
+  void solvedShape(const ccr_SolvedShape& shape, const Solution& solution) override;
   void modelError(const ccr_ModelError& error) override;
   void bridgeStatus(const ccr_BridgeStatus& status) override;
   void trackerPose(const std::string& system_id, const std::string& sensor_id, const Vec3& position_mm,

@@ -163,17 +163,23 @@ function drawRobots(group, robots, colour, opacity, objects) {
       }
       for (const end of [c.a, c.b]) if (end.object !== undefined) objectPoints[end.object].push(...ends);
     });
-    // Objects: at their pose when the answer has one (a slider solve), else
-    // at the middle of the robot points coupled to them (the live shape).
+    // Objects at their solved pose (slider answers and live frames both carry
+    // it); only an answer without one falls back to the middle of the robot
+    // points coupled to the object, unturned.
     info.objects.forEach((name, o) => {
       let p = null;
-      if (objects && objects[o]) p = objects[o].pose.position_mm;
-      else if (objectPoints[o].length)
-        p = [0, 1, 2].map((i) => objectPoints[o].reduce((a, q) => a + q[i], 0) / objectPoints[o].length);
+      let q = null;
+      if (objects && objects[o]) {
+        p = objects[o].pose.position_mm;
+        q = objects[o].pose.orientation_wxyz;
+      } else if (objectPoints[o].length) {
+        p = [0, 1, 2].map((i) => objectPoints[o].reduce((a, v) => a + v[i], 0) / objectPoints[o].length);
+      }
       if (!p) return;
       const box = new THREE.Mesh(new THREE.BoxGeometry(8, 8, 8),
                                  new THREE.MeshLambertMaterial({ color: 0x495057, transparent: true, opacity: 0.7 }));
       box.position.set(...p);
+      if (q) box.quaternion.set(q[1], q[2], q[3], q[0]);
       group.add(box);
     });
   }
@@ -307,7 +313,8 @@ function onLive(msg) {
     const shape = sys.shape;
     const robots = shape.robots.map((r) => ({ points_mm: r.points_mm, s_mm: r.s_mm, tip: r.tip,
                                               insertion_mm: r.input.insertion_mm }));
-    state.live.tips = drawRobots(liveGroup, robots, COLOURS.live, 1.0, null);
+    state.live.tips = drawRobots(liveGroup, robots, COLOURS.live, 1.0, shape.objects || null);
+    state.live.objects = (shape.objects || []).map((o) => ({ name: o.name, position_mm: o.pose.position_mm }));
     state.live.robots = shape.robots.map((r) => r.name);
     state.live.drawnSequence = shape.sequence;
     state.live.shapeSequence = shape.sequence;

@@ -474,6 +474,56 @@ TEST_F(WebViewTest, LiveFramesCarryThePublishedShapesAtTheViewRate) {
   EXPECT_EQ(ccrd.stop(), 0) << ccrd.log();
 }
 
+TEST_F(WebViewTest, LiveFramesPlaceObjectsAtTheirSolvedPose) {
+  // Two robots holding a probe (a co-manipulation case): the frame carries the
+  // probe's pose from the bridge's solution, the pose ccr's library solves at
+  // the frame's actuation (not a point between the robots' tips).
+  const int domain = 173;
+  const std::string comanip = dataFile("public-comanip.json");
+  Ccrd ccrd(dir_, {"--default-system", comanip, "--dds", "--dds-domain", std::to_string(domain), "--http",
+                   "127.0.0.1:0"});
+  ASSERT_TRUE(ccrd.ok());
+  Page page(httpPort(dir_));
+  std::vector<std::string> args = driverArgs(domain, 50, 0);
+  args.insert(args.end(), {"--case", comanip});
+  Process driver(args, dir_ / "driver.out", dir_ / "driver.err");
+  const CaseSpec spec = loadCaseFile(comanip);
+  const System system = System::build(spec);
+  Workspace ws(system);
+  int checked = 0;
+  for (const Clock::time_point until = Clock::now() + seconds(static_cast<int>(20 * slowdown()));
+       checked < 5 && Clock::now() < until;) {
+    const pb::Value frame = parseJson(page.read());
+    if (str(frame, "type") != "live" || field(frame, "systems").list_value().values_size() == 0) continue;
+    const pb::Value& shape = field(field(frame, "systems").list_value().values(0), "shape");
+    if (!shape.has_struct_value() || !field(shape, "converged").bool_value()) continue;
+    const auto& robots = field(shape, "robots").list_value();
+    const auto& objects = field(shape, "objects").list_value();
+    ASSERT_EQ(objects.values_size(), 1);
+    EXPECT_EQ(str(objects.values(0), "name"), "probe");
+    std::vector<Actuation> q;
+    for (const pb::Value& r : robots.values()) {
+      const pb::Value& input = field(r, "input");
+      q.push_back({num(input, "insertion_mm"), num(input, "rotation_rad"), num(input, "curvature_per_mm")});
+    }
+    ASSERT_EQ(q.size(), spec.robots.size());
+    ASSERT_TRUE(solve(system, q, spec.solver, ws).converged);
+    const Solution library = extractSolution(system, q, spec.solver, ws, 2);
+    const pb::Value& pose = field(objects.values(0), "pose");
+    const Vec3 position = vec3(field(pose, "position_mm"));
+    const auto& wxyz = field(pose, "orientation_wxyz").list_value();
+    const Quat orientation(wxyz.values(0).number_value(), wxyz.values(1).number_value(),
+                           wxyz.values(2).number_value(), wxyz.values(3).number_value());
+    EXPECT_LT((position - library.objects[0].pose.position_mm).norm(), 1e-4)
+        << "frame " << num(shape, "sequence");
+    EXPECT_LT(orientation.angularDistance(library.objects[0].pose.orientation), 1e-6);
+    ++checked;
+  }
+  EXPECT_EQ(checked, 5) << ccrd.log();
+  driver.signal(SIGTERM);
+  EXPECT_EQ(ccrd.stop(), 0) << ccrd.log();
+}
+
 /// A page that connects, opens its WebSocket and never reads again (a frozen
 /// tab): a raw socket with a small receive buffer.
 class StalledPage {
