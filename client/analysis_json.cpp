@@ -114,7 +114,27 @@ std::string workspaceJson(const WorkspaceView& w) {
   out << "}, \"cold_solves\": " << w.cold_solves << ", \"sweeps_per_sample\": "
       << jsonNumber(static_cast<double>(w.sweeps) / std::max<long long>(1, w.samples))
       << ", \"time_s\": " << jsonNumber(w.time_s)
-      << ", \"samples_per_s\": " << jsonNumber(w.samples / std::max(w.time_s, 1e-9)) << "}";
+      << ", \"samples_per_s\": " << jsonNumber(w.samples / std::max(w.time_s, 1e-9));
+  if (w.answer) out << ", \"answer\": " << jsonString(*w.answer);
+  if (!w.unanswered.empty()) {
+    out << ", \"unanswered\": [";
+    for (size_t i = 0; i < w.unanswered.size(); ++i) {
+      const UnansweredView& u = w.unanswered[i];
+      out << separator(i) << "{\"sample\": " << u.sample << ", \"termination\": " << jsonString(u.termination)
+          << ", \"residual_position_mm\": " << jsonExact(u.residual_position_mm)
+          << ", \"residual_orientation_rad\": " << jsonExact(u.residual_orientation_rad)
+          << ", \"actuation\": {";
+      for (size_t r = 0; r < u.actuation.size(); ++r) {
+        const ActuationView& a = u.actuation[r];
+        out << separator(r) << jsonString(a.robot) << ": {\"insertion_mm\": " << jsonExact(a.insertion_mm)
+            << ", \"rotation_rad\": " << jsonExact(a.rotation_rad)
+            << ", \"curvature_per_mm\": " << jsonExact(a.curvature_per_mm) << "}";
+      }
+      out << "}}";
+    }
+    out << "]";
+  }
+  out << "}";
   return out.str();
 }
 

@@ -55,8 +55,20 @@ struct IkView {
 };
 std::string ikJson(const IkView& s);
 
+/// A workspace sample without an equilibrium.
+struct UnansweredView {
+  long long sample = 0;  ///< index in sampling order
+  std::string termination;
+  double residual_position_mm = 0.0, residual_orientation_rad = 0.0;
+  std::vector<ActuationView> actuation;
+};
+
 struct WorkspaceView {
   long long samples = 0, converged = 0;
+  /// Printed when set: "FOLLOW_PATH" (the default, each sample cold, prints nothing).
+  std::optional<std::string> answer;
+  /// Printed when not empty ("not_converged" counts them in every document).
+  std::vector<UnansweredView> unanswered;
   std::optional<Vec3> min_mm, max_mm;  ///< printed only if a sample converged
   double volume_mm3 = 0.0;
   std::string robot;

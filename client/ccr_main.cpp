@@ -24,6 +24,7 @@
 #include <optional>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "analysis_json.hpp"
@@ -76,15 +77,22 @@ constexpr const char* kUsage =
     "      on a local minimum, N restarts (default 6) from a 729-sample grid over the\n"
     "      free inputs. An answer counts only if a cold solve at it (`ccr solve`)\n"
     "      puts the tip on the target. Unreachable: exit 3 with the closest point and\n"
-    "      its error; --time-limit-ms: stop after T ms (CANCELLED, exit 3)\n"
+    "      its error; --time-limit-ms T: stop after T ms with the closest point a\n"
+    "      cold solve confirmed by then (CANCELLED, exit 3)\n"
     "  workspace CASE.json [--samples N] [--robot NAME] [--vary ROBOT.INPUT,...]\n"
-    "         [--csv FILE] [--svg FILE]\n"
+    "         [--answer cold|follow-path] [--threads T] [--csv FILE] [--svg FILE]\n"
     "      tip positions over a serpentine grid of N actuations (default 1000, at most\n"
-    "      1e7) inside the limits, each warm-started from its neighbour; --vary picks\n"
-    "      the inputs (default: every one whose limits are not a single value); with\n"
-    "      --robot that robot alone, uncoupled. volume_mm3 is the convex hull's volume.\n"
-    "      --csv: one x,y,z per converged sample; --svg: the mid-plane section, the\n"
-    "      first robot alone overlaid on the cooperative workspace\n"
+    "      1e7) inside the limits; --vary picks the inputs (default: every one whose\n"
+    "      limits are not a single value); with --robot that robot alone, uncoupled.\n"
+    "      --answer cold (default): each sample is the cold solve at its actuation,\n"
+    "      the tip `ccr solve` gives there; follow-path: continuation from the\n"
+    "      neighbour along the grid path (the branch a robot moved along it keeps;\n"
+    "      faster on fine grids). Cold samples are solved T at once (default: one\n"
+    "      per core; the same answers). Samples without an equilibrium are listed under\n"
+    "      \"unanswered\" with their residuals. volume_mm3 is the convex hull's volume.\n"
+    "      --csv: one x,y,z per converged sample; --svg: the density of the tips\n"
+    "      projected onto the mid-plane and its outline, with the first robot alone's\n"
+    "      outline\n"
     "  dexterity CASE.json --point-mm X,Y,Z [--samples N] [--vary ...] [--free ...]\n"
     "         [--tip ROBOT] [--svg FILE]\n"
     "      sweeps the redundant inputs (default: the other robots') over N samples\n"
@@ -463,7 +471,8 @@ int runIk(const CommandLine& line) {
   ccr::SolveOptions options = loaded.spec.solver;
   if (auto text = line.option("--time-limit-ms")) {
     // The IK's solves stop at the deadline (SolveOptions::deadline): the
-    // answer is then CANCELLED, not converged.
+    // answer is then the closest point a cold solve confirmed (CANCELLED,
+    // not converged).
     char* end = nullptr;
     const double ms = std::strtod(text->c_str(), &end);
     if (end == text->c_str() || *end != '\0' || !(ms > 0.0) || !std::isfinite(ms))
@@ -506,10 +515,53 @@ ccr::svg::Plot sectionPlot(const ccr::SectionPlane& plane, const std::string& ti
   return ccr::svg::Plot(title, axisLabel(plane.u, "lateral u"), axisLabel(plane.v, "along insertion v"));
 }
 
+/// The workspace's tips projected onto the section plane: a density map
+/// (opacity by the cell's share of the fullest cell, at least a fifth, so
+/// that a single sample shows) and the outline of the occupied cells.
+void drawRegion(ccr::svg::Plot& plot, const ccr::SectionPlane& plane, const std::vector<ccr::Vec3>& tips,
+                const std::string& legend, const std::string& colour, bool density, double cell) {
+  ccr::svg::Points2 projected;
+  projected.reserve(tips.size());
+  for (const ccr::Vec3& p : tips) projected.push_back(plane.project(p));
+  if (projected.empty()) return;
+  // Cells of the given side: both regions of one plot on the same grid scale.
+  double xlo = INFINITY, xhi = -INFINITY, ylo = INFINITY, yhi = -INFINITY;
+  for (const auto& [x, y] : projected)
+    xlo = std::min(xlo, x), xhi = std::max(xhi, x), ylo = std::min(ylo, y), yhi = std::max(yhi, y);
+  const int across = std::max(1, static_cast<int>(std::ceil(std::max(xhi - xlo, yhi - ylo) / cell)));
+  const ccr::DensityMap map = ccr::densityMap(projected, across);
+  if (density) {
+    int fullest = 1;
+    for (int c : map.counts) fullest = std::max(fullest, c);
+    ccr::svg::Points2 corners;
+    std::vector<double> weights;
+    for (int iy = 0; iy < map.ny; ++iy)
+      for (int ix = 0; ix < map.nx; ++ix)
+        if (const int c = map.at(ix, iy); c > 0) {
+          corners.emplace_back(map.x0 + map.cell * ix, map.y0 + map.cell * iy);
+          weights.push_back(0.2 + 0.8 * static_cast<double>(c) / fullest);
+        }
+    plot.cells(legend + ", samples per cell", std::move(corners), std::move(weights), map.cell,
+               {colour, 1.0, 0.0, false, 0.8});
+  }
+  for (auto& outline : ccr::occupiedOutline(map))
+    plot.line(legend + ", outline", std::move(outline), {colour, 1.4, 0.0, !density, 1.0});
+}
+
 int runWorkspace(const CommandLine& line) {
-  rejectUnknownOptions(line, {"--samples", "--robot", "--csv", "--svg", "--vary"});
+  rejectUnknownOptions(line, {"--samples", "--robot", "--csv", "--svg", "--vary", "--answer", "--threads"});
   ccr::WorkspaceOptions wo;
   if (auto samples = ccr::cli::sampleCount(line)) wo.samples = *samples;
+  wo.threads = std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  if (auto threads = line.option("--threads")) wo.threads = parseCount("--threads", *threads, 1, 256);
+  if (auto answer = line.option("--answer")) {
+    if (*answer == "cold")
+      wo.answer = ccr::WorkspaceAnswer::kCold;
+    else if (*answer == "follow-path")
+      wo.answer = ccr::WorkspaceAnswer::kFollowPath;
+    else
+      throw UsageError{"--answer: \"" + *answer + "\" is not cold or follow-path"};
+  }
   LoadedCase loaded = loadCase(caseFileArgument(line), std::nullopt);
   const auto robot = line.option("--robot");
   if (robot) robotArgument(loaded.system, "--robot", *robot);
@@ -535,11 +587,20 @@ int runWorkspace(const CommandLine& line) {
     writeAndClose(csv, "--csv", *csv_path, text);
   }
   if (svg) {
-    // Mid-plane section (paper Fig. 5a); without --robot the first robot
-    // alone is overlaid on the cooperative workspace.
+    // The reachable region seen along the mid-plane's normal (the paper's
+    // section plane, Fig. 5a): every tip projected onto it, as a density of
+    // samples per cell and the outline of the cells reached; without
+    // --robot the first robot alone's outline is drawn over it.
     const ccr::SectionPlane plane = ccr::midPlane(loaded.system);
-    ccr::svg::Plot plot = sectionPlot(plane, "Workspace, mid-plane section");
+    ccr::svg::Plot plot = sectionPlot(plane, "Workspace projected onto the mid-plane");
     plot.equalAspect();
+    double cell = 1.0;
+    {
+      ccr::Vec3 lo = ccr::Vec3::Zero(), hi = ccr::Vec3::Zero();
+      if (!w.tips_mm.empty()) lo = w.min_mm, hi = w.max_mm;
+      cell = std::max(1e-6, (hi - lo).norm() / 60.0);
+    }
+    const std::string own = robot ? *robot + " alone" : "cooperative (CCR)";
     if (!robot && loaded.system.robots().size() > 1) {
       const ccr::CaseSpec single_spec =
           ccr::singleRobotCase(loaded.spec, loaded.system.robots().front().name);
@@ -549,14 +610,12 @@ int runWorkspace(const CommandLine& line) {
       so.progress = progressBar("single robot");
       ccr::Workspace single_ws(single);
       const ccr::WorkspaceResult sw = ccr::sampleWorkspace(single, single_spec.solver, so, single_ws);
-      plot.points(loaded.system.robots().front().name + " alone", ccr::sectionPoints(plane, sw.tips_mm),
-                  {ccr::svg::paletteColour(0), 1.5, 1.4, false, 0.6});
-      plot.points("cooperative (CCR)", ccr::sectionPoints(plane, w.tips_mm),
-                  {ccr::svg::paletteColour(1), 1.5, 1.4, false, 0.6});
+      drawRegion(plot, plane, w.tips_mm, own, ccr::svg::paletteColour(1), true, cell);
+      drawRegion(plot, plane, sw.tips_mm, loaded.system.robots().front().name + " alone",
+                 ccr::svg::paletteColour(0), false, cell);
     } else {
-      plot.points(system.robots().front().name + (robot ? " alone" : ""),
-                  ccr::sectionPoints(plane, w.tips_mm),
-                  {ccr::svg::paletteColour(robot ? 0 : 1), 1.5, 1.4, false, 0.6});
+      drawRegion(plot, plane, w.tips_mm, robot ? own : system.robots().front().name,
+                 ccr::svg::paletteColour(robot ? 0 : 1), true, cell);
     }
     ccr::svg::Points2 bases;
     for (const ccr::Robot& r : loaded.system.robots()) bases.push_back(plane.project(r.base.p));
@@ -575,6 +634,22 @@ int runWorkspace(const CommandLine& line) {
   view.cold_solves = w.cold_solves;
   view.sweeps = w.sweeps;
   view.time_s = w.time_s;
+  if (wo.answer != ccr::WorkspaceAnswer::kCold) view.answer = ccr::workspaceAnswerName(wo.answer);
+  if (!w.unanswered.empty()) {
+    const ccr::ActuationGrid grid = ccr::makeGrid(system, wo.vary, wo.samples);
+    for (const ccr::UnansweredSample& u : w.unanswered) {
+      ccr::cli::UnansweredView v;
+      v.sample = u.sample;
+      v.termination = ccr::terminationName(u.termination);
+      v.residual_position_mm = u.residual_position_mm;
+      v.residual_orientation_rad = u.residual_orientation_rad;
+      const std::vector<ccr::Actuation> q = grid.actuationAt(system, u.path_position);
+      for (size_t r = 0; r < q.size(); ++r)
+        v.actuation.push_back(
+            {system.robots()[r].name, q[r].insertion_mm, q[r].rotation_rad, q[r].curvature_per_mm});
+      view.unanswered.push_back(std::move(v));
+    }
+  }
   std::cout << ccr::cli::workspaceJson(view) << "\n";
   return w.converged > 0 ? kExitConverged : kExitNotConverged;
 }

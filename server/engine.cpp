@@ -93,14 +93,6 @@ thread_local std::unordered_map<std::string, WorkspaceSlot> tl_slots;
 
 void Engine::dropWorkspace(const SystemEntry& entry) { tl_slots.erase(entry.hash); }
 
-std::optional<WarmCache::Seed> Engine::seedFor(const SystemEntry& entry,
-                                               const std::vector<Actuation>& q) const {
-  if (!cache_ || cache_->options().max_entries == 0) return std::nullopt;
-  std::optional<WarmCache::Seed> seed = cache_->nearest(entry.hash, entry.cacheKey(q));
-  if (!seed || seed->state->unknowns.size() != entry.system->unknownCount()) return std::nullopt;
-  return seed;
-}
-
 std::optional<WarmCache::Seed> Engine::coldSeedFor(const SystemEntry& entry,
                                                    const std::vector<Actuation>& q) const {
   if (!cache_ || cache_->options().max_entries == 0) return std::nullopt;

@@ -99,9 +99,6 @@ class Engine {
   /// apart, so that a stream's history never seeds a cold-equivalent answer.
   static std::string bucketOf(const SystemEntry& system, SolveMode mode);
 
-  /// The cached seed nearest q within reach, if any, from the history
-  /// bucket (counts a hit or miss; none when the cache is off).
-  std::optional<WarmCache::Seed> seedFor(const SystemEntry& system, const std::vector<Actuation>& q) const;
   /// The cached cold answer at exactly q (SolveMode::kColdEquivalent's
   /// bucket, distance 0), if any: the only seed that leaves an IK's start
   /// what a cold solve there gives (the IK's answer must not depend on the

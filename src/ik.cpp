@@ -155,7 +155,7 @@ struct IkProblem {
 /// One trust-region run from q_start (inside the limits) with `warm` (or a
 /// cold solve). Adds its counts to `out` and fills its answer.
 void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* warm, int max_iterations,
-             Workspace& ws, IkSummary& out) {
+             Workspace& ws, IkSummary& out, IkSummary* cold_start = nullptr) {
   const System& system = P.system;
   const SolveOptions& options = P.options;
   const IkOptions& ik = P.ik;
@@ -185,9 +185,20 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
     return s;
   };
   SolveSummary solved = run(q, options, warm);
-  if (!solved.converged && warm && solved.termination != Termination::kCancelled)
+  bool cold = !warm;
+  if (!solved.converged && warm && solved.termination != Termination::kCancelled) {
     solved = run(q, options, nullptr);
+    cold = true;
+  }
   PoseResult tip = tipPose(system, ws, ik.tip_robot);
+  if (cold_start && cold && solved.converged) {
+    // The start's cold equilibrium: a point a cold solve confirms.
+    cold_start->actuation = q;
+    cold_start->tip = tip;
+    cold_start->position_error_mm = (P.target.position_mm - tip.position_mm).norm();
+    cold_start->orientation_error_rad = P.orientationError(tip);
+    ws.saveState(cold_start->state);
+  }
   auto finish = [&](IkTermination termination) {
     out.termination = termination;
     out.converged = termination == IkTermination::kConverged;
@@ -466,7 +477,52 @@ bool coldAnswer(const IkProblem& P, Workspace& ws, IkSummary& s) {
 /// start's, at worst), not converged, kNotReproducible. Leaves ws holding
 /// the solve at out.actuation.
 constexpr int kColdChainRuns = 4;
-void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Workspace& ws, IkSummary& out) {
+
+/// Has the caller's cancel flag or deadline stopped the solves?
+bool stopped(const SolveOptions& o) {
+  return (o.cancel && o.cancel->load()) || (o.deadline != std::chrono::steady_clock::time_point::max() &&
+                                            std::chrono::steady_clock::now() >= o.deadline);
+}
+
+/// Puts ws at the answer's equilibrium: a warm solve from its state (a cold
+/// solve's, at that very actuation), which starts converged, so that it
+/// still runs once the deadline has passed.
+void settleAt(const IkProblem& P, Workspace& ws, IkSummary& out) {
+  if (out.actuation.empty()) return;
+  if (!out.state.valid()) {  // no equilibrium to start from: a cold solve, within the limit
+    const SolveSummary at = solve(P.system, out.actuation, P.options, ws);
+    ++out.solves;
+    out.sweeps += at.sweeps;
+    return;
+  }
+  SolveOptions unbounded = P.options;
+  unbounded.cancel = nullptr;
+  unbounded.deadline = std::chrono::steady_clock::time_point::max();
+  const SolveSummary at = solve(P.system, out.actuation, unbounded, ws, &out.state);
+  ++out.solves;
+  out.sweeps += at.sweeps;
+}
+
+/// At the time limit (or on cancel), before any answer was confirmed: the
+/// start's cold equilibrium when the first solve was cold, not converged,
+/// kCancelled (on the target: an answer); else the point reached, unconfirmed.
+void timeLimitAnswer(const IkProblem& P, Workspace& ws, IkSummary& out, const IkSummary& cold_start) {
+  if (!cold_start.actuation.empty()) {
+    const IkSummary counts = out;
+    out.actuation = cold_start.actuation;
+    out.tip = cold_start.tip;
+    out.position_error_mm = cold_start.position_error_mm;
+    out.orientation_error_rad = cold_start.orientation_error_rad;
+    out.state = cold_start.state;
+    out.converged = P.reached(out.tip);
+    out.termination = out.converged ? IkTermination::kConverged : IkTermination::kCancelled;
+    out.iterations = counts.iterations, out.solves = counts.solves, out.sweeps = counts.sweeps;
+  }
+  settleAt(P, ws, out);
+}
+
+void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Workspace& ws, IkSummary& out,
+                        const IkSummary& cold_start) {
   auto addCounts = [](IkSummary& to, const IkSummary& from) {
     to.iterations += from.iterations;
     to.solves += from.solves;
@@ -487,6 +543,17 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
     best.converged = false;  // a closest point, not an answer
     best.termination = IkTermination::kNotReproducible;
   };
+  // The start's cold equilibrium, when the first run began with one: the
+  // closest confirmed point so far (and its cold solve need not be redone).
+  const bool have_start = !cold_start.actuation.empty();
+  if (have_start) {
+    keepIfCloser(cold_start);
+    if (P.reached(cold_start.tip)) {
+      best.converged = true;  // on the target already
+      best.termination = IkTermination::kConverged;
+    }
+  }
+  bool cancelled = false;  // the time limit (or cancel) came: no more solves
   IkSummary candidate = out;
   candidate.solves = candidate.sweeps = 0;
   const bool was_converged = out.converged;
@@ -506,6 +573,18 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
         out.converged = true;
         out.termination = IkTermination::kConverged;
       }
+    } else if (have_start) {
+      // No cold equilibrium there (or the time limit came first): the
+      // start's, the confirmed point there is.
+      out.actuation = cold_start.actuation;
+      out.tip = cold_start.tip;
+      out.position_error_mm = cold_start.position_error_mm;
+      out.orientation_error_rad = cold_start.orientation_error_rad;
+      out.state = cold_start.state;
+      out.termination = stopped(P.options) ? IkTermination::kCancelled : IkTermination::kNotReproducible;
+      out.solves = counts.solves, out.sweeps = counts.sweeps;
+      settleAt(P, ws, out);
+      return;
     } else {
       out.termination = IkTermination::kNotReproducible;
       solve(P.system, out.actuation, P.options, ws, out.state.valid() ? &out.state : nullptr);
@@ -528,17 +607,25 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
   counts.solves += candidate.solves;
   counts.sweeps += candidate.sweeps;
   keepIfCloser(candidate);
+  if (!std::isfinite(candidate.position_error_mm) && stopped(P.options)) cancelled = true;
   // One local IK run from a cold equilibrium `from` at `start`, then the cold
   // check of where it ends: accepted into `best`, or kept if closer.
   enum class RunOutcome { kAccepted, kCancelled, kNotReproduced };
   auto runThenCheckCold = [&](const std::vector<Actuation>& start, const SolverState& from, IkSummary& run) {
     localIk(P, start, &from, P.ik.max_iterations, ws, run);
     addCounts(counts, run);
-    if (run.termination == IkTermination::kCancelled) return RunOutcome::kCancelled;
+    if (run.termination == IkTermination::kCancelled) {
+      cancelled = true;
+      return RunOutcome::kCancelled;
+    }
     run.solves = run.sweeps = 0;
     const bool reproduced = coldAnswer(P, ws, run);
     counts.solves += run.solves;
     counts.sweeps += run.sweeps;
+    if (!std::isfinite(run.position_error_mm) && stopped(P.options)) {
+      cancelled = true;
+      return RunOutcome::kCancelled;
+    }
     if (run.converged && reproduced) {
       best = run;
       best.converged = true;
@@ -549,13 +636,13 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
     return RunOutcome::kNotReproduced;
   };
   // The cold branch at the answer: runs warm from its cold equilibrium.
-  for (int k = 0; k < kColdChainRuns && std::isfinite(candidate.position_error_mm); ++k) {
+  for (int k = 0; k < kColdChainRuns && !cancelled && std::isfinite(candidate.position_error_mm); ++k) {
     IkSummary run;
     const SolverState from = candidate.state;
     if (runThenCheckCold(candidate.actuation, from, run) != RunOutcome::kNotReproduced) break;
     candidate = run;
   }
-  if (!best.converged && P.ik.seeds && P.ik.max_restarts > 0) {
+  if (!best.converged && !cancelled && P.ik.seeds && P.ik.max_restarts > 0) {
     // Restarts from cold equilibria at the seeds nearest the target: runs
     // that start on a branch a cold solve gives.
     std::vector<std::pair<double, const IkSeed*>> nearest;
@@ -571,7 +658,13 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
       const bool on_target = coldAnswer(P, ws, from_seed);
       counts.solves += from_seed.solves;
       counts.sweeps += from_seed.sweeps;
-      if (!std::isfinite(from_seed.position_error_mm)) continue;
+      if (!std::isfinite(from_seed.position_error_mm)) {
+        if (stopped(P.options)) {
+          cancelled = true;
+          break;
+        }
+        continue;
+      }
       if (on_target) {
         best = from_seed;
         best.converged = true;
@@ -584,7 +677,7 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
       if (runThenCheckCold(from_seed.actuation, from, run) != RunOutcome::kNotReproduced) break;
     }
   }
-  if (!best.converged) {
+  if (!best.converged && !cancelled && !have_start) {
     // The start itself, cold: reproducible by definition.
     IkSummary start;
     start.actuation = q0;
@@ -604,16 +697,16 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
     best.converged = false;
     best.termination = IkTermination::kNotReproducible;
   }
+  // Stopped before an answer was confirmed: the closest confirmed point,
+  // said to be cut short.
+  if (cancelled && !best.converged) best.termination = IkTermination::kCancelled;
   best.iterations = counts.iterations, best.solves = counts.solves, best.sweeps = counts.sweeps;
   best.jacobians = counts.jacobians, best.failed_solves = counts.failed_solves;
   best.restarts = counts.restarts, best.predicted_rejected = counts.predicted_rejected;
   out = std::move(best);
-  // ws holds the last cold solve made; put it at the answer.
-  if (!out.actuation.empty()) {
-    const SolveSummary at = solve(P.system, out.actuation, P.options, ws);
-    ++out.solves;
-    out.sweeps += at.sweeps;
-  }
+  // ws holds the last solve made; put it at the answer (whose state is the
+  // cold solve's there).
+  settleAt(P, ws, out);
 }
 
 }  // namespace
@@ -712,9 +805,9 @@ IkSummary solveIk(const System& system, const std::vector<Actuation>& q_start, c
   P.w_o = ik.orientation_weight_mm > 0.0 ? ik.orientation_weight_mm : system.sndLengthScale_mm();
   P.rows = P.with_orientation ? 6 : 3;
 
-  IkSummary out;
+  IkSummary out, cold_start;
   const std::vector<Actuation> q0 = clampToLimits(system, q_start);
-  localIk(P, q0, warm, ik.max_iterations, ws, out);
+  localIk(P, q0, warm, ik.max_iterations, ws, out, &cold_start);
   std::vector<IkSeed> own_seeds;
   const std::vector<IkSeed>* seeds = ik.seeds;
   const bool failed = !out.converged && out.termination != IkTermination::kCancelled;
@@ -777,9 +870,15 @@ IkSummary solveIk(const System& system, const std::vector<Actuation>& q_start, c
     out = std::move(best);
     ws_at_out = ws_at_best;
   }
-  if (ik.verify_cold && out.termination != IkTermination::kCancelled) {
-    reproducibleAnswer(P, q0, ws, out);
+  if (ik.verify_cold) {
+    if (out.termination != IkTermination::kCancelled)
+      reproducibleAnswer(P, q0, ws, out, cold_start);
+    else
+      timeLimitAnswer(P, ws, out, cold_start);
     ws_at_out = true;
+    // A search cut short (seeds or restarts left out) says so, whatever the
+    // run it kept had ended with.
+    if (!out.converged && stopped(options)) out.termination = IkTermination::kCancelled;
   }
   if (!ws_at_out) {
     // Already converged there: one sweep.

@@ -104,6 +104,16 @@ Plot& Plot::line(const std::string& legend, Points2 xy, Style style) {
   return *this;
 }
 
+Plot& Plot::cells(const std::string& legend, Points2 xy, std::vector<double> weights, double cell,
+                  Style style) {
+  Series s{false, legend, std::move(xy), std::move(style)};
+  s.weights = std::move(weights);
+  s.weights.resize(s.xy.size(), 1.0);
+  s.cell = cell > 0.0 ? cell : 1.0;
+  series_.push_back(std::move(s));
+  return *this;
+}
+
 std::string Plot::render(double width_px, double height_px) const {
   std::ostringstream out;
   out << "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n"
@@ -131,8 +141,8 @@ void Plot::renderInto(std::ostream& out, double x0, double y0, double w, double 
     for (const auto& p : s.xy) {
       const double y = yValue(p.second);
       if (!std::isfinite(p.first) || !std::isfinite(y)) continue;
-      xlo = std::min(xlo, p.first), xhi = std::max(xhi, p.first);
-      ylo = std::min(ylo, y), yhi = std::max(yhi, y);
+      xlo = std::min(xlo, p.first), xhi = std::max(xhi, p.first + s.cell);
+      ylo = std::min(ylo, y), yhi = std::max(yhi, s.cell > 0.0 ? yValue(p.second + s.cell) : y);
     }
   if (!(xlo <= xhi)) xlo = 0, xhi = 1;
   if (!(ylo <= yhi)) ylo = 0, yhi = 1;
@@ -205,7 +215,19 @@ void Plot::renderInto(std::ostream& out, double x0, double y0, double w, double 
   out << "<g clip-path=\"url(#" << clip << ")\">\n";
   for (const Series& s : series_) {
     const std::string dash = s.style.dashed ? " stroke-dasharray=\"6,4\"" : "";
-    if (s.is_line) {
+    if (s.cell > 0.0) {
+      out << "<g fill=\"" << escape(s.style.colour) << "\">\n";
+      for (size_t i = 0; i < s.xy.size(); ++i) {
+        const auto& p = s.xy[i];
+        const double opacity = s.style.opacity * std::clamp(s.weights[i], 0.0, 1.0);
+        if (!std::isfinite(p.first) || !std::isfinite(p.second) || !(opacity > 0.0)) continue;
+        const double X0 = px(p.first), X1 = px(p.first + s.cell);
+        const double Y0 = py(yValue(p.second + s.cell)), Y1 = py(yValue(p.second));
+        out << "<rect x=\"" << num(X0) << "\" y=\"" << num(Y0) << "\" width=\"" << num(X1 - X0)
+            << "\" height=\"" << num(Y1 - Y0) << "\" fill-opacity=\"" << num(opacity) << "\"/>\n";
+      }
+      out << "</g>\n";
+    } else if (s.is_line) {
       out << "<polyline fill=\"none\" stroke=\"" << escape(s.style.colour) << "\" stroke-width=\""
           << num(s.style.line_width) << "\" stroke-opacity=\"" << num(s.style.opacity) << "\"" << dash
           << " points=\"";
@@ -267,6 +289,10 @@ void Plot::renderInto(std::ostream& out, double x0, double y0, double w, double 
             << "\" y2=\"" << num(ey - 4) << "\" stroke=\"" << escape(s.style.colour) << "\" stroke-width=\""
             << num(s.style.line_width) << "\"" << (s.style.dashed ? " stroke-dasharray=\"6,4\"" : "")
             << "/>\n";
+      else if (s.cell > 0.0)
+        out << "<rect x=\"" << num(lx + 12) << "\" y=\"" << num(ey - 10)
+            << "\" width=\"12\" height=\"12\" fill=\"" << escape(s.style.colour) << "\" fill-opacity=\""
+            << num(0.6 * s.style.opacity) << "\"/>\n";
       else
         out << "<circle cx=\"" << num(lx + 18) << "\" cy=\"" << num(ey - 4) << "\" r=\"4\" fill=\""
             << escape(s.style.colour) << "\"/>\n";

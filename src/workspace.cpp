@@ -1,12 +1,16 @@
-// Workspace sampling with continuation along a serpentine grid path, the
-// convex hull volume, the paper's section plane, and dexterity (see
-// workspace.hpp).
+// Workspace sampling (each sample cold, or by continuation along a
+// serpentine grid path), the convex hull volume, the paper's section plane
+// and the density map of the plot, and dexterity (see workspace.hpp).
 #include "ccr/workspace.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <exception>
+#include <mutex>
+#include <thread>
 #include <unordered_map>
 
 namespace ccr {
@@ -147,17 +151,22 @@ struct ContinuationCounts {
 /// solve (from `predicted` first when given), then 2, 4, ... sub-steps, then
 /// cold. `scratch` holds the corrector's answer for the branch check (reused:
 /// no allocation once it has held a state of this system).
-bool continueTo(const System& system, const std::vector<Actuation>& q, const std::vector<Actuation>* q_from,
-                const SolverState* from, const SolveOptions& warm_options, const SolveOptions& cold_options,
-                int halvings, Workspace& ws, ContinuationCounts& counts, SolverState& scratch,
-                const SolverState* predicted = nullptr) {
+SolveSummary continueTo(const System& system, const std::vector<Actuation>& q,
+                        const std::vector<Actuation>* q_from, const SolverState* from,
+                        const SolveOptions& warm_options, const SolveOptions& cold_options, int halvings,
+                        Workspace& ws, ContinuationCounts& counts, SolverState& scratch,
+                        const SolverState* predicted = nullptr) {
+  SolveSummary last;  // of the latest solve: the answer, or the cold solve's failure
   auto run = [&](const std::vector<Actuation>& qq, const SolveOptions& o, const SolverState* warm) {
-    const SolveSummary s = solve(system, qq, o, ws, warm);
+    last = solve(system, qq, o, ws, warm);
     ++counts.solves;
-    counts.sweeps += s.sweeps;
-    return s.converged;
+    counts.sweeps += last.sweeps;
+    return last.converged;
   };
-  if (system.unknownCount() == 0) return run(q, warm_options, nullptr);  // uncoupled: one sweep, no state
+  if (system.unknownCount() == 0) {  // uncoupled: one sweep, no state
+    run(q, warm_options, nullptr);
+    return last;
+  }
   if (from && from->valid()) {
     if (predicted && run(q, warm_options, predicted)) {
       // The corrector must land near the prediction (as on the assembly
@@ -166,9 +175,9 @@ bool continueTo(const System& system, const std::vector<Actuation>& q, const std
       const double moved = (predicted->unknowns - from->unknowns).norm();
       if ((scratch.unknowns - predicted->unknowns).norm() <=
           0.5 * moved + 1e-9 * (1.0 + from->unknowns.norm()))
-        return true;
+        return last;
     }
-    if (run(q, warm_options, from)) return true;
+    if (run(q, warm_options, from)) return last;
     for (int h = 1; h <= halvings; ++h) {
       const int pieces = 1 << h;
       SolverState state = *from;
@@ -180,14 +189,32 @@ bool continueTo(const System& system, const std::vector<Actuation>& q, const std
         ok = run(q_p, warm_options, &state);
         if (ok && p < pieces) ws.saveState(state);
       }
-      if (ok) return true;
+      if (ok) return last;
     }
   }
   ++counts.cold_solves;
-  return run(q, cold_options, nullptr);
+  run(q, cold_options, nullptr);
+  return last;
+}
+
+/// Bounds and hull volume of the converged tips.
+void finishWorkspace(WorkspaceResult& result) {
+  for (const Vec3& p : result.tips_mm) {
+    if (&p == &result.tips_mm.front()) {
+      result.min_mm = result.max_mm = p;
+    } else {
+      result.min_mm = result.min_mm.cwiseMin(p);
+      result.max_mm = result.max_mm.cwiseMax(p);
+    }
+  }
+  result.hull_volume_mm3 = convexHullVolume(result.tips_mm);
 }
 
 }  // namespace
+
+const char* workspaceAnswerName(WorkspaceAnswer answer) {
+  return answer == WorkspaceAnswer::kCold ? "COLD" : "FOLLOW_PATH";
+}
 
 WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& options, const WorkspaceOptions& wo,
                                 Workspace& ws) {
@@ -198,19 +225,112 @@ WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& option
   if (wo.tip_robot < 0 || wo.tip_robot >= static_cast<int>(system.robots().size()))
     throw InvalidInput(
         {"workspace_options.tip_robot", std::to_string(wo.tip_robot) + " is not a robot index"});
+  if (wo.threads < 1) throw InvalidInput({"workspace_options.threads", "must be at least 1"});
   if (wo.warm_max_iterations < 1)
     throw InvalidInput({"workspace_options.warm_max_iterations", "must be at least 1"});
 
   const ActuationGrid grid = makeGrid(system, wo.vary, wo.samples);
   WorkspaceResult result;
+  result.answer = wo.answer;
   result.varied = grid.inputs;
   result.grid_counts = grid.counts;
   result.samples = wo.samples;
   result.tips_mm.reserve(static_cast<size_t>(std::min<long long>(wo.samples, 1 << 20)));
+  result.tip_path_positions.reserve(result.tips_mm.capacity());
+  std::vector<long long> positions = pathPositions(grid, wo.samples);
+  auto unanswered = [&](long long k, const SolveSummary& s) {
+    UnansweredSample u;
+    u.sample = k;
+    u.path_position = positions[k];
+    u.termination = s.termination;
+    u.residual_position_mm = s.residual_position_mm;
+    u.residual_orientation_rad = s.residual_orientation_rad;
+    result.unanswered.push_back(u);
+  };
+  auto answered = [&](long long k, const SolveSummary& s) {
+    ++result.converged;
+    result.flagged += s.branch_ambiguous;
+    result.tips_mm.push_back(tipPose(system, ws, wo.tip_robot).position_mm);
+    result.tip_path_positions.push_back(positions[k]);
+  };
+  if (wo.answer == WorkspaceAnswer::kCold) {
+    // Each sample on its own: the cold solve at its actuation, exactly as
+    // `ccr solve` makes it (same function, same options), so the order does
+    // not matter and no sample depends on another; hence also `threads`
+    // workspaces solving a block of samples at once, the block's outcomes
+    // then taken in sampling order (the same result for any thread count).
+    struct Outcome {
+      SolveSummary summary;
+      Vec3 tip_mm = Vec3::Zero();
+    };
+    const int threads = static_cast<int>(std::clamp<long long>(wo.threads, 1, wo.samples));
+    const long long block = std::min<long long>(wo.samples, 256LL * threads);
+    std::vector<Outcome> outcomes(static_cast<size_t>(block));
+    std::vector<Workspace> more;  // the other threads' workspaces
+    for (int t = 1; t < threads; ++t) more.emplace_back(system);
+    std::vector<std::vector<Actuation>> qs(static_cast<size_t>(threads));
+    for (long long first = 0; first < wo.samples; first += block) {
+      const long long count = std::min(block, wo.samples - first);
+      std::atomic<long long> next{0};
+      auto work = [&](int t) {
+        Workspace& w = t == 0 ? ws : more[static_cast<size_t>(t - 1)];
+        for (long long i = next++; i < count; i = next++) {
+          grid.actuationAt(system, positions[first + i], qs[static_cast<size_t>(t)]);
+          Outcome& o = outcomes[static_cast<size_t>(i)];
+          o.summary = solve(system, qs[static_cast<size_t>(t)], options, w);
+          if (o.summary.converged) o.tip_mm = tipPose(system, w, wo.tip_robot).position_mm;
+        }
+      };
+      if (threads == 1) {
+        work(0);
+      } else {
+        std::vector<std::thread> pool;
+        std::exception_ptr failure;
+        std::mutex failure_mutex;
+        for (int t = 1; t < threads; ++t)
+          pool.emplace_back([&, t] {
+            try {
+              work(t);
+            } catch (...) {
+              std::lock_guard<std::mutex> lock(failure_mutex);
+              failure = std::current_exception();
+              next = count;  // the others stop too
+            }
+          });
+        try {
+          work(0);
+        } catch (...) {
+          next = count;
+          for (std::thread& th : pool) th.join();
+          throw;
+        }
+        for (std::thread& th : pool) th.join();
+        if (failure) std::rethrow_exception(failure);
+      }
+      for (long long i = 0; i < count; ++i) {
+        const long long k = first + i;
+        const Outcome& o = outcomes[static_cast<size_t>(i)];
+        ++result.solves;
+        ++result.cold_solves;
+        result.sweeps += o.summary.sweeps;
+        if (o.summary.converged) {
+          ++result.converged;
+          result.flagged += o.summary.branch_ambiguous;
+          result.tips_mm.push_back(o.tip_mm);
+          result.tip_path_positions.push_back(positions[k]);
+        } else {
+          unanswered(k, o.summary);
+        }
+        if (wo.progress) wo.progress(k + 1, wo.samples);
+      }
+    }
+    finishWorkspace(result);
+    result.time_s = secondsSince(start);
+    return result;
+  }
   SolveOptions warm_options = options;
   warm_options.max_iterations = std::min(options.max_iterations, wo.warm_max_iterations);
 
-  std::vector<long long> positions = pathPositions(grid, wo.samples);
   ContinuationCounts counts;
   // The last three converged samples, newest first, and how many of them
   // (history) follow each other by the same step along the path: the
@@ -281,11 +401,10 @@ WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& option
         predicted.unknowns = 2.0 * s_hist[0].unknowns - s_hist[1].unknowns;
       prediction = &predicted;
     }
-    const bool ok = continueTo(system, q, history > 0 ? &q_hist[0] : nullptr, &s_hist[0], warm_options,
-                               options, wo.max_substep_halvings, ws, counts, scratch, prediction);
-    if (ok) {
-      ++result.converged;
-      result.tips_mm.push_back(tipPose(system, ws, wo.tip_robot).position_mm);
+    const SolveSummary s = continueTo(system, q, history > 0 ? &q_hist[0] : nullptr, &s_hist[0], warm_options,
+                                      options, wo.max_substep_halvings, ws, counts, scratch, prediction);
+    if (s.converged) {
+      answered(k, s);
       std::swap(q_hist[2], q_hist[1]);
       std::swap(q_hist[1], q_hist[0]);
       std::swap(s_hist[2], s_hist[1]);
@@ -298,24 +417,17 @@ WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& option
         row_current[column] = s_hist[0];
         have_current[column] = 1;
       }
-    } else if (history > 0) {
-      history = 1;  // no extrapolation across a failure; continue from the last converged
+    } else {
+      unanswered(k, s);
+      if (history > 0) history = 1;  // no extrapolation across a failure; continue from the last converged
     }
     if (wo.progress) wo.progress(k + 1, wo.samples);
-  }
-  for (const Vec3& p : result.tips_mm) {
-    if (&p == &result.tips_mm.front()) {
-      result.min_mm = result.max_mm = p;
-    } else {
-      result.min_mm = result.min_mm.cwiseMin(p);
-      result.max_mm = result.max_mm.cwiseMax(p);
-    }
   }
   result.solves = counts.solves;
   result.cold_solves = counts.cold_solves;
   result.substeps = counts.substeps;
   result.sweeps = counts.sweeps;
-  result.hull_volume_mm3 = convexHullVolume(result.tips_mm);
+  finishWorkspace(result);
   result.time_s = secondsSince(start);
   return result;
 }
@@ -341,9 +453,16 @@ std::vector<IkSeed> buildIkSeeds(const System& system, const SolveOptions& optio
   ContinuationCounts counts;
   SolverState scratch;
   for (long long k : pathPositions(grid, samples)) {
+    // Cut short by the caller's cancel or deadline: the seeds so far (each
+    // further solve would return at once, but hundreds of them add up).
+    if ((options.cancel && options.cancel->load()) ||
+        (options.deadline != std::chrono::steady_clock::time_point::max() &&
+         std::chrono::steady_clock::now() >= options.deadline))
+      break;
     std::vector<Actuation> q = grid.actuationAt(system, k);
     if (!continueTo(system, q, last_state.valid() ? &last_q : nullptr, &last_state, warm_options, options, 3,
-                    ws, counts, scratch))
+                    ws, counts, scratch)
+             .converged)
       continue;
     IkSeed seed;
     seed.state = ws.state();
@@ -575,6 +694,76 @@ std::vector<std::pair<double, double>> sectionPoints(const SectionPlane& plane,
   return out;
 }
 
+DensityMap densityMap(const std::vector<std::pair<double, double>>& points, int cells_across) {
+  DensityMap map;
+  if (points.empty()) return map;
+  double xlo = INFINITY, xhi = -INFINITY, ylo = INFINITY, yhi = -INFINITY;
+  for (const auto& [x, y] : points) {
+    xlo = std::min(xlo, x), xhi = std::max(xhi, x);
+    ylo = std::min(ylo, y), yhi = std::max(yhi, y);
+  }
+  const double span = std::max(xhi - xlo, yhi - ylo);
+  cells_across = std::max(1, cells_across);
+  map.cell = span > 0.0 ? span / cells_across : 1.0;
+  map.x0 = xlo, map.y0 = ylo;
+  // One more cell than the span needs, so that the largest point falls inside.
+  map.nx = std::min(cells_across, static_cast<int>((xhi - xlo) / map.cell)) + 1;
+  map.ny = std::min(cells_across, static_cast<int>((yhi - ylo) / map.cell)) + 1;
+  map.counts.assign(static_cast<size_t>(map.nx) * map.ny, 0);
+  for (const auto& [x, y] : points) {
+    const int ix = std::clamp(static_cast<int>((x - xlo) / map.cell), 0, map.nx - 1);
+    const int iy = std::clamp(static_cast<int>((y - ylo) / map.cell), 0, map.ny - 1);
+    ++map.counts[static_cast<size_t>(ix + map.nx * iy)];
+  }
+  return map;
+}
+
+std::vector<std::vector<std::pair<double, double>>> occupiedOutline(const DensityMap& map) {
+  // Directed cell edges with the occupied cell on their left, between
+  // lattice corners (i, j), key i + (nx + 1) j; chained end to start.
+  struct Edge {
+    long long from, to;
+  };
+  const long long stride = map.nx + 1;
+  auto corner = [&](int i, int j) { return i + stride * j; };
+  std::vector<Edge> edges;
+  for (int iy = 0; iy < map.ny; ++iy)
+    for (int ix = 0; ix < map.nx; ++ix) {
+      if (map.at(ix, iy) == 0) continue;
+      if (map.at(ix, iy - 1) == 0) edges.push_back({corner(ix, iy), corner(ix + 1, iy)});
+      if (map.at(ix + 1, iy) == 0) edges.push_back({corner(ix + 1, iy), corner(ix + 1, iy + 1)});
+      if (map.at(ix, iy + 1) == 0) edges.push_back({corner(ix + 1, iy + 1), corner(ix, iy + 1)});
+      if (map.at(ix - 1, iy) == 0) edges.push_back({corner(ix, iy + 1), corner(ix, iy)});
+    }
+  std::unordered_multimap<long long, size_t> starting;
+  for (size_t e = 0; e < edges.size(); ++e) starting.emplace(edges[e].from, e);
+  std::vector<char> used(edges.size(), 0);
+  auto point = [&](long long key) {
+    return std::pair<double, double>(map.x0 + map.cell * static_cast<double>(key % stride),
+                                     map.y0 + map.cell * static_cast<double>(key / stride));
+  };
+  std::vector<std::vector<std::pair<double, double>>> outline;
+  for (size_t first = 0; first < edges.size(); ++first) {
+    if (used[first]) continue;
+    std::vector<std::pair<double, double>> line{point(edges[first].from)};
+    for (size_t e = first;;) {
+      used[e] = 1;
+      line.push_back(point(edges[e].to));
+      size_t next = edges.size();
+      const auto range = starting.equal_range(edges[e].to);
+      for (auto it = range.first; it != range.second; ++it)
+        if (!used[it->second]) {
+          next = it->second;
+          break;
+        }
+      if (next == edges.size()) break;
+      e = next;
+    }
+    outline.push_back(std::move(line));
+  }
+  return outline;
+}
+
 // ---------------------------------------------------------------- dexterity
 
 std::pair<Vec3, double> enclosingCone(const std::vector<Vec3>& directions) {
@@ -676,7 +865,8 @@ DexterityResult sampleDexterity(const System& system, const std::vector<Actuatio
     warm_options.max_iterations = std::min(options.max_iterations, 30);
     SolverState scratch;
     bool ok = continueTo(system, q, last_state.valid() ? &last_q : nullptr, &last_state, warm_options,
-                         options, 3, ws, counts, scratch);
+                         options, 3, ws, counts, scratch)
+                  .converged;
     if (ok) {
       const SolverState moved = ws.state();
       const IkSummary s = solveIk(system, q, target, options, ik, ws, &moved);

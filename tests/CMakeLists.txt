@@ -92,6 +92,10 @@ if(CCR_BUILD_BENCHMARKS)
   add_test(NAME PathStudy.RevoluteShortRun COMMAND ccr_path_study --kind revolute --draws 30 --seed 7)
   add_test(NAME PathStudy.ThreeRobotsShortRun COMMAND ccr_path_study --kind three-robots --draws 8 --seed 7)
   add_test(NAME PathStudy.ComanipulationShortRun COMMAND ccr_path_study --kind comanipulation --draws 8 --seed 7)
+  # Workspace sampling's cost and answers (issue 19, item 5): run by hand.
+  add_executable(ccr_workspace_study ${CMAKE_CURRENT_SOURCE_DIR}/study/workspace_study.cpp)
+  target_link_libraries(ccr_workspace_study PRIVATE ccr_io ccr_model)
+  target_compile_definitions(ccr_workspace_study PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
 endif()
 
 # Deployment: the installed tree used by a separate project (find_package(ccr)

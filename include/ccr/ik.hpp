@@ -103,7 +103,12 @@ enum class IkTermination {
   kUnreachable,        ///< a constrained stationary point: the closest point reached
   kMaxIterations,      ///< iteration cap before either
   kStartNotConverged,  ///< no converged solve at the (clamped) start actuation
-  kCancelled,          ///< SolveOptions::cancel or deadline
+  /// SolveOptions::cancel or deadline came before an answer was confirmed
+  /// (IkOptions::verify_cold): the actuation is then the closest point a
+  /// cold solve confirmed by then (the start's, when the first solve was
+  /// cold), with that solve's tip and errors; only when not even that one
+  /// finished, the point reached, unconfirmed.
+  kCancelled,
   /// Every answer found lies on an equilibrium that a cold solve at its
   /// actuation does not reach (IkOptions::verify_cold): the closest point a
   /// cold solve confirms is returned instead.

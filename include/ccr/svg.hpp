@@ -37,6 +37,11 @@ class Plot {
   Plot& points(const std::string& legend, Points2 xy, Style style = {});
   /// A polyline series.
   Plot& line(const std::string& legend, Points2 xy, Style style = {});
+  /// A density series: squares of side `cell` (data units) with lower-left
+  /// corners xy, filled with the style's colour at opacity
+  /// style.opacity * weights[i] (weights in [0, 1]).
+  Plot& cells(const std::string& legend, Points2 xy, std::vector<double> weights, double cell,
+              Style style = {});
 
   /// The plot as a standalone SVG document.
   std::string render(double width_px = 640, double height_px = 480) const;
@@ -49,6 +54,8 @@ class Plot {
     std::string legend;
     Points2 xy;
     Style style;
+    std::vector<double> weights;  ///< cells only
+    double cell = 0.0;            ///< > 0: a density series
   };
   std::string title_, x_label_, y_label_;
   bool log_y_ = false, equal_aspect_ = false;

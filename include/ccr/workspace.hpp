@@ -2,20 +2,35 @@
 // `ccr workspace`).
 //
 // Workspace: the tip positions over a structured grid of the actuation inside
-// its limits. The grid is walked as a serpentine (boustrophedon) path, so
-// consecutive samples differ in one input by one grid step, and each sample
-// is a warm solve from its predecessor's equilibrium: continuation along the
-// sampling path, which keeps the closed chain on one branch (model.md Sec. 9).
-// The warm solve starts at a prediction of the sample's unknowns from its
-// neighbours: when every grid point is sampled, the previous row's state at
-// the same column plus the difference between the two rows extrapolated
-// along the row; else extrapolation along the row. On the paper's CCR that
-// start is mostly within the tolerance already (1.5 sweeps per sample). A
-// corrector that lands more than half the predicted move away from the
-// prediction is redone from the predecessor itself (it may have changed
-// branch). A sample whose warm solve fails is retried in sub-steps from the
-// last converged sample, then cold; if that fails too it is counted as not
-// converged and left out of the tips.
+// its limits, walked as a serpentine (boustrophedon) path. Which equilibrium
+// a sample gives is WorkspaceOptions::answer:
+//
+// - kCold (the default, issue 19): every sample is the cold solve at its
+//   actuation, the very call `ccr solve` and the Solve RPC make there, so a
+//   sample's tip is the one they give (to the last bit: a cold solve does
+//   not depend on what the workspace solved before), whatever the sampling
+//   order, the step or the other samples. The cold solve's fallbacks
+//   (solver_fallbacks.cpp) leave next to no sample without an answer; one
+//   that has none is reported (WorkspaceResult::unanswered, with the
+//   smallest residual any strategy reached), never dropped silently.
+//   A warm start from a neighbour was not kept even where a cheap check
+//   accepts it: a warm move can stay on a branch the cold path at that
+//   actuation leaves by a fold (README, "One answer per question"), and no
+//   check short of the cold solve tells.
+//
+// - kFollowPath: continuation along the sampling path, which keeps the
+//   closed chain on the branch of the first sample (model.md Sec. 9): the
+//   equilibria a robot moved along that path passes, not the cold ones. The
+//   warm solve starts at a prediction of the sample's unknowns from its
+//   neighbours: when every grid point is sampled, the previous row's state
+//   at the same column plus the difference between the two rows
+//   extrapolated along the row; else extrapolation along the row. On the
+//   paper's CCR that start is mostly within the tolerance already (1.5
+//   sweeps per sample). A corrector that lands more than half the predicted
+//   move away from the prediction is redone from the predecessor itself (it
+//   may have changed branch). A sample whose warm solve fails is retried in
+//   sub-steps from the last converged sample, then cold; if that fails too
+//   it is reported in `unanswered`.
 //
 // Dexterity: at a fixed tip position, the tip directions reached while the
 // redundant inputs (by default every input of the robots other than the tip
@@ -63,20 +78,44 @@ std::vector<long long> pathPositions(const ActuationGrid& grid, long long sample
 
 // ---------------------------------------------------------------- workspace
 
+/// Which equilibrium a workspace sample gives (see the top of this file).
+enum class WorkspaceAnswer {
+  kCold,        ///< the cold solve's at the sample's actuation (what `ccr solve` gives)
+  kFollowPath,  ///< continuation from the neighbour along the sampling path
+};
+
+/// "COLD" / "FOLLOW_PATH".
+const char* workspaceAnswerName(WorkspaceAnswer answer);
+
 struct WorkspaceOptions {
   /// Samples taken: exactly this many (1 .. kMaxWorkspaceSamples).
   long long samples = 1000;
+  /// Which equilibrium each sample gives.
+  WorkspaceAnswer answer = WorkspaceAnswer::kCold;
+  /// kCold: samples solved at once, each thread with a workspace of its own
+  /// (the result is the same for any count; progress is reported from the
+  /// calling thread). The server keeps 1: its workers are its parallelism.
+  int threads = 1;
   /// Whose tip (robot index).
   int tip_robot = 0;
   /// Inputs to vary; empty: every input whose limits have lo < hi.
   std::vector<ActuationRef> vary;
   /// Called after each sample with (done, total); for progress bars.
   std::function<void(long long, long long)> progress;
-  /// Warm solves per sample stop after this many LM iterations (a neighbour
-  /// converges in a handful; more means it lost the branch).
+  /// kFollowPath: warm solves per sample stop after this many LM iterations
+  /// (a neighbour converges in a handful; more means it lost the branch).
   int warm_max_iterations = 30;
-  /// Sub-steps (halvings) tried from the last converged sample before a cold solve.
+  /// kFollowPath: sub-steps (halvings) tried from the last converged sample before a cold solve.
   int max_substep_halvings = 3;
+};
+
+/// A sample without an equilibrium: where, and how close the solve came.
+struct UnansweredSample {
+  long long sample = 0;         ///< index in sampling order (0 .. samples - 1)
+  long long path_position = 0;  ///< its grid path position (ActuationGrid::actuationAt)
+  Termination termination = Termination::kMaxIterations;
+  double residual_position_mm = 0.0;  ///< the smallest reached (SolveSummary)
+  double residual_orientation_rad = 0.0;
 };
 
 inline constexpr long long kMaxWorkspaceSamples = 10000000;
@@ -84,9 +123,18 @@ inline constexpr long long kMaxWorkspaceSamples = 10000000;
 struct WorkspaceResult {
   long long samples = 0;    ///< taken
   long long converged = 0;  ///< of which converged; samples - converged did not
+  WorkspaceAnswer answer = WorkspaceAnswer::kCold;
   std::vector<ActuationRef> varied;
   std::vector<int> grid_counts;
   std::vector<Vec3> tips_mm;  ///< converged tips, in path order
+  /// Per tip, its grid path position: the actuation is
+  /// makeGrid(system, varied, samples).actuationAt(system, tip_path_positions[i]).
+  std::vector<long long> tip_path_positions;
+  /// Every sample that did not converge (samples - converged of them).
+  std::vector<UnansweredSample> unanswered;
+  /// Converged samples whose solve was branch_ambiguous (kCold: the cold
+  /// path crossed a fold or needed a fallback, as `ccr solve` flags it).
+  long long flagged = 0;
   Vec3 min_mm = Vec3::Constant(NAN), max_mm = Vec3::Constant(NAN);
   double hull_volume_mm3 = 0.0;                                     ///< volume of the convex hull of tips_mm
   long long solves = 0, cold_solves = 0, substeps = 0, sweeps = 0;  ///< what continuation cost
@@ -140,6 +188,27 @@ SectionPlane midPlane(const System& system);
 std::vector<std::pair<double, double>> sectionPoints(const SectionPlane& plane,
                                                      const std::vector<Vec3>& points,
                                                      double half_width_mm = -1.0);
+
+/// Counts of points in the square cells of a plane (the reachable region's
+/// density, for the plot).
+struct DensityMap {
+  double x0 = 0.0, y0 = 0.0;  ///< lower-left corner of cell (0, 0)
+  double cell = 1.0;          ///< cell side (the points' units)
+  int nx = 0, ny = 0;
+  std::vector<int> counts;  ///< nx * ny, cell (ix, iy) at ix + nx * iy
+  int at(int ix, int iy) const {
+    return ix < 0 || iy < 0 || ix >= nx || iy >= ny ? 0 : counts[static_cast<size_t>(ix + nx * iy)];
+  }
+};
+
+/// The points' counts in square cells, `cells_across` (>= 1) of them along
+/// the longer side of the points' bounding box; empty map for no point.
+DensityMap densityMap(const std::vector<std::pair<double, double>>& points, int cells_across);
+
+/// The outline of the occupied cells: every cell edge with a point on one
+/// side and none on the other, chained into polylines (closed ones end
+/// where they start).
+std::vector<std::vector<std::pair<double, double>>> occupiedOutline(const DensityMap& map);
 
 // ---------------------------------------------------------------- dexterity
 

@@ -301,6 +301,50 @@ TEST_F(AnalysisCli, IkUnreachableTargetExits3WithTheClosestPoint) {
   EXPECT_LE(field(operative, "insertion_mm").number_value(), 140.0);
 }
 
+TEST_F(AnalysisCli, IkAtItsTimeLimitAnswersWithAPointASolveConfirms) {
+  // Issue 19, item 3: cut short by --time-limit-ms, the answer is the
+  // closest point a cold solve confirmed by then (the start's, or the end
+  // of the first run's once its cold check is in), CANCELLED, exit 3: `ccr
+  // solve` at the printed actuation gives the printed tip.
+  const std::string case_path = write("limits.json", paperWithLimits());
+  // Unreachable: a far target's search (a run, 729 restart seeds, 6
+  // restarts) takes over a second; the sanitizers' build is ten times slower.
+  const std::string limit_ms = sanitizerBuild() ? "150" : "15";
+  const ProcessRun r =
+      run({"ik", case_path, "--target-position-mm", "0,0,2000", "--time-limit-ms", limit_ms});
+  EXPECT_EQ(r.exit_status, 3) << r.err << r.out;
+  const Struct s = parse(r.out);
+  EXPECT_FALSE(field(s, "converged").bool_value());
+  EXPECT_EQ(field(s, "termination").string_value(), "CANCELLED");
+  ccr::CaseSpec spec = ccr::loadCaseFile(case_path);
+  const Struct& actuation = field(s, "actuation").struct_value();
+  for (ccr::RobotSpec& robot : spec.robots) {
+    const Struct& a = field(actuation, robot.name).struct_value();
+    robot.actuation.insertion_mm = field(a, "insertion_mm").number_value();
+    robot.actuation.rotation_rad = field(a, "rotation_rad").number_value();
+    robot.actuation.curvature_per_mm = field(a, "curvature_per_mm").number_value();
+  }
+  const ProcessRun solved = run({"solve", write("answer.json", ccr::caseToJson(spec))});
+  ASSERT_EQ(solved.exit_status, 0) << solved.err;
+  const Struct result = parse(solved.out);
+  const auto& robots = field(result, "robots").list_value().values();
+  ASSERT_FALSE(robots.empty());
+  const std::vector<double> p =
+      numbers(field(field(robots[0].struct_value(), "tip").struct_value(), "position_mm"));
+  const std::vector<double> tip = numbers(field(s, "tip_position_mm"));
+  ASSERT_EQ(p.size(), 3u);
+  ASSERT_EQ(tip.size(), 3u);
+  for (int i = 0; i < 3; ++i) EXPECT_NEAR(p[i], tip[i], 1e-6) << i;
+  const double error = std::hypot(0 - tip[0], 0 - tip[1], 2000 - tip[2]);
+  EXPECT_NEAR(field(s, "position_error_mm").number_value(), error, 1e-9);
+  // Without the limit the same search goes on well past it.
+  const ProcessRun unlimited = run({"ik", case_path, "--target-position-mm", "0,0,2000"});
+  const Struct u = parse(unlimited.out);
+  EXPECT_EQ(field(u, "termination").string_value(), "UNREACHABLE");
+  EXPECT_GT(field(u, "time_us").number_value(), 1e3 * std::stod(limit_ms));
+  expectBad({"ik", case_path, "--target-position-mm", "0,0,100", "--time-limit-ms", "0"}, "--time-limit-ms");
+}
+
 TEST_F(AnalysisCli, IkBadInputNamesTheFlagOrField) {
   const std::string case_path = write("limits.json", paperWithLimits());
   expectBad({"ik", case_path, "--target-position-mm", "0,0,100", "--free", "operative.twist"}, "--free");
@@ -355,6 +399,52 @@ TEST_F(AnalysisCli, WorkspaceCountsCsvAndSvg) {
   EXPECT_NE(doc.find("operative alone"), std::string::npos);
   EXPECT_NE(doc.find("cooperative (CCR)"), std::string::npos);
   EXPECT_NE(doc.find("x (mm)"), std::string::npos);
+}
+
+TEST_F(AnalysisCli, WorkspaceDefaultCallAnswersEverySampleColdOrListsIt) {
+  // Issue 19, item 5: every input free, the case's default limits. Each
+  // sample is a cold solve (any thread count: the same tips); a sample
+  // without an equilibrium is listed with its residual and actuation.
+  const int samples = sanitizerBuild() ? 8 : 60;
+  const std::string one = (dir_ / "one.csv").string(), two = (dir_ / "two.csv").string();
+  const std::string svg = (dir_ / "region.svg").string();
+  const ProcessRun r = run({"workspace", kPaper, "--samples", std::to_string(samples), "--threads", "1",
+                            "--csv", one, "--svg", svg});
+  ASSERT_EQ(r.exit_status, 0) << r.err;
+  const Struct w = parse(r.out);
+  EXPECT_EQ(field(w, "samples").number_value(), samples);
+  EXPECT_EQ(field(w, "cold_solves").number_value(), samples);
+  EXPECT_EQ(field(w, "grid").struct_value().fields_size(), 6);
+  EXPECT_EQ(w.fields().count("answer"), 0u);  // the default: cold
+  const double missing = field(w, "not_converged").number_value();
+  if (missing > 0) {
+    const auto& list = field(w, "unanswered").list_value().values();
+    ASSERT_EQ(static_cast<double>(list.size()), missing);
+    for (const Value& u : list) {
+      EXPECT_GT(field(u.struct_value(), "residual_position_mm").number_value(), 0.0);
+      EXPECT_EQ(field(u.struct_value(), "actuation").struct_value().fields_size(), 2);
+    }
+  } else {
+    EXPECT_EQ(w.fields().count("unanswered"), 0u);
+  }
+  const ProcessRun r2 =
+      run({"workspace", kPaper, "--samples", std::to_string(samples), "--threads", "2", "--csv", two});
+  ASSERT_EQ(r2.exit_status, 0) << r2.err;
+  EXPECT_EQ(slurp(one), slurp(two));
+  // The plot: a density of cells and their outline, not only points.
+  expectSvg(svg);
+  const std::string doc = slurp(svg);
+  EXPECT_NE(doc.find("samples per cell"), std::string::npos);
+  EXPECT_NE(doc.find("fill-opacity"), std::string::npos);
+  EXPECT_NE(doc.find("<rect x="), std::string::npos);
+  EXPECT_NE(doc.find("outline"), std::string::npos);
+  EXPECT_NE(doc.find("<polyline"), std::string::npos);
+  // Continuation instead, on request, says so.
+  const ProcessRun follow = run({"workspace", kPaper, "--samples", "8", "--answer", "follow-path"});
+  ASSERT_EQ(follow.exit_status, 0) << follow.err;
+  EXPECT_EQ(field(parse(follow.out), "answer").string_value(), "FOLLOW_PATH");
+  expectBad({"workspace", kPaper, "--answer", "warm"}, "--answer");
+  expectBad({"workspace", kPaper, "--threads", "0"}, "--threads");
 }
 
 TEST_F(AnalysisCli, WorkspaceOfTheCcrIsWiderThanOfOneCatheter) {

@@ -5,7 +5,7 @@
 // assembly path and its fallbacks) and by a reference, counted by outcome.
 //
 //   build/tests/ccr_path_study [--kind K|all] [--draws N] [--seed S]
-//                              [--against world|fine-path] [--list]
+//                              [--against world|fine-path] [--list] [--draw D]
 //
 // --against world (default): the independent world-frame solver of
 // tests/reference (its own formulation and integrator, 20 equal path steps
@@ -13,10 +13,15 @@
 // 512 equal steps on the full grid with a tight corrector (the README's
 // original study of the paper pair). One JSON line per kind. --list prints
 // every draw where ccr did not converge or did not end where the reference
-// ends, by index, for a test to rebuild with study::drawCase.
+// ends, by index, for a test to rebuild with study::drawCase. --draw D:
+// that draw alone in detail (ccr's default and 512-step paths, the reference
+// with 20 to 640 steps: tips, energies, where det J changed sign).
 //
 // The counts: both converged on the same equilibrium (operative tip within
-// kSameMm), elsewhere flagged / unflagged (the case that must not happen),
+// kSameMm; where the 20-step reference disagrees or fails, it is run again
+// with 160 and 640 steps, and agreement of both counts as the same
+// equilibrium, "same_refined"), elsewhere flagged / unflagged (the case that
+// must not happen),
 // ccr failed where the reference converged (must not happen either), the
 // reference failed and ccr converged (flagged or not), both failed; and how
 // ccr's answers were reached (SolveSummary::path_outcome).
@@ -47,6 +52,7 @@ struct Counts {
   int draws = 0;
   int same = 0;
   int same_flagged = 0;
+  int same_refined = 0;  ///< of `same`: only once the reference took 160 and 640 steps
   int elsewhere_flagged = 0;
   int elsewhere_unflagged = 0;
   int ccr_failed = 0;  ///< the reference converged, ccr did not
@@ -63,6 +69,19 @@ void printActuation(const ccr::CaseSpec& spec) {
   for (const ccr::RobotSpec& r : spec.robots)
     std::printf(" {%.17g, %.17g, %.17g}", r.actuation.insertion_mm, r.actuation.rotation_rad,
                 r.actuation.curvature_per_mm);
+}
+
+/// Where the 20-step reference and ccr disagree: does the reference with
+/// 8 and 32 times finer equal steps (160, 640) end where ccr does? Both
+/// must, so that a path that changes its mind with the step does not count.
+bool refinedReferenceAgrees(const ccr::CaseSpec& spec, const ccr::Vec3& ccr_tip_mm) {
+  for (int steps : {160, 640}) {
+    ccr::reference::ReferenceOptions ro;
+    ro.path_steps = steps;
+    const ccr::reference::ReferenceResult r = ccr::reference::solveReference(spec, ro);
+    if (!r.converged || (r.tip_position_mm[0] - ccr_tip_mm).norm() >= kSameMm) return false;
+  }
+  return true;
 }
 
 Counts runKind(DrawKind kind, unsigned seed, int draws, bool against_world, bool list) {
@@ -93,7 +112,13 @@ Counts runKind(DrawKind kind, unsigned seed, int draws, bool against_world, bool
     n.ccr_worst_us = std::max(n.ccr_worst_us, s.solve_time_us);
     if (s.converged) ++n.outcome[static_cast<int>(s.path_outcome)];
     const char* note = nullptr;
-    if (!reference_converged) {
+    if (!reference_converged && s.converged && against_world && refinedReferenceAgrees(spec, got)) {
+      // The 20-step reference failed at a fold finer steps pass, to ccr's answer.
+      ++n.same;
+      ++n.same_refined;
+      if (s.branch_ambiguous) ++n.same_flagged;
+      note = "same after refining the reference";
+    } else if (!reference_converged) {
       if (!s.converged)
         ++n.both_failed;
       else if (s.branch_ambiguous)
@@ -109,6 +134,13 @@ Counts runKind(DrawKind kind, unsigned seed, int draws, bool against_world, bool
     } else if ((got - expected).norm() < kSameMm) {
       ++n.same;
       if (s.branch_ambiguous) ++n.same_flagged;
+    } else if (against_world && refinedReferenceAgrees(spec, got)) {
+      // The 20-step reference stepped over a fold that finer equal steps
+      // resolve; they end where ccr does (README: which side is right).
+      ++n.same;
+      ++n.same_refined;
+      if (s.branch_ambiguous) ++n.same_flagged;
+      note = "same after refining the reference";
     } else if (s.branch_ambiguous) {
       ++n.elsewhere_flagged;
       note = "elsewhere, flagged";
@@ -126,10 +158,51 @@ Counts runKind(DrawKind kind, unsigned seed, int draws, bool against_world, bool
   return n;
 }
 
+/// One draw in detail, to decide which side of a disagreement is right: ccr
+/// (the default path, and its own 512-step path), and the reference with
+/// 20 to 640 equal steps, each with its tip, energy and residual, and where
+/// the reference saw det J change sign.
+void diagnose(DrawKind kind, unsigned seed, int k) {
+  const ccr::CaseSpec spec = ccr::study::drawCase(kind, seed, k);
+  const ccr::System system = ccr::System::build(spec);
+  ccr::Workspace ws(system);
+  const std::vector<ccr::Actuation> q = system.nominalActuation();
+  std::printf("%s draw %d:", ccr::study::drawKindName(kind), k);
+  printActuation(spec);
+  std::printf("\n");
+  for (int fine = 0; fine < 2; ++fine) {
+    const ccr::SolveOptions o = fine ? ccr::referencePathOptions(spec.solver) : spec.solver;
+    const ccr::SolveSummary s = ccr::solve(system, q, o, ws);
+    const ccr::Vec3 tip = ccr::tipPose(system, ws, 0).position_mm;
+    const ccr::Solution full = ccr::extractSolution(system, q, o, ws, 0);
+    std::printf("  ccr %-14s tip (%.4f, %.4f, %.4f) mm, energy %.6g N mm, %s, %d path steps%s%s\n",
+                fine ? "512 steps" : "default", tip.x(), tip.y(), tip.z(), full.summary.elastic_energy_nmm,
+                s.converged ? "converged" : "NOT converged", s.continuation_steps,
+                s.branch_ambiguous ? ", branch ambiguous" : "",
+                s.branch_ambiguous ? (" at t = " + std::to_string(s.ambiguous_at_t)).c_str() : "");
+  }
+  for (int steps : {20, 40, 80, 160, 320, 640}) {
+    ccr::reference::ReferenceOptions ro;
+    ro.path_steps = steps;
+    const ccr::reference::ReferenceResult r = ccr::reference::solveReference(spec, ro);
+    std::printf("  reference %3d steps: ", steps);
+    if (!r.converged) {
+      std::printf("NOT converged (residual %.3g)\n", r.max_residual);
+      continue;
+    }
+    const ccr::Vec3& tip = r.tip_position_mm[0];
+    std::printf("tip (%.4f, %.4f, %.4f) mm, energy %.6g N mm, residual %.2g, det J sign changes at t =",
+                tip.x(), tip.y(), tip.z(), r.elastic_energy_nmm, r.max_residual);
+    for (double t : r.jacobian_sign_change_t) std::printf(" %.4f", t);
+    std::printf("\n");
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   int draws = 3000;
+  int only_draw = -1;
   unsigned seed = 7;
   bool list = false, against_world = true;
   std::vector<DrawKind> kinds;
@@ -138,7 +211,7 @@ int main(int argc, char** argv) {
   auto usage = [&]() {
     std::fprintf(stderr,
                  "usage: %s [--kind paper-weld|revolute|weld-interior|three-robots|comanipulation|all] "
-                 "[--draws N] [--seed S] [--against world|fine-path] [--list]\n",
+                 "[--draws N] [--seed S] [--against world|fine-path] [--list] [--draw D]\n",
                  argv[0]);
     return 2;
   };
@@ -147,6 +220,8 @@ int main(int argc, char** argv) {
       draws = std::atoi(argv[++i]);
     } else if (!std::strcmp(argv[i], "--seed") && i + 1 < argc) {
       seed = static_cast<unsigned>(std::strtoul(argv[++i], nullptr, 10));
+    } else if (!std::strcmp(argv[i], "--draw") && i + 1 < argc) {
+      only_draw = std::atoi(argv[++i]);
     } else if (!std::strcmp(argv[i], "--list")) {
       list = true;
     } else if (!std::strcmp(argv[i], "--against") && i + 1 < argc) {
@@ -171,6 +246,10 @@ int main(int argc, char** argv) {
     return 2;
   }
   if (kinds.empty()) kinds.assign(std::begin(all), std::end(all));
+  if (only_draw >= 0) {
+    for (DrawKind kind : kinds) diagnose(kind, seed, only_draw);
+    return 0;
+  }
 
   int bad = 0;
   for (DrawKind kind : kinds) {
@@ -178,14 +257,14 @@ int main(int argc, char** argv) {
     bad += n.ccr_failed + n.elsewhere_unflagged;
     std::printf(
         "{\"kind\": \"%s\", \"against\": \"%s\", \"seed\": %u, \"draws\": %d, \"same\": %d, "
-        "\"same_flagged\": %d, "
+        "\"same_flagged\": %d, \"same_refined\": %d, "
         "\"elsewhere_flagged\": %d, \"elsewhere_unflagged\": %d, \"ccr_failed\": %d, \"reference_failed\": "
         "%d, "
         "\"only_ccr_flagged\": %d, \"only_ccr_unflagged\": %d, \"both_failed\": %d, "
         "\"regular\": %d, \"fold_followed\": %d, \"alternate_path\": %d, \"restart\": %d, "
         "\"ccr_mean_us\": %.1f, \"ccr_worst_us\": %.1f, \"reference_s\": %.1f}\n",
         ccr::study::drawKindName(kind), against_world ? "world" : "fine-path", seed, n.draws, n.same,
-        n.same_flagged, n.elsewhere_flagged, n.elsewhere_unflagged, n.ccr_failed,
+        n.same_flagged, n.same_refined, n.elsewhere_flagged, n.elsewhere_unflagged, n.ccr_failed,
         n.only_ccr_flagged + n.only_ccr_unflagged + n.both_failed, n.only_ccr_flagged, n.only_ccr_unflagged,
         n.both_failed, n.outcome[0], n.outcome[1], n.outcome[2], n.outcome[3], n.ccr_time_us / n.draws,
         n.ccr_worst_us, n.reference_time_s);

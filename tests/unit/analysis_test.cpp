@@ -587,6 +587,7 @@ TEST(Workspace, FailedSamplesInThePreviousRowDoNotBreakTheRowPredictor) {
   const System system = System::build(spec);
   Workspace ws(system);
   WorkspaceOptions wo;
+  wo.answer = WorkspaceAnswer::kFollowPath;  // the row predictor is continuation's
   wo.samples = 20;
   wo.vary = parseActuationList(system, "operative.insertion_mm,operative.rotation_rad", "vary");
   const WorkspaceResult w = sampleWorkspace(system, spec.solver, wo, ws);
@@ -594,6 +595,13 @@ TEST(Workspace, FailedSamplesInThePreviousRowDoNotBreakTheRowPredictor) {
   EXPECT_LT(w.converged, w.samples);  // the grid has the failures this is about
   EXPECT_GT(w.converged, 0);
   EXPECT_EQ(static_cast<long long>(w.tips_mm.size()), w.converged);
+  // Every failure reported, with the residual its last solve reached.
+  ASSERT_EQ(static_cast<long long>(w.unanswered.size()), w.samples - w.converged);
+  for (const UnansweredSample& u : w.unanswered) {
+    EXPECT_TRUE(std::isfinite(u.residual_position_mm));
+    EXPECT_GE(u.sample, 0);
+    EXPECT_LT(u.sample, w.samples);
+  }
 }
 
 TEST(Workspace, CcrReachesFartherSidewaysThanOneCatheter) {
@@ -661,6 +669,7 @@ TEST(Workspace, PredictedContinuationStaysOnTheNeighboursBranch) {
     const System system = System::build(study.spec);
     Workspace ws(system);
     WorkspaceOptions wo;
+    wo.answer = WorkspaceAnswer::kFollowPath;
     wo.samples = per_input * per_input * per_input;
     wo.vary = parseActuationList(system, study.vary, "vary");
     const WorkspaceResult w = sampleWorkspace(system, study.spec.solver, wo, ws);
@@ -695,6 +704,99 @@ TEST(Workspace, PredictedContinuationStaysOnTheNeighboursBranch) {
     }
     EXPECT_LE(worst, 1e-4) << study.vary;
   }
+}
+
+TEST(Workspace, EverySampleIsTheColdSolvesAnswerOrReportedWithItsResidual) {
+  // Issue 19, item 5: the default call (the public paper case, its default
+  // limits, all six inputs free) answers each sample with the cold solve at
+  // its actuation, what `ccr solve` gives there, whatever was sampled
+  // before; a sample without an equilibrium is listed with its residual.
+  // Continuation along the same path (kFollowPath) ends elsewhere on 44 of
+  // 98 checked samples of the 1000-sample call (up to 974 mm away).
+  const CaseSpec spec = loadCase("paper-supportive");
+  const System system = System::build(spec);
+  WorkspaceOptions wo;
+  wo.samples = sanitizerBuild() ? 10 : 64;
+  Workspace ws(system);
+  const WorkspaceResult w = sampleWorkspace(system, spec.solver, wo, ws);
+  ASSERT_EQ(w.varied.size(), 6u);
+  EXPECT_EQ(w.answer, WorkspaceAnswer::kCold);
+  EXPECT_EQ(w.cold_solves, w.samples);
+  ASSERT_EQ(static_cast<long long>(w.tips_mm.size()), w.converged);
+  ASSERT_EQ(w.tip_path_positions.size(), w.tips_mm.size());
+  ASSERT_EQ(static_cast<long long>(w.unanswered.size()), w.samples - w.converged);
+  // Tips and unanswered samples together are the sampling path, each once.
+  const ActuationGrid grid = makeGrid(system, wo.vary, wo.samples);
+  std::vector<long long> seen = w.tip_path_positions;
+  for (const UnansweredSample& u : w.unanswered) seen.push_back(u.path_position);
+  std::sort(seen.begin(), seen.end());
+  EXPECT_EQ(seen, pathPositions(grid, wo.samples));
+  // Each answer is a cold solve's in a workspace that solved nothing before.
+  double worst = 0.0;
+  for (size_t i = 0; i < w.tips_mm.size(); i += sanitizerBuild() ? 1 : 3) {
+    Workspace fresh(system);
+    const std::vector<Actuation> q = grid.actuationAt(system, w.tip_path_positions[i]);
+    ASSERT_TRUE(solve(system, q, spec.solver, fresh).converged) << i;
+    worst = std::max(worst, (tipPose(system, fresh, 0).position_mm - w.tips_mm[i]).norm());
+  }
+  EXPECT_LE(worst, 1e-6);
+  for (const UnansweredSample& u : w.unanswered) {
+    Workspace fresh(system);
+    const SolveSummary s = solve(system, grid.actuationAt(system, u.path_position), spec.solver, fresh);
+    EXPECT_FALSE(s.converged) << u.sample;
+    EXPECT_EQ(u.residual_position_mm, s.residual_position_mm) << u.sample;
+    EXPECT_GT(u.residual_position_mm, 0.0);
+  }
+  // Two threads: the same result, bit for bit.
+  WorkspaceOptions two = wo;
+  two.threads = 2;
+  const WorkspaceResult w2 = sampleWorkspace(system, spec.solver, two, ws);
+  EXPECT_EQ(w2.tip_path_positions, w.tip_path_positions);
+  ASSERT_EQ(w2.tips_mm.size(), w.tips_mm.size());
+  for (size_t i = 0; i < w.tips_mm.size(); ++i) EXPECT_EQ(w2.tips_mm[i], w.tips_mm[i]) << i;
+  EXPECT_EQ(w2.unanswered.size(), w.unanswered.size());
+  EXPECT_EQ(w2.flagged, w.flagged);
+  WorkspaceOptions none = wo;
+  none.threads = 0;
+  EXPECT_THROW(sampleWorkspace(system, spec.solver, none, ws), InvalidInput);
+}
+
+TEST(Workspace, DensityMapAndOutlineOfTheOccupiedCells) {
+  // Two clusters: an L of three cells and a single cell apart from it.
+  const std::vector<std::pair<double, double>> points = {{0.1, 0.1}, {0.2, 0.3}, {1.5, 0.5},
+                                                         {0.5, 1.5}, {3.9, 3.9}, {3.5, 3.2}};
+  const DensityMap map = densityMap(points, 4);
+  EXPECT_DOUBLE_EQ(map.cell, (3.9 - 0.1) / 4);
+  int total = 0;
+  for (int c : map.counts) total += c;
+  EXPECT_EQ(total, static_cast<int>(points.size()));
+  EXPECT_EQ(map.at(0, 0), 2);
+  EXPECT_EQ(map.at(-1, 0), 0);
+  const auto outline = occupiedOutline(map);
+  // Every loop closed, made of cell edges; its length adds up to the
+  // perimeter of the occupied cells: 8 edges for the L, 4 for each lone cell.
+  double length = 0.0;
+  int edges = 0;
+  for (const auto& loop : outline) {
+    ASSERT_GE(loop.size(), 5u);
+    EXPECT_EQ(loop.front(), loop.back());
+    for (size_t i = 1; i < loop.size(); ++i) {
+      const double d = std::hypot(loop[i].first - loop[i - 1].first, loop[i].second - loop[i - 1].second);
+      EXPECT_NEAR(d, map.cell, 1e-12);
+      length += d;
+      ++edges;
+    }
+  }
+  int occupied = 0, shared = 0;
+  for (int iy = 0; iy < map.ny; ++iy)
+    for (int ix = 0; ix < map.nx; ++ix)
+      if (map.at(ix, iy) > 0) {
+        ++occupied;
+        shared += (map.at(ix + 1, iy) > 0) + (map.at(ix, iy + 1) > 0);
+      }
+  EXPECT_EQ(edges, 4 * occupied - 2 * shared);
+  EXPECT_NEAR(length, edges * map.cell, 1e-9);
+  EXPECT_TRUE(densityMap({}, 10).counts.empty());
 }
 
 TEST(Workspace, SingleRobotCaseKeepsOnlyThatRobot) {
