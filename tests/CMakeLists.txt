@@ -96,6 +96,10 @@ if(CCR_BUILD_BENCHMARKS)
   add_executable(ccr_workspace_study ${CMAKE_CURRENT_SOURCE_DIR}/study/workspace_study.cpp)
   target_link_libraries(ccr_workspace_study PRIVATE ccr_io ccr_model)
   target_compile_definitions(ccr_workspace_study PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
+  # IK time and reproducibility over the study's draws (issue 19, item 3): by hand.
+  add_executable(ccr_ik_study ${CMAKE_CURRENT_SOURCE_DIR}/study/ik_study.cpp)
+  target_link_libraries(ccr_ik_study PRIVATE ccr_io ccr_model)
+  target_include_directories(ccr_ik_study PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 endif()
 
 # Deployment: the installed tree used by a separate project (find_package(ccr)

@@ -18,9 +18,9 @@
 // with 20 to 640 steps: tips, energies, where det J changed sign).
 //
 // The counts: both converged on the same equilibrium (operative tip within
-// kSameMm; where the 20-step reference disagrees or fails, it is run again
-// with 160 and 640 steps, and agreement of both counts as the same
-// equilibrium, "same_refined"), elsewhere flagged / unflagged (the case that
+// kSameMm; where the 20-step reference disagrees, or fails where ccr's answer
+// is unflagged, it is run again with 160 and 640 steps, and agreement of both
+// counts as the same equilibrium, "same_refined"), elsewhere flagged / unflagged (the case that
 // must not happen),
 // ccr failed where the reference converged (must not happen either), the
 // reference failed and ccr converged (flagged or not), both failed; and how
@@ -112,8 +112,11 @@ Counts runKind(DrawKind kind, unsigned seed, int draws, bool against_world, bool
     n.ccr_worst_us = std::max(n.ccr_worst_us, s.solve_time_us);
     if (s.converged) ++n.outcome[static_cast<int>(s.path_outcome)];
     const char* note = nullptr;
-    if (!reference_converged && s.converged && against_world && refinedReferenceAgrees(spec, got)) {
-      // The 20-step reference failed at a fold finer steps pass, to ccr's answer.
+    if (!reference_converged && s.converged && !s.branch_ambiguous && against_world &&
+        refinedReferenceAgrees(spec, got)) {
+      // The 20-step reference failed at a fold finer steps pass, to ccr's
+      // unflagged answer (flagged answers are not re-checked: too many to
+      // afford 40 reference paths each, and flagged already).
       ++n.same;
       ++n.same_refined;
       if (s.branch_ambiguous) ++n.same_flagged;

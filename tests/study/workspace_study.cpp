@@ -8,7 +8,8 @@
 //
 // Prints one JSON line per mode: samples/s, unanswered samples (with the
 // largest residual), flagged answers, and of every K-th converged sample
-// (default 1: all) how many lie more than 1e-6 mm from the cold solve's tip;
+// (default 1: all) how many lie more than 1e-6 mm (and more than 1 mm) from
+// the cold solve's tip, and at how many the cold solve has no answer;
 // then the cold solves' time distribution (median, p90, p99, worst, and the
 // share of the total spent in the slowest 1%).
 #include <algorithm>
@@ -78,7 +79,7 @@ int main(int argc, char** argv) {
     for (const ccr::UnansweredSample& u : w.unanswered)
       worst_residual = std::max(worst_residual, u.residual_position_mm);
     // Each checked tip against a cold solve in a workspace of its own.
-    long long checked = 0, elsewhere = 0, cold_failed = 0;
+    long long checked = 0, elsewhere = 0, far = 0, cold_failed = 0;
     double worst_mm = 0.0;
     for (size_t i = 0; i < w.tips_mm.size(); i += static_cast<size_t>(check_every)) {
       ccr::Workspace own(system);
@@ -91,14 +92,16 @@ int main(int argc, char** argv) {
       const double d = (ccr::tipPose(system, own, wo.tip_robot).position_mm - w.tips_mm[i]).norm();
       worst_mm = std::max(worst_mm, d);
       elsewhere += d > kSameMm;
+      far += d > 1.0;  // another equilibrium, not the solver's tolerance
     }
     std::printf(
         "{\"answer\": \"%s\", \"samples\": %lld, \"converged\": %lld, \"unanswered\": %zu, "
         "\"worst_unanswered_residual_mm\": %.4g, \"flagged\": %lld, \"cold_solves\": %lld, "
         "\"time_s\": %.3f, \"samples_per_s\": %.1f, \"checked_against_cold\": %lld, "
-        "\"elsewhere_than_cold\": %lld, \"cold_check_failed\": %lld, \"worst_mm\": %.3g}\n",
+        "\"elsewhere_than_cold\": %lld, \"more_than_1mm\": %lld, \"cold_check_failed\": %lld, "
+        "\"worst_mm\": %.3g}\n",
         ccr::workspaceAnswerName(mode), w.samples, w.converged, w.unanswered.size(), worst_residual,
-        w.flagged, w.cold_solves, w.time_s, w.samples / std::max(w.time_s, 1e-9), checked, elsewhere,
+        w.flagged, w.cold_solves, w.time_s, w.samples / std::max(w.time_s, 1e-9), checked, elsewhere, far,
         cold_failed, worst_mm);
     std::fflush(stdout);
     if (mode == ccr::WorkspaceAnswer::kCold && elsewhere > 0) status = 1;  // the promise broken
