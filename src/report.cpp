@@ -373,7 +373,8 @@ ReportResult writeReport(const CaseSpec& input, const std::string& out_dir, cons
       << result.table_markdown << "\n"
       << "## Fig. 4 and 5(a) (`fig4_workspaces.svg`, `fig5a_section.svg`)\n\n"
       << "Operative tip positions on a serpentine grid of " << wo.samples
-      << " samples each, every sample warm-started from its neighbour. Single catheter: insertion x rotation "
+      << " samples each, every sample the cold solve at its actuation (what `ccr solve` gives there). Single "
+         "catheter: insertion x rotation "
          "x knob. CCR: the operative's insertion and knob and the supportive's insertion (paper Sec. IV-B). "
          "Limits: operative insertion "
       << rangeText(actuationLimit(system, {0, ActuationInput::kInsertion}), "%g") << " mm, knob "
