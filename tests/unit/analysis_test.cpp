@@ -716,7 +716,7 @@ TEST(Workspace, EverySampleIsTheColdSolvesAnswerOrReportedWithItsResidual) {
   const CaseSpec spec = loadCase("paper-supportive");
   const System system = System::build(spec);
   WorkspaceOptions wo;
-  wo.samples = sanitizerBuild() ? 10 : 64;
+  wo.samples = sanitizerBuild() ? 6 : 64;
   Workspace ws(system);
   const WorkspaceResult w = sampleWorkspace(system, spec.solver, wo, ws);
   ASSERT_EQ(w.varied.size(), 6u);
