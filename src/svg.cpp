@@ -95,19 +95,18 @@ Plot& Plot::equalAspect(bool on) {
 }
 
 Plot& Plot::points(const std::string& legend, Points2 xy, Style style) {
-  series_.push_back({false, legend, std::move(xy), std::move(style)});
+  series_.push_back({false, legend, std::move(xy), std::move(style), {}, 0.0});
   return *this;
 }
 
 Plot& Plot::line(const std::string& legend, Points2 xy, Style style) {
-  series_.push_back({true, legend, std::move(xy), std::move(style)});
+  series_.push_back({true, legend, std::move(xy), std::move(style), {}, 0.0});
   return *this;
 }
 
 Plot& Plot::cells(const std::string& legend, Points2 xy, std::vector<double> weights, double cell,
                   Style style) {
-  Series s{false, legend, std::move(xy), std::move(style)};
-  s.weights = std::move(weights);
+  Series s{false, legend, std::move(xy), std::move(style), std::move(weights), 0.0};
   s.weights.resize(s.xy.size(), 1.0);
   s.cell = cell > 0.0 ? cell : 1.0;
   series_.push_back(std::move(s));
