@@ -42,7 +42,8 @@ const char* const kRemoteUsage =
     "     (X,Y,Z or X,Y,Z,W,QX,QY,QZ; # comments), in N blocks at once (default 4) spread over\n"
     "     the target's replicas, each block starting every IK from its previous answer; prints\n"
     "     {\"targets\", \"converged\", \"shards\", \"time_s\", \"results\": [one ik JSON each]}\n"
-    "  workspace CASE.json [--samples N] [--robot NAME] [--vary LIST] [--csv FILE]\n"
+    "  workspace CASE.json [--samples N] [--robot NAME] [--vary LIST] [--answer cold|follow-path]\n"
+    "     [--csv FILE]\n"
     "  dexterity CASE.json --point-mm X,Y,Z [--samples N] [--vary LIST] [--free LIST] [--tip ROBOT]\n"
     "  (--svg plots are drawn in-process only)\n"
     "only against a server:\n"
@@ -305,9 +306,14 @@ int remoteIk(Client& client, const CommandLine& line) {
 }
 
 int remoteWorkspace(Client& client, const CommandLine& line) {
-  allowOnly(line, {"--samples", "--robot", "--csv", "--svg", "--vary"});
+  allowOnly(line, {"--samples", "--robot", "--csv", "--svg", "--vary", "--answer"});
   rejectSvg(line);
   v1::WorkspaceRequest request;
+  if (auto answer = line.option("--answer")) {
+    if (*answer != "cold" && *answer != "follow-path")
+      throw UsageError{"--answer: \"" + *answer + "\" is not cold or follow-path"};
+    request.set_answer(*answer);
+  }
   if (auto samples = sampleCount(line)) request.set_samples(*samples);
   *request.mutable_problem() = readCaseMessage(caseFileArgument(line));
   request.set_robot(line.option("--robot").value_or(""));
@@ -354,6 +360,18 @@ int remoteWorkspace(Client& client, const CommandLine& line) {
   view.cold_solves = w.cold_solves();
   view.sweeps = w.sweeps();
   view.time_s = w.time_s();
+  if (w.answer() == "FOLLOW_PATH") view.answer = w.answer();  // printed as in-process: only when not cold
+  for (const v1::UnansweredSample& u : w.unanswered()) {
+    UnansweredView v;
+    v.sample = u.sample();
+    v.termination = u.termination();
+    v.residual_position_mm = u.residual_position_mm();
+    v.residual_orientation_rad = u.residual_orientation_rad();
+    for (int r = 0; r < u.actuation_size() && r < u.robots_size(); ++r)
+      v.actuation.push_back({u.robots(r), u.actuation(r).insertion_mm(), u.actuation(r).rotation_rad(),
+                             u.actuation(r).curvature_per_mm()});
+    view.unanswered.push_back(std::move(v));
+  }
   std::cout << workspaceJson(view) << "\n";
   return w.converged() > 0 ? kExitOk : kExitNotConverged;
 }

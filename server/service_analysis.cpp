@@ -306,6 +306,11 @@ grpc::Status ModelServiceImpl::sampleWorkspaceFor(const v1::WorkspaceRequest& re
   WorkspaceOptions wo;
   wo.samples = sampleCount(request.samples(), 1000, max_workspace_samples_, "samples");
   wo.vary = actuationList(system, request.vary(), "vary");
+  if (request.answer() == "follow-path") {
+    wo.answer = WorkspaceAnswer::kFollowPath;
+  } else if (!request.answer().empty() && request.answer() != "cold") {
+    throw InvalidInput(FieldError{"answer", "\"" + request.answer() + "\" is not cold or follow-path"});
+  }
   const long long every =
       request.progress_every() > 0 ? request.progress_every() : std::max(1LL, wo.samples / 100);
   wo.progress = [&](long long done, long long total) {
@@ -335,6 +340,23 @@ grpc::Status ModelServiceImpl::sampleWorkspaceFor(const v1::WorkspaceRequest& re
   result->set_time_s(w.time_s);
   if (request.include_tips())
     for (const Vec3& tip : w.tips_mm) writeVec3(tip, result->mutable_tips_mm());
+  result->set_flagged(w.flagged);
+  result->set_answer(workspaceAnswerName(w.answer));
+  if (!w.unanswered.empty()) {
+    const ActuationGrid grid = makeGrid(system, wo.vary, wo.samples);
+    for (const UnansweredSample& u : w.unanswered) {
+      v1::UnansweredSample* out = result->add_unanswered();
+      out->set_sample(u.sample);
+      out->set_termination(terminationName(u.termination));
+      out->set_residual_position_mm(u.residual_position_mm);
+      out->set_residual_orientation_rad(u.residual_orientation_rad);
+      const std::vector<Actuation> q = grid.actuationAt(system, u.path_position);
+      for (size_t r = 0; r < q.size(); ++r) {
+        out->add_robots(system.robots()[r].name);
+        writeActuation(q[r], out->add_actuation());
+      }
+    }
+  }
   return grpc::Status::OK;
 }
 
