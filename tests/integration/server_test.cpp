@@ -435,6 +435,22 @@ TEST_F(ServerTest, AnalysisRpcsAnswerAsTheLibraryAndTheInProcessCli) {
   const std::string local_csv = readFile(dir_ / "tips.csv");
   both({"workspace", paper, "--samples", "100", "--robot", "operative"}, 0.0);
   both({"dexterity", paper, "--point-mm", "-64.48,0,166.46", "--samples", "8"}, 0.0);
+  // Samples without an equilibrium are listed remotely as in-process (5 of these 81).
+  const std::vector<std::string> unanswered = {
+      "workspace",
+      paper,
+      "--samples",
+      "81",
+      "--vary",
+      "operative.insertion_mm,supportive.insertion_mm,supportive.rotation_rad,supportive.curvature_per_mm"};
+  both(unanswered, 0.0);
+  const ProgramRun listed =
+      runProgram(dir_, {CCR_CLI, "--server", ccrd.target(), unanswered[0], unanswered[1], unanswered[2],
+                        unanswered[3], unanswered[4], unanswered[5]});
+  EXPECT_NE(listed.out.find("\"unanswered\": [{\"sample\""), std::string::npos) << listed.out;
+  std::vector<std::string> follow = unanswered;
+  follow.insert(follow.end(), {"--answer", "follow-path"});
+  both(follow, 0.0);
 
   // The remote --csv wrote the same tips (the second run above overwrote the file).
   const ProgramRun csv = runProgram(
