@@ -57,6 +57,24 @@ std::string oneLine(const std::string& text) {
   return out;
 }
 
+/// The names an enum field of the case format takes, for its messages.
+constexpr const char* kCouplingKinds = "a coupling kind (WELD, AXIAL_REVOLUTE, SPHERICAL)";
+constexpr const char* kLoadFrames = "a load frame (WORLD, LOCAL)";
+constexpr const char* kFormulations = "a formulation (SND, UNSCALED)";
+constexpr const char* kIntegrators = "an integrator (MAGNUS, RK4, EULER)";
+
+/// Which of those an enum field at `path` ("couplings[0].kind") is; null if none.
+const char* enumFieldWhat(const std::string& path) {
+  auto endsWith = [&](const std::string& field) {
+    return path.size() >= field.size() && path.compare(path.size() - field.size(), field.size(), field) == 0;
+  };
+  if (path.rfind("couplings[", 0) == 0 && endsWith(".kind")) return kCouplingKinds;
+  if (path.rfind("loads[", 0) == 0 && endsWith(".frame")) return kLoadFrames;
+  if (path == "solver.formulation") return kFormulations;
+  if (path == "solver.integrator") return kIntegrators;
+  return nullptr;
+}
+
 /// Protobuf's error "(robots[0]) bogus: Cannot find field." or
 /// "(solver.max_iterations): invalid value 1.5 ..." as a FieldError.
 FieldError protobufError(const std::string& status_message) {
@@ -87,6 +105,15 @@ FieldError protobufError(const std::string& status_message) {
     }
   }
   if (error.reason == "Cannot find field.") error.reason = "unknown field (not part of the case format)";
+  // An enum name that is none of the enum's ("kind": "BALL"): say which
+  // names the field takes, as for a number outside the enum.
+  // Protobuf says: invalid value "BALL" for type type.googleapis.com/ccr.v1.Coupling.Kind
+  const std::string invalid = "invalid value ";
+  const size_t enum_type = error.reason.find(" for type ");
+  if (error.reason.rfind(invalid, 0) == 0 && enum_type != std::string::npos) {
+    if (const char* what = enumFieldWhat(error.path))
+      error.reason = error.reason.substr(invalid.size(), enum_type - invalid.size()) + " is not " + what;
+  }
   if (error.reason == "Root element must be a message.")
     error.reason = "a case document must be a JSON object";
   return error;
@@ -176,6 +203,8 @@ RobotSpec readRobot(const v1::Robot& robot, const std::string& path) {
     s.precurvature_per_mm = readVec3(segment.precurvature_per_mm(),
                                      member(indexed(member(path, "segments"), i), "precurvature_per_mm"));
     s.steerable = segment.steerable();
+    if (segment.has_ea_n()) s.ea_n = segment.ea_n();
+    if (segment.has_ga_n()) s.ga_n = segment.ga_n();
     spec.segments.push_back(std::move(s));
   }
   spec.actuation.insertion_mm = robot.actuation().insertion_mm();
@@ -202,9 +231,9 @@ void expectEnumValue(bool valid, int value, const std::string& path, const char*
 
 SolveOptions readSolverOptions(const v1::SolverOptions& solver, const std::string& path) {
   expectEnumValue(v1::SolverOptions::Formulation_IsValid(solver.formulation()), solver.formulation(),
-                  member(path, "formulation"), "a formulation (SND, UNSCALED)");
+                  member(path, "formulation"), kFormulations);
   expectEnumValue(v1::SolverOptions::Integrator_IsValid(solver.integrator()), solver.integrator(),
-                  member(path, "integrator"), "an integrator (MAGNUS, RK4, EULER)");
+                  member(path, "integrator"), kIntegrators);
   SolveOptions options;  // every field left out keeps the library's default
   options.formulation =
       solver.formulation() == v1::SolverOptions::UNSCALED ? Formulation::kUnscaled : Formulation::kSnd;
@@ -247,10 +276,19 @@ CaseSpec readCase(const v1::Case& message) {
     const v1::Coupling& coupling = message.couplings(i);
     const std::string path = indexed("couplings", i);
     expectEnumValue(v1::Coupling::Kind_IsValid(coupling.kind()), coupling.kind(), member(path, "kind"),
-                    "a coupling kind (WELD, AXIAL_REVOLUTE)");
+                    kCouplingKinds);
     CouplingSpec c;
-    c.kind =
-        coupling.kind() == v1::Coupling::AXIAL_REVOLUTE ? CouplingKind::kAxialRevolute : CouplingKind::kWeld;
+    switch (coupling.kind()) {
+      case v1::Coupling::AXIAL_REVOLUTE:
+        c.kind = CouplingKind::kAxialRevolute;
+        break;
+      case v1::Coupling::SPHERICAL:
+        c.kind = CouplingKind::kSpherical;
+        break;
+      default:
+        c.kind = CouplingKind::kWeld;
+        break;
+    }
     c.a = readPoint(coupling.a());
     c.b = readPoint(coupling.b());
     c.offset_mm = readVec3(coupling.offset_mm(), member(path, "offset_mm"));
@@ -261,8 +299,7 @@ CaseSpec readCase(const v1::Case& message) {
   for (int i = 0; i < message.loads_size(); ++i) {
     const v1::Load& load = message.loads(i);
     const std::string path = indexed("loads", i);
-    expectEnumValue(v1::Load::Frame_IsValid(load.frame()), load.frame(), member(path, "frame"),
-                    "a load frame (WORLD, LOCAL)");
+    expectEnumValue(v1::Load::Frame_IsValid(load.frame()), load.frame(), member(path, "frame"), kLoadFrames);
     LoadSpec l;
     l.at = PointSpec{load.robot(), load.segment_end(), load.object()};
     l.point_mm = readVec3(load.point_mm(), member(path, "point_mm"));
@@ -321,6 +358,8 @@ v1::Case writeCase(const CaseSpec& spec) {
       if (!segment.precurvature_per_mm.isZero(0.0))
         writeVec3(segment.precurvature_per_mm, s->mutable_precurvature_per_mm());
       s->set_steerable(segment.steerable);
+      if (segment.ea_n) s->set_ea_n(*segment.ea_n);
+      if (segment.ga_n) s->set_ga_n(*segment.ga_n);
     }
     r->mutable_actuation()->set_insertion_mm(robot.actuation.insertion_mm);
     r->mutable_actuation()->set_rotation_rad(robot.actuation.rotation_rad);
@@ -336,6 +375,7 @@ v1::Case writeCase(const CaseSpec& spec) {
   for (const CouplingSpec& coupling : spec.couplings) {
     v1::Coupling* c = message.add_couplings();
     c->set_kind(coupling.kind == CouplingKind::kAxialRevolute ? v1::Coupling::AXIAL_REVOLUTE
+                : coupling.kind == CouplingKind::kSpherical   ? v1::Coupling::SPHERICAL
                                                               : v1::Coupling::WELD);
     writePoint(coupling.a, c->mutable_a());
     writePoint(coupling.b, c->mutable_b());

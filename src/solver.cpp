@@ -14,9 +14,8 @@ void Workspace::Impl::stateToSolver(const Eigen::VectorXd& physical) {
   for (const UnknownBlock& block : system->unknownBlocks()) {
     x.segment<3>(block.offset) = physical.segment<3>(block.offset) / F;
     x.segment<3>(block.offset + 3) = physical.segment<3>(block.offset + 3) / M;
-    if (block.kind == UnknownBlock::kCoupling &&
-        system->couplings()[block.index].kind == CouplingKind::kAxialRevolute)
-      x(block.offset + 5) = physical(block.offset + 5);  // an angle: no scale
+    for (int k = 6 - angleEntries(block); k < 6; ++k)
+      x(block.offset + k) = physical(block.offset + k);  // an angle: no scale
   }
 }
 
@@ -24,9 +23,7 @@ void Workspace::Impl::rowsToPhysical(Eigen::MatrixXd& m) const {
   const double F = scales.force_n(), M = scales.moment_nmm();
   for (const UnknownBlock& block : system->unknownBlocks()) {
     m.middleRows<3>(block.offset) *= F;
-    const bool angle = block.kind == UnknownBlock::kCoupling &&
-                       system->couplings()[block.index].kind == CouplingKind::kAxialRevolute;
-    m.middleRows(block.offset + 3, angle ? 2 : 3) *= M;
+    m.middleRows(block.offset + 3, 3 - angleEntries(block)) *= M;
   }
 }
 
@@ -72,9 +69,7 @@ void Workspace::Impl::saveState(SolverState& st) const {
   for (const UnknownBlock& block : system->unknownBlocks()) {
     st.unknowns.segment<3>(block.offset) = x.segment<3>(block.offset) * F;
     st.unknowns.segment<3>(block.offset + 3) = x.segment<3>(block.offset + 3) * M;
-    if (block.kind == UnknownBlock::kCoupling &&
-        system->couplings()[block.index].kind == CouplingKind::kAxialRevolute)
-      st.unknowns(block.offset + 5) = x(block.offset + 5);
+    for (int k = 6 - angleEntries(block); k < 6; ++k) st.unknowns(block.offset + k) = x(block.offset + k);
   }
   st.jacobian = J;  // same size: Eigen reuses the buffer
   st.length_scale_mm = scales.length_mm;
@@ -117,12 +112,22 @@ void Workspace::Impl::startFromInitialWrench(const SolveOptions& options) {
     const InitialWrench& w = options.initial_wrench[block.index];
     x.segment<3>(block.offset) = w.force_n / scales.force_n();
     x.segment<3>(block.offset + 3) = w.moment_nmm / scales.moment_nmm();
-    if (sys.couplings()[block.index].kind == CouplingKind::kAxialRevolute) x(block.offset + 5) = 0.0;
+    // An angle's guess is 0; a SPHERICAL joint's rotation follows below.
+    for (int k = 6 - angleEntries(block); k < 6; ++k) x(block.offset + k) = 0.0;
   }
   // A guess so large that the rods cannot be integrated at this step (a
   // curvature of radians per step overflows the sweep) is pulled towards
   // zero until they can: LM cannot start from a non-finite residual.
   for (int halvings = 0; !evaluate(x, r) && halvings < 64; ++halvings) x *= 0.5;
+  // A SPHERICAL joint's free rotation: the one the robots show under the guess.
+  for (const UnknownBlock& block : sys.unknownBlocks()) {
+    if (block.kind != UnknownBlock::kCoupling ||
+        sys.couplings()[block.index].kind != CouplingKind::kSpherical)
+      continue;
+    const Coupling& cp = sys.couplings()[block.index];
+    x.segment<3>(block.offset + 3) =
+        so3Log(cp.R_rel.transpose() * pointPose(cp.a).R.transpose() * pointPose(cp.b).R);
+  }
   for (const UnknownBlock& block : sys.unknownBlocks()) {
     if (block.kind != UnknownBlock::kWorldLoad) continue;
     const Load& load = sys.loads()[block.index];
@@ -243,7 +248,8 @@ Solution extractSolution(const System& system, const std::vector<Actuation>& q, 
     const RodPieceState& first = work.sweep.pieces[0];
     robot.base_force_n = first.pose_start.R * first.y_start.head<3>() * F;
     robot.base_moment_nmm = first.pose_start.R * first.y_start.tail<3>() * M;
-    // Elastic energy: 1/2 int (u - u0)^T K (u - u0) ds by Simpson per step.
+    // Elastic energy: 1/2 int (u - u0)^T K (u - u0) ds by Simpson per step,
+    // plus 1/2 int (v - e3)^T K_se (v - e3) ds on extensible pieces.
     for (int p = 0; p < work.piece_count; ++p) {
       const RodPiece& piece = work.pieces[p];
       if (work.sweep.pieces[p].unloaded) continue;
@@ -256,6 +262,14 @@ Solution extractSolution(const System& system, const std::vector<Actuation>& q, 
           return d.dot(K.cwiseProduct(d));
         };
         energy += 0.5 * h / 6.0 * (e(s.u_lo) + 4.0 * e(s.u_mid) + e(s.u_hi));
+        if (!piece.extensible) continue;
+        const Vec3 K_se = piece.shear_compliance.cwiseInverse();
+        const RodStrainStep& v = work.sweep.strains[work.sweep.pieces[p].first_step + k];
+        auto e_se = [&](const Vec3& strain) {
+          const Vec3 d = strain - Vec3::UnitZ();
+          return d.dot(K_se.cwiseProduct(d));
+        };
+        energy += 0.5 * h / 6.0 * (e_se(v.v_lo) + 4.0 * e_se(v.v_mid) + e_se(v.v_hi));
       }
     }
     out.robots.push_back(std::move(robot));
@@ -369,7 +383,7 @@ TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, c
   Eigen::VectorXd r_plus(n), r_minus(n);
   w.savePoses();
   const auto& blocks = system.unknownBlocks();
-  const bool lanes = w.integrator == Integrator::kMagnus;
+  const bool lanes = w.integrator == Integrator::kMagnus && !w.any_extensible;  // lanes: Kirchhoff rods
   Eigen::MatrixXd lane_r(n, kLanes);
   Transform lane_tips[kLanes];
   // Central differences of 2 * count perturbations acting on `mask`, as

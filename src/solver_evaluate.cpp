@@ -34,7 +34,7 @@ Workspace::Impl::Impl(const System& sys)
   bordered.setZero(n + 1, n + 1);
   for (Eigen::VectorXd* v : {&bordered_rhs, &arc_tangent, &arc_tangent_next, &arc_start, &arc_pred})
     v->setZero(n + 1);
-  base_step.reserve(1, 1);
+  base_step.reserve(1, 1, /*extensible=*/true);
   q_solved.resize(sys.robots().size());
   J.setZero(n, n);
   spectrum_scratch.setZero(n, n);
@@ -71,6 +71,7 @@ void Workspace::Impl::setupRobots(const std::vector<Actuation>& q, const SolveOp
   integrator = options.integrator;
   max_step_mm = options.max_step_mm;
   const double L = scales.length_mm, EI = scales.rigidity_nmm2;
+  any_extensible = false;
   for (size_t i = 0; i < robots.size(); ++i) {
     const Robot& robot = system->robots()[i];
     RobotWork& work = robots[i];
@@ -86,6 +87,7 @@ void Workspace::Impl::setupRobots(const std::vector<Actuation>& q, const SolveOp
       work.lane_jumps.resize(pieces);
     }
     int piece = 0, steps_total = 0;
+    work.extensible = false;
     double start_mm = 0.0;
     size_t next_sample = 0;
     for (int j = 0; j < segments; ++j) {
@@ -96,6 +98,14 @@ void Workspace::Impl::setupRobots(const std::vector<Actuation>& q, const SolveOp
       if (seg.steerable) u0.y() += q[i].curvature_per_mm;
       const Vec3 compliance =
           Vec3(EI / seg.stiffness_nmm2.x(), EI / seg.stiffness_nmm2.y(), EI / seg.stiffness_nmm2.z());
+      // K_se^-1 in solver units: v = K_se^-1 n is dimensionless and n is
+      // in units of EI/L^2, so each entry is (EI/L^2) / (GA or EA).
+      const double force_unit = EI / (L * L);
+      const Vec3 shear_compliance = seg.extensible ? Vec3(force_unit / seg.shear_stiffness_n.x(),
+                                                          force_unit / seg.shear_stiffness_n.y(),
+                                                          force_unit / seg.shear_stiffness_n.z())
+                                                   : Vec3::Zero();
+      work.extensible |= seg.extensible;
       // Split points strictly inside this segment (shape output only).
       double piece_start_mm = start_mm;
       auto addPiece = [&](double piece_end_mm) {
@@ -104,6 +114,8 @@ void Workspace::Impl::setupRobots(const std::vector<Actuation>& q, const SolveOp
         p.length = len_mm / L;
         p.compliance = compliance;
         p.precurvature = u0 * L;
+        p.shear_compliance = shear_compliance;
+        p.extensible = seg.extensible;
         if (integrator == Integrator::kEuler) {
           const double share = total_mm > 0.0 ? len_mm / total_mm : 0.0;
           p.steps = std::max(1, static_cast<int>(std::lround(options.euler_elements_per_rod * share)));
@@ -132,8 +144,9 @@ void Workspace::Impl::setupRobots(const std::vector<Actuation>& q, const SolveOp
       start_mm = end_mm;
     }
     work.piece_count = piece;
-    work.sweep.reserve(piece, steps_total);
+    work.sweep.reserve(piece, steps_total, work.extensible);
     work.lanes.reserve(piece, steps_total);
+    any_extensible |= work.extensible;
     work.base.R = robot.base.R * rotZ(q[i].rotation_rad);
     work.base.p = robot.base.p / L;
   }
@@ -191,6 +204,11 @@ void Workspace::Impl::assembleLoads(const Eigen::VectorXd& xv) {
           if (open != 0.0) R_ab = R_ab * open_rotation[c];
         }
         M.z() = 0.0;  // the joint transmits no moment about the shared axis
+      } else if (cp.kind == CouplingKind::kSpherical) {
+        // (R_a R_rel)^T R_b = exp(phi), phi free (an unknown, in the slots of
+        // the moment, which is zero); no rotation gap closes along the path.
+        R_ab = cp.R_rel * so3Exp(M);
+        M.setZero();  // the joint transmits no moment: its pivot is point b
       } else if (open != 0.0) {
         R_ab = cp.R_rel * open_rotation[c];
       }
@@ -245,6 +263,10 @@ void Workspace::Impl::assembleLoads(const Eigen::VectorXd& xv) {
 }
 
 void Workspace::Impl::sweepRobots(uint64_t mask) {
+  if (__builtin_expect(any_extensible, false)) {  // laid out off the Kirchhoff path
+    sweepRobotsExtensible(mask);
+    return;
+  }
   // Backward sweeps two robots at a time (rod_pair.hpp: about the cost of
   // one), except the Euler preset's.
   int waiting = -1;  // a robot in mask whose backward sweep waits for a partner
@@ -270,6 +292,22 @@ void Workspace::Impl::sweepRobots(uint64_t mask) {
     if (!(mask >> i & 1u)) continue;
     RobotWork& w = robots[i];
     rod::sweepForward(w.pieces.data(), w.piece_count, w.base, integrator, w.sweep);
+  }
+  updateObjectPoses();
+}
+
+[[gnu::noinline]] void Workspace::Impl::sweepRobotsExtensible(uint64_t mask) {
+  for (size_t i = 0; i < robots.size(); ++i) {
+    if (!(mask >> i & 1u)) continue;
+    RobotWork& w = robots[i];
+    if (w.extensible) {
+      rod::sweepBackwardExtensible(w.pieces.data(), w.piece_count, w.jumps.data(),
+                                   integrator == Integrator::kEuler, w.sweep);
+      rod::sweepForwardExtensible(w.pieces.data(), w.piece_count, w.base, integrator, w.sweep);
+    } else {
+      rod::sweepBackward(w.pieces.data(), w.piece_count, w.jumps.data(), integrator, w.sweep);
+      rod::sweepForward(w.pieces.data(), w.piece_count, w.base, integrator, w.sweep);
+    }
   }
   updateObjectPoses();
 }
@@ -318,7 +356,8 @@ void Workspace::Impl::turnedResidual(int i, double angle, Eigen::VectorXd& out) 
 
 bool Workspace::Impl::insertedResidual(int i, double from_mm, double to_mm, double step,
                                        Eigen::VectorXd& out) {
-  if (integrator == Integrator::kEuler) return false;
+  // (A Cosserat robot takes the full sweep: rod_cosserat.hpp has no partial one.)
+  if (integrator == Integrator::kEuler || robots[i].extensible) return false;
   const double whole_mm = shaftWholeSteps_mm(to_mm, step);
   if (shaftWholeSteps_mm(from_mm, step) != whole_mm || !shaftHasPartialStep(from_mm, step) ||
       !shaftHasPartialStep(to_mm, step))
@@ -355,7 +394,7 @@ bool Workspace::Impl::jacobian(bool with_t_rate) {
       columns[k] = j;
       steps[k] = (xj + 1e-7 * std::max(1.0, std::abs(xj))) - xj;  // exactly representable
     }
-    if (integrator == Integrator::kMagnus) {
+    if (integrator == Integrator::kMagnus && !any_extensible) {
       // A seventh, unperturbed lane is the base of the differences: the
       // lanes' rounding then cancels exactly. The eighth, if asked and
       // this block's sweep covers every robot, is the path rate dr/dt.

@@ -24,6 +24,7 @@
 #include <vector>
 
 #include "ccr/rod.hpp"
+#include "ccr/rod_cosserat.hpp"
 #include "ccr/rod_lanes.hpp"
 #include "ccr/solver.hpp"
 
@@ -68,6 +69,7 @@ struct RobotWork {
   RodSweep sweep;
   Transform base;
   int piece_count = 0;
+  bool extensible = false;  // a Cosserat segment: rod_cosserat.hpp's sweeps
 
   const Transform& segmentEnd(int segment) const { return sweep.pieces[segment_piece[segment]].pose_end; }
 };
@@ -225,6 +227,11 @@ struct Workspace::Impl {
   }
 
   void sweepRobots(uint64_t mask);
+  /// sweepRobots() of a system with a Cosserat segment (any_extensible):
+  /// each robot alone in the scalar code of rod_cosserat.hpp, or, for its
+  /// Kirchhoff robots, in rod.hpp's. Out of line, so that sweepRobots'
+  /// Kirchhoff code is what it was.
+  void sweepRobotsExtensible(uint64_t mask);
 
   /// Objects follow the point of their defining coupling.
   void updateObjectPoses();
@@ -539,6 +546,21 @@ struct Workspace::Impl {
 
   // ---- unit conversion of the state ------------------------------------------
 
+  /// How many of a block's last three entries are angles (rad, never
+  /// scaled): the axial angle of an AXIAL_REVOLUTE joint (the sixth), the
+  /// relative rotation of a SPHERICAL one (all three); none otherwise.
+  int angleEntries(const UnknownBlock& block) const {
+    if (block.kind != UnknownBlock::kCoupling) return 0;
+    switch (system->couplings()[block.index].kind) {
+      case CouplingKind::kAxialRevolute:
+        return 1;
+      case CouplingKind::kSpherical:
+        return 3;
+      default:
+        return 0;
+    }
+  }
+
   void stateToSolver(const Eigen::VectorXd& physical);
   /// Rows of a derivative of the unknowns from solver units to those of
   /// SolverState::unknowns (N, N*mm, rad).
@@ -574,6 +596,12 @@ struct Workspace::Impl {
   void startFromInitialWrench(const SolveOptions& options);
 
   void finishSummary();
+
+  /// Some robot has a Cosserat segment (setupRobots): its sweeps are
+  /// rod_cosserat.hpp's and the Jacobian's columns are single sweeps (the
+  /// lanes of rod_lanes.hpp are for Kirchhoff rods). Last, so that the
+  /// layout of the members before it is what it was.
+  bool any_extensible = false;
 };
 
 }  // namespace ccr

@@ -58,6 +58,10 @@ void Workspace::Impl::startPath() {
         twistSwing(Q, axial_angle, gap_orientation_free[c]);
         x(block.offset + 5) = axial_angle;
       }
+    } else if (cp.kind == CouplingKind::kSpherical) {
+      // No rotation gap to close: the free robots' relative rotation is the
+      // joint's starting angle, free all along the path.
+      x.segment<3>(block.offset + 3) = so3Log(Q);
     } else {
       gap_orientation_free[c] = so3Log(Q);
     }

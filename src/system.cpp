@@ -48,6 +48,10 @@ System System::build(const CaseSpec& spec) {
       seg.stiffness_nmm2 = Vec3(ss.ei1_nmm2, ss.ei2_nmm2, ss.gj_nmm2);
       seg.precurvature_per_mm = ss.precurvature_per_mm;
       seg.steerable = ss.steerable;
+      if (ss.ea_n && ss.ga_n) {  // validated: both or neither
+        seg.extensible = true;
+        seg.shear_stiffness_n = Vec3(*ss.ga_n, *ss.ga_n, *ss.ea_n);
+      }
       if (ss.steerable && steerable_length == 0.0) steerable_length = ss.length_mm;
       full_length += ss.length_mm;
       if (j > 0) active_length += ss.length_mm;

@@ -40,6 +40,7 @@ Check positiveAtMost(double value, double max, const std::string& path) {
 }
 constexpr double kMaxLengthMm = 1e5;        // 100 m
 constexpr double kMaxStiffnessNmm2 = 1e15;  // a steel bar of 0.4 m diameter
+constexpr double kMaxRigidityN = 1e15;      // EA, GA: far stiffer than any rod (a 1 m^2 steel bar is 2e11 N)
 
 Check finiteVec3(const Vec3& v, const std::string& path) {
   for (int i = 0; i < 3; ++i)
@@ -103,6 +104,21 @@ Check checkRobot(const RobotSpec& robot, const std::string& path) {
       return error;
     if (auto error = finiteVec3(segment.precurvature_per_mm, member(segment_path, "precurvature_per_mm")))
       return error;
+    // A Cosserat segment needs both rigidities: one alone would leave the
+    // other strain undefined (and a half-Kirchhoff rod is no model we state).
+    if (segment.ea_n.has_value() != segment.ga_n.has_value()) {
+      const bool has_ea = segment.ea_n.has_value();
+      return FieldError{
+          member(segment_path, has_ea ? "ga_n" : "ea_n"),
+          std::string("is missing: ") + (has_ea ? "ea_n" : "ga_n") +
+              " was given, and a stretching, shearing (Cosserat) segment needs both ea_n and ga_n"};
+    }
+    if (segment.ea_n) {
+      if (auto error = positiveAtMost(*segment.ea_n, kMaxRigidityN, member(segment_path, "ea_n")))
+        return error;
+      if (auto error = positiveAtMost(*segment.ga_n, kMaxRigidityN, member(segment_path, "ga_n")))
+        return error;
+    }
     if (segment.steerable) {
       // The knob and its default limits (contract: [-pi/L, pi/L]) refer to
       // "the" steerable segment: two would be ambiguous.

@@ -25,6 +25,12 @@ struct SegmentSpec {
   double gj_nmm2 = 0.0;
   Vec3 precurvature_per_mm = Vec3::Zero();  ///< (k1, k2, tau)
   bool steerable = false;                   ///< the knob adds (0, kappa, 0) here
+  /// Axial rigidity EA and shear rigidity GA (both shear directions), N:
+  /// given together, the segment is a Cosserat rod that stretches and
+  /// shears; left out (both), the paper's inextensible, unshearable
+  /// Kirchhoff rod. One without the other is rejected (validate.hpp).
+  std::optional<double> ea_n = std::nullopt;
+  std::optional<double> ga_n = std::nullopt;
 };
 
 /// The three inputs of one catheter.
@@ -63,7 +69,24 @@ struct PointSpec {
   bool isObject() const { return !object.empty(); }
 };
 
-enum class CouplingKind { kWeld, kAxialRevolute };
+/// How a coupling joins point b to point a (contract.md): kWeld fixes all
+/// six relative degrees of freedom; kAxialRevolute leaves the rotation about
+/// the shared axis free (no axial moment); kSpherical fixes the position of
+/// b's point and leaves every rotation free (no moment at all: the pivot is
+/// point b).
+enum class CouplingKind { kWeld, kAxialRevolute, kSpherical };
+
+/// The case format's spelling of a kind ("WELD", "AXIAL_REVOLUTE", "SPHERICAL").
+inline const char* couplingKindName(CouplingKind kind) {
+  switch (kind) {
+    case CouplingKind::kAxialRevolute:
+      return "AXIAL_REVOLUTE";
+    case CouplingKind::kSpherical:
+      return "SPHERICAL";
+    default:
+      return "WELD";
+  }
+}
 
 struct CouplingSpec {
   CouplingKind kind = CouplingKind::kWeld;

@@ -6,6 +6,10 @@
 // what the linearisation needs); the K tangents are arrays over lanes, as in
 // rod_lanes.hpp. Used for the residual Jacobian's variational variant, to
 // compare with forward differences (SolveOptions::jacobian).
+//
+// Kirchhoff pieces only: an extensible (Cosserat) piece's strain v is not
+// differentiated here (the solver's Jacobians are forward differences of
+// the sweeps, which handle both; see rod_state.hpp).
 #pragma once
 
 #include <cmath>

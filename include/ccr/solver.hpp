@@ -26,7 +26,8 @@ namespace ccr {
 /// can seed a later solve with other options or a nearby actuation.
 struct SolverState {
   /// Per UnknownBlock, 6 entries: coupling (N in N, M in N*mm, [axial angle
-  /// in rad for AXIAL_REVOLUTE]); world load (force N, moment N*mm, local frame).
+  /// in rad for AXIAL_REVOLUTE; for SPHERICAL the relative rotation vector
+  /// in rad instead of M]); world load (force N, moment N*mm, local frame).
   Eigen::VectorXd unknowns;
   /// The coupling Jacobian at that state (solver units of the scales below),
   /// so that a warm start near it needs no forward-difference Jacobian; used

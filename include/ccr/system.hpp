@@ -18,6 +18,10 @@ struct Segment {
   Vec3 stiffness_nmm2;       ///< diag(EI1, EI2, GJ)
   Vec3 precurvature_per_mm;  ///< u0 before the knob is added
   bool steerable = false;
+  /// A Cosserat segment (the case gave ea_n and ga_n): it stretches and
+  /// shears with K_se = diag(GA, GA, EA). Otherwise inextensible, unshearable.
+  bool extensible = false;
+  Vec3 shear_stiffness_n = Vec3::Zero();  ///< (GA, GA, EA) of an extensible segment
 };
 
 struct ActuationLimits {
@@ -81,7 +85,9 @@ struct Object {
 struct UnknownBlock {
   enum Kind {
     /// A coupling wrench on point b in b's frame (N, M); for AXIAL_REVOLUTE the
-    /// sixth entry is the free relative axial angle instead of M3 (= 0).
+    /// sixth entry is the free relative axial angle instead of M3 (= 0); for
+    /// SPHERICAL the last three are the free relative rotation phi (rotation
+    /// vector, rad: R_b = R_a R_rel exp(phi)) instead of M (= 0).
     /// Residual: the gap to the assembly path's prescribed relative pose.
     kCoupling,
     /// A WORLD-frame point load, expressed in the local frame of its point

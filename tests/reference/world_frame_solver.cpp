@@ -72,6 +72,9 @@ struct Piece {
   double length_mm = 0.0;
   Vec3 compliance = Vec3::Zero();    ///< K⁻¹ = 1/(EI1, EI2, GJ)
   Vec3 precurvature = Vec3::Zero();  ///< u⁰ incl. the knob's (0, κ, 0)
+  /// K_se⁻¹ = (1/GA, 1/GA, 1/EA) of a Cosserat segment; zero: the
+  /// inextensible, unshearable Kirchhoff rod (v = e3).
+  Vec3 shear_compliance = Vec3::Zero();
 };
 
 struct PointRef {
@@ -99,6 +102,7 @@ struct LoadModel {
 
 struct CouplingModel {
   bool revolute = false;
+  bool spherical = false;  ///< position closed, no moment: l_c = 0
   PointRef a, b;
   Vec3 offset_mm = Vec3::Zero();
   Mat3 relative = Mat3::Identity();
@@ -205,6 +209,7 @@ WorldFrameSystem::WorldFrameSystem(const CaseSpec& spec, const ReferenceOptions&
       piece.compliance = Vec3(1.0 / s.ei1_nmm2, 1.0 / s.ei2_nmm2, 1.0 / s.gj_nmm2);
       piece.precurvature = s.precurvature_per_mm;
       if (s.steerable) piece.precurvature += Vec3(0.0, r.actuation.curvature_per_mm, 0.0);
+      if (s.ea_n && s.ga_n) piece.shear_compliance = Vec3(1.0 / *s.ga_n, 1.0 / *s.ga_n, 1.0 / *s.ea_n);
       robot.length_mm += piece.length_mm;
       weighted_rigidity += piece.length_mm * 0.5 * (s.ei1_nmm2 + s.ei2_nmm2);
       robot.pieces.push_back(piece);
@@ -243,6 +248,7 @@ WorldFrameSystem::WorldFrameSystem(const CaseSpec& spec, const ReferenceOptions&
     const std::string where = "couplings[" + std::to_string(c) + "]";
     CouplingModel coupling;
     coupling.revolute = cs.kind == CouplingKind::kAxialRevolute;
+    coupling.spherical = cs.kind == CouplingKind::kSpherical;
     coupling.a = resolve(cs.a, where + ".a");
     coupling.b = resolve(cs.b, where + ".b");
     coupling.offset_mm = cs.offset_mm;
@@ -257,9 +263,13 @@ WorldFrameSystem::WorldFrameSystem(const CaseSpec& spec, const ReferenceOptions&
     }
     couplings_.push_back(coupling);
   }
-  for (std::size_t o = 0; o < objects_.size(); ++o)
+  for (std::size_t o = 0; o < objects_.size(); ++o) {
     if (objects_[o].placing_coupling < 0)
       throw std::invalid_argument("object " + object_names_[o] + " is held by no coupling");
+    if (couplings_[objects_[o].placing_coupling].spherical)
+      throw std::invalid_argument("object " + object_names_[o] +
+                                  " placed by a SPHERICAL joint: not modelled");
+  }
 
   unknown_count_ = 6 * static_cast<int>(robots_.size() + couplings_.size());
   for (ObjectModel& o : objects_)
@@ -310,19 +320,22 @@ PointRef WorldFrameSystem::resolve(const PointSpec& p, const std::string& where)
 
 // --------------------------------------------- Dormand–Prince 5(4) along a rod
 
-/// Right-hand side of the world-frame rod equations (header): P' = R e3,
-/// R' = R û, u = K⁻¹ Rᵀ m_w + u⁰, m_w' = −P' × n_w, E' = ½ (u−u⁰)ᵀK(u−u⁰).
+/// Right-hand side of the world-frame rod equations (header): P' = R v,
+/// R' = R û, u = K⁻¹ Rᵀ m_w + u⁰, v = K_se⁻¹ Rᵀ n_w + e3 (v = e3 for a
+/// Kirchhoff piece), m_w' = −P' × n_w, E' = ½ (u−u⁰)ᵀK(u−u⁰) + ½ (v−e3)ᵀK_se(v−e3).
 RodState rodDerivative(const Piece& piece, const RodState& y, const Vec3& force_w) {
   const Eigen::Map<const Mat3> R(y.data() + 3);
   const Vec3 moment_local = R.transpose() * y.segment<3>(12);
   const Vec3 bending = piece.compliance.cwiseProduct(moment_local);  // u − u⁰
   const Vec3 u = bending + piece.precurvature;
+  const Vec3 force_local = R.transpose() * force_w;
+  const Vec3 strain = piece.shear_compliance.cwiseProduct(force_local);  // v − e3
   RodState dy;
-  const Vec3 tangent = R.col(2);
+  const Vec3 tangent = R * (strain + Vec3::UnitZ());
   dy.segment<3>(0) = tangent;
   Eigen::Map<Mat3>(dy.data() + 3) = R * crossMatrix(u);
   dy.segment<3>(12) = -tangent.cross(force_w);
-  dy(15) = 0.5 * bending.dot(moment_local);
+  dy(15) = 0.5 * bending.dot(moment_local) + 0.5 * strain.dot(force_local);
   return dy;
 }
 
@@ -545,14 +558,19 @@ void WorldFrameSystem::evaluate(const Eigen::VectorXd& x, double t, SystemState&
         a.rotation.transpose() * (a.position + a.rotation * coupling.offset_mm - b.position);
     const Vec3 rotation_gap = rotationGap(coupling, a, b);
     state.max_position_gap_mm = std::max(state.max_position_gap_mm, position_gap.norm());
-    state.max_orientation_gap_rad =
-        std::max(state.max_orientation_gap_rad,
-                 coupling.revolute ? rotation_gap.head<2>().norm() : rotation_gap.norm());
+    if (!coupling.spherical)
+      state.max_orientation_gap_rad =
+          std::max(state.max_orientation_gap_rad,
+                   coupling.revolute ? rotation_gap.head<2>().norm() : rotation_gap.norm());
     if (coupling.places_object >= 0) continue;
     state.residual.segment<3>(row) =
         (position_gap - (1.0 - t) * coupling.free_position_gap) / length_scale_mm_;
     const Vec3 rotation_residual = rotation_gap - (1.0 - t) * coupling.free_rotation_gap;
-    if (coupling.revolute) {
+    if (coupling.spherical) {
+      // Every relative rotation is free: no moment on b at all.
+      const Vec3 l_c = x.segment<3>(6 * (robots_.size() + c) + 3);
+      state.residual.segment<3>(row + 3) = l_c / moment_scale_nmm_;
+    } else if (coupling.revolute) {
       // Rotation about the joint axis is free: the swing's two components,
       // and no moment about b's d3 (the axial moment of b's local frame).
       const Vec3 l_c = x.segment<3>(6 * (robots_.size() + c) + 3);

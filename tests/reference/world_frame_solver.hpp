@@ -4,9 +4,11 @@
 //
 // Along each rod, with no distributed load (world-frame form of model.md
 // Sec. 2, n_w = R n, m_w = R m):
-//     P' = R e3,   R' = R û,   u = K⁻¹ Rᵀ m_w + u⁰,
+//     P' = R v,    R' = R û,   u = K⁻¹ Rᵀ m_w + u⁰,
 //     n_w' = 0,    m_w' = −P' × n_w,
-// plus the elastic energy E' = ½ (u − u⁰)ᵀ K (u − u⁰). It is integrated from
+// with v = e3 for the Kirchhoff rod and v = K_se⁻¹ Rᵀ n_w + e3 on a Cosserat
+// segment (K_se = diag(GA, GA, EA): it stretches and shears), plus the
+// elastic energy E' = ½ (u − u⁰)ᵀ K (u − u⁰) + ½ (v − e3)ᵀ K_se (v − e3). It is integrated from
 // the base (clamped pose, unknown internal wrench) to the tip with an adaptive
 // Dormand–Prince 5(4) method, piece by piece between segment ends, where the
 // point wrenches make n_w, m_w jump: n(s⁺) = n(s⁻) − F, m(s⁺) = m(s⁻) − L.
@@ -22,6 +24,8 @@
 //   each coupling, except the one that places an object (its gap is zero by
 //   construction): position gap R_aᵀ(P_a + R_a r − P_b) = (1 − t)·free gap;
 //   WELD: rotation gap log((R_a R_rel)ᵀ R_b) = (1 − t)·free gap;
+//   SPHERICAL: l_c = 0 (every relative rotation free; not as the coupling
+//   that places an object);
 //   AXIAL_REVOLUTE: split (R_a R_rel)ᵀ R_b = Rz(φ)·S (twist φ about the
 //   joint axis first, then the swing S, whose rotation vector is normal to
 //   e3); the swing's two components = (1 − t)·free swing, φ free, and

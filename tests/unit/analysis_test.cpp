@@ -148,7 +148,8 @@ TEST_P(JacobianVsResolves, ColumnsAndComplianceAgreeToOneInAMillion) {
 
 INSTANTIATE_TEST_SUITE_P(PublicCases, JacobianVsResolves,
                          ::testing::Values("public-weld-3d", "public-revolute-3d", "public-single-loaded",
-                                           "public-comanip"),
+                                           "public-comanip", "spherical-supportive-3d",
+                                           "cosserat-supportive-3d"),
                          ccr::test::caseTestName);
 
 // ------------------------------------------------------------ actuation names

@@ -8,6 +8,7 @@
 #include <string>
 
 #include "ccr/case_io.hpp"
+#include "ccr/v1/ccr.pb.h"
 #include "ccr/validate.hpp"
 
 namespace ccr {
@@ -80,6 +81,8 @@ void expectEqualCases(const CaseSpec& a, const CaseSpec& b) {
       EXPECT_EQ(sa.gj_nmm2, sb.gj_nmm2);
       EXPECT_EQ(sa.precurvature_per_mm, sb.precurvature_per_mm);
       EXPECT_EQ(sa.steerable, sb.steerable);
+      EXPECT_EQ(sa.ea_n, sb.ea_n);
+      EXPECT_EQ(sa.ga_n, sb.ga_n);
     }
     EXPECT_EQ(ra.actuation.insertion_mm, rb.actuation.insertion_mm);
     EXPECT_EQ(ra.actuation.rotation_rad, rb.actuation.rotation_rad);
@@ -282,6 +285,60 @@ TEST(CaseIo, CaseToJsonRoundTripsEveryField) {
   spec.solver.initial_wrench = {InitialWrench{Vec3(1, 2, 3), Vec3(4, 5, 6)}, InitialWrench{}};
   spec.shape_points = 42;
   expectEqualCases(spec, parseCaseJson(caseToJson(spec)));
+}
+
+TEST(CaseIo, SphericalJointsAndCosseratSegmentsRoundTripThroughJsonAndProto) {
+  CaseSpec spec = comanipCase();
+  spec.couplings[1].kind = CouplingKind::kSpherical;
+  spec.robots[0].segments[1].ea_n = 812.5;
+  spec.robots[0].segments[1].ga_n = 1.0 / 3.0;
+  spec.robots[1].segments[0].ea_n = 1e9;
+  spec.robots[1].segments[0].ga_n = 2.5e3;
+  const std::string json = caseToJson(spec);
+  EXPECT_NE(json.find(R"("kind":"SPHERICAL")"), std::string::npos) << json;
+  EXPECT_NE(json.find(R"("ea_n":812.5)"), std::string::npos) << json;
+  expectEqualCases(spec, parseCaseJson(json));
+  expectEqualCases(spec, caseFromProto(caseToProto(spec)));
+  // A Kirchhoff segment writes neither field, and reads back without them.
+  const CaseSpec back = parseCaseJson(json);
+  EXPECT_FALSE(back.robots[0].segments[0].ea_n.has_value());
+  EXPECT_FALSE(back.robots[0].segments[0].ga_n.has_value());
+}
+
+TEST(CaseIoParse, CouplingKindNames) {
+  const std::string two_robots = replaceOnce(kSmallCase, "\n  ]\n}",
+                                             R"(,
+    {"name": "supportive", "base": {"position_mm": [40, 0, 0]},
+     "segments": [{"name": "proximal", "length_mm": 1000, "ei1_nmm2": 620, "ei2_nmm2": 810, "gj_nmm2": 540}],
+     "actuation": {"insertion_mm": 40}}
+  ],
+  "couplings": [{"kind": "SPHERICAL", "a": {"robot": "operative", "segment_end": "proximal"},
+                 "b": {"robot": "supportive", "segment_end": "tip"}}]
+})");
+  EXPECT_EQ(parseCaseJson(two_robots).couplings[0].kind, CouplingKind::kSpherical);
+  EXPECT_EQ(parseCaseJson(replaceOnce(two_robots, R"("SPHERICAL")", "2")).couplings[0].kind,
+            CouplingKind::kSpherical);
+  for (const char* name : {"\"BALL\"", "\"spherical\"", "\"\"", "\"SPHERICAL \""}) {
+    SCOPED_TRACE(name);
+    expectParseError(replaceOnce(two_robots, R"("SPHERICAL")", name), "couplings[0].kind",
+                     "is not a coupling kind (WELD, AXIAL_REVOLUTE, SPHERICAL)");
+  }
+  expectParseError(replaceOnce(two_robots, R"("SPHERICAL")", "3"), "couplings[0].kind",
+                   "3 is not a coupling kind (WELD, AXIAL_REVOLUTE, SPHERICAL)");
+}
+
+TEST(CaseIoParse, CosseratRigiditiesMustBeFinite) {
+  const std::string cosserat =
+      replaceOnce(kSmallCase, R"("ei1_nmm2": 620,)", R"("ei1_nmm2": 620, "ea_n": 1500, "ga_n": 300,)");
+  const CaseSpec spec = parseCaseJson(cosserat);
+  EXPECT_EQ(spec.robots[0].segments[0].ea_n, 1500.0);
+  EXPECT_EQ(spec.robots[0].segments[0].ga_n, 300.0);
+  expectParseError(replaceOnce(cosserat, R"("ea_n": 1500)", R"("ea_n": "NaN")"), "robots[0].segments[0].ea_n",
+                   "not a finite number");
+  expectParseError(replaceOnce(cosserat, R"("ga_n": 300)", R"("ga_n": 1e999)"), "robots[0].segments[0].ga_n",
+                   "1e999");
+  expectParseError(replaceOnce(cosserat, R"("ga_n": 300)", R"("ga_n": "300")"), "robots[0].segments[0].ga_n",
+                   "");
 }
 
 // --- form errors (parse) ---------------------------------------------------
@@ -497,6 +554,30 @@ TEST(Validate, Robots) {
   expectInvalid(
       paperCase(), [](CaseSpec& s) { s.robots.resize(kMaxRobots + 1, s.robots[0]); }, "robots",
       "limit of 64");
+}
+
+TEST(Validate, CosseratRigidities) {
+  // Both or neither: one alone names the missing one.
+  expectInvalid(
+      paperCase(), [](CaseSpec& s) { s.robots[1].segments[2].ea_n = 500.0; }, "robots[1].segments[2].ga_n",
+      "is missing: ea_n was given");
+  expectInvalid(
+      paperCase(), [](CaseSpec& s) { s.robots[0].segments[0].ga_n = 500.0; }, "robots[0].segments[0].ea_n",
+      "is missing: ga_n was given");
+  auto both = [](double ea, double ga) {
+    return [=](CaseSpec& s) {
+      s.robots[0].segments[1].ea_n = ea;
+      s.robots[0].segments[1].ga_n = ga;
+    };
+  };
+  expectInvalid(paperCase(), both(0.0, 10.0), "robots[0].segments[1].ea_n", "0 is not positive");
+  expectInvalid(paperCase(), both(10.0, -3.0), "robots[0].segments[1].ga_n", "-3 is not positive");
+  expectInvalid(paperCase(), both(std::nan(""), 10.0), "robots[0].segments[1].ea_n", "not a finite number");
+  expectInvalid(paperCase(), both(10.0, INFINITY), "robots[0].segments[1].ga_n", "not a finite number");
+  expectInvalid(paperCase(), both(1e16, 10.0), "robots[0].segments[1].ea_n", "is above");
+  CaseSpec fine = paperCase();
+  both(1500.0, 300.0)(fine);
+  EXPECT_FALSE(validateCase(fine).has_value());
 }
 
 TEST(Validate, Segments) {

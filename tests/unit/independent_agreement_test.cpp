@@ -84,6 +84,33 @@ TEST(IndependentAgreement, ComanipulationWithObjectLoad) { expectAgreement(dataC
 TEST(IndependentAgreement, PaperSupportive) { expectAgreement(dataCase("paper-supportive.json")); }
 TEST(IndependentAgreement, ThreeRobotsTwoWeldsAndWorldLoad) { expectAgreement(threeRobotCase()); }
 
+TEST(IndependentAgreement, SphericalJointWithTipLoad) {
+  // The reference's ball joint is its own condition: no moment on b (l_c = 0).
+  expectAgreement(dataCase("spherical-supportive-3d.json"));
+}
+
+TEST(IndependentAgreement, SphericalSecondCouplingOfAnObject) {
+  CaseSpec spec = dataCase("public-comanip.json");
+  spec.couplings[1].kind = CouplingKind::kSpherical;
+  expectAgreement(spec);
+}
+
+TEST(IndependentAgreement, CosseratSegmentsStretchAndShear) {
+  // Catheter-like EA and GA on every segment and a tip load: the answer
+  // moves from the Kirchhoff one by more than the bar (cosserat_rod_test),
+  // and both formulations move alike.
+  expectAgreement(dataCase("cosserat-supportive-3d.json"));
+}
+
+TEST(IndependentAgreement, CosseratAndKirchhoffSegmentsOnASphericalJoint) {
+  CaseSpec spec = dataCase("spherical-supportive-3d.json");
+  spec.robots[1].segments[1].ea_n = 600.0;
+  spec.robots[1].segments[1].ga_n = 120.0;
+  spec.robots[0].segments[0].ea_n = 900.0;
+  spec.robots[0].segments[0].ga_n = 150.0;
+  expectAgreement(spec);
+}
+
 TEST(IndependentAgreement, LocalFrameLoadsAndPrecurvature) {
   // LOCAL loads at interior segment ends, torsional precurvature, a rotated base.
   CaseSpec spec = dataCase("public-weld-3d.json");

@@ -1,0 +1,133 @@
+// The sweeps of a rod with an extensible (Cosserat) piece, in scalar code.
+// rod.hpp, rod_pair.hpp and rod_lanes.hpp sweep Kirchhoff rods only and are
+// unchanged by this: the solver sends a system with a Cosserat segment here
+// (Workspace::Impl::sweepRobots) and takes its Jacobian columns one sweep
+// at a time instead of as lanes. The balance laws and the Magnus step with
+// strain are rod_state.hpp's (cosseratPieceBackward, magnusStrainStep).
+#pragma once
+
+#include "ccr/options.hpp"
+#include "ccr/rod_state.hpp"
+
+namespace ccr {
+namespace rod {
+
+/// rod::sweepBackward() of a rod with an extensible (Cosserat) piece: every
+/// piece by cosseratPieceBackward (a Kirchhoff piece has K_se^-1 = 0 there,
+/// so v = e3), RK4 with the Hermite midpoint or, with `euler`, explicit
+/// Euler; the strains go to sweep.strains (sized by RodSweep::reserve(...,
+/// true)). Out of line, as the rest of this file.
+[[gnu::noinline]] inline void sweepBackwardExtensible(const RodPiece* pieces, int count, const Vec6* jumps,
+                                                      bool euler, RodSweep& sweep) {
+  int step_index = 0;
+  for (int j = 0; j < count; ++j) {
+    sweep.pieces[j].first_step = step_index;
+    step_index += pieces[j].steps;
+  }
+  Vec6 y = Vec6::Zero();
+  for (int j = count - 1; j >= 0; --j) {
+    const RodPiece& piece = pieces[j];
+    RodPieceState& state = sweep.pieces[j];
+    y += jumps[j];
+    state.y_end = y;
+    RodStep* steps = sweep.steps.data() + state.first_step;
+    RodStrainStep* strains = sweep.strains.data() + state.first_step;
+    state.unloaded = (y.array() == 0.0).all();
+    if (state.unloaded) {
+      // n = 0: v = e3, an exact arc of u0 for a Cosserat piece too.
+      const Vec3 u0 = piece.precurvature, e3 = Vec3::UnitZ();
+      for (int k = 0; k < piece.steps; ++k) {
+        steps[k] = {u0, u0, u0};
+        strains[k] = {e3, e3, e3};
+      }
+      state.y_start = y;
+      continue;
+    }
+    cosseratPieceBackward(piece, euler, y, [&](int k, const RodStep& step, const RodStrainStep& strain) {
+      steps[k] = step;
+      strains[k] = strain;
+    });
+    state.y_start = y;
+  }
+}
+
+/// The motion of one loaded extensible piece (P' = R v with the strains
+/// of the backward sweep) from the identity, by the integrator's own rule:
+/// the Magnus steps of magnusStrainStep, explicit Euler, or RK4 on
+/// (quaternion, position) as for a Kirchhoff piece with R e3 replaced by R v.
+/// Out of line, returned by value like the unloaded arc's motion.
+[[gnu::noinline]] inline Transform extensiblePieceMotion(double h, int count, const RodStep* steps,
+                                                         const RodStrainStep* strains,
+                                                         Integrator integrator) {
+  Transform g;  // identity
+  if (integrator == Integrator::kMagnus) {
+    for (int k = 0; k < count; ++k) g = g * magnusStrainStep(h, steps[k], strains[k]);
+    return g;
+  }
+  if (integrator == Integrator::kEuler) {
+    for (int k = 0; k < count; ++k) {
+      g.p += h * (g.R * strains[k].v_lo);
+      g.R = g.R * so3Exp(h * steps[k].u_lo);
+    }
+    return g;
+  }
+  Quat q = Quat::Identity();
+  Vec3 p = Vec3::Zero();
+  auto dq = [](const Quat& a, const Vec3& u) {
+    Quat r = a * Quat(0.0, u.x(), u.y(), u.z());
+    r.coeffs() *= 0.5;
+    return r;
+  };
+  auto add = [](const Quat& a, const Quat& b, double s) {
+    Quat r;
+    r.coeffs() = a.coeffs() + s * b.coeffs();
+    return r;
+  };
+  for (int k = 0; k < count; ++k) {
+    const RodStep& s = steps[k];
+    const RodStrainStep& v = strains[k];
+    const Quat q1 = dq(q, s.u_lo);
+    const Vec3 p1 = q.toRotationMatrix() * v.v_lo;
+    const Quat qa = add(q, q1, 0.5 * h);
+    const Quat q2 = dq(qa, s.u_mid);
+    const Vec3 p2 = qa.normalized().toRotationMatrix() * v.v_mid;
+    const Quat qb = add(q, q2, 0.5 * h);
+    const Quat q3 = dq(qb, s.u_mid);
+    const Vec3 p3 = qb.normalized().toRotationMatrix() * v.v_mid;
+    const Quat qc = add(q, q3, h);
+    const Quat q4 = dq(qc, s.u_hi);
+    const Vec3 p4 = qc.normalized().toRotationMatrix() * v.v_hi;
+    q.coeffs() += (h / 6.0) * (q1.coeffs() + 2.0 * q2.coeffs() + 2.0 * q3.coeffs() + q4.coeffs());
+    q.normalize();
+    p += (h / 6.0) * (p1 + 2.0 * p2 + 2.0 * p3 + p4);
+  }
+  g.R = q.toRotationMatrix();
+  g.p = p;
+  return g;
+}
+
+/// sweepForward() of a rod with an extensible piece (after
+/// sweepBackwardExtensible): unloaded pieces are exact arcs under the Magnus
+/// integrator (n = 0 there, so v = e3 for a Cosserat piece too); every loaded
+/// piece, Kirchhoff or not, takes extensiblePieceMotion (for a Kirchhoff
+/// piece the strains are e3: the same step as the Kirchhoff forward sweep's).
+[[gnu::noinline]] inline void sweepForwardExtensible(const RodPiece* pieces, int count, const Transform& base,
+                                                     Integrator integrator, RodSweep& sweep) {
+  Transform g = base;
+  for (int j = 0; j < count; ++j) {
+    const RodPiece& piece = pieces[j];
+    RodPieceState& state = sweep.pieces[j];
+    state.pose_start = g;
+    if (state.unloaded && integrator == Integrator::kMagnus) {
+      g = g * state.arc.of(piece);
+    } else {
+      g = g * extensiblePieceMotion(piece.length / piece.steps, piece.steps,
+                                    sweep.steps.data() + state.first_step,
+                                    sweep.strains.data() + state.first_step, integrator);
+    }
+    state.pose_end = g;
+  }
+}
+
+}  // namespace rod
+}  // namespace ccr
