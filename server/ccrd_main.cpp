@@ -207,6 +207,16 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals, const s
   while ((service.inFlight() > 0 || service.callsOpen() > 0) &&
          std::chrono::steady_clock::now() < drain_until)
     std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  // Then a quiet spell: Shutdown cancels a call that reaches ccrd as it
+  // begins (CANCELLED, which clients do not retry), so it waits until no
+  // call has come for 100 ms (health-checking clients have moved away by
+  // then; a call refused UNAVAILABLE before is retried elsewhere), at most
+  // one second more, never past the drain timeout.
+  const auto quiet_until = std::min(drain_until, std::chrono::steady_clock::now() + std::chrono::seconds(1));
+  while (std::chrono::steady_clock::now() < quiet_until &&
+         (service.callsOpen() > 0 ||
+          std::chrono::steady_clock::now() - service.lastCallOpened() < std::chrono::milliseconds(100)))
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
   if (service.inFlight() > 0)
     log("drain timeout: cancelling " + std::to_string(service.inFlight()) + " requests still in flight");
   // What is left (idle connections and streams, or requests past the drain

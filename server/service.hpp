@@ -80,7 +80,16 @@ class ModelServiceImpl final : public RawModelService {
   /// these too, so that Shutdown cancels no response under way (a busy host
   /// took longer than Shutdown's grace to send some: CANCELLED at the client).
   int callsOpen() const { return calls_open_.load(); }
-  void callOpened() { calls_open_.fetch_add(1, std::memory_order_relaxed); }
+  void callOpened() {
+    calls_open_.fetch_add(1, std::memory_order_relaxed);
+    last_call_opened_ns_.store(std::chrono::steady_clock::now().time_since_epoch().count(),
+                               std::memory_order_relaxed);
+  }
+  /// When the last unary or Workspace call came in (steady clock).
+  std::chrono::steady_clock::time_point lastCallOpened() const {
+    return std::chrono::steady_clock::time_point(
+        std::chrono::steady_clock::duration(last_call_opened_ns_.load(std::memory_order_relaxed)));
+  }
   void callDone() { calls_open_.fetch_sub(1, std::memory_order_relaxed); }
 
   // For the reactors (service.cpp).
@@ -123,6 +132,7 @@ class ModelServiceImpl final : public RawModelService {
   std::vector<std::string> register_clients_;  ///< empty: any client may register
   std::atomic<int> in_flight_{0};
   std::atomic<int> calls_open_{0};
+  std::atomic<std::chrono::steady_clock::rep> last_call_opened_ns_{0};
   std::atomic<bool> accepting_{true};
 };
 
