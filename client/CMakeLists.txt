@@ -13,7 +13,7 @@ add_library(ccr_cli STATIC cli_args.cpp analysis_json.cpp)
 target_include_directories(ccr_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(ccr_cli PUBLIC ccr_model)
 
-add_library(ccr_client STATIC ccr_client.cpp ik_batch.cpp)
+add_library(ccr_client STATIC ccr_client.cpp ik_batch.cpp workspace_split.cpp)
 target_include_directories(ccr_client PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(ccr_client PUBLIC ccr_grpc_proto ccr_io gRPC::grpc++)
 

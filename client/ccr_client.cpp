@@ -84,6 +84,25 @@ std::shared_ptr<grpc::Channel> Client::makeChannel(const ClientOptions& options,
 Client::Client(const ClientOptions& options)
     : options_(options), channel_(makeChannel(options)), stub_(v1::ModelService::NewStub(channel_)) {}
 
+std::vector<std::unique_ptr<Client>> Client::replicaClients() const {
+  std::vector<std::unique_ptr<Client>> clients;
+  const std::string& target = options_.target;
+  const bool v4 = target.rfind("ipv4:", 0) == 0, v6 = target.rfind("ipv6:", 0) == 0;
+  if (!v4 && !v6) return clients;
+  const std::string scheme = target.substr(0, 5);
+  std::vector<std::string> addresses;
+  std::stringstream list(target.substr(5));
+  for (std::string address; std::getline(list, address, ',');)
+    if (!address.empty()) addresses.push_back(address);
+  if (addresses.size() < 2) return clients;
+  for (const std::string& address : addresses) {
+    ClientOptions one = options_;
+    one.target = scheme + address;
+    clients.push_back(std::make_unique<Client>(one));
+  }
+  return clients;
+}
+
 void Client::applyTimeout(grpc::ClientContext* context, Timeout timeout) const {
   const Timeout t = timeout == kDefault ? options_.timeout : timeout;
   if (t.count() > 0) context->set_deadline(std::chrono::system_clock::now() + t);

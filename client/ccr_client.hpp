@@ -132,6 +132,13 @@ class Client {
                                                     const grpc::ChannelArguments& extra = {});
   /// Sets the deadline of a context from a timeout (kDefault: the options').
   void applyTimeout(grpc::ClientContext* context, Timeout timeout) const;
+  /// For a target that lists its replicas (ipv4:A:P1,B:P2,... or ipv6:...,
+  /// two or more): one client per replica, with these options otherwise;
+  /// else none. Jobs split into a few big calls (solveIkBatch,
+  /// workspaceSplit) deal their parts out over these: round_robin picks
+  /// among ready replicas, but a handful of calls at once landed unevenly
+  /// (4 Workspace parts: 3 + 1 + 0, or all 4 on one of 3 replicas).
+  std::vector<std::unique_ptr<Client>> replicaClients() const;
 
  private:
   ClientOptions options_;

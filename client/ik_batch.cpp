@@ -57,10 +57,13 @@ IkBatch solveIkBatch(Client& client, const v1::IkRequest& base, const std::vecto
   batch.statuses.resize(targets.size());
   batch.shards = static_cast<int>(std::min<size_t>(static_cast<size_t>(options.shards), targets.size()));
   const auto start = std::chrono::steady_clock::now();
+  // Blocks dealt out over the listed replicas, else left to the channel's balancing.
+  const std::vector<std::unique_ptr<Client>> replicas = client.replicaClients();
   std::vector<std::thread> blocks;
   for (int b = 0; b < batch.shards; ++b) {
     const auto [first, last] = ikBatchBlock(targets.size(), batch.shards, b);
-    blocks.emplace_back(runBlock, std::ref(client), std::cref(base), std::cref(targets), first, last, &batch);
+    Client& on = replicas.empty() ? client : *replicas[static_cast<size_t>(b) % replicas.size()];
+    blocks.emplace_back(runBlock, std::ref(on), std::cref(base), std::cref(targets), first, last, &batch);
   }
   for (std::thread& block : blocks) block.join();
   batch.time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();

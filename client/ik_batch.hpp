@@ -1,8 +1,9 @@
 // IK along a list of targets (a planned tip trajectory, a grid of points to
 // reach) on ccrd, split across the replicas of the client's channel (issue 18
 // item 7). The targets are cut into contiguous blocks, the blocks run at
-// once, each on its own chain of calls: the channel's round_robin spreads
-// them over its replicas (and over one server's workers). Within a block
+// once, each on its own chain of calls, dealt out over the replicas of a
+// target that lists them (Client::replicaClients), else spread by the
+// channel's balancing. Within a block
 // every IK starts from the previous converged answer, so each block follows
 // its own path through the actuation space, as one client walking the whole
 // list would; the first of a block starts from the base request's actuation.

@@ -24,6 +24,7 @@
 #include "ccr_client.hpp"
 #include "cli_args.hpp"
 #include "ik_batch.hpp"
+#include "workspace_split.hpp"
 
 namespace ccr::cli {
 
@@ -43,7 +44,8 @@ const char* const kRemoteUsage =
     "     the target's replicas, each block starting every IK from its previous answer; prints\n"
     "     {\"targets\", \"converged\", \"shards\", \"time_s\", \"results\": [one ik JSON each]}\n"
     "  workspace CASE.json [--samples N] [--robot NAME] [--vary LIST] [--answer cold|follow-path]\n"
-    "     [--csv FILE]\n"
+    "     [--csv FILE] [--shards N]: with --shards the sampling is cut into N parts at once, spread\n"
+    "     over the target's replicas and merged (cold answers only: the same result as one call)\n"
     "  dexterity CASE.json --point-mm X,Y,Z [--samples N] [--vary LIST] [--free LIST] [--tip ROBOT]\n"
     "  (--svg plots are drawn in-process only)\n"
     "only against a server:\n"
@@ -306,8 +308,14 @@ int remoteIk(Client& client, const CommandLine& line) {
 }
 
 int remoteWorkspace(Client& client, const CommandLine& line) {
-  allowOnly(line, {"--samples", "--robot", "--csv", "--svg", "--vary", "--answer"});
+  allowOnly(line, {"--samples", "--robot", "--csv", "--svg", "--vary", "--answer", "--shards"});
   rejectSvg(line);
+  int shards = 0;  // 0: one call
+  if (auto text = line.option("--shards")) {
+    shards = parseCount("--shards", *text, 1, 1024);
+    if (line.option("--answer").value_or("cold") != "cold")
+      throw UsageError{"--shards: needs --answer cold (follow-path samples depend on the ones before)"};
+  }
   v1::WorkspaceRequest request;
   if (auto answer = line.option("--answer")) {
     if (*answer != "cold" && *answer != "follow-path")
@@ -325,14 +333,16 @@ int remoteWorkspace(Client& client, const CommandLine& line) {
     if (!csv) throw UsageError{"--csv: cannot write \"" + *csv_path + "\": " + std::strerror(errno)};
     request.set_include_tips(true);
   }
-  const bool bar = isatty(STDERR_FILENO);
+  const bool bar = isatty(STDERR_FILENO) && shards == 0;
   v1::WorkspaceResult w;
-  const grpc::Status status = client.workspace(request, &w, [bar](long long done, long long total) {
-    if (!bar) return;
-    const int percent = static_cast<int>(100 * done / std::max<long long>(1, total));
-    std::fprintf(stderr, "\rworkspace (ccrd) %3d%% %lld/%lld", percent, done, total);
-    std::fflush(stderr);
-  });
+  const grpc::Status status =
+      shards > 0 ? workspaceSplit(client, request, shards, &w)
+                 : client.workspace(request, &w, [bar](long long done, long long total) {
+                     if (!bar) return;
+                     const int percent = static_cast<int>(100 * done / std::max<long long>(1, total));
+                     std::fprintf(stderr, "\rworkspace (ccrd) %3d%% %lld/%lld", percent, done, total);
+                     std::fflush(stderr);
+                   });
   if (bar) std::fprintf(stderr, "\n");
   if (!status.ok()) {
     if (csv) std::fclose(csv);

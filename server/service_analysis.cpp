@@ -311,6 +311,19 @@ grpc::Status ModelServiceImpl::sampleWorkspaceFor(const v1::WorkspaceRequest& re
   } else if (!request.answer().empty() && request.answer() != "cold") {
     throw InvalidInput(FieldError{"answer", "\"" + request.answer() + "\" is not cold or follow-path"});
   }
+  if (request.first_sample() < 0 || request.first_sample() >= wo.samples)
+    throw InvalidInput(FieldError{"first_sample", std::to_string(request.first_sample()) +
+                                                      " is outside [0, " + std::to_string(wo.samples) + ")"});
+  if (request.sample_count() < 0 || request.sample_count() > wo.samples - request.first_sample())
+    throw InvalidInput(FieldError{
+        "sample_count", std::to_string(request.sample_count()) + " is outside [0, samples - first_sample = " +
+                            std::to_string(wo.samples - request.first_sample()) + "]"});
+  wo.first_sample = request.first_sample();
+  wo.sample_count = request.sample_count();
+  if ((wo.first_sample > 0 || wo.sample_count > 0) && wo.answer != WorkspaceAnswer::kCold)
+    throw InvalidInput(FieldError{"first_sample",
+                                  "a part of a sampling needs answer cold (follow-path samples "
+                                  "depend on the ones before)"});
   const long long every =
       request.progress_every() > 0 ? request.progress_every() : std::max(1LL, wo.samples / 100);
   wo.progress = [&](long long done, long long total) {

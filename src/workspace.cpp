@@ -228,14 +228,30 @@ WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& option
   if (wo.threads < 1) throw InvalidInput({"workspace_options.threads", "must be at least 1"});
   if (wo.warm_max_iterations < 1)
     throw InvalidInput({"workspace_options.warm_max_iterations", "must be at least 1"});
+  if (wo.first_sample < 0 || wo.first_sample >= wo.samples)
+    throw InvalidInput(
+        {"workspace_options.first_sample",
+         std::to_string(wo.first_sample) + " is outside [0, " + std::to_string(wo.samples) + ")"});
+  if (wo.sample_count < 0 || wo.sample_count > wo.samples - wo.first_sample)
+    throw InvalidInput({"workspace_options.sample_count",
+                        std::to_string(wo.sample_count) + " is outside [0, samples - first_sample = " +
+                            std::to_string(wo.samples - wo.first_sample) + "]"});
+  const bool part = wo.first_sample > 0 || (wo.sample_count > 0 && wo.sample_count < wo.samples);
+  if (part && wo.answer != WorkspaceAnswer::kCold)
+    throw InvalidInput({"workspace_options.first_sample",
+                        "a part of a sampling needs the cold answer (follow-path samples depend on the ones "
+                        "before)"});
+  // The samples this call takes: [begin, end) of the whole sampling.
+  const long long begin = wo.first_sample;
+  const long long end = wo.sample_count > 0 ? begin + wo.sample_count : wo.samples;
 
   const ActuationGrid grid = makeGrid(system, wo.vary, wo.samples);
   WorkspaceResult result;
   result.answer = wo.answer;
   result.varied = grid.inputs;
   result.grid_counts = grid.counts;
-  result.samples = wo.samples;
-  result.tips_mm.reserve(static_cast<size_t>(std::min<long long>(wo.samples, 1 << 20)));
+  result.samples = end - begin;
+  result.tips_mm.reserve(static_cast<size_t>(std::min<long long>(end - begin, 1 << 20)));
   result.tip_path_positions.reserve(result.tips_mm.capacity());
   std::vector<long long> positions = pathPositions(grid, wo.samples);
   auto unanswered = [&](long long k, const SolveSummary& s) {
@@ -263,14 +279,14 @@ WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& option
       SolveSummary summary;
       Vec3 tip_mm = Vec3::Zero();
     };
-    const int threads = static_cast<int>(std::clamp<long long>(wo.threads, 1, wo.samples));
-    const long long block = std::min<long long>(wo.samples, 256LL * threads);
+    const int threads = static_cast<int>(std::clamp<long long>(wo.threads, 1, end - begin));
+    const long long block = std::min<long long>(end - begin, 256LL * threads);
     std::vector<Outcome> outcomes(static_cast<size_t>(block));
     std::vector<Workspace> more;  // the other threads' workspaces
     for (int t = 1; t < threads; ++t) more.emplace_back(system);
     std::vector<std::vector<Actuation>> qs(static_cast<size_t>(threads));
-    for (long long first = 0; first < wo.samples; first += block) {
-      const long long count = std::min(block, wo.samples - first);
+    for (long long first = begin; first < end; first += block) {
+      const long long count = std::min(block, end - first);
       std::atomic<long long> next{0};
       auto work = [&](int t) {
         Workspace& w = t == 0 ? ws : more[static_cast<size_t>(t - 1)];
@@ -321,7 +337,7 @@ WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& option
         } else {
           unanswered(k, o.summary);
         }
-        if (wo.progress) wo.progress(k + 1, wo.samples);
+        if (wo.progress) wo.progress(k + 1 - begin, end - begin);
       }
     }
     finishWorkspace(result);

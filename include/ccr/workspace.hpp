@@ -96,6 +96,13 @@ struct WorkspaceOptions {
   /// (the result is the same for any count; progress is reported from the
   /// calling thread). The server keeps 1: its workers are its parallelism.
   int threads = 1;
+  /// kCold only: take the part [first_sample, first_sample + sample_count)
+  /// of the `samples` sampling (sample_count 0: to its end), for a call split
+  /// across servers. Each sample is the one the whole call would take, bit
+  /// for bit (its index and actuation come from the whole sampling), so the
+  /// parts' tips in order are the whole call's.
+  long long first_sample = 0;
+  long long sample_count = 0;
   /// Whose tip (robot index).
   int tip_robot = 0;
   /// Inputs to vary; empty: every input whose limits have lo < hi.
@@ -121,7 +128,7 @@ struct UnansweredSample {
 inline constexpr long long kMaxWorkspaceSamples = 10000000;
 
 struct WorkspaceResult {
-  long long samples = 0;    ///< taken
+  long long samples = 0;    ///< taken (a part's: its sample_count)
   long long converged = 0;  ///< of which converged; samples - converged did not
   WorkspaceAnswer answer = WorkspaceAnswer::kCold;
   std::vector<ActuationRef> varied;

@@ -5,6 +5,8 @@
 
 #include <arpa/inet.h>
 #include <fcntl.h>
+#include <google/protobuf/struct.pb.h>
+#include <google/protobuf/util/json_util.h>
 #include <gtest/gtest.h>
 #include <netinet/in.h>
 #include <signal.h>
@@ -202,6 +204,45 @@ inline void makeCertificate(const fs::path& dir, const std::string& name, const 
                        "-out", (dir / (name + ".pem")).string(), "-days", "1", "-subj", "/CN=" + common_name,
                        "-addext", "subjectAltName=IP:127.0.0.1,DNS:localhost"});
   ASSERT_EQ(run.status, 0) << run.err;
+}
+
+/// The JSON document parsed, for comparisons with a numeric tolerance.
+inline google::protobuf::Value parseJson(const std::string& text) {
+  google::protobuf::Value value;
+  EXPECT_TRUE(google::protobuf::util::JsonStringToMessage(text, &value).ok()) << text;
+  return value;
+}
+
+inline void expectJsonNear(const google::protobuf::Value& a, const google::protobuf::Value& b, double tol,
+                           const std::string& path) {
+  ASSERT_EQ(a.kind_case(), b.kind_case()) << path;
+  switch (a.kind_case()) {
+    case google::protobuf::Value::kNumberValue:
+      EXPECT_NEAR(a.number_value(), b.number_value(), tol * (1 + std::abs(a.number_value()))) << path;
+      break;
+    case google::protobuf::Value::kListValue:
+      ASSERT_EQ(a.list_value().values_size(), b.list_value().values_size()) << path;
+      for (int i = 0; i < a.list_value().values_size(); ++i)
+        expectJsonNear(a.list_value().values(i), b.list_value().values(i), tol,
+                       path + "[" + std::to_string(i) + "]");
+      break;
+    case google::protobuf::Value::kStructValue:
+      ASSERT_EQ(a.struct_value().fields_size(), b.struct_value().fields_size()) << path;
+      for (const auto& [key, value] : a.struct_value().fields()) {
+        ASSERT_TRUE(b.struct_value().fields().count(key)) << path << "." << key;
+        expectJsonNear(value, b.struct_value().fields().at(key), tol, path + "." + key);
+      }
+      break;
+    default:
+      EXPECT_EQ(a.DebugString(), b.DebugString()) << path;
+  }
+}
+
+/// The document without its wall-clock fields (they differ run to run).
+inline google::protobuf::Value withoutTimes(google::protobuf::Value v) {
+  for (const char* key : {"time_s", "time_us", "samples_per_s"})
+    v.mutable_struct_value()->mutable_fields()->erase(key);
+  return v;
 }
 
 /// A per-test scratch folder, removed afterwards.

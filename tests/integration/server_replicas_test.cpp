@@ -178,6 +178,56 @@ TEST_F(ReplicaTest, AnIkBatchIsSplitOverTheReplicasAndMergedInOrder) {
   }
 }
 
+TEST_F(ReplicaTest, AWorkspaceCallSplitOverTheReplicasIsTheWholeCallsResult) {
+  startReplicas(3);
+  // 81 samples, 5 of them without an equilibrium: tips, unanswered samples,
+  // bounds and hull volume of the split call are the in-process call's, bit for bit.
+  const std::vector<std::string> args = {
+      "workspace",
+      dataFile("paper-supportive.json"),
+      "--samples",
+      "81",
+      "--vary",
+      "operative.insertion_mm,supportive.insertion_mm,supportive.rotation_rad,supportive.curvature_per_mm"};
+  std::vector<std::string> local = {CCR_CLI}, split = {CCR_CLI, "--server", ipv4Target(replicas_)};
+  local.insert(local.end(), args.begin(), args.end());
+  split.insert(split.end(), args.begin(), args.end());
+  local.insert(local.end(), {"--csv", (dir_ / "local.csv").string()});
+  split.insert(split.end(), {"--shards", "4", "--csv", (dir_ / "split.csv").string()});
+  const ProgramRun l = runProgram(dir_, local), r = runProgram(dir_, split);
+  ASSERT_EQ(l.status, 0) << l.err;
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(l.out.find("\"unanswered\": [{"), std::string::npos) << l.out;
+  expectJsonNear(withoutTimes(parseJson(l.out)), withoutTimes(parseJson(r.out)), 0.0, "split workspace");
+  EXPECT_EQ(readFile(dir_ / "split.csv"), readFile(dir_ / "local.csv"));
+  // Every replica took a part (counted when gRPC releases the call, which
+  // may come just after the client has its answer: scraped until it shows).
+  for (const auto& replica : replicas_) {
+    std::string text;
+    for (const Clock::time_point until = Clock::now() + std::chrono::seconds(5); Clock::now() < until;) {
+      text = httpGet(replica->metricsPort(), "/metrics");
+      if (text.find("rpc=\"Workspace\"") != std::string::npos) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    EXPECT_NE(text.find("ccrd_requests_total{code=\"OK\",rpc=\"Workspace\"} "), std::string::npos) << text;
+  }
+  // A split needs cold answers; a part's bounds are checked by the server.
+  std::vector<std::string> follow = split;
+  follow.insert(follow.end(), {"--answer", "follow-path"});
+  const ProgramRun refused = runProgram(dir_, follow);
+  EXPECT_EQ(refused.status, 2) << refused.err;
+  EXPECT_NE(refused.err.find("--shards: needs --answer cold"), std::string::npos) << refused.err;
+  Client client(replicas_[0]->clientOptions());
+  v1::WorkspaceRequest part;
+  *part.mutable_problem() = caseMessage("paper-supportive.json");
+  part.set_samples(10);
+  part.set_first_sample(10);
+  v1::WorkspaceResult result;
+  const grpc::Status bad = client.workspace(part, &result);
+  EXPECT_EQ(bad.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(bad.error_message().rfind("first_sample: 10 is outside [0, 10)", 0), 0u) << bad.error_message();
+}
+
 /// Counts how often a channel leaves READY while `run` goes on (gRPC reports
 /// every change of its connectivity state; none is missed).
 class ReadyDepartures {
@@ -239,7 +289,8 @@ std::pair<int, int> solveThroughAgeing(const Ccrd& ccrd, std::chrono::millisecon
 }
 
 TEST_F(ServerTest, OldConnectionsAreClosedWithNoFailedCall) {
-  const auto duration = std::chrono::milliseconds(static_cast<int>(1500 * std::min(slowdown(), 4.0)));
+  // Connections age by the clock, whatever the calls cost: 1.5 s in every build.
+  const auto duration = std::chrono::milliseconds(1500);
   {  // With an age limit of 250 ms the connection is replaced several times.
     Ccrd ccrd(dir_, {"--max-connection-age-ms", "250", "--max-connection-age-grace-ms", "5000"}, "ageing");
     ASSERT_TRUE(ccrd.ok());

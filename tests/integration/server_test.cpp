@@ -301,38 +301,6 @@ TEST_F(ServerTest, SolveStreamAnswersInOrderAndEndsWithTheFirstBadRequest) {
   EXPECT_EQ(status.error_message().rfind("actuation: has 1 entries", 0), 0u) << status.error_message();
 }
 
-/// The JSON document parsed, for comparisons with a numeric tolerance.
-google::protobuf::Value parseJson(const std::string& text) {
-  google::protobuf::Value value;
-  EXPECT_TRUE(google::protobuf::util::JsonStringToMessage(text, &value).ok()) << text;
-  return value;
-}
-
-void expectJsonNear(const google::protobuf::Value& a, const google::protobuf::Value& b, double tol,
-                    const std::string& path) {
-  ASSERT_EQ(a.kind_case(), b.kind_case()) << path;
-  switch (a.kind_case()) {
-    case google::protobuf::Value::kNumberValue:
-      EXPECT_NEAR(a.number_value(), b.number_value(), tol * (1 + std::abs(a.number_value()))) << path;
-      break;
-    case google::protobuf::Value::kListValue:
-      ASSERT_EQ(a.list_value().values_size(), b.list_value().values_size()) << path;
-      for (int i = 0; i < a.list_value().values_size(); ++i)
-        expectJsonNear(a.list_value().values(i), b.list_value().values(i), tol,
-                       path + "[" + std::to_string(i) + "]");
-      break;
-    case google::protobuf::Value::kStructValue:
-      ASSERT_EQ(a.struct_value().fields_size(), b.struct_value().fields_size()) << path;
-      for (const auto& [key, value] : a.struct_value().fields()) {
-        ASSERT_TRUE(b.struct_value().fields().count(key)) << path << "." << key;
-        expectJsonNear(value, b.struct_value().fields().at(key), tol, path + "." + key);
-      }
-      break;
-    default:
-      EXPECT_EQ(a.DebugString(), b.DebugString()) << path;
-  }
-}
-
 /// The document with its "solve_time_us": ..., member taken out.
 std::string withoutSolveTime(std::string json) {
   const std::string key = "\"solve_time_us\":";
@@ -405,13 +373,6 @@ TEST_F(ServerTest, TheRemoteCliPrintsWhatTheInProcessCliPrints) {
   EXPECT_NE(unreachable.err.find("UNAVAILABLE"), std::string::npos) << unreachable.err;
 }
 
-/// The document without its wall-clock fields (they differ run to run).
-google::protobuf::Value withoutTimes(google::protobuf::Value v) {
-  for (const char* key : {"time_s", "time_us", "samples_per_s"})
-    v.mutable_struct_value()->mutable_fields()->erase(key);
-  return v;
-}
-
 TEST_F(ServerTest, AnalysisRpcsAnswerAsTheLibraryAndTheInProcessCli) {
   Ccrd ccrd(dir_, {});
   ASSERT_TRUE(ccrd.ok());
@@ -435,22 +396,26 @@ TEST_F(ServerTest, AnalysisRpcsAnswerAsTheLibraryAndTheInProcessCli) {
   const std::string local_csv = readFile(dir_ / "tips.csv");
   both({"workspace", paper, "--samples", "100", "--robot", "operative"}, 0.0);
   both({"dexterity", paper, "--point-mm", "-64.48,0,166.46", "--samples", "8"}, 0.0);
-  // Samples without an equilibrium are listed remotely as in-process (5 of these 81).
-  const std::vector<std::string> unanswered = {
-      "workspace",
-      paper,
-      "--samples",
-      "81",
-      "--vary",
-      "operative.insertion_mm,supportive.insertion_mm,supportive.rotation_rad,supportive.curvature_per_mm"};
-  both(unanswered, 0.0);
-  const ProgramRun listed =
-      runProgram(dir_, {CCR_CLI, "--server", ccrd.target(), unanswered[0], unanswered[1], unanswered[2],
-                        unanswered[3], unanswered[4], unanswered[5]});
-  EXPECT_NE(listed.out.find("\"unanswered\": [{\"sample\""), std::string::npos) << listed.out;
-  std::vector<std::string> follow = unanswered;
-  follow.insert(follow.end(), {"--answer", "follow-path"});
-  both(follow, 0.0);
+  // Samples without an equilibrium are listed remotely as in-process (5 of these 81;
+  // Release only: 4 runs of 81 cold solves at the limits took a minute under the
+  // sanitizers, where the split workspace test runs the same report path).
+  if (!sanitizerBuild()) {
+    const std::vector<std::string> unanswered = {
+        "workspace",
+        paper,
+        "--samples",
+        "81",
+        "--vary",
+        "operative.insertion_mm,supportive.insertion_mm,supportive.rotation_rad,supportive.curvature_per_mm"};
+    both(unanswered, 0.0);
+    const ProgramRun listed =
+        runProgram(dir_, {CCR_CLI, "--server", ccrd.target(), unanswered[0], unanswered[1], unanswered[2],
+                          unanswered[3], unanswered[4], unanswered[5]});
+    EXPECT_NE(listed.out.find("\"unanswered\": [{\"sample\""), std::string::npos) << listed.out;
+    std::vector<std::string> follow = unanswered;
+    follow.insert(follow.end(), {"--answer", "follow-path"});
+    both(follow, 0.0);
+  }
 
   // The remote --csv wrote the same tips (the second run above overwrote the file).
   const ProgramRun csv = runProgram(
