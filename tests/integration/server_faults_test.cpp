@@ -80,6 +80,11 @@ void sleepFor(double seconds) {
   std::this_thread::sleep_for(std::chrono::milliseconds(static_cast<int>(1000 * seconds)));
 }
 
+/// How long a load phase runs: longer under the sanitizers (calls are slower
+/// there), but at most 4 times as long; the phases need calls in flight, not
+/// as many calls as a Release run makes (a 20-fold phase took 30 s).
+double phase(double seconds) { return seconds * std::min(slowdown(), 4.0); }
+
 TEST_F(ServerTest, KillNineUnderLoadThenARestartClientsRecoverAndTheCacheFileIsIntact) {
   const fs::path cache = dir_ / "warm-cache.bin";
   int port = 0;
@@ -104,7 +109,7 @@ TEST_F(ServerTest, KillNineUnderLoadThenARestartClientsRecoverAndTheCacheFileIsI
   ASSERT_TRUE(second->ok());
   EXPECT_EQ(cacheEntriesLogged(second->log(), "from"), saved) << second->log();
   SolveLoop load(optionsFor(address), 3);
-  sleepFor(1.0 * slowdown());
+  sleepFor(phase(1.0));
   second->process().signal(SIGKILL);
   ASSERT_EQ(second->process().wait(std::chrono::seconds(10)), 128 + SIGKILL);
   const Clock::time_point killed = Clock::now();
@@ -117,7 +122,7 @@ TEST_F(ServerTest, KillNineUnderLoadThenARestartClientsRecoverAndTheCacheFileIsI
   ASSERT_TRUE(third.ok()) << third.log();
   const Clock::time_point restarted = Clock::now();
   EXPECT_EQ(cacheEntriesLogged(third.log(), "from"), saved) << third.log();
-  sleepFor(3.0 * slowdown());
+  sleepFor(phase(3.0));
   const std::vector<SolveLoop::Call>& calls = load.stop();
 
   long long before_kill_ok = 0, after_restart_ok = 0, late_failures = 0, other_failures = 0;
@@ -143,7 +148,7 @@ TEST_F(ServerTest, SigtermUnderLoadFailsNoRequestInFlight) {
   Ccrd ccrd(dir_, {"--shutdown-grace-ms", "300"});
   ASSERT_TRUE(ccrd.ok());
   SolveLoop load(ccrd.clientOptions(), 4);
-  sleepFor(1.5 * slowdown());
+  sleepFor(phase(1.5));
   const Clock::time_point signalled = Clock::now();
   ccrd.process().signal(SIGTERM);
   const int status = ccrd.process().wait(std::chrono::seconds(static_cast<int>(60 * slowdown())));
@@ -173,9 +178,9 @@ TEST_F(ServerTest, SigtermOfOneReplicaOfThreeUnderLoadFailsNoRequest) {
     target += (i ? "," : "") + replicas.back()->target();
   }
   SolveLoop load(optionsFor(target), 4);
-  sleepFor(1.5 * slowdown());
+  sleepFor(phase(1.5));
   EXPECT_EQ(replicas[1]->stop(), 0);  // the drain: NOT_SERVING, then refusals, then exit
-  sleepFor(1.5 * slowdown());
+  sleepFor(phase(1.5));
   const std::vector<SolveLoop::Call>& calls = load.stop();
   long long failed = 0;
   for (const SolveLoop::Call& c : calls) failed += c.code != grpc::StatusCode::OK;
