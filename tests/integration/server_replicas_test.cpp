@@ -11,20 +11,23 @@
 namespace ccr::test {
 namespace {
 
-/// Solve requests a replica answered OK (its ccrd_requests_total), -1 if its
+/// Calls of `rpc` a replica answered OK (its ccrd_requests_total), -1 if its
 /// metrics cannot be read.
-long long solvesAnswered(int metrics_port) {
+long long answeredOk(int metrics_port, const std::string& rpc) {
   const std::string text = httpGet(metrics_port, "/metrics");
   if (text.find("200 OK") == std::string::npos) return -1;
   static const std::regex line(R"(ccrd_requests_total\{([^}]*)\} ([0-9.e+]+))");
+  const std::string rpc_label = "rpc=\"" + rpc + "\"";
   long long total = 0;
   for (std::sregex_iterator it(text.begin(), text.end(), line), end; it != end; ++it) {
     const std::string labels = (*it)[1];
-    if (labels.find("rpc=\"Solve\"") != std::string::npos && labels.find("code=\"OK\"") != std::string::npos)
+    if (labels.find(rpc_label) != std::string::npos && labels.find("code=\"OK\"") != std::string::npos)
       total += static_cast<long long>(std::stod((*it)[2]));
   }
   return total;
 }
+
+long long solvesAnswered(int metrics_port) { return answeredOk(metrics_port, "Solve"); }
 
 /// "ipv4:127.0.0.1:p1,127.0.0.1:p2,...": one target naming every replica.
 std::string ipv4Target(const std::vector<std::unique_ptr<Ccrd>>& replicas) {
@@ -100,20 +103,6 @@ TEST_F(ReplicaTest, KillingOneReplicaUnderLoadFailsNoRequest) {
   EXPECT_GT(survivors_after, survivors_at_kill + 100) << report;
 }
 
-/// InverseKinematics calls a replica answered OK.
-long long iksAnswered(int metrics_port) {
-  const std::string text = httpGet(metrics_port, "/metrics");
-  static const std::regex line(R"(ccrd_requests_total\{([^}]*)\} ([0-9.e+]+))");
-  long long total = 0;
-  for (std::sregex_iterator it(text.begin(), text.end(), line), end; it != end; ++it) {
-    const std::string labels = (*it)[1];
-    if (labels.find("rpc=\"InverseKinematics\"") != std::string::npos &&
-        labels.find("code=\"OK\"") != std::string::npos)
-      total += static_cast<long long>(std::stod((*it)[2]));
-  }
-  return total;
-}
-
 TEST_F(ReplicaTest, AnIkBatchIsSplitOverTheReplicasAndMergedInOrder) {
   startReplicas(3);
   // Reachable targets: the paper pair's operative tip along an insertion and
@@ -156,7 +145,7 @@ TEST_F(ReplicaTest, AnIkBatchIsSplitOverTheReplicasAndMergedInOrder) {
   // Every replica took part.
   long long total = 0;
   for (const auto& replica : replicas_) {
-    const long long answered = iksAnswered(replica->metricsPort());
+    const long long answered = answeredOk(replica->metricsPort(), "InverseKinematics");
     EXPECT_GT(answered, 0) << replica->log();
     total += answered;
   }
@@ -203,13 +192,11 @@ TEST_F(ReplicaTest, AWorkspaceCallSplitOverTheReplicasIsTheWholeCallsResult) {
   // Every replica took a part (counted when gRPC releases the call, which
   // may come just after the client has its answer: scraped until it shows).
   for (const auto& replica : replicas_) {
-    std::string text;
-    for (const Clock::time_point until = Clock::now() + std::chrono::seconds(5); Clock::now() < until;) {
-      text = httpGet(replica->metricsPort(), "/metrics");
-      if (text.find("rpc=\"Workspace\"") != std::string::npos) break;
+    long long parts = 0;
+    for (const Clock::time_point until = Clock::now() + std::chrono::seconds(5);
+         Clock::now() < until && (parts = answeredOk(replica->metricsPort(), "Workspace")) <= 0;)
       std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    }
-    EXPECT_NE(text.find("ccrd_requests_total{code=\"OK\",rpc=\"Workspace\"} "), std::string::npos) << text;
+    EXPECT_GT(parts, 0) << replica->log();
   }
   // A split needs cold answers; a part's bounds are checked by the server.
   std::vector<std::string> follow = split;
