@@ -160,9 +160,18 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
   std::optional<WarmCache::Seed> seed;
   if (use_cache) {
     key = entry.cacheKey(p.q);
-    // kColdEquivalent takes only the cold answer at this very actuation
-    // (below): an exact lookup scans one shard, where nearest() scanned
-    // every entry (30% of ccrd's time under the warm-trajectory load).
+    // kColdEquivalent: only the cold answer at this very actuation seeds a
+    // solve (a warm start from it converges where it starts: it is the cold
+    // answer). A seed elsewhere cannot vouch for the cold answer here, however
+    // near: the cold path at q may meet a fold that the seed's did not and end
+    // on another branch, while a warm move from the seed crosses no fold and
+    // keeps the seed's spectrum (measured on a random walk of the paper pair:
+    // a check of the spectrum and of the first-order prediction, as the
+    // assembly path's, still let 3 of 150 answers land 86-125 mm from the
+    // cold ones). So the cold solve answers, and the cache saves its cost
+    // for a question asked again.
+    // The exact lookup scans one shard, where nearest() scanned every entry
+    // (30% of ccrd's time under the warm-trajectory load).
     seed = cold_equivalent ? cache_->exact(bucket, key) : cache_->nearest(bucket, key);
     // A seed of another layout (a foreign cache file whose hash matched)
     // is no seed.
@@ -174,17 +183,6 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
     to.sweeps += from.sweeps;
     to.solve_time_us += from.solve_time_us;
   };
-  // kColdEquivalent: only the cold answer at this very actuation seeds a
-  // solve (a warm start from it converges where it starts: it is the cold
-  // answer). A seed elsewhere cannot vouch for the cold answer here, however
-  // near: the cold path at q may meet a fold that the seed's did not and end
-  // on another branch, while a warm move from the seed crosses no fold and
-  // keeps the seed's spectrum (measured on a random walk of the paper pair:
-  // a check of the spectrum and of the first-order prediction, as the
-  // assembly path's, still let 3 of 150 answers land 86-125 mm from the
-  // cold ones). So the cold solve answers, and the cache saves its cost
-  // for a question asked again.
-  if (cold_equivalent && seed && seed->distance > 0.0) seed.reset();
   SolveSummary earlier;  // attempts whose answer was not kept
   if (seed) {
     run.seed_distance = seed->distance;
