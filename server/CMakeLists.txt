@@ -130,6 +130,12 @@ add_library(ccrd_core STATIC
   ${CCR_GEN_DIR}/ccrd/web_assets.cpp
   ${CCR_GEN_DIR}/ccrd/config.pb.cc
   ${CCR_GEN_DIR}/ccrd/default_system.cpp)
+# Files that parse the same heavy headers compile as one unit each group
+# (Boost.Beast for the web side, gRPC for the service): on the 2-core CI host
+# each file alone spends most of its 20-65 s in those headers.
+set_target_properties(ccrd_core PROPERTIES UNITY_BUILD ON UNITY_BUILD_MODE GROUP)
+set_source_files_properties(web_live.cpp web_protocol.cpp web_server.cpp PROPERTIES UNITY_GROUP web)
+set_source_files_properties(service.cpp service_analysis.cpp PROPERTIES UNITY_GROUP grpc_service)
 target_include_directories(ccrd_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CCR_GEN_DIR}/ccrd)
 # json_scan.hpp (the config file gets the case files' first look) is private to the library.
 target_include_directories(ccrd_core PRIVATE ${PROJECT_SOURCE_DIR}/src)

@@ -39,6 +39,7 @@ list(FILTER CCR_INTEGRATION_TEST_SOURCES EXCLUDE REGEX "/server_[^/]*\\.cpp$")
 if(CCR_INTEGRATION_TEST_SOURCES)
   add_executable(ccr_integration_tests ${CCR_INTEGRATION_TEST_SOURCES})
   ccr_unoptimised_under_sanitizers(ccr_integration_tests)
+  set_target_properties(ccr_integration_tests PROPERTIES UNITY_BUILD ON)  # one batch: the files share their heavy headers
   target_include_directories(ccr_integration_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(ccr_integration_tests PRIVATE ccr_io ccr_model GTest::gtest_main Threads::Threads)
   target_compile_definitions(ccr_integration_tests PRIVATE
@@ -55,6 +56,9 @@ file(GLOB CCR_SERVER_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/
 if(CCR_SERVER_TEST_SOURCES)
   add_executable(ccr_server_tests ${CCR_SERVER_TEST_SOURCES})
   ccr_unoptimised_under_sanitizers(ccr_server_tests)
+  # In batches, as the unit tests: each file alone parses the same gRPC,
+  # protobuf and GoogleTest headers again (25-55 s per file on the CI host).
+  set_target_properties(ccr_server_tests PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 3)
   target_include_directories(ccr_server_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(ccr_server_tests PRIVATE ccr_client ccr_io ccr_model GTest::gtest_main Threads::Threads)
   target_compile_definitions(ccr_server_tests PRIVATE
@@ -139,6 +143,7 @@ file(GLOB CCR_DDS_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/dds
 if(CCR_DDS_TEST_SOURCES)
   add_executable(ccr_dds_tests ${CCR_DDS_TEST_SOURCES})
   ccr_unoptimised_under_sanitizers(ccr_dds_tests)
+  set_target_properties(ccr_dds_tests PROPERTIES UNITY_BUILD ON)  # one batch: the files share their heavy headers
   target_include_directories(ccr_dds_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_link_libraries(ccr_dds_tests PRIVATE ccr_dds ccr_client ccr_io ccr_model GTest::gtest_main Threads::Threads)
   target_compile_definitions(ccr_dds_tests PRIVATE
