@@ -16,6 +16,8 @@ target_link_libraries(ccr_cli PUBLIC ccr_model)
 add_library(ccr_client STATIC ccr_client.cpp ik_batch.cpp workspace_split.cpp)
 target_include_directories(ccr_client PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(ccr_client PUBLIC ccr_grpc_proto ccr_io gRPC::grpc++)
+# One unit: its three files spend most of their compile in the same gRPC headers.
+set_target_properties(ccr_client PROPERTIES UNITY_BUILD ON)
 
 # The `ccr` target is defined at the top level; its --server mode lives here.
 target_sources(ccr PRIVATE remote.cpp)
