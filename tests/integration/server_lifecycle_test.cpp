@@ -339,6 +339,11 @@ TEST_F(ServerTest, BadConfigurationExitsWithTwoAndHelpExplainsTheFlags) {
        {"--listen", "--metrics-listen", "--config", "--workers", "--max-in-flight", "--cache-file",
         "--tls-cert", "--tls-client-ca", "--drain-timeout-s", "127.0.0.1:50051"})
     EXPECT_NE(help.out.find(flag), std::string::npos) << flag;
+  // Each flag's entry starts a line of its own (a missing "\n" once ran
+  // --default-system into the end of another flag's text).
+  std::istringstream lines(help.out);
+  for (std::string line; std::getline(lines, line);)
+    EXPECT_EQ(line.find("  --", 1), std::string::npos) << "two entries on one line: " << line;
   const ProgramRun unknown = runProgram(dir_, {CCRD_BIN, "--no-such-flag", "1"});
   EXPECT_EQ(unknown.status, 2);
   EXPECT_NE(unknown.err.find("unknown option --no-such-flag"), std::string::npos) << unknown.err;
