@@ -1,7 +1,7 @@
 // ccr-load: the load generator of ccrd (Debian has no gRPC load tool).
 //
 //   ccr-load --server HOST:PORT --case CASE.json --duration-s D --concurrency C
-//            [--rate R] [--rpc solve|jacobian|ik|workspace|mixed|health] [--walk trajectory|random]
+//            [--rate R] [--rpc solve|stream|jacobian|ik|workspace|mixed|health] [--walk trajectory|random]
 //            [--perturb-mm X] [--by-id] [--workspace-samples N] [--seed S]
 //            [--warmup-s W] [--timeout-ms T] [--tls-ca F [--tls-cert F --tls-key F]]
 //
@@ -25,7 +25,10 @@
 // each lane's next target is the tip at its next trajectory point (computed
 // in-process once, for 128 points), and each IK starts from the lane's last
 // answer, as a planner tracking a path would. --rpc health is the
-// trivial-RPC baseline. --rpc workspace asks for a small workspace (--workspace-samples,
+// trivial-RPC baseline. --rpc stream sends each lane's cases on one
+// SolveStream of its own (the live-robot style: the server follows the
+// stream's history warm instead of answering each case cold; closed loop
+// only, one case outstanding per stream). --rpc workspace asks for a small workspace (--workspace-samples,
 // default 50, the streamed progress read to the end); --rpc mixed cycles
 // through 20 calls: 14 solve, 3 jacobian, 2 ik, 1 workspace (a planning
 // tool's day), and reports the calls of each kind that succeeded.
@@ -69,7 +72,8 @@ using Clock = std::chrono::steady_clock;
 
 constexpr const char* kUsage =
     "usage: ccr-load --server TARGET --case CASE.json --duration-s D --concurrency C\n"
-    "                [--rate R] [--rpc solve|jacobian|ik|workspace|mixed|health] [--walk trajectory|random]\n"
+    "                [--rate R] [--rpc solve|stream|jacobian|ik|workspace|mixed|health] [--walk "
+    "trajectory|random]\n"
     "                [--perturb-mm X] [--by-id] [--workspace-samples N] [--seed S]\n"
     "                [--warmup-s W] [--timeout-ms T] [--tls-ca FILE [--tls-cert FILE --tls-key FILE]]\n"
     "                [--tls-server-name NAME] [--service-config JSON|@FILE]\n"
@@ -79,9 +83,11 @@ constexpr const char* kUsage =
     "  --duration-s D     measure for D seconds (after the warm-up)\n"
     "  --concurrency C    requests outstanding at once (closed loop), or at most (open loop)\n"
     "  --rate R           open loop: R requests per second on a fixed schedule\n"
-    "  --rpc NAME         solve (default), jacobian, ik (tracking the tip's trajectory), or health\n"
-    "                     (the trivial-RPC baseline), workspace (a small Workspace call), mixed\n"
-    "                     (of every 20 calls: 14 solve, 3 jacobian, 2 ik, 1 workspace)\n"
+    "  --rpc NAME         solve (default), stream (each lane's cases on one SolveStream, answered\n"
+    "                     along the stream's history; closed loop only), jacobian, ik (tracking the\n"
+    "                     tip's trajectory), or health (the trivial-RPC baseline), workspace (a small\n"
+    "                     Workspace call), mixed (of every 20 calls: 14 solve, 3 jacobian, 2 ik,\n"
+    "                     1 workspace)\n"
     "  --walk W           trajectory (default: each lane's insertions along a sine, about X mm per\n"
     "                     call) or random (every input uniform inside its limits: cold solves)\n"
     "  --workspace-samples N  samples of each workspace call (default 50)\n"
@@ -155,9 +161,10 @@ Settings parseArgs(int argc, char** argv) {
     } else if (arg == "--rate") {
       s.rate = parseNumber(arg, value, 0.001, 1e7);
     } else if (arg == "--rpc") {
-      if (value != "solve" && value != "jacobian" && value != "ik" && value != "workspace" &&
-          value != "mixed" && value != "health")
-        throw UsageError{"--rpc: \"" + value + "\" is not solve, jacobian, ik, workspace, mixed or health"};
+      if (value != "solve" && value != "stream" && value != "jacobian" && value != "ik" &&
+          value != "workspace" && value != "mixed" && value != "health")
+        throw UsageError{"--rpc: \"" + value +
+                         "\" is not solve, stream, jacobian, ik, workspace, mixed or health"};
       s.rpc = value;
     } else if (arg == "--walk") {
       if (value != "trajectory" && value != "random")
@@ -193,14 +200,63 @@ Settings parseArgs(int argc, char** argv) {
   }
   if (s.case_path.empty() && s.rpc != "health") throw UsageError{"--case CASE.json is required"};
   if (!have_duration) throw UsageError{"--duration-s D is required"};
+  if (s.rpc == "stream" && s.rate > 0)
+    throw UsageError{"--rpc stream runs closed loop only (one case outstanding per stream): drop --rate"};
   if (s.concurrency < 1) throw UsageError{"--concurrency C is required"};
   return s;
 }
 
 /// The calls --rpc can make (mixed: one of the first four per call).
-enum class Call { kSolve, kJacobian, kIk, kWorkspace, kHealth };
-constexpr int kCallKinds = 5;
-const char* const kCallNames[kCallKinds] = {"solve", "jacobian", "ik", "workspace", "health"};
+enum class Call { kSolve, kJacobian, kIk, kWorkspace, kHealth, kStream };
+constexpr int kCallKinds = 6;
+const char* const kCallNames[kCallKinds] = {"solve", "jacobian", "ik", "workspace", "health", "stream"};
+
+/// One lane's SolveStream (callback API): send(case) writes a case and reads
+/// its result, then reports through `answered`; close() half-closes, and the
+/// stream's end (or a failure) reports through `ended`. One case is
+/// outstanding at a time, so reads and writes never overlap.
+class StreamCall : public grpc::ClientBidiReactor<ccr::v1::Case, ccr::v1::SolveResult> {
+ public:
+  StreamCall(ccr::v1::ModelService::Stub* stub, grpc::ClientContext* context,
+             std::function<void(const ccr::v1::SolveResult&)> answered,
+             std::function<void(grpc::Status)> ended)
+      : answered_(std::move(answered)), ended_(std::move(ended)) {
+    stub->async()->SolveStream(context, this);
+    AddHold();  // until close(): OnDone must not come before the last case
+    StartCall();
+  }
+  void send(const ccr::v1::Case* request) {
+    pending_.store(2, std::memory_order_relaxed);
+    StartWrite(request);
+    StartRead(&response_);
+  }
+  void close() {
+    StartWritesDone();
+    release();
+  }
+  // The answer may come before the write's own completion: the next case
+  // is written only after both (gRPC allows one write outstanding), by
+  // whichever of the two callbacks comes last. A failed one means the stream
+  // broke: OnDone may then come, with the status.
+  void OnWriteDone(bool ok) override { ok ? oneDone() : release(); }
+  void OnReadDone(bool ok) override { ok ? oneDone() : release(); }
+  // The stream's last callback; the lane's next stream is opened one call
+  // later (Lane::previous_stream), never inside this one.
+  void OnDone(const grpc::Status& status) override { ended_(status); }
+
+ private:
+  std::function<void(const ccr::v1::SolveResult&)> answered_;
+  void oneDone() {
+    if (pending_.fetch_sub(1, std::memory_order_acq_rel) == 1) answered_(response_);
+  }
+  void release() {
+    if (!released_.exchange(true)) RemoveHold();
+  }
+  std::function<void(grpc::Status)> ended_;
+  ccr::v1::SolveResult response_;
+  std::atomic<int> pending_{0};
+  std::atomic<bool> released_{false};
+};
 
 /// A Workspace call (server streaming) on the callback API: reads the
 /// progress messages to the last, then reports the status.
@@ -245,6 +301,10 @@ struct Lane {
   grpc::health::v1::HealthCheckResponse health_response;
   ccr::v1::WorkspaceRequest workspace_request;
   std::unique_ptr<WorkspaceCall> workspace, previous_workspace;
+  std::unique_ptr<StreamCall> stream, previous_stream;
+  std::unique_ptr<grpc::ClientContext> stream_context, previous_stream_context;
+  bool stream_open = false;  ///< a case may be sent on `stream`
+  bool stream_busy = false;  ///< a case was sent and its answer has not come
   std::mt19937_64 rng;       ///< --walk random
   Call call = Call::kSolve;  ///< what the outstanding call is
   Clock::time_point due;     ///< when the request was due (open loop) or sent
@@ -414,7 +474,12 @@ class Load {
   /// Sends lane's next request (closed loop: unless time is up).
   void issue(Lane& lane, Clock::time_point due) {
     if (s_.rate <= 0 && Clock::now() >= end_) {
-      finishLane();
+      if (lane.stream_open) {
+        lane.stream_open = false;
+        lane.stream->close();  // the lane finishes when the stream ends
+      } else {
+        finishLane();
+      }
       return;
     }
     // The finished call's context is dropped one call later, never inside
@@ -450,8 +515,43 @@ class Load {
         buildCase(lane, &lane.case_request);
         stub_->async()->Solve(lane.context.get(), &lane.case_request, &lane.solve_response, done);
         break;
+      case Call::kStream:
+        buildCase(lane, &lane.case_request);
+        if (!lane.stream_open) openStream(lane);
+        lane.stream_busy = true;
+        lane.stream->send(&lane.case_request);
+        break;
     }
     ++lane.step;
+  }
+
+  /// A new SolveStream for the lane (its first case, or after one failed).
+  /// Its context lives as long as the stream (not one call), and a stream
+  /// that ended is released when the next one opens.
+  void openStream(Lane& lane) {
+    lane.previous_stream = std::move(lane.stream);
+    lane.previous_stream_context = std::move(lane.stream_context);
+    lane.stream_context = std::make_unique<grpc::ClientContext>();
+    lane.stream_open = true;
+    lane.stream = std::make_unique<StreamCall>(
+        stub_.get(), lane.stream_context.get(),
+        [this, &lane](const ccr::v1::SolveResult& result) {
+          lane.stream_busy = false;
+          lane.solve_response = result;
+          complete(lane, grpc::Status::OK);
+        },
+        [this, &lane](grpc::Status status) {
+          const bool was_open = lane.stream_open, was_busy = lane.stream_busy;
+          lane.stream_open = false;
+          lane.stream_busy = false;
+          if (was_busy) {  // the case in flight failed with the stream: count it, go on
+            if (status.ok())
+              status = grpc::Status(grpc::StatusCode::UNKNOWN, "the stream ended without an answer");
+            complete(lane, status);
+          } else if (!was_open) {
+            finishLane();  // closed by issue() at the end of the run
+          }
+        });
   }
 
   /// --rpc mixed: of every 20 calls of a lane, 14 solve, 3 jacobian, 2 ik, 1 workspace.
@@ -461,6 +561,7 @@ class Load {
     if (s_.rpc == "jacobian") return Call::kJacobian;
     if (s_.rpc == "workspace") return Call::kWorkspace;
     if (s_.rpc == "solve") return Call::kSolve;
+    if (s_.rpc == "stream") return Call::kStream;
     const long long k = (lane.step + lane.index) % 20;
     return k < 14 ? Call::kSolve : k < 17 ? Call::kJacobian : k < 19 ? Call::kIk : Call::kWorkspace;
   }
@@ -478,12 +579,13 @@ class Load {
           for (const auto& a : lane.ik_response.actuation())
             lane.ik_start.push_back({a.insertion_mm(), a.rotation_rad(), a.curvature_per_mm()});
         }
-        const bool warm = lane.call == Call::kSolve      ? lane.solve_response.warm_start().warm_started()
+        const bool solved = lane.call == Call::kSolve || lane.call == Call::kStream;
+        const bool warm = solved                         ? lane.solve_response.warm_start().warm_started()
                           : lane.call == Call::kJacobian ? lane.jacobian_response.warm_start().warm_started()
                           : lane.call == Call::kIk       ? lane.ik_response.warm_start().warm_started()
                                                          : false;
         if (warm) ++lane.warm;
-        lane.solve_us += lane.call == Call::kSolve      ? lane.solve_response.solve_time_us()
+        lane.solve_us += solved                         ? lane.solve_response.solve_time_us()
                          : lane.call == Call::kJacobian ? lane.jacobian_response.solve().solve_time_us()
                                                         : 0.0;
       } else {
@@ -579,15 +681,16 @@ class Load {
                   latencies.empty() ? 0.0 : latencies.back(), mean,
                   ok > 0 ? static_cast<double>(warm) / static_cast<double>(ok) : 0.0);
     out << line;
-    const long long solved =
-        ok_by_call[static_cast<int>(Call::kSolve)] + ok_by_call[static_cast<int>(Call::kJacobian)];
+    const long long solved = ok_by_call[static_cast<int>(Call::kSolve)] +
+                             ok_by_call[static_cast<int>(Call::kStream)] +
+                             ok_by_call[static_cast<int>(Call::kJacobian)];
     if (solved > 0) {
       std::snprintf(line, sizeof line, ", \"mean_solve_us\": %.2f", solve_us / static_cast<double>(solved));
       out << line;
     }
     if (s_.rpc == "mixed") {
       out << ", \"ok_by_rpc\": {";
-      for (int c = 0; c < kCallKinds - 1; ++c)
+      for (int c = 0; c < 4; ++c)  // the kinds mixed makes
         out << (c ? ", " : "") << "\"" << kCallNames[c] << "\": " << ok_by_call[c];
       out << "}";
     }

@@ -142,7 +142,8 @@ std::string Engine::bucketOf(const SystemEntry& entry, SolveMode mode) {
 }
 
 SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
-                       std::chrono::steady_clock::time_point deadline, SolveMode mode) const {
+                       std::chrono::steady_clock::time_point deadline, SolveMode mode,
+                       ColdFallback fallback) const {
   SolveOptions options = p.options;
   options.cancel = cancel;
   options.deadline = deadline;
@@ -154,6 +155,7 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
   Workspace& ws = *run.workspace;
 
   const bool cold_equivalent = mode == SolveMode::kColdEquivalent;
+  const bool may_go_cold = fallback == ColdFallback::kRun;
   const bool use_cache = cache_ && cache_->options().max_entries > 0 && options.initial_wrench.empty();
   const std::string bucket = bucketOf(entry, mode);
   std::vector<double> key;
@@ -172,7 +174,10 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
     // for a question asked again.
     // The exact lookup scans one shard, where nearest() scanned every entry
     // (30% of ccrd's time under the warm-trajectory load).
-    seed = cold_equivalent ? cache_->exact(bucket, key) : cache_->nearest(bucket, key);
+    // Under kSkip the lookup counts only if it answers (else the pool's
+    // solve looks again and counts).
+    seed =
+        cold_equivalent ? cache_->exact(bucket, key, may_go_cold) : cache_->nearest(bucket, key, may_go_cold);
     // A seed of another layout (a foreign cache file whose hash matched)
     // is no seed.
     if (seed && seed->state->unknowns.size() != system.unknownCount()) seed.reset();
@@ -184,10 +189,18 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
     to.solve_time_us += from.solve_time_us;
   };
   SolveSummary earlier;  // attempts whose answer was not kept
+  if (!seed && !may_go_cold) {
+    run.answered = false;
+    return run;
+  }
   if (seed) {
     run.seed_distance = seed->distance;
     run.summary = ccr::solve(system, p.q, options, ws, seed->state.get());
     run.warm_started = run.summary.converged;
+    if (!run.warm_started && run.summary.termination != Termination::kCancelled && !may_go_cold) {
+      run.answered = false;
+      return run;
+    }
     if (!run.warm_started && run.summary.termination != Termination::kCancelled) {
       run.cold_fallback = true;
       earlier = run.summary;
@@ -197,6 +210,7 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
     run.summary = ccr::solve(system, p.q, options, ws);
   }
   addWork(run.summary, earlier);
+  if (use_cache && !may_go_cold) cache_->countLookup(true);  // kSkip answered: its lookup counts
   // kColdEquivalent caches cold answers of a regular, unflagged path only:
   // a warm solve from one reports what the cold solve would (REGULAR, no
   // flag), apart from the work done.

@@ -62,8 +62,18 @@ enum class SolveMode {
 /// "COLD_EQUIVALENT" / "FOLLOW_HISTORY" (WarmStart.mode).
 const char* solveModeName(SolveMode mode);
 
+/// Whether Engine::solve may fall back to the cold solve (tens of ms at
+/// worst) when no cached seed answers.
+enum class ColdFallback {
+  kRun,   ///< on a worker thread: always an answer
+  kSkip,  ///< on gRPC's own thread: only the cheap warm answer, else none
+};
+
 /// One solve as the engine ran it.
 struct SolveRun {
+  /// false only under ColdFallback::kSkip: no seed, or the warm solve did
+  /// not converge; nothing ran to an answer and nothing was stored.
+  bool answered = true;
   SolveSummary summary;
   Workspace* workspace = nullptr;  ///< holds the solve (this worker's, for this system)
   bool warm_started = false;       ///< the result came from a cached seed
@@ -84,8 +94,8 @@ class Engine {
   /// (Termination::kCancelled). A given solver.initial_wrench means the
   /// caller asked for exactly that start: the cache is neither read nor written.
   SolveRun solve(const Problem& p, const std::atomic<bool>* cancel,
-                 std::chrono::steady_clock::time_point deadline,
-                 SolveMode mode = SolveMode::kColdEquivalent) const;
+                 std::chrono::steady_clock::time_point deadline, SolveMode mode = SolveMode::kColdEquivalent,
+                 ColdFallback fallback = ColdFallback::kRun) const;
 
   /// This worker thread's workspace for a system (one per system per
   /// thread, kept across requests; the least recently used goes past 16).

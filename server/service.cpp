@@ -115,21 +115,33 @@ class ModelServiceImpl::StreamCall final
       return;
     }
     const Clock::time_point start = Clock::now();
+    // Most messages of a stream move a little from a cached answer (its own
+    // last one, or another's nearby): that warm solve takes microseconds,
+    // less than the two thread wake-ups of a trip to the pool and back, so it
+    // runs here, on gRPC's thread (measured, 0.1 mm steps of the paper pair:
+    // 0.62-0.69 of the health RPC's throughput through the pool, 0.78-0.88
+    // here). The rest (no seed in reach, or a warm solve that does not
+    // converge: a cold solve of up to tens of ms) goes to the pool; the
+    // answers are the same either way.
+    std::optional<grpc::Status> here;
+    const grpc::Status checked = guarded([&] {
+      response_.Clear();
+      here = service_.solveOne(request_, &response_, &cancelled_, steadyDeadline(*context_),
+                               SolveMode::kFollowHistory, ColdFallback::kSkip);
+      return here ? *here : grpc::Status::OK;
+    });
+    if (!checked.ok() || here) {
+      respond(checked, start);
+      return;
+    }
     boost::asio::post(service_.pool(), [this, start] {
       const grpc::Status status = guarded([&] {
         response_.Clear();
         // A stream follows its own history (a live robot's trajectory).
-        return service_.solveOne(request_, &response_, &cancelled_, steadyDeadline(*context_),
-                                 SolveMode::kFollowHistory);
+        return *service_.solveOne(request_, &response_, &cancelled_, steadyDeadline(*context_),
+                                  SolveMode::kFollowHistory);
       });
-      const grpc::Status written = status.ok() ? serializeResponse(response_, &response_bytes_) : status;
-      service_.release();
-      service_.finished(Rpc::kSolveStream, written.error_code(), start);
-      if (!written.ok()) {
-        Finish(written);
-        return;
-      }
-      StartWrite(&response_bytes_);
+      respond(status, start);
     });
   }
 
@@ -145,6 +157,17 @@ class ModelServiceImpl::StreamCall final
   void OnDone() override { delete this; }
 
  private:
+  void respond(const grpc::Status& status, Clock::time_point start) {
+    const grpc::Status written = status.ok() ? serializeResponse(response_, &response_bytes_) : status;
+    service_.release();
+    service_.finished(Rpc::kSolveStream, written.error_code(), start);
+    if (!written.ok()) {
+      Finish(written);
+      return;
+    }
+    StartWrite(&response_bytes_);
+  }
+
   ModelServiceImpl& service_;
   grpc::CallbackServerContext* context_;
   grpc::ByteBuffer request_bytes_, response_bytes_;
@@ -196,12 +219,14 @@ void ModelServiceImpl::finished(Rpc rpc, grpc::StatusCode code, Clock::time_poin
   metrics_.request(rpc, static_cast<int>(code), std::chrono::duration<double>(Clock::now() - start).count());
 }
 
-grpc::Status ModelServiceImpl::solveOne(const v1::Case& request, v1::SolveResult* response,
-                                        const std::atomic<bool>* cancel, Clock::time_point deadline,
-                                        SolveMode mode) {
+std::optional<grpc::Status> ModelServiceImpl::solveOne(const v1::Case& request, v1::SolveResult* response,
+                                                       const std::atomic<bool>* cancel,
+                                                       Clock::time_point deadline, SolveMode mode,
+                                                       ColdFallback fallback) {
   const Problem p = resolveProblem(request, registry_, limits_);
-  const SolveRun run = engine_.solve(p, cancel, deadline, mode);
+  const SolveRun run = engine_.solve(p, cancel, deadline, mode, fallback);
   if (run.summary.termination == Termination::kCancelled) return stoppedStatus(deadline);
+  if (!run.answered) return std::nullopt;
   recordIterations(metrics_, run);
   Solution solution = extractSolution(*p.system->system, p.q, p.options, *run.workspace, p.shape_points);
   countBothAttempts(run, &solution.summary);
@@ -213,10 +238,19 @@ grpc::Status ModelServiceImpl::solveOne(const v1::Case& request, v1::SolveResult
 grpc::ServerUnaryReactor* ModelServiceImpl::Solve(grpc::CallbackServerContext* context,
                                                   const grpc::ByteBuffer* request,
                                                   grpc::ByteBuffer* response) {
+  // A question asked before (the cold answer of this very actuation is
+  // cached) takes a warm solve of microseconds that converges where it
+  // starts: that runs here, on gRPC's thread, saving the two thread wake-ups
+  // of a trip to the pool and back; every other Solve is a cold solve, on
+  // the pool.
   return unary<v1::Case, v1::SolveResult>(
       context, Rpc::kSolve, true, request, response,
       [this](const v1::Case& request, v1::SolveResult* response, auto cancel, auto deadline) {
-        return solveOne(request, response, cancel, deadline);
+        return solveOne(request, response, cancel, deadline, SolveMode::kColdEquivalent, ColdFallback::kSkip);
+      },
+      [this](const v1::Case& request, v1::SolveResult* response, auto cancel, auto deadline) {
+        response->Clear();
+        return *solveOne(request, response, cancel, deadline);
       });
 }
 

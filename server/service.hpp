@@ -17,6 +17,7 @@
 #include <boost/asio/thread_pool.hpp>
 #include <chrono>
 #include <functional>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -102,9 +103,13 @@ class ModelServiceImpl final : public RawModelService {
   void release();
   void finished(Rpc rpc, grpc::StatusCode code, std::chrono::steady_clock::time_point start);
   /// One solve of a Case message into a SolveResult (Solve and SolveStream).
-  grpc::Status solveOne(const v1::Case& request, v1::SolveResult* response, const std::atomic<bool>* cancel,
-                        std::chrono::steady_clock::time_point deadline,
-                        SolveMode mode = SolveMode::kColdEquivalent);
+  /// Under ColdFallback::kSkip, nullopt when no cheap warm answer exists
+  /// (the message then needs solveOne with kRun, on the pool).
+  std::optional<grpc::Status> solveOne(const v1::Case& request, v1::SolveResult* response,
+                                       const std::atomic<bool>* cancel,
+                                       std::chrono::steady_clock::time_point deadline,
+                                       SolveMode mode = SolveMode::kColdEquivalent,
+                                       ColdFallback fallback = ColdFallback::kRun);
   boost::asio::thread_pool& pool() { return pool_; }
   /// The Workspace RPC's work (on the pool): samples, progress reports
   /// through `report(done, total)`, the result into *result.
@@ -119,7 +124,20 @@ class ModelServiceImpl final : public RawModelService {
   /// when !on_pool) and serialises the Response into `response`.
   template <typename Request, typename Response, typename Work>
   grpc::ServerUnaryReactor* unary(grpc::CallbackServerContext* context, Rpc rpc, bool on_pool,
-                                  const grpc::ByteBuffer* request, grpc::ByteBuffer* response, Work work);
+                                  const grpc::ByteBuffer* request, grpc::ByteBuffer* response, Work work) {
+    return unary<Request, Response>(context, rpc, on_pool, request, response, noQuickAnswer, std::move(work));
+  }
+  /// The same, trying quick(const Request&, Response*, cancel, deadline)
+  /// here first: an answer (std::optional<grpc::Status> set) is final;
+  /// nullopt sends the request to work() on the pool.
+  template <typename Request, typename Response, typename Quick, typename Work>
+  grpc::ServerUnaryReactor* unary(grpc::CallbackServerContext* context, Rpc rpc, bool on_pool,
+                                  const grpc::ByteBuffer* request, grpc::ByteBuffer* response, Quick quick,
+                                  Work work);
+  static constexpr auto noQuickAnswer = [](const auto&, auto*, const std::atomic<bool>*,
+                                           std::chrono::steady_clock::time_point) {
+    return std::optional<grpc::Status>();
+  };
   void fillSystemInfo(const SystemEntry& entry, v1::SystemInfo* info) const;
 
   SystemRegistry& registry_;

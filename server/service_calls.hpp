@@ -121,10 +121,10 @@ class ModelServiceImpl::UnaryCall final : public grpc::ServerUnaryReactor {
   grpc::ByteBuffer* response_bytes_;
 };
 
-template <typename Request, typename Response, typename Work>
+template <typename Request, typename Response, typename Quick, typename Work>
 grpc::ServerUnaryReactor* ModelServiceImpl::unary(grpc::CallbackServerContext* context, Rpc rpc, bool on_pool,
                                                   const grpc::ByteBuffer* request_bytes,
-                                                  grpc::ByteBuffer* response_bytes, Work work) {
+                                                  grpc::ByteBuffer* response_bytes, Quick quick, Work work) {
   auto request = std::make_unique<Request>();
   auto response = std::make_unique<Response>();
   const Request* req = request.get();
@@ -141,6 +141,15 @@ grpc::ServerUnaryReactor* ModelServiceImpl::unary(grpc::CallbackServerContext* c
     return call;
   }
   call->admitted_ = true;
+  std::optional<grpc::Status> quick_answer;
+  const grpc::Status quick_status = guarded([&] {
+    quick_answer = quick(*req, resp, call->cancelFlag(), steadyDeadline(*context));
+    return quick_answer ? *quick_answer : grpc::Status::OK;
+  });
+  if (!quick_status.ok() || quick_answer) {
+    call->finish(quick_status);
+    return call;
+  }
   auto task = [call, context, req, resp, work = std::move(work)]() mutable {
     call->finish(guarded([&] { return work(*req, resp, call->cancelFlag(), steadyDeadline(*context)); }));
   };

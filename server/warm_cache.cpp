@@ -246,7 +246,8 @@ WarmCache::Shard& WarmCache::shardFor(const std::string& system, const std::vect
   return *shards_[hash % shards_.size()];
 }
 
-std::optional<WarmCache::Seed> WarmCache::nearest(const std::string& system, const std::vector<double>& key) {
+std::optional<WarmCache::Seed> WarmCache::nearest(const std::string& system, const std::vector<double>& key,
+                                                  bool count) {
   Shard::Entry* best = nullptr;
   std::shared_ptr<const SolverState> best_state;
   double best_d2 = options_.max_distance * options_.max_distance;
@@ -264,15 +265,13 @@ std::optional<WarmCache::Seed> WarmCache::nearest(const std::string& system, con
       found = true;
     }
   }
-  if (!found) {
-    misses_.fetch_add(1, std::memory_order_relaxed);
-    return std::nullopt;
-  }
-  hits_.fetch_add(1, std::memory_order_relaxed);
+  if (count) countLookup(found);
+  if (!found) return std::nullopt;
   return Seed{std::move(best_state), std::sqrt(best_d2)};
 }
 
-std::optional<WarmCache::Seed> WarmCache::exact(const std::string& system, const std::vector<double>& key) {
+std::optional<WarmCache::Seed> WarmCache::exact(const std::string& system, const std::vector<double>& key,
+                                                bool count) {
   std::shared_ptr<const SolverState> state;
   {
     Shard& shard = shardFor(system, key);
@@ -287,11 +286,8 @@ std::optional<WarmCache::Seed> WarmCache::exact(const std::string& system, const
       }
     }
   }
-  if (!state) {
-    misses_.fetch_add(1, std::memory_order_relaxed);
-    return std::nullopt;
-  }
-  hits_.fetch_add(1, std::memory_order_relaxed);
+  if (count) countLookup(state != nullptr);
+  if (!state) return std::nullopt;
   return Seed{std::move(state), 0.0};
 }
 

@@ -85,11 +85,16 @@ class WarmCache {
   /// The nearest cached solution of `system` within max_distance of `key`
   /// (same dimension as stored keys of that system; others are skipped).
   /// Counts a hit or a miss and marks the entry as recently used.
-  std::optional<Seed> nearest(const std::string& system, const std::vector<double>& key);
+  /// With count == false the lookup is not counted: a caller that may ask
+  /// again elsewhere (ccrd's stream: gRPC's thread, then the pool) counts
+  /// the lookup that answers, with countLookup.
+  std::optional<Seed> nearest(const std::string& system, const std::vector<double>& key, bool count = true);
   /// The cached solution of `system` at exactly `key` (distance 0), if any;
   /// counts a hit or a miss like nearest(). One shard holds every entry of a
   /// key (shardFor), so this scans a 1/shards part of the entries, not all.
-  std::optional<Seed> exact(const std::string& system, const std::vector<double>& key);
+  std::optional<Seed> exact(const std::string& system, const std::vector<double>& key, bool count = true);
+  /// Counts a lookup made with count == false.
+  void countLookup(bool hit) { (hit ? hits_ : misses_).fetch_add(1, std::memory_order_relaxed); }
 
   /// Stores the solution of a solve at `key` if it converged, the key is
   /// finite and no stored entry lies within min_store_distance.

@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <random>
+#include <regex>
 #include <string>
 #include <vector>
 
@@ -177,6 +178,50 @@ TEST_F(ServerTest, SolveStreamSaysItFollowsHistory) {
   }
   EXPECT_TRUE(stream->finish().ok());
   EXPECT_GT(warm, 0) << "a stream's later solves start from its history";
+}
+
+/// The value of an unlabelled Prometheus counter in a /metrics page.
+double counterValue(const std::string& metrics, const std::string& name) {
+  std::smatch match;
+  return std::regex_search(metrics, match, std::regex("\n" + name + " ([0-9.eE+-]+)")) ? std::stod(match[1])
+                                                                                       : -1.0;
+}
+
+/// A stream's messages near a cached answer are answered on gRPC's own
+/// thread by the warm solve, the rest on the pool (its first message, a
+/// jump out of warm reach): either way the answer is the equilibrium the
+/// library finds there, the WarmStart says which start it took, and the
+/// cache counts one lookup per message (a hit per warm answer).
+TEST_F(ServerTest, SolveStreamAnswersWarmNearItsHistoryAndColdAfterAJump) {
+  Ccrd server(dir_, {"--metrics-listen", "127.0.0.1:0"}, "cached");
+  ASSERT_TRUE(server.ok());
+  Client client(server.clientOptions());
+  const CaseSpec paper = loadCaseFile(dataFile("paper-supportive.json"));
+  // 0.5 mm steps of the operative insertion (warm reach: 2% of the range),
+  // then a jump of 60 mm, then small steps again.
+  std::vector<double> insertions;
+  for (int k = 0; k < 6; ++k) insertions.push_back(paper.robots[0].actuation.insertion_mm + 0.5 * k);
+  insertions.push_back(insertions.back() - 60.0);
+  for (int k = 1; k < 4; ++k) insertions.push_back(insertions[6] + 0.5 * k);
+  auto stream = client.openStream();
+  int warm = 0;
+  for (size_t k = 0; k < insertions.size(); ++k) {
+    CaseSpec at = paper;
+    at.robots[0].actuation.insertion_mm = insertions[k];
+    v1::SolveResult streamed;
+    ASSERT_TRUE(stream->solve(caseToProto(at), &streamed)) << "message " << k;
+    const bool expect_warm = k != 0 && k != 6;
+    EXPECT_EQ(streamed.warm_start().warm_started(), expect_warm) << "message " << k;
+    EXPECT_FALSE(streamed.warm_start().cold_fallback()) << "message " << k;
+    EXPECT_EQ(streamed.warm_start().mode(), "FOLLOW_HISTORY");
+    warm += streamed.warm_start().warm_started();
+    // The paper pair has one equilibrium here: the library's cold solve.
+    expectSameEquilibrium(librarySolve(at).result, streamed, 1e-6, "message " + std::to_string(k));
+  }
+  EXPECT_TRUE(stream->finish().ok());
+  const std::string metrics = httpGet(server.metricsPort(), "/metrics");
+  EXPECT_EQ(counterValue(metrics, "ccrd_cache_hits_total"), warm) << metrics;
+  EXPECT_EQ(counterValue(metrics, "ccrd_cache_misses_total"), 2) << metrics;
 }
 
 }  // namespace
