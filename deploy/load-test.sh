@@ -7,15 +7,18 @@
 #
 # Scenarios (each a ccr-load run of --duration-s seconds, default 10):
 #   health           the trivial-RPC baseline (grpc.health.v1 Check), closed loop
-#   warm-trajectory  Solve by system id along each lane's trajectory (warm starts)
-#   warm-full-case   the same, every request carrying the whole case
+#   solve-trajectory Solve by system id along each lane's trajectory (each answer
+#                    the cold solve's: a new actuation is a cold solve)
+#   solve-repeated   Solve by id of the same actuation again (the cached cold answer)
+#   stream-trajectory the trajectory on one SolveStream per lane (follows its history warm)
+#   solve-full-case  Solve along the trajectory, every request carrying the whole case
 #   cold-random      Solve at random actuations inside the limits (cold solves)
 #   jacobian         Jacobian along the trajectory
 #   ik               IK tracking the tip's trajectory from the last answer
 #   workspace        small Workspace calls (50 samples each)
 #   mixed            14 solve : 3 jacobian : 2 ik : 1 workspace
-#   open-loop-half   Solve by id, open loop at half the warm-trajectory rate (p99 at half load)
-#   replicas-1/-3    warm-trajectory against 1 and against 3 ccrd replicas (round_robin)
+#   open-loop-half   Solve by id, open loop at half the solve-trajectory rate (p99 at half load)
+#   replicas-1/-3    solve-trajectory against 1 and against 3 ccrd replicas (round_robin)
 #                    with the cache hit ratio of each (every replica warms its own cache)
 # --soak-min N adds a soak: mixed traffic, open loop at 80% of the mixed
 # scenario's measured capacity, for N minutes; ccrd's RSS sampled every 10 s.
@@ -100,14 +103,16 @@ echo "# load test, $(date -u +%FT%TZ), $(nproc) cores, $(grep -m1 'model name' /
 start_ccrd main
 MAIN=127.0.0.1:$PORT
 run health "$MAIN" --rpc health --concurrency "$CONCURRENCY"
-run warm-trajectory "$MAIN" --by-id --concurrency "$CONCURRENCY"
-run warm-full-case "$MAIN" --concurrency "$CONCURRENCY"
+run solve-trajectory "$MAIN" --by-id --concurrency "$CONCURRENCY"
+run solve-repeated "$MAIN" --by-id --perturb-mm 0 --concurrency "$CONCURRENCY"
+run stream-trajectory "$MAIN" --rpc stream --by-id --concurrency "$CONCURRENCY"
+run solve-full-case "$MAIN" --concurrency "$CONCURRENCY"
 run cold-random "$MAIN" --by-id --walk random --concurrency "$CONCURRENCY"
 run jacobian "$MAIN" --rpc jacobian --by-id --concurrency "$CONCURRENCY"
 run ik "$MAIN" --rpc ik --by-id --concurrency 8
 run workspace "$MAIN" --rpc workspace --by-id --concurrency 4 --workspace-samples 50
 run mixed "$MAIN" --rpc mixed --by-id --concurrency "$CONCURRENCY" --workspace-samples 20
-warm_rate=$(field "$(grep '"warm-trajectory"' "$RESULTS")" throughput_rps)
+warm_rate=$(field "$(grep '"solve-trajectory"' "$RESULTS")" throughput_rps)
 run open-loop-half "$MAIN" --by-id --concurrency 64 --rate "$(awk -v r="$warm_rate" 'BEGIN { printf "%d", r / 2 }')"
 stop_all
 

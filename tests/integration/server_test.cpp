@@ -556,6 +556,7 @@ TEST_F(ServerTest, TheLoadGeneratorReportsItsFigures) {
   for (const std::vector<std::string>& extra : {std::vector<std::string>{"--rpc", "solve"},
                                                 {"--rpc", "jacobian", "--by-id"},
                                                 {"--rpc", "health"},
+                                                {"--rpc", "stream", "--by-id"},
                                                 {"--rpc", "solve", "--by-id", "--rate", "200"}}) {
     std::vector<std::string> argv = {CCR_LOAD_BIN, "--server",     ccrd.target(), "--case",
                                      paper,        "--duration-s", "0.5",         "--concurrency",
@@ -566,7 +567,16 @@ TEST_F(ServerTest, TheLoadGeneratorReportsItsFigures) {
     for (const char* key : {"\"requests\": ", "\"errors\": 0,", "\"throughput_rps\": ", "\"p50\": ",
                             "\"p90\": ", "\"p99\": ", "\"max\": ", "\"cache_hit_ratio\": "})
       EXPECT_NE(run.out.find(key), std::string::npos) << key << " in " << run.out;
+    if (extra[1] == "stream") {  // a stream's later cases start from its history
+      EXPECT_GT(loadFigure(run.out, "cache_hit_ratio"), 0.5) << run.out;
+    }
   }
+  // A stream runs closed loop only.
+  const ProgramRun open_stream =
+      runProgram(dir_, {CCR_LOAD_BIN, "--server", ccrd.target(), "--case", paper, "--duration-s", "0.5",
+                        "--concurrency", "4", "--rpc", "stream", "--rate", "100"});
+  EXPECT_EQ(open_stream.status, 2) << open_stream.err;
+  EXPECT_NE(open_stream.err.find("--rpc stream"), std::string::npos) << open_stream.err;
 }
 
 TEST_F(ServerTest, SixtyFourConcurrentClientsForTenSecondsWithoutAnError) {
