@@ -10,9 +10,10 @@
 namespace ccr {
 
 void Workspace::Impl::stateToSolver(const Eigen::VectorXd& physical) {
-  const double F = scales.force_n(), M = scales.moment_nmm();
+  const double M = scales.moment_nmm();
   for (const UnknownBlock& block : system->unknownBlocks()) {
-    x.segment<3>(block.offset) = physical.segment<3>(block.offset) / F;
+    // (An object's position is a length: mm.)
+    x.segment<3>(block.offset) = physical.segment<3>(block.offset) / headScale(block);
     x.segment<3>(block.offset + 3) = physical.segment<3>(block.offset + 3) / M;
     for (int k = 6 - angleEntries(block); k < 6; ++k)
       x(block.offset + k) = physical(block.offset + k);  // an angle: no scale
@@ -20,9 +21,9 @@ void Workspace::Impl::stateToSolver(const Eigen::VectorXd& physical) {
 }
 
 void Workspace::Impl::rowsToPhysical(Eigen::MatrixXd& m) const {
-  const double F = scales.force_n(), M = scales.moment_nmm();
+  const double M = scales.moment_nmm();
   for (const UnknownBlock& block : system->unknownBlocks()) {
-    m.middleRows<3>(block.offset) *= F;
+    m.middleRows<3>(block.offset) *= headScale(block);
     m.middleRows(block.offset + 3, 3 - angleEntries(block)) *= M;
   }
 }
@@ -65,9 +66,9 @@ bool Workspace::Impl::motionTangent() {
 
 void Workspace::Impl::saveState(SolverState& st) const {
   st.unknowns.resize(n);
-  const double F = scales.force_n(), M = scales.moment_nmm();
+  const double M = scales.moment_nmm();
   for (const UnknownBlock& block : system->unknownBlocks()) {
-    st.unknowns.segment<3>(block.offset) = x.segment<3>(block.offset) * F;
+    st.unknowns.segment<3>(block.offset) = x.segment<3>(block.offset) * headScale(block);
     st.unknowns.segment<3>(block.offset + 3) = x.segment<3>(block.offset + 3) * M;
     for (int k = 6 - angleEntries(block); k < 6; ++k) st.unknowns(block.offset + k) = x(block.offset + k);
   }
@@ -119,6 +120,8 @@ void Workspace::Impl::startFromInitialWrench(const SolveOptions& options) {
   // curvature of radians per step overflows the sweep) is pulled towards
   // zero until they can: LM cannot start from a non-finite residual.
   for (int halvings = 0; !evaluate(x, r) && halvings < 64; ++halvings) x *= 0.5;
+  // A free object's pose: the best fit of the robots under the guess.
+  fitObjectPoses();
   // A SPHERICAL joint's free rotation: the one the robots show under the guess.
   for (const UnknownBlock& block : sys.unknownBlocks()) {
     if (block.kind != UnknownBlock::kCoupling ||

@@ -24,6 +24,7 @@ Workspace::Impl::Impl(const System& sys)
   lane_transfer_r.assign(couplings * kLanes, Vec3::Zero());
   wrench_on_b.assign(couplings, Vec6::Zero());
   object_wrench.assign(sys.objects().size(), Vec6::Zero());
+  lane_object_wrench.assign(sys.objects().size() * kLanes, Vec6::Zero());
   object_pose.assign(sys.objects().size(), Transform{});
   for (Eigen::VectorXd* v : {&x, &r, &x_trial, &r_trial, &x_start, &x_pred, &tangent, &tangent_before,
                              &path_curvature, &g, &dx, &diag, &weights, &r_t, &x_predicted})
@@ -50,13 +51,17 @@ Workspace::Impl::Impl(const System& sys)
     uint64_t mask = 0;
     auto addPoint = [&](const PointRef& p) {
       if (p.isObject()) {
-        const Coupling& d = sys.couplings()[sys.objects()[p.object].defining_coupling];
-        mask |= uint64_t{1} << d.b.robot;
+        // A free object's pose is x's, not a robot's: nothing to sweep.
+        const Object& object = sys.objects()[p.object];
+        if (object.free_pose) return;
+        mask |= uint64_t{1} << sys.couplings()[object.defining_coupling].b.robot;
       } else {
         mask |= uint64_t{1} << p.robot;
       }
     };
-    if (block.kind == UnknownBlock::kCoupling) {
+    if (block.kind == UnknownBlock::kObjectPose) {
+      // The pose moves no load of any robot: its columns need no sweep.
+    } else if (block.kind == UnknownBlock::kCoupling) {
       addPoint(sys.couplings()[block.index].a);
       addPoint(sys.couplings()[block.index].b);
     } else {
@@ -159,6 +164,9 @@ void Workspace::Impl::setupScales(const SolveOptions& options) {
   const double wp = scales.length_mm / snd.length_mm;
   const double wf = scales.force_n() / snd.force_n();
   const double wm = scales.moment_nmm() / snd.moment_nmm();
+  // The path's joint compliance, SND units -> solver units.
+  joint_compliance =
+      system->pathJointCompliance() * (snd.length_mm / snd.force_n()) * (scales.force_n() / scales.length_mm);
   for (const UnknownBlock& block : system->unknownBlocks()) {
     if (block.kind == UnknownBlock::kCoupling) {
       weights.segment<3>(block.offset).setConstant(wp);
@@ -212,7 +220,12 @@ void Workspace::Impl::assembleLoads(const Eigen::VectorXd& xv) {
       } else if (open != 0.0) {
         R_ab = cp.R_rel * open_rotation[c];
       }
-      const Vec3 r_ab = cp.offset_mm / L - open * gap_position_free[c];
+      Vec3 r_ab = cp.offset_mm / L - open * gap_position_free[c];
+      // A joint holding an object gives way along the path like a spring of
+      // compliance (1 - t) c under the force on b (R_ab N in a's frame):
+      // a straight inextensible leg closing a gap along its axis has no
+      // stiffness there of its own, and the start would be singular.
+      if (open != 0.0 && cp.holds_object) r_ab -= (open * joint_compliance) * (R_ab * N);
       transfer_R[c] = R_ab;
       transfer_r[c] = r_ab;
       wrench_on_b[c] = wrench(N, M);
@@ -249,6 +262,7 @@ void Workspace::Impl::assembleLoads(const Eigen::VectorXd& xv) {
   // An object's defining coupling carries whatever keeps the object in
   // equilibrium: R_rel N1 = F_O, R_rel M1 + r x F_O = M_O.
   for (const Object& object : sys.objects()) {
+    if (object.free_pose) continue;  // its equilibrium is a residual
     const int d = object.defining_coupling;
     const Coupling& cp = sys.couplings()[d];
     const Vec6& W = object_wrench[&object - sys.objects().data()];
@@ -314,6 +328,7 @@ void Workspace::Impl::sweepRobots(uint64_t mask) {
 
 void Workspace::Impl::updateObjectPoses() {
   for (const Object& object : system->objects()) {
+    if (object.free_pose) continue;  // residual() sets it from x
     const Coupling& cp = system->couplings()[object.defining_coupling];
     const Transform& b1 = robots[cp.b.robot].segmentEnd(cp.b.segment);
     Transform& O = object_pose[&object - system->objects().data()];
@@ -322,10 +337,75 @@ void Workspace::Impl::updateObjectPoses() {
   }
 }
 
+void Workspace::Impl::fitObjectPoses() {
+  const System& sys = *system;
+  const double L = scales.length_mm;
+  for (const UnknownBlock& block : sys.unknownBlocks()) {
+    if (block.kind != UnknownBlock::kObjectPose) continue;
+    const Object& object = sys.objects()[block.index];
+    int first_weld = -1, revolutes = 0;
+    Mat3 rotation_sum = Mat3::Zero(), spherical_sum = Mat3::Zero();
+    Vec3 points_mean = Vec3::Zero(), held_mean = Vec3::Zero();
+    for (int c : object.couplings) {
+      const Coupling& cp = sys.couplings()[c];
+      const Transform& b = pointPose(cp.b);
+      if (cp.kind == CouplingKind::kWeld && first_weld < 0) first_weld = c;
+      if (cp.kind == CouplingKind::kAxialRevolute) ++revolutes;
+      (cp.kind == CouplingKind::kSpherical ? spherical_sum : rotation_sum) += b.R * cp.R_rel.transpose();
+      points_mean += b.p;
+      held_mean += cp.offset_mm / L;
+    }
+    const double count = static_cast<double>(object.couplings.size());
+    points_mean /= count;
+    held_mean /= count;
+    Mat3 R;
+    if (first_weld >= 0) {
+      const Coupling& cp = sys.couplings()[first_weld];
+      R = pointPose(cp.b).R * cp.R_rel.transpose();
+    } else {
+      if (revolutes == 0) {
+        rotation_sum = spherical_sum;
+        // SPHERICAL joints only: Kabsch, the rotation taking the attachment
+        // points (object frame, about their mean) onto the robots' points;
+        // with fewer than three non-collinear points it is not determined,
+        // and the chordal mean of the joints' rotations stands.
+        Mat3 H = Mat3::Zero();
+        for (int c : object.couplings) {
+          const Coupling& cp = sys.couplings()[c];
+          H += (pointPose(cp.b).p - points_mean) * (cp.offset_mm / L - held_mean).transpose();
+        }
+        Eigen::JacobiSVD<Mat3> svd(H, Eigen::ComputeFullU | Eigen::ComputeFullV);
+        const Vec3 sv = svd.singularValues();
+        if (sv(1) > 1e-9 * std::max(1.0, sv(0))) rotation_sum = H;
+      }
+      // The rotation nearest the sum (polar factor): the chordal mean.
+      Eigen::JacobiSVD<Mat3> svd(rotation_sum, Eigen::ComputeFullU | Eigen::ComputeFullV);
+      Mat3 D = Mat3::Identity();
+      D(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0 ? -1.0 : 1.0;
+      R = svd.matrixU() * D * svd.matrixV().transpose();
+    }
+    Vec3 p = Vec3::Zero();
+    if (first_weld >= 0) {
+      const Coupling& cp = sys.couplings()[first_weld];
+      p = pointPose(cp.b).p - R * (cp.offset_mm / L);
+    } else {
+      p = points_mean - R * held_mean;
+    }
+    x.segment<3>(block.offset) = p;
+    x.segment<3>(block.offset + 3) = so3Log(R);
+    object_pose[block.index] = freeObjectPose(x, block);
+  }
+}
+
 void Workspace::Impl::residual(const Eigen::VectorXd& xv, Eigen::VectorXd& out) const {
   const System& sys = *system;
+  for (const UnknownBlock& block : sys.unknownBlocks())
+    if (block.kind == UnknownBlock::kObjectPose) object_pose[block.index] = freeObjectPose(xv, block);
   for (const UnknownBlock& block : sys.unknownBlocks()) {
-    if (block.kind == UnknownBlock::kCoupling) {
+    if (block.kind == UnknownBlock::kObjectPose) {
+      // The object's equilibrium: the net wrench on it, about its origin.
+      out.segment<6>(block.offset) = object_wrench[block.index];
+    } else if (block.kind == UnknownBlock::kCoupling) {
       const int c = block.index;
       const Coupling& cp = sys.couplings()[c];
       const Transform& a = pointPose(cp.a);

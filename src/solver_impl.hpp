@@ -18,6 +18,7 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
+#include <Eigen/SVD>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
@@ -147,9 +148,14 @@ struct Workspace::Impl {
   std::vector<Vec3> transfer_r;       // prescribed offset of b in a's frame
   std::vector<Mat3> lane_transfer_R;  // the same per lane of evaluateLanes: [lane * couplings + c]
   std::vector<Vec3> lane_transfer_r;
-  std::vector<Vec6> wrench_on_b;    // (N, M), b's frame, solver units
-  std::vector<Vec6> object_wrench;  // on each object, object frame, about its origin
-  std::vector<Transform> object_pose;
+  std::vector<Vec6> wrench_on_b;         // (N, M), b's frame, solver units
+  std::vector<Vec6> object_wrench;       // on each object, object frame, about its origin
+  std::vector<Vec6> lane_object_wrench;  // the same per lane of evaluateLanes: [lane * objects + o]
+  // Objects' poses (solver units): a free object's is set from x by
+  // residual() (mutable: the residual is where x is read as a pose), the
+  // fast path's by updateObjectPoses().
+  mutable std::vector<Transform> object_pose;
+  double joint_compliance = 0.0;       // SystemOptions::path_joint_compliance in solver units
   std::vector<uint64_t> block_robots;  // robots each unknown block acts on
   std::vector<int> load_block_offset;  // per load: its block's offset, -1 if LOCAL
 
@@ -235,6 +241,24 @@ struct Workspace::Impl {
 
   /// Objects follow the point of their defining coupling.
   void updateObjectPoses();
+
+  /// A free object's pose from its block of x.
+  Transform freeObjectPose(const Eigen::VectorXd& xv, const UnknownBlock& block) const {
+    Transform O;
+    O.p = xv.segment<3>(block.offset);
+    O.R = so3Exp(xv.segment<3>(block.offset + 3));
+    return O;
+  }
+
+  /// Free objects: the pose that best fits the points of the robots that
+  /// hold them, as the robots stand (the start of the assembly path and of
+  /// plain LM), written to x and object_pose. Rotation: the chordal mean of
+  /// the rotations its WELD and AXIAL_REVOLUTE joints give it
+  /// (R_b R_rel^T), or, with SPHERICAL joints only, the Kabsch fit of its
+  /// attachment points to the robots' points; position: the mean of
+  /// P_b - R r over its joints. If a WELD holds it, the first WELD's pose
+  /// exactly (its gap is zero, as on the fast path).
+  void fitObjectPoses();
 
   void residual(const Eigen::VectorXd& xv, Eigen::VectorXd& out) const;
 
@@ -326,6 +350,7 @@ struct Workspace::Impl {
   bool evaluateLanes(Perturbation& perturb, int count, uint64_t mask, Eigen::MatrixXd& out,
                      int tip_robot = -1, Transform* tips = nullptr) {
     const size_t couplings = system->couplings().size();
+    const size_t objects = system->objects().size();
     for (int l = 0; l < kLanes; ++l) {
       // Lanes past `count` repeat the last one: valid numbers, results unused.
       const int source = std::min(l, count - 1);
@@ -342,6 +367,7 @@ struct Workspace::Impl {
         lane_transfer_R[l * couplings + c] = transfer_R[c];
         lane_transfer_r[l * couplings + c] = transfer_r[c];
       }
+      for (size_t o = 0; o < objects; ++o) lane_object_wrench[l * objects + o] = object_wrench[o];
     }
     for (size_t i = 0; i < robots.size(); ++i) {
       if (!(mask >> i & 1u)) continue;
@@ -362,6 +388,7 @@ struct Workspace::Impl {
         transfer_R[c] = lane_transfer_R[l * couplings + c];
         transfer_r[c] = lane_transfer_r[l * couplings + c];
       }
+      for (size_t o = 0; o < objects; ++o) object_wrench[o] = lane_object_wrench[l * objects + o];
       updateObjectPoses();
       perturb.apply(x, l);
       residual(x, r_trial);
@@ -550,6 +577,7 @@ struct Workspace::Impl {
   /// scaled): the axial angle of an AXIAL_REVOLUTE joint (the sixth), the
   /// relative rotation of a SPHERICAL one (all three); none otherwise.
   int angleEntries(const UnknownBlock& block) const {
+    if (block.kind == UnknownBlock::kObjectPose) return 3;
     if (block.kind != UnknownBlock::kCoupling) return 0;
     switch (system->couplings()[block.index].kind) {
       case CouplingKind::kAxialRevolute:
@@ -559,6 +587,12 @@ struct Workspace::Impl {
       default:
         return 0;
     }
+  }
+
+  /// Solver -> physical factor of a block's first three entries: a force
+  /// (N), or an object's position (mm).
+  double headScale(const UnknownBlock& block) const {
+    return block.kind == UnknownBlock::kObjectPose ? scales.length_mm : scales.force_n();
   }
 
   void stateToSolver(const Eigen::VectorXd& physical);

@@ -39,6 +39,7 @@ void Workspace::Impl::startPath() {
   }
   open_rotation_t = NAN;
   evaluate(x, r);
+  fitObjectPoses();  // free objects start where the free robots' points put them
   for (const UnknownBlock& block : sys.unknownBlocks()) {
     if (block.kind != UnknownBlock::kCoupling) continue;
     const int c = block.index;

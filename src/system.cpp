@@ -7,8 +7,10 @@
 
 namespace ccr {
 
-System System::build(const CaseSpec& spec) {
+System System::build(const CaseSpec& spec, const SystemOptions& options) {
   if (auto error = validateCase(spec)) throw InvalidInput(*error);
+  if (!(options.path_joint_compliance >= 0.0 && std::isfinite(options.path_joint_compliance)))
+    throw InvalidInput(FieldError{"path_joint_compliance", "must be finite and >= 0"});
   System sys;
   auto robotIndexIn = [&](const std::string& name) {
     for (size_t i = 0; i < spec.robots.size(); ++i)
@@ -71,6 +73,7 @@ System System::build(const CaseSpec& spec) {
   }
   sys.snd_length_mm_ = length_sum / static_cast<double>(spec.robots.size());
   sys.snd_rigidity_nmm2_ = rigidity_sum / static_cast<double>(rigidity_count);
+  sys.path_joint_compliance_ = options.path_joint_compliance;
 
   for (const ObjectSpec& os : spec.objects) sys.objects_.push_back(Object{os.name, -1, {}});
   for (size_t c = 0; c < spec.couplings.size(); ++c) {
@@ -83,9 +86,15 @@ System System::build(const CaseSpec& spec) {
     coupling.R_rel = cs.relative_orientation.normalized().toRotationMatrix();
     if (coupling.a.isObject()) {
       Object& object = sys.objects_[coupling.a.object];
-      if (object.defining_coupling < 0) {
-        object.defining_coupling = static_cast<int>(c);
-        coupling.defines_object = true;
+      coupling.holds_object = true;
+      if (object.couplings.empty()) {
+        // The fast path: a first WELD fixes the object's frame to point b.
+        if (options.weld_fast_path && coupling.kind == CouplingKind::kWeld) {
+          object.defining_coupling = static_cast<int>(c);
+          coupling.defines_object = true;
+        } else {
+          object.free_pose = true;
+        }
       }
       object.couplings.push_back(static_cast<int>(c));
     }
@@ -127,6 +136,11 @@ System System::build(const CaseSpec& spec) {
   for (size_t c = 0; c < sys.couplings_.size(); ++c) {
     if (sys.couplings_[c].defines_object) continue;
     sys.blocks_.push_back({UnknownBlock::kCoupling, static_cast<int>(c), offset});
+    offset += 6;
+  }
+  for (size_t o = 0; o < sys.objects_.size(); ++o) {
+    if (!sys.objects_[o].free_pose) continue;
+    sys.blocks_.push_back({UnknownBlock::kObjectPose, static_cast<int>(o), offset});
     offset += 6;
   }
   for (size_t l = 0; l < sys.loads_.size(); ++l) {

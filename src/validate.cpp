@@ -3,6 +3,7 @@
 // way the case document spells it.
 #include "ccr/validate.hpp"
 
+#include <array>
 #include <cmath>
 #include <map>
 #include <string>
@@ -220,6 +221,8 @@ class Names {
 
 Check checkCouplings(const CaseSpec& spec, const Names& names) {
   std::vector<bool> object_held(spec.objects.size(), false);
+  // Per object: how many couplings of each kind (WELD, AXIAL_REVOLUTE, SPHERICAL) hold it.
+  std::vector<std::array<int, 3>> held_by(spec.objects.size(), std::array<int, 3>{0, 0, 0});
   for (size_t i = 0; i < spec.couplings.size(); ++i) {
     const CouplingSpec& coupling = spec.couplings[i];
     const std::string path = indexed("couplings", i);
@@ -231,20 +234,45 @@ Check checkCouplings(const CaseSpec& spec, const Names& names) {
                         "an object must be end a of a coupling; offsets are in its frame"};
     if (a == b) return FieldError{path, "joins a point to itself"};
     if (a.object >= 0) {
-      if (!object_held[a.object] && coupling.kind != CouplingKind::kWeld)
-        return FieldError{member(path, "kind"), "the first coupling of object " +
-                                                    quoted(spec.objects[a.object].name) +
-                                                    " must be WELD: it defines the object's frame"};
       object_held[a.object] = true;
+      ++held_by[a.object][static_cast<int>(coupling.kind)];
     }
     if (auto error = finiteVec3(coupling.offset_mm, member(path, "offset_mm"))) return error;
     if (auto error = rotationQuat(coupling.relative_orientation, member(path, "relative_orientation_wxyz")))
       return error;
   }
-  for (size_t i = 0; i < spec.objects.size(); ++i)
+  for (size_t i = 0; i < spec.objects.size(); ++i) {
     if (!object_held[i])
       return FieldError{indexed("objects", i),
                         "object " + quoted(spec.objects[i].name) + " is held by no coupling"};
+    // Without a WELD the object's rotation must still be fixed by its joints:
+    // one AXIAL_REVOLUTE leaves it free about the axis, SPHERICAL joints at
+    // fewer than three points (two, or all on one line) about their line.
+    const auto& kinds = held_by[i];
+    if (kinds[0] > 0) continue;
+    const std::string name = quoted(spec.objects[i].name);
+    if (kinds[1] + kinds[2] == 1)
+      return FieldError{indexed("objects", i), "object " + name +
+                                                   " is held by one joint that is not a WELD: it could turn "
+                                                   "freely about it"};
+    if (kinds[1] == 0) {
+      std::vector<Vec3> points;
+      for (const CouplingSpec& coupling : spec.couplings)
+        if (coupling.a.isObject() && coupling.a.object == spec.objects[i].name)
+          points.push_back(coupling.offset_mm);
+      bool spread = false;  // some three points not on one line
+      for (size_t p = 1; p < points.size() && !spread; ++p)
+        for (size_t q = p + 1; q < points.size() && !spread; ++q) {
+          const Vec3 u = points[p] - points[0], v = points[q] - points[0];
+          spread = u.cross(v).norm() > 1e-9 * std::max(1.0, u.norm() * v.norm());
+        }
+      if (!spread)
+        return FieldError{indexed("objects", i),
+                          "object " + name +
+                              " is held by SPHERICAL joints only, at points (offset_mm) on one line: it "
+                              "could turn freely about that line"};
+    }
+  }
   return std::nullopt;
 }
 

@@ -52,8 +52,12 @@ struct Coupling {
   Vec3 offset_mm = Vec3::Zero();  ///< r: a's centreline to b's, a's frame
   Mat3 R_rel = Mat3::Identity();  ///< R_b = R_a R_rel at the joint
   /// For an object's first coupling the object frame is defined by it, and
-  /// its wrench follows from the object's equilibrium: no unknowns.
+  /// its wrench follows from the object's equilibrium: no unknowns (the
+  /// WELD fast path; see Object::free_pose).
   bool defines_object = false;
+  /// a is an object: along the assembly path the joint is a spring of
+  /// compliance (1 - t) c (SystemOptions::path_joint_compliance), rigid at t = 1.
+  bool holds_object = false;
 };
 
 struct Load {
@@ -77,8 +81,31 @@ struct Load {
 
 struct Object {
   std::string name;
-  int defining_coupling = -1;  ///< first coupling that holds it
+  /// First coupling that holds it; on the WELD fast path it defines the
+  /// object's frame (-1 when the pose is free).
+  int defining_coupling = -1;
   std::vector<int> couplings;  ///< every coupling that holds it
+  /// The pose is an unknown of the solve (6 entries: position, and a
+  /// world-frame rotation vector, R = exp(phi)) with the object's 6
+  /// equilibrium equations as residual; every coupling holding it has
+  /// unknowns of its own. Otherwise its first coupling is a WELD that fixes
+  /// the pose to robot b's point and takes the equilibrium's wrench.
+  bool free_pose = false;
+};
+
+/// How System::build formulates the problem (not part of the case).
+struct SystemOptions {
+  /// Objects whose first coupling is a WELD take the fast path (the pose
+  /// follows that WELD, no pose unknowns). false: every object's pose is an
+  /// unknown, as for objects held by other kinds only (same answers; a test
+  /// compares both).
+  bool weld_fast_path = true;
+  /// Compliance of every joint holding an object along the assembly path,
+  /// (1 - t) c with c in SND units (length scale / force scale): closing a
+  /// gap along a straight inextensible leg meets no stiffness in the axial
+  /// direction, and without it a parallel robot's path starts singular. It
+  /// vanishes at t = 1, so the answer does not depend on it (tested).
+  double path_joint_compliance = 0.1;
 };
 
 /// One block of 6 unknowns (and 6 residuals) of the coupled problem.
@@ -93,9 +120,13 @@ struct UnknownBlock {
     /// A WORLD-frame point load, expressed in the local frame of its point
     /// (the local-frame sweep needs it there). Residual: R * local - world.
     kWorldLoad,
+    /// A free object's pose: position (solver length units) and a world-frame
+    /// rotation vector (rad; singular at |phi| = pi). Residual: the net
+    /// wrench on the object (object frame, about its origin).
+    kObjectPose,
   };
   Kind kind;
-  int index;   ///< coupling or load index
+  int index;   ///< coupling, load or object index
   int offset;  ///< first of its 6 entries in the unknown vector
 };
 
@@ -103,7 +134,7 @@ class System {
  public:
   /// Validates everything and precomputes; throws InvalidInput naming the
   /// offending field. The solver options of the case are not part of it.
-  static System build(const CaseSpec& spec);
+  static System build(const CaseSpec& spec, const SystemOptions& options = SystemOptions{});
 
   const std::vector<Robot>& robots() const { return robots_; }
   const std::vector<Coupling>& couplings() const { return couplings_; }
@@ -132,6 +163,9 @@ class System {
 
   int robotIndex(const std::string& name) const;  ///< -1 if unknown
 
+  /// See SystemOptions::path_joint_compliance (SND units).
+  double pathJointCompliance() const { return path_joint_compliance_; }
+
  private:
   std::vector<Robot> robots_;
   std::vector<Coupling> couplings_;
@@ -141,6 +175,7 @@ class System {
   double snd_length_mm_ = 1.0;
   double snd_rigidity_nmm2_ = 1.0;
   double max_robot_length_mm_ = 0.0;
+  double path_joint_compliance_ = 0.1;
 };
 
 }  // namespace ccr

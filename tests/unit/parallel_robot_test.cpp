@@ -1,0 +1,279 @@
+// Parallel continuum robots (issue 16 items 1 and 4): objects held by any
+// coupling kind, their pose an unknown of the solve; the WELD fast path
+// against that formulation; cold solves of Stewart-Gough platforms (3 and 6
+// legs, AXIAL_REVOLUTE and SPHERICAL joints, with and without a platform
+// load, Kirchhoff and Cosserat legs) against plain LM from a nearby guess,
+// and against the peer's own IK (tests/data/peer-stewart-gough.json).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <string>
+
+#include "ccr/case.hpp"
+#include "ccr/case_io.hpp"
+#include "ccr/solver.hpp"
+#include "ccr/system.hpp"
+#include "ccr/validate.hpp"
+
+namespace ccr {
+// Named, not anonymous: the unit tests are built as unity files.
+namespace parallel_robot_test {
+
+CaseSpec loadCase(const std::string& name) {
+  return loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/" + name);
+}
+
+bool underSanitizer() { return std::getenv("CCR_SANITIZER_BUILD") != nullptr; }
+
+Solution coldSolve(const CaseSpec& spec, const SystemOptions& options = SystemOptions{}) {
+  const System system = System::build(spec, options);
+  Workspace ws(system);
+  const std::vector<Actuation> q = system.nominalActuation();
+  solve(system, q, spec.solver, ws);
+  return extractSolution(system, q, spec.solver, ws, 0);
+}
+
+double rotationGap_rad(const Quat& a, const Quat& b) { return a.angularDistance(b); }
+
+/// Largest difference between two solutions' tips, object poses and
+/// coupling wrenches (mm, rad, N, N mm).
+struct Difference {
+  double position_mm = 0.0, rotation_rad = 0.0, force_n = 0.0, moment_nmm = 0.0;
+};
+Difference compare(const Solution& a, const Solution& b) {
+  Difference d;
+  for (size_t i = 0; i < a.robots.size(); ++i) {
+    d.position_mm =
+        std::max(d.position_mm, (a.robots[i].tip.position_mm - b.robots[i].tip.position_mm).norm());
+    d.rotation_rad =
+        std::max(d.rotation_rad, rotationGap_rad(a.robots[i].tip.orientation, b.robots[i].tip.orientation));
+  }
+  for (size_t o = 0; o < a.objects.size(); ++o) {
+    d.position_mm =
+        std::max(d.position_mm, (a.objects[o].pose.position_mm - b.objects[o].pose.position_mm).norm());
+    d.rotation_rad = std::max(d.rotation_rad,
+                              rotationGap_rad(a.objects[o].pose.orientation, b.objects[o].pose.orientation));
+  }
+  for (size_t c = 0; c < a.couplings.size(); ++c) {
+    d.force_n = std::max(d.force_n, (a.couplings[c].force_n - b.couplings[c].force_n).norm());
+    d.moment_nmm = std::max(d.moment_nmm, (a.couplings[c].moment_nmm - b.couplings[c].moment_nmm).norm());
+  }
+  return d;
+}
+
+/// The net world-frame wrench on an object from its couplings (the reaction
+/// of the wrench each joint exerts on its point b) and its loads, about the
+/// object's origin: zero when the object is in equilibrium. An independent
+/// check: it uses only the reported wrenches, points and pose.
+Vec6 netWrenchOnObject(const CaseSpec& spec, const Solution& s, int object) {
+  const std::string& name = spec.objects[object].name;
+  const Vec3 origin = s.objects[object].pose.position_mm;
+  Vec3 force = Vec3::Zero(), moment = Vec3::Zero();
+  for (size_t c = 0; c < spec.couplings.size(); ++c) {
+    const CouplingSpec& cs = spec.couplings[c];
+    if (cs.a.object != name) continue;
+    const int robot = [&] {
+      for (size_t i = 0; i < spec.robots.size(); ++i)
+        if (spec.robots[i].name == cs.b.robot) return static_cast<int>(i);
+      return -1;
+    }();
+    const Vec3 at = s.robots[robot].tip.position_mm;  // b is a robot tip in these cases
+    force -= s.couplings[c].force_n;
+    moment -= s.couplings[c].moment_nmm + (at - origin).cross(s.couplings[c].force_n);
+  }
+  for (const LoadSpec& load : spec.loads) {
+    if (load.at.object != name) continue;
+    const Mat3 R = s.objects[object].pose.orientation.toRotationMatrix();
+    const Vec3 f = load.frame == LoadFrame::kWorld ? load.force_n : R * load.force_n;
+    const Vec3 m = load.frame == LoadFrame::kWorld ? load.moment_nmm : R * load.moment_nmm;
+    force += f;
+    moment += m + (R * load.point_mm).cross(f);
+  }
+  Vec6 w;
+  w << force, moment;
+  return w;
+}
+
+TEST(ParallelRobot, WeldFastPathAndFreePoseAgreeOnPublicComanip) {
+  CaseSpec spec = loadCase("public-comanip.json");
+  spec.solver.tolerance = 1e-13;  // compare the formulations, not two stops of LM
+  SystemOptions free_pose;
+  free_pose.weld_fast_path = false;
+  const System fast = System::build(spec), general = System::build(spec, free_pose);
+  ASSERT_EQ(general.unknownCount(), fast.unknownCount() + 12);  // the pose, and the first WELD's wrench
+  const Solution a = coldSolve(spec), b = coldSolve(spec, free_pose);
+  ASSERT_TRUE(a.summary.converged);
+  ASSERT_TRUE(b.summary.converged);
+  const Difference d = compare(a, b);
+  std::cout << "fast path vs free pose: " << d.position_mm << " mm, " << d.rotation_rad << " rad, "
+            << d.force_n << " N, " << d.moment_nmm << " N mm\n";
+  EXPECT_LT(d.position_mm, 1e-9);
+  EXPECT_LT(d.rotation_rad, 1e-10);
+  EXPECT_LT(d.force_n, 1e-9);
+  EXPECT_LT(d.moment_nmm, 1e-8);
+}
+
+/// A Stewart-Gough platform of straight legs (1.3 mm steel rods) on the
+/// peer's hexagonal hole patterns (radius 87 mm, major angle 100 degrees;
+/// 3 legs: every other hole), joined by `kind` (R_rel = I: the legs' axes are
+/// the platform's normal at a revolute joint). Leg i is inserted
+/// 480 + 6 sin(2i) mm, so the platform tilts and the legs bend; `load_n`
+/// pushes the platform sideways and down.
+CaseSpec stewartGough(int legs, CouplingKind kind, double load_n, bool cosserat) {
+  const double E = 207e3, radius = 0.65, G = E / 2.61;
+  const double A = M_PI * radius * radius, I = M_PI * std::pow(radius, 4) / 4.0;
+  const double major = 100.0 * M_PI / 180.0, minor = 120.0 * M_PI / 180.0 - major;
+  CaseSpec spec;
+  spec.objects = {ObjectSpec{"platform"}};
+  for (int i = 0; i < legs; ++i) {
+    // Hole j of the pattern: pairs `minor` apart on the base, `major` apart on the platform.
+    const int j = legs == 6 ? i : 2 * i;
+    const double base_angle = (-minor + ((j + 1) - (j + 1) % 2) * minor + (j - j % 2) * major) / 2.0;
+    const double top_angle = (-major + ((j + 1) - (j + 1) % 2) * major + (j - j % 2) * minor) / 2.0;
+    RobotSpec r;
+    r.name = "leg" + std::to_string(i);
+    r.base.position_mm = 87.0 * Vec3(std::cos(base_angle), std::sin(base_angle), 0.0);
+    SegmentSpec s;
+    s.name = "rod";
+    s.length_mm = 1000.0;
+    s.ei1_nmm2 = s.ei2_nmm2 = E * I;
+    s.gj_nmm2 = G * 2.0 * I;
+    if (cosserat) {
+      s.ea_n = E * A;
+      s.ga_n = G * A;
+    }
+    r.segments = {s};
+    r.actuation.insertion_mm = 480.0 + 6.0 * std::sin(2.0 * i);
+    spec.robots.push_back(r);
+    CouplingSpec joint;
+    joint.kind = kind;
+    joint.a.object = "platform";
+    joint.b = {r.name, "tip", ""};
+    joint.offset_mm = 87.0 * Vec3(std::cos(top_angle), std::sin(top_angle), 0.0);
+    spec.couplings.push_back(joint);
+  }
+  if (load_n != 0.0) {
+    LoadSpec load;
+    load.at.object = "platform";
+    load.point_mm = Vec3(10.0, 0.0, 0.0);
+    load.force_n = load_n * Vec3(0.3, 0.2, -1.0);
+    spec.loads.push_back(load);
+  }
+  spec.solver.tolerance = 1e-13;  // compare equilibria, not two stops of LM
+  return spec;
+}
+
+/// Plain LM (a warm start without a tangent) from the cold answer's state
+/// moved by a few percent, and by 0.5 mm and 0.01 rad in the pose.
+Solution fromNearbyGuess(const CaseSpec& spec, const Solution& cold) {
+  const System system = System::build(spec);
+  Workspace ws(system);
+  SolverState guess;
+  guess.unknowns = cold.state.unknowns;
+  for (Eigen::Index k = 0; k < guess.unknowns.size(); ++k)
+    guess.unknowns(k) = guess.unknowns(k) * (1.0 + 0.03 * std::sin(1.0 + k)) + 0.01 * std::cos(3.0 * k);
+  guess.actuation = cold.state.actuation;
+  const std::vector<Actuation> q = system.nominalActuation();
+  solve(system, q, spec.solver, ws, &guess);
+  return extractSolution(system, q, spec.solver, ws, 0);
+}
+
+TEST(ParallelRobot, StewartGoughColdSolveEqualsPlainLmFromANearbyGuess) {
+  int cases = 0;
+  for (int legs : {3, 6})
+    for (CouplingKind kind : {CouplingKind::kAxialRevolute, CouplingKind::kSpherical})
+      // 0.4 N: below the sway buckling load of 3 legs pinned at the platform
+      // (3 pi^2 EI / 4 L^2 = 0.93 N), where the path would meet a fold.
+      for (double load_n : {0.0, 0.4})
+        for (bool cosserat : {false, true}) {
+          // Under the sanitizers: the 6-leg Cosserat platforms only once.
+          if (underSanitizer() && (legs == 3 || !cosserat) && (cases++ % 3 != 0)) continue;
+          const CaseSpec spec = stewartGough(legs, kind, load_n, cosserat);
+          SCOPED_TRACE(std::to_string(legs) + " legs, " + couplingKindName(kind) + ", load " +
+                       std::to_string(load_n) + (cosserat ? " N, Cosserat" : " N, Kirchhoff"));
+          const Solution cold = coldSolve(spec);
+          std::cout << couplingKindName(kind) << " " << legs << " " << load_n << " " << cosserat << ": "
+                    << cold.summary.continuation_steps << " steps, " << cold.summary.iterations << " it, "
+                    << cold.summary.solve_time_us << " us, flag " << cold.summary.branch_ambiguous << "\n";
+          ASSERT_TRUE(cold.summary.converged);
+          EXPECT_GT(cold.summary.continuation_steps, 0);
+          EXPECT_FALSE(cold.summary.branch_ambiguous);
+          const Solution plain = fromNearbyGuess(spec, cold);
+          ASSERT_TRUE(plain.summary.converged);
+          const Difference d = compare(cold, plain);
+          EXPECT_LT(d.position_mm, 1e-7);
+          EXPECT_LT(d.rotation_rad, 1e-9);
+          const Vec6 net = netWrenchOnObject(spec, cold, 0);
+          EXPECT_LT(net.head<3>().norm(), 1e-9);
+          EXPECT_LT(net.tail<3>().norm(), 1e-7);
+          // The platform moved off its straight-leg fit: the problem is not trivial.
+          EXPECT_GT(cold.objects[0].pose.orientation.angularDistance(Quat::Identity()), 1e-3);
+        }
+}
+
+TEST(ParallelRobot, AnswerDoesNotDependOnThePathJointCompliance) {
+  for (bool cosserat : {false, true}) {
+    const CaseSpec spec = stewartGough(6, CouplingKind::kAxialRevolute, 1.0, cosserat);
+    SystemOptions stiff, soft;
+    stiff.path_joint_compliance = 0.02;
+    soft.path_joint_compliance = 1.0;
+    const Solution a = coldSolve(spec), b = coldSolve(spec, stiff), c = coldSolve(spec, soft);
+    ASSERT_TRUE(a.summary.converged && b.summary.converged && c.summary.converged);
+    EXPECT_LT(compare(a, b).position_mm, 1e-8);
+    EXPECT_LT(compare(a, c).position_mm, 1e-8);
+  }
+}
+
+/// The peer's continuum Stewart-Gough IK example (six 1.3 mm spring-steel
+/// rods, E = 207 GPa, nu = 0.305, base and platform hole patterns of radius
+/// 87 mm, platform at (0, 20, 480) mm, unrotated, no load), with the leg
+/// lengths the peer's own code finds for it when run to a residual norm of
+/// 2.3e-13 (its RK4 at 400 and 100 points agree to 2e-7 mm). Cosserat: the
+/// peer's rods; Kirchhoff: the peer's run with K_se times 1e6.
+TEST(ParallelRobot, PeerStewartGoughPlatformAtThePeersIkPose) {
+  const Vec3 target_mm(0.0, 20.0, 480.0);
+  const double kirchhoff_lengths_mm[6] = {482.315963680583, 487.569890747124, 484.90588452764,
+                                          482.315963680577, 487.569890747137, 484.905884527635};
+  for (bool cosserat : {true, false}) {
+    CaseSpec spec = loadCase("peer-stewart-gough.json");
+    if (!cosserat)
+      for (size_t i = 0; i < spec.robots.size(); ++i) {
+        spec.robots[i].segments[0].ea_n.reset();
+        spec.robots[i].segments[0].ga_n.reset();
+        spec.robots[i].actuation.insertion_mm = kirchhoff_lengths_mm[i];
+      }
+    const Solution s = coldSolve(spec);
+    ASSERT_TRUE(s.summary.converged);
+    const double position_gap = (s.objects[0].pose.position_mm - target_mm).norm();
+    const double rotation_gap = s.objects[0].pose.orientation.angularDistance(Quat::Identity());
+    std::cout << (cosserat ? "Cosserat" : "Kirchhoff") << ": platform " << position_gap << " mm, "
+              << rotation_gap << " rad from the peer's IK pose; " << s.summary.continuation_steps
+              << " path steps\n";
+    EXPECT_LT(position_gap, 1e-3);
+    EXPECT_LT(rotation_gap * 87.0, 1e-3);  // rad times the platform radius: mm at its rim
+  }
+}
+
+TEST(ParallelRobot, ValidationRefusesObjectsThatCouldTurnFreely) {
+  CaseSpec one = stewartGough(3, CouplingKind::kSpherical, 0.0, false);
+  one.couplings.resize(1);
+  one.robots.resize(1);
+  auto error = validateCase(one);
+  ASSERT_TRUE(error);
+  EXPECT_EQ(error->path, "objects[0]");
+  EXPECT_NE(error->reason.find("one joint"), std::string::npos) << error->reason;
+
+  CaseSpec line = stewartGough(3, CouplingKind::kSpherical, 0.0, false);
+  for (CouplingSpec& c : line.couplings) c.offset_mm = Vec3(c.offset_mm.x(), 0.0, 0.0);
+  error = validateCase(line);
+  ASSERT_TRUE(error);
+  EXPECT_EQ(error->path, "objects[0]");
+  EXPECT_NE(error->reason.find("on one line"), std::string::npos) << error->reason;
+
+  // Accepted: an object whose first coupling is not a WELD.
+  EXPECT_FALSE(validateCase(stewartGough(3, CouplingKind::kAxialRevolute, 0.0, false)));
+  EXPECT_FALSE(validateCase(stewartGough(3, CouplingKind::kSpherical, 1.0, true)));
+}
+
+}  // namespace parallel_robot_test
+}  // namespace ccr
