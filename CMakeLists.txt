@@ -78,7 +78,7 @@ add_library(ccr_model STATIC
   src/solver.cpp src/solver_evaluate.cpp src/solver_corrector.cpp src/solver_path.cpp src/solver_branch.cpp src/solver_fallbacks.cpp
   src/eigenvalues.cpp
   src/validate.cpp
-  src/actuation.cpp src/ik.cpp src/workspace.cpp src/svg.cpp src/report.cpp)
+  src/actuation.cpp src/ik.cpp src/ik_object.cpp src/workspace.cpp src/svg.cpp src/report.cpp)
 target_include_directories(ccr_model PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                                      PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(ccr_model PUBLIC Eigen3::Eigen)

@@ -30,6 +30,7 @@
 #include "analysis_json.hpp"
 #include "ccr/case_io.hpp"
 #include "ccr/ik.hpp"
+#include "ccr/ik_object.hpp"
 #include "ccr/jacobian.hpp"
 #include "ccr/report.hpp"
 #include "ccr/solver.hpp"
@@ -70,7 +71,7 @@ constexpr const char* kUsage =
     "      world force (N) and moment (N mm) on that tip; default tip: the first robot\n"
     "  ik CASE.json --target-position-mm X,Y,Z [--target-orientation-wxyz W,X,Y,Z]\n"
     "         [--free ROBOT.INPUT,...] [--tip ROBOT] [--tolerance-mm T] [--restarts N]\n"
-    "         [--time-limit-ms T]\n"
+    "         [--time-limit-ms T] [--target-object NAME]\n"
     "      the actuation within the limits that puts the tip on the target, from the\n"
     "      case's actuation; INPUT is insertion_mm, rotation_rad or curvature_per_mm, a\n"
     "      bare ROBOT frees its three (default: all of every robot); tolerance 1e-4 mm;\n"
@@ -78,7 +79,8 @@ constexpr const char* kUsage =
     "      free inputs. An answer counts only if a cold solve at it (`ccr solve`)\n"
     "      puts the tip on the target. Unreachable: exit 3 with the closest point and\n"
     "      its error; --time-limit-ms T: stop after T ms with the closest point a\n"
-    "      cold solve confirmed by then (CANCELLED, exit 3)\n"
+    "      cold solve confirmed by then (CANCELLED, exit 3). --target-object NAME: the\n"
+    "      target is that object's pose (default --free: every robot's insertion)\n"
     "  workspace CASE.json [--samples N] [--robot NAME] [--vary ROBOT.INPUT,...]\n"
     "         [--answer cold|follow-path] [--threads T] [--csv FILE] [--svg FILE]\n"
     "      tip positions over a serpentine grid of N actuations (default 1000, at most\n"
@@ -444,7 +446,59 @@ int runJacobian(const CommandLine& line) {
   return summary.converged ? kExitConverged : kExitNotConverged;
 }
 
+/// `ccr ik CASE --target-object NAME ...` (ik_object.hpp): an object's pose
+/// as the target, by default with every insertion free.
+int runObjectIk(const CommandLine& line, const ccr::cli::IkArguments& args) {
+  const LoadedCase loaded = loadCase(caseFileArgument(line), std::nullopt);
+  // The object's pose must be an unknown: no WELD fast path.
+  ccr::SystemOptions formulation;
+  formulation.weld_fast_path = false;
+  const ccr::System system = ccr::System::build(loaded.spec, formulation);
+  const std::string name = *line.option("--target-object");
+  ccr::ObjectIkTarget target;
+  target.object = -1;
+  for (size_t o = 0; o < system.objects().size(); ++o)
+    if (system.objects()[o].name == name) target.object = static_cast<int>(o);
+  if (target.object < 0) throw UsageError{"--target-object: \"" + name + "\" is not an object of the case"};
+  target.position_mm =
+      ccr::Vec3(args.target_position_mm[0], args.target_position_mm[1], args.target_position_mm[2]);
+  if (const auto& q = args.target_orientation_wxyz) {
+    const ccr::Quat quat((*q)[0], (*q)[1], (*q)[2], (*q)[3]);
+    if (!(quat.norm() > 1e-12))
+      throw UsageError{"--target-orientation-wxyz: \"" + *line.option("--target-orientation-wxyz") +
+                       "\" has norm 0; a rotation needs a non-zero quaternion"};
+    target.orientation = quat;
+  }
+  ccr::ObjectIkOptions ik;
+  if (args.tolerance_mm) ik.position_tolerance_mm = *args.tolerance_mm;
+  if (args.max_iterations) ik.max_iterations = *args.max_iterations;
+  if (auto list = line.option("--free")) ik.free = ccr::parseActuationList(system, *list, "--free");
+  ccr::Workspace workspace(system);
+  const ccr::ObjectIkSummary s =
+      ccr::solveObjectIk(system, loaded.actuation, target, loaded.spec.solver, ik, workspace);
+  ccr::cli::IkView view;
+  view.converged = s.converged;
+  view.termination = s.converged ? "CONVERGED" : "NOT_CONVERGED";
+  for (size_t r = 0; r < s.actuation.size(); ++r)
+    view.actuation.push_back({system.robots()[r].name, s.actuation[r].insertion_mm,
+                              s.actuation[r].rotation_rad, s.actuation[r].curvature_per_mm});
+  view.position_error_mm = s.position_error_mm;
+  view.orientation_error_rad = s.orientation_error_rad;
+  view.tip_position_mm = s.pose.position_mm;  // the object's pose in the tip's fields
+  view.tip_orientation = s.pose.orientation;
+  view.iterations = s.iterations;
+  view.solves = s.solves;
+  view.time_us = s.time_us;
+  std::cout << ccr::cli::ikJson(view) << "\n";
+  return s.converged ? kExitConverged : kExitNotConverged;
+}
+
 int runIk(const CommandLine& line) {
+  if (line.has("--target-object")) {
+    rejectUnknownOptions(line, {"--target-object", "--target-position-mm", "--target-orientation-wxyz",
+                                "--free", "--tolerance-mm", "--max-iterations"});
+    return runObjectIk(line, ccr::cli::parseIkArguments(line));
+  }
   rejectUnknownOptions(line, {"--target-position-mm", "--target-orientation-wxyz", "--free", "--tip",
                               "--tolerance-mm", "--max-iterations", "--restarts", "--time-limit-ms"});
   const ccr::cli::IkArguments args = ccr::cli::parseIkArguments(line);

@@ -11,6 +11,7 @@
 
 #include "ccr/case.hpp"
 #include "ccr/case_io.hpp"
+#include "ccr/ik_object.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
 #include "ccr/validate.hpp"
@@ -251,6 +252,48 @@ TEST(ParallelRobot, PeerStewartGoughPlatformAtThePeersIkPose) {
               << " path steps\n";
     EXPECT_LT(position_gap, 1e-3);
     EXPECT_LT(rotation_gap * 87.0, 1e-3);  // rad times the platform radius: mm at its rim
+  }
+}
+
+/// The peer's IK problem itself (issue 16 item 5): from every leg at
+/// 480 mm, the insertions that put the platform at (0, 20, 480) mm,
+/// unrotated, against the lengths the peer's code finds (comment above).
+TEST(ParallelRobot, PeerStewartGoughIkLengthsEqualThePeers) {
+  const double cosserat_lengths_mm[6] = {482.314669008307, 487.571084140665, 484.905823497979,
+                                         482.314669008301, 487.571084140677, 484.905823497966};
+  const double kirchhoff_lengths_mm[6] = {482.315963680583, 487.569890747124, 484.90588452764,
+                                          482.315963680577, 487.569890747137, 484.905884527635};
+  for (bool cosserat : {true, false}) {
+    if (underSanitizer() && cosserat) continue;  // the scalar Cosserat sweeps are slow there
+    CaseSpec spec = loadCase("peer-stewart-gough.json");
+    for (RobotSpec& robot : spec.robots) {
+      robot.actuation.insertion_mm = 480.0;
+      if (!cosserat) {
+        robot.segments[0].ea_n.reset();
+        robot.segments[0].ga_n.reset();
+      }
+    }
+    const System system = System::build(spec);
+    Workspace ws(system);
+    ObjectIkTarget target;
+    target.object = 0;
+    target.position_mm = Vec3(0.0, 20.0, 480.0);
+    target.orientation = Quat::Identity();
+    SolveOptions options = spec.solver;
+    options.tolerance = 1e-12;
+    const ObjectIkSummary s =
+        solveObjectIk(system, system.nominalActuation(), target, options, ObjectIkOptions{}, ws);
+    ASSERT_TRUE(s.converged);
+    double worst_mm = 0.0;
+    for (int i = 0; i < 6; ++i)
+      worst_mm = std::max(worst_mm, std::abs(s.actuation[i].insertion_mm -
+                                             (cosserat ? cosserat_lengths_mm : kirchhoff_lengths_mm)[i]));
+    std::cout << (cosserat ? "Cosserat" : "Kirchhoff") << " IK: lengths within " << worst_mm
+              << " mm of the peer's; " << s.iterations << " steps, " << s.solves << " solves, " << s.time_us
+              << " us\n";
+    EXPECT_LT(worst_mm, 1e-3);
+    EXPECT_LT(s.position_error_mm, 1e-6);
+    EXPECT_LT(s.orientation_error_rad, 1e-9);
   }
 }
 
