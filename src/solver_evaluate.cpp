@@ -221,11 +221,11 @@ void Workspace::Impl::assembleLoads(const Eigen::VectorXd& xv) {
         R_ab = cp.R_rel * open_rotation[c];
       }
       Vec3 r_ab = cp.offset_mm / L - open * gap_position_free[c];
-      // A joint holding an object gives way along the path like a spring of
+      // A joint holding a free object gives way along the path like a spring of
       // compliance (1 - t) c under the force on b (R_ab N in a's frame):
       // a straight inextensible leg closing a gap along its axis has no
       // stiffness there of its own, and the start would be singular.
-      if (open != 0.0 && cp.holds_object) r_ab -= (open * joint_compliance) * (R_ab * N);
+      if (open != 0.0 && cp.holds_free_object) r_ab -= (open * joint_compliance) * (R_ab * N);
       transfer_R[c] = R_ab;
       transfer_r[c] = r_ab;
       wrench_on_b[c] = wrench(N, M);

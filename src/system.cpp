@@ -86,7 +86,6 @@ System System::build(const CaseSpec& spec, const SystemOptions& options) {
     coupling.R_rel = cs.relative_orientation.normalized().toRotationMatrix();
     if (coupling.a.isObject()) {
       Object& object = sys.objects_[coupling.a.object];
-      coupling.holds_object = true;
       if (object.couplings.empty()) {
         // The fast path: a first WELD fixes the object's frame to point b.
         if (options.weld_fast_path && coupling.kind == CouplingKind::kWeld) {
@@ -97,6 +96,7 @@ System System::build(const CaseSpec& spec, const SystemOptions& options) {
         }
       }
       object.couplings.push_back(static_cast<int>(c));
+      coupling.holds_free_object = object.free_pose;
     }
     sys.couplings_.push_back(coupling);
   }

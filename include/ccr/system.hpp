@@ -55,9 +55,10 @@ struct Coupling {
   /// its wrench follows from the object's equilibrium: no unknowns (the
   /// WELD fast path; see Object::free_pose).
   bool defines_object = false;
-  /// a is an object: along the assembly path the joint is a spring of
-  /// compliance (1 - t) c (SystemOptions::path_joint_compliance), rigid at t = 1.
-  bool holds_object = false;
+  /// a is an object with a free pose: along the assembly path the joint is
+  /// a spring of compliance (1 - t) c (SystemOptions::path_joint_compliance),
+  /// rigid at t = 1. (Fast-path objects keep the rigid path of before.)
+  bool holds_free_object = false;
 };
 
 struct Load {
@@ -100,7 +101,7 @@ struct SystemOptions {
   /// unknown, as for objects held by other kinds only (same answers; a test
   /// compares both).
   bool weld_fast_path = true;
-  /// Compliance of every joint holding an object along the assembly path,
+  /// Compliance of every joint holding a free object along the assembly path,
   /// (1 - t) c with c in SND units (length scale / force scale): closing a
   /// gap along a straight inextensible leg meets no stiffness in the axial
   /// direction, and without it a parallel robot's path starts singular. It

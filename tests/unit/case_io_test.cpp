@@ -736,9 +736,22 @@ TEST(Validate, CouplingsAndObjects) {
   expectInvalid(
       comanipCase(), [](CaseSpec& s) { std::swap(s.couplings[0].a, s.couplings[0].b); },
       "couplings[0].b.object", "an object must be end a");
+  // Any kind may hold an object first (issue 16 item 1), if its joints fix
+  // its rotation.
+  CaseSpec revolute_first = comanipCase();
+  revolute_first.couplings[0].kind = CouplingKind::kAxialRevolute;
+  EXPECT_FALSE(validateCase(revolute_first).has_value());
   expectInvalid(
-      comanipCase(), [](CaseSpec& s) { s.couplings[0].kind = CouplingKind::kAxialRevolute; },
-      "couplings[0].kind", "first coupling of object \"probe\" must be WELD");
+      comanipCase(),
+      [](CaseSpec& s) { s.couplings[0].kind = s.couplings[1].kind = CouplingKind::kSpherical; }, "objects[0]",
+      "on one line");
+  expectInvalid(
+      comanipCase(),
+      [](CaseSpec& s) {
+        s.couplings.resize(1);
+        s.couplings[0].kind = CouplingKind::kAxialRevolute;
+      },
+      "objects[0]", "held by one joint that is not a WELD");
   // Later couplings of an object may be revolute.
   CaseSpec revolute_second = comanipCase();
   revolute_second.couplings[1].kind = CouplingKind::kAxialRevolute;

@@ -163,7 +163,10 @@ TEST(SphericalJoint, InverseKinematicsReachesATargetThroughTheJoint) {
   EXPECT_LT(s.position_error_mm, ik.position_tolerance_mm);
 }
 
-TEST(SphericalJoint, MayHoldAnObjectAfterItsFirstCouplingButNotFirst) {
+// Since objects may be held by any joints (issue 16 item 1) a SPHERICAL
+// first coupling is accepted, but two ball joints alone leave the object
+// free to turn about the line through them.
+TEST(SphericalJoint, MayHoldAnObjectButTwoAloneLeaveItFreeAboutTheirLine) {
   CaseSpec spec = loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/public-comanip.json");
   spec.couplings[1].kind = CouplingKind::kSpherical;
   const Solution s = solveCase(spec);
@@ -172,10 +175,10 @@ TEST(SphericalJoint, MayHoldAnObjectAfterItsFirstCouplingButNotFirst) {
   spec.couplings[0].kind = CouplingKind::kSpherical;
   try {
     System::build(spec);
-    FAIL() << "a SPHERICAL first coupling of an object was accepted";
+    FAIL() << "an object held by two SPHERICAL joints alone was accepted";
   } catch (const InvalidInput& e) {
-    EXPECT_EQ(e.error().path, "couplings[0].kind");
-    EXPECT_NE(e.error().reason.find("must be WELD"), std::string::npos) << e.error().reason;
+    EXPECT_EQ(e.error().path, "objects[0]");
+    EXPECT_NE(e.error().reason.find("on one line"), std::string::npos) << e.error().reason;
   }
 }
 
