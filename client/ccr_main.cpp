@@ -488,6 +488,7 @@ int runObjectIk(const CommandLine& line, const ccr::cli::IkArguments& args) {
   view.tip_orientation = s.pose.orientation;
   view.iterations = s.iterations;
   view.solves = s.solves;
+  view.jacobians = s.jacobians;
   view.time_us = s.time_us;
   std::cout << ccr::cli::ikJson(view) << "\n";
   return s.converged ? kExitConverged : kExitNotConverged;

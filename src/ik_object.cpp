@@ -75,6 +75,7 @@ ObjectIkSummary solveObjectIk(const System& system, const std::vector<Actuation>
         error.tail<3>().norm() <= ik_options.orientation_tolerance_rad * weight_mm)
       return finish(true);
     const TipJacobian jac = tipJacobian(system, q, options, ws, request);
+    ++out.jacobians;
     Eigen::MatrixXd J(6, m);
     for (int k = 0; k < m; ++k) {
       J.col(k).head<3>() = jac.unknowns_per_actuation.col(free[k].column()).segment<3>(offset);

@@ -29,8 +29,11 @@ struct ObjectIkTarget {
 struct ObjectIkOptions {
   /// The inputs IK may move; empty: every robot's insertion.
   std::vector<ActuationRef> free;
-  double position_tolerance_mm = 1e-6;
-  double orientation_tolerance_rad = 1e-9;
+  /// Converged when the object is this close to the target (as IkOptions'
+  /// defaults; tighter needs a tighter SolveOptions::tolerance too, or the
+  /// pose's own convergence error stalls the search).
+  double position_tolerance_mm = 1e-4;
+  double orientation_tolerance_rad = 1e-6;
   int max_iterations = 50;
 };
 
@@ -38,6 +41,7 @@ struct ObjectIkSummary {
   bool converged = false;
   int iterations = 0;  ///< Gauss-Newton steps accepted
   int solves = 0;      ///< forward solves (cold, warm)
+  int jacobians = 0;   ///< sensitivities taken (tipJacobian)
   std::vector<Actuation> actuation;
   PoseResult pose;  ///< of the object at `actuation`
   double position_error_mm = 0.0;

@@ -225,6 +225,28 @@ TEST(ParallelRobot, AnswerDoesNotDependOnThePathJointCompliance) {
   }
 }
 
+TEST(ParallelRobot, WithoutThePathJointComplianceThePeerPlatformStartsSingular) {
+  // Kirchhoff legs (the inextensible rods of the report): straight at
+  // t = 0 and in line with the gaps they close, so J has no axial stiffness.
+  CaseSpec spec = loadCase("peer-stewart-gough.json");
+  for (RobotSpec& robot : spec.robots) {
+    robot.segments[0].ea_n.reset();
+    robot.segments[0].ga_n.reset();
+  }
+  spec.solver.max_continuation_steps = 40;  // enough for the regular path (9 steps), bounds the fallbacks
+  SystemOptions rigid;
+  rigid.path_joint_compliance = 0.0;
+  const Solution with = coldSolve(spec), without = coldSolve(spec, rigid);
+  std::cout << "path joint compliance 0.1: " << with.summary.continuation_steps << " steps, "
+            << with.summary.solve_time_us << " us, outcome " << pathOutcomeName(with.summary.path_outcome)
+            << "; 0: converged " << without.summary.converged << ", " << without.summary.continuation_steps
+            << " steps, " << without.summary.solve_time_us << " us, outcome "
+            << pathOutcomeName(without.summary.path_outcome) << "\n";
+  EXPECT_TRUE(with.summary.converged);
+  EXPECT_EQ(with.summary.path_outcome, PathOutcome::kRegular);
+  EXPECT_FALSE(without.summary.converged && without.summary.path_outcome == PathOutcome::kRegular);
+}
+
 /// The peer's continuum Stewart-Gough IK example (six 1.3 mm spring-steel
 /// rods, E = 207 GPa, nu = 0.305, base and platform hole patterns of radius
 /// 87 mm, platform at (0, 20, 480) mm, unrotated, no load), with the leg
@@ -281,8 +303,10 @@ TEST(ParallelRobot, PeerStewartGoughIkLengthsEqualThePeers) {
     target.orientation = Quat::Identity();
     SolveOptions options = spec.solver;
     options.tolerance = 1e-12;
-    const ObjectIkSummary s =
-        solveObjectIk(system, system.nominalActuation(), target, options, ObjectIkOptions{}, ws);
+    ObjectIkOptions ik;
+    ik.position_tolerance_mm = 1e-6;
+    ik.orientation_tolerance_rad = 1e-9;
+    const ObjectIkSummary s = solveObjectIk(system, system.nominalActuation(), target, options, ik, ws);
     ASSERT_TRUE(s.converged);
     double worst_mm = 0.0;
     for (int i = 0; i < 6; ++i)
