@@ -44,6 +44,7 @@ Workspace::Impl::Impl(const System& sys)
   eigen_im.setZero(n);
   lane_residuals.setZero(n, kLanes);
   A.setZero(n, n);
+  for (const Object& object : sys.objects()) free_objects |= object.free_pose;
   load_block_offset.assign(sys.loads().size(), -1);
   for (const UnknownBlock& block : sys.unknownBlocks())
     if (block.kind == UnknownBlock::kWorldLoad) load_block_offset[block.index] = block.offset;
@@ -399,25 +400,26 @@ void Workspace::Impl::fitObjectPoses() {
 
 void Workspace::Impl::residual(const Eigen::VectorXd& xv, Eigen::VectorXd& out) const {
   const System& sys = *system;
-  for (const UnknownBlock& block : sys.unknownBlocks())
-    if (block.kind == UnknownBlock::kObjectPose) object_pose[block.index] = freeObjectPose(xv, block);
+  if (__builtin_expect(free_objects, false))
+    for (const UnknownBlock& block : sys.unknownBlocks())
+      if (block.kind == UnknownBlock::kObjectPose) object_pose[block.index] = freeObjectPose(xv, block);
   for (const UnknownBlock& block : sys.unknownBlocks()) {
-    if (block.kind == UnknownBlock::kObjectPose) {
-      // The object's equilibrium: the net wrench on it, about its origin.
-      out.segment<6>(block.offset) = object_wrench[block.index];
-    } else if (block.kind == UnknownBlock::kCoupling) {
+    if (block.kind == UnknownBlock::kCoupling) {
       const int c = block.index;
       const Coupling& cp = sys.couplings()[c];
       const Transform& a = pointPose(cp.a);
       const Transform& b = pointPose(cp.b);
       out.segment<3>(block.offset) = a.R.transpose() * (b.p - a.p) - transfer_r[c];
       out.segment<3>(block.offset + 3) = so3Log(transfer_R[c].transpose() * a.R.transpose() * b.R);
-    } else {
+    } else if (block.kind == UnknownBlock::kWorldLoad) {
       const Load& load = sys.loads()[block.index];
       const Mat3& R = pointPose(load.at).R;
       const Vec6 local = xv.segment<6>(block.offset);
       out.segment<3>(block.offset) = R * local.head<3>() - t * load.force_n / scales.force_n();
       out.segment<3>(block.offset + 3) = R * local.tail<3>() - t * load.worldMoment(R) / scales.moment_nmm();
+    } else {
+      // A free object's equilibrium: the net wrench on it, about its origin.
+      out.segment<6>(block.offset) = object_wrench[block.index];
     }
   }
 }

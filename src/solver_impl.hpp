@@ -636,6 +636,8 @@ struct Workspace::Impl {
   /// lanes of rod_lanes.hpp are for Kirchhoff rods). Last, so that the
   /// layout of the members before it is what it was.
   bool any_extensible = false;
+  /// Some object has a free pose (Object::free_pose): residual() sets it from x.
+  bool free_objects = false;
 };
 
 }  // namespace ccr
