@@ -7,6 +7,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdlib>
+#include <iostream>
 #include <string>
 
 #include "ccr/case.hpp"
@@ -187,8 +189,9 @@ TEST(ParallelRobot, StewartGoughColdSolveEqualsPlainLmFromANearbyGuess) {
       // (3 pi^2 EI / 4 L^2 = 0.93 N), where the path would meet a fold.
       for (double load_n : {0.0, 0.4})
         for (bool cosserat : {false, true}) {
-          // Under the sanitizers: the 6-leg Cosserat platforms only once.
-          if (underSanitizer() && (legs == 3 || !cosserat) && (cases++ % 3 != 0)) continue;
+          // Under the sanitizers: 4 of the 16, one of each leg count with each
+          // kind, load and rod model among them (cases 0, 5, 10, 15).
+          if (underSanitizer() && cases++ % 5 != 0) continue;
           const CaseSpec spec = stewartGough(legs, kind, load_n, cosserat);
           SCOPED_TRACE(std::to_string(legs) + " legs, " + couplingKindName(kind) + ", load " +
                        std::to_string(load_n) + (cosserat ? " N, Cosserat" : " N, Kirchhoff"));
@@ -215,6 +218,7 @@ TEST(ParallelRobot, StewartGoughColdSolveEqualsPlainLmFromANearbyGuess) {
 TEST(ParallelRobot, AnswerDoesNotDependOnThePathJointCompliance) {
   for (bool cosserat : {false, true}) {
     const CaseSpec spec = stewartGough(6, CouplingKind::kAxialRevolute, 1.0, cosserat);
+    if (underSanitizer() && cosserat) continue;  // scalar Cosserat sweeps: slow there
     SystemOptions stiff, soft;
     stiff.path_joint_compliance = 0.02;
     soft.path_joint_compliance = 1.0;
