@@ -189,9 +189,9 @@ TEST(ParallelRobot, StewartGoughColdSolveEqualsPlainLmFromANearbyGuess) {
       // (3 pi^2 EI / 4 L^2 = 0.93 N), where the path would meet a fold.
       for (double load_n : {0.0, 0.4})
         for (bool cosserat : {false, true}) {
-          // Under the sanitizers: 4 of the 16, one of each leg count with each
-          // kind, load and rod model among them (cases 0, 5, 10, 15).
-          if (underSanitizer() && cases++ % 5 != 0) continue;
+          // Under the sanitizers: 3 of the 16 (cases 0, 7, 14: 3 and 6 legs,
+          // both kinds, with and without load, both rod models among them).
+          if (underSanitizer() && cases++ % 7 != 0) continue;
           const CaseSpec spec = stewartGough(legs, kind, load_n, cosserat);
           SCOPED_TRACE(std::to_string(legs) + " legs, " + couplingKindName(kind) + ", load " +
                        std::to_string(load_n) + (cosserat ? " N, Cosserat" : " N, Kirchhoff"));
@@ -217,8 +217,8 @@ TEST(ParallelRobot, StewartGoughColdSolveEqualsPlainLmFromANearbyGuess) {
 
 TEST(ParallelRobot, AnswerDoesNotDependOnThePathJointCompliance) {
   for (bool cosserat : {false, true}) {
-    const CaseSpec spec = stewartGough(6, CouplingKind::kAxialRevolute, 1.0, cosserat);
     if (underSanitizer() && cosserat) continue;  // scalar Cosserat sweeps: slow there
+    const CaseSpec spec = stewartGough(underSanitizer() ? 3 : 6, CouplingKind::kAxialRevolute, 1.0, cosserat);
     SystemOptions stiff, soft;
     stiff.path_joint_compliance = 0.02;
     soft.path_joint_compliance = 1.0;
@@ -262,6 +262,7 @@ TEST(ParallelRobot, PeerStewartGoughPlatformAtThePeersIkPose) {
   const double kirchhoff_lengths_mm[6] = {482.315963680583, 487.569890747124, 484.90588452764,
                                           482.315963680577, 487.569890747137, 484.905884527635};
   for (bool cosserat : {true, false}) {
+    if (underSanitizer() && cosserat) continue;  // 9 s there; the Kirchhoff twin stands for it
     CaseSpec spec = loadCase("peer-stewart-gough.json");
     if (!cosserat)
       for (size_t i = 0; i < spec.robots.size(); ++i) {
