@@ -148,14 +148,12 @@ struct Workspace::Impl {
   std::vector<Vec3> transfer_r;       // prescribed offset of b in a's frame
   std::vector<Mat3> lane_transfer_R;  // the same per lane of evaluateLanes: [lane * couplings + c]
   std::vector<Vec3> lane_transfer_r;
-  std::vector<Vec6> wrench_on_b;         // (N, M), b's frame, solver units
-  std::vector<Vec6> object_wrench;       // on each object, object frame, about its origin
-  std::vector<Vec6> lane_object_wrench;  // the same per lane of evaluateLanes: [lane * objects + o]
+  std::vector<Vec6> wrench_on_b;    // (N, M), b's frame, solver units
+  std::vector<Vec6> object_wrench;  // on each object, object frame, about its origin
   // Objects' poses (solver units): a free object's is set from x by
   // residual() (mutable: the residual is where x is read as a pose), the
   // fast path's by updateObjectPoses().
   mutable std::vector<Transform> object_pose;
-  double joint_compliance = 0.0;       // SystemOptions::path_joint_compliance in solver units
   std::vector<uint64_t> block_robots;  // robots each unknown block acts on
   std::vector<int> load_block_offset;  // per load: its block's offset, -1 if LOCAL
 
@@ -638,6 +636,9 @@ struct Workspace::Impl {
   bool any_extensible = false;
   /// Some object has a free pose (Object::free_pose): residual() sets it from x.
   bool free_objects = false;
+  // Last, as any_extensible, so that the layout of the members before them is what it was.
+  double joint_compliance = 0.0;         // SystemOptions::path_joint_compliance in solver units
+  std::vector<Vec6> lane_object_wrench;  // object_wrench per lane of evaluateLanes: [lane * objects + o]
 };
 
 }  // namespace ccr
