@@ -14,6 +14,7 @@
 #include "ccr/case.hpp"
 #include "ccr/case_io.hpp"
 #include "ccr/ik_object.hpp"
+#include "ccr/jacobian.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
 #include "ccr/validate.hpp"
@@ -323,6 +324,44 @@ TEST(ParallelRobot, PeerStewartGoughIkLengthsEqualThePeers) {
     EXPECT_LT(worst_mm, 1e-3);
     EXPECT_LT(s.position_error_mm, 1e-6);
     EXPECT_LT(s.orientation_error_rad, 1e-9);
+  }
+}
+
+/// What the object IK steps on: the pose rows of the solve's sensitivity to
+/// an insertion (implicit function theorem) against central differences of
+/// re-solves (peer platform, Kirchhoff legs).
+TEST(ParallelRobot, PoseSensitivityToAnInsertionMatchesReSolves) {
+  CaseSpec spec = loadCase("peer-stewart-gough.json");
+  for (RobotSpec& robot : spec.robots) {
+    robot.segments[0].ea_n.reset();
+    robot.segments[0].ga_n.reset();
+  }
+  spec.solver.tolerance = 1e-13;
+  const System system = System::build(spec);
+  Workspace ws(system);
+  const std::vector<Actuation> q = system.nominalActuation();
+  ASSERT_TRUE(solve(system, q, spec.solver, ws).converged);
+  const SolverState at = ws.state();
+  TipJacobianOptions request;
+  request.compliance = false;
+  const TipJacobian jac = tipJacobian(system, q, spec.solver, ws, request);
+  const int pose = system.unknownCount() - 6;  // the platform's block: last (no WORLD loads)
+  ASSERT_EQ(system.unknownBlocks().back().kind, UnknownBlock::kObjectPose);
+  for (int leg : {0, 2}) {
+    const double h_mm = 1e-3;
+    Vec6 moved[2];
+    for (int side = 0; side < 2; ++side) {
+      std::vector<Actuation> qh = q;
+      qh[leg].insertion_mm += side == 0 ? h_mm : -h_mm;
+      Workspace other(system);
+      ASSERT_TRUE(solve(system, qh, spec.solver, other, &at).converged);
+      moved[side] = other.state().unknowns.segment<6>(pose);
+    }
+    const Vec6 difference = (moved[0] - moved[1]) / (2.0 * h_mm);
+    const Vec6 exact = jac.unknowns_per_actuation.col(3 * leg).segment<6>(pose);
+    std::cout << "leg " << leg << ": d pose / d insertion " << exact.transpose() << "; re-solves off by "
+              << (exact - difference).norm() << "\n";
+    EXPECT_LT((exact - difference).norm(), 1e-5 * exact.norm());
   }
 }
 
