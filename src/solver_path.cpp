@@ -27,6 +27,14 @@ void twistSwing(const Mat3& Q, double& twist, Vec3& swing) {
   swing = rotZ(-twist) * swing_first;
 }
 
+/// Most corrector iterations an accepted path step may take (above the
+/// smallest step). Revolute draw 2289 of the path study (seed 7): the first
+/// step, t 0 to 0.25, took 10 iterations to converge 0.97 mm from the
+/// predicted point (26% of the predictor's move, below the distance check's
+/// half) onto another branch; the steps of the paper case take 3-4, and the
+/// step control already halves the next step above 6.
+constexpr int kMaxCalmCorrectorIterations = 6;
+
 }  // namespace
 
 void Workspace::Impl::startPath() {
@@ -150,8 +158,15 @@ Workspace::Impl::LmResult Workspace::Impl::followAssemblyPath(const std::vector<
     const double predicted = (x_pred - x_start).norm();
     const double corrected = (x - x_pred).norm();
     const bool near = corrected <= 0.5 * predicted + 1e-6 * (1.0 + x_start.norm());
+    // A corrector that needed many iterations to reach the path tolerance
+    // started outside the quick (Newton-like) basin of the branch point
+    // predicted, so it may have landed on another branch. Only where the
+    // corrector's tolerance is the path's (at t = 1 without a polish it
+    // is the tighter answer tolerance, which takes more iterations).
+    const bool calm =
+        step.iterations <= kMaxCalmCorrectorIterations || (t1 >= 1.0 && end_tolerance != path_tolerance);
     const bool last_resort = tangent_exact && dt <= options.min_path_step;
-    if (!(ok && (near || last_resort))) {
+    if (!(ok && ((near && calm) || last_resort))) {
       // Back to the last accepted point; retry with an exact tangent
       // first, then with half the step.
       t = t0;

@@ -178,10 +178,10 @@ void diagnose(DrawKind kind, unsigned seed, int k) {
     const ccr::SolveSummary s = ccr::solve(system, q, o, ws);
     const ccr::Vec3 tip = ccr::tipPose(system, ws, 0).position_mm;
     const ccr::Solution full = ccr::extractSolution(system, q, o, ws, 0);
-    std::printf("  ccr %-14s tip (%.4f, %.4f, %.4f) mm, energy %.6g N mm, %s, %d path steps%s%s\n",
+    std::printf("  ccr %-14s tip (%.4f, %.4f, %.4f) mm, energy %.6g N mm, %s, %s, %d path steps%s%s\n",
                 fine ? "512 steps" : "default", tip.x(), tip.y(), tip.z(), full.summary.elastic_energy_nmm,
-                s.converged ? "converged" : "NOT converged", s.continuation_steps,
-                s.branch_ambiguous ? ", branch ambiguous" : "",
+                s.converged ? "converged" : "NOT converged", ccr::pathOutcomeName(s.path_outcome),
+                s.continuation_steps, s.branch_ambiguous ? ", branch ambiguous" : "",
                 s.branch_ambiguous ? (" at t = " + std::to_string(s.ambiguous_at_t)).c_str() : "");
   }
   for (int steps : {20, 40, 80, 160, 320, 640}) {
