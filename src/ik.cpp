@@ -478,6 +478,17 @@ bool coldAnswer(const IkProblem& P, Workspace& ws, IkSummary& s) {
 /// the solve at out.actuation.
 constexpr int kColdChainRuns = 4;
 
+/// The same actuation, to the last bit: where a cold solve's answer is
+/// known already.
+bool sameActuation(const std::vector<Actuation>& a, const std::vector<Actuation>& b) {
+  if (a.size() != b.size()) return false;
+  for (size_t i = 0; i < a.size(); ++i)
+    if (a[i].insertion_mm != b[i].insertion_mm || a[i].rotation_rad != b[i].rotation_rad ||
+        a[i].curvature_per_mm != b[i].curvature_per_mm)
+      return false;
+  return true;
+}
+
 /// Has the caller's cancel flag or deadline stopped the solves?
 bool stopped(const SolveOptions& o) {
   return (o.cancel && o.cancel->load()) || (o.deadline != std::chrono::steady_clock::time_point::max() &&
@@ -608,15 +619,30 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
   counts.sweeps += candidate.sweeps;
   keepIfCloser(candidate);
   if (!std::isfinite(candidate.position_error_mm) && stopped(P.options)) cancelled = true;
-  // One local IK run from a cold equilibrium `from` at `start`, then the cold
-  // check of where it ends: accepted into `best`, or kept if closer.
-  enum class RunOutcome { kAccepted, kCancelled, kNotReproduced };
-  auto runThenCheckCold = [&](const std::vector<Actuation>& start, const SolverState& from, IkSummary& run) {
-    localIk(P, start, &from, P.ik.max_iterations, ws, run);
+  // One local IK run from the cold answer `cold` (its equilibrium and
+  // actuation), then the cold check of where it ends: accepted into `best`,
+  // or kept if closer. A run that ends where it started (no step along the
+  // cold branch gets closer) has `cold` as its cold answer: a cold solve
+  // depends on the actuation alone, so it is not solved again, and a
+  // further run from there would repeat this one (kStuck). On revolute
+  // draw 14 of the IK study four such runs each repeated a 35-50 ms cold
+  // solve through the fallbacks at one actuation.
+  enum class RunOutcome { kAccepted, kCancelled, kNotReproduced, kStuck };
+  auto runThenCheckCold = [&](const IkSummary& cold, IkSummary& run) {
+    const SolverState from = cold.state;  // localIk may reuse ws, and cold may be run
+    localIk(P, cold.actuation, &from, P.ik.max_iterations, ws, run);
     addCounts(counts, run);
     if (run.termination == IkTermination::kCancelled) {
       cancelled = true;
       return RunOutcome::kCancelled;
+    }
+    if (!run.converged && sameActuation(run.actuation, cold.actuation)) {
+      run.tip = cold.tip;
+      run.position_error_mm = cold.position_error_mm;
+      run.orientation_error_rad = cold.orientation_error_rad;
+      run.state = cold.state;
+      keepIfCloser(run);
+      return RunOutcome::kStuck;
     }
     run.solves = run.sweeps = 0;
     const bool reproduced = coldAnswer(P, ws, run);
@@ -638,8 +664,7 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
   // The cold branch at the answer: runs warm from its cold equilibrium.
   for (int k = 0; k < kColdChainRuns && !cancelled && std::isfinite(candidate.position_error_mm); ++k) {
     IkSummary run;
-    const SolverState from = candidate.state;
-    if (runThenCheckCold(candidate.actuation, from, run) != RunOutcome::kNotReproduced) break;
+    if (runThenCheckCold(candidate, run) != RunOutcome::kNotReproduced) break;
     candidate = run;
   }
   if (!best.converged && !cancelled && P.ik.seeds && P.ik.max_restarts > 0) {
@@ -672,9 +697,9 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
         break;
       }
       IkSummary run;
-      const SolverState from = from_seed.state;
       ++counts.restarts;
-      if (runThenCheckCold(from_seed.actuation, from, run) != RunOutcome::kNotReproduced) break;
+      const RunOutcome outcome = runThenCheckCold(from_seed, run);
+      if (outcome == RunOutcome::kAccepted || outcome == RunOutcome::kCancelled) break;
     }
   }
   if (!best.converged && !cancelled && !have_start) {
