@@ -13,6 +13,7 @@
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
 #include "reference/world_frame_solver.hpp"
+#include "sanitizer_build.hpp"
 #include "study/study_draws.hpp"
 
 namespace ccr {
@@ -33,13 +34,20 @@ TEST(PathStepCheck, RevoluteDraw2289EndsWhereTheReferenceEnds) {
   const SolveSummary s = solve(system, system.nominalActuation(), spec.solver, ws);
   ASSERT_TRUE(s.converged) << s.briefReport();
   const Vec3 tip = tipPose(system, ws, 0).position_mm;
-  const reference::ReferenceResult ref = reference::solveReference(spec);
-  ASSERT_TRUE(ref.converged);
-  ASSERT_TRUE(ref.jacobian_sign_change_t.empty()) << "the reference's path is no longer regular";
+  // The reference's tip, as it printed it (ccr_path_study --draw 2289);
+  // in the sanitizer build (where the reference takes 6 s) only this.
+  Vec3 expected(37.5479, 85.7216, 128.8597);
+  if (!test::sanitizerBuild()) {
+    const reference::ReferenceResult ref = reference::solveReference(spec);
+    ASSERT_TRUE(ref.converged);
+    ASSERT_TRUE(ref.jacobian_sign_change_t.empty()) << "the reference's path is no longer regular";
+    ASSERT_LT((ref.tip_position_mm[0] - expected).norm(), 1e-3);
+    expected = ref.tip_position_mm[0];
+  }
   // Equilibria of this draw lie tens of millimetres apart; the two solvers'
   // discretisations agree to 1e-3 mm.
-  EXPECT_LT((tip - ref.tip_position_mm[0]).norm(), 1e-2)
-      << "ccr " << tip.transpose() << ", reference " << ref.tip_position_mm[0].transpose();
+  EXPECT_LT((tip - expected).norm(), 1e-2)
+      << "ccr " << tip.transpose() << ", reference " << expected.transpose();
   EXPECT_EQ(s.path_outcome, PathOutcome::kRegular) << s.briefReport();
   EXPECT_FALSE(s.branch_ambiguous) << s.briefReport();
 }
