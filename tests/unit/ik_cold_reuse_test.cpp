@@ -14,12 +14,17 @@
 #include "ccr/ik.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
+#include "sanitizer_build.hpp"
 #include "study/study_draws.hpp"
 
 namespace ccr {
 namespace {
 
 TEST(IkColdReuse, AChainThatCannotMoveIsNotSolvedAgain) {
+  // 0.13 s in Release, 6 s under the sanitizers (the fallbacks' cold solve
+  // at this draw is 50 times slower there): run in Release only, where CI
+  // runs it too.
+  if (test::sanitizerBuild()) GTEST_SKIP() << "Release only (6 s under the sanitizers)";
   const CaseSpec spec = study::drawCase(study::DrawKind::kRevolute, 7, 14);
   const System system = System::build(spec);
   Workspace ws(system);
