@@ -629,8 +629,7 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
   // solve through the fallbacks at one actuation.
   enum class RunOutcome { kAccepted, kCancelled, kNotReproduced, kStuck };
   auto runThenCheckCold = [&](const IkSummary& cold, IkSummary& run) {
-    const SolverState from = cold.state;  // localIk may reuse ws, and cold may be run
-    localIk(P, cold.actuation, &from, P.ik.max_iterations, ws, run);
+    localIk(P, cold.actuation, &cold.state, P.ik.max_iterations, ws, run);
     addCounts(counts, run);
     if (run.termination == IkTermination::kCancelled) {
       cancelled = true;
