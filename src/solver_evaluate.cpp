@@ -36,6 +36,7 @@ Workspace::Impl::Impl(const System& sys)
     v->setZero(n + 1);
   base_step.reserve(1, 1, /*extensible=*/true);
   q_solved.resize(sys.robots().size());
+  q_between.resize(sys.robots().size());
   J.setZero(n, n);
   spectrum_scratch.setZero(n, n);
   cholesky.setZero(n, n);

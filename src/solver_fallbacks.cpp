@@ -10,7 +10,9 @@
 //     model.md Sec. 9 names; the independent reference of tests/reference
 //     converges along it on draws where the swing meets a fold), regular and
 //     then through folds -> kAlternatePath;
-//  3. LM at t = 1 from the last points of those paths -> kRestart.
+//  3. LM at t = 1 from the last points of those paths -> kRestart;
+//  4. the regular path at the case's own actuation, then LM along the line
+//     in actuation from there to q -> kAlternatePath.
 // Every answer found so is flagged branch_ambiguous: another path could have
 // ended elsewhere.
 #include "solver_impl.hpp"
@@ -169,6 +171,71 @@ Workspace::Impl::LmResult Workspace::Impl::followThroughFolds(const std::vector<
   return total;
 }
 
+Workspace::Impl::LmResult Workspace::Impl::followActuationLine(const std::vector<Actuation>& q,
+                                                               const SolveOptions& options) {
+  LmResult total;
+  total.termination = Termination::kPathFailed;
+  const std::vector<Robot>& robots = system->robots();
+  for (size_t i = 0; i < robots.size(); ++i) q_between[i] = robots[i].nominal_actuation;
+  auto endAtQ = [&](LmResult out) {
+    // Whatever happened on the way, the robots are set up for q again.
+    setupRobots(q, options);
+    t = 1.0;
+    evaluate(x, r);
+    return out;
+  };
+  // The case's actuation by the regular path only: no fallbacks within a
+  // fallback, and where that path fails this line has no start.
+  const LmResult start = followAssemblyPath(q_between, options);
+  total.iterations += start.iterations;
+  if (!start.converged) {
+    total.termination = start.termination == Termination::kCancelled ? start.termination : total.termination;
+    return endAtQ(total);
+  }
+  const double path_tolerance = std::max(options.tolerance, options.path_tolerance);
+  const double min_step = 1.0 / 1024.0;
+  double s = 0.0, ds = 0.125;
+  t = 1.0;
+  while (s < 1.0) {
+    if (stopRequested()) {
+      total.termination = Termination::kCancelled;
+      return endAtQ(total);
+    }
+    const double s1 = std::min(1.0, s + ds);
+    for (size_t i = 0; i < robots.size(); ++i) {
+      const Actuation& a = robots[i].nominal_actuation;
+      q_between[i].insertion_mm = a.insertion_mm + s1 * (q[i].insertion_mm - a.insertion_mm);
+      q_between[i].rotation_rad = a.rotation_rad + s1 * (q[i].rotation_rad - a.rotation_rad);
+      q_between[i].curvature_per_mm = a.curvature_per_mm + s1 * (q[i].curvature_per_mm - a.curvature_per_mm);
+    }
+    // At s = 1 the actuation is q itself (the line's end need not be q to
+    // the last bit).
+    setupRobots(s1 < 1.0 ? q_between : q, options);
+    x_start = x;
+    LmResult step;
+    if (evaluate(x, r))
+      step = lm(s1 < 1.0 ? path_tolerance : options.tolerance, s1 < 1.0 ? 12 : options.max_iterations,
+                kCloseLambda, false);
+    total.iterations += step.iterations;
+    if (step.termination == Termination::kCancelled) {
+      total.termination = Termination::kCancelled;
+      return endAtQ(total);
+    }
+    if (step.converged) {
+      s = s1;
+      recordPathPoint();
+      ds = std::min(0.25, 2.0 * ds);
+      continue;
+    }
+    x = x_start;
+    ds *= 0.5;
+    if (ds < min_step) return endAtQ(total);
+  }
+  total.converged = true;
+  total.termination = Termination::kConverged;
+  return total;
+}
+
 Workspace::Impl::LmResult Workspace::Impl::coldFallbacks(const std::vector<Actuation>& q,
                                                          const SolveOptions& options,
                                                          const LmResult& regular) {
@@ -238,6 +305,15 @@ Workspace::Impl::LmResult Workspace::Impl::coldFallbacks(const std::vector<Actua
       best_x = x;
     }
   }
+  // 4. Another path altogether: from the case's own actuation along the
+  // line in actuation to q. Still a cold answer: it depends on the system
+  // and q alone. The default workspace of the paper case has 73 samples of
+  // 1000 with both insertions at 0 where every path in t ends NO_PROGRESS
+  // (residual 9.26 mm) and a line from the case's actuation converges.
+  const LmResult line = followActuationLine(q, options);
+  if (line.converged) return succeed(PathOutcome::kAlternatePath, line);
+  total.iterations += line.iterations;
+  if (cancelled(line)) return total;
   // Every strategy failed: the closest point found, at t = 1 on the full grid.
   if (best < INFINITY) {
     x = best_x;

@@ -140,5 +140,52 @@ TEST(ColdFallback, NoEquilibriumEndsNoProgressWithTheSmallestResidual) {
   EXPECT_TRUE(std::isfinite(s.residual_position_mm));
 }
 
+/// The last fallback, the line in actuation from the case's own actuation:
+/// a sample of the paper case's default workspace with both insertions at
+/// 0, where every path in t (the documented one, through its folds, and LM
+/// restarts from its points) ends NO_PROGRESS 9.26 mm from closure. A warm
+/// chain along the same line in 8, 32 or 128 equal steps reaches one
+/// equilibrium; the cold solve must end there, flagged, ALTERNATE_PATH, and
+/// give it again from a fresh workspace.
+TEST(ColdFallback, TheActuationLineAnswersWhereEveryPathInTFails) {
+  const CaseSpec spec = loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/paper-supportive.json");
+  const System system = System::build(spec);
+  const std::vector<Actuation> q = {{0.0, 1.0471975511965974, -0.040799904592075234},
+                                    {0.0, -3.141592653589793, -0.040799904592075234}};
+  Workspace ws(system);
+  const SolveSummary s = solve(system, q, spec.solver, ws);
+  ASSERT_TRUE(s.converged) << s.briefReport();
+  EXPECT_EQ(s.path_outcome, PathOutcome::kAlternatePath) << s.briefReport();
+  EXPECT_TRUE(s.branch_ambiguous);
+  EXPECT_LE(s.residual_position_mm, 1e-6);
+  const Vec3 tip = tipPose(system, ws, 0).position_mm;
+  // The warm chain along the line, finer than the fallback's steps.
+  Workspace chain(system);
+  const std::vector<Actuation> q0 = system.nominalActuation();
+  ASSERT_TRUE(solve(system, q0, spec.solver, chain).converged);
+  SolverState state = chain.state();
+  constexpr int kSteps = 32;
+  for (int k = 1; k <= kSteps; ++k) {
+    const double a = static_cast<double>(k) / kSteps;
+    std::vector<Actuation> qk = q;
+    if (k < kSteps)
+      for (size_t i = 0; i < q.size(); ++i) {
+        qk[i].insertion_mm = q0[i].insertion_mm + a * (q[i].insertion_mm - q0[i].insertion_mm);
+        qk[i].rotation_rad = q0[i].rotation_rad + a * (q[i].rotation_rad - q0[i].rotation_rad);
+        qk[i].curvature_per_mm =
+            q0[i].curvature_per_mm + a * (q[i].curvature_per_mm - q0[i].curvature_per_mm);
+      }
+    ASSERT_TRUE(solve(system, qk, spec.solver, chain, &state).converged) << "step " << k;
+    state = chain.state();
+  }
+  // Equilibria of a pair lie millimetres apart; two converged answers agree
+  // to the tolerance's micrometre fractions.
+  EXPECT_LT((tipPose(system, chain, 0).position_mm - tip).norm(), 1e-4)
+      << "cold " << tip.transpose() << ", chain " << tipPose(system, chain, 0).position_mm.transpose();
+  Workspace fresh(system);
+  ASSERT_TRUE(solve(system, q, spec.solver, fresh).converged);
+  EXPECT_EQ(tipPose(system, fresh, 0).position_mm, tip);
+}
+
 }  // namespace
 }  // namespace ccr
