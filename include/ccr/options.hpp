@@ -129,9 +129,10 @@ enum class PathOutcome {
   /// The documented path, followed through a fold it could not pass in its
   /// path parameter (pseudo-arclength continuation: t turns back and on).
   kFoldFollowed,
-  /// Another path from the free robots: each AXIAL_REVOLUTE gap closed along
-  /// the first two components of log Q instead of the swing, or the
-  /// couplings closed one after another.
+  /// Another path: from the free robots with each AXIAL_REVOLUTE gap closed
+  /// along the first two components of log Q instead of the swing, or, where
+  /// every path in t fails, from the case's own actuation (its regular path)
+  /// along the straight line in actuation to the one asked.
   kAlternatePath,
   /// Levenberg-Marquardt at t = 1 from points of the failed paths.
   kRestart,
