@@ -176,7 +176,14 @@ Workspace::Impl::LmResult Workspace::Impl::followActuationLine(const std::vector
   LmResult total;
   total.termination = Termination::kPathFailed;
   const std::vector<Robot>& robots = system->robots();
-  for (size_t i = 0; i < robots.size(); ++i) q_between[i] = robots[i].nominal_actuation;
+  bool at_nominal = true;
+  for (size_t i = 0; i < robots.size(); ++i) {
+    q_between[i] = robots[i].nominal_actuation;
+    at_nominal = at_nominal && q_between[i].insertion_mm == q[i].insertion_mm &&
+                 q_between[i].rotation_rad == q[i].rotation_rad &&
+                 q_between[i].curvature_per_mm == q[i].curvature_per_mm;
+  }
+  if (at_nominal) return total;  // the regular path from there is the one that failed
   auto endAtQ = [&](LmResult out) {
     // Whatever happened on the way, the robots are set up for q again.
     setupRobots(q, options);
