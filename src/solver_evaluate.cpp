@@ -38,6 +38,7 @@ Workspace::Impl::Impl(const System& sys)
   base_step.reserve(1, 1, /*extensible=*/true);
   q_solved.resize(sys.robots().size());
   q_between.resize(sys.robots().size());
+  q_line_start.resize(sys.robots().size());
   J.setZero(n, n);
   spectrum_scratch.setZero(n, n);
   cholesky.setZero(n, n);

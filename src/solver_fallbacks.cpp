@@ -11,8 +11,8 @@
 //     converges along it on draws where the swing meets a fold), regular and
 //     then through folds -> kAlternatePath;
 //  3. LM at t = 1 from the last points of those paths -> kRestart;
-//  4. the regular path at the case's own actuation, then LM along the line
-//     in actuation from there to q -> kAlternatePath.
+//  4. the regular path at the middle of the actuation limits, then LM along
+//     the line in actuation from there to q -> kAlternatePath.
 // Every answer found so is flagged branch_ambiguous: another path could have
 // ended elsewhere.
 #include "solver_impl.hpp"
@@ -176,14 +176,24 @@ Workspace::Impl::LmResult Workspace::Impl::followActuationLine(const std::vector
   LmResult total;
   total.termination = Termination::kPathFailed;
   const std::vector<Robot>& robots = system->robots();
-  bool at_nominal = true;
+  // The line starts at the middle of every input's limits: a function of
+  // the system's description alone. (Not the case's own actuation: ccrd
+  // builds one System per description whatever actuation its first case
+  // carried, so a start there would make the answer depend on what was
+  // asked first.)
+  std::vector<Actuation>& line_start = q_line_start;
+  bool at_start = true;
   for (size_t i = 0; i < robots.size(); ++i) {
-    q_between[i] = robots[i].nominal_actuation;
-    at_nominal = at_nominal && q_between[i].insertion_mm == q[i].insertion_mm &&
-                 q_between[i].rotation_rad == q[i].rotation_rad &&
-                 q_between[i].curvature_per_mm == q[i].curvature_per_mm;
+    const ActuationLimits& limits = robots[i].limits;
+    line_start[i] = {0.5 * (limits.insertion_mm.lo + limits.insertion_mm.hi),
+                     0.5 * (limits.rotation_rad.lo + limits.rotation_rad.hi),
+                     0.5 * (limits.curvature_per_mm.lo + limits.curvature_per_mm.hi)};
+    q_between[i] = line_start[i];
+    at_start = at_start && q_between[i].insertion_mm == q[i].insertion_mm &&
+               q_between[i].rotation_rad == q[i].rotation_rad &&
+               q_between[i].curvature_per_mm == q[i].curvature_per_mm;
   }
-  if (at_nominal) return total;  // the regular path from there is the one that failed
+  if (at_start) return total;  // the regular path from there is the one that failed
   auto endAtQ = [&](LmResult out) {
     // Whatever happened on the way, the robots are set up for q again.
     setupRobots(q, options);
@@ -210,7 +220,7 @@ Workspace::Impl::LmResult Workspace::Impl::followActuationLine(const std::vector
     }
     const double s1 = std::min(1.0, s + ds);
     for (size_t i = 0; i < robots.size(); ++i) {
-      const Actuation& a = robots[i].nominal_actuation;
+      const Actuation& a = line_start[i];
       q_between[i].insertion_mm = a.insertion_mm + s1 * (q[i].insertion_mm - a.insertion_mm);
       q_between[i].rotation_rad = a.rotation_rad + s1 * (q[i].rotation_rad - a.rotation_rad);
       q_between[i].curvature_per_mm = a.curvature_per_mm + s1 * (q[i].curvature_per_mm - a.curvature_per_mm);
@@ -312,11 +322,11 @@ Workspace::Impl::LmResult Workspace::Impl::coldFallbacks(const std::vector<Actua
       best_x = x;
     }
   }
-  // 4. Another path altogether: from the case's own actuation along the
-  // line in actuation to q. Still a cold answer: it depends on the system
-  // and q alone. The default workspace of the paper case has 73 samples of
+  // 4. Another path altogether: from the middle of the limits along the
+  // line in actuation to q. Still a cold answer: it depends on the system's
+  // description and q alone. The default workspace of the paper case has 73 samples of
   // 1000 with both insertions at 0 where every path in t ends NO_PROGRESS
-  // (residual 9.26 mm) and a line from the case's actuation converges.
+  // (residual 9.26 mm) and such a line converges.
   const LmResult line = followActuationLine(q, options);
   if (line.converged) return succeed(PathOutcome::kAlternatePath, line);
   total.iterations += line.iterations;

@@ -563,11 +563,12 @@ struct Workspace::Impl {
   /// The polish of a path's end at t = 1 on the full grid (after a path on
   /// the coarse one); `coarse` says whether the path was.
   LmResult polishOnFullGrid(const std::vector<Actuation>& q, const SolveOptions& options, bool coarse);
-  /// The last fallback: the documented path at the case's own actuation,
+  /// The last fallback: the documented path at the middle of every input's limits,
   /// then LM along the straight line in actuation from there to q (steps
   /// halved where LM fails). Ends at q on the full grid, converged or not.
   LmResult followActuationLine(const std::vector<Actuation>& q, const SolveOptions& options);
-  std::vector<Actuation> q_between;  // followActuationLine's actuation on the way
+  std::vector<Actuation> q_between;     // followActuationLine's actuation on the way
+  std::vector<Actuation> q_line_start;  // followActuationLine's start: the middle of the limits
   // followThroughFolds()'s scratch: the bordered matrix [J r_t; v^T] and
   // the unit tangents v in (x, t), one entry more than x.
   Eigen::MatrixXd bordered;

@@ -131,8 +131,8 @@ enum class PathOutcome {
   kFoldFollowed,
   /// Another path: from the free robots with each AXIAL_REVOLUTE gap closed
   /// along the first two components of log Q instead of the swing, or, where
-  /// every path in t fails, from the case's own actuation (its regular path)
-  /// along the straight line in actuation to the one asked.
+  /// every path in t fails, from the middle of the actuation limits (its
+  /// regular path) along the straight line in actuation to the one asked.
   kAlternatePath,
   /// Levenberg-Marquardt at t = 1 from points of the failed paths.
   kRestart,

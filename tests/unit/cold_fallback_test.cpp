@@ -140,18 +140,17 @@ TEST(ColdFallback, NoEquilibriumEndsNoProgressWithTheSmallestResidual) {
   EXPECT_TRUE(std::isfinite(s.residual_position_mm));
 }
 
-/// The last fallback, the line in actuation from the case's own actuation:
-/// a sample of the paper case's default workspace with both insertions at
-/// 0, where every path in t (the documented one, through its folds, and LM
-/// restarts from its points) ends NO_PROGRESS 9.26 mm from closure. A warm
-/// chain along the same line in 8, 32 or 128 equal steps reaches one
-/// equilibrium; the cold solve must end there, flagged, ALTERNATE_PATH, and
-/// give it again from a fresh workspace.
+/// The last fallback, the line in actuation from the middle of the limits:
+/// an actuation of the paper pair with both insertions at 0 (the weld at
+/// the clamp), where every path in t (the documented one, through its folds,
+/// and LM restarts from its points) fails. A warm chain along the same line
+/// in 128 equal steps reaches one equilibrium; the cold solve must end there,
+/// flagged, ALTERNATE_PATH, and give it again from a fresh workspace and from
+/// a System whose case file carried another actuation.
 TEST(ColdFallback, TheActuationLineAnswersWhereEveryPathInTFails) {
   const CaseSpec spec = loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/paper-supportive.json");
   const System system = System::build(spec);
-  const std::vector<Actuation> q = {{0.0, 1.0471975511965974, -0.040799904592075234},
-                                    {0.0, -3.141592653589793, -0.040799904592075234}};
+  const std::vector<Actuation> q = {{0.0, -2.0943951023931953, 0.0}, {0.0, 1.0471975511965974, 0.0}};
   Workspace ws(system);
   const SolveSummary s = solve(system, q, spec.solver, ws);
   ASSERT_TRUE(s.converged) << s.briefReport();
@@ -161,10 +160,15 @@ TEST(ColdFallback, TheActuationLineAnswersWhereEveryPathInTFails) {
   const Vec3 tip = tipPose(system, ws, 0).position_mm;
   // The warm chain along the line, finer than the fallback's steps.
   Workspace chain(system);
-  const std::vector<Actuation> q0 = system.nominalActuation();
+  // From the middle of the limits, where the fallback's line starts.
+  std::vector<Actuation> q0;
+  for (const Robot& robot : system.robots())
+    q0.push_back({0.5 * (robot.limits.insertion_mm.lo + robot.limits.insertion_mm.hi),
+                  0.5 * (robot.limits.rotation_rad.lo + robot.limits.rotation_rad.hi),
+                  0.5 * (robot.limits.curvature_per_mm.lo + robot.limits.curvature_per_mm.hi)});
   ASSERT_TRUE(solve(system, q0, spec.solver, chain).converged);
   SolverState state = chain.state();
-  constexpr int kSteps = 32;
+  constexpr int kSteps = 128;
   for (int k = 1; k <= kSteps; ++k) {
     const double a = static_cast<double>(k) / kSteps;
     std::vector<Actuation> qk = q;
@@ -185,6 +189,15 @@ TEST(ColdFallback, TheActuationLineAnswersWhereEveryPathInTFails) {
   Workspace fresh(system);
   ASSERT_TRUE(solve(system, q, spec.solver, fresh).converged);
   EXPECT_EQ(tipPose(system, fresh, 0).position_mm, tip);
+  // The same description with another actuation in its file (ccrd keeps one
+  // System per description, built from whichever case came first): the
+  // same answer at q.
+  CaseSpec other = spec;
+  for (RobotSpec& robot : other.robots) robot.actuation.insertion_mm *= 0.5;
+  const System other_system = System::build(other);
+  Workspace other_ws(other_system);
+  ASSERT_TRUE(solve(other_system, q, spec.solver, other_ws).converged);
+  EXPECT_EQ(tipPose(other_system, other_ws, 0).position_mm, tip);
 }
 
 }  // namespace

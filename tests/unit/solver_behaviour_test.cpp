@@ -780,13 +780,12 @@ TEST(SolverBehaviour, ColdFallbacksDoNotTouchTheHeap) {
     EXPECT_EQ(s.path_outcome, first.path_outcome);
     EXPECT_EQ(count, 0) << "revolute draw " << index << ": " << s.briefReport();
   }
-  // The actuation line from the case's actuation (ColdFallback.
+  // The actuation line from the middle of the limits (ColdFallback.
   // TheActuationLineAnswersWhereEveryPathInTFails): both insertions at 0.
   const CaseSpec spec = loadCase("paper-supportive");
   const System system = System::build(spec);
   Workspace ws(system);
-  const std::vector<Actuation> q = {{0.0, 1.0471975511965974, -0.040799904592075234},
-                                    {0.0, -3.141592653589793, -0.040799904592075234}};
+  const std::vector<Actuation> q = {{0.0, -2.0943951023931953, 0.0}, {0.0, 1.0471975511965974, 0.0}};
   ASSERT_EQ(solve(system, q, spec.solver, ws).path_outcome, PathOutcome::kAlternatePath);
   const auto [s, count] = countingAllocations([&] { return solve(system, q, spec.solver, ws); });
   EXPECT_TRUE(s.converged);
