@@ -265,8 +265,15 @@ std::vector<IkBatchTarget> readIkTargets(const std::string& path) {
 }
 
 int remoteIk(Client& client, const CommandLine& line) {
-  allowOnly(line, {"--target-position-mm", "--target-orientation-wxyz", "--free", "--tip", "--tolerance-mm",
-                   "--max-iterations", "--restarts", "--targets", "--shards"});
+  if (line.has("--target-object")) {
+    // An object's pose as the target (parallel robots): the options
+    // in-process `ccr ik --target-object` takes.
+    allowOnly(line, {"--target-object", "--target-position-mm", "--target-orientation-wxyz", "--free",
+                     "--tolerance-mm", "--max-iterations"});
+  } else {
+    allowOnly(line, {"--target-position-mm", "--target-orientation-wxyz", "--free", "--tip", "--tolerance-mm",
+                     "--max-iterations", "--restarts", "--targets", "--shards"});
+  }
   const auto targets_file = line.option("--targets");
   if (!targets_file && line.has("--shards")) throw UsageError{"--shards: needs --targets FILE"};
   if (targets_file && (line.has("--target-position-mm") || line.has("--target-orientation-wxyz")))
@@ -286,6 +293,14 @@ int remoteIk(Client& client, const CommandLine& line) {
   *request.mutable_problem() = readCaseMessage(caseFileArgument(line));
   request.set_tip_robot(line.option("--tip").value_or(""));
   if (auto list = line.option("--free")) addNames(*list, request.mutable_free());
+  if (auto name = line.option("--target-object")) {
+    request.set_target_object(*name);
+    // As in-process (a registered system's objects only the server knows).
+    if (request.problem().system_id().empty() &&
+        std::none_of(request.problem().objects().begin(), request.problem().objects().end(),
+                     [&](const v1::Object& o) { return o.name() == *name; }))
+      throw UsageError{"--target-object: \"" + *name + "\" is not an object of the case"};
+  }
   if (!targets_file) {
     v1::IkResult s;
     check(client.inverseKinematics(request, &s));

@@ -7,6 +7,7 @@
 
 #include "ccr/actuation.hpp"
 #include "ccr/ik.hpp"
+#include "ccr/ik_object.hpp"
 #include "ccr/workspace.hpp"
 #include "service_calls.hpp"
 
@@ -75,6 +76,73 @@ std::function<void(long long, long long)> stopCheck(const std::atomic<bool>* can
   };
 }
 
+/// IkRequest.target_object (`ccr ik --target-object`): the object's pose on
+/// the target, the solveObjectIk of the in-process command, with its
+/// formulation (the object's pose an unknown: no WELD fast path) and defaults.
+grpc::Status objectIk(const v1::IkRequest& request, const Problem& p, v1::IkResult* response,
+                      const std::atomic<bool>* cancel, Clock::time_point deadline) {
+  // The tip IK's own fields mean nothing here: refused, not ignored.
+  if (!request.tip_robot().empty())
+    throw InvalidInput(FieldError{"tip_robot", "must be left out with a target_object"});
+  if (request.has_max_restarts())
+    throw InvalidInput(FieldError{"max_restarts", "must be left out with a target_object"});
+  if (request.has_seed_samples())
+    throw InvalidInput(FieldError{"seed_samples", "must be left out with a target_object"});
+  SystemOptions formulation;
+  formulation.weld_fast_path = false;
+  const System system = System::build(p.spec, formulation);
+  ObjectIkTarget target;
+  target.object = -1;
+  for (size_t o = 0; o < system.objects().size(); ++o)
+    if (system.objects()[o].name == request.target_object()) target.object = static_cast<int>(o);
+  if (target.object < 0)
+    throw InvalidInput(FieldError{"target_object", "no object named \"" + request.target_object() + "\""});
+  target.position_mm = vec3Field(request.target_position_mm(), "target_position_mm");
+  if (request.target_orientation_wxyz_size() > 0) {
+    const std::vector<double> q =
+        finiteNumbers(request.target_orientation_wxyz(), 4, "target_orientation_wxyz", "[w, x, y, z]");
+    const Quat quat(q[0], q[1], q[2], q[3]);
+    if (!(quat.norm() > 1e-12))
+      throw InvalidInput(
+          FieldError{"target_orientation_wxyz", "has norm 0; a rotation needs a non-zero quaternion"});
+    target.orientation = quat;
+  }
+  ObjectIkOptions ik;
+  ik.free = actuationList(system, request.free(), "free");
+  if (request.has_position_tolerance_mm()) ik.position_tolerance_mm = request.position_tolerance_mm();
+  if (request.has_orientation_tolerance_rad())
+    ik.orientation_tolerance_rad = request.orientation_tolerance_rad();
+  if (request.has_max_iterations()) ik.max_iterations = request.max_iterations();
+  if (!(ik.position_tolerance_mm > 0.0) || !std::isfinite(ik.position_tolerance_mm))
+    throw InvalidInput(FieldError{"position_tolerance_mm", "must be a positive number"});
+  if (!(ik.orientation_tolerance_rad > 0.0) || !std::isfinite(ik.orientation_tolerance_rad))
+    throw InvalidInput(FieldError{"orientation_tolerance_rad", "must be a positive number"});
+  if (ik.max_iterations < 1) throw InvalidInput(FieldError{"max_iterations", "must be at least 1"});
+  SolveOptions options = p.options;
+  options.cancel = cancel;
+  options.deadline = deadline;
+  ccr::Workspace ws(system);
+  const ObjectIkSummary s = solveObjectIk(system, p.q, target, options, ik, ws);
+  if (!s.converged && ((cancel && cancel->load(std::memory_order_relaxed)) || Clock::now() >= deadline))
+    return stoppedStatus(deadline);
+  response->set_converged(s.converged);
+  response->set_termination(s.converged ? "CONVERGED" : "NOT_CONVERGED");
+  response->set_object(request.target_object());
+  for (size_t r = 0; r < s.actuation.size(); ++r) {
+    response->add_robots(system.robots()[r].name);
+    writeActuation(s.actuation[r], response->add_actuation());
+  }
+  response->set_position_error_mm(s.position_error_mm);
+  response->set_orientation_error_rad(s.orientation_error_rad);
+  writePose(s.pose, response->mutable_tip());
+  response->set_iterations(s.iterations);
+  response->set_solves(s.solves);
+  response->set_jacobians(s.jacobians);
+  response->set_time_us(s.time_us);
+  response->mutable_warm_start()->set_system_hash(p.system->hash);
+  return grpc::Status::OK;
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------
@@ -88,6 +156,7 @@ grpc::ServerUnaryReactor* ModelServiceImpl::InverseKinematics(grpc::CallbackServ
       context, Rpc::kInverseKinematics, true, request_bytes, response_bytes,
       [this](const v1::IkRequest& request, v1::IkResult* response, auto cancel, auto deadline) {
         const Problem p = resolveProblem(request.problem(), registry_, limits_);
+        if (!request.target_object().empty()) return objectIk(request, p, response, cancel, deadline);
         const System& system = *p.system->system;
         IkTarget target;
         target.position_mm = vec3Field(request.target_position_mm(), "target_position_mm");

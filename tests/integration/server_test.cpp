@@ -373,6 +373,61 @@ TEST_F(ServerTest, TheRemoteCliPrintsWhatTheInProcessCliPrints) {
   EXPECT_NE(unreachable.err.find("UNAVAILABLE"), std::string::npos) << unreachable.err;
 }
 
+/// `ccr --server ik --target-object` (issue 16 item 5 over the wire): the
+/// peer's Stewart-Gough platform put on a pose through ccrd prints what the
+/// in-process command prints, and the request's misuse is refused naming
+/// the field.
+TEST_F(ServerTest, ObjectIkThroughTheServerPrintsWhatTheInProcessCliPrints) {
+  Ccrd ccrd(dir_, {});
+  ASSERT_TRUE(ccrd.ok());
+  const std::string peer = dataFile("peer-stewart-gough.json");
+  const std::vector<std::string> args = {"ik",
+                                         peer,
+                                         "--target-object",
+                                         "platform",
+                                         "--target-position-mm",
+                                         "1,22,478",
+                                         "--target-orientation-wxyz",
+                                         "0.9999,0.01,0,0"};
+  std::vector<std::string> local_argv = {CCR_CLI}, remote_argv = {CCR_CLI, "--server", ccrd.target()};
+  local_argv.insert(local_argv.end(), args.begin(), args.end());
+  remote_argv.insert(remote_argv.end(), args.begin(), args.end());
+  const ProgramRun local = runProgram(dir_, local_argv);
+  const ProgramRun remote = runProgram(dir_, remote_argv);
+  ASSERT_EQ(local.status, 0) << local.err << local.out;
+  EXPECT_EQ(remote.status, 0) << remote.err;
+  EXPECT_EQ(withoutTimes(parseJson(remote.out)).DebugString(),
+            withoutTimes(parseJson(local.out)).DebugString());
+  EXPECT_NE(local.out.find("\"converged\": true"), std::string::npos) << local.out;
+
+  Client client(ccrd.clientOptions());
+  v1::IkRequest request;
+  *request.mutable_problem() = caseMessage("peer-stewart-gough.json");
+  for (double v : {1.0, 22.0, 478.0}) request.add_target_position_mm(v);
+  auto refused = [&](v1::IkRequest r, const std::string& field) {
+    v1::IkResult result;
+    const grpc::Status status = client.inverseKinematics(r, &result);
+    EXPECT_EQ(status.error_code(), grpc::StatusCode::INVALID_ARGUMENT)
+        << field << ": " << status.error_message();
+    EXPECT_EQ(status.error_message().rfind(field, 0), 0u) << field << " -> " << status.error_message();
+  };
+  v1::IkRequest unknown = request;
+  unknown.set_target_object("lid");
+  refused(unknown, "target_object");
+  v1::IkRequest with_tip = request;
+  with_tip.set_target_object("platform");
+  with_tip.set_tip_robot("leg0");
+  refused(with_tip, "tip_robot");
+  v1::IkRequest with_restarts = request;
+  with_restarts.set_target_object("platform");
+  with_restarts.set_max_restarts(3);
+  refused(with_restarts, "max_restarts");
+  v1::IkRequest nan_target = request;
+  nan_target.set_target_object("platform");
+  nan_target.set_target_position_mm(1, std::nan(""));
+  refused(nan_target, "target_position_mm");
+}
+
 TEST_F(ServerTest, AnalysisRpcsAnswerAsTheLibraryAndTheInProcessCli) {
   Ccrd ccrd(dir_, {});
   ASSERT_TRUE(ccrd.ok());
