@@ -213,7 +213,10 @@ Workspace::Impl::LmResult Workspace::Impl::followActuationLine(const std::vector
   const double min_step = 1.0 / 1024.0;
   double s = 0.0, ds = 0.125;
   t = 1.0;
-  while (s < 1.0) {
+  // The line's LM steps, tried or taken, count against the path's budget:
+  // a case that bounds its paths (max_continuation_steps) bounds this one.
+  for (int attempts = 0; s < 1.0; ++attempts) {
+    if (attempts >= options.max_continuation_steps) return endAtQ(total);
     if (stopRequested()) {
       total.termination = Termination::kCancelled;
       return endAtQ(total);
@@ -231,8 +234,9 @@ Workspace::Impl::LmResult Workspace::Impl::followActuationLine(const std::vector
     x_start = x;
     LmResult step;
     if (evaluate(x, r))
-      step = lm(s1 < 1.0 ? path_tolerance : options.tolerance, s1 < 1.0 ? 12 : options.max_iterations,
-                kCloseLambda, false);
+      step =
+          lm(s1 < 1.0 ? path_tolerance : options.tolerance,
+             s1 < 1.0 ? std::min(12, options.max_iterations) : options.max_iterations, kCloseLambda, false);
     total.iterations += step.iterations;
     if (step.termination == Termination::kCancelled) {
       total.termination = Termination::kCancelled;
