@@ -76,6 +76,13 @@ System System::build(const CaseSpec& spec, const SystemOptions& options) {
   sys.path_joint_compliance_ = options.path_joint_compliance;
 
   for (const ObjectSpec& os : spec.objects) sys.objects_.push_back(Object{os.name, -1, {}});
+  // How many couplings hold each object: a platform held by three or more
+  // takes the free pose even when its first coupling is a WELD (below).
+  std::vector<int> holders(sys.objects_.size(), 0);
+  for (const CouplingSpec& cs : spec.couplings) {
+    const PointRef a = resolve(cs.a);
+    if (a.isObject()) ++holders[a.object];
+  }
   for (size_t c = 0; c < spec.couplings.size(); ++c) {
     const CouplingSpec& cs = spec.couplings[c];
     Coupling coupling;
@@ -88,7 +95,14 @@ System System::build(const CaseSpec& spec, const SystemOptions& options) {
       Object& object = sys.objects_[coupling.a.object];
       if (object.couplings.empty()) {
         // The fast path: a first WELD fixes the object's frame to point b.
-        if (options.weld_fast_path && coupling.kind == CouplingKind::kWeld) {
+        // Not for a platform of three or more legs: its rigid path closes
+        // the other legs' gaps with no path compliance, where straight
+        // inextensible legs in line with their gaps start it singular (the
+        // peer's Stewart-Gough platform with its first joint a WELD: 1592
+        // iterations, 7.8 s and a fold followed; with the free pose a
+        // regular path of a few steps to the same equilibrium).
+        if (options.weld_fast_path && coupling.kind == CouplingKind::kWeld &&
+            holders[coupling.a.object] <= 2) {
           object.defining_coupling = static_cast<int>(c);
           coupling.defines_object = true;
         } else {

@@ -96,10 +96,11 @@ struct Object {
 
 /// How System::build formulates the problem (not part of the case).
 struct SystemOptions {
-  /// Objects whose first coupling is a WELD take the fast path (the pose
+  /// Objects whose first coupling is a WELD, held by at most two couplings
+  /// (the co-manipulative framework's pair), take the fast path (the pose
   /// follows that WELD, no pose unknowns). false: every object's pose is an
-  /// unknown, as for objects held by other kinds only (same answers; a test
-  /// compares both).
+  /// unknown, as for objects held by other kinds only or by three or more
+  /// couplings (same answers; a test compares both).
   bool weld_fast_path = true;
   /// Compliance of every joint holding a free object along the assembly path,
   /// (1 - t) c with c in SND units (length scale / force scale): closing a

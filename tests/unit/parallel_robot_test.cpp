@@ -216,6 +216,40 @@ TEST(ParallelRobot, StewartGoughColdSolveEqualsPlainLmFromANearbyGuess) {
         }
 }
 
+/// The issue's own report: the peer's platform "made to fit" with its first
+/// joint a WELD. A platform of three or more legs takes the free pose even
+/// so (the fast path's rigid path started singular: 1592 iterations, 7.8 s,
+/// a fold followed): a regular, unflagged cold solve, the equilibrium plain
+/// LM reaches from a nearby guess. A pair holding an object (public-comanip)
+/// keeps the fast path.
+TEST(ParallelRobot, APlatformWhoseFirstJointIsAWeldTakesTheFreePose) {
+  CaseSpec spec = loadCase("peer-stewart-gough.json");
+  for (RobotSpec& robot : spec.robots) {  // Kirchhoff legs, as in the report
+    robot.segments[0].ea_n.reset();
+    robot.segments[0].ga_n.reset();
+  }
+  spec.couplings[0].kind = CouplingKind::kWeld;
+  spec.solver.tolerance = 1e-12;  // compare two starts, not two stops of LM
+  const System system = System::build(spec);
+  ASSERT_EQ(system.objects().size(), 1u);
+  EXPECT_TRUE(system.objects()[0].free_pose);
+  const Solution cold = coldSolve(spec);
+  std::cout << "WELD-first platform: " << cold.summary.continuation_steps << " steps, "
+            << cold.summary.iterations << " iterations, " << cold.summary.solve_time_us << " us, "
+            << pathOutcomeName(cold.summary.path_outcome) << "\n";
+  ASSERT_TRUE(cold.summary.converged);
+  EXPECT_EQ(cold.summary.path_outcome, PathOutcome::kRegular);
+  EXPECT_FALSE(cold.summary.branch_ambiguous);
+  const Solution plain = fromNearbyGuess(spec, cold);
+  ASSERT_TRUE(plain.summary.converged);
+  EXPECT_LT(compare(cold, plain).position_mm, 1e-7);
+  const Vec6 net = netWrenchOnObject(spec, cold, 0);
+  EXPECT_LT(net.head<3>().norm(), 1e-9);
+  EXPECT_LT(net.tail<3>().norm(), 1e-7);
+  const System pair = System::build(loadCase("public-comanip.json"));
+  EXPECT_FALSE(pair.objects()[0].free_pose) << "a pair keeps the WELD fast path";
+}
+
 TEST(ParallelRobot, AnswerDoesNotDependOnThePathJointCompliance) {
   for (bool cosserat : {false, true}) {
     if (underSanitizer() && cosserat) continue;  // scalar Cosserat sweeps: slow there
