@@ -445,11 +445,13 @@ TEST_F(ServerTest, AnalysisRpcsAnswerAsTheLibraryAndTheInProcessCli) {
       expectJsonNear(withoutTimes(parseJson(l.out)), withoutTimes(parseJson(r.out)), tol, args.front());
   };
   both({"ik", paper, "--target-position-mm", "-60,0,170", "--free", "operative"}, 1e-5);
-  both({"workspace", paper, "--samples", "100", "--vary", "operative.insertion_mm,operative.curvature_per_mm",
-        "--csv", (dir_ / "tips.csv").string()},
+  // Every sample is a cold solve: fewer under the sanitizers (20 s there with 100).
+  const std::string samples = sanitizerBuild() ? "25" : "100";
+  both({"workspace", paper, "--samples", samples, "--vary",
+        "operative.insertion_mm,operative.curvature_per_mm", "--csv", (dir_ / "tips.csv").string()},
        0.0);  // built per request, as in-process: bit for bit
   const std::string local_csv = readFile(dir_ / "tips.csv");
-  both({"workspace", paper, "--samples", "100", "--robot", "operative"}, 0.0);
+  both({"workspace", paper, "--samples", samples, "--robot", "operative"}, 0.0);
   both({"dexterity", paper, "--point-mm", "-64.48,0,166.46", "--samples", "8"}, 0.0);
   // Samples without an equilibrium are listed remotely as in-process (5 of these 81;
   // Release only: 4 runs of 81 cold solves at the limits took a minute under the
@@ -474,28 +476,28 @@ TEST_F(ServerTest, AnalysisRpcsAnswerAsTheLibraryAndTheInProcessCli) {
 
   // The remote --csv wrote the same tips (the second run above overwrote the file).
   const ProgramRun csv = runProgram(
-      dir_, {CCR_CLI, "--server", ccrd.target(), "workspace", paper, "--samples", "100", "--vary",
+      dir_, {CCR_CLI, "--server", ccrd.target(), "workspace", paper, "--samples", samples, "--vary",
              "operative.insertion_mm,operative.curvature_per_mm", "--csv", (dir_ / "remote.csv").string()});
   EXPECT_EQ(csv.status, 0) << csv.err;
   EXPECT_EQ(readFile(dir_ / "remote.csv"), local_csv);
-  EXPECT_EQ(std::count(local_csv.begin(), local_csv.end(), '\n'), 100);
+  EXPECT_EQ(std::count(local_csv.begin(), local_csv.end(), '\n'), std::stoi(samples));
 
   Client client(ccrd.clientOptions());
   // Workspace streams progress before its result.
   v1::WorkspaceRequest workspace;
   *workspace.mutable_problem() = caseMessage("paper-supportive.json");
-  workspace.set_samples(100);
+  workspace.set_samples(std::stoi(samples));
   workspace.add_vary("operative.insertion_mm");
   workspace.add_vary("operative.curvature_per_mm");
-  workspace.set_progress_every(10);
+  workspace.set_progress_every(5);
   std::vector<long long> progress;
   v1::WorkspaceResult result;
   ASSERT_TRUE(
       client.workspace(workspace, &result, [&](long long done, long long) { progress.push_back(done); })
           .ok());
-  EXPECT_EQ(result.samples(), 100);
+  EXPECT_EQ(result.samples(), std::stoi(samples));
   EXPECT_GE(progress.size(), 2u);  // at least one report, then the result's
-  EXPECT_EQ(progress.back(), 100);
+  EXPECT_EQ(progress.back(), std::stoi(samples));
   // Bad analysis input names its field.
   workspace.set_samples(300000);
   EXPECT_EQ(client.workspace(workspace, &result).error_message().rfind("samples: 300000 exceeds", 0), 0u);
