@@ -448,6 +448,17 @@ int runJacobian(const CommandLine& line) {
 
 /// `ccr ik CASE --target-object NAME ...` (ik_object.hpp): an object's pose
 /// as the target, by default with every insertion free.
+/// --target-orientation-wxyz: none, or a quaternion of non-zero norm.
+std::optional<ccr::Quat> targetOrientation(const CommandLine& line, const ccr::cli::IkArguments& args) {
+  const auto& q = args.target_orientation_wxyz;
+  if (!q) return std::nullopt;
+  const ccr::Quat quat((*q)[0], (*q)[1], (*q)[2], (*q)[3]);
+  if (!(quat.norm() > 1e-12))
+    throw UsageError{"--target-orientation-wxyz: \"" + *line.option("--target-orientation-wxyz") +
+                     "\" has norm 0; a rotation needs a non-zero quaternion"};
+  return quat;
+}
+
 int runObjectIk(const CommandLine& line, const ccr::cli::IkArguments& args) {
   const LoadedCase loaded = loadCase(caseFileArgument(line), std::nullopt);
   // The object's pose must be an unknown: no WELD fast path.
@@ -462,13 +473,7 @@ int runObjectIk(const CommandLine& line, const ccr::cli::IkArguments& args) {
   if (target.object < 0) throw UsageError{"--target-object: \"" + name + "\" is not an object of the case"};
   target.position_mm =
       ccr::Vec3(args.target_position_mm[0], args.target_position_mm[1], args.target_position_mm[2]);
-  if (const auto& q = args.target_orientation_wxyz) {
-    const ccr::Quat quat((*q)[0], (*q)[1], (*q)[2], (*q)[3]);
-    if (!(quat.norm() > 1e-12))
-      throw UsageError{"--target-orientation-wxyz: \"" + *line.option("--target-orientation-wxyz") +
-                       "\" has norm 0; a rotation needs a non-zero quaternion"};
-    target.orientation = quat;
-  }
+  target.orientation = targetOrientation(line, args);
   ccr::ObjectIkOptions ik;
   if (args.tolerance_mm) ik.position_tolerance_mm = *args.tolerance_mm;
   if (args.max_iterations) ik.max_iterations = *args.max_iterations;
@@ -506,13 +511,7 @@ int runIk(const CommandLine& line) {
   ccr::IkTarget target;
   target.position_mm =
       ccr::Vec3(args.target_position_mm[0], args.target_position_mm[1], args.target_position_mm[2]);
-  if (const auto& q = args.target_orientation_wxyz) {
-    const ccr::Quat quat((*q)[0], (*q)[1], (*q)[2], (*q)[3]);
-    if (!(quat.norm() > 1e-12))
-      throw UsageError{"--target-orientation-wxyz: \"" + *line.option("--target-orientation-wxyz") +
-                       "\" has norm 0; a rotation needs a non-zero quaternion"};
-    target.orientation = quat;
-  }
+  target.orientation = targetOrientation(line, args);
   ccr::IkOptions ik;
   if (args.tolerance_mm) ik.position_tolerance_mm = *args.tolerance_mm;
   if (args.max_iterations) ik.max_iterations = *args.max_iterations;

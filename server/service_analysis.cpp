@@ -3,6 +3,7 @@
 // handlers: request -> the library's ik.hpp / workspace.hpp call -> message,
 // with the semantics of `ccr ik`, `ccr workspace` and `ccr dexterity`.
 #include <mutex>
+#include <optional>
 #include <string>
 
 #include "ccr/actuation.hpp"
@@ -67,6 +68,18 @@ void writePose(const PoseResult& pose, v1::Pose* out) {
     out->add_orientation_wxyz(v);
 }
 
+/// IkRequest.target_orientation_wxyz: none, or a non-zero finite [w, x, y, z].
+std::optional<Quat> targetOrientation(const v1::IkRequest& request) {
+  if (request.target_orientation_wxyz_size() == 0) return std::nullopt;
+  const std::vector<double> q =
+      finiteNumbers(request.target_orientation_wxyz(), 4, "target_orientation_wxyz", "[w, x, y, z]");
+  const Quat quat(q[0], q[1], q[2], q[3]);
+  if (!(quat.norm() > 1e-12))
+    throw InvalidInput(
+        FieldError{"target_orientation_wxyz", "has norm 0; a rotation needs a non-zero quaternion"});
+  return quat;
+}
+
 /// A progress callback that unwinds the analysis once the request is stopped.
 std::function<void(long long, long long)> stopCheck(const std::atomic<bool>* cancel,
                                                     Clock::time_point deadline) {
@@ -98,15 +111,7 @@ grpc::Status objectIk(const v1::IkRequest& request, const Problem& p, v1::IkResu
   if (target.object < 0)
     throw InvalidInput(FieldError{"target_object", "no object named \"" + request.target_object() + "\""});
   target.position_mm = vec3Field(request.target_position_mm(), "target_position_mm");
-  if (request.target_orientation_wxyz_size() > 0) {
-    const std::vector<double> q =
-        finiteNumbers(request.target_orientation_wxyz(), 4, "target_orientation_wxyz", "[w, x, y, z]");
-    const Quat quat(q[0], q[1], q[2], q[3]);
-    if (!(quat.norm() > 1e-12))
-      throw InvalidInput(
-          FieldError{"target_orientation_wxyz", "has norm 0; a rotation needs a non-zero quaternion"});
-    target.orientation = quat;
-  }
+  target.orientation = targetOrientation(request);
   ObjectIkOptions ik;
   ik.free = actuationList(system, request.free(), "free");
   if (request.has_position_tolerance_mm()) ik.position_tolerance_mm = request.position_tolerance_mm();
@@ -160,15 +165,7 @@ grpc::ServerUnaryReactor* ModelServiceImpl::InverseKinematics(grpc::CallbackServ
         const System& system = *p.system->system;
         IkTarget target;
         target.position_mm = vec3Field(request.target_position_mm(), "target_position_mm");
-        if (request.target_orientation_wxyz_size() > 0) {
-          const std::vector<double> q =
-              finiteNumbers(request.target_orientation_wxyz(), 4, "target_orientation_wxyz", "[w, x, y, z]");
-          const Quat quat(q[0], q[1], q[2], q[3]);
-          if (!(quat.norm() > 1e-12))
-            throw InvalidInput(
-                FieldError{"target_orientation_wxyz", "has norm 0; a rotation needs a non-zero quaternion"});
-          target.orientation = quat;
-        }
+        target.orientation = targetOrientation(request);
         IkOptions ik;
         ik.tip_robot = robotByName(system, request.tip_robot(), "tip_robot");
         ik.free = actuationList(system, request.free(), "free");
