@@ -467,9 +467,7 @@ int runObjectIk(const CommandLine& line, const ccr::cli::IkArguments& args) {
   const ccr::System system = ccr::System::build(loaded.spec, formulation);
   const std::string name = *line.option("--target-object");
   ccr::ObjectIkTarget target;
-  target.object = -1;
-  for (size_t o = 0; o < system.objects().size(); ++o)
-    if (system.objects()[o].name == name) target.object = static_cast<int>(o);
+  target.object = system.objectIndex(name);
   if (target.object < 0) throw UsageError{"--target-object: \"" + name + "\" is not an object of the case"};
   target.position_mm =
       ccr::Vec3(args.target_position_mm[0], args.target_position_mm[1], args.target_position_mm[2]);

@@ -105,9 +105,7 @@ grpc::Status objectIk(const v1::IkRequest& request, const Problem& p, v1::IkResu
   formulation.weld_fast_path = false;
   const System system = System::build(p.spec, formulation);
   ObjectIkTarget target;
-  target.object = -1;
-  for (size_t o = 0; o < system.objects().size(); ++o)
-    if (system.objects()[o].name == request.target_object()) target.object = static_cast<int>(o);
+  target.object = system.objectIndex(request.target_object());
   if (target.object < 0)
     throw InvalidInput(FieldError{"target_object", "no object named \"" + request.target_object() + "\""});
   target.position_mm = vec3Field(request.target_position_mm(), "target_position_mm");

@@ -203,4 +203,10 @@ int System::robotIndex(const std::string& name) const {
   return -1;
 }
 
+int System::objectIndex(const std::string& name) const {
+  for (size_t i = 0; i < objects_.size(); ++i)
+    if (objects_[i].name == name) return static_cast<int>(i);
+  return -1;
+}
+
 }  // namespace ccr

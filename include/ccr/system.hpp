@@ -163,7 +163,8 @@ class System {
   /// Longest any robot can get (sum of full segment lengths): sizes buffers.
   double maxRobotLength_mm() const { return max_robot_length_mm_; }
 
-  int robotIndex(const std::string& name) const;  ///< -1 if unknown
+  int robotIndex(const std::string& name) const;   ///< -1 if unknown
+  int objectIndex(const std::string& name) const;  ///< -1 if unknown
 
   /// See SystemOptions::path_joint_compliance (SND units).
   double pathJointCompliance() const { return path_joint_compliance_; }
