@@ -62,11 +62,7 @@ int main(int argc, char** argv) {
       }
       ccr::IkTarget target;
       target.position_mm = ccr::tipPose(system, ws, 0).position_mm;
-      std::vector<ccr::Actuation> start = q;
-      for (ccr::Actuation& a : start) {
-        a.insertion_mm *= 0.85;
-        a.curvature_per_mm *= 0.7;
-      }
+      const std::vector<ccr::Actuation> start = ccr::study::farIkStart(q);
       const ccr::IkOptions ik;
       ccr::Workspace ik_ws(system);
       const auto t0 = std::chrono::steady_clock::now();

@@ -25,6 +25,7 @@
 #include <cstdint>
 #include <random>
 #include <string>
+#include <vector>
 
 #include "ccr/case.hpp"
 
@@ -161,6 +162,15 @@ inline CaseSpec drawCase(DrawKind kind, uint64_t seed, int index) {
     }
   }
   return {};
+}
+
+/// Issue 19's far start for IK: every insertion 15% short, every knob 30% low.
+inline std::vector<Actuation> farIkStart(std::vector<Actuation> q) {
+  for (Actuation& a : q) {
+    a.insertion_mm *= 0.85;
+    a.curvature_per_mm *= 0.7;
+  }
+  return q;
 }
 
 }  // namespace ccr::study

@@ -32,11 +32,7 @@ TEST(IkColdReuse, AChainThatCannotMoveIsNotSolvedAgain) {
   ASSERT_TRUE(solve(system, q, spec.solver, ws).converged);
   IkTarget target;
   target.position_mm = tipPose(system, ws, 0).position_mm;
-  std::vector<Actuation> start = q;
-  for (Actuation& a : start) {
-    a.insertion_mm *= 0.85;
-    a.curvature_per_mm *= 0.7;
-  }
+  const std::vector<Actuation> start = study::farIkStart(q);
   Workspace ik_ws(system);
   const IkSummary answer = solveIk(system, start, target, spec.solver, IkOptions{}, ik_ws);
   // The same answer as with the repeated solves: no reproducible point on

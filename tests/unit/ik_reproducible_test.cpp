@@ -35,11 +35,7 @@ IkScenario shortAndLowStart(int draw) {
   EXPECT_TRUE(solve(system, q, spec.solver, ws).converged);
   IkTarget target;
   target.position_mm = tipPose(system, ws, 0).position_mm;
-  std::vector<Actuation> start = q;
-  for (Actuation& a : start) {
-    a.insertion_mm *= 0.85;
-    a.curvature_per_mm *= 0.7;
-  }
+  const std::vector<Actuation> start = study::farIkStart(q);
   return {spec, std::move(system), target, start};
 }
 
