@@ -127,7 +127,8 @@ struct IkProblem {
   std::vector<ActuationRef> free;  // movable free inputs
   VectorXd range;                  // their limit ranges (the normalisation)
   bool with_orientation = false;
-  double w_o = 1.0;  // mm per rad in the cost
+  double w_o = 1.0;        // mm per rad in the cost
+  double length_mm = 1.0;  // the SND length scale at the start actuation
   int rows = 3;
 
   VectorXd errorOf(const PoseResult& pose) const {
@@ -173,8 +174,7 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   coarse_options.max_step_mm = options.max_step_mm * kCoarseStepCoarsening;
   far_options.tolerance = std::max(options.tolerance, kFarTolerance);
   far_options.max_step_mm = options.max_step_mm * kFarStepCoarsening;
-  const double length_mm =
-      options.length_scale_mm > 0.0 ? options.length_scale_mm : system.sndLengthScale_mm();
+  const double length_mm = P.length_mm;
   const double coarse_beyond_mm = std::max(kCoarseErrorFactor * ik.position_tolerance_mm,
                                            kCoarseErrorMargin * kCoarseTolerance * length_mm);
   const double far_beyond_mm = std::max(coarse_beyond_mm, kCoarseErrorMargin * kFarTolerance * length_mm);
@@ -826,7 +826,9 @@ IkSummary solveIk(const System& system, const std::vector<Actuation>& q_start, c
   for (int i = 0; i < m; ++i)
     P.range(i) = actuationLimit(system, P.free[i]).hi - actuationLimit(system, P.free[i]).lo;
   P.with_orientation = target.orientation.has_value();
-  P.w_o = ik.orientation_weight_mm > 0.0 ? ik.orientation_weight_mm : system.sndLengthScale_mm();
+  // The SND length scale at the start: part of the question like the start.
+  P.length_mm = options.length_scale_mm > 0.0 ? options.length_scale_mm : system.sndLengthScale_mm(q_start);
+  P.w_o = ik.orientation_weight_mm > 0.0 ? ik.orientation_weight_mm : P.length_mm;
   P.rows = P.with_orientation ? 6 : 3;
 
   IkSummary out, cold_start;

@@ -39,7 +39,7 @@ ObjectIkSummary solveObjectIk(const System& system, const std::vector<Actuation>
   const int m = static_cast<int>(free.size());
 
   // Pose error in one measure: rotation in rad times the SND length scale.
-  const double weight_mm = system.sndLengthScale_mm();
+  const double weight_mm = system.sndLengthScale_mm(q_start);
   const bool oriented = target.orientation.has_value();
   const Quat target_rotation = oriented ? target.orientation->normalized() : Quat::Identity();
   const Vec3 target_phi = so3Log(target_rotation.toRotationMatrix());

@@ -184,7 +184,7 @@ ReportResult writeReport(const CaseSpec& input, const std::string& out_dir, cons
   // Six guesses as in the model tests' convergence study: 0.1 SND units
   // (near, cases 1-3) and 1 SND unit (far, cases 4-6; the solution itself is
   // a few units), in six directions of the bending plane.
-  const double L = system.sndLengthScale_mm(), EI = system.sndRigidityScale_nmm2();
+  const double L = system.sndLengthScale_mm(q), EI = system.sndRigidityScale_nmm2();
   const double force_unit_n = EI / (L * L), moment_unit_nmm = EI / L;
   const std::vector<Guess> guesses = {
       {0.1, Vec3(0.6, 0, -0.8), 1.0},  {0.1, Vec3(-0.8, 0, -0.6), -1.0}, {0.1, Vec3(0.6, 0, 0.8), 1.0},

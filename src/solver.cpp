@@ -96,11 +96,47 @@ void Workspace::Impl::warmStart(const SolverState& warm, const std::vector<Actua
   stateToSolver(x_predicted.allFinite() ? x_predicted : warm.unknowns);
 }
 
+void Workspace::Impl::setupLengthPowers() {
+  row_length_power.assign(n, 0);
+  unknown_length_power.assign(n, 0);
+  row_rescale.setOnes(n);
+  unknown_rescale.setOnes(n);
+  for (const UnknownBlock& block : system->unknownBlocks()) {
+    const int o = block.offset;
+    // Residual rows: a coupling's position gap (length) and rotation gap
+    // (angle); a load's or a free object's force and moment balance.
+    const bool gap_rows = block.kind == UnknownBlock::kCoupling;
+    for (int k = 0; k < 3; ++k) {
+      row_length_power[o + k] = gap_rows ? 1 : -2;
+      row_length_power[o + 3 + k] = gap_rows ? 0 : -1;
+    }
+    // Unknowns: as stateToSolver scales them.
+    const bool pose = block.kind == UnknownBlock::kObjectPose;
+    for (int k = 0; k < 3; ++k) {
+      unknown_length_power[o + k] = pose ? 1 : -2;
+      unknown_length_power[o + 3 + k] = -1;
+    }
+    for (int k = 6 - angleEntries(block); k < 6; ++k) unknown_length_power[o + k] = 0;
+  }
+}
+
 bool Workspace::Impl::adoptJacobian(const SolverState& warm) {
-  if (warm.jacobian.rows() != n || warm.jacobian.cols() != n || warm.length_scale_mm != scales.length_mm ||
+  if (warm.jacobian.rows() != n || warm.jacobian.cols() != n || !(warm.length_scale_mm > 0.0) ||
       warm.rigidity_scale_nmm2 != scales.rigidity_nmm2 || !warm.jacobian.allFinite())
     return false;
   J = warm.jacobian;
+  if (warm.length_scale_mm != scales.length_mm) {
+    // A unit that goes as L^p grows by lambda^p: J_new = diag(lambda^-p_row)
+    // J diag(lambda^p_unknown), exact for the same physical derivative.
+    const double lambda = scales.length_mm / warm.length_scale_mm;
+    const double power[5] = {1.0 / (lambda * lambda), 1.0 / lambda, 1.0, lambda, lambda * lambda};
+    for (int i = 0; i < n; ++i) {
+      row_rescale(i) = power[2 - row_length_power[i]];
+      unknown_rescale(i) = power[2 + unknown_length_power[i]];
+    }
+    J.array().colwise() *= row_rescale.array();
+    J.array().rowwise() *= unknown_rescale.transpose().array();
+  }
   jacobian_fresh = false;
   return true;
 }
@@ -181,7 +217,7 @@ SolveSummary solve(const System& system, const std::vector<Actuation>& q, const 
   w.summary = SolveSummary{};
   w.active_options = &options;
   w.q_solved = q;  // same size: no allocation
-  w.setupScales(options);
+  w.setupScales(options, q);
   w.setupRobots(q, options);
 
   Workspace::Impl::LmResult result;

@@ -40,6 +40,7 @@ Workspace::Impl::Impl(const System& sys)
   q_between.resize(sys.robots().size());
   q_line_start.resize(sys.robots().size());
   J.setZero(n, n);
+  setupLengthPowers();
   spectrum_scratch.setZero(n, n);
   cholesky.setZero(n, n);
   eigen_re.setZero(n);
@@ -160,9 +161,11 @@ void Workspace::Impl::setupRobots(const std::vector<Actuation>& q, const SolveOp
   }
 }
 
-void Workspace::Impl::setupScales(const SolveOptions& options) {
-  scales = solverScales(*system, options);
-  snd = sndScales(*system, options);
+void Workspace::Impl::setupScales(const SolveOptions& options, const std::vector<Actuation>& q,
+                                  double solver_length_factor) {
+  scales = solverScales(*system, options, q);
+  if (options.formulation != Formulation::kUnscaled) scales.length_mm *= solver_length_factor;
+  snd = sndScales(*system, options, q);
   // Weights that express every residual in SND units for the stopping test.
   const double wp = scales.length_mm / snd.length_mm;
   const double wf = scales.force_n() / snd.force_n();

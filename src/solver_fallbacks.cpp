@@ -12,7 +12,11 @@
 //     then through folds -> kAlternatePath;
 //  3. LM at t = 1 from the last points of those paths -> kRestart;
 //  4. the regular path at the middle of the actuation limits, then LM along
-//     the line in actuation from there to q -> kAlternatePath.
+//     the line in actuation from there to q -> kAlternatePath;
+//  5. the documented path and 1-4 again with the solver's length unit
+//     doubled (the SND length scale weighs the path's step control and the
+//     corrector's steps, not the stopping test) -> kAlternatePath, or the
+//     outcome of the strategy that answered there.
 // Every answer found so is flagged branch_ambiguous: another path could have
 // ended elsewhere.
 #include "solver_impl.hpp"
@@ -258,8 +262,8 @@ Workspace::Impl::LmResult Workspace::Impl::followActuationLine(const std::vector
 }
 
 Workspace::Impl::LmResult Workspace::Impl::coldFallbacks(const std::vector<Actuation>& q,
-                                                         const SolveOptions& options,
-                                                         const LmResult& regular) {
+                                                         const SolveOptions& options, const LmResult& regular,
+                                                         bool last_resort) {
   LmResult total = regular;
   auto succeed = [&](PathOutcome outcome, const LmResult& step) {
     total.iterations += step.iterations;
@@ -335,6 +339,36 @@ Workspace::Impl::LmResult Workspace::Impl::coldFallbacks(const std::vector<Actua
   if (line.converged) return succeed(PathOutcome::kAlternatePath, line);
   total.iterations += line.iterations;
   if (cancelled(line)) return total;
+  // 5. Everything again at twice the solver's length unit: a function of q
+  // alone too. Of 2000 random actuations of the paper pair (insertions
+  // 0-200 mm, any rotation, knobs within 0.04 /mm) 3 ended NO_PROGRESS
+  // (residuals 8.9-25 mm); at twice the unit all 3 converge (at half: 2).
+  if (last_resort && options.formulation != Formulation::kUnscaled && options.length_scale_mm == 0.0) {
+    const Eigen::VectorXd closest = best_x;  // the failure path only: may allocate
+    setupScales(options, q, 2.0);
+    setupRobots(q, options);
+    restart_count = restart_next = 0;
+    LmResult again = followAssemblyPath(q, options);
+    // (The nested total counts the iterations of this path too.)
+    if (!again.converged && !cancelled(again))
+      again = coldFallbacks(q, options, again, /*last_resort=*/false);
+    if (again.converged) {
+      const PathOutcome how =
+          summary.path_outcome == PathOutcome::kRegular ? PathOutcome::kAlternatePath : summary.path_outcome;
+      return succeed(how, again);
+    }
+    total.iterations += again.iterations;
+    if (again.termination == Termination::kCancelled) {
+      total.termination = Termination::kCancelled;
+      return total;
+    }
+    // Back to q's own units for the closest point of the first attempt.
+    setupScales(options, q);
+    setupRobots(q, options);
+    t = 1.0;
+    open_rotation_t = NAN;
+    best_x = closest;
+  }
   // Every strategy failed: the closest point found, at t = 1 on the full grid.
   if (best < INFINITY) {
     x = best_x;

@@ -42,17 +42,20 @@ struct Scales {
   double moment_nmm() const { return rigidity_nmm2 / length_mm; }
 };
 
-inline Scales sndScales(const System& system, const SolveOptions& options) {
+/// The SND scales of a solve at q (System::sndLengthScale_mm: they belong to
+/// the question, so an answer depends on q alone).
+inline Scales sndScales(const System& system, const SolveOptions& options, const std::vector<Actuation>& q) {
   Scales s;
-  s.length_mm = options.length_scale_mm > 0.0 ? options.length_scale_mm : system.sndLengthScale_mm();
+  s.length_mm = options.length_scale_mm > 0.0 ? options.length_scale_mm : system.sndLengthScale_mm(q);
   s.rigidity_nmm2 =
       options.rigidity_scale_nmm2 > 0.0 ? options.rigidity_scale_nmm2 : system.sndRigidityScale_nmm2();
   return s;
 }
 
-inline Scales solverScales(const System& system, const SolveOptions& options) {
+inline Scales solverScales(const System& system, const SolveOptions& options,
+                           const std::vector<Actuation>& q) {
   if (options.formulation == Formulation::kUnscaled) return Scales{};
-  return sndScales(system, options);
+  return sndScales(system, options, q);
 }
 
 /// Forward-difference columns swept together (rod_lanes.hpp): eight fill one
@@ -160,7 +163,12 @@ struct Workspace::Impl {
   Eigen::VectorXd x, r, x_trial, r_trial, x_start, x_pred, tangent, tangent_before, path_curvature, g, dx,
       diag, weights, r_t;
   Eigen::MatrixXd J, A;
-  Eigen::MatrixXd lane_residuals;  // n x kLanes
+  // The power of the length scale in each residual row's and each unknown's
+  // solver unit (a length 1, a force -2, a moment -1, an angle 0: at a fixed
+  // rigidity scale): what a Jacobian made at another length scale needs.
+  std::vector<int> row_length_power, unknown_length_power;
+  Eigen::VectorXd row_rescale, unknown_rescale;  // adoptJacobian's factors
+  Eigen::MatrixXd lane_residuals;                // n x kLanes
   Eigen::LDLT<Eigen::MatrixXd> ldlt;
   Eigen::MatrixXd cholesky;  // ldltSolveInPlace's factor
   Eigen::PartialPivLU<Eigen::MatrixXd> lu;
@@ -200,7 +208,11 @@ struct Workspace::Impl {
   void setupRobots(const std::vector<Actuation>& q, const SolveOptions& options,
                    const std::vector<double>* samples_mm = nullptr);
 
-  void setupScales(const SolveOptions& options);
+  /// The scales of a solve at q. `solver_length_factor` stretches the
+  /// solver's length unit only (the last cold fallback's second attempt);
+  /// the stopping test stays in the SND units of q.
+  void setupScales(const SolveOptions& options, const std::vector<Actuation>& q,
+                   double solver_length_factor = 1.0);
 
   // ---- the residual --------------------------------------------------------
 
@@ -549,9 +561,10 @@ struct Workspace::Impl {
   /// folds), then LM at t = 1 from the recorded path points. Sets
   /// summary.path_outcome and the flag on success; on failure leaves x at
   /// the point of smallest residual at t = 1 on the full grid. `regular` is
-  /// what the documented path returned.
+  /// what the documented path returned; `last_resort`: when every strategy
+  /// failed, all of them once more at another solver length unit.
   LmResult coldFallbacks(const std::vector<Actuation>& q, const SolveOptions& options,
-                         const LmResult& regular);
+                         const LmResult& regular, bool last_resort = true);
   /// Pseudo-arclength continuation of the path of the current
   /// revolute_split in (x, t) from t = 0: through a fold t turns back, and
   /// on along the branch until it reaches t = 1 again (or the step budget
@@ -625,8 +638,11 @@ struct Workspace::Impl {
   /// actuation tangent to q if it has one (to x, solver units).
   void warmStart(const SolverState& warm, const std::vector<Actuation>& q);
 
-  /// Takes a warm state's Jacobian if it was made with the current scales.
+  /// Takes a warm state's Jacobian, converted to the current length scale if
+  /// it was made at another (the scale follows the actuation); false if its
+  /// size or rigidity scale differ.
   bool adoptJacobian(const SolverState& warm);
+  void setupLengthPowers();
 
   /// Plain-LM start from the paper's initial wrench guess: coupling wrenches
   /// as given; world loads rotated into the frames of the robots as they

@@ -33,15 +33,14 @@ System System::build(const CaseSpec& spec, const SystemOptions& options) {
     return ref;
   };
 
-  double length_sum = 0.0, rigidity_sum = 0.0;
+  double rigidity_sum = 0.0;
   int rigidity_count = 0;
   for (const RobotSpec& rs : spec.robots) {
     Robot robot;
     robot.name = rs.name;
     robot.base.R = rs.base.orientation.normalized().toRotationMatrix();
     robot.base.p = rs.base.position_mm;
-    double full_length = 0.0, active_length = rs.actuation.insertion_mm;
-    double steerable_length = 0.0;
+    double full_length = 0.0, steerable_length = 0.0;
     for (size_t j = 0; j < rs.segments.size(); ++j) {
       const SegmentSpec& ss = rs.segments[j];
       Segment seg;
@@ -56,7 +55,7 @@ System System::build(const CaseSpec& spec, const SystemOptions& options) {
       }
       if (ss.steerable && steerable_length == 0.0) steerable_length = ss.length_mm;
       full_length += ss.length_mm;
-      if (j > 0) active_length += ss.length_mm;
+      if (j > 0) robot.distal_length_mm += ss.length_mm;
       rigidity_sum += 0.5 * (ss.ei1_nmm2 + ss.ei2_nmm2);
       ++rigidity_count;
       robot.segments.push_back(seg);
@@ -68,10 +67,8 @@ System System::build(const CaseSpec& spec, const SystemOptions& options) {
     const double kappa_max = steerable_length > 0.0 ? M_PI / steerable_length : 0.0;
     robot.limits.curvature_per_mm = rs.limits.curvature_per_mm.value_or(Range{-kappa_max, kappa_max});
     sys.max_robot_length_mm_ = std::max(sys.max_robot_length_mm_, full_length);
-    length_sum += std::max(active_length, 1.0);
     sys.robots_.push_back(std::move(robot));
   }
-  sys.snd_length_mm_ = length_sum / static_cast<double>(spec.robots.size());
   sys.snd_rigidity_nmm2_ = rigidity_sum / static_cast<double>(rigidity_count);
   sys.path_joint_compliance_ = options.path_joint_compliance;
 
@@ -163,6 +160,13 @@ System System::build(const CaseSpec& spec, const SystemOptions& options) {
     offset += 6;
   }
   return sys;
+}
+
+double System::sndLengthScale_mm(const std::vector<Actuation>& q) const {
+  double sum = 0.0;
+  for (size_t i = 0; i < robots_.size(); ++i)
+    sum += std::max(q[i].insertion_mm + robots_[i].distal_length_mm, 1.0);
+  return sum / static_cast<double>(robots_.size());
 }
 
 std::vector<Actuation> System::nominalActuation() const {

@@ -30,8 +30,9 @@ struct SolverState {
   /// in rad instead of M]); world load (force N, moment N*mm, local frame).
   Eigen::VectorXd unknowns;
   /// The coupling Jacobian at that state (solver units of the scales below),
-  /// so that a warm start near it needs no forward-difference Jacobian; used
-  /// only when the warm solve runs with the same scales.
+  /// so that a warm start near it needs no forward-difference Jacobian;
+  /// converted to the warm solve's length scale (which follows its
+  /// actuation), used only with the same rigidity scale.
   Eigen::MatrixXd jacobian;
   double length_scale_mm = 0.0;
   double rigidity_scale_nmm2 = 0.0;

@@ -36,6 +36,9 @@ struct Robot {
   std::vector<Segment> segments;
   Actuation nominal_actuation;  ///< the case's actuation
   ActuationLimits limits;
+  /// Length beyond the first (inserted) segment: the active length is the
+  /// insertion plus this.
+  double distal_length_mm = 0.0;
 };
 
 /// A point of the system, resolved to indices.
@@ -155,9 +158,15 @@ class System {
   /// e.g. "robots[1].actuation.insertion_mm".
   std::optional<FieldError> checkActuation(const std::vector<Actuation>& q) const;
 
-  /// SND scales chosen at build time (mean active robot length at the
-  /// nominal actuation, mean bending rigidity of the segments).
-  double sndLengthScale_mm() const { return snd_length_mm_; }
+  /// SND length scale of a solve at actuation q: the robots' mean active
+  /// length there (each at least 1 mm). It belongs to the question, not to
+  /// the System: built from a case, a System would otherwise solve every q at
+  /// the scale of that case's actuation, and since the scale weighs the
+  /// assembly path's step control and stopping test, one q could end
+  /// NO_PROGRESS through one case and RESTART through another of the same
+  /// description (ccrd builds one System per description).
+  double sndLengthScale_mm(const std::vector<Actuation>& q) const;
+  /// SND rigidity scale: mean bending rigidity of the segments.
   double sndRigidityScale_nmm2() const { return snd_rigidity_nmm2_; }
 
   /// Longest any robot can get (sum of full segment lengths): sizes buffers.
@@ -175,7 +184,6 @@ class System {
   std::vector<Load> loads_;
   std::vector<Object> objects_;
   std::vector<UnknownBlock> blocks_;
-  double snd_length_mm_ = 1.0;
   double snd_rigidity_nmm2_ = 1.0;
   double max_robot_length_mm_ = 0.0;
   double path_joint_compliance_ = 0.1;

@@ -5,6 +5,9 @@
 // knob 30% low. Before IkOptions::verify_cold, the IK's warm chain ended on
 // another branch on draws 3, 12, 14, 25 and 29 of the first 40: "converged",
 // while `ccr solve` at the answer put the tip 23-191 mm from the target.
+// (Since the SND length scale follows the solved actuation, as `ccr solve`
+// of a case at that actuation has it, the unchecked chain of draw 3 stalls
+// instead; 12, 14, 25 and 29 still land 137-191 mm from the target.)
 #include <gtest/gtest.h>
 
 #include <chrono>
@@ -48,7 +51,7 @@ Vec3 coldTip(const System& system, const std::vector<Actuation>& q, const SolveO
 
 TEST(IkReproducible, AnswersAreWhatAColdSolveGivesThere) {
   const std::vector<int> draws =
-      test::sanitizerBuild() ? std::vector<int>{3, 12} : std::vector<int>{3, 12, 14, 25, 29, 0, 2, 4};
+      test::sanitizerBuild() ? std::vector<int>{12, 2} : std::vector<int>{12, 14, 25, 29, 0, 2, 4};
   for (const int draw : draws) {
     SCOPED_TRACE("revolute draw " + std::to_string(draw));
     const IkScenario s = shortAndLowStart(draw);
@@ -69,10 +72,10 @@ TEST(IkReproducible, AnswersAreWhatAColdSolveGivesThere) {
   }
 }
 
-/// Without the check (the branch followed, as before issue 19), draw 3 is
+/// Without the check (the branch followed, as before issue 19), draw 12 is
 /// one that lands elsewhere: the check is what makes the test above pass.
 TEST(IkReproducible, WithoutTheCheckTheBranchFollowedMayNotBeTheColdOne) {
-  const IkScenario s = shortAndLowStart(3);
+  const IkScenario s = shortAndLowStart(12);
   Workspace ws(s.system);
   IkOptions ik;
   ik.verify_cold = false;

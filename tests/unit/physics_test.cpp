@@ -74,7 +74,8 @@ TEST_P(UnloadedBalance, BaseWrenchesSumToZero) {
   const double force_scale = sol.couplings[0].force_n.norm();
   // Moment scale: the joint force over the system's size, plus the joint moment.
   const System system = System::build(spec);
-  const double moment_scale = force_scale * system.sndLengthScale_mm() + sol.couplings[0].moment_nmm.norm();
+  const double moment_scale =
+      force_scale * system.sndLengthScale_mm(system.nominalActuation()) + sol.couplings[0].moment_nmm.norm();
   std::cout << GetParam() << ": |sum F| = " << w.force.norm() << " N (joint force " << force_scale
             << "), |sum M| = " << w.moment.norm() << " N.mm (scale " << moment_scale << ")\n";
   ASSERT_GT(force_scale, 0.01);  // a real internal load to balance

@@ -250,7 +250,7 @@ TEST(SolverBehaviour, SndConvergesFromGuessesSpanningOrdersOfMagnitude) {
   const System system = System::build(spec);
   Workspace ws(system);
   const std::vector<Actuation> q = system.nominalActuation();
-  const double L = system.sndLengthScale_mm(), EI = system.sndRigidityScale_nmm2();
+  const double L = system.sndLengthScale_mm(q), EI = system.sndRigidityScale_nmm2();
   const double force_unit = EI / (L * L), moment_unit = EI / L;
   const Vec3 directions[6] = {Vec3(0.6, 0, -0.8),  Vec3(-0.8, 0, -0.6), Vec3(0.6, 0, 0.8),
                               Vec3(-0.6, 0, -0.8), Vec3(0.8, 0, -0.6),  Vec3(-0.8, 0, 0.6)};
