@@ -53,6 +53,17 @@ Mat3 swingAboutD3(const Mat3& G) {
   return rotationAboutD3(-2.0 * std::atan2(q.z(), q.w())) * G;
 }
 
+/// Exponential map (Rodrigues): the rotation by |v| about v/|v|; the
+/// coefficients' series near v = 0 keep it smooth there.
+Mat3 rotationFromVector(const Vec3& v) {
+  const double angle = v.norm();
+  const double a2 = angle * angle;
+  const double sin_ratio = angle < 1e-4 ? 1.0 - a2 / 6.0 : std::sin(angle) / angle;
+  const double cos_ratio = angle < 1e-4 ? 0.5 - a2 / 24.0 : (1.0 - std::cos(angle)) / a2;
+  const Mat3 K = crossMatrix(v);
+  return Mat3::Identity() + sin_ratio * K + cos_ratio * K * K;
+}
+
 /// Nearest rotation (polar factor); removes the integrator's tiny drift.
 Mat3 nearestRotation(const Mat3& M) {
   Eigen::JacobiSVD<Mat3> svd(M, Eigen::ComputeFullU | Eigen::ComputeFullV);
@@ -90,6 +101,9 @@ struct RobotModel {
   Mat3 base_rotation = Mat3::Identity();  ///< base.orientation · Rz(rotation)
   std::vector<Piece> pieces;
   double length_mm = 0.0;
+  /// The robot holds a free object: along the path it stretches and shears
+  /// with the extra compliance (1 − t)·c (ReferenceOptions::path_rod_compliance).
+  bool path_compliant = false;
 };
 
 struct LoadModel {
@@ -114,7 +128,13 @@ struct CouplingModel {
 struct ObjectModel {
   int placing_coupling = -1;
   bool object_is_a = true;
-  int angle_unknown = -1;  ///< index of the revolute's free axial angle
+  int angle_unknown = -1;      ///< index of the revolute's free axial angle
+  std::vector<int> couplings;  ///< every coupling that names it
+  /// A free object: its pose is 6 unknowns from pose_unknown on, position
+  /// (mm, world) and a rotation vector θ (rad, world) with R = exp(θ)·R_start.
+  bool free = false;
+  int pose_unknown = -1;
+  Mat3 start_rotation = Mat3::Identity();
 };
 
 struct PointPose {
@@ -146,6 +166,11 @@ class WorldFrameSystem {
   int couplingCount() const { return static_cast<int>(couplings_.size()); }
   /// physical unknown = scale ⊙ dimensionless unknown
   const Eigen::VectorXd& unknownScale() const { return unknown_scale_; }
+  /// The unknowns of the free, unloaded system at t = 0 (physical units):
+  /// zero but for the free objects' start positions.
+  const Eigen::VectorXd& startUnknowns() const { return start_unknowns_; }
+  bool objectIsFree(int o) const { return objects_[o].free; }
+  const Mat3& objectStartRotation(int o) const { return objects_[o].start_rotation; }
 
   /// One shooting pass of every robot, then objects and residuals. With
   /// `reshoot`, only those robots are integrated again and the others are
@@ -174,6 +199,12 @@ class WorldFrameSystem {
   /// for AXIAL_REVOLUTE the same of the swing S in (R_a R_rel)ᵀ R_b = Rz(φ)·S
   /// (third component zero), so the axial angle φ never counts as a gap.
   Vec3 rotationGap(const CouplingModel& c, const PointPose& a, const PointPose& b) const;
+  /// Start pose of free object o from the free robots in `state`: the
+  /// least-squares rigid fit (Kabsch) of its attachment points onto the
+  /// points that hold them, if three or more are not on one line; else the
+  /// rotation its first WELD or AXIAL_REVOLUTE joint gives it, and the
+  /// position that fits the attachment points best for that rotation.
+  PointPose fitStartPose(int o, const SystemState& state) const;
 
   std::vector<RobotModel> robots_;
   std::vector<LoadModel> loads_;
@@ -182,6 +213,7 @@ class WorldFrameSystem {
   std::vector<std::string> robot_names_, object_names_;
   const CaseSpec* spec_ = nullptr;
   double rtol_ = 1e-12;
+  double path_rod_compliance_ = 0.25;
   RevoluteGap revolute_gap_ = RevoluteGap::kSwing;
   double length_scale_mm_ = 1.0;
   double force_scale_n_ = 1.0;
@@ -189,11 +221,15 @@ class WorldFrameSystem {
   int unknown_count_ = 0;
   int residual_count_ = 0;
   Eigen::VectorXd unknown_scale_;
+  Eigen::VectorXd start_unknowns_;
   std::vector<std::vector<int>> acted_on_;
 };
 
 WorldFrameSystem::WorldFrameSystem(const CaseSpec& spec, const ReferenceOptions& options)
-    : spec_(&spec), rtol_(options.rtol), revolute_gap_(options.revolute_gap) {
+    : spec_(&spec),
+      rtol_(options.rtol),
+      path_rod_compliance_(options.path_rod_compliance),
+      revolute_gap_(options.revolute_gap) {
   double rigidity_sum = 0.0;
   double length_sum = 0.0;
   for (const RobotSpec& r : spec.robots) {
@@ -253,43 +289,82 @@ WorldFrameSystem::WorldFrameSystem(const CaseSpec& spec, const ReferenceOptions&
     coupling.b = resolve(cs.b, where + ".b");
     coupling.offset_mm = cs.offset_mm;
     coupling.relative = cs.relative_orientation.normalized().toRotationMatrix();
-    // The first coupling that names an object fixes its frame.
+    for (const PointRef* end : {&coupling.a, &coupling.b})
+      if (end->isObject()) objects_[end->object].couplings.push_back(static_cast<int>(c));
+    couplings_.push_back(coupling);
+  }
+  // Which objects are free: every one if asked; else one held by three or
+  // more couplings (a platform: placing it rigidly by one leg would close
+  // the others' gaps along legs that start straight and unstretchable) or
+  // first held by a SPHERICAL joint (which cannot place it).
+  for (std::size_t o = 0; o < objects_.size(); ++o) {
+    ObjectModel& object = objects_[o];
+    if (object.couplings.empty())
+      throw std::invalid_argument("object " + object_names_[o] + " is held by no coupling");
+    object.free = options.free_objects || object.couplings.size() >= 3 ||
+                  couplings_[object.couplings.front()].spherical;
+  }
+  // Any other object's frame is fixed by the first coupling that names it.
+  for (std::size_t c = 0; c < couplings_.size(); ++c) {
+    CouplingModel& coupling = couplings_[c];
     for (const PointRef* end : {&coupling.a, &coupling.b}) {
-      if (end->isObject() && objects_[end->object].placing_coupling < 0 && coupling.places_object < 0) {
-        objects_[end->object].placing_coupling = static_cast<int>(c);
-        objects_[end->object].object_is_a = (end == &coupling.a);
+      if (!end->isObject()) continue;
+      ObjectModel& object = objects_[end->object];
+      if (!object.free && object.placing_coupling < 0 && coupling.places_object < 0) {
+        object.placing_coupling = static_cast<int>(c);
+        object.object_is_a = (end == &coupling.a);
         coupling.places_object = end->object;
       }
     }
-    couplings_.push_back(coupling);
   }
-  for (std::size_t o = 0; o < objects_.size(); ++o) {
-    if (objects_[o].placing_coupling < 0)
-      throw std::invalid_argument("object " + object_names_[o] + " is held by no coupling");
-    if (couplings_[objects_[o].placing_coupling].spherical)
-      throw std::invalid_argument("object " + object_names_[o] +
-                                  " placed by a SPHERICAL joint: not modelled");
+  for (std::size_t o = 0; o < objects_.size(); ++o)
+    if (!objects_[o].free && objects_[o].placing_coupling < 0)
+      throw std::invalid_argument("object " + object_names_[o] + " is placed by no coupling");
+  for (const ObjectModel& object : objects_) {
+    if (!object.free) continue;
+    for (int c : object.couplings)
+      for (const PointRef* end : {&couplings_[c].a, &couplings_[c].b})
+        if (!end->isObject()) robots_[end->robot].path_compliant = true;
   }
 
   unknown_count_ = 6 * static_cast<int>(robots_.size() + couplings_.size());
-  for (ObjectModel& o : objects_)
-    if (couplings_[o.placing_coupling].revolute) o.angle_unknown = unknown_count_++;
+  for (ObjectModel& o : objects_) {
+    if (o.free) {
+      o.pose_unknown = unknown_count_;
+      unknown_count_ += 6;
+    } else if (couplings_[o.placing_coupling].revolute) {
+      o.angle_unknown = unknown_count_++;
+    }
+  }
   unknown_scale_ = Eigen::VectorXd::Ones(unknown_count_);
   for (std::size_t k = 0; k < robots_.size() + couplings_.size(); ++k) {
     unknown_scale_.segment<3>(6 * k).setConstant(force_scale_n_);
     unknown_scale_.segment<3>(6 * k + 3).setConstant(moment_scale_nmm_);
   }
+  for (const ObjectModel& o : objects_)
+    if (o.free) unknown_scale_.segment<3>(o.pose_unknown).setConstant(length_scale_mm_);  // θ: rad
   residual_count_ = unknown_count_;
-  acted_on_.assign(unknown_count_, {});
+  acted_on_.assign(unknown_count_, {});  // a free object's pose acts on no robot's shooting
   for (std::size_t k = 0; k < 6 * robots_.size(); ++k) acted_on_[k] = {static_cast<int>(k / 6)};
   for (std::size_t c = 0; c < couplings_.size(); ++c)
     for (int k = 0; k < 6; ++k)
       for (const PointRef* end : {&couplings_[c].a, &couplings_[c].b})
         if (!end->isObject()) acted_on_[6 * (robots_.size() + c) + k].push_back(end->robot);
 
-  // Free gaps: the free, unloaded system is the zero of every unknown.
+  // The free, unloaded system: every wrench zero, the free objects where
+  // the free robots' points put them (fitted in order, so one held through
+  // another free object sees that one's start pose).
+  start_unknowns_ = Eigen::VectorXd::Zero(unknown_count_);
   SystemState free_state;
-  evaluate(Eigen::VectorXd::Zero(unknown_count_), 0.0, free_state);
+  for (std::size_t o = 0; o < objects_.size(); ++o) {
+    if (!objects_[o].free) continue;
+    evaluate(start_unknowns_, 0.0, free_state);
+    const PointPose start = fitStartPose(static_cast<int>(o), free_state);
+    objects_[o].start_rotation = start.rotation;
+    start_unknowns_.segment<3>(objects_[o].pose_unknown) = start.position;
+  }
+  // Free gaps: measured there.
+  evaluate(start_unknowns_, 0.0, free_state);
   for (CouplingModel& c : couplings_) {
     if (c.places_object >= 0) continue;
     const PointPose a = pose(c.a, free_state), b = pose(c.b, free_state);
@@ -437,7 +512,10 @@ void WorldFrameSystem::shootRobot(int i, const Eigen::VectorXd& x, double t, std
     }
 
   for (std::size_t j = 0; j < robot.pieces.size(); ++j) {
-    const Piece& piece = robot.pieces[j];
+    Piece piece = robot.pieces[j];
+    // The path's own regularisation (header): stretch and shear (1 − t)·c.
+    if (robot.path_compliant && t < 1.0)
+      piece.shear_compliance += Vec3::Constant((1.0 - t) * path_rod_compliance_ / force_scale_n_);
     const double s_end = s_start + piece.length_mm;
     double s = s_start;
     if (samples) {
@@ -497,6 +575,56 @@ Vec3 WorldFrameSystem::rotationGap(const CouplingModel& c, const PointPose& a, c
   return rotationVector(swing ? swingAboutD3(relative_error) : relative_error);
 }
 
+PointPose WorldFrameSystem::fitStartPose(int o, const SystemState& state) const {
+  // Attachment points: in the object frame (body) and where the other end
+  // of each joint holds them (world).
+  std::vector<Vec3> body, world;
+  int first_oriented = -1;
+  Mat3 first_rotation = Mat3::Identity();
+  for (int c : objects_[o].couplings) {
+    const CouplingModel& k = couplings_[c];
+    const bool object_is_a = k.a.object == o;
+    const PointPose other = pose(object_is_a ? k.b : k.a, state);
+    Mat3 implied;
+    if (object_is_a) {  // P_b = P_o + R_o r, R_b = R_o R_rel
+      body.push_back(k.offset_mm);
+      world.push_back(other.position);
+      implied = other.rotation * k.relative.transpose();
+    } else {  // P_o = P_a + R_a r, R_o = R_a R_rel
+      body.push_back(Vec3::Zero());
+      world.push_back(other.position + other.rotation * k.offset_mm);
+      implied = other.rotation * k.relative;
+    }
+    if (!k.spherical && first_oriented < 0) {
+      first_oriented = c;
+      first_rotation = implied;
+    }
+  }
+  const double count = static_cast<double>(body.size());
+  Vec3 body_mean = Vec3::Zero(), world_mean = Vec3::Zero();
+  for (std::size_t k = 0; k < body.size(); ++k) {
+    body_mean += body[k] / count;
+    world_mean += world[k] / count;
+  }
+  // Kabsch: R minimising Σ |R (b_k − b̄) − (w_k − w̄)|², from the SVD of
+  // H = Σ (b_k − b̄)(w_k − w̄)ᵀ = U S Vᵀ: R = V diag(1, 1, ±1) Uᵀ.
+  Mat3 H = Mat3::Zero();
+  for (std::size_t k = 0; k < body.size(); ++k)
+    H += (body[k] - body_mean) * (world[k] - world_mean).transpose();
+  Eigen::JacobiSVD<Mat3> svd(H, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  PointPose start;
+  const Vec3 s = svd.singularValues();
+  if (s(1) > 1e-9 * std::max(s(0), 1e-300)) {
+    Mat3 D = Mat3::Identity();
+    D(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0.0 ? -1.0 : 1.0;
+    start.rotation = svd.matrixV() * D * svd.matrixU().transpose();
+  } else {
+    start.rotation = first_rotation;  // two points (or one line): the first oriented joint's
+  }
+  start.position = world_mean - start.rotation * body_mean;
+  return start;
+}
+
 void WorldFrameSystem::evaluate(const Eigen::VectorXd& x, double t, SystemState& state,
                                 const std::vector<int>* reshoot) const {
   state.residual.setZero(residual_count_);
@@ -524,6 +652,14 @@ void WorldFrameSystem::evaluate(const Eigen::VectorXd& x, double t, SystemState&
   // placing through another object needs that one first.
   state.object.assign(objects_.size(), PointPose());
   std::vector<bool> placed(objects_.size(), false);
+  for (std::size_t o = 0; o < objects_.size(); ++o) {
+    const ObjectModel& object = objects_[o];
+    if (!object.free) continue;
+    state.object[o].position = x.segment<3>(object.pose_unknown);
+    state.object[o].rotation =
+        rotationFromVector(x.segment<3>(object.pose_unknown + 3)) * object.start_rotation;
+    placed[o] = true;
+  }
   for (std::size_t pass = 0; pass <= objects_.size(); ++pass) {
     for (std::size_t o = 0; o < objects_.size(); ++o) {
       if (placed[o]) continue;
@@ -772,7 +908,8 @@ ReferenceResult solveReference(const CaseSpec& spec, const ReferenceOptions& opt
   PathFollower path(system, options);
   ReferenceResult out;
   const int n = system.unknownCount();
-  Eigen::VectorXd z = Eigen::VectorXd::Zero(n);  // t = 0: free, unloaded
+  // t = 0: the free, unloaded system.
+  Eigen::VectorXd z = system.startUnknowns().cwiseQuotient(system.unknownScale());
   bool ok = true;
   if (options.initial_unknowns.size() > 0) {
     if (options.initial_unknowns.size() != n)
@@ -821,9 +958,11 @@ ReferenceResult solveReference(const CaseSpec& spec, const ReferenceOptions& opt
     out.coupling_force_n.push_back(out.unknowns.segment<3>(6 * (robots + c)));
     out.coupling_moment_nmm.push_back(out.unknowns.segment<3>(6 * (robots + c) + 3));
   }
-  for (const PointPose& p : state.object) {
-    out.object_position_mm.push_back(p.position);
-    out.object_rotation.push_back(p.rotation);
+  for (std::size_t o = 0; o < state.object.size(); ++o) {
+    out.object_position_mm.push_back(state.object[o].position);
+    out.object_rotation.push_back(state.object[o].rotation);
+    out.object_free_pose.push_back(system.objectIsFree(static_cast<int>(o)));
+    out.object_start_rotation.push_back(system.objectStartRotation(static_cast<int>(o)));
   }
   out.max_position_gap_mm = state.max_position_gap_mm;
   out.max_orientation_gap_rad = state.max_orientation_gap_rad;

@@ -13,36 +13,75 @@
 // Dormand–Prince 5(4) method, piece by piece between segment ends, where the
 // point wrenches make n_w, m_w jump: n(s⁺) = n(s⁻) − F, m(s⁺) = m(s⁻) − L.
 //
+// Objects are placed one of two ways:
+//   placed:  by its *defining* coupling, the first that names it: a WELD, or
+//            an AXIAL_REVOLUTE with one free angle (the co-manipulated pair);
+//   free:    its pose is 6 unknowns with its 6 balance equations, and every
+//            coupling holding it is a gap condition of its kind. An object
+//            is free when held by three or more couplings (a platform), when
+//            its first coupling is SPHERICAL, or always with
+//            ReferenceOptions::free_objects (ccr's weld_fast_path = false).
+//
 // Unknowns (physical units; layout of `unknowns` below):
 //   for each robot i:     base internal wrench (n_w(0⁺), m_w(0⁺)), 6 values;
 //   for each coupling c:  wrench (f_c, l_c) the joint exerts on point b,
 //                         world frame, moment about b, 6 values;
-//   for each object whose defining coupling is AXIAL_REVOLUTE: the free
-//                         axial angle of that joint, 1 value.
+//   for each object, in order: a placed object whose defining coupling is
+//                         AXIAL_REVOLUTE: the free axial angle of that joint,
+//                         1 value; a free object: its position P_o (mm,
+//                         world) and a rotation vector θ (rad, world) with
+//                         R_o = exp(θ)·R_start (R_start: the start fit
+//                         below, so θ stays small and far from |θ| = π),
+//                         6 values.
 // Conditions:
 //   each robot tip:       n_w, m_w beyond the tip (after its point wrenches) = 0;
 //   each coupling, except the one that places an object (its gap is zero by
 //   construction): position gap R_aᵀ(P_a + R_a r − P_b) = (1 − t)·free gap;
 //   WELD: rotation gap log((R_a R_rel)ᵀ R_b) = (1 − t)·free gap;
-//   SPHERICAL: l_c = 0 (every relative rotation free; not as the coupling
-//   that places an object);
+//   SPHERICAL: l_c = 0 (every relative rotation free);
 //   AXIAL_REVOLUTE: split (R_a R_rel)ᵀ R_b = Rz(φ)·S (twist φ about the
 //   joint axis first, then the swing S, whose rotation vector is normal to
-//   e3); the swing's two components = (1 − t)·free swing, φ free, and
-//   l_c · (R_b e3) = 0 (no axial moment in b's local frame);
-//   each object:          force and moment balance about its origin
-//                         (plus the zero axial moment of a revolute
-//                         defining coupling).
+//   e3); the swing's two components = (1 − t)·free swing, φ free (not an
+//   unknown: it is whatever the poses make it), and l_c · (R_b e3) = 0 (no
+//   axial moment in b's local frame);
+//   each object:          force and moment balance about its origin: its
+//                         loads (scaled by t; a WORLD load at point p of the
+//                         object frame has the moment (R_o p) × F, a LOCAL
+//                         one is turned by R_o) and the joints' reactions
+//                         (plus, for a placed object, the zero axial moment
+//                         of a revolute defining coupling).
 // The joint is a rigid massless link: the wrench on a is −f_c and
 // −l_c − d × f_c about a, with d = P_b − P_a; on robot a the arm is taken from
 // the position condition, d = R_a (r − (1 − t)·free gap), which is the actual
-// offset wherever that condition holds.
+// offset wherever that condition holds; on an object it is the actual
+// P_b − P_o.
 //
 // The assembly path (model.md Sec. 9): t = 0 is the free, unloaded system
-// (all unknowns zero), loads are scaled by t and gaps held at (1 − t) times
+// (every wrench zero), loads are scaled by t and gaps held at (1 − t) times
 // their free value; N uniform steps, each a tangent predictor and a Newton
 // corrector (forward-difference Jacobian, carried between recomputations by
 // Broyden updates), then a polish at t = 1 with fresh Jacobians.
+//
+// A free object's path, chosen independently of ccr's:
+//   start pose: the least-squares rigid fit (Kabsch) of its attachment
+//   points (offsets r, object frame) onto the free robots' points that hold
+//   them, for every joint kind, when three or more are not on one line
+//   (a platform); else (a pair) the rotation its first WELD or
+//   AXIAL_REVOLUTE joint gives it, R_b R_relᵀ, and the position that fits
+//   all attachment points best for it (their mean). The gaps of every joint
+//   are measured from that pose. (ccr: the first WELD's pose, the chordal
+//   mean of the revolute joints' rotations, Kabsch for ball joints only.)
+//   regularisation: every robot that holds a free object stretches and
+//   shears along the path, its strain compliance K_se⁻¹ (zero for a
+//   Kirchhoff rod) raised by (1 − t)·c/F̄ on all three axes
+//   (ReferenceOptions::path_rod_compliance, c = 0.25; F̄ the force scale).
+//   Why: at t = 0 the legs of a platform are straight and, Kirchhoff,
+//   unstretchable, so the self-stressed sets of axial leg forces (three for
+//   six legs) move nothing and ∂F/∂x is singular; with the path's own
+//   stretch it is regular from t = 0. It is a distributed compliance in the
+//   rods, where ccr's is a spring at each joint ((1 − t)·0.1 SND): the two
+//   paths differ, both vanish at t = 1, and the answers must agree there.
+//   c = 0.05 gives the same answer (reference_parallel_test).
 //
 // Why the swing: the public revolute case (shared/cases/public-revolute-3d)
 // has at least three equilibria, and which one the path reaches depends on
@@ -51,6 +90,8 @@
 // components of log((R_a R_rel)ᵀ R_b) (RevoluteGap::kLogHead) reach other
 // equilibria with 20 steps (E = 16.59 N·mm) and 40-80 steps (E = 15.42 N·mm),
 // the published one (E = 22.97 N·mm) only with 5-10 steps.
+//
+// Checked against ccr (tests/unit/reference_parallel_test.cpp): MEASURED.
 //
 // Efficiency is not a goal; agreement to ~1e-9 mm is.
 #pragma once
@@ -88,6 +129,15 @@ struct ReferenceOptions {
   /// If a corrector fails, the step is halved up to this many times.
   int max_step_halvings = 6;
   RevoluteGap revolute_gap = RevoluteGap::kSwing;
+  /// Every object's pose is an unknown (free object), as ccr's
+  /// SystemOptions::weld_fast_path = false; otherwise only objects held by
+  /// three or more couplings, or first by a SPHERICAL joint, are free.
+  bool free_objects = false;
+  /// The path's regularisation for free objects (header comment): each
+  /// robot holding one stretches and shears along the path with the extra
+  /// strain compliance (1 − t)·c per force scale (c dimensionless), gone at
+  /// t = 1.
+  double path_rod_compliance = 0.25;
   /// Given (physical units, layout of ReferenceResult::unknowns): plain
   /// Newton at t = 1 from it, no assembly path; it stays on the branch of the
   /// guess, e.g. to check another equilibrium or a warm start.
@@ -102,6 +152,10 @@ struct ReferenceResult {
   std::vector<Vec3> base_force_n, base_moment_nmm;          ///< internal wrench at s = 0⁺, world
   std::vector<Vec3> object_position_mm;
   std::vector<Mat3> object_rotation;
+  std::vector<bool> object_free_pose;  ///< per object: its pose was an unknown
+  /// Per object: R_start of a free object (θ in `unknowns` is relative to
+  /// it: R_o = exp(θ)·R_start), the identity for a placed one.
+  std::vector<Mat3> object_start_rotation;
   double max_residual = 0.0;  ///< largest dimensionless residual at the end
 
   // Extras (not needed for comparisons, useful for diagnosis):
@@ -119,7 +173,7 @@ struct ReferenceResult {
 
 /// Follows the assembly path to t = 1 and returns the assembled equilibrium.
 /// Throws std::invalid_argument if the case cannot be resolved (unknown
-/// robot/segment/object names, an object no coupling places).
+/// robot/segment/object names, an object no coupling holds or places).
 ReferenceResult solveReference(const CaseSpec& spec, const ReferenceOptions& options = {});
 
 /// The state of the system for a fixed set of unknowns at path parameter t.
@@ -138,7 +192,8 @@ int referenceUnknownCount(const CaseSpec& spec);
 
 /// One shooting pass with the given unknowns (physical units) at path
 /// parameter t: e.g. a single rod's tip pose for a given base wrench.
-/// Note: free gaps are those of the free system (all unknowns zero).
+/// Note: free gaps are those of the free system (all wrenches zero, free
+/// objects at their start pose).
 ReferenceEvaluation evaluateReference(const CaseSpec& spec, const Eigen::VectorXd& unknowns, double t = 1.0,
                                       const ReferenceOptions& options = {});
 

@@ -18,6 +18,7 @@
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
 #include "ccr/validate.hpp"
+#include "stewart_gough_case.hpp"
 
 namespace ccr {
 // Named, not anonymous: the unit tests are built as unity files.
@@ -117,55 +118,7 @@ TEST(ParallelRobot, WeldFastPathAndFreePoseAgreeOnPublicComanip) {
   EXPECT_LT(d.moment_nmm, 1e-8);
 }
 
-/// A Stewart-Gough platform of straight legs (1.3 mm steel rods) on the
-/// peer's hexagonal hole patterns (radius 87 mm, major angle 100 degrees;
-/// 3 legs: every other hole), joined by `kind` (R_rel = I: the legs' axes are
-/// the platform's normal at a revolute joint). Leg i is inserted
-/// 480 + 6 sin(2i) mm, so the platform tilts and the legs bend; `load_n`
-/// pushes the platform sideways and down.
-CaseSpec stewartGough(int legs, CouplingKind kind, double load_n, bool cosserat) {
-  const double E = 207e3, radius = 0.65, G = E / 2.61;
-  const double A = M_PI * radius * radius, I = M_PI * std::pow(radius, 4) / 4.0;
-  const double major = 100.0 * M_PI / 180.0, minor = 120.0 * M_PI / 180.0 - major;
-  CaseSpec spec;
-  spec.objects = {ObjectSpec{"platform"}};
-  for (int i = 0; i < legs; ++i) {
-    // Hole j of the pattern: pairs `minor` apart on the base, `major` apart on the platform.
-    const int j = legs == 6 ? i : 2 * i;
-    const double base_angle = (-minor + ((j + 1) - (j + 1) % 2) * minor + (j - j % 2) * major) / 2.0;
-    const double top_angle = (-major + ((j + 1) - (j + 1) % 2) * major + (j - j % 2) * minor) / 2.0;
-    RobotSpec r;
-    r.name = "leg" + std::to_string(i);
-    r.base.position_mm = 87.0 * Vec3(std::cos(base_angle), std::sin(base_angle), 0.0);
-    SegmentSpec s;
-    s.name = "rod";
-    s.length_mm = 1000.0;
-    s.ei1_nmm2 = s.ei2_nmm2 = E * I;
-    s.gj_nmm2 = G * 2.0 * I;
-    if (cosserat) {
-      s.ea_n = E * A;
-      s.ga_n = G * A;
-    }
-    r.segments = {s};
-    r.actuation.insertion_mm = 480.0 + 6.0 * std::sin(2.0 * i);
-    spec.robots.push_back(r);
-    CouplingSpec joint;
-    joint.kind = kind;
-    joint.a.object = "platform";
-    joint.b = {r.name, "tip", ""};
-    joint.offset_mm = 87.0 * Vec3(std::cos(top_angle), std::sin(top_angle), 0.0);
-    spec.couplings.push_back(joint);
-  }
-  if (load_n != 0.0) {
-    LoadSpec load;
-    load.at.object = "platform";
-    load.point_mm = Vec3(10.0, 0.0, 0.0);
-    load.force_n = load_n * Vec3(0.3, 0.2, -1.0);
-    spec.loads.push_back(load);
-  }
-  spec.solver.tolerance = 1e-13;  // compare equilibria, not two stops of LM
-  return spec;
-}
+using test::stewartGough;  // tests/unit/stewart_gough_case.hpp
 
 /// Plain LM (a warm start without a tangent) from the cold answer's state
 /// moved by a few percent, and by 0.5 mm and 0.01 rad in the pose.
