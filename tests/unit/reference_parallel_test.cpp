@@ -9,13 +9,15 @@
 // public-comanip without the WELD fast path.
 //
 // The bar: every tip and the object within 1e-6 mm, every orientation within
-// 1e-8 rad. A wrong answer would show as millimetres: another equilibrium
-// (a path that crossed a fold), a moment arm or balance term lost (the
-// platform sags or tilts elsewhere by ~0.1-10 mm under 0.4 N), a revolute
-// joint that carried an axial moment or a ball joint a moment (the legs'
-// twist and the platform's yaw change), a world load taken in the object
-// frame. NotVacuous shows that a 2.5% change of the platform load moves the
-// answer a thousand times the bar.
+// 1e-8 rad, joint forces within 1e-7 N. What a wrong answer looks like: the
+// other equilibria of a closed chain lie millimetres to metres away (a path
+// that crossed a fold, a start on another branch); a changed load or joint
+// model moves the platform far beyond the bar (NotVacuous: 2.5% more
+// platform load 0.46 mm, ball joints for the revolute ones 100 mm). What is
+// left of the difference is ccr's fixed grid (WhatIsLeftIsCcrsGridError).
+//
+// Under the sanitizers: Kirchhoff legs only, 3-leg platforms only, the
+// reference at 10 path steps, the grid check skipped.
 #include <gtest/gtest.h>
 
 #include <chrono>
@@ -232,9 +234,10 @@ TEST(ReferenceParallel, WhatIsLeftIsCcrsGridError) {
 }
 
 /// The comparison can fail: the platform load changed by 2.5% moves the
-/// reference's answer a thousand times the bar from ccr's answer to the
-/// original case, and the reference's path regularisation does not move
-/// the answer.
+/// reference's answer 0.46 mm (half a million times the bar) from ccr's
+/// answer to the original case, ball joints for the revolute ones by tens of
+/// millimetres; and the reference's path regularisation does not move the
+/// answer.
 TEST(ReferenceParallel, NotVacuous) {
   const CaseSpec spec = test::stewartGough(3, CouplingKind::kAxialRevolute, 0.4, false);
   const Solution ours = coldSolve(spec);
@@ -251,6 +254,16 @@ TEST(ReferenceParallel, NotVacuous) {
   std::cout << "2.5% more platform load: " << d.position_mm << " mm, " << d.rotation_rad << " rad\n";
   EXPECT_GT(d.position_mm, 1e-3);
   EXPECT_GT(d.rotation_rad, 1e-5);
+
+  // A formulation that lost the revolute joints' bending moments (ball
+  // joints instead) puts the platform tens of millimetres away.
+  CaseSpec balls = spec;
+  for (CouplingSpec& c : balls.couplings) c.kind = CouplingKind::kSpherical;
+  const reference::ReferenceResult pinned = reference::solveReference(balls, referenceOptions());
+  ASSERT_TRUE(pinned.converged);
+  const double balls_mm = agreement(ours, pinned).position_mm;
+  std::cout << "ball joints for the revolute ones: " << balls_mm << " mm\n";
+  EXPECT_GT(balls_mm, 1.0);
 
   // Without its regularisation the reference's path of six straight
   // Kirchhoff legs starts singular (the self-stressed sets of axial leg
