@@ -126,8 +126,10 @@ Agreement expectAgreement(const CaseSpec& spec, const std::string& name,
   EXPECT_NEAR(ours.summary.elastic_energy_nmm, ref.elastic_energy_nmm, 1e-8 * (1.0 + ref.elastic_energy_nmm))
       << name;
   for (size_t o = 0; o < spec.objects.size(); ++o) {
-    const bool expect_free = free_objects || spec.couplings.size() >= 3;
-    EXPECT_TRUE(ref.object_free_pose[o] || !expect_free) << name;
+    int holders = 0;
+    for (const CouplingSpec& c : spec.couplings) holders += c.a.object == spec.objects[o].name;
+    // A platform (three or more joints) is a free object in the reference too.
+    EXPECT_TRUE(ref.object_free_pose[o] || !(free_objects || holders >= 3)) << name;
   }
   return d;
 }
