@@ -5,8 +5,10 @@
 // parametrisation, start fit and path regularisation: see its header), on
 // the peer's Stewart-Gough platform (Cosserat legs and their Kirchhoff twin),
 // generated platforms (3 and 6 legs, AXIAL_REVOLUTE and SPHERICAL joints,
-// with and without a platform load), the SPHERICAL supportive pair and
-// public-comanip without the WELD fast path.
+// with and without a platform load), the peer's platform with mixed joints
+// and load frames, the SPHERICAL supportive pair, and public-comanip as a
+// free object (without the WELD fast path, or with its first joint
+// AXIAL_REVOLUTE).
 //
 // The bar: every tip and the object within 1e-6 mm, every orientation within
 // 1e-8 rad, joint forces within 1e-7 N. What a wrong answer looks like: the
@@ -167,7 +169,7 @@ TEST(ReferenceParallel, GeneratedPlatforms) {
   }
 }
 
-TEST(ReferenceParallel, SphericalSupportivePairAndComanipWithoutTheFastPath) {
+TEST(ReferenceParallel, SphericalSupportivePairAndComanipAsAFreeObject) {
   // No object: a SPHERICAL joint between two catheters (the reference: l_c = 0).
   CaseSpec spherical = loadCase("spherical-supportive-3d.json");
   spherical.solver.tolerance = 1e-13;
@@ -183,8 +185,16 @@ TEST(ReferenceParallel, SphericalSupportivePairAndComanipWithoutTheFastPath) {
   // ccr's free pose against the reference's free pose, and against its
   // object placed by the first WELD (its formulation before free objects).
   expectAgreement(comanip, "public-comanip, free pose in both", free_pose, /*free_objects=*/true);
-  if (!test::sanitizerBuild())
-    expectAgreement(comanip, "public-comanip, ccr free, reference placed", free_pose);
+  if (test::sanitizerBuild()) return;
+  expectAgreement(comanip, "public-comanip, ccr free, reference placed", free_pose);
+
+  // Its first joint AXIAL_REVOLUTE: a free object in ccr even on the fast
+  // path; in the reference placed by that joint with its free axial angle,
+  // or free.
+  comanip.couplings[0].kind = CouplingKind::kAxialRevolute;
+  ASSERT_TRUE(System::build(comanip).objects()[0].free_pose);
+  expectAgreement(comanip, "public-comanip, first joint revolute, reference placed");
+  expectAgreement(comanip, "public-comanip, first joint revolute, free pose in both", SystemOptions{}, true);
 }
 
 /// Every joint kind on one platform and both load frames: the peer's
