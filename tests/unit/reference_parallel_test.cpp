@@ -18,8 +18,10 @@
 // platform load 0.46 mm, ball joints for the revolute ones 100 mm). What is
 // left of the difference is ccr's fixed grid (WhatIsLeftIsCcrsGridError).
 //
-// Under the sanitizers: Kirchhoff legs only, 3-leg platforms only, the
-// reference at 10 path steps, the grid check skipped.
+// Under the sanitizers (25 s there for everything): the reference at 5
+// path steps; the peer's Kirchhoff twin, two 3-leg platforms (revolute with
+// load, ball joints without), public-comanip as a free object and
+// NotVacuous's load and joint checks.
 #include <gtest/gtest.h>
 
 #include <chrono>
@@ -67,7 +69,9 @@ Solution coldSolve(const CaseSpec& spec, const SystemOptions& options = SystemOp
 
 reference::ReferenceOptions referenceOptions() {
   reference::ReferenceOptions options;
-  if (test::sanitizerBuild()) options.path_steps = 10;  // the same equilibrium, half the cost
+  // Under the sanitizers 5 steps: the same equilibria (to 1e-12 mm on these
+  // regular paths), a third of the cost.
+  if (test::sanitizerBuild()) options.path_steps = 5;
   return options;
 }
 
@@ -161,8 +165,8 @@ TEST(ReferenceParallel, GeneratedPlatforms) {
   };
   int k = 0;
   for (const Platform& p : platforms) {
-    // Under the sanitizers: the first two (3 legs, both kinds, with and without load).
-    if (test::sanitizerBuild() && k++ >= 2) continue;
+    // Under the sanitizers: the second (NotVacuous solves the first there).
+    if (test::sanitizerBuild() && k++ != 1) continue;
     const std::string name = std::to_string(p.legs) + " legs, " + couplingKindName(p.kind) + ", " +
                              std::to_string(p.load_n) + " N, " + (p.cosserat ? "Cosserat" : "Kirchhoff");
     expectAgreement(test::stewartGough(p.legs, p.kind, p.load_n, p.cosserat), name);
@@ -171,10 +175,13 @@ TEST(ReferenceParallel, GeneratedPlatforms) {
 
 TEST(ReferenceParallel, SphericalSupportivePairAndComanipAsAFreeObject) {
   // No object: a SPHERICAL joint between two catheters (the reference: l_c = 0).
-  CaseSpec spherical = loadCase("spherical-supportive-3d.json");
-  spherical.solver.tolerance = 1e-13;
-  spherical.solver.max_step_mm = 0.5;  // ccr's fixed grid: its discretisation error below the bar
-  expectAgreement(spherical, "spherical-supportive-3d");
+  // (Under the sanitizers IndependentAgreement.SphericalJointWithTipLoad has it.)
+  if (!test::sanitizerBuild()) {
+    CaseSpec spherical = loadCase("spherical-supportive-3d.json");
+    spherical.solver.tolerance = 1e-13;
+    spherical.solver.max_step_mm = 0.5;  // ccr's fixed grid: its discretisation error below the bar
+    expectAgreement(spherical, "spherical-supportive-3d");
+  }
 
   CaseSpec comanip = loadCase("public-comanip.json");
   comanip.solver.tolerance = 1e-13;
@@ -203,6 +210,8 @@ TEST(ReferenceParallel, SphericalSupportivePairAndComanipAsAFreeObject) {
 /// load with a moment off the platform's centre and a LOCAL one (turning
 /// with the platform) elsewhere.
 TEST(ReferenceParallel, MixedJointsAndLoadFramesOnThePeerPlatform) {
+  if (test::sanitizerBuild())
+    GTEST_SKIP() << "6 s under the sanitizers; the peer's Kirchhoff twin stands for it";
   CaseSpec spec = kirchhoffTwin(loadCase("peer-stewart-gough.json"));
   spec.couplings[0].kind = CouplingKind::kWeld;
   spec.couplings[3].kind = CouplingKind::kSpherical;
@@ -268,7 +277,7 @@ TEST(ReferenceParallel, NotVacuous) {
   EXPECT_GT(d.rotation_rad, 1e-5);
 
   // A formulation that lost the revolute joints' bending moments (ball
-  // joints instead) puts the platform tens of millimetres away.
+  // joints instead) puts the platform 100 mm away.
   CaseSpec balls = spec;
   for (CouplingSpec& c : balls.couplings) c.kind = CouplingKind::kSpherical;
   const reference::ReferenceResult pinned = reference::solveReference(balls, referenceOptions());
@@ -276,11 +285,12 @@ TEST(ReferenceParallel, NotVacuous) {
   const double balls_mm = agreement(ours, pinned).position_mm;
   std::cout << "ball joints for the revolute ones: " << balls_mm << " mm\n";
   EXPECT_GT(balls_mm, 1.0);
+  if (test::sanitizerBuild()) return;  // below: 6 s there, and numerics rather than memory
 
   // Without its regularisation the reference's path of six straight
   // Kirchhoff legs starts singular (the self-stressed sets of axial leg
   // forces): no step converges. With it, c = 0.05 (below) and c = 1 reach
-  // the same answer to 1e-12 mm.
+  // the same answer to 2e-12 mm.
   reference::ReferenceOptions rigid = referenceOptions();
   rigid.path_rod_compliance = 0.0;
   EXPECT_FALSE(
