@@ -233,7 +233,8 @@ TEST(ReferenceParallel, MixedJointsAndLoadFramesOnThePeerPlatform) {
 
 /// What is left of the disagreement is ccr's fixed grid (4th order Magnus,
 /// max_step_mm): halving its step divides it by about 16, so the two
-/// formulations differ by nothing else down to ~1e-10 mm.
+/// formulations differ by nothing else (by hand: 1.6e-10 mm with ccr at
+/// 0.625 mm steps and the reference at rtol 1e-13).
 TEST(ReferenceParallel, WhatIsLeftIsCcrsGridError) {
   if (test::sanitizerBuild()) GTEST_SKIP() << "a property of the numerics, not of memory: Release only";
   const CaseSpec spec = test::stewartGough(6, CouplingKind::kAxialRevolute, 0.0, false);
@@ -256,9 +257,8 @@ TEST(ReferenceParallel, WhatIsLeftIsCcrsGridError) {
 
 /// The comparison can fail: the platform load changed by 2.5% moves the
 /// reference's answer 0.46 mm (half a million times the bar) from ccr's
-/// answer to the original case, ball joints for the revolute ones by tens of
-/// millimetres; and the reference's path regularisation does not move the
-/// answer.
+/// answer to the original case, ball joints for the revolute ones 100 mm;
+/// and the reference's path regularisation does not move the answer.
 TEST(ReferenceParallel, NotVacuous) {
   const CaseSpec spec = test::stewartGough(3, CouplingKind::kAxialRevolute, 0.4, false);
   const Solution ours = coldSolve(spec);
@@ -289,8 +289,8 @@ TEST(ReferenceParallel, NotVacuous) {
 
   // Without its regularisation the reference's path of six straight
   // Kirchhoff legs starts singular (the self-stressed sets of axial leg
-  // forces): no step converges. With it, c = 0.05 (below) and c = 1 reach
-  // the same answer to 2e-12 mm.
+  // forces): no step converges. With it, c = 0.05 (below), 0.25 and 1
+  // (by hand) reach the same answer to 2e-12 mm.
   reference::ReferenceOptions rigid = referenceOptions();
   rigid.path_rod_compliance = 0.0;
   EXPECT_FALSE(
