@@ -98,10 +98,10 @@
 // 1.9e-8 mm; generated platforms of 3 and 6 legs (revolute and ball joints,
 // 0 and 0.4 N, Kirchhoff and Cosserat) 1e-12 to 2.8e-8 mm; public-comanip
 // as a free object 9e-10 mm, with its first joint AXIAL_REVOLUTE 7.5e-10 mm
-// (ccr at 0.5 mm steps); every rotation within
-// 6e-11 rad. The rest is ccr's fixed grid (it falls 13-16 times when ccr's
-// step halves). Without the path regularisation the six-leg path does not
-// leave t = 0; c = 0.05, 0.25 and 1 reach the same answer to 2e-12 mm.
+// (ccr at 0.5 mm steps); every rotation within 6e-11 rad. The rest is ccr's
+// fixed grid (it falls 13-16 times when ccr's step halves). Without the path
+// regularisation the six-leg path does not leave t = 0; c = 0.05, 0.25 and 1
+// reach the same answer to 2e-12 mm.
 //
 // Efficiency is not a goal; agreement to ~1e-9 mm is.
 #pragma once
