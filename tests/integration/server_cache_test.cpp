@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "ccr/case_io.hpp"
+#include "ccr/solver.hpp"
 #include "ccr_client.hpp"
 #include "server_harness.hpp"
 #include "study/study_draws.hpp"
@@ -118,6 +119,40 @@ TEST_F(ServerTest, CachedAndUncachedServersGiveTheSameAnswersAlongRandomWalks) {
   EXPECT_EQ(differingAnswers(cached, uncached, paper, randomWalk(paper, steps, 1), true), 0);
   const CaseSpec revolute = study::drawCase(study::DrawKind::kRevolute, 7, 0);
   EXPECT_EQ(differingAnswers(cached, uncached, revolute, randomWalk(revolute, steps, 23), true), 0);
+}
+
+/// One ccrd, asked the paper case first (its System is built from that case)
+/// and then two far actuations of the same description: each answer is what
+/// `ccr solve` of a case at that actuation gives. Before the SND length scale
+/// followed the solved actuation, the server solved every actuation at the
+/// scale of the first case it had seen: at the first of these it found an
+/// equilibrium where `ccr solve` ended NO_PROGRESS, at the second another
+/// equilibrium, 119 mm away.
+TEST_F(ServerTest, AnswersAreCcrSolvesWhicheverCaseOfTheDescriptionCameFirst) {
+  Ccrd server(dir_, {}, "first-case");
+  ASSERT_TRUE(server.ok());
+  Client client(server.clientOptions());
+  const CaseSpec paper = loadCaseFile(dataFile("paper-supportive.json"));
+  v1::SolveResult first;
+  ASSERT_TRUE(client.solve(paper, &first).ok());
+  ASSERT_TRUE(first.converged());
+  const std::vector<std::vector<Actuation>> far = {
+      {{1.1104, 1.5867, -0.0267}, {93.1638, -3.0696, 0.0086}},
+      {{30.7516, 0.1668, 0.0174}, {199.4087, 2.9103, -0.0127}},
+  };
+  for (const std::vector<Actuation>& q : far) {
+    CaseSpec at = paper;
+    for (size_t i = 0; i < at.robots.size(); ++i) at.robots[i].actuation = q[i];
+    const Solution in_process = solveCase(at);
+    v1::SolveResult served;
+    ASSERT_TRUE(client.solve(at, &served).ok());
+    EXPECT_FALSE(served.warm_start().warm_started());
+    ASSERT_EQ(served.converged(), in_process.summary.converged) << in_process.summary.briefReport();
+    EXPECT_EQ(served.path_outcome(), pathOutcomeName(in_process.summary.path_outcome));
+    for (int r = 0; r < 2; ++r)
+      for (int k = 0; k < 3; ++k)
+        EXPECT_NEAR(served.robots(r).tip().position_mm(k), in_process.robots[r].tip.position_mm(k), 1e-9);
+  }
 }
 
 /// IK through both servers after a walk filled one cache: the same answer
