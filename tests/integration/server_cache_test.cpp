@@ -119,6 +119,14 @@ TEST_F(ServerTest, CachedAndUncachedServersGiveTheSameAnswersAlongRandomWalks) {
   EXPECT_EQ(differingAnswers(cached, uncached, paper, randomWalk(paper, steps, 1), true), 0);
   const CaseSpec revolute = study::drawCase(study::DrawKind::kRevolute, 7, 0);
   EXPECT_EQ(differingAnswers(cached, uncached, revolute, randomWalk(revolute, steps, 23), true), 0);
+  // The path study's other kinds (item 2): a WELD at an interior point, a
+  // third robot, two robots holding a loaded object.
+  unsigned seed = 31;
+  for (const study::DrawKind kind :
+       {study::DrawKind::kWeldInterior, study::DrawKind::kThreeRobots, study::DrawKind::kComanipulation}) {
+    const CaseSpec draw = study::drawCase(kind, 7, 0);
+    EXPECT_EQ(differingAnswers(cached, uncached, draw, randomWalk(draw, steps, seed++), true), 0);
+  }
 }
 
 /// One ccrd, asked the paper case first (its System is built from that case)
