@@ -118,6 +118,38 @@ TEST(ParallelRobot, WeldFastPathAndFreePoseAgreeOnPublicComanip) {
   EXPECT_LT(d.moment_nmm, 1e-8);
 }
 
+/// The fast path closes a pair's second joint rigidly along the path (no
+/// path compliance). Its start is singular only where no first-order move
+/// closes that gap: both legs straight and parallel with the second joint in
+/// line with its leg, and the first robot's tip turning the object about a
+/// lever arm of zero, i.e. robots facing each other on one axis (a buckling
+/// problem in either formulation). Here the legs are straight and parallel
+/// and the gap (5 mm) lies along the second leg, 40 mm off the first: the
+/// object's turn about the first tip closes it, and both formulations take
+/// a regular path to one equilibrium.
+TEST(ParallelRobot, FastPathWithAStraightSecondLegInLineWithItsGap) {
+  CaseSpec spec = loadCase("public-comanip.json");
+  spec.solver.tolerance = 1e-13;
+  for (RobotSpec& robot : spec.robots) robot.actuation = {65.0, 0.0, 0.0};
+  spec.couplings[0].offset_mm = Vec3::Zero();
+  spec.couplings[0].relative_orientation = Quat::Identity();
+  spec.couplings[1].offset_mm = Vec3(40.0, 0.0, 5.0);  // the right tip is at (40, 0, 0) in the left's frame
+  spec.couplings[1].relative_orientation = Quat::Identity();
+  spec.loads.clear();
+  SystemOptions free_pose;
+  free_pose.weld_fast_path = false;
+  const Solution a = coldSolve(spec), b = coldSolve(spec, free_pose);
+  ASSERT_TRUE(a.summary.converged) << a.summary.briefReport();
+  ASSERT_TRUE(b.summary.converged) << b.summary.briefReport();
+  EXPECT_EQ(a.summary.path_outcome, PathOutcome::kRegular);
+  EXPECT_FALSE(a.summary.branch_ambiguous);
+  const Difference d = compare(a, b);
+  EXPECT_LT(d.position_mm, 1e-9);
+  EXPECT_LT(d.rotation_rad, 1e-10);
+  // Not the free state: the gap is closed by bending (the object turned).
+  EXPECT_GT(std::abs(a.objects[0].pose.position_mm.x()), 1.0);
+}
+
 using test::stewartGough;  // tests/unit/stewart_gough_case.hpp
 
 /// Plain LM (a warm start without a tangent) from the cold answer's state
