@@ -386,7 +386,7 @@ TipJacobian tipJacobian(const System& system, const std::vector<Actuation>& q, c
   Eigen::VectorXd r_plus(n), r_minus(n);
   w.savePoses();
   const auto& blocks = system.unknownBlocks();
-  const bool lanes = w.integrator == Integrator::kMagnus && !w.any_extensible;  // lanes: Kirchhoff rods
+  const bool lanes = w.integrator == Integrator::kMagnus;  // Kirchhoff or Cosserat lanes, robot by robot
   Eigen::MatrixXd lane_r(n, kLanes);
   Transform lane_tips[kLanes];
   // Central differences of 2 * count perturbations acting on `mask`, as

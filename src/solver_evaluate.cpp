@@ -154,6 +154,7 @@ void Workspace::Impl::setupRobots(const std::vector<Actuation>& q, const SolveOp
     work.piece_count = piece;
     work.sweep.reserve(piece, steps_total, work.extensible);
     work.lanes.reserve(piece, steps_total);
+    if (work.extensible) work.cosserat_lanes.reserve(piece, steps_total);
     any_extensible |= work.extensible;
     work.base.R = robot.base.R * rotZ(q[i].rotation_rad);
     work.base.p = robot.base.p / L;
@@ -314,12 +315,39 @@ void Workspace::Impl::sweepRobots(uint64_t mask) {
 }
 
 [[gnu::noinline]] void Workspace::Impl::sweepRobotsExtensible(uint64_t mask) {
+  // The backward sweeps of the Cosserat robots side by side, up to a vector
+  // of them at a time (sweepBackwardExtensibleRods), except the Euler preset's.
+  constexpr int kRods = rod::kVectorDoubles;
+  const RodPiece* pieces[kRods];
+  const Vec6* jumps[kRods];
+  RodSweep* sweeps[kRods];
+  int counts[kRods];
+  int waiting = 0;
+  auto sweepWaiting = [&]() {
+    if (waiting == 1)
+      rod::sweepBackwardExtensible(pieces[0], counts[0], jumps[0], false, *sweeps[0]);
+    else if (waiting > 1)
+      rod::sweepBackwardExtensibleRods<kRods>(pieces, counts, jumps, sweeps, waiting);
+    waiting = 0;
+  };
+  if (integrator != Integrator::kEuler) {
+    for (size_t i = 0; i < robots.size(); ++i) {
+      if (!(mask >> i & 1u) || !robots[i].extensible) continue;
+      RobotWork& w = robots[i];
+      pieces[waiting] = w.pieces.data();
+      counts[waiting] = w.piece_count;
+      jumps[waiting] = w.jumps.data();
+      sweeps[waiting] = &w.sweep;
+      if (++waiting == kRods) sweepWaiting();
+    }
+    sweepWaiting();
+  }
   for (size_t i = 0; i < robots.size(); ++i) {
     if (!(mask >> i & 1u)) continue;
     RobotWork& w = robots[i];
     if (w.extensible) {
-      rod::sweepBackwardExtensible(w.pieces.data(), w.piece_count, w.jumps.data(),
-                                   integrator == Integrator::kEuler, w.sweep);
+      if (integrator == Integrator::kEuler)
+        rod::sweepBackwardExtensible(w.pieces.data(), w.piece_count, w.jumps.data(), true, w.sweep);
       rod::sweepForwardExtensible(w.pieces.data(), w.piece_count, w.base, integrator, w.sweep);
     } else {
       rod::sweepBackward(w.pieces.data(), w.piece_count, w.jumps.data(), integrator, w.sweep);
@@ -440,8 +468,7 @@ void Workspace::Impl::turnedResidual(int i, double angle, Eigen::VectorXd& out) 
 
 bool Workspace::Impl::insertedResidual(int i, double from_mm, double to_mm, double step,
                                        Eigen::VectorXd& out) {
-  // (A Cosserat robot takes the full sweep: rod_cosserat.hpp has no partial one.)
-  if (integrator == Integrator::kEuler || robots[i].extensible) return false;
+  if (integrator == Integrator::kEuler) return false;
   const double whole_mm = shaftWholeSteps_mm(to_mm, step);
   if (shaftWholeSteps_mm(from_mm, step) != whole_mm || !shaftHasPartialStep(from_mm, step) ||
       !shaftHasPartialStep(to_mm, step))
@@ -451,8 +478,15 @@ bool Workspace::Impl::insertedResidual(int i, double from_mm, double to_mm, doub
   RodPiece partial = work.pieces[0];
   partial.length = (to_mm - whole_mm) / scales.length_mm;
   const Vec6 y_end = work.sweep.pieces[1].y_start + work.jumps[0];
-  rod::sweepBackward(&partial, 1, &y_end, integrator, base_step);
-  rod::sweepForward(&partial, 1, work.base, integrator, base_step);
+  if (work.extensible) {
+    // A Cosserat robot's partial step by rod_cosserat.hpp's sweeps: the
+    // local-frame sweep beyond it is as unchanged as a Kirchhoff robot's.
+    rod::sweepBackwardExtensible(&partial, 1, &y_end, false, base_step);
+    rod::sweepForwardExtensible(&partial, 1, work.base, integrator, base_step);
+  } else {
+    rod::sweepBackward(&partial, 1, &y_end, integrator, base_step);
+    rod::sweepForward(&partial, 1, work.base, integrator, base_step);
+  }
   const Transform moved = base_step.pieces[0].pose_end * work.sweep.pieces[0].pose_end.inverse();
   work.sweep.pieces[0].pose_end = base_step.pieces[0].pose_end;
   for (int p = 1; p < work.piece_count; ++p)
@@ -478,7 +512,7 @@ bool Workspace::Impl::jacobian(bool with_t_rate) {
       columns[k] = j;
       steps[k] = (xj + 1e-7 * std::max(1.0, std::abs(xj))) - xj;  // exactly representable
     }
-    if (integrator == Integrator::kMagnus && !any_extensible) {
+    if (integrator == Integrator::kMagnus) {
       // A seventh, unperturbed lane is the base of the differences: the
       // lanes' rounding then cancels exactly. The eighth, if asked and
       // this block's sweep covers every robot, is the path rate dr/dt.

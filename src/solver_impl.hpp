@@ -26,6 +26,7 @@
 
 #include "ccr/rod.hpp"
 #include "ccr/rod_cosserat.hpp"
+#include "ccr/rod_cosserat_lanes.hpp"
 #include "ccr/rod_lanes.hpp"
 #include "ccr/solver.hpp"
 
@@ -71,6 +72,9 @@ struct RobotWork {
   Transform base;
   int piece_count = 0;
   bool extensible = false;  // a Cosserat segment: rod_cosserat.hpp's sweeps
+  // The lanes of an extensible robot (rod_cosserat_lanes.hpp; `lanes` is
+  // for Kirchhoff robots). Last, so that the members before it stay put.
+  rod::CosseratLaneSweep<kLanes> cosserat_lanes;
 
   const Transform& segmentEnd(int segment) const { return sweep.pieces[segment_piece[segment]].pose_end; }
 };
@@ -370,6 +374,13 @@ struct Workspace::Impl {
     for (size_t i = 0; i < robots.size(); ++i) {
       if (!(mask >> i & 1u)) continue;
       RobotWork& work = robots[i];
+      if (work.extensible) {
+        rod::sweepBackwardCosseratLanes<kLanes>(work.pieces.data(), work.piece_count, work.lane_jumps.data(),
+                                                work.cosserat_lanes);
+        rod::sweepForwardCosseratLanes<kLanes>(work.pieces.data(), work.piece_count, work.base,
+                                               work.cosserat_lanes);
+        continue;
+      }
       rod::sweepBackwardLanes<kLanes>(work.pieces.data(), work.piece_count, work.lane_jumps.data(),
                                       work.lanes);
       rod::sweepForwardLanes<kLanes>(work.pieces.data(), work.piece_count, work.base, work.lanes);
@@ -380,7 +391,11 @@ struct Workspace::Impl {
       for (size_t i = 0; i < robots.size(); ++i) {
         if (!(mask >> i & 1u)) continue;
         RobotWork& work = robots[i];
-        for (int p = 0; p < work.piece_count; ++p) work.sweep.pieces[p].pose_end = work.lanes.end(p, l);
+        if (work.extensible)
+          for (int p = 0; p < work.piece_count; ++p)
+            work.sweep.pieces[p].pose_end = work.cosserat_lanes.end(p, l);
+        else
+          for (int p = 0; p < work.piece_count; ++p) work.sweep.pieces[p].pose_end = work.lanes.end(p, l);
       }
       for (size_t c = 0; c < couplings; ++c) {
         transfer_R[c] = lane_transfer_R[l * couplings + c];
@@ -636,9 +651,9 @@ struct Workspace::Impl {
   void finishSummary();
 
   /// Some robot has a Cosserat segment (setupRobots): its sweeps are
-  /// rod_cosserat.hpp's and the Jacobian's columns are single sweeps (the
-  /// lanes of rod_lanes.hpp are for Kirchhoff rods). Last, so that the
-  /// layout of the members before it is what it was.
+  /// rod_cosserat.hpp's and the Jacobian's columns its robots' lanes are
+  /// rod_cosserat_lanes.hpp's (rod_lanes.hpp's for its Kirchhoff robots).
+  /// Last, so that the layout of the members before it is what it was.
   bool any_extensible = false;
   /// Some object has a free pose (Object::free_pose): residual() sets it from x.
   bool free_objects = false;

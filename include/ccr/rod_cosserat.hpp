@@ -1,12 +1,15 @@
-// The sweeps of a rod with an extensible (Cosserat) piece, in scalar code.
-// rod.hpp, rod_pair.hpp and rod_lanes.hpp sweep Kirchhoff rods only and are
-// unchanged by this: the solver sends a system with a Cosserat segment here
-// (Workspace::Impl::sweepRobots) and takes its Jacobian columns one sweep
-// at a time instead of as lanes. The balance laws and the Magnus step with
-// strain are rod_state.hpp's (cosseratPieceBackward, magnusStrainStep).
+// The sweeps of a rod with an extensible (Cosserat) piece, one rod at a
+// time. rod.hpp, rod_pair.hpp and rod_lanes.hpp sweep Kirchhoff rods only
+// and are unchanged by this: the solver sends a system with a Cosserat
+// segment here (Workspace::Impl::sweepRobots); its Jacobian columns are the
+// lanes of rod_cosserat_lanes.hpp. The balance laws and the Magnus step with
+// strain are rod_state.hpp's (cosseratPieceBackward, magnusStrainStep); the
+// forward sweep computes the Magnus steps' motions as lanes
+// (magnusStrainBatch) and composes them in series.
 #pragma once
 
 #include "ccr/options.hpp"
+#include "ccr/rod_cosserat_lanes.hpp"
 #include "ccr/rod_state.hpp"
 
 namespace ccr {
@@ -51,6 +54,31 @@ namespace rod {
   }
 }
 
+/// The Magnus steps (magnusStrainStep) of `batch` <= K consecutive steps
+/// composed onto pose, their motions computed as K lanes (the last step
+/// repeated in the spare ones), as magnusBatch for Kirchhoff steps.
+template <int K>
+inline void magnusStrainBatch(double h, const RodStep* steps, const RodStrainStep* strains, int batch,
+                              PoseColumns& pose) {
+  alignas(8 * K) double u[6][3][K];  // u_lo, u_mid, u_hi, v_lo, v_mid, v_hi
+  for (int l = 0; l < K; ++l) {
+    const int k = l < batch ? l : batch - 1;
+    const RodStep& s = steps[k];
+    const RodStrainStep& v = strains[k];
+    for (int i = 0; i < 3; ++i) {
+      u[0][i][l] = s.u_lo[i];
+      u[1][i][l] = s.u_mid[i];
+      u[2][i][l] = s.u_hi[i];
+      u[3][i][l] = v.v_lo[i];
+      u[4][i][l] = v.v_mid[i];
+      u[5][i][l] = v.v_hi[i];
+    }
+  }
+  alignas(8 * K) double dR[9][K], dp[3][K];
+  magnusStrainLanes<K>(h, u[0][0], u[1][0], u[2][0], u[3][0], u[4][0], u[5][0], dR, dp);
+  for (int l = 0; l < batch; ++l) applyLane<K>(dR, dp, l, pose);
+}
+
 /// The motion of one loaded extensible piece (P' = R v with the strains
 /// of the backward sweep) from the identity, by the integrator's own rule:
 /// the Magnus steps of magnusStrainStep, explicit Euler, or RK4 on
@@ -61,7 +89,20 @@ namespace rod {
                                                          Integrator integrator) {
   Transform g;  // identity
   if (integrator == Integrator::kMagnus) {
-    for (int k = 0; k < count; ++k) g = g * magnusStrainStep(h, steps[k], strains[k]);
+    // The steps' motions depend only on their own samples: kMagnusLanes at
+    // a time as lanes (magnusStrainLanes), composed in series as before.
+    PoseColumns pose(g);
+    int k0 = 0;
+    constexpr int K = kMagnusLanes;
+    for (; count - k0 >= K; k0 += K) magnusStrainBatch<K>(h, steps + k0, strains + k0, K, pose);
+    const int rest = count - k0;
+    if (rest > 4)  // only with 8 lanes: fewer than 4 are left otherwise
+      magnusStrainBatch<K>(h, steps + k0, strains + k0, rest, pose);
+    else if (rest > 2)
+      magnusStrainBatch<4>(h, steps + k0, strains + k0, rest, pose);
+    else if (rest > 0)
+      magnusStrainBatch<2>(h, steps + k0, strains + k0, rest, pose);
+    pose.store(g);
     return g;
   }
   if (integrator == Integrator::kEuler) {

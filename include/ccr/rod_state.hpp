@@ -12,9 +12,9 @@
 // and shears, v = K_se^-1 n + e3 with K_se = diag(GA, GA, EA) in the local
 // frame, and the moment balance carries v x n instead of e3 x n. Kirchhoff
 // pieces take the vectorised sweeps of rod_pair.hpp / rod_lanes.hpp and the
-// Magnus steps of rod.hpp, unchanged; extensible ones take the scalar code
-// at the end of this file (correct first; it is not a hot path of the paper's
-// catheters).
+// Magnus steps of rod.hpp, unchanged; extensible ones take the code at the
+// end of this file and rod_cosserat.hpp's, their Jacobian columns
+// rod_cosserat_lanes.hpp's lanes.
 #pragma once
 
 #include <vector>
@@ -159,7 +159,8 @@ inline Vec6 derivative(const Vec6& y, const Vec3& compliance, const Vec3& u0, Ve
 /// The Cosserat balance laws of an extensible piece: u = K^-1 m + u0,
 /// v = K_se^-1 n + e3 (both returned), n' = -u x n, m' = -u x m - v x n.
 /// With K_se^-1 = 0 this is balanceLaws() (v = e3 exactly).
-inline Vec6 cosseratDerivative(const Vec6& y, const RodPiece& piece, Vec3& u, Vec3& v) {
+[[gnu::always_inline]] inline Vec6 cosseratDerivative(const Vec6& y, const RodPiece& piece, Vec3& u,
+                                                      Vec3& v) {
   const Vec3 n = y.head<3>(), m = y.tail<3>();
   u = piece.compliance.cwiseProduct(m) + piece.precurvature;
   v = piece.shear_compliance.cwiseProduct(n) + Vec3::UnitZ();

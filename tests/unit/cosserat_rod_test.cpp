@@ -10,12 +10,14 @@
 #include <cmath>
 #include <iostream>
 #include <optional>
+#include <random>
 #include <string>
 
 #include "ccr/case.hpp"
 #include "ccr/case_io.hpp"
 #include "ccr/rod.hpp"
 #include "ccr/rod_cosserat.hpp"
+#include "ccr/rod_cosserat_lanes.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
 
@@ -221,6 +223,197 @@ TEST(CosseratSweep, ZeroStrainComplianceIsTheKirchhoffSweep) {
       EXPECT_LT((kirchhoff.pieces[j].y_start - cosserat.pieces[j].y_start).norm(), 1e-13);
     }
     EXPECT_GT((with_strain.pieces[2].pose_end.p - kirchhoff.pieces[2].pose_end.p).norm(), 1e-3);
+  }
+}
+
+// The lanes of rod_cosserat_lanes.hpp (the solver's forward-difference
+// Jacobian columns of a robot with a Cosserat segment) on a rod whose first
+// piece shears and stretches by a few percent under its loads, a Kirchhoff
+// piece (K_se^-1 = 0) of two long steps that turn by more than half a
+// radian (se3Exp's sin/cos branch) and an unloaded tip piece (exact arc).
+struct StrainedRod {
+  std::vector<RodPiece> pieces;
+  Transform base;
+  int steps = 0;
+};
+
+StrainedRod strainedRod() {
+  StrainedRod rod;
+  rod.pieces.resize(3);
+  rod.pieces[0] = {0.6, 24, Vec3(1.1, 0.9, 1.3), Vec3(0.0, 0.5, 0.0)};
+  rod.pieces[0].shear_compliance = Vec3(0.05, 0.04, 0.02);
+  rod.pieces[0].extensible = true;
+  rod.pieces[1] = {0.4, 2, Vec3(2.0, 1.7, 2.5), Vec3(0.3, 2.0, 0.1)};
+  rod.pieces[2] = {0.1, 5, Vec3(0.3, 0.25, 0.4), Vec3::Zero()};
+  rod.base.R = so3Exp(Vec3(0.2, -0.4, 0.7));
+  rod.base.p = Vec3(0.1, -0.3, 0.2);
+  for (const RodPiece& p : rod.pieces) rod.steps += p.steps;
+  return rod;
+}
+
+constexpr int kCosseratLanes = 8;
+
+/// Lane sweeps of per-lane jumps (lane_jumps[l][piece]) in blocks of Block.
+template <int Block>
+void sweepCosseratLanes(const StrainedRod& rod, const std::vector<std::vector<Vec6>>& lane_jumps,
+                        rod::CosseratLaneSweep<kCosseratLanes>& lanes) {
+  const int count = static_cast<int>(rod.pieces.size());
+  lanes.reserve(count, rod.steps);
+  std::vector<rod::LaneJump<kCosseratLanes>> jumps(count);
+  for (int j = 0; j < count; ++j)
+    for (int l = 0; l < kCosseratLanes; ++l)
+      for (int i = 0; i < 6; ++i) jumps[j].w[i][l] = lane_jumps[l][j][i];
+  rod::sweepBackwardCosseratLanes<kCosseratLanes, Block>(rod.pieces.data(), count, jumps.data(), lanes);
+  rod::sweepForwardCosseratLanes<kCosseratLanes, Block>(rod.pieces.data(), count, rod.base, lanes);
+}
+
+Transform scalarCosseratSweep(const StrainedRod& rod, const std::vector<Vec6>& jumps, int piece) {
+  RodSweep sweep;
+  const int count = static_cast<int>(rod.pieces.size());
+  sweep.reserve(count, rod.steps, true);
+  rod::sweepBackwardExtensible(rod.pieces.data(), count, jumps.data(), false, sweep);
+  rod::sweepForwardExtensible(rod.pieces.data(), count, rod.base, Integrator::kMagnus, sweep);
+  return sweep.pieces[piece].pose_end;
+}
+
+template <int Block>
+void expectCosseratLanesMatchScalarSweeps() {
+  SCOPED_TRACE("blocks of " + std::to_string(Block) + " lanes");
+  const StrainedRod rod = strainedRod();
+  std::mt19937 rng(16);
+  std::uniform_real_distribution<double> load(-0.8, 0.8);
+  std::vector<std::vector<Vec6>> lane_jumps(kCosseratLanes, std::vector<Vec6>(3, Vec6::Zero()));
+  for (int l = 0; l < kCosseratLanes; ++l)
+    for (int j = 0; j < 2; ++j)
+      for (int i = 0; i < 6; ++i) lane_jumps[l][j][i] = l == 5 ? 0.0 : load(rng);  // lane 5: no load
+  rod::CosseratLaneSweep<kCosseratLanes> lanes;
+  sweepCosseratLanes<Block>(rod, lane_jumps, lanes);
+  EXPECT_FALSE(lanes.unloaded[0]);
+  EXPECT_TRUE(lanes.unloaded[2]);
+  double strain = 0.0;  // the strain is there: |v - e3| of the lanes' first piece
+  for (int k = 0; k < rod.pieces[0].steps; ++k)
+    for (int l = 0; l < kCosseratLanes; ++l)
+      strain = std::max(strain, std::hypot(lanes.steps[k].v_lo[0][l], lanes.steps[k].v_lo[1][l],
+                                           lanes.steps[k].v_lo[2][l] - 1.0));
+  EXPECT_GT(strain, 0.02);
+  for (int l = 0; l < kCosseratLanes; ++l)
+    for (int j = 0; j < 3; ++j) {
+      const Transform a = lanes.end(j, l), b = scalarCosseratSweep(rod, lane_jumps[l], j);
+      EXPECT_LT((a.p - b.p).norm() + (a.R - b.R).norm(), 1e-13) << "lane " << l << " piece " << j;
+    }
+}
+
+TEST(CosseratLanes, EveryLaneIsItsOwnScalarSweep) {
+  expectCosseratLanesMatchScalarSweeps<rod::kLaneBlock<kCosseratLanes>>();
+  expectCosseratLanesMatchScalarSweeps<4>();
+  expectCosseratLanesMatchScalarSweeps<2>();
+}
+
+TEST(CosseratLanes, ForwardDifferenceColumnsAreTheScalarOnes) {
+  // What the solver's Jacobian takes from the lanes: lane 6 unperturbed,
+  // lanes 0-5 one tip wrench component each moved by 1e-7; the columns of
+  // the tip pose (position, rotation vector) against the scalar sweep's
+  // forward differences (the same quotient: equal to its rounding, 1e-6)
+  // and against the scalar sweep's central differences (a derivative:
+  // equal to the forward difference's truncation, 1e-5).
+  const StrainedRod rod = strainedRod();
+  std::vector<Vec6> nominal(3, Vec6::Zero());
+  nominal[0] << 0.3, -0.2, 0.5, 0.1, 0.4, -0.2;
+  nominal[1] << -0.4, 0.6, -0.7, 0.2, -0.3, 0.5;  // the tip load of the loaded part
+  const double step = 1e-7, central = 1e-5;
+  std::vector<std::vector<Vec6>> lane_jumps(kCosseratLanes, nominal);
+  for (int k = 0; k < 6; ++k) lane_jumps[k][1][k] += step;
+  rod::CosseratLaneSweep<kCosseratLanes> lanes;
+  sweepCosseratLanes<rod::kLaneBlock<kCosseratLanes>>(rod, lane_jumps, lanes);
+  const Transform lane_base = lanes.end(2, 6), scalar_base = scalarCosseratSweep(rod, nominal, 2);
+  auto rate = [](const Transform& a, const Transform& b, double h) {
+    Vec6 d;
+    d << (a.p - b.p) / h, so3Log(a.R * b.R.transpose()) / h;
+    return d;
+  };
+  for (int k = 0; k < 6; ++k) {
+    std::vector<Vec6> plus = nominal, minus = nominal;
+    plus[1][k] += step;
+    const Vec6 lane_column = rate(lanes.end(2, k), lane_base, step);
+    const Vec6 scalar_column = rate(scalarCosseratSweep(rod, plus, 2), scalar_base, step);
+    plus = nominal;
+    plus[1][k] += central;
+    minus[1][k] -= central;
+    const Vec6 central_column =
+        rate(scalarCosseratSweep(rod, plus, 2), scalarCosseratSweep(rod, minus, 2), 2.0 * central);
+    const double size = central_column.norm();
+    EXPECT_GT(size, 0.05) << "column " << k;
+    EXPECT_LT((lane_column - scalar_column).norm(), 1e-6 * size) << "column " << k;
+    EXPECT_LT((lane_column - central_column).norm(), 1e-5 * size) << "column " << k;
+  }
+}
+
+TEST(CosseratLanes, RodsSideBySideAreTheirOwnSweeps) {
+  // sweepBackwardExtensibleRods (the solver's full sweeps of a system with
+  // Cosserat robots): rods of different pieces, step counts, strains and
+  // loads side by side, one of them unloaded throughout and one with
+  // K_se^-1 = 0, each against its own sweepBackwardExtensible: the same
+  // samples and piece-end wrenches to rounding, so the same forward sweep.
+  const StrainedRod a = strainedRod();
+  StrainedRod b = a, c = a, d = a, e = a;
+  b.pieces[0].steps = 31;
+  b.pieces[0].shear_compliance = Vec3(0.01, 0.03, 0.05);
+  b.pieces[2].steps = 1;
+  c.pieces.erase(c.pieces.begin() + 1);
+  c.pieces[0].length = 0.9;
+  for (RodPiece& p : d.pieces) p.shear_compliance.setZero();
+  const std::vector<const StrainedRod*> rods = {&a, &b, &c, &d, &e};
+  std::mt19937 rng(61);
+  std::uniform_real_distribution<double> load(-0.8, 0.8);
+  std::vector<std::vector<Vec6>> jumps(rods.size());
+  for (size_t r = 0; r < rods.size(); ++r) {
+    jumps[r].assign(rods[r]->pieces.size(), Vec6::Zero());
+    if (r == 4) continue;  // e: no load at all
+    for (size_t j = 0; j + 1 < rods[r]->pieces.size(); ++j)
+      for (int i = 0; i < 6; ++i) jumps[r][j][i] = load(rng);
+  }
+  constexpr int W = rod::kVectorDoubles;
+  for (size_t first = 0; first < rods.size(); first += W) {
+    const int count = std::min<int>(W, static_cast<int>(rods.size() - first));
+    std::vector<RodSweep> together(count), alone(count);
+    const RodPiece* pieces[W];
+    const Vec6* loads[W];
+    RodSweep* sweeps[W];
+    int counts[W];
+    for (int r = 0; r < count; ++r) {
+      const StrainedRod& rod = *rods[first + r];
+      const int n = static_cast<int>(rod.pieces.size());
+      int steps = 0;
+      for (const RodPiece& p : rod.pieces) steps += p.steps;
+      together[r].reserve(n, steps, true);
+      alone[r].reserve(n, steps, true);
+      pieces[r] = rod.pieces.data();
+      loads[r] = jumps[first + r].data();
+      sweeps[r] = &together[r];
+      counts[r] = n;
+      rod::sweepBackwardExtensible(rod.pieces.data(), n, jumps[first + r].data(), false, alone[r]);
+    }
+    rod::sweepBackwardExtensibleRods<W>(pieces, counts, loads, sweeps, count);
+    for (int r = 0; r < count; ++r) {
+      SCOPED_TRACE("rod " + std::to_string(first + r));
+      const StrainedRod& rod = *rods[first + r];
+      double worst = 0.0;
+      for (size_t j = 0; j < rod.pieces.size(); ++j) {
+        const RodPieceState &x = together[r].pieces[j], &y = alone[r].pieces[j];
+        EXPECT_EQ(x.unloaded, y.unloaded) << "piece " << j;
+        EXPECT_EQ(x.first_step, y.first_step) << "piece " << j;
+        worst = std::max(worst, (x.y_start - y.y_start).norm() + (x.y_end - y.y_end).norm());
+        for (int k = x.first_step; k < x.first_step + rod.pieces[j].steps; ++k) {
+          const RodStep &s = together[r].steps[k], &t = alone[r].steps[k];
+          const RodStrainStep &v = together[r].strains[k], &w = alone[r].strains[k];
+          worst = std::max(worst, (s.u_lo - t.u_lo).norm() + (s.u_mid - t.u_mid).norm() +
+                                      (s.u_hi - t.u_hi).norm() + (v.v_lo - w.v_lo).norm() +
+                                      (v.v_mid - w.v_mid).norm() + (v.v_hi - w.v_hi).norm());
+        }
+      }
+      EXPECT_LT(worst, 1e-13);
+      EXPECT_EQ(together[r].pieces[0].unloaded, first + r == 4);
+    }
   }
 }
 
