@@ -351,6 +351,15 @@ struct Workspace::Impl {
   template <class Perturbation>
   bool evaluateLanes(Perturbation& perturb, int count, uint64_t mask, Eigen::MatrixXd& out,
                      int tip_robot = -1, Transform* tips = nullptr) {
+    if (__builtin_expect(any_extensible, false))
+      return evaluateLanesOf<true>(perturb, count, mask, out, tip_robot, tips);
+    return evaluateLanesOf<false>(perturb, count, mask, out, tip_robot, tips);
+  }
+  /// evaluateLanes() for a system with (Extensible) or without a Cosserat
+  /// robot: the Kirchhoff systems' code is what it was.
+  template <bool Extensible, class Perturbation>
+  bool evaluateLanesOf(Perturbation& perturb, int count, uint64_t mask, Eigen::MatrixXd& out, int tip_robot,
+                       Transform* tips) {
     const size_t couplings = system->couplings().size();
     const size_t objects = system->objects().size();
     for (int l = 0; l < kLanes; ++l) {
@@ -374,7 +383,7 @@ struct Workspace::Impl {
     for (size_t i = 0; i < robots.size(); ++i) {
       if (!(mask >> i & 1u)) continue;
       RobotWork& work = robots[i];
-      if (work.extensible) {
+      if (Extensible && work.extensible) {
         rod::sweepBackwardCosseratLanes<kLanes>(work.pieces.data(), work.piece_count, work.lane_jumps.data(),
                                                 work.cosserat_lanes);
         rod::sweepForwardCosseratLanes<kLanes>(work.pieces.data(), work.piece_count, work.base,
@@ -391,7 +400,7 @@ struct Workspace::Impl {
       for (size_t i = 0; i < robots.size(); ++i) {
         if (!(mask >> i & 1u)) continue;
         RobotWork& work = robots[i];
-        if (work.extensible)
+        if (Extensible && work.extensible)
           for (int p = 0; p < work.piece_count; ++p)
             work.sweep.pieces[p].pose_end = work.cosserat_lanes.end(p, l);
         else
