@@ -79,6 +79,40 @@ inline void magnusStrainBatch(double h, const RodStep* steps, const RodStrainSte
   for (int l = 0; l < batch; ++l) applyLane<K>(dR, dp, l, pose);
 }
 
+/// magnusChunks for Magnus strain steps: the first K C steps of a piece
+/// (K = kMagnusLanes, C = count / K) composed onto pose as K chunks of C
+/// consecutive steps, lane l multiplying out chunk l, so that the serial
+/// chain of compositions is C steps long instead of K C. Returns K C.
+inline int magnusStrainChunks(double h, const RodStep* steps, const RodStrainStep* strains, int count,
+                              PoseColumns& pose) {
+  constexpr int K = kMagnusLanes;
+  const int chunk = count / K;
+  alignas(8 * K) double R[9][K], p[3][K], dR[9][K], dp[3][K];
+  alignas(8 * K) double u[6][3][K];  // u_lo, u_mid, u_hi, v_lo, v_mid, v_hi
+  for (int s = 0; s < chunk; ++s) {
+    for (int l = 0; l < K; ++l) {
+      const RodStep& a = steps[l * chunk + s];
+      const RodStrainStep& v = strains[l * chunk + s];
+      for (int i = 0; i < 3; ++i) {
+        u[0][i][l] = a.u_lo[i];
+        u[1][i][l] = a.u_mid[i];
+        u[2][i][l] = a.u_hi[i];
+        u[3][i][l] = v.v_lo[i];
+        u[4][i][l] = v.v_mid[i];
+        u[5][i][l] = v.v_hi[i];
+      }
+    }
+    if (s == 0) {
+      magnusStrainLanes<K>(h, u[0][0], u[1][0], u[2][0], u[3][0], u[4][0], u[5][0], R, p);
+      continue;
+    }
+    magnusStrainLanes<K>(h, u[0][0], u[1][0], u[2][0], u[3][0], u[4][0], u[5][0], dR, dp);
+    composeLanes<K>(R, p, dR, dp);
+  }
+  for (int l = 0; l < K; ++l) applyLane<K>(R, p, l, pose);
+  return K * chunk;
+}
+
 /// The motion of one loaded extensible piece (P' = R v with the strains
 /// of the backward sweep) from the identity, by the integrator's own rule:
 /// the Magnus steps of magnusStrainStep, explicit Euler, or RK4 on
@@ -90,9 +124,10 @@ inline void magnusStrainBatch(double h, const RodStep* steps, const RodStrainSte
   Transform g;  // identity
   if (integrator == Integrator::kMagnus) {
     // The steps' motions depend only on their own samples: kMagnusLanes at
-    // a time as lanes (magnusStrainLanes), composed in series as before.
+    // a time as lanes (magnusStrainLanes), a long piece in chunks
+    // (magnusStrainChunks), as magnusPiece for Kirchhoff pieces.
     PoseColumns pose(g);
-    int k0 = 0;
+    int k0 = count >= kChunkedMagnusSteps ? magnusStrainChunks(h, steps, strains, count, pose) : 0;
     constexpr int K = kMagnusLanes;
     for (; count - k0 >= K; k0 += K) magnusStrainBatch<K>(h, steps + k0, strains + k0, K, pose);
     const int rest = count - k0;
