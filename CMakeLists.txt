@@ -75,7 +75,7 @@ target_compile_options(ccr_proto PRIVATE -w)
 add_library(ccr_model STATIC
   src/options.cpp
   src/system.cpp
-  src/solver.cpp src/solver_evaluate.cpp src/solver_corrector.cpp src/solver_path.cpp src/solver_branch.cpp src/solver_fallbacks.cpp
+  src/solver.cpp src/solver_evaluate.cpp src/solver_loads.cpp src/solver_corrector.cpp src/solver_path.cpp src/solver_branch.cpp src/solver_fallbacks.cpp
   src/eigenvalues.cpp
   src/validate.cpp
   src/actuation.cpp src/ik.cpp src/ik_object.cpp src/workspace.cpp src/svg.cpp src/report.cpp)

@@ -26,6 +26,9 @@ Workspace::Impl::Impl(const System& sys)
   object_wrench.assign(sys.objects().size(), Vec6::Zero());
   lane_object_wrench.assign(sys.objects().size() * kLanes, Vec6::Zero());
   object_pose.assign(sys.objects().size(), Transform{});
+  // A Jacobian lane moves one coupling's unknowns: with three or more
+  // couplings, most of each lane's transfers are the last call's.
+  if (couplings >= 3) coupling_loads.assign(couplings, CouplingLoads{});
   for (Eigen::VectorXd* v : {&x, &r, &x_trial, &r_trial, &x_start, &x_pred, &tangent, &tangent_before,
                              &path_curvature, &g, &dx, &diag, &weights, &r_t, &x_predicted})
     v->setZero(n);
@@ -200,6 +203,13 @@ void Workspace::Impl::assembleLoads(const Eigen::VectorXd& xv) {
     if (block.kind == UnknownBlock::kCoupling) {
       const int c = block.index;
       const Coupling& cp = sys.couplings()[c];
+      // couplingLoads() in solver_loads.cpp is the computation below for the
+      // Jacobian lanes' cache: a change here is a change there (the copy
+      // keeps this file's code, and so its answers' last digits, as it was).
+      if (lane_loads) {
+        assembleCouplingCached(c, xb, open);
+        continue;
+      }
       Vec3 N = xb.head<3>(), M = xb.tail<3>();
       Mat3 R_ab = cp.R_rel;
       if (cp.kind == CouplingKind::kAxialRevolute) {

@@ -5,6 +5,8 @@
 //    units, SND or unscaled); evaluate (unknowns x at path parameter t ->
 //    point loads in every robot's local frame -> backward/forward sweeps ->
 //    residual, model.md Sec. 4, 9); the forward-difference Jacobian
+//  - solver_loads.cpp: the Jacobian lanes' cache of coupling transfers
+//    (three or more couplings: a lane moves one coupling's unknowns)
 //  - solver_corrector.cpp: lm, Levenberg-Marquardt with Marquardt scaling on
 //    x at fixed t (the corrector of the path and the whole of a warm solve)
 //  - solver_path.cpp: followAssemblyPath, predictor-corrector continuation in
@@ -228,6 +230,9 @@ struct Workspace::Impl {
   /// from b to a: the joint is a rigid massless link with the pose the path
   /// prescribes (model.md Sec. 9); at t = 1 it is (R_rel, r).
   void assembleLoads(const Eigen::VectorXd& xv);
+  void couplingLoads(int c, const Vec6& xb, double open, Mat3& R_ab, Vec3& r_ab, Vec6& on_b,
+                     Vec6& on_a) const;
+  void assembleCouplingCached(int c, const Vec6& xb, double open);
 
   /// The local-frame components of WORLD load `load_index` (its unknown block).
   Vec6 worldLoadLocal(const Eigen::VectorXd& xv, int load_index) const {
@@ -362,6 +367,7 @@ struct Workspace::Impl {
                        Transform* tips) {
     const size_t couplings = system->couplings().size();
     const size_t objects = system->objects().size();
+    lane_loads = !coupling_loads.empty();
     for (int l = 0; l < kLanes; ++l) {
       // Lanes past `count` repeat the last one: valid numbers, results unused.
       const int source = std::min(l, count - 1);
@@ -380,6 +386,7 @@ struct Workspace::Impl {
       }
       for (size_t o = 0; o < objects; ++o) lane_object_wrench[l * objects + o] = object_wrench[o];
     }
+    lane_loads = false;
     for (size_t i = 0; i < robots.size(); ++i) {
       if (!(mask >> i & 1u)) continue;
       RobotWork& work = robots[i];
@@ -669,6 +676,20 @@ struct Workspace::Impl {
   // Last, as any_extensible, so that the layout of the members before them is what it was.
   double joint_compliance = 0.0;         // SystemOptions::path_joint_compliance in solver units
   std::vector<Vec6> lane_object_wrench;  // object_wrench per lane of evaluateLanes: [lane * objects + o]
+  /// assembleLoads()'s last transfer of each coupling and the inputs it was
+  /// made from (bit for bit); empty below three couplings, where a lane
+  /// changes most of them. Last, as the members above.
+  struct CouplingLoads {
+    static constexpr int kKey = 16;  // xb, 1 - t, L, joint compliance, revolute split, the free gaps
+    double key[kKey] = {};
+    Mat3 open_rotation = Mat3::Zero();
+    bool valid = false;
+    Mat3 R_ab = Mat3::Identity();
+    Vec3 r_ab = Vec3::Zero();
+    Vec6 on_b = Vec6::Zero(), on_a = Vec6::Zero();
+  };
+  std::vector<CouplingLoads> coupling_loads;
+  bool lane_loads = false;  // assembleLoads() takes coupling_loads (evaluateLanes' lanes)
 };
 
 }  // namespace ccr
