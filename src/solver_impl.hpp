@@ -5,6 +5,8 @@
 //    units, SND or unscaled); evaluate (unknowns x at path parameter t ->
 //    point loads in every robot's local frame -> backward/forward sweeps ->
 //    residual, model.md Sec. 4, 9); the forward-difference Jacobian
+//  - solver_loads.cpp: the Jacobian lanes' cache of coupling transfers
+//    (three or more couplings: a lane moves one coupling's unknowns)
 //  - solver_corrector.cpp: lm, Levenberg-Marquardt with Marquardt scaling on
 //    x at fixed t (the corrector of the path and the whole of a warm solve)
 //  - solver_path.cpp: followAssemblyPath, predictor-corrector continuation in
@@ -26,6 +28,7 @@
 
 #include "ccr/rod.hpp"
 #include "ccr/rod_cosserat.hpp"
+#include "ccr/rod_cosserat_lanes.hpp"
 #include "ccr/rod_lanes.hpp"
 #include "ccr/solver.hpp"
 
@@ -74,6 +77,9 @@ struct RobotWork {
   Transform base;
   int piece_count = 0;
   bool extensible = false;  // a Cosserat segment: rod_cosserat.hpp's sweeps
+  // The lanes of an extensible robot (rod_cosserat_lanes.hpp; `lanes` is
+  // for Kirchhoff robots). Last, so that the members before it stay put.
+  rod::CosseratLaneSweep<kLanes> cosserat_lanes;
 
   const Transform& segmentEnd(int segment) const { return sweep.pieces[segment_piece[segment]].pose_end; }
 };
@@ -236,6 +242,9 @@ struct Workspace::Impl {
   /// from b to a: the joint is a rigid massless link with the pose the path
   /// prescribes (model.md Sec. 9); at t = 1 it is (R_rel, r).
   void assembleLoads(const Eigen::VectorXd& xv);
+  void couplingLoads(int c, const Vec6& xb, double open, Mat3& R_ab, Vec3& r_ab, Vec6& on_b,
+                     Vec6& on_a) const;
+  void assembleCouplingCached(int c, const Vec6& xb, double open);
 
   /// The local-frame components of WORLD load `load_index` (its unknown block).
   Vec6 worldLoadLocal(const Eigen::VectorXd& xv, int load_index) const {
@@ -359,8 +368,18 @@ struct Workspace::Impl {
   template <class Perturbation>
   bool evaluateLanes(Perturbation& perturb, int count, uint64_t mask, Eigen::MatrixXd& out,
                      int tip_robot = -1, Transform* tips = nullptr) {
+    if (__builtin_expect(any_extensible, false))
+      return evaluateLanesOf<true>(perturb, count, mask, out, tip_robot, tips);
+    return evaluateLanesOf<false>(perturb, count, mask, out, tip_robot, tips);
+  }
+  /// evaluateLanes() for a system with (Extensible) or without a Cosserat
+  /// robot: the Kirchhoff systems' code is what it was.
+  template <bool Extensible, class Perturbation>
+  bool evaluateLanesOf(Perturbation& perturb, int count, uint64_t mask, Eigen::MatrixXd& out, int tip_robot,
+                       Transform* tips) {
     const size_t couplings = system->couplings().size();
     const size_t objects = system->objects().size();
+    lane_loads = !coupling_loads.empty();
     for (int l = 0; l < kLanes; ++l) {
       // Lanes past `count` repeat the last one: valid numbers, results unused.
       const int source = std::min(l, count - 1);
@@ -379,9 +398,17 @@ struct Workspace::Impl {
       }
       for (size_t o = 0; o < objects; ++o) lane_object_wrench[l * objects + o] = object_wrench[o];
     }
+    lane_loads = false;
     for (size_t i = 0; i < robots.size(); ++i) {
       if (!(mask >> i & 1u)) continue;
       RobotWork& work = robots[i];
+      if (Extensible && work.extensible) {
+        rod::sweepBackwardCosseratLanes<kLanes>(work.pieces.data(), work.piece_count, work.lane_jumps.data(),
+                                                work.cosserat_lanes);
+        rod::sweepForwardCosseratLanes<kLanes>(work.pieces.data(), work.piece_count, work.base,
+                                               work.cosserat_lanes);
+        continue;
+      }
       rod::sweepBackwardLanes<kLanes>(work.pieces.data(), work.piece_count, work.lane_jumps.data(),
                                       work.lanes);
       rod::sweepForwardLanes<kLanes>(work.pieces.data(), work.piece_count, work.base, work.lanes);
@@ -392,7 +419,11 @@ struct Workspace::Impl {
       for (size_t i = 0; i < robots.size(); ++i) {
         if (!(mask >> i & 1u)) continue;
         RobotWork& work = robots[i];
-        for (int p = 0; p < work.piece_count; ++p) work.sweep.pieces[p].pose_end = work.lanes.end(p, l);
+        if (Extensible && work.extensible)
+          for (int p = 0; p < work.piece_count; ++p)
+            work.sweep.pieces[p].pose_end = work.cosserat_lanes.end(p, l);
+        else
+          for (int p = 0; p < work.piece_count; ++p) work.sweep.pieces[p].pose_end = work.lanes.end(p, l);
       }
       for (size_t c = 0; c < couplings; ++c) {
         transfer_R[c] = lane_transfer_R[l * couplings + c];
@@ -652,15 +683,29 @@ struct Workspace::Impl {
   void finishSummary();
 
   /// Some robot has a Cosserat segment (setupRobots): its sweeps are
-  /// rod_cosserat.hpp's and the Jacobian's columns are single sweeps (the
-  /// lanes of rod_lanes.hpp are for Kirchhoff rods). Last, so that the
-  /// layout of the members before it is what it was.
+  /// rod_cosserat.hpp's and the Jacobian's columns its robots' lanes are
+  /// rod_cosserat_lanes.hpp's (rod_lanes.hpp's for its Kirchhoff robots).
+  /// Last, so that the layout of the members before it is what it was.
   bool any_extensible = false;
   /// Some object has a free pose (Object::free_pose): residual() sets it from x.
   bool free_objects = false;
   // Last, as any_extensible, so that the layout of the members before them is what it was.
   double joint_compliance = 0.0;         // SystemOptions::path_joint_compliance in solver units
   std::vector<Vec6> lane_object_wrench;  // object_wrench per lane of evaluateLanes: [lane * objects + o]
+  /// assembleLoads()'s last transfer of each coupling and the inputs it was
+  /// made from (bit for bit); empty below three couplings, where a lane
+  /// changes most of them. Last, as the members above.
+  struct CouplingLoads {
+    static constexpr int kKey = 16;  // xb, 1 - t, L, joint compliance, revolute split, the free gaps
+    double key[kKey] = {};
+    Mat3 open_rotation = Mat3::Zero();
+    bool valid = false;
+    Mat3 R_ab = Mat3::Identity();
+    Vec3 r_ab = Vec3::Zero();
+    Vec6 on_b = Vec6::Zero(), on_a = Vec6::Zero();
+  };
+  std::vector<CouplingLoads> coupling_loads;
+  bool lane_loads = false;  // assembleLoads() takes coupling_loads (evaluateLanes' lanes)
 };
 
 }  // namespace ccr
