@@ -7,12 +7,15 @@
 #include <google/protobuf/struct.pb.h>
 #include <google/protobuf/util/json_util.h>
 
+#include <poll.h>
+
 #include <atomic>
 #include <boost/asio/connect.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
+#include <chrono>
 #include <map>
 #include <mutex>
 #include <thread>
@@ -544,13 +547,20 @@ class StalledPage {
     EXPECT_EQ(::send(fd_, upgrade.data(), upgrade.size(), 0), static_cast<ssize_t>(upgrade.size()));
   }
   ~StalledPage() { ::close(fd_); }
-  /// Reads what is buffered: true if the server has closed the connection.
+  /// Reads what the server sent until it closes the connection (true), or
+  /// for at most 3 s (false). Not only what is buffered: the server's close
+  /// comes behind the data still in its send buffer, which moves as this
+  /// reads, so an empty receive buffer alone does not mean the socket is open
+  /// (a check of that kind failed once in CI with all 3 drops logged).
   bool closedByServer() {
     char buffer[65536];
-    for (int k = 0; k < 10000; ++k) {
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(3);
+    while (std::chrono::steady_clock::now() < until) {
+      pollfd p{fd_, POLLIN, 0};
+      ::poll(&p, 1, 100);
       const ssize_t n = ::recv(fd_, buffer, sizeof buffer, MSG_DONTWAIT);
       if (n == 0) return true;
-      if (n < 0) return errno != EAGAIN && errno != EWOULDBLOCK;
+      if (n < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR) return true;  // reset
     }
     return false;
   }
