@@ -206,49 +206,13 @@ void Workspace::Impl::assembleLoads(const Eigen::VectorXd& xv) {
     if (block.kind == UnknownBlock::kCoupling) {
       const int c = block.index;
       const Coupling& cp = sys.couplings()[c];
-      // couplingLoads() in solver_loads.cpp is the computation below for the
-      // Jacobian lanes' cache: a change here is a change there (the copy
-      // keeps this file's code, and so its answers' last digits, as it was).
       if (lane_loads) {
         assembleCouplingCached(c, xb, open);
         continue;
       }
-      Vec3 N = xb.head<3>(), M = xb.tail<3>();
-      Mat3 R_ab = cp.R_rel;
-      if (cp.kind == CouplingKind::kAxialRevolute) {
-        // (R_a R_rel)^T R_b = Rz(axial angle) * exp(swing), swing normal to
-        // e3: the swing is the gap that closes, the axial angle is free (an
-        // unknown, in the slot of the axial moment, which is zero).
-        const double axial_angle = M.z();
-        if (open != 0.0 && revolute_split == RevoluteSplit::kLogHead) {
-          // The alternate path: log((R_a R_rel)^T R_b) = ((1 - t) g_x, (1 - t) g_y, axial angle).
-          const Vec3& g = gap_orientation_free[c];
-          R_ab = cp.R_rel * so3Exp(Vec3(open * g.x(), open * g.y(), axial_angle));
-        } else {
-          R_ab = cp.R_rel * rotZ(axial_angle);
-          if (open != 0.0) R_ab = R_ab * open_rotation[c];
-        }
-        M.z() = 0.0;  // the joint transmits no moment about the shared axis
-      } else if (cp.kind == CouplingKind::kSpherical) {
-        // (R_a R_rel)^T R_b = exp(phi), phi free (an unknown, in the slots of
-        // the moment, which is zero); no rotation gap closes along the path.
-        R_ab = cp.R_rel * so3Exp(M);
-        M.setZero();  // the joint transmits no moment: its pivot is point b
-      } else if (open != 0.0) {
-        R_ab = cp.R_rel * open_rotation[c];
-      }
-      Vec3 r_ab = cp.offset_mm / L - open * gap_position_free[c];
-      // A joint holding a free object gives way along the path like a spring of
-      // compliance (1 - t) c under the force on b (R_ab N in a's frame):
-      // a straight inextensible leg closing a gap along its axis has no
-      // stiffness there of its own, and the start would be singular.
-      if (open != 0.0 && cp.holds_free_object) r_ab -= (open * joint_compliance) * (R_ab * N);
-      transfer_R[c] = R_ab;
-      transfer_r[c] = r_ab;
-      wrench_on_b[c] = wrench(N, M);
+      Vec6 on_a;
+      couplingLoads(c, xb, open, transfer_R[c], transfer_r[c], wrench_on_b[c], on_a);
       addJump(cp.b, wrench_on_b[c]);
-      const Vec3 F_a = -(R_ab * N);
-      const Vec6 on_a = wrench(F_a, -(R_ab * M) + r_ab.cross(F_a));
       if (cp.a.isObject())
         object_wrench[cp.a.object] += on_a;
       else

@@ -1,9 +1,8 @@
-// assembleLoads()'s cache of coupling transfers (Workspace::Impl::
-// coupling_loads): with three or more couplings, a Jacobian lane moves one
-// coupling's unknowns and the others' transfers are the last call's. In a
-// file of its own: any change to solver_evaluate.cpp's code moves the
-// answers in their last digits (GCC fuses multiply-adds differently), and
-// the systems without the cache keep theirs.
+// One coupling's contribution to assembleLoads(): its transfer and the
+// wrenches on both ends (couplingLoads, the one place of that computation),
+// and the Jacobian lanes' cache of it for systems of three or more couplings
+// (Workspace::Impl::coupling_loads): a lane moves one coupling's unknowns,
+// and the others' transfers are the last call's.
 #include <cstring>
 
 #include "solver_impl.hpp"
@@ -12,9 +11,7 @@ namespace ccr {
 
 /// One coupling's transfer (prescribed pose of b in a's frame) and the
 /// wrenches on b (its frame) and on a (a's frame) from its unknowns xb, with
-/// a fraction `open` of its free gaps still open (model.md Sec. 9): the
-/// computation of assembleLoads()'s coupling blocks, statement for
-/// statement (a change there is a change here).
+/// a fraction `open` of its free gaps still open (model.md Sec. 9).
 void Workspace::Impl::couplingLoads(int c, const Vec6& xb, double open, Mat3& R_ab_out, Vec3& r_ab_out,
                                     Vec6& on_b, Vec6& on_a) const {
   const Coupling& cp = system->couplings()[c];

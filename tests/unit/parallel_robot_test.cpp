@@ -30,13 +30,7 @@ CaseSpec loadCase(const std::string& name) {
 
 bool underSanitizer() { return std::getenv("CCR_SANITIZER_BUILD") != nullptr; }
 
-Solution coldSolve(const CaseSpec& spec, const SystemOptions& options = SystemOptions{}) {
-  const System system = System::build(spec, options);
-  Workspace ws(system);
-  const std::vector<Actuation> q = system.nominalActuation();
-  solve(system, q, spec.solver, ws);
-  return extractSolution(system, q, spec.solver, ws, 0);
-}
+using test::coldSolve;  // tests/unit/stewart_gough_case.hpp
 
 double rotationGap_rad(const Quat& a, const Quat& b) { return a.angularDistance(b); }
 

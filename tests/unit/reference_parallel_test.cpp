@@ -59,13 +59,7 @@ double secondsSince(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 
-Solution coldSolve(const CaseSpec& spec, const SystemOptions& options = SystemOptions{}) {
-  const System system = System::build(spec, options);
-  Workspace ws(system);
-  const std::vector<Actuation> q = system.nominalActuation();
-  solve(system, q, spec.solver, ws);
-  return extractSolution(system, q, spec.solver, ws, 0);
-}
+using test::coldSolve;  // tests/unit/stewart_gough_case.hpp
 
 reference::ReferenceOptions referenceOptions() {
   reference::ReferenceOptions options;

@@ -1,14 +1,27 @@
 // Generated Stewart-Gough platforms of straight steel legs (issue 16): shared
 // by parallel_robot_test.cpp (ccr's cold solve against plain LM from a nearby
-// guess) and reference_parallel_test.cpp (against the independent reference).
+// guess) and reference_parallel_test.cpp (against the independent reference),
+// with the cold solve both compare.
 #pragma once
 
 #include <cmath>
 #include <string>
+#include <vector>
 
 #include "ccr/case.hpp"
+#include "ccr/solver.hpp"
+#include "ccr/system.hpp"
 
 namespace ccr::test {
+
+/// The case solved cold at its own actuation (the assembly path), whole.
+inline Solution coldSolve(const CaseSpec& spec, const SystemOptions& options = SystemOptions{}) {
+  const System system = System::build(spec, options);
+  Workspace ws(system);
+  const std::vector<Actuation> q = system.nominalActuation();
+  solve(system, q, spec.solver, ws);
+  return extractSolution(system, q, spec.solver, ws, 0);
+}
 
 /// A Stewart-Gough platform of straight legs (1.3 mm steel rods) on the
 /// peer's hexagonal hole patterns (radius 87 mm, major angle 100 degrees;
