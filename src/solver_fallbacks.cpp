@@ -12,7 +12,8 @@
 //     then through folds -> kAlternatePath;
 //  3. LM at t = 1 from the last points of those paths -> kRestart;
 //  4. the regular path at the middle of the actuation limits, then LM along
-//     the line in actuation from there to q -> kAlternatePath;
+//     the line in actuation from there to q, and the same from a start near
+//     q (each insertion a hundredth of its range inside) -> kAlternatePath;
 //  5. the documented path and 1-4 again with the solver's length unit
 //     doubled (the SND length scale weighs the path's step control and the
 //     corrector's steps, not the stopping test) -> kAlternatePath, or the
@@ -176,22 +177,34 @@ Workspace::Impl::LmResult Workspace::Impl::followThroughFolds(const std::vector<
 }
 
 Workspace::Impl::LmResult Workspace::Impl::followActuationLine(const std::vector<Actuation>& q,
-                                                               const SolveOptions& options) {
+                                                               const SolveOptions& options, LineStart from) {
   LmResult total;
   total.termination = Termination::kPathFailed;
   const std::vector<Robot>& robots = system->robots();
-  // The line starts at the middle of every input's limits: a function of
-  // the system's description alone. (Not the case's own actuation: ccrd
-  // builds one System per description whatever actuation its first case
-  // carried, so a start there would make the answer depend on what was
-  // asked first.)
+  // The line starts at the middle of every input's limits, or near q: a
+  // function of the system's description and q alone. (Not the case's own
+  // actuation: ccrd builds one System per description whatever actuation
+  // its first case carried, so a start there would make the answer depend
+  // on what was asked first.)
   std::vector<Actuation>& line_start = q_line_start;
   bool at_start = true;
   for (size_t i = 0; i < robots.size(); ++i) {
     const ActuationLimits& limits = robots[i].limits;
-    line_start[i] = {0.5 * (limits.insertion_mm.lo + limits.insertion_mm.hi),
-                     0.5 * (limits.rotation_rad.lo + limits.rotation_rad.hi),
-                     0.5 * (limits.curvature_per_mm.lo + limits.curvature_per_mm.hi)};
+    const double middle = 0.5 * (limits.insertion_mm.lo + limits.insertion_mm.hi);
+    if (from == LineStart::kNearby) {
+      // A hundredth of the range towards the middle (10 mm on the contract's
+      // default [0, 1000]): on the paper case's default workspace the 8
+      // samples every other strategy left, at an insertion limit, converge
+      // cold 5-20 mm inside and along the line back (2 mm is not enough on
+      // one of them).
+      const double nudge = 0.01 * (limits.insertion_mm.hi - limits.insertion_mm.lo);
+      const double in = q[i].insertion_mm;
+      line_start[i] = q[i];
+      line_start[i].insertion_mm = in < middle ? std::min(middle, in + nudge) : std::max(middle, in - nudge);
+    } else {
+      line_start[i] = {middle, 0.5 * (limits.rotation_rad.lo + limits.rotation_rad.hi),
+                       0.5 * (limits.curvature_per_mm.lo + limits.curvature_per_mm.hi)};
+    }
     q_between[i] = line_start[i];
     at_start = at_start && q_between[i].insertion_mm == q[i].insertion_mm &&
                q_between[i].rotation_rad == q[i].rotation_rad &&
@@ -339,6 +352,12 @@ Workspace::Impl::LmResult Workspace::Impl::coldFallbacks(const std::vector<Actua
   if (line.converged) return succeed(PathOutcome::kAlternatePath, line);
   total.iterations += line.iterations;
   if (cancelled(line)) return total;
+  // ... and from a start near q (a hundredth of each insertion's range
+  // inside): where q lies at a limit whose own paths all fail.
+  const LmResult near_line = followActuationLine(q, options, LineStart::kNearby);
+  if (near_line.converged) return succeed(PathOutcome::kAlternatePath, near_line);
+  total.iterations += near_line.iterations;
+  if (cancelled(near_line)) return total;
   // 5. Everything again at twice the solver's length unit: a function of q
   // alone too. Of 2000 random actuations of the paper pair (insertions
   // 0-200 mm, any rotation, knobs within 0.04 /mm) 3 ended NO_PROGRESS

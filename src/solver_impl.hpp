@@ -610,9 +610,13 @@ struct Workspace::Impl {
   /// The last fallback: the documented path at the middle of every input's limits,
   /// then LM along the straight line in actuation from there to q (steps
   /// halved where LM fails). Ends at q on the full grid, converged or not.
-  LmResult followActuationLine(const std::vector<Actuation>& q, const SolveOptions& options);
+  /// Where the line starts: the middle of every input's limits, or q with
+  /// each insertion moved a hundredth of its range towards the middle.
+  enum class LineStart { kMiddleOfLimits, kNearby };
+  LmResult followActuationLine(const std::vector<Actuation>& q, const SolveOptions& options,
+                               LineStart from = LineStart::kMiddleOfLimits);
   std::vector<Actuation> q_between;     // followActuationLine's actuation on the way
-  std::vector<Actuation> q_line_start;  // followActuationLine's start: the middle of the limits
+  std::vector<Actuation> q_line_start;  // followActuationLine's start
   // followThroughFolds()'s scratch: the bordered matrix [J r_t; v^T] and
   // the unit tangents v in (x, t), one entry more than x.
   Eigen::MatrixXd bordered;

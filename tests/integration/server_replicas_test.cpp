@@ -169,15 +169,12 @@ TEST_F(ReplicaTest, AnIkBatchIsSplitOverTheReplicasAndMergedInOrder) {
 
 TEST_F(ReplicaTest, AWorkspaceCallSplitOverTheReplicasIsTheWholeCallsResult) {
   startReplicas(3);
-  // 81 samples, 5 of them without an equilibrium: tips, unanswered samples,
-  // bounds and hull volume of the split call are the in-process call's, bit for bit.
-  const std::vector<std::string> args = {
-      "workspace",
-      dataFile("paper-supportive.json"),
-      "--samples",
-      "81",
-      "--vary",
-      "operative.insertion_mm,supportive.insertion_mm,supportive.rotation_rad,supportive.curvature_per_mm"};
+  // 25 samples, 13 of them without an equilibrium (paper-apart.json: the
+  // supportive base 200 mm further out): tips, unanswered samples, bounds and
+  // hull volume of the split call are the in-process call's, bit for bit.
+  const std::vector<std::string> args = {"workspace", dataFile("paper-apart.json"),
+                                         "--samples", "25",
+                                         "--vary",    "operative.insertion_mm,supportive.insertion_mm"};
   std::vector<std::string> local = {CCR_CLI}, split = {CCR_CLI, "--server", ipv4Target(replicas_)};
   local.insert(local.end(), args.begin(), args.end());
   split.insert(split.end(), args.begin(), args.end());

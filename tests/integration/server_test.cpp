@@ -453,17 +453,17 @@ TEST_F(ServerTest, AnalysisRpcsAnswerAsTheLibraryAndTheInProcessCli) {
   const std::string local_csv = readFile(dir_ / "tips.csv");
   both({"workspace", paper, "--samples", samples, "--robot", "operative"}, 0.0);
   both({"dexterity", paper, "--point-mm", "-64.48,0,166.46", "--samples", "8"}, 0.0);
-  // Samples without an equilibrium are listed remotely as in-process (5 of these 81;
-  // Release only: 4 runs of 81 cold solves at the limits took a minute under the
-  // sanitizers, where the split workspace test runs the same report path).
+  // Samples without an equilibrium are listed remotely as in-process (13 of these
+  // 25: paper-apart.json is the paper pair with the supportive base 200 mm
+  // further out and insertions up to 200 mm, so that many insertions cannot
+  // close the joint; since the cold solve's line from a nearby start, the paper
+  // case's own grids answer every sample. Release only; the split workspace test
+  // runs the same report path under the sanitizers).
   if (!sanitizerBuild()) {
     const std::vector<std::string> unanswered = {
-        "workspace",
-        paper,
-        "--samples",
-        "81",
-        "--vary",
-        "operative.insertion_mm,supportive.insertion_mm,supportive.rotation_rad,supportive.curvature_per_mm"};
+        "workspace", dataFile("paper-apart.json"),
+        "--samples", "25",
+        "--vary",    "operative.insertion_mm,supportive.insertion_mm"};
     both(unanswered, 0.0);
     const ProgramRun listed =
         runProgram(dir_, {CCR_CLI, "--server", ccrd.target(), unanswered[0], unanswered[1], unanswered[2],

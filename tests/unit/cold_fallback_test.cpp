@@ -8,6 +8,7 @@
 // solver of tests/reference confirms that the answer is an equilibrium.
 #include <gtest/gtest.h>
 
+#include <iostream>
 #include <string>
 #include <vector>
 
@@ -198,6 +199,57 @@ TEST(ColdFallback, TheActuationLineAnswersWhereEveryPathInTFails) {
   Workspace other_ws(other_system);
   ASSERT_TRUE(solve(other_system, q, spec.solver, other_ws).converged);
   EXPECT_EQ(tipPose(other_system, other_ws, 0).position_mm, tip);
+}
+
+/// Both insertions at 0 (a default-workspace sample of the paper case, 30 of
+/// 1000): every path in t, the line from the middle of the limits and all of
+/// it again at twice the length unit end NO_PROGRESS 3.38 mm from closure.
+/// The line from 10 mm inside (a hundredth of the insertion range) answers;
+/// an independent warm chain from 5 mm inside in 40 steps ends on the same
+/// equilibrium, and the reference's Newton stays on it.
+TEST(ColdFallback, TheLineFromANearbyStartAnswersAtAnInsertionLimit) {
+  CaseSpec spec = loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/paper-supportive.json");
+  const std::vector<Actuation> q = {{0.0, -1.0471975511965979, 0.040799904592075234},
+                                    {0.0, -3.141592653589793, -0.040799904592075234}};
+  for (size_t i = 0; i < q.size(); ++i) spec.robots[i].actuation = q[i];
+  const System system = System::build(spec);
+  Workspace ws(system);
+  const SolveSummary s = solve(system, q, spec.solver, ws);
+  ASSERT_TRUE(s.converged) << s.briefReport();
+  EXPECT_EQ(s.path_outcome, PathOutcome::kAlternatePath) << s.briefReport();
+  EXPECT_TRUE(s.branch_ambiguous);
+  const Vec3 tip = tipPose(system, ws, 0).position_mm;
+
+  std::vector<Actuation> qk = q;
+  for (Actuation& a : qk) a.insertion_mm = 5.0;
+  Workspace chain(system);
+  ASSERT_TRUE(solve(system, qk, spec.solver, chain).converged);
+  SolverState state = chain.state();
+  constexpr int kSteps = 40;
+  for (int k = 1; k <= kSteps; ++k) {
+    for (size_t i = 0; i < q.size(); ++i)
+      qk[i].insertion_mm = k < kSteps ? 5.0 * (1.0 - double(k) / kSteps) : 0.0;
+    ASSERT_TRUE(solve(system, qk, spec.solver, chain, &state).converged) << "step " << k;
+    state = chain.state();
+  }
+  EXPECT_LT((tipPose(system, chain, 0).position_mm - tip).norm(), 1e-4)
+      << "cold " << tip.transpose() << ", chain " << tipPose(system, chain, 0).position_mm.transpose();
+  // The reference's Newton from ccr's answer stays on it (7 iterations here
+  // against 6 on the revolute draws: the rods are at zero insertion, their
+  // steerable segments bent to the knob limit, and the iterations are the
+  // reference's own convergence, not a move: the tips agree to 6e-11 mm).
+  const Solution sol = extractSolution(system, q, spec.solver, ws, 0);
+  reference::ReferenceOptions options;
+  options.initial_unknowns = referenceUnknowns(spec, sol);
+  const reference::ReferenceResult ref = reference::solveReference(spec, options);
+  ASSERT_TRUE(ref.converged);
+  EXPECT_LE(ref.newton_iterations, 8);
+  for (size_t i = 0; i < spec.robots.size(); ++i)
+    EXPECT_LT((sol.robots[i].tip.position_mm - ref.tip_position_mm[i]).norm(), 1e-6)
+        << spec.robots[i].name << ": ccr " << sol.robots[i].tip.position_mm.transpose() << ", reference "
+        << ref.tip_position_mm[i].transpose();
+  std::cout << "reference: " << ref.newton_iterations << " Newton iterations, operative tip "
+            << (sol.robots[0].tip.position_mm - ref.tip_position_mm[0]).norm() << " mm from ccr's\n";
 }
 
 }  // namespace
