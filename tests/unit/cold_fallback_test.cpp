@@ -8,7 +8,6 @@
 // solver of tests/reference confirms that the answer is an equilibrium.
 #include <gtest/gtest.h>
 
-#include <iostream>
 #include <string>
 #include <vector>
 
@@ -61,14 +60,16 @@ Eigen::VectorXd referenceUnknowns(const CaseSpec& spec, const Solution& sol) {
 /// 5e-3 mm: ccr's grid of 2.5 mm steps is 1-2e-3 mm from the reference's
 /// adaptive integration on these strongly bent, nearly singular chains
 /// (the equilibria of one draw lie millimetres to metres apart).
-void expectReferenceEquilibrium(const CaseSpec& spec, const Solution& sol) {
+void expectReferenceEquilibrium(const CaseSpec& spec, const Solution& sol, int max_newton_iterations = 6,
+                                double tip_tolerance_mm = 5e-3) {
   reference::ReferenceOptions options;
   options.initial_unknowns = referenceUnknowns(spec, sol);
   const reference::ReferenceResult ref = reference::solveReference(spec, options);
   ASSERT_TRUE(ref.converged);
-  EXPECT_LE(ref.newton_iterations, 6) << "the reference had to move far from ccr's answer";
+  EXPECT_LE(ref.newton_iterations, max_newton_iterations)
+      << "the reference had to move far from ccr's answer";
   for (size_t i = 0; i < spec.robots.size(); ++i)
-    EXPECT_LT((sol.robots[i].tip.position_mm - ref.tip_position_mm[i]).norm(), 5e-3)
+    EXPECT_LT((sol.robots[i].tip.position_mm - ref.tip_position_mm[i]).norm(), tip_tolerance_mm)
         << spec.robots[i].name << ": ccr " << sol.robots[i].tip.position_mm.transpose() << ", reference "
         << ref.tip_position_mm[i].transpose();
 }
@@ -238,18 +239,7 @@ TEST(ColdFallback, TheLineFromANearbyStartAnswersAtAnInsertionLimit) {
   // against 6 on the revolute draws: the rods are at zero insertion, their
   // steerable segments bent to the knob limit, and the iterations are the
   // reference's own convergence, not a move: the tips agree to 6e-11 mm).
-  const Solution sol = extractSolution(system, q, spec.solver, ws, 0);
-  reference::ReferenceOptions options;
-  options.initial_unknowns = referenceUnknowns(spec, sol);
-  const reference::ReferenceResult ref = reference::solveReference(spec, options);
-  ASSERT_TRUE(ref.converged);
-  EXPECT_LE(ref.newton_iterations, 8);
-  for (size_t i = 0; i < spec.robots.size(); ++i)
-    EXPECT_LT((sol.robots[i].tip.position_mm - ref.tip_position_mm[i]).norm(), 1e-6)
-        << spec.robots[i].name << ": ccr " << sol.robots[i].tip.position_mm.transpose() << ", reference "
-        << ref.tip_position_mm[i].transpose();
-  std::cout << "reference: " << ref.newton_iterations << " Newton iterations, operative tip "
-            << (sol.robots[0].tip.position_mm - ref.tip_position_mm[0]).norm() << " mm from ccr's\n";
+  expectReferenceEquilibrium(spec, extractSolution(system, q, spec.solver, ws, 0), 8, 1e-6);
 }
 
 }  // namespace
