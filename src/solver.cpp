@@ -240,11 +240,7 @@ SolveSummary solve(const System& system, const std::vector<Actuation>& q, const 
     w.startFromInitialWrench(options);
     result = w.lm(options.tolerance, options.max_iterations, Workspace::Impl::kBlindLambda, false);
   } else {
-    w.restart_count = w.restart_next = 0;
-    result = w.followAssemblyPath(q, options);
-    // Only when the documented path fails: other ways to an equilibrium.
-    if (!result.converged && result.termination != Termination::kCancelled)
-      result = w.coldFallbacks(q, options, result);
+    result = w.coldChain(q, options);
   }
   if (!w.r.allFinite()) result = {false, Termination::kNonFinite, result.iterations};
   w.summary.converged = result.converged;

@@ -274,6 +274,15 @@ Workspace::Impl::LmResult Workspace::Impl::followActuationLine(const std::vector
   return total;
 }
 
+Workspace::Impl::LmResult Workspace::Impl::coldChain(const std::vector<Actuation>& q,
+                                                     const SolveOptions& options, bool last_resort) {
+  restart_count = restart_next = 0;
+  const LmResult regular = followAssemblyPath(q, options);
+  // Only when the documented path fails: other ways to an equilibrium.
+  if (regular.converged || regular.termination == Termination::kCancelled) return regular;
+  return coldFallbacks(q, options, regular, last_resort);
+}
+
 Workspace::Impl::LmResult Workspace::Impl::coldFallbacks(const std::vector<Actuation>& q,
                                                          const SolveOptions& options, const LmResult& regular,
                                                          bool last_resort) {
@@ -366,11 +375,7 @@ Workspace::Impl::LmResult Workspace::Impl::coldFallbacks(const std::vector<Actua
     const Eigen::VectorXd closest = best_x;  // the failure path only: may allocate
     setupScales(options, q, 2.0);
     setupRobots(q, options);
-    restart_count = restart_next = 0;
-    LmResult again = followAssemblyPath(q, options);
-    // (The nested total counts the iterations of this path too.)
-    if (!again.converged && !cancelled(again))
-      again = coldFallbacks(q, options, again, /*last_resort=*/false);
+    const LmResult again = coldChain(q, options, /*last_resort=*/false);
     if (again.converged) {
       const PathOutcome how =
           summary.path_outcome == PathOutcome::kRegular ? PathOutcome::kAlternatePath : summary.path_outcome;

@@ -5,8 +5,9 @@
 //    units, SND or unscaled); evaluate (unknowns x at path parameter t ->
 //    point loads in every robot's local frame -> backward/forward sweeps ->
 //    residual, model.md Sec. 4, 9); the forward-difference Jacobian
-//  - solver_loads.cpp: the Jacobian lanes' cache of coupling transfers
-//    (three or more couplings: a lane moves one coupling's unknowns)
+//  - solver_loads.cpp: a coupling's transfer and wrenches (couplingLoads),
+//    and the Jacobian lanes' cache of them (three or more couplings: a lane
+//    moves one coupling's unknowns)
 //  - solver_corrector.cpp: lm, Levenberg-Marquardt with Marquardt scaling on
 //    x at fixed t (the corrector of the path and the whole of a warm solve)
 //  - solver_path.cpp: followAssemblyPath, predictor-corrector continuation in
@@ -587,9 +588,14 @@ struct Workspace::Impl {
   int restart_count = 0, restart_next = 0;
   void recordPathPoint();
 
+  /// A cold solve at q once the robots are set up: the documented path, and
+  /// coldFallbacks() where it fails (its total counts the path's iterations).
+  LmResult coldChain(const std::vector<Actuation>& q, const SolveOptions& options, bool last_resort = true);
   /// After the documented path failed: follow it around its fold
   /// (followThroughFolds), then the alternate path (regular, then through
-  /// folds), then LM at t = 1 from the recorded path points. Sets
+  /// folds), then LM at t = 1 from the recorded path points, then the lines
+  /// in actuation (followActuationLine) and, as a last resort, all of it at
+  /// twice the solver's length unit (solver_fallbacks.cpp's list). Sets
   /// summary.path_outcome and the flag on success; on failure leaves x at
   /// the point of smallest residual at t = 1 on the full grid. `regular` is
   /// what the documented path returned; `last_resort`: when every strategy
@@ -607,11 +613,11 @@ struct Workspace::Impl {
   /// The polish of a path's end at t = 1 on the full grid (after a path on
   /// the coarse one); `coarse` says whether the path was.
   LmResult polishOnFullGrid(const std::vector<Actuation>& q, const SolveOptions& options, bool coarse);
-  /// The last fallback: the documented path at the middle of every input's limits,
-  /// then LM along the straight line in actuation from there to q (steps
-  /// halved where LM fails). Ends at q on the full grid, converged or not.
-  /// Where the line starts: the middle of every input's limits, or q with
-  /// each insertion moved a hundredth of its range towards the middle.
+  /// The documented path at a start actuation, then LM along the straight
+  /// line in actuation from there to q (steps halved where LM fails). Ends at
+  /// q on the full grid, converged or not. Where the line starts: the middle
+  /// of every input's limits, or q with each insertion moved a hundredth of
+  /// its range towards the middle.
   enum class LineStart { kMiddleOfLimits, kNearby };
   LmResult followActuationLine(const std::vector<Actuation>& q, const SolveOptions& options,
                                LineStart from = LineStart::kMiddleOfLimits);
