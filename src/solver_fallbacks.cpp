@@ -20,6 +20,8 @@
 //     outcome of the strategy that answered there.
 // Every answer found so is flagged branch_ambiguous: another path could have
 // ended elsewhere.
+#include <array>
+
 #include "solver_impl.hpp"
 
 namespace ccr {
@@ -102,6 +104,19 @@ Workspace::Impl::LmResult Workspace::Impl::followThroughFolds(const std::vector<
   // the step jumped to another branch (the regular path's 45 degrees).
   const double min_cos = std::cos(kMaxTangentTurnDeg * M_PI / 180.0);
   constexpr int kNewtonIterations = 10;
+  // A path that crawls (its last kCrawlWindow accepted steps together
+  // shorter than kCrawlArclength) has met a region it cannot pass: it gives
+  // up there instead of spending its whole step budget. On 7000 cold solves
+  // of the path study's draws (3000 revolute at q and at the IK study's far
+  // start, 1000 of each other kind) every fold path that reached t = 1
+  // covered at least 27.9 in any 100 of its accepted steps; the failing
+  // ones that crawled covered 0.03-0.23 there, then went on to the step cap
+  // (about 40 ms each, the worst cold solves of the revolute kind).
+  constexpr int kCrawlWindow = 100;
+  constexpr double kCrawlArclength = 1.0;
+  std::array<double, kCrawlWindow> recent_steps{};
+  double recent_arclength = 0.0;
+  int accepted_steps = 0;
   for (int steps = 0; steps < 4 * options.max_continuation_steps; ++steps) {
     if (stopRequested()) {
       total.termination = Termination::kCancelled;
@@ -155,6 +170,10 @@ Workspace::Impl::LmResult Workspace::Impl::followThroughFolds(const std::vector<
     arc_tangent.swap(arc_tangent_next);
     ++summary.continuation_steps;
     recordPathPoint();
+    double& oldest = recent_steps[accepted_steps % kCrawlWindow];
+    recent_arclength += h - oldest;
+    oldest = h;
+    if (++accepted_steps >= kCrawlWindow && recent_arclength < kCrawlArclength) return total;
     if (t1 < -0.5) return total;  // gone back past the free robots: this branch does not close
     if (t1 >= 1.0) {
       // Crossed t = 1 in this step: interpolate there and correct at t = 1.
@@ -279,7 +298,8 @@ Workspace::Impl::LmResult Workspace::Impl::coldChain(const std::vector<Actuation
   restart_count = restart_next = 0;
   const LmResult regular = followAssemblyPath(q, options);
   // Only when the documented path fails: other ways to an equilibrium.
-  if (regular.converged || regular.termination == Termination::kCancelled) return regular;
+  if (regular.converged || regular.termination == Termination::kCancelled || !options.cold_fallbacks)
+    return regular;
   return coldFallbacks(q, options, regular, last_resort);
 }
 

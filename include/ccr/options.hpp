@@ -95,6 +95,15 @@ struct SolveOptions {
   /// case: cold 146 us at 1, 104 at 2, 84 at 4, 79 at 6. 1 follows the path
   /// on the full grid. Not used by the Euler preset.
   double path_step_coarsening = 4.0;
+  /// Where the documented assembly path fails, a cold solve tries the other
+  /// strategies of PathOutcome in turn (1-65 ms on the path study's revolute
+  /// draws). false: it ends there, not converged, with the documented path's
+  /// own termination. A cold solve that converges without them gives the
+  /// answer it gives with them (they run only after the documented path
+  /// failed), so a caller that can do without an answer at some actuations
+  /// (IK's jumps between branches) gets `ccr solve`'s answer or none, at the
+  /// documented path's cost.
+  bool cold_fallbacks = true;
 
   /// Stop early (Termination::kCancelled) once *cancel is true or the
   /// deadline has passed; checked between LM iterations and path steps, so a

@@ -242,5 +242,56 @@ TEST(ColdFallback, TheLineFromANearbyStartAnswersAtAnInsertionLimit) {
   expectReferenceEquilibrium(spec, extractSolution(system, q, spec.solver, ws, 0), 8, 1e-6);
 }
 
+/// A fold path that crawls gives up: revolute draw 33 at the IK study's far
+/// start (insertions 15% short, knobs 30% low). Its alternate split's path
+/// through folds turns back below t = 0 and crawls (steps of 0.002-0.01
+/// over hundreds of steps) until the step budget; the answer comes from an
+/// LM restart after it. Stopped at the crawl, the same equilibrium costs
+/// 33829 sweeps instead of 76424 (58 ms of the IK study's worst draw).
+TEST(ColdFallback, AFoldPathThatCrawlsGivesUpAndTheAnswerStays) {
+  const CaseSpec spec = study::drawCase(DrawKind::kRevolute, 7, 33);
+  const System system = System::build(spec);
+  const std::vector<Actuation> q = study::farIkStart(system.nominalActuation());
+  Workspace ws(system);
+  const SolveSummary s = solve(system, q, spec.solver, ws);
+  ASSERT_TRUE(s.converged) << s.briefReport();
+  EXPECT_EQ(s.path_outcome, PathOutcome::kRestart) << pathOutcomeName(s.path_outcome);
+  EXPECT_LT(s.sweeps, 50000) << "the crawl ran on to the step budget";
+  EXPECT_LT((tipPose(system, ws, 0).position_mm - Vec3(26.740840, -4.848025, 116.716144)).norm(), 1e-5)
+      << tipPose(system, ws, 0).position_mm.transpose();
+  CaseSpec at_q = spec;
+  for (size_t i = 0; i < q.size(); ++i) at_q.robots[i].actuation = q[i];
+  expectReferenceEquilibrium(at_q, extractSolution(system, q, spec.solver, ws, 0));
+}
+
+/// SolveOptions::cold_fallbacks = false: the documented path's answer (the
+/// same bits as with the fallbacks), or the documented path's failure
+/// (its own termination) where it fails, without the fallbacks' cost.
+TEST(ColdFallback, WithoutFallbacksAColdSolveIsTheDocumentedPathOrNothing) {
+  const CaseSpec paper = loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/paper-supportive.json");
+  const System system = System::build(paper);
+  Workspace with(system), without(system);
+  SolveOptions documented_only = paper.solver;
+  documented_only.cold_fallbacks = false;
+  const SolveSummary a = solve(system, system.nominalActuation(), paper.solver, with);
+  const SolveSummary b = solve(system, system.nominalActuation(), documented_only, without);
+  ASSERT_TRUE(a.converged && b.converged);
+  EXPECT_EQ(a.iterations, b.iterations);
+  EXPECT_EQ(tipPose(system, with, 0).position_mm, tipPose(system, without, 0).position_mm);
+
+  const CaseSpec folded = study::drawCase(DrawKind::kRevolute, 7, 17);  // FOLD_FOLLOWED with them
+  const System folded_system = System::build(folded);
+  Workspace ws(folded_system);
+  SolveOptions folded_only = folded.solver;
+  folded_only.cold_fallbacks = false;
+  const SolveSummary c = solve(folded_system, folded_system.nominalActuation(), folded_only, ws);
+  EXPECT_FALSE(c.converged) << c.briefReport();
+  EXPECT_EQ(c.path_outcome, PathOutcome::kRegular);
+  const SolveSummary full = solve(folded_system, folded_system.nominalActuation(), folded.solver, ws);
+  ASSERT_TRUE(full.converged);
+  EXPECT_EQ(full.path_outcome, PathOutcome::kFoldFollowed);
+  EXPECT_LT(c.sweeps, full.sweeps) << "the fallbacks ran";
+}
+
 }  // namespace
 }  // namespace ccr
