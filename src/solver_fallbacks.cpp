@@ -106,14 +106,15 @@ Workspace::Impl::LmResult Workspace::Impl::followThroughFolds(const std::vector<
   constexpr int kNewtonIterations = 10;
   // A path that crawls (its last kCrawlWindow accepted steps together
   // shorter than kCrawlArclength) has met a region it cannot pass: it gives
-  // up there instead of spending its whole step budget. On 7000 cold solves
-  // of the path study's draws (3000 revolute at q and at the IK study's far
+  // up there instead of spending its whole step budget. On 20000 cold solves
+  // of the path study's draws (6000 revolute at q and at the IK study's far
   // start, 1000 of each other kind) every fold path that reached t = 1
   // covered at least 27.9 in any 100 of its accepted steps; the failing
-  // ones that crawled covered 0.03-0.23 there, then went on to the step cap
-  // (about 40 ms each, the worst cold solves of the revolute kind).
+  // ones that crawl (steps of 0.002-0.05, t below 0 and |x| growing) cover
+  // 0.03-2 there and used to go on to the step cap, about 40 ms each, the
+  // worst cold solves of the revolute kind (65 ms at worst; 41 now).
   constexpr int kCrawlWindow = 100;
-  constexpr double kCrawlArclength = 1.0;
+  constexpr double kCrawlArclength = 5.0;
   std::array<double, kCrawlWindow> recent_steps{};
   double recent_arclength = 0.0;
   int accepted_steps = 0;
