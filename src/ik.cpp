@@ -154,9 +154,16 @@ struct IkProblem {
 };
 
 /// One trust-region run from q_start (inside the limits) with `warm` (or a
-/// cold solve). Adds its counts to `out` and fills its answer.
+/// cold solve). Adds its counts to `out` and fills its answer. With
+/// branch_jumps > 0, up to that many trials whose warm solve fails (the
+/// branch followed ends at a fold between) are solved cold along the
+/// documented path instead, and where that converges nearer the target the
+/// run goes on from there: the equilibrium the robot snaps to and a cold
+/// solve at that actuation reaches, so every point the run stands on is
+/// still one a cold solve reproduces. Only the documented path: its answer
+/// is `ccr solve`'s where it converges, at a fraction of the fallbacks' cost.
 void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* warm, int max_iterations,
-             Workspace& ws, IkSummary& out, IkSummary* cold_start = nullptr) {
+             Workspace& ws, IkSummary& out, IkSummary* cold_start = nullptr, int branch_jumps = 0) {
   const System& system = P.system;
   const SolveOptions& options = P.options;
   const IkOptions& ik = P.ik;
@@ -174,6 +181,8 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   coarse_options.max_step_mm = options.max_step_mm * kCoarseStepCoarsening;
   far_options.tolerance = std::max(options.tolerance, kFarTolerance);
   far_options.max_step_mm = options.max_step_mm * kFarStepCoarsening;
+  SolveOptions documented_only = options;
+  documented_only.cold_fallbacks = false;
   const double length_mm = P.length_mm;
   const double coarse_beyond_mm = std::max(kCoarseErrorFactor * ik.position_tolerance_mm,
                                            kCoarseErrorMargin * kCoarseTolerance * length_mm);
@@ -389,6 +398,33 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
       termination = IkTermination::kCancelled;
       break;
     }
+    if (!trial.converged && branch_jumps > 0) {
+      --branch_jumps;
+      const SolveSummary cold_trial = run(q_trial, documented_only, nullptr);
+      if (cold_trial.termination == Termination::kCancelled) {
+        termination = IkTermination::kCancelled;
+        break;
+      }
+      if (cold_trial.converged) {
+        const PoseResult tip_cold = tipPose(system, ws, ik.tip_robot);
+        P.errorOf(tip_cold, e_trial);
+        if (e_trial.norm() < e.norm()) {
+          // The jump: a fully converged equilibrium on the full grid, whose
+          // Jacobian is taken afresh.
+          ++out.iterations;
+          std::swap(q, q_trial);
+          tip = tip_cold;
+          e = e_trial;
+          ws.saveState(state);
+          ws_at_q = true;
+          state_coarse = false;
+          need_exact = true;
+          fresh = false;
+          accepted_errors.push_back(e.norm());
+          continue;
+        }
+      }
+    }
     if (!trial.converged) {
       // Never accept an unconverged equilibrium: shrink and retry.
       ++out.failed_solves;
@@ -453,8 +489,15 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
 /// The cold solve at s.actuation (what `ccr solve` and the Solve RPC answer
 /// there) in place of the answer's own equilibrium: its tip, errors and
 /// state. Returns whether that tip is on the target; ws holds the solve.
-bool coldAnswer(const IkProblem& P, Workspace& ws, IkSummary& s) {
-  const SolveSummary cold = solve(P.system, s.actuation, P.options, ws);
+/// documented_only: only the documented path (SolveOptions::cold_fallbacks),
+/// for a point that is not an answer: where it converges it is the cold
+/// answer; where it fails the point stays unconfirmed (an infinite error)
+/// instead of costing the fallbacks (55 ms at the end of revolute draw 1's
+/// run, where no strategy finds an equilibrium).
+bool coldAnswer(const IkProblem& P, Workspace& ws, IkSummary& s, bool documented_only = false) {
+  SolveOptions options = P.options;
+  options.cold_fallbacks = !documented_only;
+  const SolveSummary cold = solve(P.system, s.actuation, options, ws);
   ++s.solves;
   s.sweeps += cold.sweeps;
   if (!cold.converged) {
@@ -548,11 +591,17 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
   auto weighted = [&](const IkSummary& s) {
     return std::isfinite(s.position_error_mm) ? P.errorOf(s.tip).norm() : INFINITY;
   };
-  auto keepIfCloser = [&](const IkSummary& s) {
-    if (weighted(s) >= weighted(best)) return;
+  auto keepIfCloser = [&](const IkSummary& s, IkTermination why = IkTermination::kNotReproducible) {
+    // A run's own closest point (why: its UNREACHABLE) as close as the one
+    // kept (a run that could not move from the start) says why it is one.
+    const double w = weighted(s), kept = weighted(best);
+    const bool as_close_with_a_reason = why != IkTermination::kNotReproducible &&
+                                        best.termination == IkTermination::kNotReproducible &&
+                                        w <= kept + 1e-9 * (1.0 + kept);
+    if (!(w < kept) && !as_close_with_a_reason) return;
     best = s;
     best.converged = false;  // a closest point, not an answer
-    best.termination = IkTermination::kNotReproducible;
+    best.termination = why;
   };
   // The start's cold equilibrium, when the first run began with one: the
   // closest confirmed point so far (and its cold solve need not be redone).
@@ -565,47 +614,16 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
     }
   }
   bool cancelled = false;  // the time limit (or cancel) came: no more solves
+  // Where the run ended: an answer is checked by the full cold solve there
+  // (what `ccr solve` answers); a closest point by the documented path only
+  // (coldAnswer's documented_only).
   IkSummary candidate = out;
   candidate.solves = candidate.sweeps = 0;
   const bool was_converged = out.converged;
-  if (!was_converged) {
-    // No answer, a closest point: the cold solve's there (its tip and
-    // errors), with the run's termination; on the target after all, an
-    // answer.
-    const bool reached = coldAnswer(P, ws, candidate);
-    counts.solves += candidate.solves;
-    counts.sweeps += candidate.sweeps;
-    if (std::isfinite(candidate.position_error_mm)) {
-      out.tip = candidate.tip;
-      out.position_error_mm = candidate.position_error_mm;
-      out.orientation_error_rad = candidate.orientation_error_rad;
-      out.state = candidate.state;
-      if (reached) {
-        out.converged = true;
-        out.termination = IkTermination::kConverged;
-      }
-    } else if (have_start) {
-      // No cold equilibrium there (or the time limit came first): the
-      // start's, the confirmed point there is.
-      out.actuation = cold_start.actuation;
-      out.tip = cold_start.tip;
-      out.position_error_mm = cold_start.position_error_mm;
-      out.orientation_error_rad = cold_start.orientation_error_rad;
-      out.state = cold_start.state;
-      out.termination = stopped(P.options) ? IkTermination::kCancelled : IkTermination::kNotReproducible;
-      out.solves = counts.solves, out.sweeps = counts.sweeps;
-      settleAt(P, ws, out);
-      return;
-    } else {
-      out.termination = IkTermination::kNotReproducible;
-      solve(P.system, out.actuation, P.options, ws, out.state.valid() ? &out.state : nullptr);
-    }
-    out.solves = counts.solves, out.sweeps = counts.sweeps;
-    return;
-  }
-  if (coldAnswer(P, ws, candidate)) {
-    counts.solves += candidate.solves;
-    counts.sweeps += candidate.sweeps;
+  const bool reached = coldAnswer(P, ws, candidate, /*documented_only=*/!was_converged);
+  counts.solves += candidate.solves;
+  counts.sweeps += candidate.sweeps;
+  if (reached) {
     candidate.iterations = counts.iterations, candidate.solves = counts.solves,
     candidate.sweeps = counts.sweeps;
     candidate.jacobians = counts.jacobians, candidate.failed_solves = counts.failed_solves;
@@ -615,9 +633,16 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
     out = candidate;
     return;
   }
-  counts.solves += candidate.solves;
-  counts.sweeps += candidate.sweeps;
-  keepIfCloser(candidate);
+  // A closest point whose cold solve lands on the run's own equilibrium keeps
+  // the run's termination (UNREACHABLE: the cold branch has no closer point
+  // nearby); any other confirmed point is NOT_REPRODUCIBLE's closest one.
+  auto onItsOwnEquilibrium = [](const IkSummary& cold, const IkSummary& run) {
+    return std::isfinite(cold.position_error_mm) &&
+           (cold.tip.position_mm - run.tip.position_mm).norm() <= 1e-3;
+  };
+  keepIfCloser(candidate, !was_converged && onItsOwnEquilibrium(candidate, out)
+                              ? out.termination
+                              : IkTermination::kNotReproducible);
   if (!std::isfinite(candidate.position_error_mm) && stopped(P.options)) cancelled = true;
   // One local IK run from the cold answer `cold` (its equilibrium and
   // actuation), then the cold check of where it ends: accepted into `best`,
@@ -628,8 +653,8 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
   // draw 14 of the IK study four such runs each repeated a 35-50 ms cold
   // solve through the fallbacks at one actuation.
   enum class RunOutcome { kAccepted, kCancelled, kNotReproduced, kStuck };
-  auto runThenCheckCold = [&](const IkSummary& cold, IkSummary& run) {
-    localIk(P, cold.actuation, &cold.state, P.ik.max_iterations, ws, run);
+  auto runThenCheckCold = [&](const IkSummary& cold, IkSummary& run, int branch_jumps) {
+    localIk(P, cold.actuation, &cold.state, P.ik.max_iterations, ws, run, nullptr, branch_jumps);
     addCounts(counts, run);
     if (run.termination == IkTermination::kCancelled) {
       cancelled = true;
@@ -640,31 +665,45 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
       run.position_error_mm = cold.position_error_mm;
       run.orientation_error_rad = cold.orientation_error_rad;
       run.state = cold.state;
-      keepIfCloser(run);
+      keepIfCloser(run, run.termination);
       return RunOutcome::kStuck;
     }
+    const IkSummary warm_end = run;
     run.solves = run.sweeps = 0;
-    const bool reproduced = coldAnswer(P, ws, run);
+    const bool reproduced = coldAnswer(P, ws, run, /*documented_only=*/!run.converged);
     counts.solves += run.solves;
     counts.sweeps += run.sweeps;
     if (!std::isfinite(run.position_error_mm) && stopped(P.options)) {
       cancelled = true;
       return RunOutcome::kCancelled;
     }
-    if (run.converged && reproduced) {
+    if (reproduced) {
       best = run;
       best.converged = true;
       best.termination = IkTermination::kConverged;
       return RunOutcome::kAccepted;
     }
-    keepIfCloser(run);
+    keepIfCloser(run, !warm_end.converged && onItsOwnEquilibrium(run, warm_end)
+                          ? warm_end.termination
+                          : IkTermination::kNotReproducible);
     return RunOutcome::kNotReproduced;
   };
-  // The cold branch at the answer: runs warm from its cold equilibrium.
+  // The cold branch where the run ended: runs warm from its cold equilibrium.
   for (int k = 0; k < kColdChainRuns && !cancelled && std::isfinite(candidate.position_error_mm); ++k) {
     IkSummary run;
-    if (runThenCheckCold(candidate, run) != RunOutcome::kNotReproduced) break;
+    if (runThenCheckCold(candidate, run, 0) != RunOutcome::kNotReproduced) break;
     candidate = run;
+  }
+  // Then a run from the start's cold equilibrium that may jump where its
+  // branch ends (localIk's branch_jumps): on the IK study's far starts the
+  // start's branch often cannot reach a target that the cold solve at another
+  // actuation puts the tip on (revolute draws 0-39: 11 UNREACHABLE before,
+  // 100-200 mm off; the branches of the start and of the target's actuation
+  // lie 100-200 mm apart there). Only after the plain runs failed, so that
+  // their answers stay as they were.
+  if (!best.converged && !cancelled && have_start && P.ik.branch_jumps > 0) {
+    IkSummary run;
+    runThenCheckCold(cold_start, run, P.ik.branch_jumps);
   }
   if (!best.converged && !cancelled && P.ik.seeds && P.ik.max_restarts > 0) {
     // Restarts from cold equilibria at the seeds nearest the target: runs
@@ -697,7 +736,7 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
       }
       IkSummary run;
       ++counts.restarts;
-      const RunOutcome outcome = runThenCheckCold(from_seed, run);
+      const RunOutcome outcome = runThenCheckCold(from_seed, run, 0);
       if (outcome == RunOutcome::kAccepted || outcome == RunOutcome::kCancelled) break;
     }
   }
@@ -750,6 +789,8 @@ std::string IkOptions::validate() const {
     return bad("orientation_weight_mm", orientation_weight_mm, "must be non-negative and finite");
   if (max_iterations < 1) return bad("max_iterations", max_iterations, "must be at least 1");
   if (max_restarts < 0) return bad("max_restarts", max_restarts, "is negative");
+  if (branch_jumps < 0 || branch_jumps > 1000)
+    return bad("branch_jumps", branch_jumps, "is outside [0, 1000]");
   if (seed_samples_on_failure < 0 || seed_samples_on_failure > 10000000)
     return bad("seed_samples_on_failure", static_cast<double>(seed_samples_on_failure),
                "is outside [0, 1e7]");

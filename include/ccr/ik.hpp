@@ -94,6 +94,16 @@ struct IkOptions {
   /// solve's. Costs one cold solve per answer. false: the answer of the
   /// branch followed, as before.
   bool verify_cold = true;
+  /// With verify_cold, when no run found a reproducible answer: one more run
+  /// from the start's cold equilibrium in which up to this many trials whose
+  /// warm solve fails (the branch ends at a fold on the way) are solved cold
+  /// along the documented path instead, and the run goes on from there when
+  /// that equilibrium is nearer the target: where the robot would snap to,
+  /// and what a cold solve gives at that actuation. On the IK study's far
+  /// starts the start's branch often cannot reach the target at all (40
+  /// revolute draws: 11 UNREACHABLE, 100-200 mm off, with 0; 33 of 40 reach
+  /// it with 4). 0: no such run.
+  int branch_jumps = 4;
   /// Empty when valid, else "field: reason".
   std::string validate() const;
 };

@@ -44,10 +44,11 @@ TEST(IkColdReuse, AChainThatCannotMoveIsNotSolvedAgain) {
   Workspace fresh(system);
   ASSERT_TRUE(solve(system, answer.actuation, spec.solver, fresh).converged);
   EXPECT_LT((tipPose(system, fresh, 0).position_mm - answer.tip.position_mm).norm(), 1e-9);
-  // The work, counted (not timed): 57 117 sweeps in 40 solves now; with the
-  // repeated cold solves 271 582 in 98.
+  // The work, counted (not timed): 34 981 sweeps in 92 solves now (the
+  // chain's 40, then IkOptions::branch_jumps's run from the start, mostly
+  // warm trials); with the repeated cold solves 271 582 in 98.
   EXPECT_LT(answer.sweeps, 100000) << answer.briefReport();
-  EXPECT_LT(answer.solves, 60) << answer.briefReport();
+  EXPECT_LT(answer.solves, 120) << answer.briefReport();
 }
 
 }  // namespace

@@ -59,8 +59,11 @@ TEST(IkReproducible, AnswersAreWhatAColdSolveGivesThere) {
     const IkOptions ik;
     const IkSummary answer = solveIk(s.system, s.start, s.target, s.spec.solver, ik, ws);
     if (!answer.converged) {
-      // Not converged: the closest point must be reproducible too.
-      EXPECT_EQ(answer.termination, IkTermination::kNotReproducible) << answer.briefReport();
+      // Not converged: the closest point must be reproducible too (UNREACHABLE
+      // when it is the cold branch's own closest point).
+      EXPECT_TRUE(answer.termination == IkTermination::kNotReproducible ||
+                  answer.termination == IkTermination::kUnreachable)
+          << answer.briefReport();
       EXPECT_LT((coldTip(s.system, answer.actuation, s.spec.solver) - answer.tip.position_mm).norm(), 1e-6);
       continue;
     }
@@ -82,6 +85,65 @@ TEST(IkReproducible, WithoutTheCheckTheBranchFollowedMayNotBeTheColdOne) {
   const IkSummary answer = solveIk(s.system, s.start, s.target, s.spec.solver, ik, ws);
   ASSERT_TRUE(answer.converged) << answer.briefReport();
   EXPECT_GT((coldTip(s.system, answer.actuation, s.spec.solver) - s.target.position_mm).norm(), 1.0);
+}
+
+/// The target is reachable (it is the cold tip at the draw's own actuation)
+/// and a cold solve at the answer reproduces it, from a fresh workspace.
+void expectReproducedOnTarget(const IkScenario& s, const IkSummary& answer, const IkOptions& ik) {
+  ASSERT_TRUE(answer.converged) << answer.briefReport();
+  EXPECT_EQ(answer.termination, IkTermination::kConverged);
+  EXPECT_LE((coldTip(s.system, answer.actuation, s.spec.solver) - s.target.position_mm).norm(),
+            ik.position_tolerance_mm * (1.0 + 1e-9))
+      << answer.briefReport();
+}
+
+/// A run that stops short (UNREACHABLE on its branch) is followed by the
+/// cold chain too, as a converged one always was: on draw 3 the first run
+/// ends 30 mm off on a branch the cold solve there does not give; before,
+/// the search ended with that point's cold tip, 73 mm from the target. The
+/// chain from that cold equilibrium reaches the target (no jumps needed).
+TEST(IkReproducible, TheChainGoesOnFromARunThatStopsShort) {
+  const IkScenario s = shortAndLowStart(3);
+  Workspace ws(s.system);
+  IkOptions ik;
+  ik.branch_jumps = 0;
+  expectReproducedOnTarget(s, solveIk(s.system, s.start, s.target, s.spec.solver, ik, ws), ik);
+}
+
+/// A run's end that is not an answer is checked along the documented path
+/// only (a closest point needs no fallbacks): on draw 1 no strategy finds an
+/// equilibrium at the first run's end, and the full cold solve there cost
+/// 51257 of the search's 55951 sweeps before (60 ms). Now 6701; the closest
+/// point returned is still one a cold solve reproduces.
+TEST(IkReproducible, ARunsEndThatIsNoAnswerCostsNoFallbacks) {
+  const IkScenario s = shortAndLowStart(1);
+  Workspace ws(s.system);
+  IkOptions ik;
+  ik.branch_jumps = 0;
+  const IkSummary answer = solveIk(s.system, s.start, s.target, s.spec.solver, ik, ws);
+  ASSERT_FALSE(answer.converged) << answer.briefReport();
+  EXPECT_EQ(answer.termination, IkTermination::kNotReproducible) << answer.briefReport();
+  EXPECT_LT((coldTip(s.system, answer.actuation, s.spec.solver) - answer.tip.position_mm).norm(), 1e-6);
+  EXPECT_LT(answer.sweeps, 20000) << answer.briefReport();
+}
+
+/// Draws 19 and 35: every run on the start's branch and on the cold branches
+/// at the runs' ends stays 146-181 mm from the target (the start's cold
+/// equilibrium itself is the closest confirmed point); the run that may jump
+/// where its branch ends (IkOptions::branch_jumps) reaches it.
+TEST(IkReproducible, ARunThatMayJumpReachesWhatTheStartsBranchCannot) {
+  for (const int draw : {19, 35}) {
+    SCOPED_TRACE("revolute draw " + std::to_string(draw));
+    const IkScenario s = shortAndLowStart(draw);
+    IkOptions without;
+    without.branch_jumps = 0;
+    Workspace ws(s.system);
+    const IkSummary stuck = solveIk(s.system, s.start, s.target, s.spec.solver, without, ws);
+    EXPECT_FALSE(stuck.converged) << stuck.briefReport();
+    EXPECT_GT(stuck.position_error_mm, 100.0) << stuck.briefReport();
+    const IkOptions ik;
+    expectReproducedOnTarget(s, solveIk(s.system, s.start, s.target, s.spec.solver, ik, ws), ik);
+  }
 }
 
 /// The time limit: SolveOptions::deadline stops the IK's solves (the CLI's
