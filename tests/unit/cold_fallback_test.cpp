@@ -247,7 +247,7 @@ TEST(ColdFallback, TheLineFromANearbyStartAnswersAtAnInsertionLimit) {
 /// through folds turns back below t = 0 and crawls (steps of 0.002-0.01
 /// over hundreds of steps) until the step budget; the answer comes from an
 /// LM restart after it. Stopped at the crawl, the same equilibrium costs
-/// 33829 sweeps instead of 76424 (58 ms of the IK study's worst draw).
+/// 30931 sweeps instead of 76424 (58 ms of the IK study's worst draw).
 TEST(ColdFallback, AFoldPathThatCrawlsGivesUpAndTheAnswerStays) {
   const CaseSpec spec = study::drawCase(DrawKind::kRevolute, 7, 33);
   const System system = System::build(spec);
