@@ -486,6 +486,67 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   finish(termination);
 }
 
+/// Where a run ends in a failure of its own (UNREACHABLE, MAX_ITERATIONS,
+/// START_NOT_CONVERGED: typically a minimum on a limit, the start's basin
+/// holds no solution), runs from the seeds nearest the target whose fixed
+/// inputs match the start's, each warm from the seed's own state; `out`
+/// becomes the best answer (its counts the sum). Returns whether ws holds
+/// the solve at out.actuation (false when no restart ran: unknown).
+bool warmSeedRestarts(const IkProblem& P, const std::vector<Actuation>& q0, const std::vector<IkSeed>& seeds,
+                      Workspace& ws, IkSummary& out) {
+  const IkOptions& ik = P.ik;
+  if (out.converged || ik.max_restarts <= 0 ||
+      !(out.termination == IkTermination::kUnreachable || out.termination == IkTermination::kMaxIterations ||
+        out.termination == IkTermination::kStartNotConverged))
+    return false;
+  auto weightedError = [&](const PoseResult& pose) { return P.errorOf(pose).norm(); };
+  std::vector<std::pair<double, const IkSeed*>> candidates;
+  for (const IkSeed& seed : seeds) {
+    if (seed.actuation.size() != q0.size()) continue;
+    bool compatible = true;
+    for (const ActuationRef& ref : allActuations(P.system)) {
+      if (std::find(P.free.begin(), P.free.end(), ref) != P.free.end()) continue;
+      const Range r = actuationLimit(P.system, ref);
+      compatible = compatible && std::abs(actuationValue(seed.actuation, ref) - actuationValue(q0, ref)) <=
+                                     1e-12 * (1.0 + std::abs(r.hi) + std::abs(r.lo));
+    }
+    if (compatible && withinLimits(P.system, seed.actuation))
+      candidates.emplace_back(weightedError(seed.tip), &seed);
+  }
+  const size_t tries = std::min<size_t>(candidates.size(), ik.max_restarts);
+  std::partial_sort(candidates.begin(), candidates.begin() + tries, candidates.end(),
+                    [](const auto& a, const auto& b) { return a.first < b.first; });
+  IkSummary best = out;
+  double best_error =
+      out.termination == IkTermination::kStartNotConverged ? INFINITY : weightedError(out.tip);
+  bool ws_at_best = false;
+  for (size_t k = 0; k < tries && !best.converged; ++k) {
+    IkSummary run;
+    ++best.restarts;
+    localIk(P, candidates[k].second->actuation, &candidates[k].second->state, ik.max_iterations, ws, run);
+    best.iterations += run.iterations;
+    best.solves += run.solves;
+    best.failed_solves += run.failed_solves;
+    best.jacobians += run.jacobians;
+    best.sweeps += run.sweeps;
+    best.predicted_rejected += run.predicted_rejected;
+    ws_at_best = false;
+    if (run.termination == IkTermination::kCancelled) break;
+    if (run.termination != IkTermination::kStartNotConverged &&
+        (run.converged || weightedError(run.tip) < best_error)) {
+      best_error = weightedError(run.tip);
+      const IkSummary counts = best;
+      best = std::move(run);
+      best.iterations = counts.iterations, best.solves = counts.solves, best.restarts = counts.restarts;
+      best.failed_solves = counts.failed_solves, best.jacobians = counts.jacobians;
+      best.sweeps = counts.sweeps, best.predicted_rejected = counts.predicted_rejected;
+      ws_at_best = true;
+    }
+  }
+  out = std::move(best);
+  return ws_at_best;
+}
+
 /// The cold solve at s.actuation (what `ccr solve` and the Solve RPC answer
 /// there) in place of the answer's own equilibrium: its tip, errors and
 /// state. Returns whether that tip is on the target; ws holds the solve.
@@ -576,7 +637,7 @@ void timeLimitAnswer(const IkProblem& P, Workspace& ws, IkSummary& out, const Ik
 }
 
 void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Workspace& ws, IkSummary& out,
-                        const IkSummary& cold_start) {
+                        const IkSummary& cold_start, std::vector<IkSeed>& own_seeds) {
   auto addCounts = [](IkSummary& to, const IkSummary& from) {
     to.iterations += from.iterations;
     to.solves += from.solves;
@@ -688,12 +749,17 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
                           : IkTermination::kNotReproducible);
     return RunOutcome::kNotReproduced;
   };
-  // The cold branch where the run ended: runs warm from its cold equilibrium.
-  for (int k = 0; k < kColdChainRuns && !cancelled && std::isfinite(candidate.position_error_mm); ++k) {
-    IkSummary run;
-    if (runThenCheckCold(candidate, run, 0) != RunOutcome::kNotReproduced) break;
-    candidate = run;
-  }
+  // Runs warm from a cold equilibrium (`from`, checked), each from the cold
+  // answer where the one before ended, up to kColdChainRuns.
+  auto followColdChain = [&](IkSummary from) {
+    for (int k = 0; k < kColdChainRuns && !cancelled && std::isfinite(from.position_error_mm); ++k) {
+      IkSummary run;
+      if (runThenCheckCold(from, run, 0) != RunOutcome::kNotReproduced) break;
+      from = std::move(run);
+    }
+  };
+  // The cold branch where the run ended.
+  followColdChain(candidate);
   // Then a run from the start's cold equilibrium that may jump where its
   // branch ends (localIk's branch_jumps): on the IK study's far starts the
   // start's branch often cannot reach a target that the cold solve at another
@@ -705,11 +771,54 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
     IkSummary run;
     runThenCheckCold(cold_start, run, P.ik.branch_jumps);
   }
-  if (!best.converged && !cancelled && P.ik.seeds && P.ik.max_restarts > 0) {
+  // The seeds: the caller's, or (IkOptions::seed_samples_on_failure) a grid
+  // over the free inputs built only now, when the runs above found nothing:
+  // it costs hundreds of solves (about 3 s on the revolute draws of the IK
+  // study, where the chain or the jumping run answers in 3-10 ms).
+  const std::vector<IkSeed>* seeds = P.ik.seeds;
+  if (!best.converged && !cancelled && !seeds && P.ik.seed_samples_on_failure > 0 && P.ik.max_restarts > 0 &&
+      !P.free.empty()) {
+    own_seeds =
+        buildIkSeeds(P.system, P.options, P.ik.seed_samples_on_failure, P.ik.tip_robot, ws, P.free, &q0);
+    seeds = &own_seeds;
+    if (stopped(P.options)) cancelled = true;  // the grid was cut short: no restarts
+  }
+  // Runs from the seeds' own states where the first run failed by itself (as
+  // without verify_cold), their best answer checked cold and the chain from
+  // there.
+  if (!best.converged && !cancelled && seeds) {
+    IkSummary restarted = out;
+    restarted.iterations = restarted.solves = restarted.failed_solves = restarted.jacobians = 0;
+    restarted.sweeps = restarted.predicted_rejected = restarted.restarts = 0;
+    warmSeedRestarts(P, q0, *seeds, ws, restarted);
+    addCounts(counts, restarted);
+    counts.restarts += restarted.restarts;
+    if (restarted.termination == IkTermination::kCancelled) {
+      cancelled = true;
+    } else if (restarted.restarts > 0 && !sameActuation(restarted.actuation, out.actuation)) {
+      const IkSummary warm_end = restarted;
+      restarted.solves = restarted.sweeps = 0;
+      const bool reproduced = coldAnswer(P, ws, restarted, /*documented_only=*/!warm_end.converged);
+      counts.solves += restarted.solves;
+      counts.sweeps += restarted.sweeps;
+      if (reproduced) {
+        best = restarted;
+        best.converged = true;
+        best.termination = IkTermination::kConverged;
+      } else {
+        keepIfCloser(restarted, !warm_end.converged && onItsOwnEquilibrium(restarted, warm_end)
+                                    ? warm_end.termination
+                                    : IkTermination::kNotReproducible);
+        if (!std::isfinite(restarted.position_error_mm) && stopped(P.options)) cancelled = true;
+        followColdChain(restarted);
+      }
+    }
+  }
+  if (!best.converged && !cancelled && seeds && P.ik.max_restarts > 0) {
     // Restarts from cold equilibria at the seeds nearest the target: runs
     // that start on a branch a cold solve gives.
     std::vector<std::pair<double, const IkSeed*>> nearest;
-    for (const IkSeed& seed : *P.ik.seeds)
+    for (const IkSeed& seed : *seeds)
       if (seed.actuation.size() == q0.size() && withinLimits(P.system, seed.actuation))
         nearest.emplace_back(P.errorOf(seed.tip).norm(), &seed);
     const size_t tries = std::min<size_t>(nearest.size(), P.ik.max_restarts);
@@ -876,70 +985,25 @@ IkSummary solveIk(const System& system, const std::vector<Actuation>& q_start, c
   const std::vector<Actuation> q0 = clampToLimits(system, q_start);
   localIk(P, q0, warm, ik.max_iterations, ws, out, &cold_start);
   std::vector<IkSeed> own_seeds;
-  const std::vector<IkSeed>* seeds = ik.seeds;
+  // With verify_cold the restarts start from the seeds' cold equilibria, in
+  // reproducibleAnswer, after its cheaper searches; without, from the seeds'
+  // own states here.
+  const std::vector<IkSeed>* seeds = ik.verify_cold ? nullptr : ik.seeds;
   const bool failed = !out.converged && out.termination != IkTermination::kCancelled;
   bool ws_at_out = true;  // does ws still hold the solve at out.actuation?
-  if (failed && !seeds && ik.seed_samples_on_failure > 0 && ik.max_restarts > 0 && m > 0) {
+  if (failed && !ik.verify_cold && !seeds && ik.seed_samples_on_failure > 0 && ik.max_restarts > 0 && m > 0) {
     own_seeds = buildIkSeeds(system, options, ik.seed_samples_on_failure, ik.tip_robot, ws, P.free, &q0);
     seeds = &own_seeds;
     ws_at_out = false;
   }
-  if (!out.converged && seeds && ik.max_restarts > 0 &&
-      (out.termination == IkTermination::kUnreachable || out.termination == IkTermination::kMaxIterations ||
-       out.termination == IkTermination::kStartNotConverged)) {
-    // The start's basin holds no solution (typically a minimum on a limit):
-    // restart from the seeds nearest the target whose fixed inputs match the
-    // start's, and keep the best answer.
-    auto weightedError = [&](const PoseResult& pose) { return P.errorOf(pose).norm(); };
-    std::vector<std::pair<double, const IkSeed*>> candidates;
-    for (const IkSeed& seed : *seeds) {
-      if (seed.actuation.size() != q0.size()) continue;
-      bool compatible = true;
-      for (const ActuationRef& ref : allActuations(system)) {
-        if (std::find(P.free.begin(), P.free.end(), ref) != P.free.end()) continue;
-        const Range r = actuationLimit(system, ref);
-        compatible = compatible && std::abs(actuationValue(seed.actuation, ref) - actuationValue(q0, ref)) <=
-                                       1e-12 * (1.0 + std::abs(r.hi) + std::abs(r.lo));
-      }
-      if (compatible && withinLimits(system, seed.actuation))
-        candidates.emplace_back(weightedError(seed.tip), &seed);
-    }
-    const size_t tries = std::min<size_t>(candidates.size(), ik.max_restarts);
-    std::partial_sort(candidates.begin(), candidates.begin() + tries, candidates.end(),
-                      [](const auto& a, const auto& b) { return a.first < b.first; });
-    IkSummary best = out;
-    double best_error =
-        out.termination == IkTermination::kStartNotConverged ? INFINITY : weightedError(out.tip);
-    bool ws_at_best = ws_at_out;
-    for (size_t k = 0; k < tries && !best.converged; ++k) {
-      IkSummary run;
-      ++best.restarts;
-      localIk(P, candidates[k].second->actuation, &candidates[k].second->state, ik.max_iterations, ws, run);
-      best.iterations += run.iterations;
-      best.solves += run.solves;
-      best.failed_solves += run.failed_solves;
-      best.jacobians += run.jacobians;
-      best.sweeps += run.sweeps;
-      best.predicted_rejected += run.predicted_rejected;
-      ws_at_best = false;
-      if (run.termination == IkTermination::kCancelled) break;
-      if (run.termination != IkTermination::kStartNotConverged &&
-          (run.converged || weightedError(run.tip) < best_error)) {
-        best_error = weightedError(run.tip);
-        const IkSummary counts = best;
-        best = std::move(run);
-        best.iterations = counts.iterations, best.solves = counts.solves, best.restarts = counts.restarts;
-        best.failed_solves = counts.failed_solves, best.jacobians = counts.jacobians;
-        best.sweeps = counts.sweeps, best.predicted_rejected = counts.predicted_rejected;
-        ws_at_best = true;
-      }
-    }
-    out = std::move(best);
-    ws_at_out = ws_at_best;
+  if (seeds && !out.converged) {
+    const int restarts_before = out.restarts;
+    const bool ws_at_restart = warmSeedRestarts(P, q0, *seeds, ws, out);
+    if (out.restarts > restarts_before) ws_at_out = ws_at_restart;
   }
   if (ik.verify_cold) {
     if (out.termination != IkTermination::kCancelled)
-      reproducibleAnswer(P, q0, ws, out, cold_start);
+      reproducibleAnswer(P, q0, ws, out, cold_start, own_seeds);
     else
       timeLimitAnswer(P, ws, out, cold_start);
     ws_at_out = true;

@@ -146,6 +146,31 @@ TEST(IkReproducible, ARunThatMayJumpReachesWhatTheStartsBranchCannot) {
   }
 }
 
+/// The seed grid (IkOptions::seed_samples_on_failure, `ccr ik`'s 729) is
+/// built only when the cheaper searches found nothing: on draw 19 the
+/// jumping run answers, and the answer is the one without seeds, bit for
+/// bit. Before, the grid was built as soon as the first run failed, and that
+/// search ended NOT_REPRODUCIBLE 181 mm from the target after 3.2 s (186
+/// iterations); now 59 iterations, 8 ms.
+TEST(IkReproducible, SeedsAreBuiltOnlyWhenTheCheaperSearchesFail) {
+  if (test::sanitizerBuild())
+    GTEST_SKIP() << "Release only (the old order's grid: minutes under the sanitizers)";
+  const IkScenario s = shortAndLowStart(19);
+  Workspace ws(s.system);
+  const IkOptions without_seeds;
+  const IkSummary plain = solveIk(s.system, s.start, s.target, s.spec.solver, without_seeds, ws);
+  IkOptions with_seeds;
+  with_seeds.seed_samples_on_failure = 729;
+  const IkSummary seeded = solveIk(s.system, s.start, s.target, s.spec.solver, with_seeds, ws);
+  expectReproducedOnTarget(s, seeded, with_seeds);
+  EXPECT_EQ(seeded.restarts, 0) << seeded.briefReport();
+  EXPECT_EQ(seeded.iterations, plain.iterations) << seeded.briefReport();
+  for (size_t i = 0; i < plain.actuation.size(); ++i) {
+    EXPECT_EQ(seeded.actuation[i].insertion_mm, plain.actuation[i].insertion_mm);
+    EXPECT_EQ(seeded.actuation[i].curvature_per_mm, plain.actuation[i].curvature_per_mm);
+  }
+}
+
 /// The time limit: SolveOptions::deadline stops the IK's solves (the CLI's
 /// --time-limit-ms, the RPC deadline on the server).
 TEST(IkReproducible, ADeadlineStopsTheSearch) {
