@@ -24,6 +24,7 @@
 int main(int argc, char** argv) {
   using ccr::study::DrawKind;
   int draws = 40, only_draw = -1;
+  long long seed_samples = 0;
   unsigned seed = 7;
   std::vector<DrawKind> kinds;
   const DrawKind all[] = {DrawKind::kPaperWeld, DrawKind::kRevolute, DrawKind::kWeldInterior,
@@ -33,6 +34,8 @@ int main(int argc, char** argv) {
       draws = std::atoi(argv[++i]);
     } else if (!std::strcmp(argv[i], "--draw") && i + 1 < argc) {
       only_draw = std::atoi(argv[++i]);
+    } else if (!std::strcmp(argv[i], "--seeds") && i + 1 < argc) {
+      seed_samples = std::atoll(argv[++i]);
     } else if (!std::strcmp(argv[i], "--seed") && i + 1 < argc) {
       seed = static_cast<unsigned>(std::strtoul(argv[++i], nullptr, 10));
     } else if (!std::strcmp(argv[i], "--kind") && i + 1 < argc) {
@@ -41,7 +44,8 @@ int main(int argc, char** argv) {
         if (v == "all" || v == ccr::study::drawKindName(k)) kinds.push_back(k);
       if (kinds.empty()) return 2;
     } else {
-      std::fprintf(stderr, "usage: %s [--kind K|all] [--draws N] [--seed S] [--draw D]\n", argv[0]);
+      std::fprintf(stderr, "usage: %s [--kind K|all] [--draws N] [--seed S] [--draw D] [--seeds N]\n",
+                   argv[0]);
       return 2;
     }
   }
@@ -63,7 +67,8 @@ int main(int argc, char** argv) {
       ccr::IkTarget target;
       target.position_mm = ccr::tipPose(system, ws, 0).position_mm;
       const std::vector<ccr::Actuation> start = ccr::study::farIkStart(q);
-      const ccr::IkOptions ik;
+      ccr::IkOptions ik;
+      ik.seed_samples_on_failure = seed_samples;
       ccr::Workspace ik_ws(system);
       const auto t0 = std::chrono::steady_clock::now();
       const ccr::IkSummary s = ccr::solveIk(system, start, target, spec.solver, ik, ik_ws);
