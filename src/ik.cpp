@@ -486,6 +486,17 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   finish(termination);
 }
 
+/// Adds a run's work (iterations, solves, failed solves, Jacobians, sweeps,
+/// rejected predictions) to `to`.
+void addWork(IkSummary& to, const IkSummary& from) {
+  to.iterations += from.iterations;
+  to.solves += from.solves;
+  to.failed_solves += from.failed_solves;
+  to.jacobians += from.jacobians;
+  to.sweeps += from.sweeps;
+  to.predicted_rejected += from.predicted_rejected;
+}
+
 /// Where a run ends in a failure of its own (UNREACHABLE, MAX_ITERATIONS,
 /// START_NOT_CONVERGED: typically a minimum on a limit, the start's basin
 /// holds no solution), runs from the seeds nearest the target whose fixed
@@ -524,12 +535,7 @@ bool warmSeedRestarts(const IkProblem& P, const std::vector<Actuation>& q0, cons
     IkSummary run;
     ++best.restarts;
     localIk(P, candidates[k].second->actuation, &candidates[k].second->state, ik.max_iterations, ws, run);
-    best.iterations += run.iterations;
-    best.solves += run.solves;
-    best.failed_solves += run.failed_solves;
-    best.jacobians += run.jacobians;
-    best.sweeps += run.sweeps;
-    best.predicted_rejected += run.predicted_rejected;
+    addWork(best, run);
     ws_at_best = false;
     if (run.termination == IkTermination::kCancelled) break;
     if (run.termination != IkTermination::kStartNotConverged &&
@@ -638,14 +644,6 @@ void timeLimitAnswer(const IkProblem& P, Workspace& ws, IkSummary& out, const Ik
 
 void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Workspace& ws, IkSummary& out,
                         const IkSummary& cold_start, std::vector<IkSeed>& own_seeds) {
-  auto addCounts = [](IkSummary& to, const IkSummary& from) {
-    to.iterations += from.iterations;
-    to.solves += from.solves;
-    to.failed_solves += from.failed_solves;
-    to.jacobians += from.jacobians;
-    to.sweeps += from.sweeps;
-    to.predicted_rejected += from.predicted_rejected;
-  };
   IkSummary counts = out;  // the work so far; answers come and go
   IkSummary best;          // the closest point a cold solve confirmed
   best.position_error_mm = INFINITY;
@@ -716,7 +714,7 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
   enum class RunOutcome { kAccepted, kCancelled, kNotReproduced, kStuck };
   auto runThenCheckCold = [&](const IkSummary& cold, IkSummary& run, int branch_jumps) {
     localIk(P, cold.actuation, &cold.state, P.ik.max_iterations, ws, run, nullptr, branch_jumps);
-    addCounts(counts, run);
+    addWork(counts, run);
     if (run.termination == IkTermination::kCancelled) {
       cancelled = true;
       return RunOutcome::kCancelled;
@@ -791,7 +789,7 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
     restarted.iterations = restarted.solves = restarted.failed_solves = restarted.jacobians = 0;
     restarted.sweeps = restarted.predicted_rejected = restarted.restarts = 0;
     warmSeedRestarts(P, q0, *seeds, ws, restarted);
-    addCounts(counts, restarted);
+    addWork(counts, restarted);
     counts.restarts += restarted.restarts;
     if (restarted.termination == IkTermination::kCancelled) {
       cancelled = true;
