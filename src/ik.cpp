@@ -118,11 +118,16 @@ constexpr double kMaxTrustRadius = 0.35;
 /// Everything a local run needs, fixed for one solveIk call.
 struct IkProblem {
   IkProblem(const System& s, const SolveOptions& o, const IkOptions& i, const IkTarget& t)
-      : system(s), options(o), ik(i), target(t) {}
+      : system(s), options(o), ik(i), target(t), documented_only(o) {
+    documented_only.cold_fallbacks = false;
+  }
   const System& system;
   const SolveOptions& options;
   const IkOptions& ik;
   const IkTarget& target;
+  /// `options` for cold solves along the documented path only
+  /// (SolveOptions::cold_fallbacks): `ccr solve`'s answer where it converges.
+  SolveOptions documented_only;
   Mat3 R_target = Mat3::Identity();
   std::vector<ActuationRef> free;  // movable free inputs
   VectorXd range;                  // their limit ranges (the normalisation)
@@ -181,8 +186,6 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   coarse_options.max_step_mm = options.max_step_mm * kCoarseStepCoarsening;
   far_options.tolerance = std::max(options.tolerance, kFarTolerance);
   far_options.max_step_mm = options.max_step_mm * kFarStepCoarsening;
-  SolveOptions documented_only = options;
-  documented_only.cold_fallbacks = false;
   const double length_mm = P.length_mm;
   const double coarse_beyond_mm = std::max(kCoarseErrorFactor * ik.position_tolerance_mm,
                                            kCoarseErrorMargin * kCoarseTolerance * length_mm);
@@ -400,7 +403,7 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
     }
     if (!trial.converged && branch_jumps > 0) {
       --branch_jumps;
-      const SolveSummary cold_trial = run(q_trial, documented_only, nullptr);
+      const SolveSummary cold_trial = run(q_trial, P.documented_only, nullptr);
       if (cold_trial.termination == Termination::kCancelled) {
         termination = IkTermination::kCancelled;
         break;
@@ -497,6 +500,14 @@ void addWork(IkSummary& to, const IkSummary& from) {
   to.predicted_rejected += from.predicted_rejected;
 }
 
+/// Puts the work done so far (`from`'s counts, restarts too) on `to`, the
+/// answer that is kept.
+void copyWork(IkSummary& to, const IkSummary& from) {
+  to.iterations = from.iterations, to.solves = from.solves, to.failed_solves = from.failed_solves;
+  to.jacobians = from.jacobians, to.sweeps = from.sweeps, to.predicted_rejected = from.predicted_rejected;
+  to.restarts = from.restarts;
+}
+
 /// Where a run ends in a failure of its own (UNREACHABLE, MAX_ITERATIONS,
 /// START_NOT_CONVERGED: typically a minimum on a limit, the start's basin
 /// holds no solution), runs from the seeds nearest the target whose fixed
@@ -543,9 +554,7 @@ bool warmSeedRestarts(const IkProblem& P, const std::vector<Actuation>& q0, cons
       best_error = weightedError(run.tip);
       const IkSummary counts = best;
       best = std::move(run);
-      best.iterations = counts.iterations, best.solves = counts.solves, best.restarts = counts.restarts;
-      best.failed_solves = counts.failed_solves, best.jacobians = counts.jacobians;
-      best.sweeps = counts.sweeps, best.predicted_rejected = counts.predicted_rejected;
+      copyWork(best, counts);
       ws_at_best = true;
     }
   }
@@ -562,9 +571,7 @@ bool warmSeedRestarts(const IkProblem& P, const std::vector<Actuation>& q0, cons
 /// instead of costing the fallbacks (55 ms at the end of revolute draw 1's
 /// run, where no strategy finds an equilibrium).
 bool coldAnswer(const IkProblem& P, Workspace& ws, IkSummary& s, bool documented_only = false) {
-  SolveOptions options = P.options;
-  options.cold_fallbacks = !documented_only;
-  const SolveSummary cold = solve(P.system, s.actuation, options, ws);
+  const SolveSummary cold = solve(P.system, s.actuation, documented_only ? P.documented_only : P.options, ws);
   ++s.solves;
   s.sweeps += cold.sweeps;
   if (!cold.converged) {
@@ -673,25 +680,6 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
     }
   }
   bool cancelled = false;  // the time limit (or cancel) came: no more solves
-  // Where the run ended: an answer is checked by the full cold solve there
-  // (what `ccr solve` answers); a closest point by the documented path only
-  // (coldAnswer's documented_only).
-  IkSummary candidate = out;
-  candidate.solves = candidate.sweeps = 0;
-  const bool was_converged = out.converged;
-  const bool reached = coldAnswer(P, ws, candidate, /*documented_only=*/!was_converged);
-  counts.solves += candidate.solves;
-  counts.sweeps += candidate.sweeps;
-  if (reached) {
-    candidate.iterations = counts.iterations, candidate.solves = counts.solves,
-    candidate.sweeps = counts.sweeps;
-    candidate.jacobians = counts.jacobians, candidate.failed_solves = counts.failed_solves;
-    candidate.restarts = counts.restarts, candidate.predicted_rejected = counts.predicted_rejected;
-    candidate.converged = true;  // reproduced as it is (or, not converged, on the target cold)
-    candidate.termination = IkTermination::kConverged;
-    out = candidate;
-    return;
-  }
   // A closest point whose cold solve lands on the run's own equilibrium keeps
   // the run's termination (UNREACHABLE: the cold branch has no closer point
   // nearby); any other confirmed point is NOT_REPRODUCIBLE's closest one.
@@ -699,19 +687,47 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
     return std::isfinite(cold.position_error_mm) &&
            (cold.tip.position_mm - run.tip.position_mm).norm() <= 1e-3;
   };
-  keepIfCloser(candidate, !was_converged && onItsOwnEquilibrium(candidate, out)
-                              ? out.termination
-                              : IkTermination::kNotReproducible);
-  if (!std::isfinite(candidate.position_error_mm) && stopped(P.options)) cancelled = true;
-  // One local IK run from the cold answer `cold` (its equilibrium and
-  // actuation), then the cold check of where it ends: accepted into `best`,
-  // or kept if closer. A run that ends where it started (no step along the
-  // cold branch gets closer) has `cold` as its cold answer: a cold solve
-  // depends on the actuation alone, so it is not solved again, and a
-  // further run from there would repeat this one (kStuck). On revolute
-  // draw 14 of the IK study four such runs each repeated a 35-50 ms cold
-  // solve through the fallbacks at one actuation.
   enum class RunOutcome { kAccepted, kCancelled, kNotReproduced, kStuck };
+  // The cold check of where a run ended, in place of its own equilibrium:
+  // an answer by the full cold solve there (what `ccr solve` answers), a
+  // closest point by the documented path only (coldAnswer's
+  // documented_only). Accepted into `best` when on the target, else kept if
+  // closer.
+  auto checkCold = [&](IkSummary& run) {
+    const IkSummary warm_end = run;
+    run.solves = run.sweeps = 0;
+    const bool reproduced = coldAnswer(P, ws, run, /*documented_only=*/!warm_end.converged);
+    counts.solves += run.solves;
+    counts.sweeps += run.sweeps;
+    if (!std::isfinite(run.position_error_mm) && stopped(P.options)) {
+      cancelled = true;
+      return RunOutcome::kCancelled;
+    }
+    if (reproduced) {
+      best = run;
+      best.converged = true;  // reproduced as it is (or, not converged, on the target cold)
+      best.termination = IkTermination::kConverged;
+      return RunOutcome::kAccepted;
+    }
+    keepIfCloser(run, !warm_end.converged && onItsOwnEquilibrium(run, warm_end)
+                          ? warm_end.termination
+                          : IkTermination::kNotReproducible);
+    return RunOutcome::kNotReproduced;
+  };
+  // Where the first run ended.
+  IkSummary candidate = out;
+  if (checkCold(candidate) == RunOutcome::kAccepted) {
+    copyWork(best, counts);
+    out = std::move(best);
+    return;
+  }
+  // One local IK run from the cold answer `cold` (its equilibrium and
+  // actuation), then checkCold where it ends. A run that ends where it
+  // started (no step along the cold branch gets closer) has `cold` as its
+  // cold answer: a cold solve depends on the actuation alone, so it is not
+  // solved again, and a further run from there would repeat this one
+  // (kStuck). On revolute draw 14 of the IK study four such runs each
+  // repeated a 35-50 ms cold solve through the fallbacks at one actuation.
   auto runThenCheckCold = [&](const IkSummary& cold, IkSummary& run, int branch_jumps) {
     localIk(P, cold.actuation, &cold.state, P.ik.max_iterations, ws, run, nullptr, branch_jumps);
     addWork(counts, run);
@@ -727,25 +743,7 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
       keepIfCloser(run, run.termination);
       return RunOutcome::kStuck;
     }
-    const IkSummary warm_end = run;
-    run.solves = run.sweeps = 0;
-    const bool reproduced = coldAnswer(P, ws, run, /*documented_only=*/!run.converged);
-    counts.solves += run.solves;
-    counts.sweeps += run.sweeps;
-    if (!std::isfinite(run.position_error_mm) && stopped(P.options)) {
-      cancelled = true;
-      return RunOutcome::kCancelled;
-    }
-    if (reproduced) {
-      best = run;
-      best.converged = true;
-      best.termination = IkTermination::kConverged;
-      return RunOutcome::kAccepted;
-    }
-    keepIfCloser(run, !warm_end.converged && onItsOwnEquilibrium(run, warm_end)
-                          ? warm_end.termination
-                          : IkTermination::kNotReproducible);
-    return RunOutcome::kNotReproduced;
+    return checkCold(run);
   };
   // Runs warm from a cold equilibrium (`from`, checked), each from the cold
   // answer where the one before ended, up to kColdChainRuns.
@@ -793,23 +791,9 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
     counts.restarts += restarted.restarts;
     if (restarted.termination == IkTermination::kCancelled) {
       cancelled = true;
-    } else if (restarted.restarts > 0 && !sameActuation(restarted.actuation, out.actuation)) {
-      const IkSummary warm_end = restarted;
-      restarted.solves = restarted.sweeps = 0;
-      const bool reproduced = coldAnswer(P, ws, restarted, /*documented_only=*/!warm_end.converged);
-      counts.solves += restarted.solves;
-      counts.sweeps += restarted.sweeps;
-      if (reproduced) {
-        best = restarted;
-        best.converged = true;
-        best.termination = IkTermination::kConverged;
-      } else {
-        keepIfCloser(restarted, !warm_end.converged && onItsOwnEquilibrium(restarted, warm_end)
-                                    ? warm_end.termination
-                                    : IkTermination::kNotReproducible);
-        if (!std::isfinite(restarted.position_error_mm) && stopped(P.options)) cancelled = true;
-        followColdChain(restarted);
-      }
+    } else if (restarted.restarts > 0 && !sameActuation(restarted.actuation, out.actuation) &&
+               checkCold(restarted) == RunOutcome::kNotReproduced) {
+      followColdChain(restarted);
     }
   }
   if (!best.converged && !cancelled && seeds && P.ik.max_restarts > 0) {
@@ -870,9 +854,7 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
   // Stopped before an answer was confirmed: the closest confirmed point,
   // said to be cut short.
   if (cancelled && !best.converged) best.termination = IkTermination::kCancelled;
-  best.iterations = counts.iterations, best.solves = counts.solves, best.sweeps = counts.sweeps;
-  best.jacobians = counts.jacobians, best.failed_solves = counts.failed_solves;
-  best.restarts = counts.restarts, best.predicted_rejected = counts.predicted_rejected;
+  copyWork(best, counts);
   out = std::move(best);
   // ws holds the last solve made; put it at the answer (whose state is the
   // cold solve's there).
