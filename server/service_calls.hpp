@@ -21,9 +21,18 @@ struct Stopped {
 
 using Clock = std::chrono::steady_clock;
 
+/// A stop this close before the deadline is the deadline's. When a client's
+/// deadline passes, its gRPC cancels the call, and that cancel can reach us
+/// a little before our copy of the deadline (its grpc-timeout counted from
+/// the request's arrival, rounded up in the header, moved between clocks);
+/// a solver that polls right then saw a "cancel" that is the deadline. One of
+/// three stops in ServerTest.AnExpiredDeadlineStopsTheSolveOnTheServer was
+/// counted CANCELLED so in a CI run (50 ms deadlines on loopback).
+constexpr Clock::duration kDeadlineSkew = std::chrono::milliseconds(2);
+
 /// A solve the library stopped: the deadline passed or the client went.
 inline grpc::Status stoppedStatus(Clock::time_point deadline) {
-  if (Clock::now() >= deadline)
+  if (Clock::now() + kDeadlineSkew >= deadline)
     return grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "deadline exceeded; the solve was stopped");
   return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled by the client; the solve was stopped");
 }
