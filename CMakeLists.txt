@@ -17,7 +17,7 @@ option(CCR_BUILD_TESTS "Build the test suite and benchmarks" ON)
 # Benchmarks and the equilibrium study are run by hand, not by ctest: the
 # sanitizer build of deploy/test.sh leaves them out (18 s of its build).
 option(CCR_BUILD_BENCHMARKS "With the tests, also build the benchmarks and the path study" ON)
-# The lane sweeps of the Jacobian (include/ccr/rod_lanes.hpp) are written for
+# The lane sweeps of the Jacobian (src/rod/rod_lanes.hpp) are written for
 # the vector units, in blocks of the vector width the compiler targets
 # (rod.hpp's kVectorDoubles): on AVX-512 cores eight lanes cost 1.3-2.5 single
 # sweeps with -march=native and 4.8 without; on an AVX2 host (2026-12-17)
@@ -71,26 +71,34 @@ target_link_libraries(ccr_proto PUBLIC protobuf::libprotobuf)
 # Generated code is not ours to warn about.
 target_compile_options(ccr_proto PRIVATE -w)
 
-# --- libccr: the model (src/ holds its compiled sources, see README) ---
+# --- libccr: the model. src/ holds its compiled sources and private headers,
+# --- one folder a layer (src/README.md): numerics and model description at the
+# --- bottom, then the rod kernels, the solver, IK and the reachable set ---
 add_library(ccr_model STATIC
-  src/options.cpp
-  src/system.cpp
-  src/solver.cpp src/solver_evaluate.cpp src/solver_loads.cpp src/solver_corrector.cpp src/solver_path.cpp src/solver_branch.cpp src/solver_fallbacks.cpp
-  src/eigenvalues.cpp
-  src/validate.cpp
-  src/actuation.cpp src/ik.cpp src/ik_object.cpp src/workspace.cpp src/svg.cpp src/report.cpp)
+  src/model/options.cpp src/model/system.cpp src/model/validate.cpp src/model/actuation.cpp
+  src/numerics/eigenvalues.cpp
+  src/solver/solver.cpp src/solver/solver_evaluate.cpp src/solver/solver_loads.cpp src/solver/solver_corrector.cpp
+  src/solver/solver_path.cpp src/solver/solver_branch.cpp src/solver/solver_fallbacks.cpp
+  src/ik/ik.cpp src/ik/ik_object.cpp
+  src/reachable_set/workspace.cpp)
 target_include_directories(ccr_model PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                                      PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(ccr_model PUBLIC Eigen3::Eigen)
 
 # --- case I/O: JSON (protobuf JSON mapping) <-> CaseSpec / Solution ---
-add_library(ccr_io STATIC src/case_io.cpp src/json_scan.cpp)
-target_include_directories(ccr_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+add_library(ccr_io STATIC src/io/case_io.cpp src/io/json_scan.cpp)
+target_include_directories(ccr_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
+                                  PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(ccr_io PUBLIC ccr_model ccr_proto)
+
+# --- the paper report and SVG plots: output of the command line, not model ---
+add_library(ccr_report STATIC src/report/report.cpp src/report/svg.cpp)
+target_include_directories(ccr_report PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(ccr_report PUBLIC ccr_model)
 
 # --- the ccr command line ---
 add_executable(ccr client/ccr_main.cpp)
-target_link_libraries(ccr PRIVATE ccr_io ccr_model)
+target_link_libraries(ccr PRIVATE ccr_report ccr_io ccr_model)
 
 # --- the DDS types (idl/): Cyclone DDS, found here so that server/, client/
 # --- and tests/ all see its imported targets ---

@@ -18,9 +18,9 @@
 #include <thread>
 
 #include "ccr/system.hpp"
-#include "dds_convert.hpp"
+#include "ccr_dds/dds_convert.hpp"
+#include "ccr_dds/dds_topics.hpp"
 #include "dds_tool.hpp"
-#include "dds_topics.hpp"
 
 namespace {
 

@@ -40,9 +40,9 @@
 
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
-#include "dds_convert.hpp"
+#include "ccr_dds/dds_convert.hpp"
+#include "ccr_dds/dds_topics.hpp"
 #include "dds_tool.hpp"
-#include "dds_topics.hpp"
 
 namespace {
 

@@ -2,8 +2,8 @@
 
 #include <iostream>
 
-#include "dds_convert.hpp"
-#include "dds_topics.hpp"
+#include "ccr_dds/dds_convert.hpp"
+#include "ccr_dds/dds_topics.hpp"
 
 namespace ccr::cli {
 namespace {

@@ -14,3 +14,10 @@ target_link_libraries(ccr_dds_types PRIVATE ccr_dds_idl ccr_ros2_idl PUBLIC Cycl
 target_include_directories(ccr_dds_types PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
 # Generated code is not ours to warn about.
 target_compile_options(ccr_dds_types PRIVATE -w)
+
+# --- ccr_dds (idl/ccr_dds/): the RAII wrappers of Cyclone's C API, the topic
+# --- names with their QoS and the sample conversions that ccrd's bridge, the
+# --- DDS tools of client/ and the tests share ---
+add_library(ccr_dds STATIC ccr_dds/dds_convert.cpp)
+target_include_directories(ccr_dds PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(ccr_dds PUBLIC ccr_dds_types ccr_io ccr_model)

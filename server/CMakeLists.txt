@@ -32,10 +32,10 @@ add_custom_command(
   COMMENT "protoc grpc/health/v1/health.proto")
 add_custom_command(
   OUTPUT ${CCR_GEN_DIR}/ccrd/config.pb.cc ${CCR_GEN_DIR}/ccrd/config.pb.h
-  COMMAND protobuf::protoc --cpp_out=${CCR_GEN_DIR}/ccrd -I ${CMAKE_CURRENT_SOURCE_DIR}
-          ${CMAKE_CURRENT_SOURCE_DIR}/config.proto
-  DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/config.proto
-  COMMENT "protoc server/config.proto")
+  COMMAND protobuf::protoc --cpp_out=${CCR_GEN_DIR}/ccrd -I ${CMAKE_CURRENT_SOURCE_DIR}/config
+          ${CMAKE_CURRENT_SOURCE_DIR}/config/config.proto
+  DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/config/config.proto
+  COMMENT "protoc server/config/config.proto")
 add_library(ccr_grpc_proto STATIC
   ${CCR_GEN_DIR}/ccr/v1/ccr.grpc.pb.cc
   ${CCR_GEN_DIR}/grpc/health/v1/health.pb.cc
@@ -45,7 +45,7 @@ target_link_libraries(ccr_grpc_proto PUBLIC ccr_proto gRPC::grpc++)
 target_compile_options(ccr_grpc_proto PRIVATE -w)
 
 # --- the warm-start cache: no gRPC, unit-tested on its own ---
-add_library(ccr_warm_cache STATIC warm_cache.cpp)
+add_library(ccr_warm_cache STATIC cache/warm_cache.cpp)
 target_include_directories(ccr_warm_cache PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(ccr_warm_cache PUBLIC ccr_model)
 
@@ -53,13 +53,7 @@ target_link_libraries(ccr_warm_cache PUBLIC ccr_model)
 set(CCR_DEFAULT_SYSTEM_JSON ${PROJECT_SOURCE_DIR}/tests/data/paper-supportive.json)
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CCR_DEFAULT_SYSTEM_JSON})
 file(READ ${CCR_DEFAULT_SYSTEM_JSON} CCR_DEFAULT_SYSTEM_TEXT)
-configure_file(default_system.cpp.in ${CCR_GEN_DIR}/ccrd/default_system.cpp @ONLY)
-
-# --- DDS (Cyclone, idl/): the RAII wrappers, topics and sample conversions
-# --- that ccrd's bridge, the DDS tools and the tests share ---
-add_library(ccr_dds STATIC dds_convert.cpp)
-target_include_directories(ccr_dds PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(ccr_dds PUBLIC ccr_dds_types ccr_io ccr_model)
+configure_file(config/default_system.cpp.in ${CCR_GEN_DIR}/ccrd/default_system.cpp @ONLY)
 
 # --- the web view (issue 17, ccrd --http): client/web/ and three.js as
 # --- client/web/package-lock.json pins it (deploy/install-deps.sh runs npm ci
@@ -108,7 +102,7 @@ foreach(entry IN LISTS CCR_WEB_ASSETS)
   string(APPEND CCR_WEB_TABLE "${line}")
   math(EXPR sym_index "${sym_index} + 1")
 endforeach()
-configure_file(web_assets.cpp.in ${CCR_GEN_DIR}/ccrd/web_assets.cpp @ONLY)
+configure_file(web/web_assets.cpp.in ${CCR_GEN_DIR}/ccrd/web_assets.cpp @ONLY)
 # .incbin is invisible to the compiler's dependency scan: name the files.
 set_source_files_properties(${CCR_GEN_DIR}/ccrd/web_assets.cpp PROPERTIES OBJECT_DEPENDS "${CCR_WEB_FILES}")
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/client/web/package-lock.json)
@@ -116,17 +110,17 @@ set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_
 # --- the service, everything but main() (the tests reuse none of it: they
 # --- start the real ccrd) ---
 add_library(ccrd_core STATIC
-  config.cpp
-  systems.cpp
-  engine.cpp
-  metrics.cpp
-  service.cpp
-  service_analysis.cpp
-  dds_bridge.cpp
-  dds_igtl.cpp
-  web_live.cpp
-  web_protocol.cpp
-  web_server.cpp
+  config/config.cpp
+  engine/systems.cpp
+  engine/engine.cpp
+  rpc/metrics.cpp
+  rpc/service.cpp
+  rpc/service_analysis.cpp
+  dds/dds_bridge.cpp
+  dds/dds_igtl.cpp
+  web/web_live.cpp
+  web/web_protocol.cpp
+  web/web_server.cpp
   ${CCR_GEN_DIR}/ccrd/web_assets.cpp
   ${CCR_GEN_DIR}/ccrd/config.pb.cc
   ${CCR_GEN_DIR}/ccrd/default_system.cpp)
@@ -134,8 +128,8 @@ add_library(ccrd_core STATIC
 # (Boost.Beast for the web side, gRPC for the service): on the 2-core CI host
 # each file alone spends most of its 20-65 s in those headers.
 set_target_properties(ccrd_core PROPERTIES UNITY_BUILD ON UNITY_BUILD_MODE GROUP)
-set_source_files_properties(web_live.cpp web_protocol.cpp web_server.cpp PROPERTIES UNITY_GROUP web)
-set_source_files_properties(service.cpp service_analysis.cpp PROPERTIES UNITY_GROUP grpc_service)
+set_source_files_properties(web/web_live.cpp web/web_protocol.cpp web/web_server.cpp PROPERTIES UNITY_GROUP web)
+set_source_files_properties(rpc/service.cpp rpc/service_analysis.cpp PROPERTIES UNITY_GROUP grpc_service)
 target_include_directories(ccrd_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CCR_GEN_DIR}/ccrd)
 # json_scan.hpp (the config file gets the case files' first look) is private to the library.
 target_include_directories(ccrd_core PRIVATE ${PROJECT_SOURCE_DIR}/src)

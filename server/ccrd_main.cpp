@@ -23,16 +23,16 @@
 #include <sstream>
 #include <thread>
 
+#include "cache/warm_cache.hpp"
 #include "ccr/case_io.hpp"
-#include "config.hpp"
-#include "dds_bridge.hpp"
-#include "dds_entities.hpp"
-#include "engine.hpp"
-#include "metrics.hpp"
-#include "service.hpp"
-#include "systems.hpp"
-#include "warm_cache.hpp"
-#include "web_server.hpp"
+#include "ccr_dds/dds_entities.hpp"
+#include "config/config.hpp"
+#include "dds/dds_bridge.hpp"
+#include "engine/engine.hpp"
+#include "engine/systems.hpp"
+#include "rpc/metrics.hpp"
+#include "rpc/service.hpp"
+#include "web/web_server.hpp"
 
 namespace ccr::server {
 extern const char* const kDefaultSystemJson;

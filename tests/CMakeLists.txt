@@ -27,7 +27,7 @@ ccr_unoptimised_under_sanitizers(ccr_unit_tests)
 set_target_properties(ccr_unit_tests PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 4)
 target_include_directories(ccr_unit_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/src)
 # ccr_warm_cache: ccrd's warm-start cache has no gRPC and is unit-tested here.
-target_link_libraries(ccr_unit_tests PRIVATE ccr_test_reference ccr_io ccr_model ccr_warm_cache GTest::gtest_main
+target_link_libraries(ccr_unit_tests PRIVATE ccr_test_reference ccr_report ccr_io ccr_model ccr_warm_cache GTest::gtest_main
                                              Threads::Threads)
 target_compile_definitions(ccr_unit_tests PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
 gtest_discover_tests(ccr_unit_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
@@ -81,7 +81,9 @@ if(CCR_BUILD_BENCHMARKS)
   file(GLOB CCR_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench/*.cpp)
   if(benchmark_FOUND AND CCR_BENCH_SOURCES)
     add_executable(ccr_benchmarks ${CCR_BENCH_SOURCES})
-    target_link_libraries(ccr_benchmarks PRIVATE ccr_io ccr_model benchmark::benchmark)
+    target_link_libraries(ccr_benchmarks PRIVATE ccr_report ccr_io ccr_model benchmark::benchmark)
+    # The rod kernels are private to the model library (src/rod/): benchmarked here directly.
+    target_include_directories(ccr_benchmarks PRIVATE ${PROJECT_SOURCE_DIR}/src)
     target_compile_definitions(ccr_benchmarks PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
   endif()
 

@@ -1,7 +1,7 @@
 // ccrd's web view (issue 17): the live shapes of the DDS bridge, the tracker
 // against the model, slider solves and a workspace, drawn with three.js.
 // Everything comes from the ccrd that served this page, over its WebSocket
-// /ws (server/web_protocol.hpp lists the messages). window.ccrScene holds what
+// /ws (server/web/web_protocol.hpp lists the messages). window.ccrScene holds what
 // the scene shows, read from the drawn objects themselves (tests read it).
 // World frame and units as ccr's: millimetres, radians; z is the insertion
 // direction of a robot whose base has identity orientation.

@@ -4,9 +4,9 @@
 
 #include "ccr/case_io.hpp"
 #include "ccr/jacobian.hpp"
-#include "ccr/rod.hpp"
-#include "ccr/rod_tangent.hpp"
 #include "ccr/solver.hpp"
+#include "rod/rod.hpp"
+#include "rod/rod_tangent.hpp"
 
 namespace {
 

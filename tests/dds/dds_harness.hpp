@@ -12,8 +12,8 @@
 #include <mutex>
 
 #include "../integration/server_harness.hpp"
-#include "dds_convert.hpp"
-#include "dds_topics.hpp"
+#include "ccr_dds/dds_convert.hpp"
+#include "ccr_dds/dds_topics.hpp"
 
 namespace ccr::test {
 

@@ -4,9 +4,9 @@
 # compile just those sources (with the fuzzer's coverage and ASan+UBSan, set
 # for the whole build by the top-level CMakeLists.txt).
 add_library(ccr_fuzz_model STATIC
-  ${PROJECT_SOURCE_DIR}/src/case_io.cpp ${PROJECT_SOURCE_DIR}/src/json_scan.cpp
-  ${PROJECT_SOURCE_DIR}/src/validate.cpp ${PROJECT_SOURCE_DIR}/src/system.cpp
-  ${PROJECT_SOURCE_DIR}/src/options.cpp ${PROJECT_SOURCE_DIR}/src/actuation.cpp)
+  ${PROJECT_SOURCE_DIR}/src/io/case_io.cpp ${PROJECT_SOURCE_DIR}/src/io/json_scan.cpp
+  ${PROJECT_SOURCE_DIR}/src/model/validate.cpp ${PROJECT_SOURCE_DIR}/src/model/system.cpp
+  ${PROJECT_SOURCE_DIR}/src/model/options.cpp ${PROJECT_SOURCE_DIR}/src/model/actuation.cpp)
 target_include_directories(ccr_fuzz_model PUBLIC ${PROJECT_SOURCE_DIR}/include PRIVATE ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(ccr_fuzz_model PUBLIC ccr_proto Eigen3::Eigen)
 

@@ -2,7 +2,7 @@
 // Random AXIAL_REVOLUTE pairs of paper catheters (offset joint, joint frame
 // turned by the robots' rotation difference; study/study_draws.hpp) on which
 // the documented assembly path meets a fold it cannot pass: before the
-// fallbacks of src/solver_fallbacks.cpp every draw pinned here ended
+// fallbacks of src/solver/solver_fallbacks.cpp every draw pinned here ended
 // NO_PROGRESS or MAX_ITERATIONS. Now each ends on an equilibrium, says how
 // it got there (path_outcome) and is flagged; the independent world-frame
 // solver of tests/reference confirms that the answer is an equilibrium.

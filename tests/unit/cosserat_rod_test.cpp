@@ -15,11 +15,11 @@
 
 #include "ccr/case.hpp"
 #include "ccr/case_io.hpp"
-#include "ccr/rod.hpp"
-#include "ccr/rod_cosserat.hpp"
-#include "ccr/rod_cosserat_lanes.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
+#include "rod/rod.hpp"
+#include "rod/rod_cosserat.hpp"
+#include "rod/rod_cosserat_lanes.hpp"
 
 namespace ccr {
 namespace {

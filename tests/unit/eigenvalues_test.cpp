@@ -1,4 +1,4 @@
-// The assembly path's eigenvalue routine (src/eigenvalues.hpp) against
+// The assembly path's eigenvalue routine (src/numerics/eigenvalues.hpp) against
 // Eigen's general EigenSolver: the same spectra on random, symmetric,
 // triangular and permutation matrices of sizes 1 to 12 over six orders of
 // magnitude and of sizes past 64 (a system of 11 or more couplings; the
@@ -14,7 +14,7 @@
 #include <random>
 #include <vector>
 
-#include "eigenvalues.hpp"
+#include "numerics/eigenvalues.hpp"
 #include "sanitizer_build.hpp"
 
 namespace {

@@ -1,4 +1,4 @@
-// The LM step's solver of its normal equations (src/normal_equations.hpp)
+// The LM step's solver of its normal equations (src/numerics/normal_equations.hpp)
 // against Eigen's LLT: random symmetric positive definite matrices of sizes
 // 1 to 12 with scales over twelve orders of magnitude (as J^T J of coupling
 // unknowns in N and N mm has), in the fixed-size and dynamic-size forms the
@@ -9,7 +9,7 @@
 #include <Eigen/Dense>
 #include <random>
 
-#include "normal_equations.hpp"
+#include "numerics/normal_equations.hpp"
 
 namespace {
 

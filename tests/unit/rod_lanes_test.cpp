@@ -6,8 +6,8 @@
 #include <random>
 #include <string>
 
-#include "ccr/rod_lanes.hpp"
-#include "ccr/rod_tangent.hpp"
+#include "rod/rod_lanes.hpp"
+#include "rod/rod_tangent.hpp"
 
 namespace {
 

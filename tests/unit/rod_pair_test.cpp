@@ -8,7 +8,7 @@
 
 #include <random>
 
-#include "ccr/rod.hpp"
+#include "rod/rod.hpp"
 
 namespace {
 

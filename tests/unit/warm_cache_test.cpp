@@ -1,9 +1,9 @@
-// The warm-start cache of ccrd on its own (server/warm_cache.hpp): nearest
+// The warm-start cache of ccrd on its own (server/cache/warm_cache.hpp): nearest
 // neighbour within reach, converged solutions only, the store threshold, LRU
 // by entries and bytes, per-system isolation, persistence (round trip,
 // recency order, corrupt / truncated / foreign / missing files), and
 // concurrent use.
-#include "warm_cache.hpp"
+#include "cache/warm_cache.hpp"
 
 #include <gtest/gtest.h>
 #include <unistd.h>

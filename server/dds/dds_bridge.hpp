@@ -1,0 +1,68 @@
+// The DDS bridge of ccrd (issue 15): robot drivers publish ActuatorState (or
+// ROS 2 JointState), trackers TrackerPose; the bridge solves each system as
+// its actuation arrives, warm from its previous live solution, and
+// publishes SolvedShape, ModelError (model tip vs tracker), BridgeStatus and
+// the ROS 2 Path / PoseStamped topics. It shares ccrd's SystemRegistry but
+// has its own worker thread and workspaces: Cyclone's receive threads only
+// validate and store the newest sample per robot (no queue to fall behind
+// in), so a live stream never waits for gRPC solves and vice versa.
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "ccr/solver.hpp"
+#include "config/config.hpp"
+#include "engine/systems.hpp"
+
+struct ccr_SolvedShape;
+struct ccr_ModelError;
+struct ccr_BridgeStatus;
+
+namespace ccr::server {
+
+/// Sees what the bridge publishes (issue 17: ccrd's web view), in process.
+/// Called on the bridge's own threads right after each write, so an
+/// implementation must return at once: copy what it needs and never wait
+/// for anything slow (a network, a client). The samples are valid only
+/// during the call.
+class BridgeListener {
+ public:
+  virtual ~BridgeListener() = default;
+  /// The bridge's worker, after each SolvedShape / ModelError / BridgeStatus.
+  /// `solution` is the full answer the shape was made from (objects' poses
+  /// among it, which SolvedShape does not carry).
+  virtual void solvedShape(const ccr_SolvedShape& shape, const Solution& solution) = 0;
+  virtual void modelError(const ccr_ModelError& error) = 0;
+  virtual void bridgeStatus(const ccr_BridgeStatus& status) = 0;
+  /// Cyclone's receive threads (or the OpenIGTLink client's), for every
+  /// visible, valid tracker sample of a configured sensor.
+  virtual void trackerPose(const std::string& system_id, const std::string& sensor_id,
+                           const Vec3& position_mm, const Quat& orientation, int64_t timestamp_ns) = 0;
+};
+
+class DdsBridge {
+ public:
+  /// Joins the domain and starts the worker. Throws ConfigError for a bad
+  /// "dds" section (unknown system or robot, duplicate ids, unreadable
+  /// Cyclone file) and ccr::dds::DdsError when DDS cannot start. Registers
+  /// the systems the section gives as case files.
+  DdsBridge(const ccrd::Config& config, SystemRegistry& registry);
+  ~DdsBridge();
+  DdsBridge(const DdsBridge&) = delete;
+  DdsBridge& operator=(const DdsBridge&) = delete;
+
+  /// One line for ccrd's banner: domain, systems, ids.
+  std::string describe() const;
+
+  /// Adds a listener (null: none); it must outlive the bridge or be
+  /// removed first. Set it before samples flow or at any time after.
+  void setListener(BridgeListener* listener);
+
+  struct Impl;
+
+ private:
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace ccr::server
