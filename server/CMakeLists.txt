@@ -44,10 +44,18 @@ target_include_directories(ccr_grpc_proto PUBLIC ${CCR_GEN_DIR})
 target_link_libraries(ccr_grpc_proto PUBLIC ccr_proto gRPC::grpc++)
 target_compile_options(ccr_grpc_proto PRIVATE -w)
 
-# --- the warm-start cache: no gRPC, unit-tested on its own ---
-add_library(ccr_warm_cache STATIC cache/warm_cache.cpp)
-target_include_directories(ccr_warm_cache PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(ccr_warm_cache PUBLIC ccr_model)
+# --- the warm-start cache: no gRPC, unit-tested on its own; its file is a
+# --- protobuf message ---
+add_custom_command(
+  OUTPUT ${CCR_GEN_DIR}/ccrd/warm_cache_file.pb.cc ${CCR_GEN_DIR}/ccrd/warm_cache_file.pb.h
+  COMMAND protobuf::protoc --cpp_out=${CCR_GEN_DIR}/ccrd -I ${CMAKE_CURRENT_SOURCE_DIR}/cache
+          ${CMAKE_CURRENT_SOURCE_DIR}/cache/warm_cache_file.proto
+  DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cache/warm_cache_file.proto
+  COMMENT "protoc server/cache/warm_cache_file.proto")
+add_library(ccr_warm_cache STATIC cache/warm_cache.cpp ${CCR_GEN_DIR}/ccrd/warm_cache_file.pb.cc)
+set_source_files_properties(${CCR_GEN_DIR}/ccrd/warm_cache_file.pb.cc PROPERTIES COMPILE_OPTIONS -w)
+target_include_directories(ccr_warm_cache PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CCR_GEN_DIR}/ccrd)
+target_link_libraries(ccr_warm_cache PUBLIC ccr_model protobuf::libprotobuf)
 
 # --- the built-in default system: the paper's catheter pair, compiled in ---
 set(CCR_DEFAULT_SYSTEM_JSON ${PROJECT_SOURCE_DIR}/tests/data/paper-supportive.json)

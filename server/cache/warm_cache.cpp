@@ -16,6 +16,7 @@
 #include <unordered_map>
 
 #include "ccr/validate.hpp"
+#include "warm_cache_file.pb.h"
 
 namespace ccr::server {
 namespace {
@@ -33,106 +34,194 @@ size_t stateBytes(const SolverState& state, size_t key_dim) {
                     static_cast<size_t>(state.unknowns_per_actuation.size()) + 3 * state.actuation.size());
 }
 
-// ---------------------------------------------------------------------------
-// The file format (native byte order, checked by a marker; ccrd writes and
-// reads it on the same machine):
-//   "CCRWARM\0", u32 version, u32 byte-order marker, u64 entry count,
-//   entries (least recently used first):
-//     u32 length + system hash, u32 dim + dim doubles (normalised key),
-//     u32 n + n doubles (unknowns), u32 rows, u32 cols + rows*cols doubles
-//     (Jacobian, column-major), double length scale, double rigidity scale,
-//     u32 robots + 3 doubles each (the state's actuation: insertion,
-//     rotation, knob), u32 rows, u32 cols + rows*cols doubles (actuation
-//     tangent, column-major; 0 x 0 when none),
-//   u64 FNV-1a of everything before it.
-// Version 2 added the actuation and its tangent; a version-1 file is
-// reported and ignored like any foreign one.
-// ---------------------------------------------------------------------------
-constexpr char kMagic[8] = {'C', 'C', 'R', 'W', 'A', 'R', 'M', '\0'};
-constexpr uint32_t kVersion = 2;
-constexpr uint32_t kByteOrderMarker = 0x01020304u;
+// The file is a WarmCacheFile message (warm_cache_file.proto says why it has
+// two layers); these bounds of one entry come from the request limits
+// (validate.hpp): anything larger cannot have been written by ccrd.
+constexpr char kFileFormat[] = "ccrd warm-start cache";
+constexpr uint32_t kContentVersion = 3;
+// The hand-written binary format of earlier ccrd (versions 1 and 2) began so.
+constexpr char kBinaryFormatMagic[8] = {'C', 'C', 'R', 'W', 'A', 'R', 'M', '\0'};
 constexpr size_t kMaxFileBytes = size_t{1} << 30;
-// Bounds of one entry, from the request limits (validate.hpp): anything
-// larger cannot have been written by ccrd.
-constexpr uint32_t kMaxKeyDim = 3 * kMaxRobots;
-constexpr uint32_t kMaxUnknowns = 6 * (kMaxCouplings + kMaxLoads);
-constexpr uint32_t kMaxSystemHashLength = 256;
+constexpr size_t kMaxKeyDim = 3 * kMaxRobots;
+constexpr size_t kMaxUnknowns = 6 * (kMaxCouplings + kMaxLoads);
+constexpr size_t kMaxSystemHashLength = 256;
 
-uint64_t fnv1a(const char* data, size_t size) {
+uint64_t fnv1a(const std::string& data) {
   uint64_t hash = 1469598103934665603ull;
-  for (size_t i = 0; i < size; ++i) {
-    hash ^= static_cast<unsigned char>(data[i]);
+  for (const char c : data) {
+    hash ^= static_cast<unsigned char>(c);
     hash *= 1099511628211ull;
   }
   return hash;
 }
 
-class Writer {
- public:
-  template <typename T>
-  void put(const T& value) {
-    out_.append(reinterpret_cast<const char*>(&value), sizeof value);
-  }
-  void putDoubles(const double* values, size_t count) {
-    if (count > 0) out_.append(reinterpret_cast<const char*>(values), sizeof(double) * count);
-  }
-  void putString(const std::string& text) {
-    put(static_cast<uint32_t>(text.size()));
-    out_.append(text);
-  }
-  std::string& bytes() { return out_; }
+void putMatrix(const Eigen::MatrixXd& m, ccrd::WarmCacheEntry* entry,
+               void (ccrd::WarmCacheEntry::*setRows)(uint32_t),
+               void (ccrd::WarmCacheEntry::*setCols)(uint32_t),
+               google::protobuf::RepeatedField<double>* values) {
+  (entry->*setRows)(static_cast<uint32_t>(m.rows()));
+  (entry->*setCols)(static_cast<uint32_t>(m.cols()));
+  values->Add(m.data(), m.data() + m.size());
+}
 
- private:
-  std::string out_;
-};
+void toEntry(const std::string& system, const double* key, size_t dim, const SolverState& state,
+             ccrd::WarmCacheEntry* entry) {
+  entry->set_system(system);
+  entry->mutable_key()->Add(key, key + dim);
+  entry->mutable_unknowns()->Add(state.unknowns.data(), state.unknowns.data() + state.unknowns.size());
+  putMatrix(state.jacobian, entry, &ccrd::WarmCacheEntry::set_jacobian_rows,
+            &ccrd::WarmCacheEntry::set_jacobian_cols, entry->mutable_jacobian());
+  entry->set_length_scale_mm(state.length_scale_mm);
+  entry->set_rigidity_scale_nmm2(state.rigidity_scale_nmm2);
+  for (const ccr::Actuation& a : state.actuation) {
+    ccrd::Actuation* out = entry->add_actuation();
+    out->set_insertion_mm(a.insertion_mm);
+    out->set_rotation_rad(a.rotation_rad);
+    out->set_curvature_per_mm(a.curvature_per_mm);
+  }
+  putMatrix(state.unknowns_per_actuation, entry, &ccrd::WarmCacheEntry::set_tangent_rows,
+            &ccrd::WarmCacheEntry::set_tangent_cols, entry->mutable_tangent());
+}
 
-/// Bounds-checked reading; the first failure sticks and names what broke.
-class Reader {
- public:
-  Reader(const char* data, size_t size) : data_(data), size_(size) {}
+bool allFinite(const google::protobuf::RepeatedField<double>& values) {
+  return std::all_of(values.begin(), values.end(), [](double v) { return std::isfinite(v); });
+}
 
-  template <typename T>
-  bool get(T* value, const char* what) {
-    if (!need(sizeof(T), what)) return false;
-    std::memcpy(value, data_ + pos_, sizeof(T));
-    pos_ += sizeof(T);
-    return true;
+/// `rows` x `cols` values into `m`, or a reason why they do not fit.
+std::string getMatrix(uint32_t rows, uint32_t cols, const google::protobuf::RepeatedField<double>& values,
+                      const char* what, Eigen::MatrixXd* m) {
+  if (size_t{rows} * cols != static_cast<size_t>(values.size()))
+    return std::string("bad ") + what + " size " + std::to_string(rows) + "x" + std::to_string(cols) +
+           " with " + std::to_string(values.size()) + " values";
+  if (!allFinite(values)) return std::string("non-finite number in an entry's ") + what;
+  m->resize(rows, cols);
+  std::copy(values.begin(), values.end(), m->data());
+  return {};
+}
+
+/// The state of one entry, or why the entry cannot have been written by ccrd.
+std::string fromEntry(const ccrd::WarmCacheEntry& entry, std::vector<double>* key, SolverState* state) {
+  if (entry.system().empty() || entry.system().size() > kMaxSystemHashLength)
+    return "bad length of an entry's system";
+  const size_t dim = static_cast<size_t>(entry.key_size());
+  if (dim == 0 || dim > kMaxKeyDim) return "bad key dimension " + std::to_string(dim);
+  if (!allFinite(entry.key())) return "non-finite number in an entry's key";
+  const size_t unknowns = static_cast<size_t>(entry.unknowns_size());
+  if (unknowns == 0 || unknowns > kMaxUnknowns) return "bad unknown count " + std::to_string(unknowns);
+  if (!allFinite(entry.unknowns())) return "non-finite number in an entry's unknowns";
+  const size_t robots = static_cast<size_t>(entry.actuation_size());
+  if (robots > kMaxRobots) return "bad robot count " + std::to_string(robots);
+  const bool jacobian_fits = (entry.jacobian_rows() == 0 && entry.jacobian_cols() == 0) ||
+                             (entry.jacobian_rows() == unknowns && entry.jacobian_cols() == unknowns);
+  if (!jacobian_fits)
+    return "bad Jacobian size " + std::to_string(entry.jacobian_rows()) + "x" +
+           std::to_string(entry.jacobian_cols());
+  const bool tangent_fits = (entry.tangent_rows() == 0 && entry.tangent_cols() == 0) ||
+                            (entry.tangent_rows() == unknowns && entry.tangent_cols() == 3 * robots);
+  if (!tangent_fits)
+    return "bad tangent size " + std::to_string(entry.tangent_rows()) + "x" +
+           std::to_string(entry.tangent_cols());
+  if (!std::isfinite(entry.length_scale_mm()) || !std::isfinite(entry.rigidity_scale_nmm2()))
+    return "non-finite number in an entry's scales";
+  key->assign(entry.key().begin(), entry.key().end());
+  state->unknowns = Eigen::Map<const Eigen::VectorXd>(entry.unknowns().data(), entry.unknowns_size());
+  std::string problem =
+      getMatrix(entry.jacobian_rows(), entry.jacobian_cols(), entry.jacobian(), "Jacobian", &state->jacobian);
+  if (!problem.empty()) return problem;
+  state->length_scale_mm = entry.length_scale_mm();
+  state->rigidity_scale_nmm2 = entry.rigidity_scale_nmm2();
+  state->actuation.clear();
+  for (const ccrd::Actuation& a : entry.actuation()) {
+    if (!std::isfinite(a.insertion_mm()) || !std::isfinite(a.rotation_rad()) ||
+        !std::isfinite(a.curvature_per_mm()))
+      return "non-finite number in an entry's actuation";
+    state->actuation.push_back({a.insertion_mm(), a.rotation_rad(), a.curvature_per_mm()});
   }
-  bool getDoubles(double* values, size_t count, const char* what) {
-    if (count > (size_ - pos_) / sizeof(double)) return truncated(what);
-    // An empty Eigen block has data() == nullptr, which memcpy must not see
-    // even for zero bytes (UBSan: nonnull attribute).
-    if (count > 0) std::memcpy(values, data_ + pos_, sizeof(double) * count);
-    pos_ += sizeof(double) * count;
-    for (size_t i = 0; i < count; ++i)
-      if (!std::isfinite(values[i])) return broken(std::string("non-finite number in ") + what);
-    return true;
+  return getMatrix(entry.tangent_rows(), entry.tangent_cols(), entry.tangent(), "tangent",
+                   &state->unknowns_per_actuation);
+}
+
+/// Why `bytes` is not a cache file this ccrd reads, or "" with its content
+/// parsed into `content`.
+std::string parseFile(const std::string& bytes, ccrd::WarmCacheContent* content) {
+  if (bytes.size() >= sizeof kBinaryFormatMagic &&
+      std::memcmp(bytes.data(), kBinaryFormatMagic, sizeof kBinaryFormatMagic) == 0) {
+    uint32_t version = 0;
+    if (bytes.size() >= sizeof kBinaryFormatMagic + sizeof version)
+      std::memcpy(&version, bytes.data() + sizeof kBinaryFormatMagic, sizeof version);
+    return "the binary format of an earlier ccrd (format version " + std::to_string(version) +
+           "), this ccrd reads version " + std::to_string(kContentVersion);
   }
-  bool getString(std::string* text, uint32_t max_length, const char* what) {
-    uint32_t length = 0;
-    if (!get(&length, what)) return false;
-    if (length == 0 || length > max_length) return broken(std::string("bad length of ") + what);
-    if (!need(length, what)) return false;
-    text->assign(data_ + pos_, length);
-    pos_ += length;
-    return true;
-  }
-  bool broken(std::string why) {
-    if (problem_.empty()) problem_ = std::move(why);
+  // The format string is the first field written: compare the bytes it
+  // serializes to before parsing anything.
+  ccrd::WarmCacheFile head;
+  head.set_format(kFileFormat);
+  const std::string expected_start = head.SerializeAsString();
+  if (bytes.compare(0, expected_start.size(), expected_start) != 0)
+    return "not a ccrd warm-start cache file (it does not begin with \"" + std::string(kFileFormat) + "\")";
+  ccrd::WarmCacheFile file;
+  if (!file.ParseFromString(bytes))
+    return "corrupt or truncated (not a whole message, so no checksum to compare)";
+  if (file.version() != kContentVersion)
+    return "format version " + std::to_string(file.version()) + ", this ccrd reads version " +
+           std::to_string(kContentVersion);
+  if (file.content_fnv1a() != fnv1a(file.content())) return "checksum mismatch (corrupt or truncated)";
+  if (!content->ParseFromString(file.content())) return "corrupt content under an intact checksum";
+  return {};
+}
+
+/// Replaces `path` by `bytes` atomically: a crash leaves the old file or the
+/// new one, never half.
+bool writeAtomically(const std::string& path, const std::string& bytes, std::string* error) {
+  const std::string temp = path + ".tmp." + std::to_string(::getpid());
+  const int fd = ::open(temp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) {
+    if (error) *error = "cannot create " + temp + ": " + std::strerror(errno);
     return false;
   }
-  size_t position() const { return pos_; }
-  const std::string& problem() const { return problem_; }
+  size_t written = 0;
+  while (written < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + written, bytes.size() - written);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) {
+      if (error) *error = "cannot write " + temp + ": " + std::strerror(errno);
+      ::close(fd);
+      ::unlink(temp.c_str());
+      return false;
+    }
+    written += static_cast<size_t>(n);
+  }
+  if (::fsync(fd) != 0 || ::close(fd) != 0) {
+    if (error) *error = "cannot flush " + temp + ": " + std::strerror(errno);
+    ::unlink(temp.c_str());
+    return false;
+  }
+  if (std::rename(temp.c_str(), path.c_str()) != 0) {
+    if (error) *error = "cannot rename " + temp + " to " + path + ": " + std::strerror(errno);
+    ::unlink(temp.c_str());
+    return false;
+  }
+  return true;
+}
 
- private:
-  bool need(size_t bytes, const char* what) { return bytes <= size_ - pos_ ? true : truncated(what); }
-  bool truncated(const char* what) { return broken(std::string("truncated in ") + what); }
-
-  const char* data_;
-  size_t size_;
-  size_t pos_ = 0;
-  std::string problem_;
-};
+/// The whole file into `bytes`, or why not ("no such file" with *missing set).
+std::string readWhole(const std::string& path, std::string* bytes, bool* missing) {
+  std::error_code ignored;
+  if (!std::filesystem::exists(path, ignored)) {
+    *missing = true;
+    return "no such file";
+  }
+  std::ifstream file(path, std::ios::binary);
+  if (!file) return "unreadable";
+  file.seekg(0, std::ios::end);
+  const std::streamoff size = file.tellg();
+  if (size < 0) return "unreadable";
+  if (static_cast<uint64_t>(size) > kMaxFileBytes) return "larger than 1 GiB, not a ccrd cache file";
+  bytes->assign(static_cast<size_t>(size), '\0');
+  file.seekg(0, std::ios::beg);
+  if (!file.read(bytes->data(), size)) return "unreadable";
+  return {};
+}
 
 }  // namespace
 
@@ -383,227 +472,65 @@ void WarmCache::clear() {
 bool WarmCache::save(const std::string& path, std::string* error) const {
   struct Saved {
     uint64_t stamp;
-    const std::string* system;
-    const double* key;
-    size_t dim;
+    std::string system;
+    std::vector<double> key;
     std::shared_ptr<const SolverState> state;
   };
   // Keys are copied out under each shard's lock (they move on eviction).
-  std::vector<std::string> systems;
-  std::vector<std::vector<double>> keys;
   std::vector<Saved> saved;
   for (const auto& shard : shards_) {
     std::shared_lock lock(shard->mutex);
-    for (const auto& [system, bucket] : shard->buckets) {
-      for (size_t i = 0; i < bucket.entries.size(); ++i) {
-        systems.push_back(system);
-        keys.emplace_back(bucket.keys.begin() + static_cast<std::ptrdiff_t>(i * bucket.dim),
-                          bucket.keys.begin() + static_cast<std::ptrdiff_t>((i + 1) * bucket.dim));
-        saved.push_back(Saved{bucket.entries[i]->last_used.load(std::memory_order_relaxed), nullptr, nullptr,
-                              bucket.dim, bucket.entries[i]->state});
-      }
-    }
-  }
-  for (size_t i = 0; i < saved.size(); ++i) {
-    saved[i].system = &systems[i];
-    saved[i].key = keys[i].data();
+    for (const auto& [system, bucket] : shard->buckets)
+      for (size_t i = 0; i < bucket.entries.size(); ++i)
+        saved.push_back(Saved{
+            bucket.entries[i]->last_used.load(std::memory_order_relaxed), system,
+            std::vector<double>(bucket.keys.begin() + static_cast<std::ptrdiff_t>(i * bucket.dim),
+                                bucket.keys.begin() + static_cast<std::ptrdiff_t>((i + 1) * bucket.dim)),
+            bucket.entries[i]->state});
   }
   std::sort(saved.begin(), saved.end(), [](const Saved& a, const Saved& b) { return a.stamp < b.stamp; });
 
-  Writer w;
-  w.bytes().append(kMagic, sizeof kMagic);
-  w.put(kVersion);
-  w.put(kByteOrderMarker);
-  w.put(static_cast<uint64_t>(saved.size()));
-  for (const Saved& entry : saved) {
-    const SolverState& state = *entry.state;
-    w.putString(*entry.system);
-    w.put(static_cast<uint32_t>(entry.dim));
-    w.putDoubles(entry.key, entry.dim);
-    w.put(static_cast<uint32_t>(state.unknowns.size()));
-    w.putDoubles(state.unknowns.data(), static_cast<size_t>(state.unknowns.size()));
-    w.put(static_cast<uint32_t>(state.jacobian.rows()));
-    w.put(static_cast<uint32_t>(state.jacobian.cols()));
-    w.putDoubles(state.jacobian.data(), static_cast<size_t>(state.jacobian.size()));
-    w.put(state.length_scale_mm);
-    w.put(state.rigidity_scale_nmm2);
-    w.put(static_cast<uint32_t>(state.actuation.size()));
-    for (const ccr::Actuation& a : state.actuation) {
-      w.put(a.insertion_mm);
-      w.put(a.rotation_rad);
-      w.put(a.curvature_per_mm);
-    }
-    w.put(static_cast<uint32_t>(state.unknowns_per_actuation.rows()));
-    w.put(static_cast<uint32_t>(state.unknowns_per_actuation.cols()));
-    w.putDoubles(state.unknowns_per_actuation.data(),
-                 static_cast<size_t>(state.unknowns_per_actuation.size()));
-  }
-  w.put(fnv1a(w.bytes().data(), w.bytes().size()));
-
-  // Atomic replacement: a crash leaves the old file or the new one, never half.
-  const std::string temp = path + ".tmp." + std::to_string(::getpid());
-  const int fd = ::open(temp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) {
-    if (error) *error = "cannot create " + temp + ": " + std::strerror(errno);
+  ccrd::WarmCacheContent content;
+  for (const Saved& entry : saved)
+    toEntry(entry.system, entry.key.data(), entry.key.size(), *entry.state, content.add_entries());
+  ccrd::WarmCacheFile file;
+  file.set_format(kFileFormat);
+  file.set_version(kContentVersion);
+  if (!content.SerializeToString(file.mutable_content())) {
+    if (error) *error = "cannot serialize the cache";
     return false;
   }
-  const std::string& bytes = w.bytes();
-  size_t written = 0;
-  while (written < bytes.size()) {
-    const ssize_t n = ::write(fd, bytes.data() + written, bytes.size() - written);
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) {
-      if (error) *error = "cannot write " + temp + ": " + std::strerror(errno);
-      ::close(fd);
-      ::unlink(temp.c_str());
-      return false;
-    }
-    written += static_cast<size_t>(n);
-  }
-  if (::fsync(fd) != 0 || ::close(fd) != 0) {
-    if (error) *error = "cannot flush " + temp + ": " + std::strerror(errno);
-    ::unlink(temp.c_str());
-    return false;
-  }
-  if (std::rename(temp.c_str(), path.c_str()) != 0) {
-    if (error) *error = "cannot rename " + temp + " to " + path + ": " + std::strerror(errno);
-    ::unlink(temp.c_str());
-    return false;
-  }
-  return true;
+  file.set_content_fnv1a(fnv1a(file.content()));
+  return writeAtomically(path, file.SerializeAsString(), error);
 }
 
 WarmCacheLoadReport WarmCache::load(const std::string& path) {
   WarmCacheLoadReport report;
-  std::error_code ignored;
-  if (!std::filesystem::exists(path, ignored)) {
-    report.missing = true;
-    report.problem = "no such file";
-    return report;
-  }
-  std::ifstream file(path, std::ios::binary);
-  if (!file) {
-    report.problem = "unreadable";
-    return report;
-  }
-  file.seekg(0, std::ios::end);
-  const std::streamoff size = file.tellg();
-  if (size < 0) {
-    report.problem = "unreadable";
-    return report;
-  }
-  if (static_cast<uint64_t>(size) > kMaxFileBytes) {
-    report.problem = "larger than 1 GiB, not a ccrd cache file";
-    return report;
-  }
-  std::string bytes(static_cast<size_t>(size), '\0');
-  file.seekg(0, std::ios::beg);
-  if (!file.read(bytes.data(), size)) {
-    report.problem = "unreadable";
-    return report;
-  }
-
-  const size_t header = sizeof kMagic + 2 * sizeof(uint32_t) + sizeof(uint64_t);
-  if (bytes.size() < header + sizeof(uint64_t) || std::memcmp(bytes.data(), kMagic, sizeof kMagic) != 0) {
-    report.problem = "not a ccrd warm-start cache file (no CCRWARM header)";
-    return report;
-  }
-  Reader r(bytes.data(), bytes.size() - sizeof(uint64_t));
-  char magic[sizeof kMagic];
-  r.get(&magic, "header");
-  uint32_t version = 0, marker = 0;
-  uint64_t count = 0;
-  r.get(&version, "header");
-  r.get(&marker, "header");
-  r.get(&count, "header");
-  if (version != kVersion) {
-    report.problem =
-        "format version " + std::to_string(version) + ", this ccrd reads version " + std::to_string(kVersion);
-    return report;
-  }
-  if (marker != kByteOrderMarker) {
-    report.problem = "written with another byte order";
-    return report;
-  }
-  uint64_t stored_sum = 0;
-  std::memcpy(&stored_sum, bytes.data() + bytes.size() - sizeof stored_sum, sizeof stored_sum);
-  if (stored_sum != fnv1a(bytes.data(), bytes.size() - sizeof stored_sum)) {
-    report.problem = "checksum mismatch (corrupt or truncated)";
-    return report;
-  }
+  std::string bytes;
+  report.problem = readWhole(path, &bytes, &report.missing);
+  if (!report.problem.empty()) return report;
+  ccrd::WarmCacheContent content;
+  report.problem = parseFile(bytes, &content);
+  if (!report.problem.empty()) return report;
 
   struct Pending {
-    std::string system;
     std::vector<double> key;
     std::shared_ptr<SolverState> state;
   };
-  std::vector<Pending> pending;
-  for (uint64_t e = 0; e < count; ++e) {
-    Pending p;
+  std::vector<Pending> pending(static_cast<size_t>(content.entries_size()));
+  for (int e = 0; e < content.entries_size(); ++e) {
+    Pending& p = pending[static_cast<size_t>(e)];
     p.state = std::make_shared<SolverState>();
-    uint32_t dim = 0, unknowns = 0, rows = 0, cols = 0;
-    if (!r.getString(&p.system, kMaxSystemHashLength, "an entry's system")) break;
-    if (!r.get(&dim, "an entry's key")) break;
-    if (dim == 0 || dim > kMaxKeyDim) {
-      r.broken("bad key dimension " + std::to_string(dim));
-      break;
-    }
-    p.key.resize(dim);
-    if (!r.getDoubles(p.key.data(), dim, "an entry's key")) break;
-    if (!r.get(&unknowns, "an entry's unknowns")) break;
-    if (unknowns == 0 || unknowns > kMaxUnknowns) {
-      r.broken("bad unknown count " + std::to_string(unknowns));
-      break;
-    }
-    p.state->unknowns.resize(unknowns);
-    if (!r.getDoubles(p.state->unknowns.data(), unknowns, "an entry's unknowns")) break;
-    if (!r.get(&rows, "an entry's Jacobian") || !r.get(&cols, "an entry's Jacobian")) break;
-    if (!((rows == 0 && cols == 0) || (rows == unknowns && cols == unknowns))) {
-      r.broken("bad Jacobian size " + std::to_string(rows) + "x" + std::to_string(cols));
-      break;
-    }
-    p.state->jacobian.resize(rows, cols);
-    if (!r.getDoubles(p.state->jacobian.data(), size_t{rows} * cols, "an entry's Jacobian")) break;
-    if (!r.get(&p.state->length_scale_mm, "an entry's scales") ||
-        !r.get(&p.state->rigidity_scale_nmm2, "an entry's scales"))
-      break;
-    uint32_t robots = 0;
-    if (!r.get(&robots, "an entry's actuation")) break;
-    if (robots > kMaxRobots) {
-      r.broken("bad robot count " + std::to_string(robots));
-      break;
-    }
-    p.state->actuation.resize(robots);
-    bool actuation_read = true;
-    for (ccr::Actuation& a : p.state->actuation)
-      actuation_read = actuation_read && r.get(&a.insertion_mm, "an entry's actuation") &&
-                       r.get(&a.rotation_rad, "an entry's actuation") &&
-                       r.get(&a.curvature_per_mm, "an entry's actuation");
-    if (!actuation_read) break;
-    uint32_t tangent_rows = 0, tangent_cols = 0;
-    if (!r.get(&tangent_rows, "an entry's tangent") || !r.get(&tangent_cols, "an entry's tangent")) break;
-    if (!((tangent_rows == 0 && tangent_cols == 0) ||
-          (tangent_rows == unknowns && tangent_cols == 3 * robots))) {
-      r.broken("bad tangent size " + std::to_string(tangent_rows) + "x" + std::to_string(tangent_cols));
-      break;
-    }
-    p.state->unknowns_per_actuation.resize(tangent_rows, tangent_cols);
-    if (!r.getDoubles(p.state->unknowns_per_actuation.data(), size_t{tangent_rows} * tangent_cols,
-                      "an entry's tangent"))
-      break;
-    pending.push_back(std::move(p));
-  }
-  if (r.problem().empty() && r.position() != bytes.size() - sizeof(uint64_t))
-    r.broken("unexpected bytes after the last entry");
-  if (!r.problem().empty()) {
-    report.problem = r.problem();
-    return report;
+    report.problem = fromEntry(content.entries(e), &p.key, p.state.get());
+    if (!report.problem.empty()) return report;
   }
   // Least recently used first in the file: stamps in file order, all older
   // than anything this process stores.
   uint64_t stamp = 1;
-  for (Pending& p : pending)
-    if (insert(p.system, p.key, std::move(p.state), stamp++)) ++report.entries;
+  for (int e = 0; e < content.entries_size(); ++e) {
+    Pending& p = pending[static_cast<size_t>(e)];
+    if (insert(content.entries(e).system(), p.key, std::move(p.state), stamp++)) ++report.entries;
+  }
   report.loaded = true;
   return report;
 }

@@ -1,8 +1,8 @@
 // The warm-start cache of ccrd on its own (server/cache/warm_cache.hpp): nearest
 // neighbour within reach, converged solutions only, the store threshold, LRU
 // by entries and bytes, per-system isolation, persistence (round trip,
-// recency order, corrupt / truncated / foreign / missing files), and
-// concurrent use.
+// recency order, corrupt / truncated / foreign / missing files, files of an
+// earlier binary format or a later version), and concurrent use.
 #include "cache/warm_cache.hpp"
 
 #include <gtest/gtest.h>
@@ -15,6 +15,8 @@
 #include <random>
 #include <thread>
 #include <vector>
+
+#include "warm_cache_file.pb.h"
 
 namespace {
 
@@ -265,6 +267,57 @@ TEST_F(WarmCacheFiles, CorruptTruncatedForeignAndMissingFilesAreReportedAndIgnor
   }
   WarmCache cache(oneShard(10));
   EXPECT_TRUE(cache.load(good).loaded);
+}
+
+TEST_F(WarmCacheFiles, EarlierBinaryFilesAndFutureVersionsAreReportedAndIgnored) {
+  // The hand-written binary format of earlier ccrd: "CCRWARM\0", u32 version
+  // 2, u32 byte-order marker, u64 entry count 0, u64 checksum.
+  std::string binary("CCRWARM\0", 8);
+  const uint32_t version = 2, marker = 0x01020304u;
+  const uint64_t count = 0, checksum = 0;
+  binary.append(reinterpret_cast<const char*>(&version), sizeof version);
+  binary.append(reinterpret_cast<const char*>(&marker), sizeof marker);
+  binary.append(reinterpret_cast<const char*>(&count), sizeof count);
+  binary.append(reinterpret_cast<const char*>(&checksum), sizeof checksum);
+  // A file of a later ccrd: the same outer message with a higher version and
+  // a content this ccrd does not know (its checksum intact).
+  const std::string good = path("good.bin");
+  {
+    WarmCache cache(oneShard(10));
+    ASSERT_TRUE(cache.store("sys", {0.1}, converged(), state(1), INFINITY));
+    std::string error;
+    ASSERT_TRUE(cache.save(good, &error)) << error;
+  }
+  ccr::ccrd::WarmCacheFile future;
+  {
+    std::ifstream in(good, std::ios::binary);
+    ASSERT_TRUE(future.ParseFromIstream(&in));
+  }
+  EXPECT_EQ(future.format(), "ccrd warm-start cache");
+  EXPECT_EQ(future.version(), 3u);
+  future.set_version(4);
+  future.set_content("a layout this ccrd has never seen");
+  uint64_t sum = 1469598103934665603ull;
+  for (const char c : future.content()) sum = (sum ^ static_cast<unsigned char>(c)) * 1099511628211ull;
+  future.set_content_fnv1a(sum);
+
+  const std::vector<std::pair<std::string, std::string>> old = {
+      {binary, "the binary format of an earlier ccrd (format version 2)"},
+      {future.SerializeAsString(), "format version 4, this ccrd reads version 3"},
+  };
+  for (const auto& [content, why] : old) {
+    {
+      std::ofstream out(path("old.bin"), std::ios::binary);
+      out << content;
+    }
+    WarmCache cache(oneShard(10));
+    ASSERT_TRUE(cache.store("keep", {0.5}, converged(), state(9), INFINITY));
+    const auto report = cache.load(path("old.bin"));
+    EXPECT_FALSE(report.loaded) << why;
+    EXPECT_FALSE(report.missing) << why;
+    EXPECT_NE(report.problem.find(why), std::string::npos) << report.problem;
+    EXPECT_EQ(cache.stats().entries, 1u) << why;  // nothing taken in, nothing lost
+  }
 }
 
 TEST_F(WarmCacheFiles, SavingIntoAMissingDirectoryFailsWithAReason) {
