@@ -108,6 +108,12 @@ if(CCR_BUILD_BENCHMARKS)
   target_include_directories(ccr_ik_study PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 endif()
 
+# The user documentation (tests/docs/): every field of ccr.proto has its row in
+# docs/case-format.md.
+add_test(NAME Docs.EveryProtoFieldIsDocumented
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/docs/check_case_format.py
+                 ${PROJECT_SOURCE_DIR}/proto/ccr/v1/ccr.proto ${PROJECT_SOURCE_DIR}/docs/case-format.md)
+
 # Deployment: the installed tree used by a separate project (find_package(ccr)
 # and pkg-config), and the systemd unit. The install test builds another project
 # against libraries that, in the sanitizer build, need the sanitizer runtime at
