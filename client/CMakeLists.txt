@@ -20,7 +20,7 @@ target_link_libraries(ccr_client PUBLIC ccr_grpc_proto ccr_io gRPC::grpc++)
 set_target_properties(ccr_client PROPERTIES UNITY_BUILD ON)
 
 # The `ccr` target is defined at the top level; its --server mode lives here.
-target_sources(ccr PRIVATE remote.cpp)
+target_sources(ccr PRIVATE remote.cpp case_template.cpp)
 target_link_libraries(ccr PRIVATE ccr_client ccr_cli)
 
 add_executable(ccr-load ccr_load.cpp)

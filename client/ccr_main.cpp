@@ -28,6 +28,7 @@
 #include <vector>
 
 #include "analysis_json.hpp"
+#include "case_template.hpp"
 #include "ccr/case_io.hpp"
 #include "ccr/ik.hpp"
 #include "ccr/ik_object.hpp"
@@ -49,66 +50,91 @@ constexpr int kExitInternalError = 1;
 constexpr int kExitBadInput = 2;
 constexpr int kExitNotConverged = 3;
 
-constexpr const char* kUsage =
-    "usage: ccr <command> CASE.json [options]\n"
-    "\n"
-    "commands:\n"
-    "  dds-echo --dds-domain N --topic shape|error|status [--count K] [--timeout-s T] [--brief]\n"
-    "      print the DDS bridge's solved shapes (the result format plus \"sequence\",\n"
-    "      timestamps and inputs), model errors or bridge states, one JSON object per\n"
-    "      line; exit 4 if fewer than K came within T s (default 10); --brief: shapes as\n"
-    "      their sequence, timestamps and convergence only (latency measurements)\n"
-    "  solve CASE.json [--shape-points N] [--pretty]\n"
-    "      solve the case in-process and print the result JSON; N samples per robot\n"
-    "      in each shape (default: the case's shape_points)\n"
-    "  bench CASE.json [--repeats N]\n"
-    "      time cold solves (the assembly path), warm solves (from the equilibrium with\n"
-    "      every insertion 1 mm shorter) and a forward-difference tip Jacobian, on one\n"
-    "      thread after a warm-up; N timed runs of each (default 30)\n"
-    "  jacobian CASE.json [--tip ROBOT]\n"
-    "      the exact 6 x N Jacobian of a tip pose (px py pz mm, rx ry rz world rotation\n"
-    "      vector rad) with respect to every actuation, and its 6 x 6 compliance to a\n"
-    "      world force (N) and moment (N mm) on that tip; default tip: the first robot\n"
-    "  ik CASE.json --target-position-mm X,Y,Z [--target-orientation-wxyz W,X,Y,Z]\n"
-    "         [--free ROBOT.INPUT,...] [--tip ROBOT] [--tolerance-mm T] [--restarts N]\n"
-    "         [--time-limit-ms T] [--target-object NAME]\n"
-    "      the actuation within the limits that puts the tip on the target, from the\n"
-    "      case's actuation; INPUT is insertion_mm, rotation_rad or curvature_per_mm, a\n"
-    "      bare ROBOT frees its three (default: all of every robot); tolerance 1e-4 mm;\n"
-    "      on a local minimum, N restarts (default 6) from a 729-sample grid over the\n"
-    "      free inputs. An answer counts only if a cold solve at it (`ccr solve`)\n"
-    "      puts the tip on the target. Unreachable: exit 3 with the closest point and\n"
-    "      its error; --time-limit-ms T: stop after T ms with the closest point a\n"
-    "      cold solve confirmed by then (CANCELLED, exit 3). --target-object NAME: the\n"
-    "      target is that object's pose (default --free: every robot's insertion)\n"
-    "  workspace CASE.json [--samples N] [--robot NAME] [--vary ROBOT.INPUT,...]\n"
-    "         [--answer cold|follow-path] [--threads T] [--csv FILE] [--svg FILE]\n"
-    "      tip positions over a serpentine grid of N actuations (default 1000, at most\n"
-    "      1e7) inside the limits; --vary picks the inputs (default: every one whose\n"
-    "      limits are not a single value); with --robot that robot alone, uncoupled.\n"
-    "      --answer cold (default): each sample is the cold solve at its actuation,\n"
-    "      the tip `ccr solve` gives there; follow-path: continuation from the\n"
-    "      neighbour along the grid path (the branch a robot moved along it keeps;\n"
-    "      faster on fine grids). Cold samples are solved T at once (default: one\n"
-    "      per core; the same answers). Samples without an equilibrium are listed under\n"
-    "      \"unanswered\" with their residuals. volume_mm3 is the convex hull's volume.\n"
-    "      --csv: one x,y,z per converged sample; --svg: the density of the tips\n"
-    "      projected onto the mid-plane and its outline, with the first robot alone's\n"
-    "      outline\n"
-    "  dexterity CASE.json --point-mm X,Y,Z [--samples N] [--vary ...] [--free ...]\n"
-    "         [--tip ROBOT] [--svg FILE]\n"
-    "      sweeps the redundant inputs (default: the other robots') over N samples\n"
-    "      (default 50) while IK on the tip robot holds the point; prints the tip\n"
-    "      directions and the half-angle of the cone holding them, and the tip robot\n"
-    "      alone at the same point; --svg draws the shapes\n"
-    "  report [CASE.json] --out DIR [--samples N] [--repeats R]\n"
-    "      regenerates the paper's Fig. 3, 4, 5 (SVG), Table II and a README in DIR,\n"
-    "      from the paper's case study unless CASE.json is given; N workspace samples\n"
-    "      (default 6000), R timed solves per Table II entry (default 15)\n"
-    "  --server HOST:PORT <command> ...\n"
-    "      run solve, jacobian, ik, workspace or dexterity on a ccrd instead, with the\n"
-    "      same output; also health, systems, register (ccr --server HOST:PORT --help)\n"
-    "\n"
+struct CommandUsage {
+  const char* name;
+  const char* text;            ///< the synopsis and what it does, two-space indented
+  const char* exit = nullptr;  ///< its exit statuses when not those of a solve (kExitStatus)
+};
+
+// One entry a command: `ccr COMMAND --help` prints its own, `ccr --help` all.
+constexpr CommandUsage kCommands[] = {
+    {"dds-echo",
+     "  dds-echo --dds-domain N --topic shape|error|status [--count K] [--timeout-s T] [--brief]\n"
+     "      print the DDS bridge's solved shapes (the result format plus \"sequence\",\n"
+     "      timestamps and inputs), model errors or bridge states, one JSON object per\n"
+     "      line; exit 4 if fewer than K came within T s (default 10); --brief: shapes as\n"
+     "      their sequence, timestamps and convergence only (latency measurements)\n",
+     "exit status: 0 K messages received, 4 fewer within T s, 2 bad usage, 1 internal error\n"},
+    {"solve",
+     "  solve CASE.json [--shape-points N] [--pretty]\n"
+     "      solve the case in-process and print the result JSON; N samples per robot\n"
+     "      in each shape (default: the case's shape_points, or 50 when it leaves them\n"
+     "      at 0; --shape-points 0: tips only)\n"},
+    {"template",
+     "  template [--robots N] [--coupling weld|axial-revolute|spherical] [--object]\n"
+     "      print a starting case that solves: N catheters (default 2, at most 8) with\n"
+     "      the paper's tubes, the others' tips joined to the first one's shaft by\n"
+     "      couplings of that kind (default weld), or with --object every tip holding\n"
+     "      one object (its first coupling a weld); notes on the fields to change go to\n"
+     "      stderr (JSON has no comments); every field: docs/case-format.md\n",
+     "exit status: 0 printed, 2 bad usage, 1 internal error\n"},
+    {"bench",
+     "  bench CASE.json [--repeats N]\n"
+     "      time cold solves (the assembly path), warm solves (from the equilibrium with\n"
+     "      every insertion 1 mm shorter) and a forward-difference tip Jacobian, on one\n"
+     "      thread after a warm-up; N timed runs of each (default 30)\n"},
+    {"jacobian",
+     "  jacobian CASE.json [--tip ROBOT]\n"
+     "      the exact 6 x N Jacobian of a tip pose (px py pz mm, rx ry rz world rotation\n"
+     "      vector rad) with respect to every actuation, and its 6 x 6 compliance to a\n"
+     "      world force (N) and moment (N mm) on that tip; default tip: the first robot\n"},
+    {"ik",
+     "  ik CASE.json --target-position-mm X,Y,Z [--target-orientation-wxyz W,X,Y,Z]\n"
+     "         [--free ROBOT.INPUT,...] [--tip ROBOT] [--tolerance-mm T] [--restarts N]\n"
+     "         [--time-limit-ms T] [--target-object NAME]\n"
+     "      the actuation within the limits that puts the tip on the target, from the\n"
+     "      case's actuation; INPUT is insertion_mm, rotation_rad or curvature_per_mm, a\n"
+     "      bare ROBOT frees its three (default: all of every robot); tolerance 1e-4 mm;\n"
+     "      on a local minimum, N restarts (default 6) from a 729-sample grid over the\n"
+     "      free inputs. An answer counts only if a cold solve at it (`ccr solve`)\n"
+     "      puts the tip on the target. Unreachable: exit 3 with the closest point and\n"
+     "      its error; --time-limit-ms T: stop after T ms with the closest point a\n"
+     "      cold solve confirmed by then (CANCELLED, exit 3). --target-object NAME: the\n"
+     "      target is that object's pose (default --free: every robot's insertion)\n"},
+    {"workspace",
+     "  workspace CASE.json [--samples N] [--robot NAME] [--vary ROBOT.INPUT,...]\n"
+     "         [--answer cold|follow-path] [--threads T] [--csv FILE] [--svg FILE]\n"
+     "      tip positions over a serpentine grid of N actuations (default 1000, at most\n"
+     "      1e7) inside the limits; --vary picks the inputs (default: every one whose\n"
+     "      limits are not a single value); with --robot that robot alone, uncoupled.\n"
+     "      --answer cold (default): each sample is the cold solve at its actuation,\n"
+     "      the tip `ccr solve` gives there; follow-path: continuation from the\n"
+     "      neighbour along the grid path (the branch a robot moved along it keeps;\n"
+     "      faster on fine grids). Cold samples are solved T at once (default: one\n"
+     "      per core; the same answers). Samples without an equilibrium are listed under\n"
+     "      \"unanswered\" with their residuals. volume_mm3 is the convex hull's volume.\n"
+     "      --csv: one x,y,z per converged sample; --svg: the density of the tips\n"
+     "      projected onto the mid-plane and its outline, with the first robot alone's\n"
+     "      outline\n"},
+    {"dexterity",
+     "  dexterity CASE.json --point-mm X,Y,Z [--samples N] [--vary ...] [--free ...]\n"
+     "         [--tip ROBOT] [--svg FILE]\n"
+     "      sweeps the redundant inputs (default: the other robots') over N samples\n"
+     "      (default 50) while IK on the tip robot holds the point; prints the tip\n"
+     "      directions and the half-angle of the cone holding them, and the tip robot\n"
+     "      alone at the same point; --svg draws the shapes\n"},
+    {"report",
+     "  report [CASE.json] --out DIR [--samples N] [--repeats R]\n"
+     "      regenerates the paper's Fig. 3, 4, 5 (SVG), Table II and a README in DIR,\n"
+     "      from the paper's case study unless CASE.json is given; N workspace samples\n"
+     "      (default 6000), R timed solves per Table II entry (default 15)\n"},
+    {"--server",
+     "  --server HOST:PORT <command> ...\n"
+     "      run solve, jacobian, ik, workspace or dexterity on a ccrd instead, with the\n"
+     "      same output; also health, systems, register (ccr --server HOST:PORT --help)\n"},
+};
+
+constexpr const char* kExitStatus =
     "exit status: 0 converged, 3 not converged (result still printed), 2 bad input\n"
     "(one line on stderr naming the field), 1 internal error\n";
 
@@ -150,6 +176,8 @@ int runSolve(const CommandLine& line) {
     if (name == "--pretty") pretty = true;
   }
   LoadedCase loaded = loadCase(caseFileArgument(line), shape_points);
+  if (!shape_points && loaded.spec.shape_points == 0)
+    loaded.spec.shape_points = ccr::cli::kDefaultShapePoints;
   ccr::Workspace workspace(loaded.system);
   const ccr::SolveSummary summary =
       ccr::solve(loaded.system, loaded.actuation, loaded.spec.solver, workspace);
@@ -804,16 +832,67 @@ int runReport(const CommandLine& line) {
   std::cout << "]}\n";
   return kExitConverged;
 }
+int runTemplate(const CommandLine& line) {
+  rejectUnknownOptions(line, {"--robots", "--coupling", "--object"});
+  if (!line.positional.empty())
+    throw UsageError{"template: unexpected argument \"" + line.positional[0] + "\""};
+  ccr::cli::TemplateOptions options;
+  if (auto n = line.option("--robots")) options.robots = parseCount("--robots", *n, 1, 8);
+  options.object = line.has("--object");
+  if (auto kind = line.option("--coupling")) {
+    if (options.robots < 2)
+      throw UsageError{"--coupling: one robot has no coupling; give --robots 2 or more"};
+    if (*kind == "weld")
+      options.kind = ccr::CouplingKind::kWeld;
+    else if (*kind == "axial-revolute")
+      options.kind = ccr::CouplingKind::kAxialRevolute;
+    else if (*kind == "spherical")
+      options.kind = ccr::CouplingKind::kSpherical;
+    else
+      throw UsageError{"--coupling: \"" + *kind + "\" is not weld, axial-revolute or spherical"};
+  }
+  if (options.object && options.robots < 2)
+    throw UsageError{"--object: an object needs at least 2 robots to hold it"};
+  const ccr::CaseSpec spec = ccr::cli::templateCase(options);
+  ccr::System::build(spec);  // the template must be a valid case; a failure here is a bug
+  std::cerr << ccr::cli::templateNotes(options);
+  std::cout << ccr::caseToJson(spec, true) << "\n";
+  return kExitConverged;
+}
+
+const CommandUsage* findCommand(const std::string& name) {
+  for (const CommandUsage& c : kCommands)
+    if (name == c.name) return &c;
+  return nullptr;
+}
+
+void printUsage(const CommandUsage* only) {
+  if (only) {
+    std::cout << "usage:\n" << only->text << "\n" << (only->exit ? only->exit : kExitStatus);
+    return;
+  }
+  std::cout << "usage: ccr <command> CASE.json [options]   (ccr <command> --help: that command alone)\n"
+               "\ncommands:\n";
+  for (const CommandUsage& c : kCommands) std::cout << c.text;
+  std::cout << "\n" << kExitStatus;
+}
+
 int run(int argc, char** argv) {
+  // "ccr help [COMMAND]", "ccr COMMAND --help": the command's own usage.
+  const std::string first = argc > 1 ? argv[1] : "";
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    if (arg == "--server" || arg.rfind("--server=", 0) == 0) return ccr::cli::runRemote(argc, argv);
+  }
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
     if (arg == "--help" || arg == "-h" || (i == 1 && arg == "help")) {
-      std::cout << kUsage;
+      const std::string name = first == "help" ? (argc > 2 ? argv[2] : "") : first;
+      printUsage(findCommand(name));
       return kExitConverged;
     }
-    if (arg == "--server" || arg.rfind("--server=", 0) == 0) return ccr::cli::runRemote(argc, argv);
   }
-  const CommandLine line = ccr::cli::parseCommandLine(argc, argv, {"--pretty", "--brief"});
+  const CommandLine line = ccr::cli::parseCommandLine(argc, argv, {"--pretty", "--brief", "--object"});
   if (line.command.empty()) throw UsageError{"missing command; try ccr --help"};
   if (line.command == "solve") return runSolve(line);
   if (line.command == "bench") return runBench(line);
@@ -823,6 +902,7 @@ int run(int argc, char** argv) {
   if (line.command == "dexterity") return runDexterity(line);
   if (line.command == "report") return runReport(line);
   if (line.command == "dds-echo") return ccr::cli::runDdsEcho(line);
+  if (line.command == "template") return runTemplate(line);
   throw UsageError{"unknown command \"" + line.command + "\"; try ccr --help"};
 }
 

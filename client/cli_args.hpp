@@ -10,6 +10,11 @@
 
 namespace ccr::cli {
 
+/// Samples per robot `ccr solve` prints when neither the case (shape_points
+/// 0, its default) nor --shape-points asks for a number: enough to draw a
+/// catheter's centreline, as many as the DDS bridge publishes.
+constexpr int kDefaultShapePoints = 50;
+
 /// Bad usage: reported as one line "ccr: <message>" on stderr, exit status 2.
 struct UsageError {
   std::string message;

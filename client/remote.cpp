@@ -166,6 +166,9 @@ int remoteSolve(Client& client, const CommandLine& line) {
     // The case's own value is checked before the flag replaces it, as in-process.
     if (auto error = checkShapePoints(request.shape_points())) throw InvalidInput(*error);
     request.set_shape_points(parseCount("--shape-points", *n, 0, kMaxShapePoints));
+  } else if (request.shape_points() == 0 && request.system_id().empty()) {
+    // As in-process; a registered system's own shape_points stay its default.
+    request.set_shape_points(kDefaultShapePoints);
   }
   v1::SolveResult result;
   check(client.solve(request, &result));

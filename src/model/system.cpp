@@ -191,6 +191,11 @@ std::optional<FieldError> System::checkActuation(const std::vector<Actuation>& q
     if (!std::isfinite(q[i].insertion_mm)) return FieldError{path + "insertion_mm", "must be finite"};
     if (!std::isfinite(q[i].rotation_rad)) return FieldError{path + "rotation_rad", "must be finite"};
     if (!std::isfinite(q[i].curvature_per_mm)) return FieldError{path + "curvature_per_mm", "must be finite"};
+    if (q[i].curvature_per_mm != 0.0 && std::none_of(robots_[i].segments.begin(), robots_[i].segments.end(),
+                                                     [](const Segment& s) { return s.steerable; }))
+      return FieldError{path + "curvature_per_mm", number(q[i].curvature_per_mm) +
+                                                       " is not 0, but the robot has no steerable "
+                                                       "segment for the knob to bend"};
     if (q[i].insertion_mm < 0.0)
       return FieldError{path + "insertion_mm", number(q[i].insertion_mm) + " is below 0"};
     if (q[i].insertion_mm > first_length)

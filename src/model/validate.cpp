@@ -147,6 +147,12 @@ Check checkRobot(const RobotSpec& robot, const std::string& path) {
   if (auto error = finite(robot.actuation.rotation_rad, member(actuation_path, "rotation_rad"))) return error;
   if (auto error = finite(robot.actuation.curvature_per_mm, member(actuation_path, "curvature_per_mm")))
     return error;
+  // The knob bends the steerable segment and nothing else: on a robot
+  // without one a non-zero knob would be ignored, so it is a mistake in the case.
+  if (!steerable_segment && robot.actuation.curvature_per_mm != 0.0)
+    return FieldError{member(actuation_path, "curvature_per_mm"),
+                      numberText(robot.actuation.curvature_per_mm) +
+                          " is not 0, but the robot has no steerable segment for the knob to bend"};
 
   const std::string limits_path = member(path, "actuation_limits");
   const std::string insertion_limits_path = member(limits_path, "insertion_mm");

@@ -1,4 +1,4 @@
-// The `ccr` command line as a process (contract.md "The command line"):
+// The `ccr` command line as a process (docs/cli.md):
 // exit status, stdout and stderr of the real binary.
 #include <fcntl.h>
 #include <gtest/gtest.h>
@@ -262,6 +262,86 @@ TEST_F(CliTest, TheCasesOwnShapePointsIsCheckedBeforeTheFlagReplacesIt) {
            "--shape-points", "5"});
   EXPECT_EQ(r.exit_status, 0) << r.err;
   EXPECT_EQ(count(r.out, "\"s_mm\""), 10u) << "5 samples for each of the 2 robots";
+}
+
+TEST_F(CliTest, AKnobOnARobotWithoutASteerableSegmentIsBadInput) {
+  // The knob bends the steerable segment only: on a robot without one a
+  // non-zero knob would change nothing, so the case is refused.
+  const std::string no_steerable =
+      paperWith(R"("gj_nmm2": 230, "steerable": true})", R"("gj_nmm2": 230})", 1);
+  expectBadInput(no_steerable, "robots[1].actuation.curvature_per_mm: -0.02 is not 0");
+  // A zero knob there is fine.
+  const CliRun r =
+      run({"solve", writeCase(paperWith(R"("curvature_per_mm": -0.02)", R"("curvature_per_mm": 0)")),
+           "--shape-points", "0"});
+  EXPECT_NE(r.exit_status, 2) << r.err;
+}
+
+TEST_F(CliTest, SolvePrintsShapeSamplesByDefault) {
+  // The case leaves shape_points at 0: `ccr solve` prints 50 samples a robot,
+  // --shape-points 0 the tips only, and the answer is the same either way.
+  const CliRun samples = run({"solve", writeCase(kPaperCase)});
+  const CliRun tips = run({"solve", writeCase(kPaperCase), "--shape-points", "0"});
+  ASSERT_EQ(samples.exit_status, 0) << samples.err;
+  ASSERT_EQ(tips.exit_status, 0) << tips.err;
+  EXPECT_EQ(count(samples.out, "\"s_mm\""), 100u) << "50 samples for each of the 2 robots";
+  EXPECT_EQ(count(tips.out, "\"s_mm\""), 0u);
+  EXPECT_EQ(count(tips.out, "\"shape\":[]"), 2u) << tips.out.substr(0, 400);
+  // Everything but the samples and the wall time is the same text in both.
+  const auto comparable = [](std::string out) {
+    for (size_t at = out.find("\"shape\":["); at != std::string::npos; at = out.find("\"shape\":[", at + 1)) {
+      size_t end = at + 8, depth = 0;  // at the opening bracket
+      for (; end < out.size(); ++end) {
+        if (out[end] == '[') ++depth;
+        if (out[end] == ']' && --depth == 0) break;
+      }
+      out.erase(at, end + 1 - at);
+    }
+    const size_t time = out.find("\"solve_time_us\":");
+    if (time != std::string::npos) out.erase(time, out.find_first_of(",}", time) - time);
+    return out;
+  };
+  EXPECT_EQ(comparable(samples.out), comparable(tips.out));
+}
+
+TEST_F(CliTest, EveryCommandPrintsItsOwnHelp) {
+  for (const char* command :
+       {"solve", "template", "bench", "jacobian", "ik", "workspace", "dexterity", "report", "dds-echo"}) {
+    const CliRun r = run({command, "--help"});
+    EXPECT_EQ(r.exit_status, 0) << command << ": " << r.err;
+    EXPECT_NE(r.out.find(std::string("  ") + command + " "), std::string::npos) << command << ": " << r.out;
+    // Its own usage, not the whole list: no other command's synopsis.
+    const char* other = std::string(command) == "solve" ? "  bench CASE.json" : "  solve CASE.json";
+    EXPECT_EQ(r.out.find(other), std::string::npos) << command << " printed the whole usage: " << r.out;
+    EXPECT_EQ(r.err, "");
+  }
+  const CliRun help = run({"help", "ik"});
+  EXPECT_EQ(help.exit_status, 0);
+  EXPECT_NE(help.out.find("--target-position-mm"), std::string::npos) << help.out;
+}
+
+TEST_F(CliTest, TemplatesSolveAsPrinted) {
+  for (const std::vector<std::string>& options : {std::vector<std::string>{},
+                                                  {"--robots", "1"},
+                                                  {"--robots", "3", "--coupling", "axial-revolute"},
+                                                  {"--robots", "2", "--coupling", "spherical"},
+                                                  {"--robots", "3", "--object"}}) {
+    std::vector<std::string> args = {"template"};
+    args.insert(args.end(), options.begin(), options.end());
+    const CliRun made = run(args);
+    ASSERT_EQ(made.exit_status, 0) << made.err;
+    EXPECT_NE(made.err.find("docs/case-format.md"), std::string::npos) << made.err;
+    const CliRun solved = run({"solve", writeCase(made.out), "--shape-points", "0"});
+    // A starting point a user edits should be a clean one: not on a fold or a
+    // bifurcation, where the answer depends on how the path crossed it.
+    EXPECT_EQ(solved.out.find("\"branch_ambiguous\":true"), std::string::npos)
+        << "template " << (options.empty() ? "" : options[1]) << " is flagged: " << solved.out.substr(0, 300);
+    EXPECT_EQ(solved.exit_status, 0) << "template " << (options.empty() ? "" : options[0]) << ": "
+                                     << solved.err << solved.out.substr(0, 300);
+  }
+  expectBadInvocation({"template", "--robots", "9"}, "--robots");
+  expectBadInvocation({"template", "--robots", "1", "--coupling", "weld"}, "--coupling");
+  expectBadInvocation({"template", "--coupling", "glue"}, "--coupling");
 }
 
 TEST_F(CliTest, HelpGoesToStdout) {
