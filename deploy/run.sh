@@ -23,7 +23,9 @@ JOBS=${CCR_JOBS:-2}
   # Keep the generator of an existing build directory (cmake refuses to switch).
   [[ -f "$ROOT/build/CMakeCache.txt" ]] || generator=(-G Ninja)
   cmake -S "$ROOT" -B "$ROOT/build" "${generator[@]}" -DCMAKE_BUILD_TYPE=Release -DCCR_SANITIZE=OFF
-  cmake --build "$ROOT/build" -j "$JOBS" --target ccrd ccr ccr-load ccr_python_stubs
+  # Every program the README's tour runs: the server, the command line, the
+  # load generator, the simulated driver and tracker, the Python stubs.
+  cmake --build "$ROOT/build" -j "$JOBS" --target ccrd ccr ccr-load ccr-sim-driver ccr-sim-tracker ccr_python_stubs
 } >&2
 
 exec "$ROOT/build/server/ccrd" --cache-file "$ROOT/build/ccrd-warm-cache.bin" "$@"

@@ -292,6 +292,9 @@ function onHello(msg) {
   state.system = wanted || (msg.systems.some((s) => s.id === 'default') ? 'default' : msg.systems[0]?.id);
   if (!msg.live) { setBadge('NO_INPUT'); $('live-problem').textContent = 'ccrd runs without --dds: sliders only'; }
   buildSliders();
+  // The system at its case actuation (the sliders' start) from the first
+  // moment, rather than an empty grid until a slider moves.
+  requestSolve();
 }
 
 function onLive(msg) {

@@ -114,7 +114,18 @@ async function main() {
       return s.live.frames > 0 && s.live.state === 'NO_INPUT' ? s : null;
     }, 15000);
     check(idle.live.drawnSequence === 0 && (await page.textContent('#badge')) === 'NO_INPUT',
-          'before any driver: badge NO_INPUT, nothing drawn');
+          'before any driver: badge NO_INPUT, nothing drawn live');
+    // The page opens on the system at its case actuation: one solve, asked
+    // for by the page itself, before any slider moved.
+    const opened = await until('the solve at the case actuation', async () => {
+      const s = await scene();
+      return s.solution && s.solution.id === 1 ? s : null;
+    }, 15000);
+    const caseSpec = JSON.parse(fs.readFileSync(path.join(args.source, 'tests/data/paper-supportive.json'), 'utf8'));
+    check(opened.solution.converged === true &&
+          opened.solution.actuation.every((a, i) => a.insertion_mm === caseSpec.robots[i].actuation.insertion_mm &&
+                                                   a.curvature_per_mm === caseSpec.robots[i].actuation.curvature_per_mm),
+          `on opening, the page shows the case actuation's answer: ${JSON.stringify(opened.solution.actuation)}`);
     const driver = start('driver', [args.driver, '--dds-domain', domain, '--rate-hz', '100', '--duration-s', '0']);
     // The tracker sees the sensor 3 mm off the model along y (a known error).
     start('tracker', [args.tracker, '--dds-domain', domain, '--sensor-id', 'aurora-1', '--sensor-position-mm', '0,0,2',
