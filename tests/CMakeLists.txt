@@ -109,10 +109,16 @@ if(CCR_BUILD_BENCHMARKS)
 endif()
 
 # The user documentation (tests/docs/): every field of ccr.proto has its row in
-# docs/case-format.md.
+# docs/case-format.md; the commands marked runnable in README.md and docs/ run
+# as written on this build (each page in a network namespace of its own; the
+# sanitizer tree would only make them slower, not check more).
 add_test(NAME Docs.EveryProtoFieldIsDocumented
          COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/docs/check_case_format.py
                  ${PROJECT_SOURCE_DIR}/proto/ccr/v1/ccr.proto ${PROJECT_SOURCE_DIR}/docs/case-format.md)
+add_test(NAME Docs.RunnableCommandsRunAsWritten
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/docs/run_doc_commands.py --source ${PROJECT_SOURCE_DIR}
+                 --build ${PROJECT_BINARY_DIR} --work ${CMAKE_CURRENT_BINARY_DIR}/doc-commands)
+set_tests_properties(Docs.RunnableCommandsRunAsWritten PROPERTIES LABELS no_sanitizer TIMEOUT 900 SKIP_RETURN_CODE 77)
 
 # Deployment: the installed tree used by a separate project (find_package(ccr)
 # and pkg-config), and the systemd unit. The install test builds another project
