@@ -79,14 +79,16 @@ add_library(ccr_model STATIC
   src/numerics/eigenvalues.cpp
   src/solver/solver.cpp src/solver/solver_evaluate.cpp src/solver/solver_loads.cpp src/solver/solver_corrector.cpp
   src/solver/solver_path.cpp src/solver/solver_branch.cpp src/solver/solver_fallbacks.cpp
+  src/solver/solver_sensitivity.cpp
   src/ik/ik.cpp src/ik/ik_object.cpp
-  src/reachable_set/workspace.cpp)
+  src/reachable_set/workspace.cpp
+  src/calibration/calibration.cpp src/calibration/calibration_report.cpp)
 target_include_directories(ccr_model PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                                      PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(ccr_model PUBLIC Eigen3::Eigen)
 
 # --- case I/O: JSON (protobuf JSON mapping) <-> CaseSpec / Solution ---
-add_library(ccr_io STATIC src/io/case_io.cpp src/io/json_scan.cpp)
+add_library(ccr_io STATIC src/io/case_io.cpp src/io/json_scan.cpp src/io/recording.cpp)
 target_include_directories(ccr_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                                   PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(ccr_io PUBLIC ccr_model ccr_proto)

@@ -57,8 +57,18 @@ struct RobotSpec {
   std::string name;
   PoseSpec base;
   std::vector<SegmentSpec> segments;
-  Actuation actuation;
-  ActuationLimitsSpec limits;
+  Actuation actuation;         ///< commanded, as a driver sends it
+  ActuationLimitsSpec limits;  ///< on the commanded values
+  /// How the commanded actuation maps to the model's (a calibration fits
+  /// them; the defaults are the identity): the model's insertion is
+  /// commanded + insertion_offset_mm, its rotation commanded +
+  /// rotation_offset_rad, its knob curvature knob_gain * commanded +
+  /// knob_offset_per_mm (tendon friction and slack make a knob give less
+  /// curvature than its reading says).
+  double knob_gain = 1.0;
+  double knob_offset_per_mm = 0.0;
+  double insertion_offset_mm = 0.0;
+  double rotation_offset_rad = 0.0;
 };
 
 /// A point of the system: the end of a robot's segment, or an object.
@@ -110,13 +120,38 @@ struct ObjectSpec {
   std::string name;
 };
 
+/// Where a tracker's sensor sits on a robot: its frame in the robot's tip
+/// (material) frame, R_tip_sensor and p_tip_sensor.
+struct SensorMountSpec {
+  std::string robot;
+  PoseSpec on_tip;
+};
+
+/// A pose tracker (an electromagnetic or optical one) as it relates to the
+/// model: its frame in the world, p_world = R p_tracker + t, and its sensors
+/// on the robots. Left out, the tracker frame is the world frame and each
+/// sensor sits at its robot's tip frame. Only the tracked poses of a live
+/// bridge and a calibration use it; a solve does not.
+struct TrackerSetupSpec {
+  std::optional<PoseSpec> registration;  ///< absent: the identity (a calibration then guesses one)
+  std::vector<SensorMountSpec> sensors;  ///< at most one per robot; a robot left out: identity
+  bool empty() const { return !registration && sensors.empty(); }
+  /// The mount of `robot`'s sensor, or null (the identity).
+  const SensorMountSpec* sensorOf(const std::string& robot) const {
+    for (const SensorMountSpec& s : sensors)
+      if (s.robot == robot) return &s;
+    return nullptr;
+  }
+};
+
 struct CaseSpec {
   std::vector<RobotSpec> robots;
   std::vector<ObjectSpec> objects;
   std::vector<CouplingSpec> couplings;
   std::vector<LoadSpec> loads;
   SolveOptions solver;
-  int shape_points = 0;  ///< samples per robot in the result's shape
+  int shape_points = 0;      ///< samples per robot in the result's shape
+  TrackerSetupSpec tracker;  ///< empty: no tracker stated (identity everywhere)
 };
 
 /// A rejected input: `path` names the field the way the contract prints it

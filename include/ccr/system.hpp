@@ -39,6 +39,27 @@ struct Robot {
   /// Length beyond the first (inserted) segment: the active length is the
   /// insertion plus this.
   double distal_length_mm = 0.0;
+  /// The case's map from the commanded actuation to the model's
+  /// (RobotSpec::knob_gain ...). The solver applies it where an actuation
+  /// becomes rod geometry, and nowhere else: requests, limits, states and
+  /// Jacobian columns all stay in commanded values.
+  double knob_gain = 1.0;
+  double knob_offset_per_mm = 0.0;
+  double insertion_offset_mm = 0.0;
+  double rotation_offset_rad = 0.0;
+
+  /// The model's actuation for a commanded one.
+  Actuation modelActuation(const Actuation& commanded) const {
+    return {commanded.insertion_mm + insertion_offset_mm, commanded.rotation_rad + rotation_offset_rad,
+            knob_gain * commanded.curvature_per_mm + knob_offset_per_mm};
+  }
+  /// The model's insertion for a commanded one.
+  double modelInsertion_mm(double commanded_mm) const { return commanded_mm + insertion_offset_mm; }
+  /// The commanded insertions whose model insertion lies on the shaft,
+  /// [0, first segment's length] shifted by the offset.
+  Range commandedInsertionRange_mm() const {
+    return {-insertion_offset_mm, segments.front().length_mm - insertion_offset_mm};
+  }
 };
 
 /// A point of the system, resolved to indices.
@@ -154,7 +175,7 @@ class System {
   /// The case's actuation, one entry per robot.
   std::vector<Actuation> nominalActuation() const;
   /// Empty if q is a valid actuation for this system (finite, one per robot,
-  /// insertion within [0, first segment length]); else the offending field,
+  /// the model's insertion within [0, first segment length]); else the offending field,
   /// e.g. "robots[1].actuation.insertion_mm".
   std::optional<FieldError> checkActuation(const std::vector<Actuation>& q) const;
 

@@ -20,7 +20,8 @@ inline constexpr int kMaxLoads = 256;
 inline constexpr int kMaxShapePoints = 10000;
 
 /// Empty when the case is valid; otherwise the first problem found, checked
-/// in document order (robots, objects, couplings, loads, solver, shape_points).
+/// in document order (robots, objects, couplings, loads, solver, shape_points,
+/// tracker).
 std::optional<FieldError> validateCase(const CaseSpec& spec);
 
 /// The check validateCase makes of `shape_points`, on its own: a client that

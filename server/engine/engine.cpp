@@ -29,6 +29,7 @@ const char* firstDescriptionField(const v1::Case& request) {
   if (request.objects_size() > 0) return "objects";
   if (request.couplings_size() > 0) return "couplings";
   if (request.loads_size() > 0) return "loads";
+  if (request.has_tracker()) return "tracker";
   return nullptr;
 }
 

@@ -216,6 +216,22 @@ RobotSpec readRobot(const v1::Robot& robot, const std::string& path) {
   spec.limits.rotation_rad = readRange(limits.rotation_rad(), member(limits_path, "rotation_rad"));
   spec.limits.curvature_per_mm =
       readRange(limits.curvature_per_mm(), member(limits_path, "curvature_per_mm"));
+  if (robot.has_knob_gain()) spec.knob_gain = robot.knob_gain();
+  if (robot.has_knob_offset_per_mm()) spec.knob_offset_per_mm = robot.knob_offset_per_mm();
+  if (robot.has_insertion_offset_mm()) spec.insertion_offset_mm = robot.insertion_offset_mm();
+  if (robot.has_rotation_offset_rad()) spec.rotation_offset_rad = robot.rotation_offset_rad();
+  return spec;
+}
+
+TrackerSetupSpec readTracker(const v1::TrackerSetup& tracker, const std::string& path) {
+  TrackerSetupSpec spec;
+  if (tracker.has_registration())
+    spec.registration = readPose(tracker.registration(), member(path, "registration"));
+  for (int i = 0; i < tracker.sensors_size(); ++i) {
+    const std::string sensor_path = indexed(member(path, "sensors"), i);
+    spec.sensors.push_back(SensorMountSpec{
+        tracker.sensors(i).robot(), readPose(tracker.sensors(i).on_tip(), member(sensor_path, "on_tip"))});
+  }
   return spec;
 }
 
@@ -310,6 +326,7 @@ CaseSpec readCase(const v1::Case& message) {
   }
   spec.solver = readSolverOptions(message.solver(), "solver");
   spec.shape_points = message.shape_points();
+  if (message.has_tracker()) spec.tracker = readTracker(message.tracker(), "tracker");
   return spec;
 }
 
@@ -370,6 +387,12 @@ v1::Case writeCase(const CaseSpec& spec) {
       writeRange(robot.limits.rotation_rad, limits->mutable_rotation_rad());
       writeRange(robot.limits.curvature_per_mm, limits->mutable_curvature_per_mm());
     }
+    // Only when not the identity: a case without them keeps its message
+    // (and so ccrd's description hash) as it was.
+    if (robot.knob_gain != 1.0) r->set_knob_gain(robot.knob_gain);
+    if (robot.knob_offset_per_mm != 0.0) r->set_knob_offset_per_mm(robot.knob_offset_per_mm);
+    if (robot.insertion_offset_mm != 0.0) r->set_insertion_offset_mm(robot.insertion_offset_mm);
+    if (robot.rotation_offset_rad != 0.0) r->set_rotation_offset_rad(robot.rotation_offset_rad);
   }
   for (const ObjectSpec& object : spec.objects) message.add_objects()->set_name(object.name);
   for (const CouplingSpec& coupling : spec.couplings) {
@@ -414,6 +437,21 @@ v1::Case writeCase(const CaseSpec& spec) {
   solver->set_initial_path_step(options.initial_path_step);
   solver->set_min_path_step(options.min_path_step);
   message.set_shape_points(spec.shape_points);
+  if (!spec.tracker.empty()) {
+    v1::TrackerSetup* tracker = message.mutable_tracker();
+    if (spec.tracker.registration) {
+      writeVec3(spec.tracker.registration->position_mm,
+                tracker->mutable_registration()->mutable_position_mm());
+      writeQuat(spec.tracker.registration->orientation,
+                tracker->mutable_registration()->mutable_orientation_wxyz());
+    }
+    for (const SensorMountSpec& sensor : spec.tracker.sensors) {
+      v1::SensorMount* s = tracker->add_sensors();
+      s->set_robot(sensor.robot);
+      writeVec3(sensor.on_tip.position_mm, s->mutable_on_tip()->mutable_position_mm());
+      writeQuat(sensor.on_tip.orientation, s->mutable_on_tip()->mutable_orientation_wxyz());
+    }
+  }
   return message;
 }
 

@@ -61,8 +61,14 @@ System System::build(const CaseSpec& spec, const SystemOptions& options) {
       robot.segments.push_back(seg);
     }
     robot.nominal_actuation = rs.actuation;
-    // Contract defaults: [0, first segment], [-pi, pi], [-pi/L, pi/L] (L: steerable part).
-    robot.limits.insertion_mm = rs.limits.insertion_mm.value_or(Range{0.0, rs.segments.front().length_mm});
+    robot.knob_gain = rs.knob_gain;
+    robot.knob_offset_per_mm = rs.knob_offset_per_mm;
+    robot.insertion_offset_mm = rs.insertion_offset_mm;
+    robot.rotation_offset_rad = rs.rotation_offset_rad;
+    // Contract defaults: [0, first segment] (commanded: shifted by the
+    // insertion offset, so that the model's insertion stays on the shaft),
+    // [-pi, pi], [-pi/L, pi/L] (L: steerable part).
+    robot.limits.insertion_mm = rs.limits.insertion_mm.value_or(robot.commandedInsertionRange_mm());
     robot.limits.rotation_rad = rs.limits.rotation_rad.value_or(Range{-M_PI, M_PI});
     const double kappa_max = steerable_length > 0.0 ? M_PI / steerable_length : 0.0;
     robot.limits.curvature_per_mm = rs.limits.curvature_per_mm.value_or(Range{-kappa_max, kappa_max});
@@ -165,7 +171,7 @@ System System::build(const CaseSpec& spec, const SystemOptions& options) {
 double System::sndLengthScale_mm(const std::vector<Actuation>& q) const {
   double sum = 0.0;
   for (size_t i = 0; i < robots_.size(); ++i)
-    sum += std::max(q[i].insertion_mm + robots_[i].distal_length_mm, 1.0);
+    sum += std::max(robots_[i].modelInsertion_mm(q[i].insertion_mm) + robots_[i].distal_length_mm, 1.0);
   return sum / static_cast<double>(robots_.size());
 }
 
@@ -183,6 +189,7 @@ std::optional<FieldError> System::checkActuation(const std::vector<Actuation>& q
   for (size_t i = 0; i < q.size(); ++i) {
     const std::string path = "robots[" + std::to_string(i) + "].actuation.";
     const double first_length = robots_[i].segments.front().length_mm;
+    const double offset = robots_[i].insertion_offset_mm;
     auto number = [](double v) {
       char text[64];
       std::snprintf(text, sizeof text, "%g", v);
@@ -191,12 +198,16 @@ std::optional<FieldError> System::checkActuation(const std::vector<Actuation>& q
     if (!std::isfinite(q[i].insertion_mm)) return FieldError{path + "insertion_mm", "must be finite"};
     if (!std::isfinite(q[i].rotation_rad)) return FieldError{path + "rotation_rad", "must be finite"};
     if (!std::isfinite(q[i].curvature_per_mm)) return FieldError{path + "curvature_per_mm", "must be finite"};
-    if (q[i].insertion_mm < 0.0)
-      return FieldError{path + "insertion_mm", number(q[i].insertion_mm) + " is below 0"};
-    if (q[i].insertion_mm > first_length)
-      return FieldError{
-          path + "insertion_mm",
-          number(q[i].insertion_mm) + " is above the first segment's length " + number(first_length)};
+    // The model's insertion (commanded + the robot's insertion offset) must
+    // lie on the shaft; with no offset the bounds are the commanded ones.
+    const std::string shifted = offset == 0.0 ? "" : " (+ insertion_offset_mm " + number(offset) + ")";
+    const double model_mm = q[i].insertion_mm + offset;
+    if (model_mm < 0.0)
+      return FieldError{path + "insertion_mm", number(q[i].insertion_mm) + shifted + " is below 0"};
+    if (model_mm > first_length)
+      return FieldError{path + "insertion_mm", number(q[i].insertion_mm) + shifted +
+                                                   " is above the first segment's length " +
+                                                   number(first_length)};
   }
   return std::nullopt;
 }

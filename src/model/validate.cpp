@@ -41,6 +41,7 @@ Check positiveAtMost(double value, double max, const std::string& path) {
 }
 constexpr double kMaxLengthMm = 1e5;        // 100 m
 constexpr double kMaxStiffnessNmm2 = 1e15;  // a steel bar of 0.4 m diameter
+constexpr double kMaxKnobGain = 1e3;        // a knob a thousand times off is a unit error, not friction
 constexpr double kMaxRigidityN = 1e15;      // EA, GA: far stiffer than any rod (a 1 m^2 steel bar is 2e11 N)
 
 Check finiteVec3(const Vec3& v, const std::string& path) {
@@ -57,6 +58,15 @@ Check rotationQuat(const Quat& q, const std::string& path) {
   if (!(q.norm() > 1e-12))
     return FieldError{path, "has norm " + numberText(q.norm()) + "; a rotation needs a non-zero quaternion"};
   return std::nullopt;
+}
+
+/// A rotation given by the tracker setup: finite and of unit norm (to
+/// 1e-3: printed quaternions carry a few digits); a registration far from
+/// unit length is a mistake, not a rounding.
+Check unitQuat(const Quat& q, const std::string& path) {
+  if (auto error = rotationQuat(q, path)) return error;
+  if (std::abs(q.norm() - 1.0) <= 1e-3) return std::nullopt;
+  return FieldError{path, "has norm " + numberText(q.norm()) + "; a rotation needs a unit quaternion"};
 }
 
 Check range(const std::optional<Range>& r, const std::string& path) {
@@ -135,14 +145,27 @@ Check checkRobot(const RobotSpec& robot, const std::string& path) {
   if (auto error = finiteVec3(robot.base.position_mm, member(base_path, "position_mm"))) return error;
   if (auto error = rotationQuat(robot.base.orientation, member(base_path, "orientation_wxyz"))) return error;
 
+  // The map from commanded to model actuation (a calibration's fit).
+  if (auto error = positiveAtMost(robot.knob_gain, kMaxKnobGain, member(path, "knob_gain"))) return error;
+  if (auto error = finite(robot.knob_offset_per_mm, member(path, "knob_offset_per_mm"))) return error;
+  if (auto error = finite(robot.insertion_offset_mm, member(path, "insertion_offset_mm"))) return error;
+  if (auto error = finite(robot.rotation_offset_rad, member(path, "rotation_offset_rad"))) return error;
+
   const std::string actuation_path = member(path, "actuation");
   const std::string insertion_path = member(actuation_path, "insertion_mm");
   const double insertion_mm = robot.actuation.insertion_mm;
   const double first_length_mm = robot.segments.front().length_mm;
+  // Commanded values; the model's insertion (plus the offset) must lie on the shaft.
+  const double offset_mm = robot.insertion_offset_mm;
+  const double lo_mm = -offset_mm, hi_mm = first_length_mm - offset_mm;
+  const std::string shifted =
+      offset_mm == 0.0 ? "" : " (+ insertion_offset_mm " + numberText(offset_mm) + ")";
   if (auto error = finite(insertion_mm, insertion_path)) return error;
-  if (insertion_mm < 0.0) return FieldError{insertion_path, numberText(insertion_mm) + " is below 0"};
-  if (insertion_mm > first_length_mm)
-    return FieldError{insertion_path, numberText(insertion_mm) + " is above the first segment's length " +
+  if (insertion_mm < lo_mm)
+    return FieldError{insertion_path, numberText(insertion_mm) + shifted + " is below 0"};
+  if (insertion_mm > hi_mm)
+    return FieldError{insertion_path, numberText(insertion_mm) + shifted +
+                                          " is above the first segment's length " +
                                           numberText(first_length_mm)};
   if (auto error = finite(robot.actuation.rotation_rad, member(actuation_path, "rotation_rad"))) return error;
   if (auto error = finite(robot.actuation.curvature_per_mm, member(actuation_path, "curvature_per_mm")))
@@ -152,11 +175,12 @@ Check checkRobot(const RobotSpec& robot, const std::string& path) {
   const std::string insertion_limits_path = member(limits_path, "insertion_mm");
   if (auto error = range(robot.limits.insertion_mm, insertion_limits_path)) return error;
   if (robot.limits.insertion_mm &&
-      (robot.limits.insertion_mm->lo < 0.0 || robot.limits.insertion_mm->hi > first_length_mm))
+      (robot.limits.insertion_mm->lo < lo_mm || robot.limits.insertion_mm->hi > hi_mm))
     return FieldError{insertion_limits_path, "[" + numberText(robot.limits.insertion_mm->lo) + ", " +
-                                                 numberText(robot.limits.insertion_mm->hi) + "] leaves [0, " +
-                                                 numberText(first_length_mm) +
-                                                 "], the first segment's length"};
+                                                 numberText(robot.limits.insertion_mm->hi) + "] leaves [" +
+                                                 numberText(lo_mm) + ", " + numberText(hi_mm) +
+                                                 "], the first segment's length" +
+                                                 (offset_mm == 0.0 ? "" : " less insertion_offset_mm")};
   if (auto error = range(robot.limits.rotation_rad, member(limits_path, "rotation_rad"))) return error;
   if (auto error = range(robot.limits.curvature_per_mm, member(limits_path, "curvature_per_mm")))
     return error;
@@ -318,6 +342,32 @@ Check checkSolver(const CaseSpec& spec) {
   return FieldError{field, problem.substr(colon + 2)};
 }
 
+Check checkTracker(const CaseSpec& spec) {
+  const TrackerSetupSpec& tracker = spec.tracker;
+  if (tracker.registration) {
+    const std::string path = "tracker.registration";
+    if (auto error = finiteVec3(tracker.registration->position_mm, member(path, "position_mm"))) return error;
+    if (auto error = unitQuat(tracker.registration->orientation, member(path, "orientation_wxyz")))
+      return error;
+  }
+  std::map<std::string, size_t> mounted;
+  for (size_t i = 0; i < tracker.sensors.size(); ++i) {
+    const SensorMountSpec& sensor = tracker.sensors[i];
+    const std::string path = indexed("tracker.sensors", i);
+    bool known = false;
+    for (const RobotSpec& robot : spec.robots) known = known || robot.name == sensor.robot;
+    if (!known) return FieldError{member(path, "robot"), "unknown robot " + quoted(sensor.robot)};
+    if (auto [it, inserted] = mounted.emplace(sensor.robot, i); !inserted)
+      return FieldError{member(path, "robot"), "robot " + quoted(sensor.robot) +
+                                                   " already has a sensor (tracker.sensors[" +
+                                                   std::to_string(it->second) + "])"};
+    const std::string on_tip = member(path, "on_tip");
+    if (auto error = finiteVec3(sensor.on_tip.position_mm, member(on_tip, "position_mm"))) return error;
+    if (auto error = unitQuat(sensor.on_tip.orientation, member(on_tip, "orientation_wxyz"))) return error;
+  }
+  return std::nullopt;
+}
+
 }  // namespace
 
 int resolveSegmentEnd(const RobotSpec& robot, const std::string& segment_end) {
@@ -360,7 +410,8 @@ std::optional<FieldError> validateCase(const CaseSpec& spec) {
   if (auto error = checkCouplings(spec, names)) return error;
   if (auto error = checkLoads(spec, names)) return error;
   if (auto error = checkSolver(spec)) return error;
-  return checkShapePoints(spec.shape_points);
+  if (auto error = checkShapePoints(spec.shape_points)) return error;
+  return checkTracker(spec);
 }
 
 std::optional<FieldError> checkShapePoints(int shape_points) {

@@ -315,7 +315,7 @@ Solution extractSolution(const System& system, const std::vector<Actuation>& q, 
     // Re-sweep with pieces split at the sample points, same unknowns.
     std::vector<std::vector<double>> samples(system.robots().size());
     for (size_t i = 0; i < samples.size(); ++i) {
-      double total = q[i].insertion_mm;
+      double total = system.robots()[i].modelInsertion_mm(q[i].insertion_mm);
       for (size_t j = 1; j < system.robots()[i].segments.size(); ++j)
         total += system.robots()[i].segments[j].length_mm;
       for (int k = 0; k < shape_points; ++k)

@@ -87,7 +87,12 @@ void Workspace::Impl::setupRobots(const std::vector<Actuation>& q, const SolveOp
   for (size_t i = 0; i < robots.size(); ++i) {
     const Robot& robot = system->robots()[i];
     RobotWork& work = robots[i];
-    double total_mm = q[i].insertion_mm;
+    // The one place where a commanded actuation becomes the model's (the
+    // case's knob gain and offset, encoder zeros): everything before it,
+    // states, tangents and Jacobian columns, is in commanded values, and the
+    // differences taken of them carry the map's chain rule by themselves.
+    const Actuation a = robot.modelActuation(q[i]);
+    double total_mm = a.insertion_mm;
     for (size_t j = 1; j < robot.segments.size(); ++j) total_mm += robot.segments[j].length_mm;
     const int segments = static_cast<int>(robot.segments.size());
     int pieces = segments + 1;  // + the inserted shaft's partial step
@@ -104,10 +109,10 @@ void Workspace::Impl::setupRobots(const std::vector<Actuation>& q, const SolveOp
     size_t next_sample = 0;
     for (int j = 0; j < segments; ++j) {
       const Segment& seg = robot.segments[j];
-      const double length_mm = j == 0 ? q[i].insertion_mm : seg.length_mm;
+      const double length_mm = j == 0 ? a.insertion_mm : seg.length_mm;
       const double end_mm = start_mm + length_mm;
       Vec3 u0 = seg.precurvature_per_mm;
-      if (seg.steerable) u0.y() += q[i].curvature_per_mm;
+      if (seg.steerable) u0.y() += a.curvature_per_mm;
       const Vec3 compliance =
           Vec3(EI / seg.stiffness_nmm2.x(), EI / seg.stiffness_nmm2.y(), EI / seg.stiffness_nmm2.z());
       // K_se^-1 in solver units: v = K_se^-1 n is dimensionless and n is
@@ -160,7 +165,7 @@ void Workspace::Impl::setupRobots(const std::vector<Actuation>& q, const SolveOp
     work.lanes.reserve(piece, steps_total);
     if (work.extensible) work.cosserat_lanes.reserve(piece, steps_total);
     any_extensible |= work.extensible;
-    work.base.R = robot.base.R * rotZ(q[i].rotation_rad);
+    work.base.R = robot.base.R * rotZ(a.rotation_rad);
     work.base.p = robot.base.p / L;
   }
 }
@@ -443,9 +448,13 @@ void Workspace::Impl::turnedResidual(int i, double angle, Eigen::VectorXd& out) 
   residual(x, out);
 }
 
-bool Workspace::Impl::insertedResidual(int i, double from_mm, double to_mm, double step,
+bool Workspace::Impl::insertedResidual(int i, double from_commanded_mm, double to_commanded_mm, double step,
                                        Eigen::VectorXd& out) {
   if (integrator == Integrator::kEuler) return false;
+  // The shaft's layout is setupRobots', in the model's insertion.
+  const Robot& robot = system->robots()[i];
+  const double from_mm = robot.modelInsertion_mm(from_commanded_mm);
+  const double to_mm = robot.modelInsertion_mm(to_commanded_mm);
   const double whole_mm = shaftWholeSteps_mm(to_mm, step);
   if (shaftWholeSteps_mm(from_mm, step) != whole_mm || !shaftHasPartialStep(from_mm, step) ||
       !shaftHasPartialStep(to_mm, step))

@@ -93,8 +93,8 @@ auto& actuationInput(Actuations& q, int i, int a) {
 
 /// Sets qp and qm (copies of q) to the two sides of a difference of step h
 /// in robot i's input a: q + h and q - h (central), or q + h and q itself
-/// (forward). One-sided where the insertion would leave [0, shaft length].
-/// Returns qp's input minus qm's.
+/// (forward). One-sided where the model's insertion would leave [0, shaft
+/// length] (Robot::commandedInsertionRange_mm). Returns qp's input minus qm's.
 inline double actuationDifference(const System& system, const std::vector<Actuation>& q, int i, int a,
                                   double h, bool central, std::vector<Actuation>& qp,
                                   std::vector<Actuation>& qm) {
@@ -107,10 +107,11 @@ inline double actuationDifference(const System& system, const std::vector<Actuat
     vp = v + h;
     if (central) vm = v - h;
   } else {
-    const double hi = system.robots()[i].segments.front().length_mm;
+    const Range shaft = system.robots()[i].commandedInsertionRange_mm();
+    const double hi = shaft.hi;
     if (central) {
       vp = std::min(hi, v + h);
-      vm = std::max(0.0, v - h);
+      vm = std::max(shaft.lo, v - h);
     } else if (v + h <= hi) {
       vp = v + h;
     } else {
@@ -289,7 +290,7 @@ struct Workspace::Impl {
   /// robot i's poses turned (restorePoses() undoes it).
   void turnedResidual(int i, double angle, Eigen::VectorXd& out);
 
-  /// r(x, t) with robot i's insertion moved from `from_mm` to `to_mm`, from
+  /// r(x, t) with robot i's commanded insertion moved from `from_commanded_mm` to `to_commanded_mm`, from
   /// its current sweep, when only the partial step at the base changes with
   /// it (see setupRobots: whole steps from the shaft's distal end, one
   /// partial step at the base, no load at its end). Then the local-frame
@@ -299,7 +300,8 @@ struct Workspace::Impl {
   /// layout changes in another way (a whole step more or less, no partial
   /// step): then a full sweep is needed. Leaves robot i's poses moved
   /// (restorePoses() undoes it).
-  bool insertedResidual(int i, double from_mm, double to_mm, double step, Eigen::VectorXd& out);
+  bool insertedResidual(int i, double from_commanded_mm, double to_commanded_mm, double step,
+                        Eigen::VectorXd& out);
 
   /// Full evaluation: r(x, t). Returns false if a sweep went non-finite.
   bool evaluate(const Eigen::VectorXd& xv, Eigen::VectorXd& out, uint64_t mask = ~uint64_t{0}) {
