@@ -4,6 +4,7 @@
 //   ccr bench CASE.json [--repeats N]
 //   ccr jacobian | ik | workspace | dexterity CASE.json [...]   (analysis)
 //   ccr report [CASE.json] --out DIR                      (the paper's figures)
+//   ccr calibrate CASE.json --recording REC.jsonl --fit P,... (docs/calibration.md)
 //
 // Exit status: 0 converged, 3 solved but not converged (the JSON is still
 // printed), 2 bad input (one line on stderr naming the field, nothing on
@@ -28,10 +29,12 @@
 #include <vector>
 
 #include "analysis_json.hpp"
+#include "ccr/calibration.hpp"
 #include "ccr/case_io.hpp"
 #include "ccr/ik.hpp"
 #include "ccr/ik_object.hpp"
 #include "ccr/jacobian.hpp"
+#include "ccr/recording.hpp"
 #include "ccr/report.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/svg.hpp"
@@ -105,6 +108,15 @@ constexpr const char* kUsage =
     "      regenerates the paper's Fig. 3, 4, 5 (SVG), Table II and a README in DIR,\n"
     "      from the paper's case study unless CASE.json is given; N workspace samples\n"
     "      (default 6000), R timed solves per Table II entry (default 15)\n"
+    "  calibrate CASE.json --recording REC.jsonl|REC.csv --fit P,P,... [--holdout F]\n"
+    "         [--prior P=SIGMA,...] [--out FILE] [--svg FILE]\n"
+    "      fits the named parameters (tracker, sensor, ROBOT.sensor, ROBOT.base,\n"
+    "      ROBOT.SEGMENT.stiffness|ei|gj, ROBOT.knob_gain, ROBOT.knob_offset_per_mm,\n"
+    "      ROBOT.insertion_offset_mm, ROBOT.rotation_offset_rad) to a tracker recording\n"
+    "      and prints the report JSON (docs/calibration.md); F of the samples (default\n"
+    "      0.25, in (0, 1)) are held out, chosen reproducibly; --out writes the\n"
+    "      calibrated case, --svg the error per sample before and after. A failed fit\n"
+    "      writes no file and exits 3\n"
     "  --server HOST:PORT <command> ...\n"
     "      run solve, jacobian, ik, workspace or dexterity on a ccrd instead, with the\n"
     "      same output; also health, systems, register (ccr --server HOST:PORT --help)\n"
@@ -804,6 +816,96 @@ int runReport(const CommandLine& line) {
   std::cout << "]}\n";
   return kExitConverged;
 }
+// ---------------------------------------------------------------------------
+// calibrate
+// ---------------------------------------------------------------------------
+
+/// The error per tracked pose before and after, fit and held-out samples
+/// apart: the position on top, the orientation below when any was tracked.
+std::string calibrationSvg(const ccr::CalibrationReport& report) {
+  ccr::svg::Points2 fit_before, fit_after, held_before, held_after, o_before, o_after;
+  for (const ccr::SampleError& e : report.per_sample) {
+    const double x = e.sample;
+    (e.held_out ? held_before : fit_before).emplace_back(x, e.position_before_mm);
+    (e.held_out ? held_after : fit_after).emplace_back(x, e.position_after_mm);
+    if (e.orientation_before_rad >= 0.0) {
+      o_before.emplace_back(x, e.orientation_before_rad * 180.0 / M_PI);
+      o_after.emplace_back(x, e.orientation_after_rad * 180.0 / M_PI);
+    }
+  }
+  ccr::svg::Plot position("Position error per sample", "sample", "error (mm)");
+  position.logY();
+  position.points("before, fit samples", fit_before, {"#d62728"});
+  position.points("before, held out", held_before, {"#ff9896"});
+  position.points("after, fit samples", fit_after, {"#1f77b4"});
+  position.points("after, held out", held_after, {"#2ca02c"});
+  std::vector<ccr::svg::Plot> plots = {position};
+  if (!o_before.empty()) {
+    ccr::svg::Plot orientation("Orientation error per sample", "sample", "error (deg)");
+    orientation.logY();
+    orientation.points("before", o_before, {"#d62728"});
+    orientation.points("after", o_after, {"#1f77b4"});
+    plots.push_back(orientation);
+  }
+  return ccr::svg::figure(plots, 1, 900, 360, "Model versus tracker, before and after calibration");
+}
+
+int runCalibrate(const CommandLine& line) {
+  rejectUnknownOptions(line, {"--recording", "--fit", "--holdout", "--prior", "--out", "--svg"});
+  const std::string case_path = caseFileArgument(line);
+  const auto recording_path = line.option("--recording");
+  if (!recording_path) throw UsageError{"--recording: missing (the tracker recording, JSON lines or CSV)"};
+  const auto fit = line.option("--fit");
+  if (!fit) throw UsageError{"--fit: missing (parameter names, comma-separated; docs/calibration.md)"};
+  ccr::CalibrationOptions options;
+  options.fit = ccr::cli::splitList(*fit);
+  for (const std::string& name : options.fit)
+    if (name.empty()) throw UsageError{"--fit: an empty parameter name in \"" + *fit + "\""};
+  if (auto text = line.option("--holdout")) {
+    char* end = nullptr;
+    options.holdout = std::strtod(text->c_str(), &end);
+    if (text->empty() || *end != '\0' || !(options.holdout > 0.0 && options.holdout < 1.0))
+      throw UsageError{"--holdout: \"" + *text + "\" is not a number in (0, 1)"};
+  }
+  if (auto text = line.option("--prior")) {
+    for (const std::string& item : ccr::cli::splitList(*text)) {
+      const size_t eq = item.find('=');
+      char* end = nullptr;
+      const double sigma = eq == std::string::npos ? 0.0 : std::strtod(item.c_str() + eq + 1, &end);
+      if (eq == std::string::npos || eq == 0 || end == item.c_str() + eq + 1 || *end != '\0' ||
+          !(sigma > 0.0) || !std::isfinite(sigma))
+        throw UsageError{"--prior: \"" + item + "\" is not PARAMETER=SIGMA with SIGMA > 0"};
+      options.priors.emplace_back(item.substr(0, eq), sigma);
+    }
+  }
+  const ccr::CaseSpec spec = ccr::loadCaseFile(case_path);
+  ccr::System::build(spec);  // the case's own errors first
+  const ccr::Recording recording = ccr::loadRecordingFile(*recording_path, spec);
+  // Output files are written only after a fit that succeeded: a failed one
+  // leaves what was there.
+  ccr::CalibrationProgressFn progress;
+  if (isatty(STDERR_FILENO))
+    progress = [](const ccr::CalibrationProgress& p) {
+      std::fprintf(stderr, "\rcalibrate: iteration %d/%d, RMS %.3f mm   ", p.iteration, p.max_iterations,
+                   p.rms_position_mm);
+      std::fflush(stderr);
+    };
+  const ccr::CalibrationReport report = ccr::calibrate(spec, recording, options, progress);
+  if (progress) std::fprintf(stderr, "\n");
+  if (report.ok) {
+    if (auto out = line.option("--out")) {
+      std::FILE* file = openOutput("--out", *out);
+      writeAndClose(file, "--out", *out, ccr::caseToJson(report.calibrated, true) + "\n");
+    }
+    if (auto svg = line.option("--svg")) {
+      std::FILE* file = openOutput("--svg", *svg);
+      writeAndClose(file, "--svg", *svg, calibrationSvg(report));
+    }
+  }
+  std::cout << ccr::calibrationReportToJson(report, true) << "\n";
+  return report.ok ? kExitConverged : kExitNotConverged;
+}
+
 int run(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
@@ -823,6 +925,7 @@ int run(int argc, char** argv) {
   if (line.command == "dexterity") return runDexterity(line);
   if (line.command == "report") return runReport(line);
   if (line.command == "dds-echo") return ccr::cli::runDdsEcho(line);
+  if (line.command == "calibrate") return runCalibrate(line);
   throw UsageError{"unknown command \"" + line.command + "\"; try ccr --help"};
 }
 

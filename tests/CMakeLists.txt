@@ -210,3 +210,14 @@ if(CCR_WEB_TEST_SOURCES)
                        LABELS "web;dds;no_sanitizer" TIMEOUT 150 SKIP_RETURN_CODE 77
                        ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
 endif()
+
+# Calibration: the recording format and the fit (tests/calibration/), an
+# executable of its own as the fits take seconds each.
+add_executable(ccr_calibration_tests ${CMAKE_CURRENT_SOURCE_DIR}/calibration/calibration_test.cpp)
+ccr_unoptimised_under_sanitizers(ccr_calibration_tests)
+target_include_directories(ccr_calibration_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(ccr_calibration_tests PRIVATE ccr_io ccr_model GTest::gtest_main Threads::Threads)
+target_compile_definitions(ccr_calibration_tests PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
+                                                    CCR_CLI="$<TARGET_FILE:ccr>")
+add_dependencies(ccr_calibration_tests ccr)
+gtest_discover_tests(ccr_calibration_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
