@@ -83,7 +83,7 @@ if(CCR_BUILD_BENCHMARKS)
     add_executable(ccr_benchmarks ${CCR_BENCH_SOURCES})
     target_link_libraries(ccr_benchmarks PRIVATE ccr_report ccr_io ccr_model benchmark::benchmark)
     # The rod kernels are private to the model library (src/rod/): benchmarked here directly.
-    target_include_directories(ccr_benchmarks PRIVATE ${PROJECT_SOURCE_DIR}/src)
+    target_include_directories(ccr_benchmarks PRIVATE ${PROJECT_SOURCE_DIR}/src ${CMAKE_CURRENT_SOURCE_DIR})
     target_compile_definitions(ccr_benchmarks PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
   endif()
 

@@ -33,6 +33,7 @@ class Json {
   void number(double v) { text += std::isfinite(v) ? numberText(v) : "null"; }
   void string(const std::string& s) { text += quote(s); }
   void boolean(bool b) { text += b ? "true" : "false"; }
+  void raw(const std::string& json) { text += json; }
 
   static std::string quote(const std::string& s) {
     std::string out = "\"";
@@ -114,12 +115,7 @@ std::string calibrationReportToJson(const CalibrationReport& report, bool pretty
     j.key("std_error");
     j.number(p.std_error);
     j.key("bounds");
-    j.open('[');
-    j.item();
-    j.number(p.lo);
-    j.item();
-    j.number(p.hi);
-    j.close(']');
+    j.raw("[" + numberText(p.lo) + ", " + numberText(p.hi) + "]");
     j.key("identified");
     j.boolean(p.identified);
     if (!p.note.empty()) {
@@ -131,14 +127,13 @@ std::string calibrationReportToJson(const CalibrationReport& report, bool pretty
   j.close(']');
   j.key("correlation");
   j.open('[');
+  // One row a line: the matrix stays readable as a matrix.
   for (Eigen::Index r = 0; r < report.correlation.rows(); ++r) {
     j.item();
-    j.open('[');
-    for (Eigen::Index c = 0; c < report.correlation.cols(); ++c) {
-      j.item();
-      j.number(std::round(report.correlation(r, c) * 1e4) / 1e4);
-    }
-    j.close(']');
+    std::string row = "[";
+    for (Eigen::Index c = 0; c < report.correlation.cols(); ++c)
+      row += (c ? ", " : "") + numberText(std::round(report.correlation(r, c) * 1e4) / 1e4);
+    j.raw(row + "]");
   }
   j.close(']');
   // Pairs the recording hardly tells apart: what a lab should look at
