@@ -254,12 +254,15 @@ TEST(CalibrationDerivatives, MatchCentralDifferencesOfResolvedEquilibria) {
 
 TEST(Calibration, RecoversAKnownTruthWithinItsStandardErrors) {
   const CaseSpec nominal = paperPair();
-  const CaseSpec truth = truthOf(nominal);
+  CaseSpec truth = truthOf(nominal);
+  // An entry point 1.5 mm off (the sheath's play), leaning 1 degree.
+  truth.robots[1].base.position_mm.x() += 1.5;
+  truth.robots[1].base.orientation = Quat(so3Exp(Vec3(0.0, M_PI / 180.0, 0.0)));
   const double noise_mm = 0.48, noise_rad = 0.30 * M_PI / 180.0;
   const Recording recording =
-      test::simulateRecording(truth, test::sweepActuations(nominal, 160, 8), {noise_mm, noise_rad}, 11);
+      test::simulateRecording(truth, test::sweepActuations(nominal, 500, 8), {noise_mm, noise_rad}, 11);
   CalibrationOptions options;
-  options.fit = {"tracker", "supportive.distal.stiffness", "operative.knob_gain"};
+  options.fit = {"tracker", "supportive.distal.stiffness", "operative.knob_gain", "supportive.base"};
   options.position_sigma_mm = noise_mm / std::sqrt(3.0);
   options.orientation_sigma_rad = noise_rad / std::sqrt(3.0);
   int progress_calls = 0;
@@ -277,7 +280,12 @@ TEST(Calibration, RecoversAKnownTruthWithinItsStandardErrors) {
                                             {"tracker.ry_rad", true_w.y()},
                                             {"tracker.rz_rad", true_w.z()},
                                             {"supportive.distal.stiffness", 1.2},
-                                            {"operative.knob_gain", 0.85}};
+                                            {"operative.knob_gain", 0.85},
+                                            {"supportive.base.x_mm", 41.5},
+                                            {"supportive.base.y_mm", 0.0},
+                                            {"supportive.base.z_mm", 0.0},
+                                            {"supportive.base.tilt1_rad", 0.0},
+                                            {"supportive.base.tilt2_rad", M_PI / 180.0}};
   ASSERT_EQ(report.parameters.size(), expected.size());
   for (const ParameterEstimate& p : report.parameters) {
     ASSERT_TRUE(expected.count(p.name)) << p.name;
@@ -294,6 +302,34 @@ TEST(Calibration, RecoversAKnownTruthWithinItsStandardErrors) {
   const CaseSpec calibrated = parseCaseJson(caseToJson(report.calibrated));
   System::build(calibrated);
   EXPECT_NEAR(calibrated.robots[0].knob_gain, report.parameters[7].fitted, 1e-12);
+}
+
+TEST(Calibration, AFiveDofSensorsMountIsFitFromPositionsAlone) {
+  const CaseSpec nominal = paperPair();
+  CaseSpec truth = truthOf(nominal);
+  PoseSpec mount;
+  mount.position_mm = Vec3(1.0, -0.5, 3.0);
+  truth.tracker.sensors.push_back({"operative", mount});
+  const Recording recording = test::simulateRecording(truth, test::sweepActuations(nominal, 200, 8),
+                                                      {0.48, 0.0}, 8, /*positions_only=*/true);
+  CalibrationOptions options;
+  options.fit = {"tracker", "operative.sensor", "supportive.distal.stiffness", "operative.knob_gain"};
+  const CalibrationReport report = calibrate(nominal, recording, options);
+  ASSERT_TRUE(report.ok) << report.failure;
+  std::map<std::string, double> expected = {
+      {"operative.sensor.x_mm", 1.0}, {"operative.sensor.y_mm", -0.5}, {"operative.sensor.z_mm", 3.0}};
+  int mount_scalars = 0;
+  for (const ParameterEstimate& p : report.parameters) {
+    EXPECT_EQ(p.name.find("sensor.r"), std::string::npos) << p.name << ": no orientation was tracked";
+    EXPECT_TRUE(p.identified) << p.name << ": " << p.note;
+    if (!expected.count(p.name)) continue;
+    ++mount_scalars;
+    EXPECT_LT(std::abs(p.fitted - expected[p.name]), 3.0 * p.std_error)
+        << p.name << " fitted " << p.fitted << " +- " << p.std_error;
+  }
+  EXPECT_EQ(mount_scalars, 3);
+  EXPECT_EQ(report.fit_after.orientation_samples, 0);
+  EXPECT_LT(report.holdout_after.rms_position_mm, 1.2 * 0.48);
 }
 
 TEST(Calibration, ReportsWhatTheRecordingCannotTellApart) {
