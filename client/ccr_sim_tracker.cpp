@@ -7,16 +7,32 @@
 // actuation it measured.
 //
 //   ccr-sim-tracker [--dds-domain N] [--rate-hz 40] [--duration-s 10] [--case CASE.json]
-//                   [--robot-ids a,b] [--sensor-id tip] [--robot NAME]
+//                   [--true-case TRUE.json] [--robot-ids a,b] [--sensor-id tip] [--robot NAME]
 //                   [--sensor-position-mm X,Y,Z] [--sensor-orientation-wxyz W,X,Y,Z]
-//                   [--perturb-mm X,Y,Z] [--perturb-deg A] [--noise-mm S] [--noise-deg S]
+//                   [--perturb-mm X,Y,Z] [--perturb-deg A]
+//                   [--noise aurora] [--position-noise-mm S] [--orientation-noise-deg S]
+//                   [--noise-mm S] [--noise-deg S]
 //                   [--seed N] [--dropout-s FROM:TO] [--igtl-listen PORT [--igtl-port-file FILE]]
 //
 // --sensor-* is the sensor's pose on the tip as ccrd's config has it;
 // --perturb-mm (sensor frame, default 0.5,0,0) and --perturb-deg (about the
 // sensor's x axis, default 0) move the simulated sensor away from it, so the
-// expected ModelError is |perturb-mm| and perturb-deg. Noise (default 0.25
-// mm per axis, 0.1 deg per axis) is normal, independent per sample.
+// expected ModelError is |perturb-mm| and perturb-deg.
+//
+// --true-case: the robot as it really is, a case of the same robots as
+// --case (which names the drivers): its stiffnesses, knob mapping, encoder
+// zeros and bases are solved, its sensor mount (tracker.sensors, for the
+// sensor's robot) puts the sensor on the tip, and its tracker registration
+// (tracker.registration: the tracker frame in the world) gives the frame
+// the pose is published in, the tracker's own (p_tracker = R^T (p_world - t)).
+// The perturbation then defaults to none: the truth is the difference.
+//
+// Noise, normal and independent per sample: --position-noise-mm S and
+// --orientation-noise-deg S are the RMS of the 3-D position error and of the
+// rotation angle (split evenly over the three axes); --noise aurora sets
+// them to an NDI Aurora 6-DoF sensor's 0.48 mm and 0.30 deg. --noise-mm and
+// --noise-deg give the standard deviation per axis instead (default 0.25 mm
+// and 0.1 deg per axis when no noise option is given).
 // Between --dropout-s FROM and TO (seconds after start) samples go out with
 // visible = false.
 //
@@ -50,15 +66,23 @@ using namespace ccr;
 
 constexpr const char* kUsage =
     "usage: ccr-sim-tracker [--dds-domain N] [--rate-hz 40] [--duration-s 10] [--case CASE.json]\n"
-    "                       [--robot-ids a,b] [--sensor-id tip] [--robot NAME]\n"
+    "                       [--true-case TRUE.json] [--robot-ids a,b] [--sensor-id tip] [--robot NAME]\n"
     "                       [--sensor-position-mm X,Y,Z] [--sensor-orientation-wxyz W,X,Y,Z]\n"
-    "                       [--perturb-mm X,Y,Z] [--perturb-deg A] [--noise-mm 0.25] [--noise-deg 0.1]\n"
+    "                       [--perturb-mm X,Y,Z] [--perturb-deg A]\n"
+    "                       [--noise aurora] [--position-noise-mm S] [--orientation-noise-deg S]\n"
+    "                       [--noise-mm 0.25] [--noise-deg 0.1]\n"
     "                       [--seed N] [--dropout-s FROM:TO] [--igtl-listen PORT [--igtl-port-file F]]\n"
     "A simulated EM tracker on a robot's tip: solves the system at the drivers' actuation itself,\n"
     "moves the sensor (configured pose on the tip) by the perturbation (sensor frame; about its x\n"
-    "axis), adds normal noise per axis, and publishes TrackerPose (ccr/tracker_pose) stamped with\n"
-    "the actuation's time; visible = false during the dropout. --igtl-listen: be an OpenIGTLink\n"
-    "server on 127.0.0.1:PORT instead (TRANSFORM messages named after the sensor id).\n";
+    "axis), adds normal noise, and publishes TrackerPose (ccr/tracker_pose) stamped with the\n"
+    "actuation's time; visible = false during the dropout. --igtl-listen: be an OpenIGTLink\n"
+    "server on 127.0.0.1:PORT instead (TRANSFORM messages named after the sensor id).\n"
+    "--true-case: solve this case (the robot as it really is: stiffness, knob gain and offset,\n"
+    "encoder zeros, bases), mount the sensor as its tracker.sensors says and publish in the frame\n"
+    "of its tracker.registration (the tracker's own); the perturbation then defaults to none.\n"
+    "Noise: --position-noise-mm / --orientation-noise-deg are RMS of the 3-D error and of the angle;\n"
+    "--noise aurora is 0.48 mm and 0.30 deg (NDI Aurora 6-DoF); --noise-mm / --noise-deg are per axis\n"
+    "(default 0.25 mm, 0.1 deg). --seed N (default 1) makes the noise reproducible.\n";
 
 /// An OpenIGTLink server on the loopback interface only (igtl::ServerSocket
 /// binds every interface): the socket is ours, the messages the library's.
@@ -112,13 +136,69 @@ Vec3 vectorOption(const cli::CommandLine& line, const std::string& option, const
   return Vec3(v[0], v[1], v[2]);
 }
 
+/// The tracker's noise as standard deviations per axis (position, and the
+/// rotation vector of the orientation error).
+struct Noise {
+  double per_axis_mm = 0.25;
+  double per_axis_deg = 0.1;
+};
+
+/// NDI's accuracy figures of the Aurora with a 6-DoF sensor (RMS over the
+/// measurement volume): of the 3-D position error and of the rotation angle.
+constexpr double kAuroraPositionRmsMm = 0.48;
+constexpr double kAuroraOrientationRmsDeg = 0.30;
+
+Noise noiseOptions(const cli::CommandLine& line) {
+  Noise noise;
+  const bool rms =
+      line.has("--noise") || line.has("--position-noise-mm") || line.has("--orientation-noise-deg");
+  if (rms && (line.has("--noise-mm") || line.has("--noise-deg")))
+    throw cli::UsageError{
+        "--noise-mm / --noise-deg (per axis) and --noise / --position-noise-mm / --orientation-noise-deg "
+        "(RMS): give one kind"};
+  if (!rms) {
+    noise.per_axis_mm = tool::positiveNumber(line, "--noise-mm", noise.per_axis_mm, true);
+    noise.per_axis_deg = tool::positiveNumber(line, "--noise-deg", noise.per_axis_deg, true);
+    return noise;
+  }
+  double position_rms_mm = 0.0, orientation_rms_deg = 0.0;
+  if (auto kind = line.option("--noise")) {
+    if (*kind != "aurora") throw cli::UsageError{"--noise: \"" + *kind + "\" is not aurora"};
+    position_rms_mm = kAuroraPositionRmsMm;
+    orientation_rms_deg = kAuroraOrientationRmsDeg;
+  }
+  position_rms_mm = tool::positiveNumber(line, "--position-noise-mm", position_rms_mm, true);
+  orientation_rms_deg = tool::positiveNumber(line, "--orientation-noise-deg", orientation_rms_deg, true);
+  // Three independent axes of deviation s give an RMS of sqrt(3) s.
+  noise.per_axis_mm = position_rms_mm / std::sqrt(3.0);
+  noise.per_axis_deg = orientation_rms_deg / std::sqrt(3.0);
+  return noise;
+}
+
 int run(int argc, char** argv) {
   if (tool::printedHelp(argc, argv, kUsage)) return 0;
   const cli::CommandLine line = cli::parseCommandLine(argc, argv, {});
-  cli::rejectUnknownOptions(
-      line, {"--dds-domain", "--rate-hz", "--duration-s", "--case", "--robot-ids", "--sensor-id", "--robot",
-             "--sensor-position-mm", "--sensor-orientation-wxyz", "--perturb-mm", "--perturb-deg",
-             "--noise-mm", "--noise-deg", "--seed", "--dropout-s", "--igtl-listen", "--igtl-port-file"});
+  cli::rejectUnknownOptions(line, {"--dds-domain",
+                                   "--rate-hz",
+                                   "--duration-s",
+                                   "--case",
+                                   "--robot-ids",
+                                   "--sensor-id",
+                                   "--robot",
+                                   "--sensor-position-mm",
+                                   "--sensor-orientation-wxyz",
+                                   "--perturb-mm",
+                                   "--perturb-deg",
+                                   "--noise-mm",
+                                   "--noise-deg",
+                                   "--noise",
+                                   "--position-noise-mm",
+                                   "--orientation-noise-deg",
+                                   "--true-case",
+                                   "--seed",
+                                   "--dropout-s",
+                                   "--igtl-listen",
+                                   "--igtl-port-file"});
   if (!line.command.empty()) throw cli::UsageError{"unexpected argument \"" + line.command + "\""};
   const int domain = cli::parseCount("--dds-domain", line.option("--dds-domain").value_or("0"), 0, 232);
   const double rate_hz = tool::positiveNumber(line, "--rate-hz", 40.0);
@@ -144,8 +224,7 @@ int run(int argc, char** argv) {
       line.has("--perturb-deg") ? cli::parseNumbers("--perturb-deg", *line.option("--perturb-deg"), 1, "A")[0]
                                 : 0.0;
   perturb.R = so3Exp(Vec3(perturb_deg * M_PI / 180.0, 0.0, 0.0));
-  const double noise_mm = tool::positiveNumber(line, "--noise-mm", 0.25, true);
-  const double noise_deg = tool::positiveNumber(line, "--noise-deg", 0.1, true);
+  const Noise noise = noiseOptions(line);
   const int seed = cli::parseCount("--seed", line.option("--seed").value_or("1"), 0, 1 << 30);
   double dropout_from = -1.0, dropout_to = -1.0;
   if (auto text = line.option("--dropout-s")) {
@@ -195,8 +274,8 @@ int run(int argc, char** argv) {
 
   std::cerr << "ccr-sim-tracker: domain " << domain << ", sensor \"" << sensor_id << "\" on "
             << system.robots()[robot].name << "'s tip, " << rate_hz << " Hz, perturbation "
-            << perturb.p.norm() << " mm / " << perturb_deg << " deg, noise " << noise_mm << " mm / "
-            << noise_deg << " deg per axis" << std::endl;
+            << perturb.p.norm() << " mm / " << perturb_deg << " deg, noise " << noise.per_axis_mm << " mm / "
+            << noise.per_axis_deg << " deg per axis" << std::endl;
   std::mt19937_64 random(static_cast<uint64_t>(seed));
   std::normal_distribution<double> normal(0.0, 1.0);
   Workspace ws(system);
@@ -229,9 +308,9 @@ int run(int argc, char** argv) {
     sensor.R = tip.orientation.toRotationMatrix();
     sensor.p = tip.position_mm;
     sensor = sensor * on_tip * perturb;
-    const Vec3 p = sensor.p + noise_mm * Vec3(normal(random), normal(random), normal(random));
-    const Mat3 R =
-        sensor.R * so3Exp(noise_deg * M_PI / 180.0 * Vec3(normal(random), normal(random), normal(random)));
+    const Vec3 p = sensor.p + noise.per_axis_mm * Vec3(normal(random), normal(random), normal(random));
+    const Mat3 R = sensor.R * so3Exp(noise.per_axis_deg * M_PI / 180.0 *
+                                     Vec3(normal(random), normal(random), normal(random)));
     const Quat o(R);
     ccr_TrackerPose s{};
     s.sensor_id = const_cast<char*>(sensor_id.c_str());
@@ -240,7 +319,7 @@ int run(int argc, char** argv) {
     s.orientation_wxyz[1] = o.x();
     s.orientation_wxyz[2] = o.y();
     s.orientation_wxyz[3] = o.z();
-    s.rms_error_mm = noise_mm * std::sqrt(3.0);
+    s.rms_error_mm = noise.per_axis_mm * std::sqrt(3.0);
     s.visible = !(t >= dropout_from && t < dropout_to);
     s.timestamp_ns = stamp;
     s.sequence_number = ++sequence;
