@@ -63,6 +63,11 @@ endif()
 # --- DDS tools (issue 15): `ccr dds-echo`, the simulated driver and tracker.
 # The simulators start from ccrd's built-in default system (compiled in).
 target_sources(ccr PRIVATE dds_echo.cpp)
+# `ccr record` writes ccrd's recording lines (server/engine/live_recordings)
+# and starts, as the simulators do, from the built-in default system.
+target_sources(ccr PRIVATE ccr_record.cpp ${PROJECT_SOURCE_DIR}/server/engine/live_recordings.cpp
+                           ${CCR_GEN_DIR}/ccrd/default_system.cpp)
+target_include_directories(ccr PRIVATE ${PROJECT_SOURCE_DIR}/server)
 target_link_libraries(ccr PRIVATE ccr_dds)
 foreach(tool ccr-sim-driver ccr-sim-tracker)
   string(REPLACE "-" "_" source ${tool})

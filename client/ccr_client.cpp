@@ -144,6 +144,27 @@ grpc::Status Client::inverseKinematics(const v1::IkRequest& request, v1::IkResul
   return stub_->InverseKinematics(&context, request, result);
 }
 
+grpc::Status Client::calibrate(const v1::CalibrateRequest& request, v1::CalibrateResult* result,
+                               const std::function<void(long long, double)>& progress, Timeout timeout) {
+  grpc::ClientContext context;
+  applyTimeout(&context, timeout);
+  auto reader = stub_->Calibrate(&context, request);
+  v1::CalibrateProgress message;
+  bool have_result = false;
+  while (reader->Read(&message)) {
+    if (message.has_result()) {
+      *result = message.result();
+      have_result = true;
+    } else if (progress) {
+      progress(message.iteration(), message.rms_position_mm());
+    }
+  }
+  const grpc::Status status = reader->Finish();
+  if (status.ok() && !have_result)
+    return grpc::Status(grpc::StatusCode::INTERNAL, "the Calibrate stream ended without a result");
+  return status;
+}
+
 grpc::Status Client::workspace(const v1::WorkspaceRequest& request, v1::WorkspaceResult* result,
                                const std::function<void(long long, long long)>& progress, Timeout timeout) {
   grpc::ClientContext context;

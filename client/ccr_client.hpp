@@ -98,6 +98,11 @@ class Client {
   grpc::Status registerSystem(const std::string& id, const v1::Case& description, v1::SystemInfo* info,
                               Timeout timeout = kDefault);
   grpc::Status listSystems(v1::ListSystemsResponse* systems, Timeout timeout = kDefault);
+  /// The Calibrate stream: progress(iteration, rms_position_mm) for each
+  /// progress message, the result at the end.
+  grpc::Status calibrate(const v1::CalibrateRequest& request, v1::CalibrateResult* result,
+                         const std::function<void(long long, double)>& progress = nullptr,
+                         Timeout timeout = kDefault);
   /// grpc.health.v1.Health/Check of `service` ("" is the whole server);
   /// *status is "SERVING", "NOT_SERVING", ... Asked over a channel of its
   /// own without client-side health checking (kProbeServiceConfig): the

@@ -38,6 +38,7 @@
 #include "ccr/system.hpp"
 #include "ccr/validate.hpp"
 #include "ccr/workspace.hpp"
+#include "ccr_record.hpp"
 #include "cli_args.hpp"
 #include "dds_echo.hpp"
 #include "remote.hpp"
@@ -58,6 +59,13 @@ constexpr const char* kUsage =
     "      timestamps and inputs), model errors or bridge states, one JSON object per\n"
     "      line; exit 4 if fewer than K came within T s (default 10); --brief: shapes as\n"
     "      their sequence, timestamps and convergence only (latency measurements)\n"
+    "  record --out REC.jsonl [--case CASE.json] [--dds-domain N] [--robot-ids a,b]\n"
+    "         [--sensors ID=ROBOT,...] [--samples N] [--duration-s S]\n"
+    "      record the drivers' actuation and the trackers' poses from DDS (no ccrd needed):\n"
+    "      one JSON line per tracker sample, every robot's actuation at its time (linear\n"
+    "      between the driver's samples), the pose in the tracker's frame; the recording\n"
+    "      format ccr calibrate fits (docs/calibration-live.md); default sensor tip on the\n"
+    "      first robot; stops after N samples or S seconds; exit 1 if none came\n"
     "  solve CASE.json [--shape-points N] [--pretty]\n"
     "      solve the case in-process and print the result JSON; N samples per robot\n"
     "      in each shape (default: the case's shape_points)\n"
@@ -823,6 +831,7 @@ int run(int argc, char** argv) {
   if (line.command == "dexterity") return runDexterity(line);
   if (line.command == "report") return runReport(line);
   if (line.command == "dds-echo") return ccr::cli::runDdsEcho(line);
+  if (line.command == "record") return ccr::cli::runRecord(line);
   throw UsageError{"unknown command \"" + line.command + "\"; try ccr --help"};
 }
 

@@ -175,6 +175,13 @@ Noise noiseOptions(const cli::CommandLine& line) {
   return noise;
 }
 
+/// The true case's tracker: its sensor mount on `robot` replaces the
+/// --sensor-* pose, its registration gives the tracker frame in the world.
+void trueTracker(const CaseSpec& /*spec*/, const std::string& /*robot*/, Transform* /*on_tip*/,
+                 Transform* world_from_tracker) {
+  *world_from_tracker = Transform();
+}
+
 int run(int argc, char** argv) {
   if (tool::printedHelp(argc, argv, kUsage)) return 0;
   const cli::CommandLine line = cli::parseCommandLine(argc, argv, {});
@@ -206,6 +213,16 @@ int run(int argc, char** argv) {
   const CaseSpec spec = tool::loadSystemCase(line);
   const System system = System::build(spec);
   const std::vector<std::string> ids = tool::driverIds(line, spec);
+  // The robot as it really is: the solve and the sensor's truth.
+  const CaseSpec true_spec = line.has("--true-case") ? loadCaseFile(*line.option("--true-case")) : spec;
+  const System truth = System::build(true_spec);
+  if (truth.robots().size() != system.robots().size())
+    throw cli::UsageError{"--true-case: " + std::to_string(truth.robots().size()) + " robots, --case has " +
+                          std::to_string(system.robots().size())};
+  for (size_t r = 0; r < truth.robots().size(); ++r)
+    if (truth.robots()[r].name != system.robots()[r].name)
+      throw cli::UsageError{"--true-case: robot " + std::to_string(r) + " is \"" + truth.robots()[r].name +
+                            "\", --case has \"" + system.robots()[r].name + "\""};
   const std::string sensor_id = line.option("--sensor-id").value_or("tip");
   int robot = 0;
   if (auto name = line.option("--robot")) {
@@ -218,8 +235,12 @@ int run(int argc, char** argv) {
     const std::vector<double> v = cli::parseNumbers("--sensor-orientation-wxyz", *text, 4, "W,X,Y,Z");
     on_tip.R = Quat(v[0], v[1], v[2], v[3]).normalized().toRotationMatrix();
   }
+  // The tracker frame in the world: poses go out in the tracker's own frame.
+  Transform world_from_tracker;
+  trueTracker(true_spec, system.robots()[robot].name, &on_tip, &world_from_tracker);
   Transform perturb;
-  perturb.p = vectorOption(line, "--perturb-mm", Vec3(0.5, 0.0, 0.0));
+  perturb.p =
+      vectorOption(line, "--perturb-mm", line.has("--true-case") ? Vec3::Zero() : Vec3(0.5, 0.0, 0.0));
   const double perturb_deg =
       line.has("--perturb-deg") ? cli::parseNumbers("--perturb-deg", *line.option("--perturb-deg"), 1, "A")[0]
                                 : 0.0;
@@ -278,7 +299,7 @@ int run(int argc, char** argv) {
             << noise.per_axis_deg << " deg per axis" << std::endl;
   std::mt19937_64 random(static_cast<uint64_t>(seed));
   std::normal_distribution<double> normal(0.0, 1.0);
-  Workspace ws(system);
+  Workspace ws(truth);
   SolverState warm;
   std::vector<Actuation> q;
   using Clock = std::chrono::steady_clock;
@@ -299,15 +320,15 @@ int run(int argc, char** argv) {
       q = latest;
       for (int64_t ns : latest_ns) stamp = std::max(stamp, ns);
     }
-    SolveSummary summary = solve(system, q, spec.solver, ws, warm.valid() ? &warm : nullptr);
-    if (!summary.converged) summary = solve(system, q, spec.solver, ws, nullptr);
+    SolveSummary summary = solve(truth, q, true_spec.solver, ws, warm.valid() ? &warm : nullptr);
+    if (!summary.converged) summary = solve(truth, q, true_spec.solver, ws, nullptr);
     if (!summary.converged) continue;  // no measurement of a shape the model cannot give
     ws.saveState(warm);
-    const PoseResult tip = tipPose(system, ws, robot);
+    const PoseResult tip = tipPose(truth, ws, robot);
     Transform sensor;
     sensor.R = tip.orientation.toRotationMatrix();
     sensor.p = tip.position_mm;
-    sensor = sensor * on_tip * perturb;
+    sensor = world_from_tracker.inverse() * sensor * on_tip * perturb;
     const Vec3 p = sensor.p + noise.per_axis_mm * Vec3(normal(random), normal(random), normal(random));
     const Mat3 R = sensor.R * so3Exp(noise.per_axis_deg * M_PI / 180.0 *
                                      Vec3(normal(random), normal(random), normal(random)));

@@ -53,6 +53,14 @@ const char* const kRemoteUsage =
     "  systems                   the registered systems (ListSystems)\n"
     "  register ID CASE.json     register the case's system under ID; requests may then send\n"
     "                            {\"system_id\": ID, \"actuation\": [...]} instead of the description\n"
+    "  calibrate SYSTEM --fit P,P,... [--holdout F] [--prior P=SIGMA ...] [--max-samples N]\n"
+    "            [--apply] [--out FILE]\n"
+    "                            fit SYSTEM to the samples ccrd's DDS bridge matched live (actuation\n"
+    "                            and tracker; the newest --record-max kept); prints {\"system_id\",\n"
+    "                            \"samples\", \"applied\", \"version\", \"system_hash\", \"report\"} (the\n"
+    "                            report as ccr calibrate prints it); --apply registers the calibrated\n"
+    "                            case under SYSTEM with the next version (the bridge goes on with it),\n"
+    "                            --out writes it as a case file; a failed fit changes nothing (exit 1)\n"
     "\n"
     "connection options:\n"
     "  --timeout-ms N            deadline of the call (default none)\n"
@@ -78,7 +86,7 @@ struct CallFailed {
   grpc::Status status;
 };
 
-const std::vector<std::string> kFlagsWithoutValue = {"--pretty", "--tls", "--help"};
+const std::vector<std::string> kFlagsWithoutValue = {"--pretty", "--tls", "--help", "--apply"};
 
 const std::vector<std::string> kConnectionOptions = {"--server",          "--timeout-ms",    "--tls",
                                                      "--tls-ca",          "--tls-cert",      "--tls-key",
@@ -461,6 +469,62 @@ int remoteRegister(Client& client, const CommandLine& line) {
   return kExitOk;
 }
 
+int remoteCalibrate(Client& client, const CommandLine& line) {
+  allowOnly(line, {"--fit", "--holdout", "--prior", "--max-samples", "--apply", "--out"});
+  if (line.positional.empty()) throw UsageError{"calibrate: missing SYSTEM"};
+  if (line.positional.size() > 1)
+    throw UsageError{"calibrate: unexpected argument \"" + line.positional[1] + "\""};
+  v1::CalibrateRequest request;
+  request.set_system_id(line.positional[0]);
+  const auto fit = line.option("--fit");
+  if (!fit || fit->empty()) throw UsageError{"--fit: give the parameters to fit, P,P,..."};
+  for (const std::string& name : splitList(*fit)) request.add_fit(name);
+  if (auto holdout = line.option("--holdout")) {
+    const double h = parseNumbers("--holdout", *holdout, 1, "F")[0];
+    if (!(h > 0.0 && h < 1.0)) throw UsageError{"--holdout: " + *holdout + " is not in (0, 1)"};
+    request.set_holdout(h);
+  }
+  for (const auto& [name, value] : line.options) {
+    if (name != "--prior") continue;
+    const size_t eq = value.find('=');
+    if (eq == std::string::npos || eq == 0) throw UsageError{"--prior: \"" + value + "\" is not P=SIGMA"};
+    const double sigma = parseNumbers("--prior", value.substr(eq + 1), 1, "SIGMA")[0];
+    if (!(sigma > 0.0)) throw UsageError{"--prior: " + value + ": SIGMA must be > 0"};
+    v1::CalibrationPrior* prior = request.add_priors();
+    prior->set_parameter(value.substr(0, eq));
+    prior->set_sigma(sigma);
+  }
+  if (auto max = line.option("--max-samples"))
+    request.set_max_samples(parseCount("--max-samples", *max, 0, 1 << 30));
+  request.set_apply(line.has("--apply"));
+  const bool bar = ::isatty(STDERR_FILENO);
+  v1::CalibrateResult result;
+  check(client.calibrate(request, &result, [bar](long long iteration, double rms_mm) {
+    if (bar) std::fprintf(stderr, "\rcalibrate (ccrd) iteration %lld, RMS %.3f mm   ", iteration, rms_mm);
+  }));
+  if (bar) std::fprintf(stderr, "\n");
+  if (auto out = line.option("--out")) {
+    std::string json;
+    google::protobuf::util::JsonPrintOptions options;
+    options.add_whitespace = true;
+    options.preserve_proto_field_names = true;
+    if (!google::protobuf::util::MessageToJsonString(result.calibrated(), &json, options).ok())
+      throw std::runtime_error("--out: the calibrated case does not print as JSON");
+    const std::string temp = *out + ".tmp";
+    std::ofstream file(temp);
+    if (!(file << json) || !file.flush()) throw UsageError{"--out " + *out + ": cannot write the file"};
+    file.close();
+    if (std::rename(temp.c_str(), out->c_str()) != 0)
+      throw UsageError{"--out " + *out + ": cannot write the file"};
+  }
+  std::cout << "{\"system_id\": " << jsonString(request.system_id()) << ", \"samples\": " << result.samples()
+            << ", \"applied\": " << (result.applied() ? "true" : "false")
+            << ", \"version\": " << result.version()
+            << ", \"system_hash\": " << jsonString(result.system_hash())
+            << ", \"report\": " << (result.report_json().empty() ? "null" : result.report_json()) << "}\n";
+  return kExitOk;
+}
+
 }  // namespace
 
 int runRemote(int argc, char** argv) {
@@ -482,6 +546,7 @@ int runRemote(int argc, char** argv) {
       if (line.command == "health") return remoteHealth(client, line);
       if (line.command == "systems") return remoteSystems(client, line);
       if (line.command == "register") return remoteRegister(client, line);
+      if (line.command == "calibrate") return remoteCalibrate(client, line);
     } catch (const CallFailed& failed) {
       const grpc::Status& s = failed.status;
       if (s.error_code() == grpc::StatusCode::INVALID_ARGUMENT ||

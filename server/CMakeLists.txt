@@ -113,9 +113,11 @@ add_library(ccrd_core STATIC
   config/config.cpp
   engine/systems.cpp
   engine/engine.cpp
+  engine/live_recordings.cpp
   rpc/metrics.cpp
   rpc/service.cpp
   rpc/service_analysis.cpp
+  rpc/service_calibrate.cpp
   dds/dds_bridge.cpp
   dds/dds_igtl.cpp
   web/web_live.cpp
@@ -129,7 +131,8 @@ add_library(ccrd_core STATIC
 # each file alone spends most of its 20-65 s in those headers.
 set_target_properties(ccrd_core PROPERTIES UNITY_BUILD ON UNITY_BUILD_MODE GROUP)
 set_source_files_properties(web/web_live.cpp web/web_protocol.cpp web/web_server.cpp PROPERTIES UNITY_GROUP web)
-set_source_files_properties(rpc/service.cpp rpc/service_analysis.cpp PROPERTIES UNITY_GROUP grpc_service)
+set_source_files_properties(rpc/service.cpp rpc/service_analysis.cpp rpc/service_calibrate.cpp
+                            PROPERTIES UNITY_GROUP grpc_service)
 target_include_directories(ccrd_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR} ${CCR_GEN_DIR}/ccrd)
 # json_scan.hpp (the config file gets the case files' first look) is private to the library.
 target_include_directories(ccrd_core PRIVATE ${PROJECT_SOURCE_DIR}/src)

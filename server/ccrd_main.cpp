@@ -122,15 +122,32 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals, const s
   }
 
   // The DDS bridge: its own worker and workspaces, the same registered systems.
+  // The bridge's matched samples (for Calibrate; --record writes one system's).
+  std::unique_ptr<LiveRecordings> recordings;  // before the bridge: it adds to them to its end
   std::unique_ptr<DdsBridge> bridge;
   if (config.dds().enabled()) {
+    std::string record_system = config.record_system();
+    if (record_system.empty())
+      record_system = config.dds().systems_size() > 0 ? config.dds().systems(0).system() : "default";
+    bool bridged = config.dds().systems_size() == 0 && record_system == "default";
+    for (const auto& s : config.dds().systems()) bridged = bridged || s.system() == record_system;
+    if (!config.record().empty() && !bridged)
+      throw ConfigError("--record-system: \"" + record_system + "\" is not a system of the dds section");
     try {
-      bridge = std::make_unique<DdsBridge>(config, registry);
+      recordings = std::make_unique<LiveRecordings>(static_cast<size_t>(config.record_max()), config.record(),
+                                                    record_system);
+    } catch (const std::runtime_error& e) {
+      throw ConfigError(e.what());
+    }
+    try {
+      bridge = std::make_unique<DdsBridge>(config, registry, recordings.get());
     } catch (const ccr::dds::DdsError& e) {
       log(std::string("cannot start the DDS bridge: ") + e.what());
       return 1;
     }
     log(bridge->describe());
+    if (!config.record().empty())
+      log("recording " + record_system + "'s matched samples to " + config.record());
   }
 
   Metrics metrics(config.metrics_listen(), cache_on ? &cache : nullptr);
@@ -138,6 +155,7 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals, const s
   boost::asio::thread_pool pool(static_cast<size_t>(workers));
   const Engine engine(cache_on ? &cache : nullptr);
   ModelServiceImpl service(config, registry, engine, metrics, pool);
+  service.setRecordings(recordings.get());
 
   // The web view: slider solves on this pool through this engine, the live
   // stream from the bridge's listener.

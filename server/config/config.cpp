@@ -136,6 +136,9 @@ ccrd::Config defaultConfig() {
   c.set_max_systems_per_client(16);
   c.set_max_connection_age_ms(0);
   c.set_max_connection_age_grace_ms(60000);
+  c.set_record("");
+  c.set_record_max(2000);
+  c.set_record_system("");
   ccrd::DdsConfig* dds = c.mutable_dds();
   dds->set_enabled(false);
   dds->set_domain(0);
@@ -255,6 +258,9 @@ void checkConfig(const ccrd::Config& c) {
     throw ConfigError("dds.shape_points: " + std::to_string(d.shape_points()) +
                       " is not in 2..max_shape_points");
   if (d.coalesce_us() < 0) throw ConfigError("dds.coalesce_us: must be >= 0");
+  if (c.record_max() < 1) throw ConfigError("--record-max: must be >= 1");
+  if (!c.record().empty() && !d.enabled())
+    throw ConfigError("--record: needs --dds (it records the bridge's samples)");
   if (!d.igtl().empty()) {
     const size_t colon = d.igtl().rfind(':');
     if (colon == std::string::npos || colon == 0 || colon + 1 >= d.igtl().size())
@@ -393,7 +399,12 @@ std::string helpText() {
       << "),\n"
          "                                ros2 (true), frame_id (world)\n"
          "  --igtl HOST:PORT              also take tracker TRANSFORMs from this OpenIGTLink server\n"
-         "                                (PlusServer; device names = configured sensor ids)\n";
+         "                                (PlusServer; device names = configured sensor ids)\n"
+         "  --record FILE                 append every matched actuation + tracker sample to FILE, one\n"
+         "                                JSON line each (the recording format, docs/calibration.md)\n"
+         "  --record-system ID            the system --record writes (default: the bridge's first)\n"
+         "  --record-max N                matched samples kept per system for the Calibrate RPC (default "
+      << d.record_max() << ")\n";
   return out.str();
 }
 

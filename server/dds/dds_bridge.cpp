@@ -45,7 +45,8 @@ struct RobotSlot {
 struct Sensor {
   std::string id;
   int robot = 0;
-  Transform on_tip;  ///< the sensor's pose in the tip frame
+  Transform on_tip;         ///< the sensor's pose in the tip frame: the case's mount, else the config's
+  Transform config_on_tip;  ///< the dds config's position_mm / orientation_wxyz
 };
 
 /// One solved tip per robot at an actuation time: the history the tracker
@@ -53,6 +54,7 @@ struct Sensor {
 struct TipRecord {
   int64_t t_ns = 0;
   std::vector<PoseResult> tips;
+  std::vector<Actuation> q;  ///< the actuation solved, per robot: what a recording pairs the tracker with
 };
 
 /// A tracker sample waiting for its comparison.
@@ -104,6 +106,10 @@ struct LiveSystem {
   const System& system() const { return *entry->system; }
   std::vector<std::string> driver_ids;  ///< per robot
   std::vector<Sensor> sensors;
+  /// The tracker frame in the world (the case's tracker registration):
+  /// tracker poses arrive in the tracker's frame, the model is in the world.
+  /// Written by the worker holding Impl::mutex (read by the listeners under it).
+  Transform world_from_tracker;
 
   // --- input, guarded by Impl::mutex ---
   std::vector<RobotSlot> slots;
@@ -126,6 +132,7 @@ struct LiveSystem {
   std::string state_reason;
   dds::ShapeBuffers shape_out;
   dds::RosPathBuffers ros_out;
+  LiveSample record;  ///< the matched sample handed to the recordings (sized once)
 
   // --- ROS 2 entities of this system ---
   std::vector<std::unique_ptr<dds::Topic>> ros_topics;
@@ -138,6 +145,10 @@ struct LiveSystem {
 
 struct DdsBridge::Impl {
   ccrd::DdsConfig config;
+  SystemRegistry& registry;
+  /// registry.generation() when the systems were last looked up: a replaced
+  /// system (an applied calibration) is taken up when it moves.
+  uint64_t registry_generation = 0;
   int64_t stale_after_ns = 0;
 
   std::mutex mutex;
@@ -173,8 +184,9 @@ struct DdsBridge::Impl {
   std::thread worker;
   std::unique_ptr<IgtlTrackerClient> igtl;
   std::atomic<BridgeListener*> listener{nullptr};  ///< ccrd's web view, if any
+  LiveRecordings* recordings = nullptr;            ///< matched samples for Calibrate / --record, if any
 
-  Impl(const ccrd::Config& full, SystemRegistry& registry);
+  Impl(const ccrd::Config& full, SystemRegistry& registry, LiveRecordings* recordings);
   ~Impl();
   void resolveSystems(SystemRegistry& registry);
   void startDds();
@@ -199,6 +211,11 @@ struct DdsBridge::Impl {
   void solveAndPublish(LiveSystem& sys);
   void compareTracker(const TrackerSample& sample, int64_t now_steady, std::vector<TrackerSample>& keep);
   void publishStatus(LiveSystem& sys);
+  /// Takes up the registry's newest version of every bridged system; the
+  /// worker, holding mutex.
+  void followRegistry();
+  /// The registered case's tracker registration and sensor mounts into sys.
+  void applyCaseTracker(LiveSystem& sys) const;
 };
 
 namespace {
@@ -210,8 +227,10 @@ std::string readCycloneConfig(const std::string& path) {
 
 }  // namespace
 
-DdsBridge::Impl::Impl(const ccrd::Config& full, SystemRegistry& registry) : config(full.dds()) {
+DdsBridge::Impl::Impl(const ccrd::Config& full, SystemRegistry& reg, LiveRecordings* rec)
+    : config(full.dds()), registry(reg), recordings(rec) {
   stale_after_ns = int64_t{config.stale_after_ms()} * 1'000'000;
+  registry_generation = registry.generation();
   resolveSystems(registry);
   startDds();
   worker = std::thread([this] { run(); });
@@ -291,7 +310,11 @@ void DdsBridge::Impl::resolveSystems(SystemRegistry& registry) {
     sys->q = sys->system().nominalActuation();
     for (size_t r = 0; r < robots; ++r) sys->slots[r].q = sys->q[r];
     sys->history.resize(kTipHistory);
-    for (TipRecord& t : sys->history) t.tips.resize(robots);
+    for (TipRecord& t : sys->history) {
+      t.tips.resize(robots);
+      t.q.resize(robots);
+    }
+    sys->record.actuation.resize(robots);
     return sys;
   };
 
@@ -357,15 +380,17 @@ void DdsBridge::Impl::resolveSystems(SystemRegistry& registry) {
       if (sensor.robot < 0)
         throw ConfigError(sat + ".robot: \"" + s.robot() + "\" is not a robot of " + spec.system());
       if (s.position_mm_size() == 3)
-        sensor.on_tip.p = Vec3(s.position_mm(0), s.position_mm(1), s.position_mm(2));
+        sensor.config_on_tip.p = Vec3(s.position_mm(0), s.position_mm(1), s.position_mm(2));
       if (s.orientation_wxyz_size() == 4) {
         Quat q(s.orientation_wxyz(0), s.orientation_wxyz(1), s.orientation_wxyz(2), s.orientation_wxyz(3));
         if (!(q.norm() > 1e-9)) throw ConfigError(sat + ".orientation_wxyz: must not be zero");
-        sensor.on_tip.R = q.normalized().toRotationMatrix();
+        sensor.config_on_tip.R = q.normalized().toRotationMatrix();
       }
+      sensor.on_tip = sensor.config_on_tip;
       sensor_ids.push_back({sensor.id, i, static_cast<int>(sys->sensors.size())});
       sys->sensors.push_back(sensor);
     }
+    applyCaseTracker(*sys);
     systems.push_back(std::move(sys));
   }
 }
@@ -599,8 +624,11 @@ bool DdsBridge::Impl::acceptTracker(const char* sensor_id, const Vec3& p, const 
     sys.counters.tracker_unmatched.fetch_add(1, std::memory_order_relaxed);
   }
   tracker_queue.push_back({id->system, id->sensor, p, o.normalized(), t_ns, sequence, steadyNs()});
-  if (BridgeListener* l = listener.load(std::memory_order_acquire))
-    l->trackerPose(sys.id, id->id, p, o.normalized(), t_ns);
+  if (BridgeListener* l = listener.load(std::memory_order_acquire)) {
+    // The view draws it beside the model: in the world frame.
+    const Transform& w = sys.world_from_tracker;
+    l->trackerPose(sys.id, id->id, w.R * p + w.p, Quat(w.R * o.normalized().toRotationMatrix()), t_ns);
+  }
   return true;
 }
 
@@ -661,6 +689,7 @@ void DdsBridge::Impl::run() {
   std::unique_lock<std::mutex> lock(mutex);
   while (!stop) {
     dirty = false;
+    if (registry.generation() != registry_generation) followRegistry();
     const int64_t now = steadyNs();
     int64_t wake_at = now + 20'000'000;  // staleness is checked at least every 20 ms
     for (size_t i = 0; i < systems.size(); ++i) {
@@ -730,6 +759,39 @@ void DdsBridge::Impl::run() {
   }
 }
 
+void DdsBridge::Impl::applyCaseTracker(LiveSystem& sys) const {
+  // The case states what a calibration fits (and a newer version changes);
+  // the dds config's sensor pose stands where the case has no mount.
+  sys.world_from_tracker = Transform();
+  for (Sensor& sensor : sys.sensors) sensor.on_tip = sensor.config_on_tip;
+}
+
+void DdsBridge::Impl::followRegistry() {
+  registry_generation = registry.generation();
+  for (auto& owned : systems) {
+    LiveSystem& sys = *owned;
+    std::shared_ptr<const SystemEntry> newest = registry.find(sys.id);
+    if (!newest || newest == sys.entry) continue;
+    if (newest->system->robots().size() != sys.slots.size()) {
+      log(sys.id + ": version " + std::to_string(newest->version) +
+          " has another robot count; kept version " + std::to_string(sys.entry->version));
+      continue;
+    }
+    sys.entry = std::move(newest);
+    sys.ws = Workspace(sys.system());
+    sys.options = sys.entry->spec.solver;
+    // The last live equilibrium stays the seed (the robot has not moved, and
+    // it keeps the branch); the solved tips were the old model's, so the
+    // tracker is compared with the new one's only.
+    sys.history_size = 0;
+    sys.history_next = 0;
+    applyCaseTracker(sys);
+    sys.shape_out.prepare(sys.system(), sys.id, config.shape_points());
+    if (config.ros2()) sys.ros_out.prepare(sys.system(), config.frame_id(), config.shape_points());
+    log(sys.id + ": now version " + std::to_string(sys.entry->version) + " (system " + sys.entry->hash + ")");
+  }
+}
+
 void DdsBridge::Impl::solveAndPublish(LiveSystem& sys) {
   const System& system = sys.system();
   int64_t actuation_ns = 0;
@@ -770,7 +832,10 @@ void DdsBridge::Impl::solveAndPublish(LiveSystem& sys) {
   if (summary.converged && !sys.sensors.empty()) {
     TipRecord& record = sys.history[sys.history_next];
     record.t_ns = actuation_ns;
-    for (size_t r = 0; r < solution.robots.size(); ++r) record.tips[r] = solution.robots[r].tip;
+    for (size_t r = 0; r < solution.robots.size(); ++r) {
+      record.tips[r] = solution.robots[r].tip;
+      record.q[r] = sys.q[r];
+    }
     sys.history_next = (sys.history_next + 1) % kTipHistory;
     sys.history_size = std::min(sys.history_size + 1, kTipHistory);
   }
@@ -816,8 +881,11 @@ void DdsBridge::Impl::compareTracker(const TrackerSample& sample, int64_t now_st
   const Mat3 tip_R = tip_q.toRotationMatrix();
   const Vec3 model_p = tip_R * sensor.on_tip.p + tip_p;
   const Quat model_q(tip_R * sensor.on_tip.R);
-  const double position_error = (model_p - sample.position_mm).norm();
-  const double orientation_error = model_q.angularDistance(sample.orientation) * 180.0 / M_PI;
+  // The tracker's pose in the model's world frame.
+  const Vec3 tracked_p = sys.world_from_tracker.R * sample.position_mm + sys.world_from_tracker.p;
+  const Quat tracked_q(sys.world_from_tracker.R * sample.orientation.toRotationMatrix());
+  const double position_error = (model_p - tracked_p).norm();
+  const double orientation_error = model_q.angularDistance(tracked_q) * 180.0 / M_PI;
 
   ccr_ModelError msg{};
   msg.sensor_id = const_cast<char*>(sensor.id.c_str());
@@ -827,7 +895,7 @@ void DdsBridge::Impl::compareTracker(const TrackerSample& sample, int64_t now_st
   msg.orientation_error_deg = orientation_error;
   for (int k = 0; k < 3; ++k) {
     msg.model_position_mm[k] = model_p[k];
-    msg.tracker_position_mm[k] = sample.position_mm[k];
+    msg.tracker_position_mm[k] = tracked_p[k];
   }
   msg.tracker_timestamp_ns = sample.t_ns;
   msg.model_before_ns = before ? before->t_ns : after->t_ns;
@@ -836,6 +904,26 @@ void DdsBridge::Impl::compareTracker(const TrackerSample& sample, int64_t now_st
   if (error_writer.write(msg) == DDS_RETCODE_OK)
     sys.counters.errors_published.fetch_add(1, std::memory_order_relaxed);
   if (BridgeListener* l = listener.load(std::memory_order_acquire)) l->modelError(msg);
+
+  if (recordings != nullptr) {
+    // The actuation at the tracker's time, interpolated as the tip was; the
+    // pose as the tracker gave it (its own frame), which a fit registers.
+    LiveSample& rec = sys.record;
+    const TipRecord& qa = before ? *before : *after;
+    for (size_t r = 0; r < rec.actuation.size(); ++r) {
+      const Actuation& x = qa.q[r];
+      const Actuation& y = after->q[r];
+      rec.actuation[r] = {(1.0 - w) * x.insertion_mm + w * y.insertion_mm,
+                          (1.0 - w) * x.rotation_rad + w * y.rotation_rad,
+                          (1.0 - w) * x.curvature_per_mm + w * y.curvature_per_mm};
+    }
+    rec.time_s = static_cast<double>(sample.t_ns) * 1e-9;
+    rec.robot.assign(sys.system().robots()[sensor.robot].name);
+    rec.position_mm = sample.position_mm;
+    rec.orientation = sample.orientation;
+    rec.has_orientation = true;
+    recordings->add(sys.id, rec);
+  }
 }
 
 void DdsBridge::Impl::publishStatus(LiveSystem& sys) {
@@ -867,13 +955,19 @@ void DdsBridge::Impl::publishStatus(LiveSystem& sys) {
   if (BridgeListener* l = listener.load(std::memory_order_acquire)) l->bridgeStatus(msg);
 }
 
-DdsBridge::DdsBridge(const ccrd::Config& config, SystemRegistry& registry)
-    : impl_(std::make_unique<Impl>(config, registry)) {}
+DdsBridge::DdsBridge(const ccrd::Config& config, SystemRegistry& registry, LiveRecordings* recordings)
+    : impl_(std::make_unique<Impl>(config, registry, recordings)) {}
 
 DdsBridge::~DdsBridge() = default;
 
 void DdsBridge::setListener(BridgeListener* listener) {
   impl_->listener.store(listener, std::memory_order_release);
+}
+
+std::vector<std::string> DdsBridge::systemIds() const {
+  std::vector<std::string> ids;
+  for (const auto& sys : impl_->systems) ids.push_back(sys->id);
+  return ids;
 }
 
 std::string DdsBridge::describe() const {

@@ -10,9 +10,11 @@
 
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "ccr/solver.hpp"
 #include "config/config.hpp"
+#include "engine/live_recordings.hpp"
 #include "engine/systems.hpp"
 
 struct ccr_SolvedShape;
@@ -46,12 +48,17 @@ class DdsBridge {
   /// Joins the domain and starts the worker. Throws ConfigError for a bad
   /// "dds" section (unknown system or robot, duplicate ids, unreadable
   /// Cyclone file) and ccr::dds::DdsError when DDS cannot start. Registers
-  /// the systems the section gives as case files.
-  DdsBridge(const ccrd::Config& config, SystemRegistry& registry);
+  /// the systems the section gives as case files. With `recordings`, every
+  /// matched actuation + tracker sample is added to it (it must outlive the
+  /// bridge). A system registered anew under a bridged id (an applied
+  /// calibration) is taken up by the worker when it next looks.
+  DdsBridge(const ccrd::Config& config, SystemRegistry& registry, LiveRecordings* recordings = nullptr);
   ~DdsBridge();
   DdsBridge(const DdsBridge&) = delete;
   DdsBridge& operator=(const DdsBridge&) = delete;
 
+  /// The bridged systems' ids, in the config's order.
+  std::vector<std::string> systemIds() const;
   /// One line for ccrd's banner: domain, systems, ids.
   std::string describe() const;
 

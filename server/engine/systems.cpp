@@ -172,6 +172,55 @@ std::shared_ptr<const SystemEntry> SystemRegistry::registerSystem(const std::str
   return entry;
 }
 
+std::shared_ptr<const SystemEntry> SystemRegistry::replaceSystem(const std::string& id, const CaseSpec& spec,
+                                                                 Outcome* outcome) {
+  std::shared_ptr<const SystemEntry> old = find(id);
+  if (!old) {
+    *outcome = Outcome::kBadId;
+    return nullptr;
+  }
+  const std::string description = canonicalDescription(spec);
+  const bool limited = !old->owner.empty();
+  if (limited && description.size() > limits_.max_system_bytes) {
+    *outcome = Outcome::kTooBig;
+    return nullptr;
+  }
+  // Built outside the lock, as registerSystem does.
+  const std::shared_ptr<SystemEntry> built = build(spec, systemHash(spec), id, old->builtin);
+  built->owner = old->owner;
+  built->description_bytes = description.size();
+  std::unique_lock lock(mutex_);
+  const auto it = by_id_.find(id);
+  if (it == by_id_.end()) {
+    *outcome = Outcome::kBadId;
+    return nullptr;
+  }
+  const std::shared_ptr<const SystemEntry>& current = it->second;
+  built->version = current->version + 1;
+  if (limited) {
+    const size_t without = registered_bytes_ - current->description_bytes;
+    if (without + description.size() > limits_.max_registered_bytes) {
+      *outcome = Outcome::kBytesFull;
+      return nullptr;
+    }
+    registered_bytes_ = without + description.size();
+  }
+  std::shared_ptr<const SystemEntry> entry = built;
+  const auto by_hash = by_hash_.find(current->hash);
+  if (by_hash != by_hash_.end() && by_hash->second == current) by_hash_.erase(by_hash);
+  it->second = entry;
+  const auto previous = by_hash_.find(entry->hash);
+  if (previous == by_hash_.end() || previous->second->id.empty()) {
+    if (previous != by_hash_.end())
+      adhoc_order_.erase(std::remove(adhoc_order_.begin(), adhoc_order_.end(), entry->hash),
+                         adhoc_order_.end());
+    by_hash_[entry->hash] = entry;
+  }
+  generation_.fetch_add(1, std::memory_order_acq_rel);
+  *outcome = Outcome::kRegistered;
+  return entry;
+}
+
 size_t SystemRegistry::registeredBy(const std::string& owner) const {
   std::shared_lock lock(mutex_);
   const auto it = per_owner_.find(owner);

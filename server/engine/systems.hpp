@@ -5,6 +5,7 @@
 // ccr::Workspace).
 #pragma once
 
+#include <atomic>
 #include <memory>
 #include <shared_mutex>
 #include <string>
@@ -20,6 +21,9 @@ struct SystemEntry {
   std::string id;    ///< registered id; empty for a full-case request's system
   std::string hash;  ///< hex SHA-256 prefix of the canonical description
   bool builtin = false;
+  /// 1 when first registered; each replaceSystem (an applied calibration)
+  /// registers the new description under the same id with the next version.
+  int64_t version = 1;
   /// Who registered it: "" for ccrd itself (the built-in default, the
   /// config's case files), else the client identity (clientIdentity()).
   std::string owner;
@@ -82,6 +86,17 @@ class SystemRegistry {
   /// registry's lock, so concurrent registrations never pass them.
   std::shared_ptr<const SystemEntry> registerSystem(const std::string& id, const CaseSpec& spec, bool builtin,
                                                     Outcome* outcome, const std::string& owner = "");
+  /// Replaces the description registered under `id` by `spec` (validated;
+  /// InvalidInput), keeping its id, owner and built-in flag, with the next
+  /// version: requests naming the id get the new one from now on, those
+  /// running keep the entry they hold. Null (nothing changed) when no system
+  /// has that id or the byte limit would be passed (`outcome` says which:
+  /// kBadId for an unknown id).
+  std::shared_ptr<const SystemEntry> replaceSystem(const std::string& id, const CaseSpec& spec,
+                                                   Outcome* outcome);
+  /// Counts replaceSystem calls that changed something: a holder of entries
+  /// (the DDS bridge) looks again when it moves.
+  uint64_t generation() const { return generation_.load(std::memory_order_acquire); }
   /// Systems registered by `owner` now.
   size_t registeredBy(const std::string& owner) const;
 
@@ -100,6 +115,7 @@ class SystemRegistry {
   RegistryLimits limits_;
   mutable std::shared_mutex mutex_;
   size_t registered_bytes_ = 0;
+  std::atomic<uint64_t> generation_{0};
   std::unordered_map<std::string, size_t> per_owner_;  ///< client owners only
   std::unordered_map<std::string, std::shared_ptr<const SystemEntry>> by_id_;
   /// By hash: registered and full-case systems alike (first one wins).

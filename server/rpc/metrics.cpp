@@ -73,6 +73,8 @@ const char* rpcName(Rpc rpc) {
       return "RegisterSystem";
     case Rpc::kListSystems:
       return "ListSystems";
+    case Rpc::kCalibrate:
+      return "Calibrate";
   }
   return "Unknown";
 }

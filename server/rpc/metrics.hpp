@@ -33,8 +33,9 @@ enum class Rpc {
   kDexterity,
   kRegisterSystem,
   kListSystems,
+  kCalibrate,
 };
-inline constexpr int kRpcCount = 8;
+inline constexpr int kRpcCount = 9;
 const char* rpcName(Rpc rpc);
 
 class Metrics {

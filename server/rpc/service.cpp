@@ -302,6 +302,7 @@ void ModelServiceImpl::fillSystemInfo(const SystemEntry& entry, v1::SystemInfo* 
   info->set_id(entry.id);
   info->set_hash(entry.hash);
   info->set_builtin(entry.builtin);
+  info->set_version(entry.version);
   info->set_unknowns(entry.system->unknownCount());
   for (const Robot& robot : entry.system->robots()) {
     info->add_robots(robot.name);

@@ -24,6 +24,7 @@
 #include "ccr/v1/ccr.grpc.pb.h"
 #include "config.pb.h"
 #include "engine/engine.hpp"
+#include "engine/live_recordings.hpp"
 #include "engine/systems.hpp"
 #include "rpc/metrics.hpp"
 
@@ -40,7 +41,9 @@ using RawModelService = v1::ModelService::WithRawCallbackMethod_Solve<
             v1::ModelService::WithRawCallbackMethod_Workspace<
                 v1::ModelService::WithRawCallbackMethod_Dexterity<
                     v1::ModelService::WithRawCallbackMethod_RegisterSystem<
-                        v1::ModelService::WithRawCallbackMethod_ListSystems<v1::ModelService::Service>>>>>>>>;
+                        v1::ModelService::WithRawCallbackMethod_ListSystems<
+                            v1::ModelService::WithRawCallbackMethod_Calibrate<
+                                v1::ModelService::Service>>>>>>>>>;
 
 /// Parses a request's bytes as `message`; INVALID_ARGUMENT naming the
 /// message type (and `what`, e.g. "message 3 of the stream") if they are not.
@@ -72,6 +75,11 @@ class ModelServiceImpl final : public RawModelService {
                                            grpc::ByteBuffer* response) override;
   grpc::ServerUnaryReactor* ListSystems(grpc::CallbackServerContext* context, const grpc::ByteBuffer* request,
                                         grpc::ByteBuffer* response) override;
+  grpc::ServerWriteReactor<grpc::ByteBuffer>* Calibrate(grpc::CallbackServerContext* context,
+                                                        const grpc::ByteBuffer* request) override;
+  /// The bridge's matched samples, for Calibrate (null: no bridge, so
+  /// Calibrate answers FAILED_PRECONDITION). Set before serving.
+  void setRecordings(LiveRecordings* recordings) { recordings_ = recordings; }
 
   /// From now on new requests (and new stream messages) get UNAVAILABLE.
   void stopAdmitting() { accepting_.store(false); }
@@ -97,6 +105,7 @@ class ModelServiceImpl final : public RawModelService {
   class UnaryCall;
   class StreamCall;
   class WorkspaceCall;
+  class CalibrateCall;
   /// Admits one request or stream message; false with *refusal set if not.
   bool admit(Rpc rpc, grpc::Status* refusal);
   /// A finished admitted request or stream message.
@@ -117,6 +126,12 @@ class ModelServiceImpl final : public RawModelService {
                                   const std::function<void(long long, long long)>& report,
                                   const std::atomic<bool>* cancel,
                                   std::chrono::steady_clock::time_point deadline);
+  /// The Calibrate RPC's work (on the pool): the fit, progress through
+  /// `report(iteration, rms_position_mm)`, the result into *result; with
+  /// apply, the registration of the calibrated case.
+  grpc::Status calibrateFor(const grpc::ServerContextBase& context, const v1::CalibrateRequest& request,
+                            v1::CalibrateResult* result, const std::function<void(long long, double)>& report,
+                            const std::atomic<bool>* cancel, std::chrono::steady_clock::time_point deadline);
 
  private:
   /// One unary call: parses the request bytes as a Request, admits it, runs
@@ -152,6 +167,7 @@ class ModelServiceImpl final : public RawModelService {
   std::atomic<int> calls_open_{0};
   std::atomic<std::chrono::steady_clock::rep> last_call_opened_ns_{0};
   std::atomic<bool> accepting_{true};
+  LiveRecordings* recordings_ = nullptr;
 };
 
 /// Who a client is, for the registry's per-client limit: "cn:NAME" (its
