@@ -56,6 +56,7 @@
 
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
+#include "ccr/tracker.hpp"
 #include "ccr_dds/dds_convert.hpp"
 #include "ccr_dds/dds_topics.hpp"
 #include "dds_tool.hpp"
@@ -177,9 +178,10 @@ Noise noiseOptions(const cli::CommandLine& line) {
 
 /// The true case's tracker: its sensor mount on `robot` replaces the
 /// --sensor-* pose, its registration gives the tracker frame in the world.
-void trueTracker(const CaseSpec& /*spec*/, const std::string& /*robot*/, Transform* /*on_tip*/,
+void trueTracker(const CaseSpec& spec, const std::string& robot, Transform* on_tip,
                  Transform* world_from_tracker) {
-  *world_from_tracker = Transform();
+  if (spec.tracker.sensorOf(robot)) *on_tip = sensorMount(spec.tracker, robot);
+  *world_from_tracker = trackerRegistration(spec.tracker);
 }
 
 int run(int argc, char** argv) {

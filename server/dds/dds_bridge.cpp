@@ -15,6 +15,7 @@
 
 #include "ccr/case_io.hpp"
 #include "ccr/solver.hpp"
+#include "ccr/tracker.hpp"
 #include "ccr_dds/dds_convert.hpp"
 #include "ccr_dds/dds_topics.hpp"
 #include "dds/dds_igtl.hpp"
@@ -762,8 +763,12 @@ void DdsBridge::Impl::run() {
 void DdsBridge::Impl::applyCaseTracker(LiveSystem& sys) const {
   // The case states what a calibration fits (and a newer version changes);
   // the dds config's sensor pose stands where the case has no mount.
-  sys.world_from_tracker = Transform();
-  for (Sensor& sensor : sys.sensors) sensor.on_tip = sensor.config_on_tip;
+  const TrackerSetupSpec& tracker = sys.entry->spec.tracker;
+  sys.world_from_tracker = trackerRegistration(tracker);
+  for (Sensor& sensor : sys.sensors) {
+    const std::string& robot = sys.system().robots()[sensor.robot].name;
+    sensor.on_tip = tracker.sensorOf(robot) ? sensorMount(tracker, robot) : sensor.config_on_tip;
+  }
 }
 
 void DdsBridge::Impl::followRegistry() {
