@@ -42,6 +42,7 @@
 #include "ccr/system.hpp"
 #include "ccr/validate.hpp"
 #include "ccr/workspace.hpp"
+#include "ccr_record.hpp"
 #include "cli_args.hpp"
 #include "dds_echo.hpp"
 #include "remote.hpp"
@@ -68,6 +69,14 @@ constexpr CommandUsage kCommands[] = {
      "      line; exit 4 if fewer than K came within T s (default 10); --brief: shapes as\n"
      "      their sequence, timestamps and convergence only (latency measurements)\n",
      "exit status: 0 K messages received, 4 fewer within T s, 2 bad usage, 1 internal error\n"},
+    {"record",
+     "  record --out REC.jsonl [--case CASE.json] [--dds-domain N] [--robot-ids a,b]\n"
+     "         [--sensors ID=ROBOT,...] [--samples N] [--duration-s S]\n"
+     "      record the drivers' actuation and the trackers' poses from DDS (no ccrd needed):\n"
+     "      one JSON line per tracker sample, every robot's actuation at its time (linear\n"
+     "      between the driver's samples), the pose in the tracker's frame; the recording\n"
+     "      format ccr calibrate fits (docs/calibration-live.md); default sensor tip on the\n"
+     "      first robot; stops after N samples or S seconds; exit 1 if none came\n"},
     {"solve",
      "  solve CASE.json [--shape-points N] [--pretty]\n"
      "      solve the case in-process and print the result JSON; N samples per robot\n"
@@ -1007,6 +1016,7 @@ int run(int argc, char** argv) {
   if (line.command == "dds-echo") return ccr::cli::runDdsEcho(line);
   if (line.command == "template") return runTemplate(line);
   if (line.command == "calibrate") return runCalibrate(line);
+  if (line.command == "record") return ccr::cli::runRecord(line);
   throw UsageError{"unknown command \"" + line.command + "\"; try ccr --help"};
 }
 
