@@ -53,12 +53,56 @@ PACKAGES=(
 # the lock it installed in node_modules/.package-lock.json), so a second run
 # touches no network.
 NPM_DIRS=(tests/dds/ros2 client/web tests/web)
+
+# Debian 12's own nodejs (the oldest Node the project supports). Machines that
+# come with a newer Node preinstalled would hide a package that refuses this
+# one, so every locked package's `engines.node` is checked against this version,
+# not against the running node.
+DEBIAN_NODE_VERSION=18.20.4
+check_node_engines() {  # check_node_engines LOCK_FILE: exit 1 naming each package that refuses it
+  node - "$1" "$DEBIAN_NODE_VERSION" <<'JS'
+const [lockFile, version] = process.argv.slice(2);
+const v = version.split('.').map(Number);
+const cmp = (a, b) => { for (let i = 0; i < 3; ++i) if ((a[i] || 0) !== (b[i] || 0)) return (a[i] || 0) - (b[i] || 0); return 0; };
+const parse = (s) => s.replace(/^v/, '').split('.').map((x) => (/^\d+$/.test(x) ? Number(x) : undefined));
+// One comparator of a range: >=1.2, >1, <=2, <3, =1.2.3, ^1.2, ~1.2, 1.x, 18, *.
+function admits(c) {
+  const m = /^(>=|<=|>|<|=|\^|~)?\s*(.*)$/.exec(c);
+  const op = m[1] || '', p = parse(m[2]);
+  if (m[2] === '*' || m[2] === '' || p[0] === undefined) return true;
+  const fixed = p.filter((x) => x !== undefined).length;
+  const c0 = cmp(v, p);
+  switch (op) {
+    case '>=': return c0 >= 0;
+    case '>': return c0 > 0;
+    case '<=': return c0 <= 0;
+    case '<': return c0 < 0;
+    case '^': return c0 >= 0 && v[0] === p[0];
+    case '~': return c0 >= 0 && v[0] === p[0] && (fixed < 2 || v[1] === p[1]);
+    default: return p.slice(0, fixed).every((x, i) => v[i] === x);
+  }
+}
+const inRange = (range) => range.split('||').some((alt) =>
+  alt.trim().replace(/(>=|<=|>|<|=|\^|~)\s+/g, '$1').split(/\s+/).filter(Boolean).every(admits));
+let bad = 0;
+for (const [name, pkg] of Object.entries(require(lockFile).packages || {})) {
+  const range = pkg.engines && pkg.engines.node;
+  if (name && range && !inRange(range)) {
+    console.error(`install-deps: ${lockFile}: ${name.replace(/^.*node_modules\//, '')}@${pkg.version} needs node ${range}; Debian 12's nodejs is ${version}: pin a version that allows it`);
+    bad = 1;
+  }
+}
+process.exit(bad);
+JS
+}
+
 install_npm_packages() {
   local root dir rel
   root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
   for rel in "${NPM_DIRS[@]}"; do
     dir="$root/$rel"
     [[ -f "$dir/package-lock.json" ]] || continue
+    check_node_engines "$dir/package-lock.json"
     if [[ -f "$dir/node_modules/.package-lock.json" ]] &&
       node -e 'const a = require(process.argv[1]).packages, b = require(process.argv[2]).packages;
                for (const k of Object.keys(a)) if (k && (!b[k] || b[k].version !== a[k].version)) process.exit(1);' \

@@ -1,7 +1,8 @@
 // ROS 2 CDR (XCDR1) on the wire, checked with an encoder/decoder that is not
 // ccr's: Foxglove's @foxglove/rosmsg2-serialization with the ROS 2 Humble
 // message definitions of @foxglove/rosmsg-msgs-common (versions pinned by
-// package-lock.json). Used by tests/dds/ros2_wire_test.cpp:
+// package-lock.json; each allows Debian 12's nodejs 18 in its `engines`).
+// Used by tests/dds/ros2_wire_test.cpp:
 //
 //   node ros2_wire.js encode TYPE MESSAGE.json OUT.bin
 //       writes the CDR bytes (4-byte encapsulation header first) of the message
@@ -30,10 +31,16 @@ function definitions(root) {
   return out;
 }
 
+// The decoder reads ROS 2's builtin_interfaces/Time as its primitive `time`
+// and names the second field `nsec` (ROS 1's name); the wire layout is ROS 2's
+// (int32 sec, uint32 nanosec), so the decoded stamp is given ROS 2's field name
+// (the encoder takes either).
 function plain(value) {
   if (ArrayBuffer.isView(value)) return Array.from(value);
   if (Array.isArray(value)) return value.map(plain);
   if (value && typeof value === "object") {
+    const keys = Object.keys(value);
+    if (keys.length === 2 && "sec" in value && "nsec" in value) return { sec: value.sec, nanosec: value.nsec };
     const o = {};
     for (const [k, v] of Object.entries(value)) o[k] = plain(v);
     return o;
