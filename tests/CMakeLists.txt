@@ -117,9 +117,9 @@ add_test(NAME deploy.install_consumer
                  ${CMAKE_CURRENT_BINARY_DIR}/install-test)
 set_tests_properties(deploy.install_consumer PROPERTIES LABELS no_sanitizer TIMEOUT 300)
 add_test(NAME deploy.systemd_unit
-         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy/systemd_test.sh $<TARGET_FILE:ccrd> ${PROJECT_SOURCE_DIR}
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy/systemd_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR}
                  ${CMAKE_CURRENT_BINARY_DIR}/systemd-test)
-set_tests_properties(deploy.systemd_unit PROPERTIES TIMEOUT 120)
+set_tests_properties(deploy.systemd_unit PROPERTIES TIMEOUT 120 SKIP_RETURN_CODE 77)
 # Replicas across hosts in network namespaces the test makes (root; exit 77,
 # a skip, without it, but a failure under CI=true). About 15 s; what it checks
 # is the network path, which the sanitizer build does not change.

@@ -71,7 +71,4 @@ foreach(program ccr-sim-driver ccr-sim-tracker)
 endforeach()
 install(TARGETS ${CCR_INSTALLED_PROGRAMS} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 
-# The service's deployment files: the systemd unit and its environment file,
-# as examples to copy into /etc (a package would put them there itself).
-install(FILES ${PROJECT_SOURCE_DIR}/deploy/ccrd.service ${PROJECT_SOURCE_DIR}/deploy/ccrd.env
-  DESTINATION ${CMAKE_INSTALL_DATADIR}/ccr/systemd)
+include(${CMAKE_CURRENT_LIST_DIR}/service.cmake)  # the systemd unit and the lab's files under /etc/ccr
