@@ -4,7 +4,9 @@
 # when everything is already installed it checks with dpkg-query and returns in
 # well under a second, without touching the network.
 #
-#   deploy/install-deps.sh            # as root, or as a user with sudo
+#   deploy/install-deps.sh              # as root, or as a user with sudo
+#   deploy/install-deps.sh --build-only # what building the installed programs needs,
+#                                       # no test tools (deploy/Containerfile's build stage)
 #
 # Non-interactive (DEBIAN_FRONTEND=noninteractive, -y); `apt-get update` runs at
 # most once, and only when something is missing.
@@ -23,12 +25,13 @@ PACKAGES=(
   libboost-dev libboost-system-dev
   # tests and benchmarks (openssl: the throwaway certificates of ccrd's TLS test)
   libgtest-dev libgmock-dev libbenchmark-dev openssl
-  # deployment checks (systemd-analyze verify/security of deploy/ccrd.service)
+  # deployment checks (systemd-analyze verify/security of the installed ccrd.service)
   systemd
   # the replicas-across-hosts test (ip netns, veth, bridge)
   iproute2
-  # the container and Kubernetes manifests test (YAML)
-  python3-yaml
+  # the container and Kubernetes manifests test (YAML); the container test
+  # (podman with Debian's runc, debootstrap for the base image: no registry)
+  python3-yaml podman runc debootstrap
   # fuzzing (tests/fuzz: clang's libFuzzer and sanitizer runtimes)
   clang libclang-rt-14-dev
   # metrics
@@ -44,6 +47,18 @@ PACKAGES=(
   # with this executable; no browser is downloaded)
   chromium
 )
+# What `cmake -DCCR_BUILD_TESTS=OFF` and building every installed program need
+# (--build-only): the toolchain, the libraries' -dev packages, and Node for
+# client/web's three.js; none of the test tools (a browser, clang, systemd...).
+BUILD_PACKAGES=(
+  build-essential cmake ninja-build pkg-config
+  libeigen3-dev
+  libprotobuf-dev protobuf-compiler libgrpc++-dev protobuf-compiler-grpc grpc-proto libssl-dev
+  cyclonedds-dev cyclonedds-tools libopenigtlink-dev
+  libboost-dev libboost-system-dev
+  prometheus-cpp-dev
+  nodejs
+)
 
 # The npm packages, exactly as each package-lock.json pins them:
 #   tests/dds/ros2  Foxglove's ROS 2 CDR encoder (the ROS 2 wire test)
@@ -53,6 +68,13 @@ PACKAGES=(
 # the lock it installed in node_modules/.package-lock.json), so a second run
 # touches no network.
 NPM_DIRS=(tests/dds/ros2 client/web tests/web)
+if [[ "${1:-}" == --build-only ]]; then
+  PACKAGES=("${BUILD_PACKAGES[@]}")
+  NPM_DIRS=(client/web)
+elif (($# > 0)); then
+  echo "usage: deploy/install-deps.sh [--build-only]" >&2
+  exit 2
+fi
 
 # Debian 12's own nodejs (the oldest Node the project supports). Machines that
 # come with a newer Node preinstalled would hide a package that refuses this

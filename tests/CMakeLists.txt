@@ -132,6 +132,17 @@ add_test(NAME deploy.k8s_manifests
          COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/deploy/manifests_test.py --ccrd $<TARGET_FILE:ccrd>
                  --ccr $<TARGET_FILE:ccr> --source ${PROJECT_SOURCE_DIR} --work ${CMAKE_CURRENT_BINARY_DIR}/manifests-test)
 set_tests_properties(deploy.k8s_manifests PROPERTIES TIMEOUT 180)
+# The container image (deploy/Containerfile's prebuilt stage: this build's
+# install tree on the Debian 12 base of deploy/container-base.sh), built with
+# podman and run with the Deployment's arguments and pod security: health,
+# a Solve equal to `ccr solve`, the SIGTERM drain. Root and podman (exit 77, a
+# skip, where podman cannot run; a failure under CI=true). The first run makes
+# the base (debootstrap, cached), later ones reuse it and podman's layers; not
+# in the sanitizer runs (an image holds the Release programs).
+add_test(NAME deploy.container
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/deploy/container_test.py --build ${PROJECT_BINARY_DIR}
+                 --source ${PROJECT_SOURCE_DIR} --ccr $<TARGET_FILE:ccr> --work ${CMAKE_CURRENT_BINARY_DIR}/container-test)
+set_tests_properties(deploy.container PROPERTIES LABELS "no_sanitizer;container" TIMEOUT 900 SKIP_RETURN_CODE 77)
 # A full disk under the cache file (root: a tmpfs in a mount namespace of its own).
 add_test(NAME deploy.full_disk
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy/full_disk_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR}

@@ -16,7 +16,11 @@ runs here:
   the PDB selects the pods and leaves replicas up;
 - the Containerfile runs deploy/install-deps.sh, starts the installed ccrd,
   and its runtime stage installs the Debian package of every shared library
-  the built ccrd links (ldd), so a new dependency cannot be forgotten there.
+  the built ccrd links (ldd), so a new dependency cannot be forgotten there;
+  both final stages (the shipped image, the container test's prebuilt one)
+  are that runtime stage plus an install tree.
+The image itself, built and run with the Deployment's arguments, is
+tests/deploy/container_test.py's.
 
     manifests_test.py --ccrd BIN --ccr BIN --source DIR --work DIR
 """
@@ -115,7 +119,20 @@ def containerfile_checks(path, help_flags, ccrd):
     volume = re.search(r"^VOLUME (\S+)", text, re.M)
     check(volume and os.path.dirname(args.get("--cache-file", "")) == volume.group(1),
           "Containerfile: the cache file is not in the VOLUME")
-    runtime = text.split("\nFROM ")[-1]
+    # The runtime stage (what both final stages, the shipped image and the
+    # container test's prebuilt one, start from) holds the packages and USER.
+    stages = {m.group(1): m.start() for m in re.finditer(r"^FROM \S+(?: AS (\S+))?$", text, re.M) if m.group(1)}
+    if not check("runtime" in stages and "build" in stages and "prebuilt" in stages,
+                 "Containerfile: stages build, runtime and prebuilt expected"):
+        return None
+    runtime = text[stages["runtime"]:].split("\nFROM ", 1)[0]
+    finals = re.findall(r"^FROM (\S+)", text[stages["runtime"]:], re.M)[1:]
+    check(finals == ["runtime", "runtime"], f"Containerfile: the stages after runtime start from {finals}, not runtime")
+    check(re.search(r"^COPY --from=build /opt/ccr /usr/local$", text, re.M) and
+          re.search(r"^COPY opt/ccr /usr/local$", text, re.M),
+          "Containerfile: the final stages do not copy /opt/ccr (the build stage's, or the context's) to /usr/local")
+    check(text.rstrip().endswith("COPY --from=build /opt/ccr /usr/local"),
+          "Containerfile: the last stage (the default target) is not the build stage's tree on the runtime")
     installed = set(re.findall(r"\b(lib[a-z0-9+.-]+)", runtime.split("apt-get install", 1)[-1].split("&&")[0]))
     # A sanitizer build's ccrd (deploy/test.sh's second run) links the
     # sanitizer runtimes; the image is built without them.
