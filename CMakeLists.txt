@@ -39,6 +39,19 @@ if(CCR_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 endif()
+# ThreadSanitizer (deploy/test.sh's TSan stage): data races between gRPC's
+# threads, the solver pool, Cyclone's receive threads, the DDS bridge's worker
+# and the web thread. It cannot be combined with AddressSanitizer in one
+# process; the system libraries (gRPC, protobuf, Cyclone) are not instrumented,
+# see tests/tsan.supp for what that means and what is suppressed.
+option(CCR_TSAN "Build with ThreadSanitizer (exclusive with CCR_SANITIZE and CCR_FUZZ)" OFF)
+if(CCR_TSAN)
+  if(CCR_SANITIZE OR CCR_FUZZ)
+    message(FATAL_ERROR "CCR_TSAN cannot be combined with CCR_SANITIZE or CCR_FUZZ (one sanitizer runtime per process)")
+  endif()
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=thread)
+endif()
 # Fuzzing (tests/fuzz/, clang's libFuzzer): coverage instrumentation and the
 # sanitizers for every object; only the fuzz targets link the fuzzer's main.
 option(CCR_FUZZ "Build the libFuzzer targets of tests/fuzz (needs clang)" OFF)

@@ -6,7 +6,9 @@
 #   3. build the libFuzzer targets with clang into build-fuzz/ and run each for
 #      a bounded time (CCR_FUZZ_SECONDS, default 20),
 #   4. build with AddressSanitizer + UndefinedBehaviorSanitizer into build-asan/
-#      and run every test again, with CCR_SANITIZER_BUILD=1 in the environment.
+#      and run every test again, with CCR_SANITIZER_BUILD=1 in the environment,
+#   5. build the server, DDS and web tests with ThreadSanitizer into build-tsan/
+#      and run them (ctest label tsan), suppressions in tests/tsan.supp.
 # A failing stage does not stop the independent ones; a summary comes at the end
 # and the exit status is non-zero if anything failed.
 #
@@ -21,8 +23,10 @@
 # runs 10-30 times slower there), so a long test should shorten itself when it sees it;
 # a test labelled `no_sanitizer` (ctest LABELS property) is left out of that run.
 # Tests run two at a time, so none may rely on having a core to itself.
-# The whole script must stay under 20 minutes on 2 cores (CI allows 90; the
-# rest is headroom for a slow host).
+# The whole script must stay under 30 minutes on 2 cores (CI allows 90; the
+# rest is headroom for a slow host). The Release run includes the container
+# test (tests/deploy/container_test.py): an image from the install tree of
+# that build on a cached Debian base, not a compile inside the image.
 set -uo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -68,7 +72,7 @@ print_summary() {
   echo "==================== summary ===================="
   printf '%s\n' "${SUMMARY[@]}"
   printf 'total: %dm%02ds' $((total / 60)) $((total % 60))
-  if ((total > 1200)); then printf "  (over the 20 min budget)"; fi
+  if ((total > 1800)); then printf "  (over the 30 min budget)"; fi
   echo
   if ((${#FAILED[@]} == 0)); then
     echo "RESULT: PASS"
@@ -191,13 +195,34 @@ fi
 # takes ~3 min at -O2 -g under ASan+UBSan on 2 cores) and runs no slower. Any
 # report fails the test (no recovery, halt on error). The test code itself is
 # compiled at -O0 there (tests/CMakeLists.txt): half the compile of its units, for
-# a slower ctest. The variables stay exported to the end: nothing runs after this build.
+# a slower ctest. The variables stay exported to the end: only the TSan run
+# (as slow, and wanting CCR_SANITIZER_BUILD too) comes after this build.
 export CCR_SANITIZER_BUILD=1
 export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:check_initialization_order=1}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 configure_build_test "asan+ubsan" build-asan -LE no_sanitizer -- \
   -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCCR_SANITIZE=ON -DCCR_BUILD_TESTS=ON -DCCR_BUILD_BENCHMARKS=OFF \
   "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG" "-DCMAKE_C_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG"
+
+# ThreadSanitizer: data races between gRPC's threads, the solver pool, Cyclone
+# DDS's receive threads, the DDS bridge's worker and the web thread, in the
+# tests that run them (ctest label tsan: the server, DDS and web tests, and the
+# ccrd, ccr and simulator processes they start, built with TSan too). Only
+# those executables are built (TSan cannot share a process with ASan, so this
+# is a build of its own). Any report fails (halt_on_error, exit 66); the system
+# libraries are not instrumented, and tests/tsan.supp says what that costs and
+# what is suppressed because of it.
+tsan_build() {
+  configure build-tsan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCCR_TSAN=ON -DCCR_BUILD_TESTS=ON -DCCR_BUILD_BENCHMARKS=OFF \
+    "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG" "-DCMAKE_C_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG" &&
+    cmake --build build-tsan -j "$JOBS" --target ccr_server_tests ccr_dds_tests ccr_web_tests
+}
+export TSAN_OPTIONS=${TSAN_OPTIONS:-halt_on_error=1:exitcode=66:second_deadlock_stack=1:suppressions=$ROOT/tests/tsan.supp}
+if run_stage "tsan: build" tsan_build; then
+  run_stage "tsan: ctest" run_tests build-tsan -L tsan
+else
+  skip_stage "tsan: ctest" "build failed"
+fi
 
 print_summary
 ((${#FAILED[@]} == 0))

@@ -6,7 +6,7 @@ include(GoogleTest)
 # batch 126 -> 59 s), the longest part of the 2-core CI run, while what the tests
 # exercise, the libraries and the independent reference, keeps -O1.
 function(ccr_unoptimised_under_sanitizers target)
-  if(CCR_SANITIZE)
+  if(CCR_SANITIZE OR CCR_TSAN)
     target_compile_options(${target} PRIVATE -O0)
   endif()
 endfunction()
@@ -72,7 +72,9 @@ if(CCR_SERVER_TEST_SOURCES)
   if(TARGET ccr_python_stubs)
     add_dependencies(ccr_server_tests ccr_python_stubs)
   endif()
-  gtest_discover_tests(ccr_server_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 300)
+  # Label tsan: the server, DDS and web tests are the ThreadSanitizer run's
+  # (deploy/test.sh builds only their executables there).
+  gtest_discover_tests(ccr_server_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 300 LABELS tsan)
 endif()
 
 if(CCR_BUILD_BENCHMARKS)
@@ -169,7 +171,7 @@ if(CCR_DDS_TEST_SOURCES)
     CCR_LOAD_BIN="$<TARGET_FILE:ccr-load>")
   add_dependencies(ccr_dds_tests ccrd ccr ccr-sim-driver ccr-sim-tracker ccr-load)
   gtest_discover_tests(ccr_dds_tests DISCOVERY_TIMEOUT 120
-    PROPERTIES TIMEOUT 300 LABELS dds
+    PROPERTIES TIMEOUT 300 LABELS "dds;tsan"
                ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
   # The namespace lab (root; exit 77 = skipped, except under CI=true where it
   # fails loudly): its own Cyclone configuration, on its own lab0 interfaces.
@@ -205,7 +207,7 @@ if(CCR_WEB_TEST_SOURCES)
     CCR_SIM_DRIVER="$<TARGET_FILE:ccr-sim-driver>")
   add_dependencies(ccr_web_tests ccrd ccr ccr-sim-driver ccr-sim-tracker)
   gtest_discover_tests(ccr_web_tests DISCOVERY_TIMEOUT 120
-    PROPERTIES TIMEOUT 120 LABELS web
+    PROPERTIES TIMEOUT 120 LABELS "web;tsan"
                ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
   # The page in Debian's headless Chromium, driven by playwright-core
   # (tests/web/package-lock.json, no browser download): live tip, slider =
