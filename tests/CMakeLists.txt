@@ -6,7 +6,7 @@ include(GoogleTest)
 # batch 126 -> 59 s), the longest part of the 2-core CI run, while what the tests
 # exercise, the libraries and the independent reference, keeps -O1.
 function(ccr_unoptimised_under_sanitizers target)
-  if(CCR_SANITIZE)
+  if(CCR_SANITIZE OR CCR_TSAN)
     target_compile_options(${target} PRIVATE -O0)
   endif()
 endfunction()
@@ -72,7 +72,9 @@ if(CCR_SERVER_TEST_SOURCES)
   if(TARGET ccr_python_stubs)
     add_dependencies(ccr_server_tests ccr_python_stubs)
   endif()
-  gtest_discover_tests(ccr_server_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 300)
+  # Label tsan: the server, DDS and web tests are the ThreadSanitizer run's
+  # (deploy/test.sh builds only their executables there).
+  gtest_discover_tests(ccr_server_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 300 LABELS tsan)
 endif()
 
 if(CCR_BUILD_BENCHMARKS)
@@ -129,9 +131,9 @@ add_test(NAME deploy.install_consumer
                  ${CMAKE_CURRENT_BINARY_DIR}/install-test)
 set_tests_properties(deploy.install_consumer PROPERTIES LABELS no_sanitizer TIMEOUT 300)
 add_test(NAME deploy.systemd_unit
-         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy/systemd_test.sh $<TARGET_FILE:ccrd> ${PROJECT_SOURCE_DIR}
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy/systemd_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR}
                  ${CMAKE_CURRENT_BINARY_DIR}/systemd-test)
-set_tests_properties(deploy.systemd_unit PROPERTIES TIMEOUT 120)
+set_tests_properties(deploy.systemd_unit PROPERTIES TIMEOUT 120 SKIP_RETURN_CODE 77)
 # Replicas across hosts in network namespaces the test makes (root; exit 77,
 # a skip, without it, but a failure under CI=true). About 15 s; what it checks
 # is the network path, which the sanitizer build does not change.
@@ -144,6 +146,17 @@ add_test(NAME deploy.k8s_manifests
          COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/deploy/manifests_test.py --ccrd $<TARGET_FILE:ccrd>
                  --ccr $<TARGET_FILE:ccr> --source ${PROJECT_SOURCE_DIR} --work ${CMAKE_CURRENT_BINARY_DIR}/manifests-test)
 set_tests_properties(deploy.k8s_manifests PROPERTIES TIMEOUT 180)
+# The container image (deploy/Containerfile's prebuilt stage: this build's
+# install tree on the Debian 12 base of deploy/container-base.sh), built with
+# podman and run with the Deployment's arguments and pod security: health,
+# a Solve equal to `ccr solve`, the SIGTERM drain. Root and podman (exit 77, a
+# skip, where podman cannot run; a failure under CI=true). The first run makes
+# the base (debootstrap, cached), later ones reuse it and podman's layers; not
+# in the sanitizer runs (an image holds the Release programs).
+add_test(NAME deploy.container
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/deploy/container_test.py --build ${PROJECT_BINARY_DIR}
+                 --source ${PROJECT_SOURCE_DIR} --ccr $<TARGET_FILE:ccr> --work ${CMAKE_CURRENT_BINARY_DIR}/container-test)
+set_tests_properties(deploy.container PROPERTIES LABELS "no_sanitizer;container" TIMEOUT 900 SKIP_RETURN_CODE 77)
 # A full disk under the cache file (root: a tmpfs in a mount namespace of its own).
 add_test(NAME deploy.full_disk
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy/full_disk_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR}
@@ -170,7 +183,7 @@ if(CCR_DDS_TEST_SOURCES)
     CCR_LOAD_BIN="$<TARGET_FILE:ccr-load>")
   add_dependencies(ccr_dds_tests ccrd ccr ccr-sim-driver ccr-sim-tracker ccr-load)
   gtest_discover_tests(ccr_dds_tests DISCOVERY_TIMEOUT 120
-    PROPERTIES TIMEOUT 300 LABELS dds
+    PROPERTIES TIMEOUT 300 LABELS "dds;tsan"
                ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
   # The namespace lab (root; exit 77 = skipped, except under CI=true where it
   # fails loudly): its own Cyclone configuration, on its own lab0 interfaces.
@@ -206,7 +219,7 @@ if(CCR_WEB_TEST_SOURCES)
     CCR_SIM_DRIVER="$<TARGET_FILE:ccr-sim-driver>")
   add_dependencies(ccr_web_tests ccrd ccr ccr-sim-driver ccr-sim-tracker)
   gtest_discover_tests(ccr_web_tests DISCOVERY_TIMEOUT 120
-    PROPERTIES TIMEOUT 120 LABELS web
+    PROPERTIES TIMEOUT 120 LABELS "web;tsan"
                ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")
   # The page in Debian's headless Chromium, driven by playwright-core
   # (tests/web/package-lock.json, no browser download): live tip, slider =
