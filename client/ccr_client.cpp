@@ -1,5 +1,6 @@
 #include "ccr_client.hpp"
 
+#include <algorithm>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
@@ -99,8 +100,52 @@ std::vector<std::unique_ptr<Client>> Client::replicaClients() const {
     ClientOptions one = options_;
     one.target = scheme + address;
     clients.push_back(std::make_unique<Client>(one));
+    std::lock_guard lock(registrations_mutex_);
+    clients.back()->registrations_ = registrations_;
   }
   return clients;
+}
+
+void Client::rememberSystem(const std::string& id, const v1::Case& description) {
+  auto registration = std::make_shared<v1::RegisterSystemRequest>();
+  registration->set_id(id);
+  *registration->mutable_system() = description;
+  std::lock_guard lock(registrations_mutex_);
+  registrations_[id] = std::move(registration);
+}
+
+std::shared_ptr<const v1::RegisterSystemRequest> Client::registrationOf(const std::string& system_id) const {
+  if (system_id.empty()) return nullptr;
+  std::lock_guard lock(registrations_mutex_);
+  const auto it = registrations_.find(system_id);
+  return it == registrations_.end() ? nullptr : it->second;
+}
+
+namespace {
+
+v1::Case& problemOf(v1::Case& request) { return request; }
+template <typename Request>
+v1::Case& problemOf(Request& request) {
+  return *request.mutable_problem();
+}
+const v1::Case& problemOf(const v1::Case& request) { return request; }
+template <typename Request>
+const v1::Case& problemOf(const Request& request) {
+  return request.problem();
+}
+
+}  // namespace
+
+template <typename Request, typename Call>
+grpc::Status Client::withRegistration(const Request& request, Call call) {
+  grpc::Status status = call(request);
+  if (status.error_code() != grpc::StatusCode::NOT_FOUND || problemOf(request).has_registration())
+    return status;
+  const auto registration = registrationOf(problemOf(request).system_id());
+  if (!registration) return status;
+  Request again = request;
+  *problemOf(again).mutable_registration() = *registration;
+  return call(again);
 }
 
 void Client::applyTimeout(grpc::ClientContext* context, Timeout timeout) const {
@@ -109,9 +154,11 @@ void Client::applyTimeout(grpc::ClientContext* context, Timeout timeout) const {
 }
 
 grpc::Status Client::solve(const v1::Case& request, v1::SolveResult* result, Timeout timeout) {
-  grpc::ClientContext context;
-  applyTimeout(&context, timeout);
-  return stub_->Solve(&context, request, result);
+  return withRegistration(request, [&](const v1::Case& r) {
+    grpc::ClientContext context;
+    applyTimeout(&context, timeout);
+    return stub_->Solve(&context, r, result);
+  });
 }
 
 grpc::Status Client::solve(const CaseSpec& spec, v1::SolveResult* result, Timeout timeout) {
@@ -133,42 +180,50 @@ grpc::Status Client::solveRegistered(const std::string& system_id, const std::ve
 
 grpc::Status Client::jacobian(const v1::JacobianRequest& request, v1::JacobianResult* result,
                               Timeout timeout) {
-  grpc::ClientContext context;
-  applyTimeout(&context, timeout);
-  return stub_->Jacobian(&context, request, result);
+  return withRegistration(request, [&](const v1::JacobianRequest& r) {
+    grpc::ClientContext context;
+    applyTimeout(&context, timeout);
+    return stub_->Jacobian(&context, r, result);
+  });
 }
 
 grpc::Status Client::inverseKinematics(const v1::IkRequest& request, v1::IkResult* result, Timeout timeout) {
-  grpc::ClientContext context;
-  applyTimeout(&context, timeout);
-  return stub_->InverseKinematics(&context, request, result);
+  return withRegistration(request, [&](const v1::IkRequest& r) {
+    grpc::ClientContext context;
+    applyTimeout(&context, timeout);
+    return stub_->InverseKinematics(&context, r, result);
+  });
 }
 
 grpc::Status Client::workspace(const v1::WorkspaceRequest& request, v1::WorkspaceResult* result,
                                const std::function<void(long long, long long)>& progress, Timeout timeout) {
-  grpc::ClientContext context;
-  applyTimeout(&context, timeout);
-  auto reader = stub_->Workspace(&context, request);
-  v1::WorkspaceProgress message;
-  bool have_result = false;
-  while (reader->Read(&message)) {
-    if (progress) progress(message.done(), message.total());
-    if (message.has_result()) {
-      *result = message.result();
-      have_result = true;
+  return withRegistration(request, [&](const v1::WorkspaceRequest& r) {
+    grpc::ClientContext context;
+    applyTimeout(&context, timeout);
+    auto reader = stub_->Workspace(&context, r);
+    v1::WorkspaceProgress message;
+    bool have_result = false;
+    while (reader->Read(&message)) {
+      if (progress) progress(message.done(), message.total());
+      if (message.has_result()) {
+        *result = message.result();
+        have_result = true;
+      }
     }
-  }
-  const grpc::Status status = reader->Finish();
-  if (status.ok() && !have_result)
-    return grpc::Status(grpc::StatusCode::INTERNAL, "the Workspace stream ended without a result");
-  return status;
+    const grpc::Status status = reader->Finish();
+    if (status.ok() && !have_result)
+      return grpc::Status(grpc::StatusCode::INTERNAL, "the Workspace stream ended without a result");
+    return status;
+  });
 }
 
 grpc::Status Client::dexterity(const v1::DexterityRequest& request, v1::DexterityResult* result,
                                Timeout timeout) {
-  grpc::ClientContext context;
-  applyTimeout(&context, timeout);
-  return stub_->Dexterity(&context, request, result);
+  return withRegistration(request, [&](const v1::DexterityRequest& r) {
+    grpc::ClientContext context;
+    applyTimeout(&context, timeout);
+    return stub_->Dexterity(&context, r, result);
+  });
 }
 
 grpc::Status Client::registerSystem(const std::string& id, const v1::Case& description, v1::SystemInfo* info,
@@ -178,7 +233,11 @@ grpc::Status Client::registerSystem(const std::string& id, const v1::Case& descr
   v1::RegisterSystemRequest request;
   request.set_id(id);
   *request.mutable_system() = description;
-  return stub_->RegisterSystem(&context, request, info);
+  const grpc::Status status = stub_->RegisterSystem(&context, request, info);
+  // Under the id ccrd gave (the hash when id is ""): the same registration
+  // on every replica.
+  if (status.ok()) rememberSystem(info->id(), description);
+  return status;
 }
 
 grpc::Status Client::listSystems(v1::ListSystemsResponse* systems, Timeout timeout) {
@@ -205,7 +264,7 @@ grpc::Status Client::health(const std::string& service, std::string* status, Tim
 }
 
 std::unique_ptr<Client::Stream> Client::openStream(Timeout timeout) {
-  std::unique_ptr<Stream> stream(new Stream());
+  std::unique_ptr<Stream> stream(new Stream(*this));
   applyTimeout(&stream->context_, timeout);
   stream->stream_ = stub_->SolveStream(&stream->context_);
   return stream;
@@ -213,7 +272,23 @@ std::unique_ptr<Client::Stream> Client::openStream(Timeout timeout) {
 
 bool Client::Stream::solve(const v1::Case& request, v1::SolveResult* result) {
   if (finished_) return false;
-  if (stream_->Write(request) && stream_->Read(result)) return true;
+  // A stream stays on one replica: its first request of a remembered id
+  // carries the registration, so that a replica without it answers at once.
+  bool written = false;
+  if (!request.system_id().empty() && !request.has_registration() &&
+      std::find(attached_.begin(), attached_.end(), request.system_id()) == attached_.end()) {
+    if (const auto registration = client_.registrationOf(request.system_id())) {
+      v1::Case first = request;
+      *first.mutable_registration() = *registration;
+      attached_.push_back(request.system_id());
+      written = stream_->Write(first);
+    } else {
+      written = stream_->Write(request);
+    }
+  } else {
+    written = stream_->Write(request);
+  }
+  if (written && stream_->Read(result)) return true;
   finish();
   return false;
 }

@@ -11,6 +11,13 @@
 // Planning loops: register the system once, then send its id and the
 // actuation (Client::solveRegistered), or keep one SolveStream open.
 // Every call is blocking and thread-safe; the channel is shared.
+//
+// Replicas: a system registered through this client (or given to
+// rememberSystem) is known to it. A by-id request that comes back NOT_FOUND
+// (it landed on a replica that never took the registration, or restarted
+// without its registrations) is sent once more with the description attached
+// (Case.registration): that replica registers it and answers. A stream's
+// first request of each remembered id carries it from the start.
 #pragma once
 
 #include <grpcpp/grpcpp.h>
@@ -20,6 +27,7 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "ccr/case.hpp"
@@ -98,6 +106,12 @@ class Client {
   grpc::Status registerSystem(const std::string& id, const v1::Case& description, v1::SystemInfo* info,
                               Timeout timeout = kDefault);
   grpc::Status listSystems(v1::ListSystemsResponse* systems, Timeout timeout = kDefault);
+  /// Makes id's description known to this client without a call, as if
+  /// registered through it (a description the caller keeps elsewhere).
+  /// id is not "" (a hash id: the SystemInfo.id ccrd gave).
+  void rememberSystem(const std::string& id, const v1::Case& description);
+  /// The registration this client would attach for system_id, or null.
+  std::shared_ptr<const v1::RegisterSystemRequest> registrationOf(const std::string& system_id) const;
   /// grpc.health.v1.Health/Check of `service` ("" is the whole server);
   /// *status is "SERVING", "NOT_SERVING", ... Asked over a channel of its
   /// own without client-side health checking (kProbeServiceConfig): the
@@ -114,12 +128,15 @@ class Client {
 
    private:
     friend class Client;
-    Stream() = default;
+    explicit Stream(const Client& client) : client_(client) {}
+    const Client& client_;
+    std::vector<std::string> attached_;  ///< ids whose registration this stream has sent
     grpc::ClientContext context_;
     std::unique_ptr<grpc::ClientReaderWriter<v1::Case, v1::SolveResult>> stream_;
     bool finished_ = false;
     grpc::Status status_;
   };
+  /// The stream must not outlive this client.
   std::unique_ptr<Stream> openStream(Timeout timeout = kDefault);
 
   /// The raw stub and channel, for what this class does not wrap.
@@ -141,7 +158,14 @@ class Client {
   std::vector<std::unique_ptr<Client>> replicaClients() const;
 
  private:
+  /// call(request) once, and once more with the registration attached when a
+  /// by-id request comes back NOT_FOUND and its system is remembered.
+  template <typename Request, typename Call>
+  grpc::Status withRegistration(const Request& request, Call call);
+
   ClientOptions options_;
+  mutable std::mutex registrations_mutex_;
+  std::unordered_map<std::string, std::shared_ptr<const v1::RegisterSystemRequest>> registrations_;
   std::shared_ptr<grpc::Channel> channel_;
   std::unique_ptr<v1::ModelService::Stub> stub_;
   std::once_flag probe_once_;

@@ -9,7 +9,10 @@
 // by the next. With --rate R, open loop: requests are sent on a fixed
 // schedule of R per second (at most C outstanding; a request that has to
 // wait for a free slot is timed from when it was due, so a slow server
-// shows in the latency instead of hiding in a lower rate).
+// shows in the latency instead of hiding in a lower rate). The open loop
+// stops at its end time: requests still waiting for a slot then are not
+// sent, and the report counts them ("unsent"), with those sent after
+// waiting for a slot ("late"), as an overloaded client would see them.
 //
 // Each of the C lanes follows its own trajectory through actuation space:
 // every robot's insertion moves along a sine of amplitude 20 X mm, about X mm
@@ -20,7 +23,10 @@
 // limits at each request (seeded per lane by --seed): far apart, so nearly
 // every solve is cold, as for a planner sampling its configuration space.
 // --by-id registers the case's system once and sends only its id and the
-// actuation (the planning-tool style); otherwise every request carries the
+// actuation (the planning-tool style); a by-id call that comes back
+// NOT_FOUND (a replica without the registration) is sent once more with the
+// registration attached (Case.registration), as ccr::Client does, and each
+// new stream's first case carries it; otherwise every request carries the
 // whole case. --rpc ik follows the first robot's tip along the trajectory:
 // each lane's next target is the tip at its next trajectory point (computed
 // in-process once, for 128 points), and each IK starts from the lane's last
@@ -307,6 +313,7 @@ struct Lane {
   bool stream_busy = false;  ///< a case was sent and its answer has not come
   std::mt19937_64 rng;       ///< --walk random
   Call call = Call::kSolve;  ///< what the outstanding call is
+  bool resent = false;       ///< the outstanding call is a NOT_FOUND one sent again
   Clock::time_point due;     ///< when the request was due (open loop) or sent
   // Results, touched only by this lane's (sequential) completions.
   std::vector<float> latencies_us;        ///< of the calls that succeeded
@@ -372,6 +379,8 @@ class Load {
       const grpc::Status status = client.registerSystem("", base_case_, &info);
       if (!status.ok()) throw std::runtime_error("RegisterSystem: " + status.error_message());
       system_id_ = info.id();
+      registration_.set_id(info.id());
+      *registration_.mutable_system() = base_case_;
     }
   }
 
@@ -471,9 +480,11 @@ class Load {
     lane.ik_request.set_seed_samples(0);
   }
 
-  /// Sends lane's next request (closed loop: unless time is up).
-  void issue(Lane& lane, Clock::time_point due) {
-    if (s_.rate <= 0 && Clock::now() >= end_) {
+  /// Sends lane's next request (closed loop: unless time is up). again: the
+  /// lane's last request once more, its registration attached (by id, it
+  /// came back NOT_FOUND).
+  void issue(Lane& lane, Clock::time_point due, bool again = false) {
+    if (!again && s_.rate <= 0 && Clock::now() >= end_) {
       if (lane.stream_open) {
         lane.stream_open = false;
         lane.stream->close();  // the lane finishes when the stream ends
@@ -489,7 +500,8 @@ class Load {
     if (s_.timeout_ms > 0)
       lane.context->set_deadline(std::chrono::system_clock::now() + std::chrono::milliseconds(s_.timeout_ms));
     lane.due = due;
-    lane.call = callFor(lane);
+    lane.resent = again;
+    if (!again) lane.call = callFor(lane);
     lane.previous_workspace = std::move(lane.workspace);
     auto done = [this, &lane](grpc::Status status) { complete(lane, status); };
     switch (lane.call) {
@@ -497,32 +509,49 @@ class Load {
         health_->async()->Check(lane.context.get(), &lane.health_request, &lane.health_response, done);
         break;
       case Call::kIk:
-        buildIk(lane);
+        if (again)
+          *lane.ik_request.mutable_problem()->mutable_registration() = registration_;
+        else
+          buildIk(lane);
         stub_->async()->InverseKinematics(lane.context.get(), &lane.ik_request, &lane.ik_response, done);
         break;
       case Call::kJacobian:
-        buildCase(lane, lane.jacobian_request.mutable_problem());
+        if (again)
+          *lane.jacobian_request.mutable_problem()->mutable_registration() = registration_;
+        else
+          buildCase(lane, lane.jacobian_request.mutable_problem());
         stub_->async()->Jacobian(lane.context.get(), &lane.jacobian_request, &lane.jacobian_response, done);
         break;
       case Call::kWorkspace:
-        buildCase(lane, lane.workspace_request.mutable_problem());
+        if (again)
+          *lane.workspace_request.mutable_problem()->mutable_registration() = registration_;
+        else
+          buildCase(lane, lane.workspace_request.mutable_problem());
         lane.workspace_request.set_samples(s_.workspace_samples);
         lane.workspace_request.set_progress_every(s_.workspace_samples);
         lane.workspace =
             std::make_unique<WorkspaceCall>(stub_.get(), lane.context.get(), &lane.workspace_request, done);
         break;
       case Call::kSolve:
-        buildCase(lane, &lane.case_request);
+        if (again)
+          *lane.case_request.mutable_registration() = registration_;
+        else
+          buildCase(lane, &lane.case_request);
         stub_->async()->Solve(lane.context.get(), &lane.case_request, &lane.solve_response, done);
         break;
       case Call::kStream:
         buildCase(lane, &lane.case_request);
-        if (!lane.stream_open) openStream(lane);
+        if (!lane.stream_open) {
+          openStream(lane);
+          // A stream stays on one replica: its first case registers the
+          // system there if that replica lacks it.
+          if (s_.by_id) *lane.case_request.mutable_registration() = registration_;
+        }
         lane.stream_busy = true;
         lane.stream->send(&lane.case_request);
         break;
     }
-    ++lane.step;
+    if (!again) ++lane.step;
   }
 
   /// A new SolveStream for the lane (its first case, or after one failed).
@@ -567,6 +596,11 @@ class Load {
   }
 
   void complete(Lane& lane, const grpc::Status& status) {
+    if (status.error_code() == grpc::StatusCode::NOT_FOUND && s_.by_id && !lane.resent &&
+        lane.call != Call::kHealth && lane.call != Call::kStream) {
+      issue(lane, lane.due, true);
+      return;
+    }
     const Clock::time_point now = Clock::now();
     if (lane.due >= measure_from_ && lane.due < end_) {
       const float latency_us = std::chrono::duration<float, std::micro>(now - lane.due).count();
@@ -614,15 +648,28 @@ class Load {
   void runOpenLoop() {
     for (auto& lane : lanes_) free_lanes_.push_back(lane.get());
     const double interval_s = 1.0 / s_.rate;
+    auto dueAt = [&](long long k) {
+      return start_ +
+             std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(k * interval_s));
+    };
     for (long long k = 0;; ++k) {
-      const Clock::time_point due =
-          start_ + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(k * interval_s));
+      const Clock::time_point due = dueAt(k);
       if (due >= end_) break;
       std::this_thread::sleep_until(due);
       Lane* lane = nullptr;
       {
         std::unique_lock lock(mutex_);
-        done_.wait(lock, [&] { return !free_lanes_.empty(); });
+        if (free_lanes_.empty()) {
+          if (due >= measure_from_) ++late_;
+          // No slot until the end time: this request and every later one
+          // due before the end are not sent.
+          if (!done_.wait_until(lock, end_, [&] { return !free_lanes_.empty(); })) {
+            for (long long j = k; dueAt(j) < end_; ++j)
+              if (dueAt(j) >= measure_from_) ++unsent_;
+            if (due >= measure_from_) --late_;  // counted as unsent instead
+            break;
+          }
+        }
         lane = free_lanes_.back();
         free_lanes_.pop_back();
         ++active_;
@@ -674,6 +721,7 @@ class Load {
     char line[512];
     std::ostringstream out;
     out << "{\"requests\": " << ok + errors << ", \"errors\": " << errors;
+    if (s_.rate > 0) out << ", \"late\": " << late_ << ", \"unsent\": " << unsent_;
     std::snprintf(line, sizeof line,
                   ", \"throughput_rps\": %.1f, \"latency_us\": {\"p50\": %.1f, \"p90\": %.1f, \"p99\": %.1f, "
                   "\"max\": %.1f, \"mean\": %.1f}, \"cache_hit_ratio\": %.4f",
@@ -731,6 +779,10 @@ class Load {
                   s_.perturb_mm, s_.random_walk ? "random" : "trajectory", s_.by_id ? "true" : "false");
     out << line;
     std::cout << out.str() << std::endl;
+    if (unsent_ > 0)
+      std::cerr << "ccr-load: " << unsent_ << " of the requests due in the measured time were not sent: "
+                << "every lane was busy until the end (the server took fewer than --rate per second "
+                   "with --concurrency lanes)\n";
     return errors == 0 ? 0 : 1;
   }
 
@@ -743,6 +795,9 @@ class Load {
   std::vector<double> insertion_max_;
   std::vector<ccr::ActuationLimits> limits_;
   std::string system_id_;
+  ccr::v1::RegisterSystemRequest registration_;  ///< --by-id: sent again on NOT_FOUND
+  long long late_ = 0;    ///< open loop: measured requests sent after waiting for a free lane
+  long long unsent_ = 0;  ///< open loop: measured requests not sent by the end time
   static constexpr int kTargets = 128;
   /// The trajectory's period in steps (2 pi / omega, omega = 0.05): the
   /// targets cover one period.

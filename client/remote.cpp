@@ -9,7 +9,9 @@
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <optional>
@@ -53,6 +55,10 @@ const char* const kRemoteUsage =
     "  systems                   the registered systems (ListSystems)\n"
     "  register ID CASE.json     register the case's system under ID; requests may then send\n"
     "                            {\"system_id\": ID, \"actuation\": [...]} instead of the description\n"
+    "                            (ID \"\" names it by its description's hash). ccr keeps the\n"
+    "                            registration in $CCR_STATE_DIR/registered (default $XDG_STATE_HOME/ccr\n"
+    "                            or ~/.local/state/ccr) and sends it again when a by-id request meets\n"
+    "                            a replica without it (NOT_FOUND)\n"
     "\n"
     "connection options:\n"
     "  --timeout-ms N            deadline of the call (default none)\n"
@@ -451,12 +457,65 @@ int remoteSystems(Client& client, const CommandLine& line) {
   return kExitOk;
 }
 
+/// Where `register` keeps what it registered, for later runs: one file an
+/// id, the RegisterSystemRequest ccrd answered (its id the one ccrd gave).
+std::filesystem::path registeredDir() {
+  namespace fs = std::filesystem;
+  if (const char* dir = std::getenv("CCR_STATE_DIR"); dir && *dir) return fs::path(dir) / "registered";
+  if (const char* dir = std::getenv("XDG_STATE_HOME"); dir && *dir)
+    return fs::path(dir) / "ccr" / "registered";
+  if (const char* home = std::getenv("HOME"); home && *home)
+    return fs::path(home) / ".local" / "state" / "ccr" / "registered";
+  return {};
+}
+
+/// The registrations kept by earlier runs, made known to the client (files
+/// that do not parse are left out: they only cost a NOT_FOUND).
+void rememberRegistered(Client& client) {
+  namespace fs = std::filesystem;
+  const fs::path dir = registeredDir();
+  std::error_code error;
+  if (dir.empty() || !fs::is_directory(dir, error)) return;
+  for (const fs::directory_entry& entry : fs::directory_iterator(dir, error)) {
+    if (entry.path().extension() != ".registration") continue;
+    std::ifstream file(entry.path(), std::ios::binary);
+    v1::RegisterSystemRequest registration;
+    if (file && registration.ParseFromIstream(&file) && !registration.id().empty())
+      client.rememberSystem(registration.id(), registration.system());
+  }
+}
+
+/// Kept for later runs; a state directory that cannot be written is only a
+/// warning (the registration itself succeeded).
+void keepRegistered(const std::string& id, const v1::Case& description) {
+  namespace fs = std::filesystem;
+  const fs::path dir = registeredDir();
+  if (dir.empty()) return;
+  std::error_code error;
+  fs::create_directories(dir, error);
+  v1::RegisterSystemRequest registration;
+  registration.set_id(id);
+  *registration.mutable_system() = description;
+  const fs::path path = dir / (id + ".registration"), temp = dir / (id + ".registration.tmp");
+  {
+    std::ofstream file(temp, std::ios::binary | std::ios::trunc);
+    if (file) registration.SerializeToOstream(&file);
+    if (!file) {
+      std::cerr << "ccr: warning: cannot keep the registration in " << dir.string()
+                << " (later runs will not send it again to a replica without it)\n";
+      return;
+    }
+  }
+  fs::rename(temp, path, error);
+}
+
 int remoteRegister(Client& client, const CommandLine& line) {
   allowOnly(line, {"--pretty"});
   if (line.positional.empty()) throw UsageError{"register: missing ID"};
   const v1::Case description = readCaseMessage(caseFileArgument(line, 1));
   v1::SystemInfo info;
   check(client.registerSystem(line.positional[0], description, &info));
+  keepRegistered(info.id(), description);
   std::cout << messageJson(info, line.has("--pretty")) << "\n";
   return kExitOk;
 }
@@ -473,6 +532,7 @@ int runRemote(int argc, char** argv) {
     if (line.command.empty())
       throw UsageError{"--server: missing command; try ccr --server HOST:PORT --help"};
     Client client(connection(line));
+    rememberRegistered(client);
     try {
       if (line.command == "solve") return remoteSolve(client, line);
       if (line.command == "jacobian") return remoteJacobian(client, line);

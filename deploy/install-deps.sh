@@ -33,8 +33,9 @@ PACKAGES=(
   clang libclang-rt-14-dev
   # metrics
   prometheus-cpp-dev
-  # Python client (for /usr/bin/python3)
-  python3-grpcio python3-grpc-tools
+  # Python client (for /usr/bin/python3); the client/python package: numpy
+  # arrays, installed with Debian's pip into a venv (setuptools, wheel)
+  python3-grpcio python3-grpc-tools python3-numpy python3-venv python3-pip python3-setuptools python3-wheel
   # the ROS 2 wire test's independent CDR encoder (npm packages pinned by
   # tests/dds/ros2/package-lock.json, installed below); Debian's npm is added
   # below unless an npm is there already (a nodejs build that bundles one

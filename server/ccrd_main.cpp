@@ -18,6 +18,7 @@
 #include <boost/asio/thread_pool.hpp>
 #include <chrono>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <sstream>
@@ -119,6 +120,24 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals, const s
     } catch (const ccr::InvalidInput& e) {
       throw ConfigError("--default-system " + config.default_system() + ": " + e.what());
     }
+  }
+  // The lab's own systems (every replica the same: a ConfigMap, a config
+  // directory), then what clients registered before a restart.
+  try {
+    if (!config.systems_dir().empty()) {
+      const RestoreReport report = registerCaseFiles(registry, config.systems_dir());
+      if (!report.problems.empty()) throw ConfigError("--systems-dir " + report.problems.front());
+      log("systems: " + std::to_string(report.registered) + " registered from " + config.systems_dir());
+    }
+    if (!config.registrations_dir().empty()) {
+      const RestoreReport report = restoreRegistrations(registry, config.registrations_dir());
+      for (const std::string& problem : report.problems) log("registrations: left out " + problem);
+      log("registrations: " + std::to_string(report.registered) + " restored from " +
+          config.registrations_dir());
+      registry.persistTo(config.registrations_dir());
+    }
+  } catch (const std::filesystem::filesystem_error& e) {
+    throw ConfigError(std::string(e.path1().string()) + ": " + e.code().message());
   }
 
   // The DDS bridge: its own worker and workspaces, the same registered systems.

@@ -136,6 +136,8 @@ ccrd::Config defaultConfig() {
   c.set_max_systems_per_client(16);
   c.set_max_connection_age_ms(0);
   c.set_max_connection_age_grace_ms(60000);
+  c.set_systems_dir("");
+  c.set_registrations_dir("");
   ccrd::DdsConfig* dds = c.mutable_dds();
   dds->set_enabled(false);
   dds->set_domain(0);
@@ -332,6 +334,11 @@ std::string helpText() {
       << ")\n"
          "  --default-system CASE.json    the system served as \"default\" (default: the paper's\n"
          "                                supportive catheter pair, compiled in)\n"
+         "  --systems-dir DIR             register every NAME.json case file there under the id NAME at\n"
+         "                                start (a lab's own systems, e.g. a mounted ConfigMap; default "
+         "none)\n"
+         "  --registrations-dir DIR       keep what clients register there, one file a system, and\n"
+         "                                register it again at start (default none: a restart forgets)\n"
          "\n"
          "who may register systems (RegisterSystem; a client is its certificate's common name under\n"
          "mTLS, else its address; systems of ccrd's own config are not counted per client)\n"

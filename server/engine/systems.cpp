@@ -4,10 +4,15 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <mutex>
+#include <sstream>
 
 #include "ccr/case_io.hpp"
 #include "ccr/v1/ccr.pb.h"
+#include "ccr/validate.hpp"
 
 namespace ccr::server {
 
@@ -47,6 +52,127 @@ double SystemEntry::distance(const std::vector<Actuation>& a, const std::vector<
   double d2 = 0.0;
   for (size_t i = 0; i < ka.size(); ++i) d2 += (ka[i] - kb[i]) * (ka[i] - kb[i]);
   return std::sqrt(d2);
+}
+
+namespace {
+
+namespace fs = std::filesystem;
+
+/// The first line of a saved registration; the rest of the file is the
+/// description as a serialised ccr.v1.Case.
+constexpr const char* kRegistrationMagic = "ccrd-registration 1 owner=";
+constexpr const char* kRegistrationSuffix = ".registration";
+
+/// Written to a temporary file and renamed: a crash leaves the old file or
+/// the new one, never half of one.
+void saveRegistration(const std::string& dir, const std::string& id, const std::string& owner,
+                      const CaseSpec& spec) {
+  std::string safe_owner = owner;
+  std::replace(safe_owner.begin(), safe_owner.end(), '\n', ' ');
+  const std::string path = dir + "/" + id + kRegistrationSuffix;
+  const std::string temp = path + ".tmp";
+  {
+    std::ofstream file(temp, std::ios::binary | std::ios::trunc);
+    file << kRegistrationMagic << safe_owner << "\n" << caseToProto(spec).SerializeAsString();
+    if (!file) return;
+  }
+  std::rename(temp.c_str(), path.c_str());
+}
+
+std::string readWhole(const fs::path& path) {
+  std::ifstream file(path, std::ios::binary);
+  std::stringstream text;
+  text << file.rdbuf();
+  return text.str();
+}
+
+/// Regular files of dir (symbolic links followed) ending in suffix, sorted;
+/// names starting with "." are left out when skip_hidden.
+std::vector<fs::path> filesOf(const std::string& dir, const std::string& suffix, bool skip_hidden) {
+  std::vector<fs::path> out;
+  for (const fs::directory_entry& entry : fs::directory_iterator(dir)) {
+    const std::string name = entry.path().filename().string();
+    if (name.empty() || (skip_hidden && name[0] == '.') || name.size() <= suffix.size() ||
+        name.compare(name.size() - suffix.size(), suffix.size(), suffix) != 0)
+      continue;
+    if (fs::is_regular_file(entry.path())) out.push_back(entry.path());
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+void count(SystemRegistry::Outcome outcome, const std::string& what, RestoreReport* report) {
+  switch (outcome) {
+    case SystemRegistry::Outcome::kRegistered:
+      ++report->registered;
+      return;
+    case SystemRegistry::Outcome::kAlreadyRegistered:
+      ++report->already;
+      return;
+    case SystemRegistry::Outcome::kIdTaken:
+      report->problems.push_back(what + ": its id is registered with another description");
+      return;
+    case SystemRegistry::Outcome::kBadId:
+      report->problems.push_back(what + ": the file name is not an id of 1-64 characters of [A-Za-z0-9_.-]");
+      return;
+    default:
+      report->problems.push_back(what + ": over the registry's limits (--max-systems, --max-*-bytes)");
+      return;
+  }
+}
+
+}  // namespace
+
+void SystemRegistry::persistTo(const std::string& dir) {
+  fs::create_directories(dir);
+  std::unique_lock lock(mutex_);
+  persist_dir_ = dir;
+}
+
+RestoreReport registerCaseFiles(SystemRegistry& registry, const std::string& dir) {
+  RestoreReport report;
+  for (const fs::path& path : filesOf(dir, ".json", true)) {
+    const std::string id = path.stem().string();
+    try {
+      const CaseSpec spec = loadCaseFile(path.string());
+      if (auto error = validateCase(spec)) throw InvalidInput(*error);
+      SystemRegistry::Outcome outcome;
+      registry.registerSystem(id, spec, false, &outcome);
+      count(outcome, path.string(), &report);
+    } catch (const InvalidInput& e) {
+      report.problems.push_back(path.string() + ": " + e.what());
+    }
+  }
+  return report;
+}
+
+RestoreReport restoreRegistrations(SystemRegistry& registry, const std::string& dir) {
+  RestoreReport report;
+  if (!fs::is_directory(dir)) return report;
+  for (const fs::path& path : filesOf(dir, kRegistrationSuffix, false)) {
+    const std::string name = path.filename().string();
+    const std::string id = name.substr(0, name.size() - std::string(kRegistrationSuffix).size());
+    const std::string text = readWhole(path);
+    const size_t newline = text.find('\n');
+    v1::Case message;
+    if (text.rfind(kRegistrationMagic, 0) != 0 || newline == std::string::npos ||
+        !message.ParseFromString(text.substr(newline + 1))) {
+      report.problems.push_back(path.string() + ": not a saved registration");
+      continue;
+    }
+    const std::string owner =
+        text.substr(std::string(kRegistrationMagic).size(), newline - std::string(kRegistrationMagic).size());
+    try {
+      CaseSpec spec = caseFromProto(message);
+      if (auto error = validateCase(spec)) throw InvalidInput(*error);
+      SystemRegistry::Outcome outcome;
+      registry.registerSystem(id, spec, false, &outcome, owner);
+      count(outcome, path.string(), &report);
+    } catch (const InvalidInput& e) {
+      report.problems.push_back(path.string() + ": " + e.what());
+    }
+  }
+  return report;
 }
 
 SystemRegistry::SystemRegistry(const RegistryLimits& limits) : limits_(limits) {
@@ -169,6 +295,9 @@ std::shared_ptr<const SystemEntry> SystemRegistry::registerSystem(const std::str
     by_hash_[hash] = entry;
   }
   *outcome = Outcome::kRegistered;
+  const std::string dir = limited ? persist_dir_ : std::string();
+  lock.unlock();
+  if (!dir.empty()) saveRegistration(dir, id, owner, spec);
   return entry;
 }
 

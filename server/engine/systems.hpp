@@ -90,6 +90,12 @@ class SystemRegistry {
   /// Registered systems, sorted by id.
   std::vector<std::shared_ptr<const SystemEntry>> registered() const;
 
+  /// From now on every new registration of a client (owner not "") is also
+  /// written to `dir` (one file an id, see restoreRegistrations), so that a
+  /// restarted ccrd serves it again. Files are written outside the lock:
+  /// lookups never wait for the disk.
+  void persistTo(const std::string& dir);
+
  private:
   std::shared_ptr<SystemEntry> build(const CaseSpec& spec, const std::string& hash, const std::string& id,
                                      bool builtin) const;
@@ -105,6 +111,26 @@ class SystemRegistry {
   /// By hash: registered and full-case systems alike (first one wins).
   std::unordered_map<std::string, std::shared_ptr<const SystemEntry>> by_hash_;
   std::vector<std::string> adhoc_order_;  ///< full-case systems, oldest first (dropped first)
+  std::string persist_dir_;               ///< "" none
 };
+
+/// What restoring a directory of systems did, for ccrd's log.
+struct RestoreReport {
+  size_t registered = 0;              ///< systems registered now
+  size_t already = 0;                 ///< held already under the same description
+  std::vector<std::string> problems;  ///< one line a file that was not registered
+};
+
+/// Registers every NAME.json case file of `dir` under the id NAME as ccrd's
+/// own (owner ""). Files whose name starts with "." are skipped (a
+/// Kubernetes ConfigMap volume keeps its versions in such entries). A file
+/// that does not load is a problem: the caller decides (ccrd refuses to
+/// start: a lab's configured system must not go missing silently).
+RestoreReport registerCaseFiles(SystemRegistry& registry, const std::string& dir);
+
+/// Registers again what SystemRegistry::persistTo wrote to `dir`, each with
+/// its owner. A file that does not parse, or whose id another description
+/// holds now (a configured system took the name), is reported and left.
+RestoreReport restoreRegistrations(SystemRegistry& registry, const std::string& dir);
 
 }  // namespace ccr::server

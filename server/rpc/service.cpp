@@ -125,6 +125,9 @@ class ModelServiceImpl::StreamCall final
     // answers are the same either way.
     std::optional<grpc::Status> here;
     const grpc::Status checked = guarded([&] {
+      if (request_.has_registration())
+        if (grpc::Status registered = service_.ensureRegistered(request_, *context_); !registered.ok())
+          return registered;
       response_.Clear();
       here = service_.solveOne(request_, &response_, &cancelled_, steadyDeadline(*context_),
                                SolveMode::kFollowHistory, ColdFallback::kSkip);
@@ -320,61 +323,94 @@ void ModelServiceImpl::fillSystemInfo(const SystemEntry& entry, v1::SystemInfo* 
                              engine_.cache()->entriesOf(Engine::bucketOf(entry, SolveMode::kFollowHistory))));
 }
 
+grpc::Status ModelServiceImpl::registerFrom(const v1::RegisterSystemRequest& request,
+                                            const grpc::ServerContextBase& context,
+                                            std::shared_ptr<const SystemEntry>* registered) {
+  if (!register_clients_.empty() && !certificateNamed(context, register_clients_))
+    return grpc::Status(grpc::StatusCode::PERMISSION_DENIED,
+                        "RegisterSystem: the client certificate (" + clientIdentity(context) +
+                            ") is not on ccrd's register allow-list (register_clients); the rest of the "
+                            "API is open to it");
+  const std::string owner = clientIdentity(context);
+  CaseSpec spec;
+  try {
+    spec = caseFromProto(request.system());
+    if (auto error = validateCase(spec)) throw InvalidInput(*error);
+  } catch (const InvalidInput& e) {
+    throw underSystem(e);
+  }
+  SystemRegistry::Outcome outcome;
+  const auto entry = registry_.registerSystem(request.id(), spec, false, &outcome, owner);
+  const RegistryLimits& limits = registry_.limits();
+  switch (outcome) {
+    case SystemRegistry::Outcome::kBadId:
+      return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                          "id: \"" + request.id() + "\" is not 1-64 characters of [A-Za-z0-9_.-]");
+    case SystemRegistry::Outcome::kIdTaken:
+      return grpc::Status(grpc::StatusCode::ALREADY_EXISTS,
+                          "id: \"" + entry->id + "\" is registered with another description");
+    case SystemRegistry::Outcome::kFull:
+      return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, "ccrd holds its limit of " +
+                                                                    std::to_string(limits.max_registered) +
+                                                                    " registered systems (--max-systems)");
+    case SystemRegistry::Outcome::kTooBig:
+      return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                          "system: its description is " + std::to_string(canonicalDescription(spec).size()) +
+                              " bytes, over ccrd's limit of " + std::to_string(limits.max_system_bytes) +
+                              " for one system (--max-system-bytes)");
+    case SystemRegistry::Outcome::kBytesFull:
+      return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                          "ccrd holds its limit of " + std::to_string(limits.max_registered_bytes) +
+                              " bytes of registered descriptions (--max-registered-bytes)");
+    case SystemRegistry::Outcome::kClientFull:
+      return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                          "client " + owner + " holds its limit of " + std::to_string(limits.max_per_client) +
+                              " registered systems (--max-systems-per-client)");
+    case SystemRegistry::Outcome::kRegistered:
+    case SystemRegistry::Outcome::kAlreadyRegistered:
+      break;
+  }
+  if (registered) *registered = entry;
+  return grpc::Status::OK;
+}
+
+grpc::Status ModelServiceImpl::ensureRegistered(const v1::Case& problem,
+                                                const grpc::ServerContextBase& context) {
+  if (!problem.has_registration()) return grpc::Status::OK;
+  if (problem.system_id().empty())
+    return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                        "registration: goes with a system_id (the registration of that id)");
+  const v1::RegisterSystemRequest& registration = problem.registration();
+  if (!registration.id().empty() && registration.id() != problem.system_id())
+    return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "registration.id: \"" + registration.id() +
+                                                                "\" is not the request's system_id \"" +
+                                                                problem.system_id() + "\"");
+  std::shared_ptr<const SystemEntry> entry;
+  grpc::Status status;
+  try {
+    status = registerFrom(registration, context, &entry);
+  } catch (const InvalidInput& e) {
+    FieldError error = e.error();
+    error.path = "registration." + error.path;
+    throw InvalidInput(error);
+  }
+  if (status.ok() && entry->id != problem.system_id())  // an empty id registered under the hash
+    return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
+                        "registration: its description's hash " + entry->id +
+                            " is not the request's system_id \"" + problem.system_id() + "\"");
+  return status;
+}
+
 grpc::ServerUnaryReactor* ModelServiceImpl::RegisterSystem(grpc::CallbackServerContext* context,
                                                            const grpc::ByteBuffer* request_bytes,
                                                            grpc::ByteBuffer* response_bytes) {
   return unary<v1::RegisterSystemRequest, v1::SystemInfo>(
       context, Rpc::kRegisterSystem, true, request_bytes, response_bytes,
       [this, context](const v1::RegisterSystemRequest& request, v1::SystemInfo* response, auto, auto) {
-        if (!register_clients_.empty() && !certificateNamed(*context, register_clients_))
-          return grpc::Status(
-              grpc::StatusCode::PERMISSION_DENIED,
-              "RegisterSystem: the client certificate (" + clientIdentity(*context) +
-                  ") is not on ccrd's register allow-list (register_clients); the rest of the "
-                  "API is open to it");
-        const std::string owner = clientIdentity(*context);
-        CaseSpec spec;
-        try {
-          spec = caseFromProto(request.system());
-          if (auto error = validateCase(spec)) throw InvalidInput(*error);
-        } catch (const InvalidInput& e) {
-          throw underSystem(e);
-        }
-        SystemRegistry::Outcome outcome;
-        const auto entry = registry_.registerSystem(request.id(), spec, false, &outcome, owner);
-        const RegistryLimits& limits = registry_.limits();
-        switch (outcome) {
-          case SystemRegistry::Outcome::kBadId:
-            return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
-                                "id: \"" + request.id() + "\" is not 1-64 characters of [A-Za-z0-9_.-]");
-          case SystemRegistry::Outcome::kIdTaken:
-            return grpc::Status(grpc::StatusCode::ALREADY_EXISTS,
-                                "id: \"" + request.id() + "\" is registered with another description");
-          case SystemRegistry::Outcome::kFull:
-            return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                                "ccrd holds its limit of " + std::to_string(limits.max_registered) +
-                                    " registered systems (--max-systems)");
-          case SystemRegistry::Outcome::kTooBig:
-            return grpc::Status(
-                grpc::StatusCode::INVALID_ARGUMENT,
-                "system: its description is " + std::to_string(canonicalDescription(spec).size()) +
-                    " bytes, over ccrd's limit of " + std::to_string(limits.max_system_bytes) +
-                    " for one system (--max-system-bytes)");
-          case SystemRegistry::Outcome::kBytesFull:
-            return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                                "ccrd holds its limit of " + std::to_string(limits.max_registered_bytes) +
-                                    " bytes of registered descriptions (--max-registered-bytes)");
-          case SystemRegistry::Outcome::kClientFull:
-            return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
-                                "client " + owner + " holds its limit of " +
-                                    std::to_string(limits.max_per_client) +
-                                    " registered systems (--max-systems-per-client)");
-          case SystemRegistry::Outcome::kRegistered:
-          case SystemRegistry::Outcome::kAlreadyRegistered:
-            break;
-        }
-        fillSystemInfo(*entry, response);
-        return grpc::Status::OK;
+        std::shared_ptr<const SystemEntry> entry;
+        const grpc::Status status = registerFrom(request, *context, &entry);
+        if (status.ok()) fillSystemInfo(*entry, response);
+        return status;
       });
 }
 

@@ -139,7 +139,18 @@ class ModelServiceImpl final : public RawModelService {
     return std::optional<grpc::Status>();
   };
   void fillSystemInfo(const SystemEntry& entry, v1::SystemInfo* info) const;
+  /// RegisterSystem's work: the allow-list, the description's checks, the
+  /// registry's outcome as a status; *registered set when OK. Throws
+  /// InvalidInput naming the field under "system.".
+  grpc::Status registerFrom(const v1::RegisterSystemRequest& request, const grpc::ServerContextBase& context,
+                            std::shared_ptr<const SystemEntry>* registered);
 
+ public:
+  /// A problem's attached registration (Case.registration), made as
+  /// RegisterSystem would; OK when there is none.
+  grpc::Status ensureRegistered(const v1::Case& problem, const grpc::ServerContextBase& context);
+
+ private:
   SystemRegistry& registry_;
   const Engine& engine_;
   Metrics& metrics_;

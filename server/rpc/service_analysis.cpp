@@ -253,6 +253,9 @@ class ModelServiceImpl::WorkspaceCall final : public grpc::ServerWriteReactor<gr
     admitted_ = true;
     boost::asio::post(service_.pool(), [this] {
       const grpc::Status status = guarded([&] {
+        if (grpc::Status registered = service_.ensureRegistered(request_.problem(), *context_);
+            !registered.ok())
+          return registered;
         return service_.sampleWorkspaceFor(
             request_, final_.mutable_result(),
             [this](long long done, long long total) { offer(done, total); }, &cancelled_,

@@ -7,6 +7,8 @@
 #include <chrono>
 #include <memory>
 #include <string>
+#include <type_traits>
+#include <utility>
 
 #include "ccr/case.hpp"
 #include "rpc/service.hpp"
@@ -81,6 +83,22 @@ inline grpc::Status checkStop(const std::atomic<bool>* cancel, Clock::time_point
   return grpc::Status::OK;
 }
 
+/// The problem (a Case) a request carries, or null (RegisterSystem, ListSystems).
+template <typename Request, typename = void>
+struct HasProblem : std::false_type {};
+template <typename Request>
+struct HasProblem<Request, std::void_t<decltype(std::declval<const Request&>().problem())>> : std::true_type {
+};
+template <typename Request>
+const v1::Case* problemOf(const Request& request) {
+  if constexpr (std::is_same_v<Request, v1::Case>)
+    return &request;
+  else if constexpr (HasProblem<Request>::value)
+    return &request.problem();
+  else
+    return nullptr;
+}
+
 /// One unary call: owns its parsed request and its response message,
 /// serialises the response into gRPC's buffer when it finishes, records its
 /// metrics and releases its admission.
@@ -152,6 +170,10 @@ grpc::ServerUnaryReactor* ModelServiceImpl::unary(grpc::CallbackServerContext* c
   call->admitted_ = true;
   std::optional<grpc::Status> quick_answer;
   const grpc::Status quick_status = guarded([&] {
+    // A by-id request may carry its system's registration (sent again after
+    // NOT_FOUND): registered here first, so that any replica answers it.
+    if (const v1::Case* problem = problemOf(*req); problem && problem->has_registration())
+      if (grpc::Status registered = ensureRegistered(*problem, *context); !registered.ok()) return registered;
     quick_answer = quick(*req, resp, call->cancelFlag(), steadyDeadline(*context));
     return quick_answer ? *quick_answer : grpc::Status::OK;
   });
