@@ -132,6 +132,16 @@ add_test(NAME deploy.k8s_manifests
          COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/deploy/manifests_test.py --ccrd $<TARGET_FILE:ccrd>
                  --ccr $<TARGET_FILE:ccr> --source ${PROJECT_SOURCE_DIR} --work ${CMAKE_CURRENT_BINARY_DIR}/manifests-test)
 set_tests_properties(deploy.k8s_manifests PROPERTIES TIMEOUT 180)
+# The Python package (client/python) installed offline into a fresh venv
+# (Debian's pip, --system-site-packages) and its tests against three ccrd
+# replicas; first its generated stubs must be the build's.
+if(TARGET ccr_python_stubs)
+  add_test(NAME python.package
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/python/package_test.py --ccrd $<TARGET_FILE:ccrd>
+                   --ccr $<TARGET_FILE:ccr> --source ${PROJECT_SOURCE_DIR} --stubs ${PROJECT_BINARY_DIR}/python
+                   --work ${CMAKE_CURRENT_BINARY_DIR}/python-package-test)
+  set_tests_properties(python.package PROPERTIES TIMEOUT 300)
+endif()
 # A full disk under the cache file (root: a tmpfs in a mount namespace of its own).
 add_test(NAME deploy.full_disk
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/deploy/full_disk_test.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR}

@@ -47,6 +47,13 @@ spec:
             # clients onto replicas the autoscaler added.
             - --max-connection-age-ms=300000
             - --max-connection-age-grace-ms=60000
+            # The lab's own systems (systems-configmap.yaml), the same on
+            # every replica; and what clients register, kept across
+            # container restarts. A by-id request that reaches a replica
+            # without its system is sent again with the registration by
+            # ccr's clients (docs/replicas.md), so replicas need not share it.
+            - --systems-dir=/etc/ccrd/systems
+            - --registrations-dir=/var/lib/ccrd/registrations
           ports:
             - {name: grpc, containerPort: 50051, protocol: TCP}
             - {name: metrics, containerPort: 9464, protocol: TCP}
@@ -70,8 +77,11 @@ spec:
             capabilities: {drop: [ALL]}
           volumeMounts:
             - {name: cache, mountPath: /var/lib/ccrd}
+            - {name: systems, mountPath: /etc/ccrd/systems, readOnly: true}
       volumes:
         # Each replica warms its own cache; it survives container restarts in
         # the pod (a crash, an OOM kill), not the pod's deletion.
         - name: cache
           emptyDir: {sizeLimit: 1Gi}
+        - name: systems
+          configMap: {name: ccrd-systems}

@@ -11,6 +11,9 @@ runs here:
 - ports, probes, the metrics annotations, the Service's target ports and the
   Containerfile's EXPOSE agree with the --listen / --metrics-listen flags;
 - the cache file lies on a mounted volume (Deployment) or VOLUME (image);
+- --systems-dir is the mount of the systems ConfigMap, --registrations-dir lies
+  on a writable volume, and ccrd started with them serves every system of the
+  ConfigMap under its key's name;
 - terminationGracePeriodSeconds covers --shutdown-grace-ms + --drain-timeout-s;
 - the Service is headless and selects the pods, the HPA scales the Deployment,
   the PDB selects the pods and leaves replicas up;
@@ -187,6 +190,22 @@ def main():
     cache_dir = os.path.dirname(args.get("--cache-file", ""))
     check(cache_dir in mounts and mounts[cache_dir] in {v["name"] for v in pod["spec"].get("volumes", [])},
           "Deployment: the cache file is not on a mounted volume")
+    volumes = {v["name"]: v for v in pod["spec"].get("volumes", [])}
+    configmaps = {c["metadata"]["name"]: c for c in docs.get("ConfigMap", [])}
+    systems = {}
+    if check("--systems-dir" in args, "Deployment: no --systems-dir (the lab's systems from a ConfigMap)"):
+        volume = volumes.get(mounts.get(args["--systems-dir"]), {})
+        name = volume.get("configMap", {}).get("name")
+        check(name in configmaps, f"Deployment: --systems-dir is not the mount of a ConfigMap of deploy/k8s ({name})")
+        systems = configmaps.get(name, {}).get("data", {})
+        check(systems and all(k.endswith(".json") for k in systems), "systems ConfigMap: keys are NAME.json case files")
+    if check("--registrations-dir" in args, "Deployment: no --registrations-dir (registrations lost on a restart)"):
+        parent = args["--registrations-dir"]
+        while parent not in mounts and parent not in ("/", ""):
+            parent = os.path.dirname(parent)
+        check(parent in mounts and "emptyDir" in volumes.get(mounts[parent], {}) or
+              "persistentVolumeClaim" in volumes.get(mounts.get(parent), {}),
+              "Deployment: --registrations-dir is not on a writable volume")
     grace = pod["spec"].get("terminationGracePeriodSeconds", 30)
     shutdown_grace_s = float(args.get("--shutdown-grace-ms", help_default(help_text, "--shutdown-grace-ms"))) / 1000
     drain_s = float(args.get("--drain-timeout-s", help_default(help_text, "--drain-timeout-s")))
@@ -214,20 +233,30 @@ def main():
 
     if failures:
         return report()
-    run_with_deployment_args(o, container["args"], readiness_service, grace)
+    run_with_deployment_args(o, container["args"], readiness_service, grace, systems)
     return report()
 
 
-def run_with_deployment_args(o, deployment_args, readiness_service, grace_s):
+def run_with_deployment_args(o, deployment_args, readiness_service, grace_s, systems):
     """ccrd with the Deployment's arguments, but on free loopback ports and with
-    the cache in the scratch folder: the readiness probe's check, then SIGTERM."""
+    the cache, the registrations and the ConfigMap's files in the scratch
+    folder: the readiness probe's check, the systems, then SIGTERM."""
     args, cache = [], os.path.join(o.work, "cache", "warm-cache.bin")
     os.makedirs(os.path.dirname(cache))
+    systems_dir = os.path.join(o.work, "systems")
+    os.makedirs(systems_dir)
+    for key, text in systems.items():
+        with open(os.path.join(systems_dir, key), "w") as f:
+            f.write(text)
     for name, value in split_flags(deployment_args).items():
         if name in ("--listen", "--metrics-listen"):
             value = "127.0.0.1:0"
         elif name == "--cache-file":
             value = cache
+        elif name == "--systems-dir":
+            value = systems_dir
+        elif name == "--registrations-dir":
+            value = os.path.join(o.work, "cache", "registrations")
         args += [name, value]
     ready = os.path.join(o.work, "ready")
     log = open(os.path.join(o.work, "ccrd.log"), "w")
@@ -246,6 +275,11 @@ def run_with_deployment_args(o, deployment_args, readiness_service, grace_s):
                                capture_output=True, text=True, timeout=60)
         check(probe.returncode == 0 and "SERVING" in probe.stdout,
               f"readiness check ({readiness_service}) answered {probe.returncode}: {probe.stdout} {probe.stderr}")
+        listed = subprocess.run([o.ccr, "--server", f"127.0.0.1:{grpc_port}", "systems"],
+                                capture_output=True, text=True, timeout=60)
+        for key in systems:
+            check(re.search(r'"id":\s*"' + re.escape(key[:-len(".json")]) + '"', listed.stdout),
+                  f"ccrd does not serve the ConfigMap's {key}: {listed.stdout} {listed.stderr}")
         started = time.monotonic()
         ccrd.send_signal(signal.SIGTERM)
         try:
