@@ -136,13 +136,42 @@ const v1::Case& problemOf(const Request& request) {
 
 }  // namespace
 
+std::shared_ptr<const v1::RegisterSystemRequest> Client::attachNow(const std::string& system_id) {
+  if (system_id.empty() || open_windows_.load(std::memory_order_relaxed) == 0) return nullptr;
+  std::lock_guard lock(registrations_mutex_);
+  const auto window = attach_window_.find(system_id);
+  if (window == attach_window_.end()) return nullptr;
+  if (--window->second <= 0) {
+    attach_window_.erase(window);
+    open_windows_.fetch_sub(1, std::memory_order_relaxed);
+  }
+  const auto it = registrations_.find(system_id);
+  return it == registrations_.end() ? nullptr : it->second;
+}
+
+void Client::openAttachWindow(const std::string& system_id) {
+  std::lock_guard lock(registrations_mutex_);
+  const auto [window, added] = attach_window_.emplace(system_id, kAttachWindow);
+  if (added)
+    open_windows_.fetch_add(1, std::memory_order_relaxed);
+  else
+    window->second = kAttachWindow;
+}
+
 template <typename Request, typename Call>
 grpc::Status Client::withRegistration(const Request& request, Call call) {
+  const v1::Case& problem = problemOf(request);
+  if (problem.has_registration()) return call(request);
+  if (const auto registration = attachNow(problem.system_id())) {
+    Request with = request;
+    *problemOf(with).mutable_registration() = *registration;
+    return call(with);
+  }
   grpc::Status status = call(request);
-  if (status.error_code() != grpc::StatusCode::NOT_FOUND || problemOf(request).has_registration())
-    return status;
-  const auto registration = registrationOf(problemOf(request).system_id());
+  if (status.error_code() != grpc::StatusCode::NOT_FOUND) return status;
+  const auto registration = registrationOf(problem.system_id());
   if (!registration) return status;
+  openAttachWindow(problem.system_id());
   Request again = request;
   *problemOf(again).mutable_registration() = *registration;
   return call(again);

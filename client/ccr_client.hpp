@@ -16,12 +16,16 @@
 // rememberSystem) is known to it. A by-id request that comes back NOT_FOUND
 // (it landed on a replica that never took the registration, or restarted
 // without its registrations) is sent once more with the description attached
-// (Case.registration): that replica registers it and answers. A stream's
-// first request of each remembered id carries it from the start.
+// (Case.registration): that replica registers it and answers. That resend
+// may land on another replica than the one that lacked it, so the next
+// kAttachWindow calls of that id carry the registration too: round_robin
+// takes them to every replica in turn. A stream's first request of each
+// remembered id carries it from the start.
 #pragma once
 
 #include <grpcpp/grpcpp.h>
 
+#include <atomic>
 #include <chrono>
 #include <functional>
 #include <memory>
@@ -71,6 +75,9 @@ struct ClientOptions {
 extern const char* const kDefaultServiceConfig;
 /// The health probe's: the same balancing and retries, no health checking.
 extern const char* const kProbeServiceConfig;
+/// Calls of an id that carry its registration after a NOT_FOUND (more than
+/// the replicas behind one target are expected to be).
+constexpr int kAttachWindow = 16;
 
 /// The value of a --service-config flag: the JSON itself, or @FILE to read
 /// it from a file. Throws std::invalid_argument naming the flag when the file
@@ -164,8 +171,15 @@ class Client {
   grpc::Status withRegistration(const Request& request, Call call);
 
   ClientOptions options_;
+  /// The registration to attach to a call of system_id now (its window open
+  /// after a NOT_FOUND), or null.
+  std::shared_ptr<const v1::RegisterSystemRequest> attachNow(const std::string& system_id);
+  void openAttachWindow(const std::string& system_id);
+
   mutable std::mutex registrations_mutex_;
   std::unordered_map<std::string, std::shared_ptr<const v1::RegisterSystemRequest>> registrations_;
+  std::unordered_map<std::string, int> attach_window_;  ///< calls left that carry the registration
+  std::atomic<int> open_windows_{0};                    ///< ids with calls left: 0 skips the lock
   std::shared_ptr<grpc::Channel> channel_;
   std::unique_ptr<v1::ModelService::Stub> stub_;
   std::once_flag probe_once_;

@@ -104,6 +104,9 @@ constexpr const char* kUsage =
     "  --warmup-s W       run W seconds before measuring (default 1)\n"
     "  --timeout-ms T     deadline of each request (default none)\n"
     "  --service-config C gRPC service config of the channel instead of ccr's default\n"
+    "  --in-process T     no server: the same lanes' cold solves (--rpc solve) in this process on T\n"
+    "                     threads, each lane's actuations as they would be sent (the in-process\n"
+    "                     rate a ccrd with --workers T is compared with)\n"
     "\n"
     "prints {\"requests\", \"errors\", \"throughput_rps\", \"latency_us\": {\"p50\", \"p90\", \"p99\", "
     "\"max\",\n"
@@ -128,6 +131,7 @@ struct Settings {
   bool by_id = false;
   double warmup_s = 1.0;
   int timeout_ms = 0;
+  int in_process_threads = 0;  ///< --in-process T: no server
 };
 
 double parseNumber(const std::string& option, const std::string& text, double lo, double hi) {
@@ -162,6 +166,8 @@ Settings parseArgs(int argc, char** argv) {
     } else if (arg == "--duration-s") {
       s.duration_s = parseNumber(arg, value, 0.001, 86400);
       have_duration = true;
+    } else if (arg == "--in-process") {
+      s.in_process_threads = static_cast<int>(parseNumber(arg, value, 1, 1024));
     } else if (arg == "--concurrency") {
       s.concurrency = static_cast<int>(parseNumber(arg, value, 1, 100000));
     } else if (arg == "--rate") {
@@ -205,6 +211,9 @@ Settings parseArgs(int argc, char** argv) {
     }
   }
   if (s.case_path.empty() && s.rpc != "health") throw UsageError{"--case CASE.json is required"};
+  if (s.in_process_threads > 0 && (s.rpc != "solve" || s.rate > 0))
+    throw UsageError{"--in-process: runs --rpc solve closed loop only"};
+  if (s.in_process_threads > s.concurrency) throw UsageError{"--in-process: at most --concurrency threads"};
   if (!have_duration) throw UsageError{"--duration-s D is required"};
   if (s.rpc == "stream" && s.rate > 0)
     throw UsageError{"--rpc stream runs closed loop only (one case outstanding per stream): drop --rate"};
@@ -331,7 +340,7 @@ class Load {
     channel_ = ccr::Client::makeChannel(s_.client);
     stub_ = ccr::v1::ModelService::NewStub(channel_);
     health_ = grpc::health::v1::Health::NewStub(channel_);
-    if (s_.rpc != "health") prepareCase();
+    if (s_.rpc != "health") prepareCase(s_.in_process_threads == 0);
     for (int i = 0; i < s_.concurrency; ++i) {
       lanes_.push_back(std::make_unique<Lane>());
       lanes_.back()->index = i;
@@ -345,6 +354,7 @@ class Load {
         start_ + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s_.warmup_s));
     end_ = measure_from_ +
            std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(s_.duration_s));
+    if (s_.in_process_threads > 0) return runInProcess();
     if (s_.rate > 0) {
       runOpenLoop();
     } else {
@@ -359,7 +369,7 @@ class Load {
   }
 
  private:
-  void prepareCase() {
+  void prepareCase(bool with_server) {
     std::ifstream file(s_.case_path, std::ios::binary);
     if (!file) throw UsageError{"--case " + s_.case_path + ": cannot open the case file"};
     std::stringstream text;
@@ -373,7 +383,7 @@ class Load {
       limits_.push_back(robot.limits);
     }
     if (s_.rpc == "ik" || s_.rpc == "mixed") prepareTargets(spec, system);
-    if (s_.by_id) {
+    if (s_.by_id && with_server) {
       ccr::Client client(s_.client);
       ccr::v1::SystemInfo info;
       const grpc::Status status = client.registerSystem("", base_case_, &info);
@@ -509,34 +519,28 @@ class Load {
         health_->async()->Check(lane.context.get(), &lane.health_request, &lane.health_response, done);
         break;
       case Call::kIk:
-        if (again)
-          *lane.ik_request.mutable_problem()->mutable_registration() = registration_;
-        else
-          buildIk(lane);
+        if (!again) buildIk(lane);
+        if (again || attachNow()) *lane.ik_request.mutable_problem()->mutable_registration() = registration_;
         stub_->async()->InverseKinematics(lane.context.get(), &lane.ik_request, &lane.ik_response, done);
         break;
       case Call::kJacobian:
-        if (again)
+        if (!again) buildCase(lane, lane.jacobian_request.mutable_problem());
+        if (again || attachNow())
           *lane.jacobian_request.mutable_problem()->mutable_registration() = registration_;
-        else
-          buildCase(lane, lane.jacobian_request.mutable_problem());
         stub_->async()->Jacobian(lane.context.get(), &lane.jacobian_request, &lane.jacobian_response, done);
         break;
       case Call::kWorkspace:
-        if (again)
+        if (!again) buildCase(lane, lane.workspace_request.mutable_problem());
+        if (again || attachNow())
           *lane.workspace_request.mutable_problem()->mutable_registration() = registration_;
-        else
-          buildCase(lane, lane.workspace_request.mutable_problem());
         lane.workspace_request.set_samples(s_.workspace_samples);
         lane.workspace_request.set_progress_every(s_.workspace_samples);
         lane.workspace =
             std::make_unique<WorkspaceCall>(stub_.get(), lane.context.get(), &lane.workspace_request, done);
         break;
       case Call::kSolve:
-        if (again)
-          *lane.case_request.mutable_registration() = registration_;
-        else
-          buildCase(lane, &lane.case_request);
+        if (!again) buildCase(lane, &lane.case_request);
+        if (again || attachNow()) *lane.case_request.mutable_registration() = registration_;
         stub_->async()->Solve(lane.context.get(), &lane.case_request, &lane.solve_response, done);
         break;
       case Call::kStream:
@@ -552,6 +556,12 @@ class Load {
         break;
     }
     if (!again) ++lane.step;
+  }
+
+  /// Whether this call carries the registration (a window after NOT_FOUND).
+  bool attachNow() {
+    if (!s_.by_id || attach_window_.load(std::memory_order_relaxed) <= 0) return false;
+    return attach_window_.fetch_sub(1, std::memory_order_relaxed) > 0;
   }
 
   /// A new SolveStream for the lane (its first case, or after one failed).
@@ -598,6 +608,7 @@ class Load {
   void complete(Lane& lane, const grpc::Status& status) {
     if (status.error_code() == grpc::StatusCode::NOT_FOUND && s_.by_id && !lane.resent &&
         lane.call != Call::kHealth && lane.call != Call::kStream) {
+      attach_window_.store(ccr::kAttachWindow, std::memory_order_relaxed);  // as ccr::Client
       issue(lane, lane.due, true);
       return;
     }
@@ -643,6 +654,53 @@ class Load {
     std::lock_guard lock(mutex_);
     --active_;
     done_.notify_all();
+  }
+
+  /// --in-process: thread t takes lanes t, t + T, ... in turn, each lane's
+  /// next actuation solved cold (as ccrd answers a unary Solve there, the
+  /// case's solver options) in the thread's own workspace.
+  int runInProcess() {
+    const ccr::CaseSpec spec = ccr::caseFromProto(base_case_);
+    const ccr::System system = ccr::System::build(spec);
+    const int threads = s_.in_process_threads;
+    std::vector<long long> solved(threads, 0), converged(threads, 0);
+    std::vector<double> solve_us(threads, 0.0);
+    std::vector<std::thread> pool;
+    for (int t = 0; t < threads; ++t)
+      pool.emplace_back([&, t] {
+        ccr::Workspace ws(system);
+        for (size_t k = static_cast<size_t>(t);; k += static_cast<size_t>(threads)) {
+          if (k >= lanes_.size()) k = static_cast<size_t>(t);  // its own lanes only
+          const Clock::time_point now = Clock::now();
+          if (now >= end_) break;
+          Lane& lane = *lanes_[k];
+          const std::vector<ccr::Actuation> q = nextActuation(lane);
+          ++lane.step;
+          const ccr::SolveSummary summary = ccr::solve(system, q, spec.solver, ws);
+          if (now >= measure_from_) {
+            ++solved[t];
+            converged[t] += summary.converged ? 1 : 0;
+            solve_us[t] += summary.solve_time_us;
+          }
+        }
+      });
+    for (std::thread& thread : pool) thread.join();
+    long long total = 0, total_converged = 0;
+    double total_us = 0.0;
+    for (int t = 0; t < threads; ++t) {
+      total += solved[t];
+      total_converged += converged[t];
+      total_us += solve_us[t];
+    }
+    char line[512];
+    std::snprintf(line, sizeof line,
+                  "{\"requests\": %lld, \"errors\": 0, \"throughput_rps\": %.1f, \"converged\": %lld, "
+                  "\"mean_solve_us\": %.2f, \"rpc\": \"solve\", \"mode\": \"in-process\", \"threads\": %d, "
+                  "\"concurrency\": %d, \"duration_s\": %.3f, \"walk\": \"%s\"}",
+                  total, total / s_.duration_s, total_converged, total > 0 ? total_us / total : 0.0, threads,
+                  s_.concurrency, s_.duration_s, s_.random_walk ? "random" : "trajectory");
+    std::cout << line << std::endl;
+    return 0;
   }
 
   void runOpenLoop() {
@@ -796,6 +854,7 @@ class Load {
   std::vector<ccr::ActuationLimits> limits_;
   std::string system_id_;
   ccr::v1::RegisterSystemRequest registration_;  ///< --by-id: sent again on NOT_FOUND
+  std::atomic<int> attach_window_{0};            ///< calls left that carry it after a NOT_FOUND
   long long late_ = 0;    ///< open loop: measured requests sent after waiting for a free lane
   long long unsent_ = 0;  ///< open loop: measured requests not sent by the end time
   static constexpr int kTargets = 128;
