@@ -123,21 +123,59 @@ function segmentEndS(systemInfo, r, segment, insertionMm) {
   return s;
 }
 
+/// A robot's centreline cut at its segment ends: [{segment, radiusMm, points}],
+/// each piece from its first sample to its last (the joint's point in both).
+function segmentPieces(segments, robot) {
+  const radius = (k) => (segments[k] && segments[k].outer_diameter_mm > 0 ? segments[k].outer_diameter_mm / 2
+                                                                          : state.radiusMm);
+  if (!segments.length || !robot.s_mm || robot.s_mm.length !== robot.points_mm.length)
+    return [{ segment: 0, radiusMm: radius(0), points: robot.points_mm }];
+  const pieces = [];
+  let start = 0;
+  for (let k = 0; k < segments.length; ++k) {
+    let end = segments[k].length_mm;
+    end = k === 0 ? robot.insertion_mm : start + end;
+    const points = [];
+    for (let i = 0; i < robot.points_mm.length; ++i) {
+      const s = robot.s_mm[i];
+      if (s >= start - 1e-9 && s <= end + 1e-9) points.push(robot.points_mm[i]);
+    }
+    // The ends interpolated, unless a sample is there already (a repeated
+    // point would give the spline a zero-length span).
+    const far = (p, q) => !q || Math.hypot(p[0] - q[0], p[1] - q[1], p[2] - q[2]) > 1e-6;
+    const a = pointAt(robot.s_mm, robot.points_mm, start), b = pointAt(robot.s_mm, robot.points_mm, end);
+    if (a && far(a, points[0])) points.unshift(a);
+    if (b && far(b, points[points.length - 1])) points.push(b);
+    pieces.push({ segment: k, radiusMm: radius(k), points });
+    start = end;
+  }
+  return pieces;
+}
+
 /// Draws robots (each {points_mm, s_mm, tip, insertion_mm}) into `group`; returns the tip marker positions.
 function drawRobots(group, robots, colour, opacity, objects) {
   disposeGroup(group);
   needsRender = true;
   const tips = [];
   const material = new THREE.MeshLambertMaterial({ color: colour, transparent: opacity < 1, opacity });
-  robots.forEach((robot) => {
-    const pts = robot.points_mm.map((p) => new THREE.Vector3(p[0], p[1], p[2]));
-    if (pts.length >= 2) {
+  const systemInfo = currentSystemInfo();
+  robots.forEach((robot, r) => {
+    // One tube per segment, of the segment's outer diameter (the case's
+    // outer_diameter_mm; the display radius where the case gives none).
+    const segments = systemInfo && systemInfo.robots[r] ? systemInfo.robots[r].segments : [];
+    const pieces = segmentPieces(segments, robot);
+    for (const piece of pieces) {
+      const pts = piece.points.map((p) => new THREE.Vector3(p[0], p[1], p[2]));
+      if (pts.length < 2) continue;
       const curve = new THREE.CatmullRomCurve3(pts, false, 'centripetal');
-      const tube = new THREE.Mesh(new THREE.TubeGeometry(curve, Math.max(8, pts.length * 2), state.radiusMm, 12,
+      const tube = new THREE.Mesh(new THREE.TubeGeometry(curve, Math.max(8, pts.length * 2), piece.radiusMm, 12,
                                                          false), material.clone());
+      tube.name = 'tube';
+      tube.userData = { robot: r, segment: piece.segment, radiusMm: piece.radiusMm };
       group.add(tube);
     }
-    const tip = new THREE.Mesh(new THREE.SphereGeometry(state.radiusMm * 1.6, 20, 14),
+    const tipRadius = pieces.length ? pieces[pieces.length - 1].radiusMm : state.radiusMm;
+    const tip = new THREE.Mesh(new THREE.SphereGeometry(tipRadius * 1.6, 20, 14),
                                new THREE.MeshLambertMaterial({ color: colour, transparent: opacity < 1, opacity }));
     tip.position.set(...robot.tip.position_mm);
     tip.name = 'tip';

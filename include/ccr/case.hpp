@@ -31,6 +31,9 @@ struct SegmentSpec {
   /// Kirchhoff rod. One without the other is rejected (validate.hpp).
   std::optional<double> ea_n = std::nullopt;
   std::optional<double> ga_n = std::nullopt;
+  /// Outer diameter of the tube, mm (> 0, finite), for what viewers draw
+  /// (markers, the browser view, OpenIGTLink); the mechanics do not use it.
+  std::optional<double> outer_diameter_mm = std::nullopt;
 };
 
 /// The three inputs of one catheter.

@@ -22,6 +22,8 @@ struct Segment {
   /// shears with K_se = diag(GA, GA, EA). Otherwise inextensible, unshearable.
   bool extensible = false;
   Vec3 shear_stiffness_n = Vec3::Zero();  ///< (GA, GA, EA) of an extensible segment
+  /// Outer diameter of the tube for viewers; 0 when the case gave none.
+  double outer_diameter_mm = 0.0;
 };
 
 struct ActuationLimits {

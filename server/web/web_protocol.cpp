@@ -216,7 +216,11 @@ std::string helloMessage(const std::vector<std::shared_ptr<const SystemEntry>>& 
       out << ",\"segments\":[";
       for (size_t s = 0; s < robot.segments.size(); ++s)
         out << (s ? "," : "") << "{\"name\":" << jsonString(robot.segments[s].name)
-            << ",\"length_mm\":" << jsonNumber(robot.segments[s].length_mm) << "}";
+            << ",\"length_mm\":" << jsonNumber(robot.segments[s].length_mm)
+            << (robot.segments[s].outer_diameter_mm > 0.0
+                    ? ",\"outer_diameter_mm\":" + jsonNumber(robot.segments[s].outer_diameter_mm)
+                    : std::string())
+            << "}";
       out << "],\"limits\":{";
       range(out, "insertion_mm", robot.limits.insertion_mm);
       out << ",";

@@ -205,6 +205,7 @@ RobotSpec readRobot(const v1::Robot& robot, const std::string& path) {
     s.steerable = segment.steerable();
     if (segment.has_ea_n()) s.ea_n = segment.ea_n();
     if (segment.has_ga_n()) s.ga_n = segment.ga_n();
+    if (segment.has_outer_diameter_mm()) s.outer_diameter_mm = segment.outer_diameter_mm();
     spec.segments.push_back(std::move(s));
   }
   spec.actuation.insertion_mm = robot.actuation().insertion_mm();
@@ -360,6 +361,7 @@ v1::Case writeCase(const CaseSpec& spec) {
       s->set_steerable(segment.steerable);
       if (segment.ea_n) s->set_ea_n(*segment.ea_n);
       if (segment.ga_n) s->set_ga_n(*segment.ga_n);
+      if (segment.outer_diameter_mm) s->set_outer_diameter_mm(*segment.outer_diameter_mm);
     }
     r->mutable_actuation()->set_insertion_mm(robot.actuation.insertion_mm);
     r->mutable_actuation()->set_rotation_rad(robot.actuation.rotation_rad);

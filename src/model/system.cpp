@@ -49,6 +49,7 @@ System System::build(const CaseSpec& spec, const SystemOptions& options) {
       seg.stiffness_nmm2 = Vec3(ss.ei1_nmm2, ss.ei2_nmm2, ss.gj_nmm2);
       seg.precurvature_per_mm = ss.precurvature_per_mm;
       seg.steerable = ss.steerable;
+      seg.outer_diameter_mm = ss.outer_diameter_mm.value_or(0.0);
       if (ss.ea_n && ss.ga_n) {  // validated: both or neither
         seg.extensible = true;
         seg.shear_stiffness_n = Vec3(*ss.ga_n, *ss.ga_n, *ss.ea_n);

@@ -120,6 +120,10 @@ Check checkRobot(const RobotSpec& robot, const std::string& path) {
       if (auto error = positiveAtMost(*segment.ga_n, kMaxRigidityN, member(segment_path, "ga_n")))
         return error;
     }
+    if (segment.outer_diameter_mm)
+      if (auto error = positiveAtMost(*segment.outer_diameter_mm, kMaxLengthMm,
+                                      member(segment_path, "outer_diameter_mm")))
+        return error;
     if (segment.steerable) {
       // The knob and its default limits (contract: [-pi/L, pi/L]) refer to
       // "the" steerable segment: two would be ambiguous.

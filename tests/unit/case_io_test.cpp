@@ -83,6 +83,7 @@ void expectEqualCases(const CaseSpec& a, const CaseSpec& b) {
       EXPECT_EQ(sa.steerable, sb.steerable);
       EXPECT_EQ(sa.ea_n, sb.ea_n);
       EXPECT_EQ(sa.ga_n, sb.ga_n);
+      EXPECT_EQ(sa.outer_diameter_mm, sb.outer_diameter_mm);
     }
     EXPECT_EQ(ra.actuation.insertion_mm, rb.actuation.insertion_mm);
     EXPECT_EQ(ra.actuation.rotation_rad, rb.actuation.rotation_rad);
@@ -303,6 +304,22 @@ TEST(CaseIo, SphericalJointsAndCosseratSegmentsRoundTripThroughJsonAndProto) {
   const CaseSpec back = parseCaseJson(json);
   EXPECT_FALSE(back.robots[0].segments[0].ea_n.has_value());
   EXPECT_FALSE(back.robots[0].segments[0].ga_n.has_value());
+}
+
+TEST(CaseIo, OuterDiametersRoundTripAndStayOutWhenNotGiven) {
+  CaseSpec spec = comanipCase();
+  spec.robots[0].segments[0].outer_diameter_mm = 2.5;
+  spec.robots[1].segments[1].outer_diameter_mm = 1.0 / 3.0;
+  const std::string json = caseToJson(spec);
+  EXPECT_NE(json.find(R"("outer_diameter_mm":2.5)"), std::string::npos) << json;
+  expectEqualCases(spec, parseCaseJson(json));
+  expectEqualCases(spec, caseFromProto(caseToProto(spec)));
+  EXPECT_FALSE(parseCaseJson(json).robots[0].segments[1].outer_diameter_mm.has_value());
+  const std::string given =
+      replaceOnce(kSmallCase, R"("ei1_nmm2": 620,)", R"("ei1_nmm2": 620, "outer_diameter_mm": 3,)");
+  EXPECT_EQ(parseCaseJson(given).robots[0].segments[0].outer_diameter_mm, 3.0);
+  expectParseError(replaceOnce(given, R"("outer_diameter_mm": 3)", R"("outer_diameter_mm": "NaN")"),
+                   "robots[0].segments[0].outer_diameter_mm", "not a finite number");
 }
 
 TEST(CaseIoParse, CouplingKindNames) {
@@ -577,6 +594,22 @@ TEST(Validate, CosseratRigidities) {
   expectInvalid(paperCase(), both(1e16, 10.0), "robots[0].segments[1].ea_n", "is above");
   CaseSpec fine = paperCase();
   both(1500.0, 300.0)(fine);
+  EXPECT_FALSE(validateCase(fine).has_value());
+}
+
+TEST(Validate, OuterDiameter) {
+  auto diameter = [](double d) {
+    return [=](CaseSpec& s) { s.robots[1].segments[0].outer_diameter_mm = d; };
+  };
+  expectInvalid(paperCase(), diameter(0.0), "robots[1].segments[0].outer_diameter_mm", "0 is not positive");
+  expectInvalid(paperCase(), diameter(-1.5), "robots[1].segments[0].outer_diameter_mm",
+                "-1.5 is not positive");
+  expectInvalid(paperCase(), diameter(std::nan("")), "robots[1].segments[0].outer_diameter_mm",
+                "not a finite number");
+  expectInvalid(paperCase(), diameter(INFINITY), "robots[1].segments[0].outer_diameter_mm",
+                "not a finite number");
+  CaseSpec fine = paperCase();
+  diameter(2.0)(fine);
   EXPECT_FALSE(validateCase(fine).has_value());
 }
 
