@@ -11,6 +11,36 @@
 
 namespace ccr::server {
 
+std::string rosNameProblem(const std::string& name) {
+  if (name.empty()) return "is empty";
+  if (name.size() > 64) return "is " + std::to_string(name.size()) + " characters, over 64";
+  for (const char c : name)
+    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '_'))
+      return std::string("has '") + c + "', but a ROS name token is letters, digits and '_'";
+  if (std::isdigit(static_cast<unsigned char>(name.front())))
+    return "starts with a digit, as no ROS name may";
+  return {};
+}
+
+namespace {
+
+/// The first robot or object name of spec that is no ROS name token.
+void checkRosNames(const CaseSpec& spec) {
+  auto check = [](const std::string& name, const std::string& path) {
+    const std::string problem = rosNameProblem(name);
+    if (!problem.empty())
+      throw InvalidInput(
+          FieldError{path, "\"" + name + "\" " + problem +
+                               " (a registered system's names become ROS 2 TF frames and topics)"});
+  };
+  for (size_t r = 0; r < spec.robots.size(); ++r)
+    check(spec.robots[r].name, "robots[" + std::to_string(r) + "].name");
+  for (size_t o = 0; o < spec.objects.size(); ++o)
+    check(spec.objects[o].name, "objects[" + std::to_string(o) + "].name");
+}
+
+}  // namespace
+
 std::string canonicalDescription(const CaseSpec& spec) {
   v1::Case message = caseToProto(spec);
   for (v1::Robot& robot : *message.mutable_robots()) robot.clear_actuation();
@@ -112,13 +142,13 @@ std::shared_ptr<const SystemEntry> SystemRegistry::registerSystem(const std::str
   const std::string description = canonicalDescription(spec);
   const std::string hash = systemHash(spec);
   const std::string id = requested_id.empty() ? hash : requested_id;
-  const bool id_ok = id.size() <= 64 && std::all_of(id.begin(), id.end(), [](char c) {
-                       return std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '.' || c == '-';
-                     });
-  if (!id_ok) {
+  // A given id names ROS topics and frames; the hash (no id given) is
+  // ccrd's own and never published there.
+  if (!requested_id.empty() && !rosNameProblem(requested_id).empty()) {
     *outcome = Outcome::kBadId;
     return nullptr;
   }
+  checkRosNames(spec);
   // ccrd's own systems (the default, the config's case files) are the
   // operator's choice: only the count limit applies to them.
   const bool limited = !owner.empty();

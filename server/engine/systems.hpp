@@ -47,6 +47,14 @@ std::string canonicalDescription(const CaseSpec& spec);
 /// Hex SHA-256 (first 128 bits) of canonicalDescription(spec).
 std::string systemHash(const CaseSpec& spec);
 
+/// Why `name` cannot be one token of a ROS 2 name, or "" when it can: a
+/// registered system's id and its robots' and objects' names make the TF
+/// frames `<system>/<robot>/tip`, `<system>/<object>` and the topics
+/// `/ccr/<system>/...` of the DDS bridge. A token is 1-64 characters of
+/// [A-Za-z0-9_] and does not start with a digit (ROS 2's rule for the
+/// tokens of a topic name; tf2 takes such names unchanged).
+std::string rosNameProblem(const std::string& name);
+
 /// What the registry holds at most. Systems registered by ccrd itself
 /// (owner "") count towards max_registered only; the byte and per-client
 /// limits are for what clients register.
@@ -78,7 +86,9 @@ class SystemRegistry {
     kClientFull,  ///< the owner holds max_per_client systems
   };
   /// Registers spec under id (empty: its hash) for `owner` ("" is ccrd
-  /// itself). Validates (InvalidInput). The limits are checked under the
+  /// itself). Validates (InvalidInput), and refuses a given id that is no
+  /// ROS name token (kBadId) and robot or object names that are none
+  /// (InvalidInput naming the field: they become TF frames and topics). The limits are checked under the
   /// registry's lock, so concurrent registrations never pass them.
   std::shared_ptr<const SystemEntry> registerSystem(const std::string& id, const CaseSpec& spec, bool builtin,
                                                     Outcome* outcome, const std::string& owner = "");

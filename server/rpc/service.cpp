@@ -341,12 +341,18 @@ grpc::ServerUnaryReactor* ModelServiceImpl::RegisterSystem(grpc::CallbackServerC
           throw underSystem(e);
         }
         SystemRegistry::Outcome outcome;
-        const auto entry = registry_.registerSystem(request.id(), spec, false, &outcome, owner);
+        std::shared_ptr<const SystemEntry> entry;
+        try {
+          entry = registry_.registerSystem(request.id(), spec, false, &outcome, owner);
+        } catch (const InvalidInput& e) {
+          throw underSystem(e);
+        }
         const RegistryLimits& limits = registry_.limits();
         switch (outcome) {
           case SystemRegistry::Outcome::kBadId:
             return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT,
-                                "id: \"" + request.id() + "\" is not 1-64 characters of [A-Za-z0-9_.-]");
+                                "id: \"" + request.id() + "\" " + rosNameProblem(request.id()) +
+                                    " (a registered system's id names its ROS 2 topics and TF frames)");
           case SystemRegistry::Outcome::kIdTaken:
             return grpc::Status(grpc::StatusCode::ALREADY_EXISTS,
                                 "id: \"" + request.id() + "\" is registered with another description");

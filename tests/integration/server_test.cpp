@@ -256,6 +256,26 @@ TEST_F(ServerTest, BadInputIsInvalidArgumentNamingTheFieldAndTheServerKeepsServi
   EXPECT_EQ(registered.error_message().rfind("system.robots[0].segments[0].length_mm", 0), 0u)
       << registered.error_message();
   EXPECT_EQ(client.registerSystem("bad id!", good, &info).error_code(), kInvalid);
+  // Registered names become ROS 2 TF frames and topics: no '-', no leading digit.
+  const grpc::Status dashed = client.registerSystem("lab-2", good, &info);
+  EXPECT_EQ(dashed.error_code(), kInvalid);
+  EXPECT_EQ(dashed.error_message().rfind("id: \"lab-2\" has '-'", 0), 0u) << dashed.error_message();
+  EXPECT_EQ(client.registerSystem("2lab", good, &info).error_code(), kInvalid);
+  v1::Case dashed_robot = good;
+  const std::string old_name = dashed_robot.robots(0).name();
+  dashed_robot.mutable_robots(0)->set_name("op-1");
+  for (v1::Coupling& c : *dashed_robot.mutable_couplings())
+    for (v1::PointRef* end : {c.mutable_a(), c.mutable_b()})
+      if (end->robot() == old_name) end->set_robot("op-1");
+  // A full-case request may use such names (nothing is published for it) ...
+  v1::SolveResult adhoc;
+  EXPECT_TRUE(client.solve(dashed_robot, &adhoc).ok());
+  // ... a registration may not.
+  const grpc::Status robot_name = client.registerSystem("lab2", dashed_robot, &info);
+  EXPECT_EQ(robot_name.error_code(), kInvalid);
+  EXPECT_EQ(robot_name.error_message().rfind("system.robots[0].name: \"op-1\" has '-'", 0), 0u)
+      << robot_name.error_message();
+  EXPECT_TRUE(client.registerSystem("lab_2", good, &info).ok());
 
   std::string health;
   ASSERT_TRUE(client.health("", &health).ok());
