@@ -3,6 +3,7 @@
 #include <iostream>
 
 #include "ccr_dds/dds_convert.hpp"
+#include "ccr_dds/dds_ros_scene.hpp"
 #include "ccr_dds/dds_topics.hpp"
 
 namespace ccr::cli {
@@ -43,7 +44,8 @@ int echo(const dds::Participant& participant, const dds_topic_descriptor_t& desc
 }  // namespace
 
 int runDdsEcho(const CommandLine& line) {
-  rejectUnknownOptions(line, {"--dds-domain", "--topic", "--count", "--timeout-s", "--brief"});
+  rejectUnknownOptions(
+      line, {"--dds-domain", "--topic", "--count", "--timeout-s", "--brief", "--system", "--robot"});
   if (!line.positional.empty())
     throw UsageError{"dds-echo: unexpected argument \"" + line.positional[0] + "\""};
   const int domain = parseCount("--dds-domain", line.option("--dds-domain").value_or("0"), 0, 232);
@@ -68,7 +70,33 @@ int runDdsEcho(const CommandLine& line) {
   if (topic == "status")
     return echo<ccr_BridgeStatus>(participant, ccr_BridgeStatus_desc, dds::kStatusTopic, dds::statusQos(),
                                   count, timeout_s, dds::statusToJson);
-  throw UsageError{"--topic: \"" + topic + "\" is not shape, error or status"};
+  // The ROS 2 topics, as a ROS node subscribes to them.
+  const std::string system = line.option("--system").value_or("default");
+  if (topic == "tf")
+    return echo<tf2_msgs_msg_dds__TFMessage_>(participant, tf2_msgs_msg_dds__TFMessage__desc,
+                                              dds::kRosTfTopic, dds::tfQos(), count, timeout_s,
+                                              dds::tfToJson);
+  if (topic == "tf_static")
+    return echo<tf2_msgs_msg_dds__TFMessage_>(participant, tf2_msgs_msg_dds__TFMessage__desc,
+                                              dds::kRosTfStaticTopic, dds::tfStaticQos(), count, timeout_s,
+                                              dds::tfToJson);
+  if (topic == "markers")
+    return echo<visualization_msgs_msg_dds__MarkerArray_>(
+        participant, visualization_msgs_msg_dds__MarkerArray__desc, dds::rosMarkersTopic(system).c_str(),
+        dds::ros2Qos(), count, timeout_s, dds::markersToJson);
+  if (topic == "tip_pose")
+    return echo<geometry_msgs_msg_dds__PoseStamped_>(participant, geometry_msgs_msg_dds__PoseStamped__desc,
+                                                     dds::rosTipTopic(system).c_str(), dds::ros2Qos(), count,
+                                                     timeout_s, dds::poseStampedToJson);
+  if (topic == "path") {
+    const auto robot = line.option("--robot");
+    if (!robot) throw UsageError{"--robot: --topic path needs the robot whose Path to print"};
+    return echo<nav_msgs_msg_dds__Path_>(participant, nav_msgs_msg_dds__Path__desc,
+                                         dds::rosPathTopic(system, *robot).c_str(), dds::ros2Qos(), count,
+                                         timeout_s, dds::pathToJson);
+  }
+  throw UsageError{"--topic: \"" + topic +
+                   "\" is not shape, error, status, tf, tf_static, markers, path or tip_pose"};
 }
 
 }  // namespace ccr::cli

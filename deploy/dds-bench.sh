@@ -10,7 +10,9 @@
 #   deploy/dds-bench.sh [BUILD_DIR]      # default build/
 #
 # Environment: RATE_HZ (default 1000), DURATION_S (60), SYSTEMS ("1 2 3 4":
-# the system counts to run), DOMAIN (60), WORKERS (ccrd's gRPC workers, 1).
+# the system counts to run), DOMAIN (60), WORKERS (ccrd's gRPC workers, 1),
+# ROS2 (none: the bridge's own topics only, the default; path: plus the ROS 2
+# Path and tip pose; all: plus TF and markers, docs/ros2.md).
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -19,6 +21,8 @@ RATE_HZ=${RATE_HZ:-1000}
 DURATION_S=${DURATION_S:-60}
 SYSTEMS=${SYSTEMS:-"1 2 3 4"}
 DOMAIN=${DOMAIN:-60}
+ROS2=${ROS2:-none}
+case "$ROS2" in none|path|all) ;; *) echo "dds-bench: ROS2=$ROS2 is not none, path or all" >&2; exit 2 ;; esac
 export CYCLONEDDS_URI=file://$ROOT/deploy/cyclonedds-loopback.xml
 for bin in "$BUILD/server/ccrd" "$BUILD/ccr" "$BUILD/client/ccr-sim-driver"; do
   [[ -x "$bin" ]] || { echo "dds-bench: $bin is missing (cmake --build $BUILD)" >&2; exit 1; }
@@ -32,13 +36,13 @@ cleanup() {
 }
 trap cleanup EXIT
 
-echo "dds-bench: $RATE_HZ Hz for $DURATION_S s per driver, systems: $SYSTEMS; $(nproc) cores; loopback"
+echo "dds-bench: $RATE_HZ Hz for $DURATION_S s per driver, systems: $SYSTEMS; ROS 2 topics: $ROS2; $(nproc) cores; loopback"
 for n in $SYSTEMS; do
   # The config: system 1 is the built-in default, the others the same
   # catheter pair registered from its case file; driver ids sK-<robot>.
-  python3 - "$n" "$ROOT/tests/data/paper-supportive.json" >"$WORK/ccrd.json" <<'PY'
+  python3 - "$n" "$ROOT/tests/data/paper-supportive.json" "$ROS2" >"$WORK/ccrd.json" <<'PY'
 import json, sys
-n, case = int(sys.argv[1]), sys.argv[2]
+n, case, ros2 = int(sys.argv[1]), sys.argv[2], sys.argv[3]
 systems = []
 for k in range(1, n + 1):
     s = {"system": "default" if k == 1 else f"s{k}",
@@ -47,7 +51,8 @@ for k in range(1, n + 1):
     if k > 1:
         s["case_file"] = case
     systems.append(s)
-print(json.dumps({"dds": {"systems": systems, "ros2": False}}))
+print(json.dumps({"dds": {"systems": systems, "ros2": ros2 != "none",
+                          "tf": ros2 == "all", "markers": ros2 == "all"}}))
 PY
   "$BUILD/server/ccrd" --dds --dds-domain "$DOMAIN" --config "$WORK/ccrd.json" --listen 127.0.0.1:0 \
     --metrics-listen "" --workers "${WORKERS:-1}" --ready-file "$WORK/ready" 2>"$WORK/ccrd.err" &
@@ -58,6 +63,14 @@ PY
     >"$WORK/shapes.jsonl" 2>/dev/null &
   ECHO=$!
   PIDS+=("$ECHO")
+  if [[ "$ROS2" == all ]]; then
+    # Real ROS-side subscribers, so that TF and markers are delivered, not only written.
+    for topic in tf markers; do
+      "$BUILD/ccr" dds-echo --dds-domain "$DOMAIN" --topic "$topic" --timeout-s $((DURATION_S + 8)) \
+        >/dev/null 2>&1 &
+      PIDS+=($!)
+    done
+  fi
   sleep 1  # discovery
   DRIVERS=()
   for k in $(seq "$n"); do

@@ -18,6 +18,6 @@ target_compile_options(ccr_dds_types PRIVATE -w)
 # --- ccr_dds (idl/ccr_dds/): the RAII wrappers of Cyclone's C API, the topic
 # --- names with their QoS and the sample conversions that ccrd's bridge, the
 # --- DDS tools of client/ and the tests share ---
-add_library(ccr_dds STATIC ccr_dds/dds_convert.cpp)
+add_library(ccr_dds STATIC ccr_dds/dds_convert.cpp ccr_dds/dds_ros_scene.cpp)
 target_include_directories(ccr_dds PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(ccr_dds PUBLIC ccr_dds_types ccr_io ccr_model)

@@ -118,6 +118,8 @@ add_library(ccrd_core STATIC
   rpc/service_analysis.cpp
   dds/dds_bridge.cpp
   dds/dds_igtl.cpp
+  dds/dds_ros_publisher.cpp
+  dds/dds_igtl_out.cpp
   web/web_live.cpp
   web/web_protocol.cpp
   web/web_server.cpp

@@ -155,8 +155,15 @@ if(CCR_DDS_TEST_SOURCES)
     CCR_CLI="$<TARGET_FILE:ccr>"
     CCR_SIM_DRIVER="$<TARGET_FILE:ccr-sim-driver>"
     CCR_SIM_TRACKER="$<TARGET_FILE:ccr-sim-tracker>"
-    CCR_LOAD_BIN="$<TARGET_FILE:ccr-load>")
-  add_dependencies(ccr_dds_tests ccrd ccr ccr-sim-driver ccr-sim-tracker ccr-load)
+    CCR_LOAD_BIN="$<TARGET_FILE:ccr-load>"
+    CCR_IGTL_RECEIVER="$<TARGET_FILE:ccr-test-igtl-receiver>")
+  # The OpenIGTLink receiver of the --igtl-out tests (3D Slicer's stand-in).
+  find_package(OpenIGTLink REQUIRED)
+  add_executable(ccr-test-igtl-receiver ${CMAKE_CURRENT_SOURCE_DIR}/dds/igtl/igtl_receiver.cpp)
+  target_include_directories(ccr-test-igtl-receiver SYSTEM PRIVATE ${OpenIGTLink_INCLUDE_DIRS})
+  target_link_directories(ccr-test-igtl-receiver PRIVATE ${OpenIGTLink_LIBRARY_DIRS})
+  target_link_libraries(ccr-test-igtl-receiver PRIVATE ${OpenIGTLink_LIBRARIES})
+  add_dependencies(ccr_dds_tests ccrd ccr ccr-sim-driver ccr-sim-tracker ccr-load ccr-test-igtl-receiver)
   gtest_discover_tests(ccr_dds_tests DISCOVERY_TIMEOUT 120
     PROPERTIES TIMEOUT 300 LABELS dds
                ENVIRONMENT "CYCLONEDDS_URI=file://${PROJECT_SOURCE_DIR}/deploy/cyclonedds-loopback.xml")

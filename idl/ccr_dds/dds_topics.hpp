@@ -48,11 +48,24 @@ inline Qos statusQos() { return Qos().reliable().keepLast(1).transientLocal(); }
 /// keep last 10, no deadline, automatic liveliness; XCDR1 as rmw_cyclonedds.
 inline Qos ros2Qos() { return Qos().reliable().keepLast(10).volatileDurability().xcdr1(); }
 
+/// ROS 2's /tf as tf2_ros's TransformBroadcaster offers it
+/// (DynamicBroadcasterQoS): reliable, volatile, keep last 100.
+inline Qos tfQos() { return Qos().reliable().keepLast(100).volatileDurability().xcdr1(); }
+
+/// ROS 2's /tf_static as tf2_ros's StaticTransformBroadcaster offers it
+/// (StaticBroadcasterQoS): reliable, transient local, keep last 1; each
+/// message carries every static frame, so a late joiner gets them all.
+inline Qos tfStaticQos() { return Qos().reliable().keepLast(1).transientLocal().xcdr1(); }
+
+inline constexpr const char* kRosTfTopic = "rt/tf";
+inline constexpr const char* kRosTfStaticTopic = "rt/tf_static";
+
 /// ROS 2 topic names (ROS "/ccr/S/R/path" is DDS "rt/ccr/S/R/path").
 inline std::string rosPathTopic(const std::string& system, const std::string& robot) {
   return "rt/ccr/" + system + "/" + robot + "/path";
 }
 inline std::string rosTipTopic(const std::string& system) { return "rt/ccr/" + system + "/tip_pose"; }
+inline std::string rosMarkersTopic(const std::string& system) { return "rt/ccr/" + system + "/markers"; }
 inline std::string rosJointStateTopic(const std::string& system) {
   return "rt/ccr/" + system + "/joint_states";
 }

@@ -149,6 +149,11 @@ Solution extractSolution(const System& system, const std::vector<Actuation>& q, 
 /// allocation (IK and workspace loops read this, not extractSolution).
 PoseResult tipPose(const System& system, const Workspace& ws, int robot);
 
+/// The pose of the distal end of segment `segment` of `robot` in the last
+/// solve in `ws`, from its own sweep (the last segment's end is the tip): no
+/// allocation (the DDS bridge's TF frames read this).
+PoseResult segmentEndPose(const System& system, const Workspace& ws, int robot, int segment);
+
 /// Convenience: build-free one-shot solve of a case (cold, per its options).
 Solution solveCase(const CaseSpec& spec);
 

@@ -147,6 +147,10 @@ ccrd::Config defaultConfig() {
   dds->set_ros2(true);
   dds->set_frame_id("world");
   dds->set_igtl("");
+  dds->set_tf(true);
+  dds->set_markers(true);
+  dds->set_tf_stations(0);
+  dds->set_igtl_out_rate_hz(30.0);
   return c;
 }
 
@@ -188,13 +192,16 @@ ccrd::Config parseCommandLine(int argc, const char* const* argv, bool* help) {
     if (name == "--config") config.MergeFrom(readConfigFile(value));
   for (const auto& [name, value] : flags) {
     if (name == "--config") continue;
-    if (name == "--dds" || name == "--dds-domain" || name == "--igtl") {
+    if (name == "--dds" || name == "--dds-domain" || name == "--igtl" || name == "--igtl-out" ||
+        name == "--igtl-out-rate-hz") {
       ccrd::DdsConfig* dds = config.mutable_dds();
       const pb::Descriptor* d = ccrd::DdsConfig::descriptor();
       setField(dds,
-               d->FindFieldByName(name == "--dds"    ? "enabled"
-                                  : name == "--igtl" ? "igtl"
-                                                     : "domain"),
+               d->FindFieldByName(name == "--dds"                ? "enabled"
+                                  : name == "--igtl"             ? "igtl"
+                                  : name == "--igtl-out"         ? "igtl_out"
+                                  : name == "--igtl-out-rate-hz" ? "igtl_out_rate_hz"
+                                                                 : "domain"),
                value, name);
       continue;
     }
@@ -261,6 +268,19 @@ void checkConfig(const ccrd::Config& c) {
       throw ConfigError("--igtl: \"" + d.igtl() + "\" is not HOST:PORT");
     if (!d.enabled()) throw ConfigError("--igtl: needs --dds (its trackers feed the DDS bridge)");
   }
+  if (d.tf_stations() < 0 || d.tf_stations() > 256)
+    throw ConfigError("dds.tf_stations: " + std::to_string(d.tf_stations()) +
+                      " is not in 0..256 (0: one frame at each segment end)");
+  for (const std::string& address : d.igtl_out()) {
+    std::string host;
+    int port = 0;
+    if (!splitHostPort(address, &host, &port))
+      throw ConfigError("--igtl-out: \"" + address + "\" is not HOST:PORT with a port in 1..65535");
+    if (!d.enabled()) throw ConfigError("--igtl-out: needs --dds (it sends the bridge's live shapes)");
+  }
+  if (!(d.igtl_out_rate_hz() > 0.0 && d.igtl_out_rate_hz() <= 1000.0))
+    throw ConfigError("dds.igtl_out_rate_hz: " + std::to_string(d.igtl_out_rate_hz()) +
+                      " is not in (0, 1000]");
   for (int i = 0; i < d.systems_size(); ++i) {
     const std::string at = "dds.systems[" + std::to_string(i) + "]";
     if (d.systems(i).system().empty()) throw ConfigError(at + ".system: must not be empty");
@@ -273,6 +293,21 @@ void checkConfig(const ccrd::Config& c) {
         throw ConfigError(sat + ".orientation_wxyz: needs 4 numbers");
     }
   }
+}
+
+bool splitHostPort(const std::string& address, std::string* host, int* port) {
+  const size_t colon = address.rfind(':');
+  if (colon == std::string::npos || colon == 0 || colon + 1 >= address.size()) return false;
+  std::string h = address.substr(0, colon);
+  if (h.front() == '[' && h.back() == ']') h = h.substr(1, h.size() - 2);
+  if (h.empty() || h.find_first_of(" \t[]") != std::string::npos) return false;
+  const std::string digits = address.substr(colon + 1);
+  if (digits.size() > 5 || digits.find_first_not_of("0123456789") != std::string::npos) return false;
+  const int p = std::stoi(digits);
+  if (p < 1 || p > 65535) return false;
+  *host = h;
+  *port = p;
+  return true;
 }
 
 int workerCount(const ccrd::Config& config) {
@@ -392,8 +427,13 @@ std::string helpText() {
       << d.dds().coalesce_us()
       << "),\n"
          "                                ros2 (true), frame_id (world)\n"
+         "                                tf (true), markers (true), tf_stations (0: one a segment end)\n"
          "  --igtl HOST:PORT              also take tracker TRANSFORMs from this OpenIGTLink server\n"
-         "                                (PlusServer; device names = configured sensor ids)\n";
+         "                                (PlusServer; device names = configured sensor ids)\n"
+         "  --igtl-out HOST:PORT          send live shapes to this OpenIGTLink server (3D Slicer):\n"
+         "                                POLYDATA per robot, TRANSFORM per tip and object; repeatable\n"
+         "  --igtl-out-rate-hz X          at most X shapes a second per system and receiver (default "
+      << d.dds().igtl_out_rate_hz() << ")\n";
   return out.str();
 }
 

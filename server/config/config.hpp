@@ -28,6 +28,10 @@ void checkConfig(const ccrd::Config& config);
 /// The --help text: every flag, its default and what it does.
 std::string helpText();
 
+/// HOST:PORT with a non-empty host and a port in 1..65535 (an IPv6 host in
+/// brackets, [::1]:18944); false when it is not one.
+bool splitHostPort(const std::string& address, std::string* host, int* port);
+
 /// The resolved worker count (0 means one per core).
 int workerCount(const ccrd::Config& config);
 

@@ -18,6 +18,9 @@
 #include "ccr_dds/dds_convert.hpp"
 #include "ccr_dds/dds_topics.hpp"
 #include "dds/dds_igtl.hpp"
+#include "dds/dds_igtl_out.hpp"
+#include "dds/dds_ros_publisher.hpp"
+#include "engine/systems.hpp"
 
 namespace ccr::server {
 namespace {
@@ -126,6 +129,9 @@ struct LiveSystem {
   std::string state_reason;
   dds::ShapeBuffers shape_out;
   dds::RosPathBuffers ros_out;
+  int index = -1;        ///< its index in Impl::systems
+  int ros_index = -1;    ///< its index in Impl::ros_scene
+  IgtlShape igtl_shape;  ///< what --igtl-out senders are offered (the worker's scratch)
 
   // --- ROS 2 entities of this system ---
   std::vector<std::unique_ptr<dds::Topic>> ros_topics;
@@ -169,6 +175,10 @@ struct DdsBridge::Impl {
   dds::Writer<ccr_BridgeStatus> status_writer;
   dds::Reader<ccr_ActuatorState> actuator_reader;
   dds::Reader<ccr_TrackerPose> tracker_reader;
+
+  std::unique_ptr<RosScenePublisher> ros_scene;  ///< TF and markers, with ros2 on
+
+  std::vector<std::unique_ptr<IgtlShapeSender>> igtl_out;  ///< --igtl-out, one per address
 
   std::thread worker;
   std::unique_ptr<IgtlTrackerClient> igtl;
@@ -214,6 +224,22 @@ DdsBridge::Impl::Impl(const ccrd::Config& full, SystemRegistry& registry) : conf
   stale_after_ns = int64_t{config.stale_after_ms()} * 1'000'000;
   resolveSystems(registry);
   startDds();
+  if (config.igtl_out_size() > 0) {
+    std::vector<std::pair<std::string, const System*>> out_systems;
+    for (const auto& sys : systems) {
+      const std::string problem = igtlNameProblem(sys->id, sys->system());
+      if (!problem.empty()) throw ConfigError("--igtl-out: " + problem);
+      out_systems.emplace_back(sys->id, &sys->system());
+    }
+    for (const std::string& address : config.igtl_out()) {
+      std::string host;
+      int port = 0;
+      if (!splitHostPort(address, &host, &port))
+        throw ConfigError("--igtl-out: \"" + address + "\" is not HOST:PORT with a port in 1..65535");
+      igtl_out.push_back(std::make_unique<IgtlShapeSender>(host, port, config.igtl_out_rate_hz(), out_systems,
+                                                           [](const std::string& line) { log(line); }));
+    }
+  }
   worker = std::thread([this] { run(); });
   if (!config.igtl().empty()) {
     const std::string& address = config.igtl();
@@ -244,6 +270,7 @@ DdsBridge::Impl::~Impl() {
   }
   wake.notify_all();
   if (worker.joinable()) worker.join();
+  igtl_out.clear();  // after the worker, its only caller
   // Let reliable readers have the last shapes and states before the writers go.
   if (shape_writer) shape_writer.waitForAcks(DDS_MSECS(200));
   if (status_writer) status_writer.waitForAcks(DDS_MSECS(200));
@@ -251,6 +278,7 @@ DdsBridge::Impl::~Impl() {
   actuator_reader = {};
   tracker_reader = {};
   for (auto& s : systems) s->joint_reader = {};
+  ros_scene.reset();  // its last markers (a DELETEALL) while the participant is there
   for (auto& s : systems) {
     s->path_writers.clear();
     s->tip_writer = {};
@@ -313,8 +341,12 @@ void DdsBridge::Impl::resolveSystems(SystemRegistry& registry) {
         registry.registerSystem(spec.system(), loadCaseFile(spec.case_file()), false, &outcome);
         if (outcome != SystemRegistry::Outcome::kRegistered &&
             outcome != SystemRegistry::Outcome::kAlreadyRegistered)
-          throw ConfigError(at + ".case_file " + spec.case_file() + ": cannot register it as \"" +
-                            spec.system() + "\" (id taken, registry full or a bad id)");
+          throw ConfigError(
+              at + ".case_file " + spec.case_file() + ": cannot register it as \"" + spec.system() + "\" (" +
+              (outcome == SystemRegistry::Outcome::kBadId
+                   ? "the id " + rosNameProblem(spec.system()) + ": it names ROS 2 topics and TF frames"
+                   : std::string("id taken or registry full")) +
+              ")");
       } catch (const InvalidInput& e) {
         throw ConfigError(at + ".case_file " + spec.case_file() + ": " + e.what());
       }
@@ -371,6 +403,23 @@ void DdsBridge::Impl::resolveSystems(SystemRegistry& registry) {
 }
 
 void DdsBridge::Impl::startDds() {
+  if (config.ros2()) {
+    // The fixed frame is a ROS name: tokens separated by '/', no leading '/'
+    // (tf2 refuses one).
+    const std::string& frame = config.frame_id();
+    size_t start = 0;
+    while (true) {
+      const size_t slash = frame.find('/', start);
+      const std::string token =
+          frame.substr(start, slash == std::string::npos ? std::string::npos : slash - start);
+      const std::string problem = rosNameProblem(token);
+      if (!problem.empty())
+        throw ConfigError("dds.frame_id: \"" + frame + "\" is no ROS frame name (token \"" + token + "\" " +
+                          problem + ")");
+      if (slash == std::string::npos) break;
+      start = slash + 1;
+    }
+  }
   const dds_domainid_t domain = static_cast<dds_domainid_t>(config.domain());
   if (!config.cyclone_config().empty()) {
     const std::string uri = readCycloneConfig(config.cyclone_config());
@@ -390,10 +439,25 @@ void DdsBridge::Impl::startDds() {
   error_writer = dds::Writer<ccr_ModelError>(p, *error_topic, dds::errorQos());
   status_writer = dds::Writer<ccr_BridgeStatus>(p, *status_topic, dds::statusQos());
 
+  if (config.ros2() && (config.tf() || config.markers())) {
+    RosSceneOptions scene;
+    scene.frame_id = config.frame_id();
+    scene.tf = config.tf();
+    scene.markers = config.markers();
+    scene.stations = config.tf_stations();
+    scene.shape_points = config.shape_points();
+    ros_scene = std::make_unique<RosScenePublisher>(p, scene);
+  }
   for (size_t i = 0; i < systems.size(); ++i) {
     LiveSystem& sys = *systems[i];
+    sys.index = static_cast<int>(i);
     sys.shape_out.prepare(sys.system(), sys.id, config.shape_points());
     if (!config.ros2()) continue;
+    if (ros_scene) {
+      std::vector<std::string> sensor_ids;
+      for (const Sensor& sensor : sys.sensors) sensor_ids.push_back(sensor.id);
+      sys.ros_index = ros_scene->addSystem(sys.id, sys.system(), sensor_ids);
+    }
     sys.ros_out.prepare(sys.system(), config.frame_id(), config.shape_points());
     for (const Robot& robot : sys.system().robots()) {
       sys.ros_topics.push_back(std::make_unique<dds::Topic>(p, nav_msgs_msg_dds__Path__desc,
@@ -409,6 +473,7 @@ void DdsBridge::Impl::startDds() {
     sys.joint_reader =
         dds::Reader<sensor_msgs_msg_dds__JointState_>(p, *sys.ros_topics.back(), dds::ros2Qos());
   }
+  if (ros_scene) ros_scene->start(dds::nowNs());
   // Listeners last: everything they touch exists.
   actuator_reader = dds::Reader<ccr_ActuatorState>(p, *actuator_topic, dds::actuatorQos());
   tracker_reader = dds::Reader<ccr_TrackerPose>(p, *tracker_topic, dds::trackerQos());
@@ -765,6 +830,11 @@ void DdsBridge::Impl::solveAndPublish(LiveSystem& sys) {
     for (size_t r = 0; r < sys.path_writers.size(); ++r)
       sys.path_writers[r].write(sys.ros_out.fillPath(solution, static_cast<int>(r), actuation_ns));
     sys.tip_writer.write(sys.ros_out.fillTip(solution, 0, actuation_ns));
+    if (ros_scene) ros_scene->publish(sys.ros_index, sys.q, sys.options, sys.ws, solution, actuation_ns);
+  }
+  if (!igtl_out.empty()) {
+    fillIgtlShape(system, solution, actuation_ns, dds::MarkerBuffers::kDefaultDiameterMm, sys.igtl_shape);
+    for (const auto& sender : igtl_out) sender->offer(sys.index, sys.igtl_shape);
   }
 
   if (summary.converged && !sys.sensors.empty()) {
@@ -836,6 +906,9 @@ void DdsBridge::Impl::compareTracker(const TrackerSample& sample, int64_t now_st
   if (error_writer.write(msg) == DDS_RETCODE_OK)
     sys.counters.errors_published.fetch_add(1, std::memory_order_relaxed);
   if (BridgeListener* l = listener.load(std::memory_order_acquire)) l->modelError(msg);
+  if (ros_scene)
+    ros_scene->publishTracker(sys.ros_index, sample.sensor, sample.position_mm, model_p, position_error,
+                              orientation_error, sample.t_ns);
 }
 
 void DdsBridge::Impl::publishStatus(LiveSystem& sys) {

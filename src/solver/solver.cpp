@@ -253,6 +253,19 @@ SolveSummary solve(const System& system, const std::vector<Actuation>& q, const 
   return w.summary;
 }
 
+PoseResult segmentEndPose(const System& system, const Workspace& ws, int robot, int segment) {
+  const Workspace::Impl& w = ws.impl();
+  if (w.system != &system)
+    throw std::invalid_argument("ccr::segmentEndPose: the workspace was made for another System");
+  if (robot < 0 || robot >= static_cast<int>(system.robots().size()))
+    throw std::invalid_argument("ccr::segmentEndPose: no robot " + std::to_string(robot));
+  if (segment < 0 || segment >= static_cast<int>(system.robots()[robot].segments.size()))
+    throw std::invalid_argument("ccr::segmentEndPose: robot " + std::to_string(robot) + " has no segment " +
+                                std::to_string(segment));
+  const Transform& end = w.robots[robot].segmentEnd(segment);
+  return {end.p * w.scales.length_mm, Quat(end.R)};
+}
+
 Solution extractSolution(const System& system, const std::vector<Actuation>& q, const SolveOptions& options,
                          Workspace& ws, int shape_points) {
   Workspace::Impl& w = ws.impl();

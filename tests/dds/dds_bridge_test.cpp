@@ -249,10 +249,46 @@ TEST_F(DdsBridgeTest, TrackerErrorIsThePerturbationAndDropoutsStopOnlyTheErrors)
                    "--dropout-s",
                    std::to_string(dropout_from) + ":" + std::to_string(dropout_to)},
                   dir_ / "tracker.out", dir_ / "tracker.err");
+  // What RViz gets of it: the tracker's markers beside the shape's.
+  Process markers({CCR_CLI, "dds-echo", "--dds-domain", std::to_string(domain), "--topic", "markers",
+                   "--timeout-s", std::to_string(duration_s + 1.0)},
+                  dir_ / "markers.jsonl", dir_ / "markers.err");
   const Clock::time_point start = Clock::now();
   ASSERT_TRUE(peer.waitUntil([&] { return !tracker.running(); }, seconds(60)));
   peer.collectFor(milliseconds(700));
   ASSERT_GE(peer.errors.size(), 40u) << ccrd.log() << readFile(dir_ / "tracker.err");
+  ASSERT_TRUE(peer.waitUntil([&] { return !markers.running(); }, seconds(30)));
+  {
+    // Each tracker array: the measured position (a sphere), the error arrow
+    // from the model's sensor position to it, the error in words; the
+    // arrow's length is the error the text gives, which is the perturbation.
+    std::istringstream in(readFile(dir_ / "markers.jsonl"));
+    int arrays = 0;
+    for (std::string line; std::getline(in, line);) {
+      if (line.find(R"("ns":"default/tracker")") == std::string::npos) continue;
+      ++arrays;
+      const size_t text_at = line.find(R"("text":"aurora-1: )");
+      ASSERT_NE(text_at, std::string::npos) << line;
+      const double text_mm = std::strtod(line.c_str() + text_at + 19, nullptr);
+      EXPECT_NEAR(text_mm, perturb_mm, 0.15) << line;
+      const size_t arrow_at = line.find(R"("type":"ARROW")");
+      ASSERT_NE(arrow_at, std::string::npos) << line;
+      const size_t points_at = line.find(R"("points":[[)", arrow_at);
+      ASSERT_NE(points_at, std::string::npos) << line;
+      double p[6];
+      const char* c = line.c_str() + points_at + 11;
+      for (double& v : p) {
+        char* end = nullptr;
+        v = std::strtod(c, &end);
+        c = end;
+        while (*c == ',' || *c == '[' || *c == ']') ++c;
+      }
+      const double arrow_mm = 1e3 * std::sqrt((p[3] - p[0]) * (p[3] - p[0]) + (p[4] - p[1]) * (p[4] - p[1]) +
+                                              (p[5] - p[2]) * (p[5] - p[2]));
+      EXPECT_NEAR(arrow_mm, text_mm, 0.006) << line;
+    }
+    EXPECT_GE(arrays, 10) << readFile(dir_ / "markers.err");
+  }
   double sum_p = 0, sum_o = 0, max_dev_p = 0;
   for (const ErrorCopy& e : peer.errors) {
     sum_p += e.position_error_mm;

@@ -7,6 +7,10 @@
 // rmw_cyclonedds does. Domains 140-149 are this file's.
 #include <dds/ddsi/ddsi_serdata.h>
 
+#include <cstring>
+
+#include "ccr/case_io.hpp"
+#include "ccr_dds/dds_ros_scene.hpp"
 #include "dds_harness.hpp"
 
 namespace ccr::test {
@@ -176,6 +180,204 @@ TEST_F(Ros2WireTest, JointStateFromAForeignEncoderInPathAndTipPoseOutByteForByte
       runProgram(dir_, {"/usr/bin/node", kWireScript.string(), "check", "geometry_msgs/PoseStamped",
                         (dir_ / "tip.bin").string(), (dir_ / "tip.json").string()});
   EXPECT_EQ(check_tip.status, 0) << check_tip.err << check_tip.out;
+}
+
+/// The numbers of `"key":[a,b,...]` in a line of JSON.
+std::vector<double> jsonArray(const std::string& json, const std::string& key) {
+  std::vector<double> out;
+  const size_t at = json.find("\"" + key + "\":[");
+  if (at == std::string::npos) return out;
+  const char* c = json.c_str() + at + key.size() + 4;
+  while (*c && *c != ']') {
+    char* end = nullptr;
+    out.push_back(std::strtod(c, &end));
+    if (end == c) break;
+    c = *end == ',' ? end + 1 : end;
+  }
+  return out;
+}
+
+/// Waits until `reader` has matched a writer.
+bool waitForWriter(dds_entity_t reader, seconds timeout) {
+  const Clock::time_point until = Clock::now() + timeout * (sanitizerBuild() ? 4 : 1);
+  while (Clock::now() < until) {
+    dds_subscription_matched_status_t status{};
+    if (dds_get_subscription_matched_status(reader, &status) == DDS_RETCODE_OK && status.current_count > 0)
+      return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  return false;
+}
+
+/// The stamp (ns) of the first transform of a TFMessage's CDR bytes: after
+/// the encapsulation (4 bytes) and the sequence length (4), Time is int32
+/// sec, uint32 nanosec (little-endian, as CDR_LE says).
+int64_t firstStampNs(const std::vector<uint8_t>& bytes) {
+  if (bytes.size() < 16) return -1;
+  int32_t sec;
+  uint32_t nanosec;
+  std::memcpy(&sec, bytes.data() + 8, 4);
+  std::memcpy(&nanosec, bytes.data() + 12, 4);
+  return int64_t{sec} * 1'000'000'000 + nanosec;
+}
+
+TEST_F(Ros2WireTest, TfTreeAndMarkersDecodeForeignlyAndEveryTipComposesToTheLibrarysTip) {
+  std::string why;
+  if (!haveNode(&why)) {
+    if (std::getenv("CI") != nullptr) FAIL() << why;
+    GTEST_SKIP() << why;
+  }
+  const int domain = 141;
+  // The paper pair with outer diameters (one segment left without: drawn at
+  // the markers' default width), registered from a case file as "pair".
+  CaseSpec spec = defaultSystemCase();
+  const double diameters[2][3] = {{2.0, 1.8, 1.6}, {3.2, 3.0, 0.0}};
+  for (size_t r = 0; r < spec.robots.size(); ++r)
+    for (size_t j = 0; j < spec.robots[r].segments.size() && j < 3; ++j)
+      if (diameters[r][j] > 0) spec.robots[r].segments[j].outer_diameter_mm = diameters[r][j];
+  writeFile(dir_ / "pair.json", caseToJson(spec));
+  writeFile(dir_ / "ccrd.json", R"({"dds": {"frame_id": "lab", "stale_after_ms": 600000, "shape_points": 12,
+    "coalesce_us": 500000, "systems": [{"system": "pair", "case_file": ")" +
+                                    (dir_ / "pair.json").string() + R"("}]}})");
+  Ccrd ccrd(dir_, bridgeArgs(domain, dir_ / "ccrd.json"));
+  ASSERT_TRUE(ccrd.ok());
+
+  BridgePeer peer(domain);
+  const dds::Participant& participant = peer.participant();
+  const dds::Topic tf_topic(participant, tf2_msgs_msg_dds__TFMessage__desc, dds::kRosTfTopic);
+  const dds::Topic markers_topic(participant, visualization_msgs_msg_dds__MarkerArray__desc,
+                                 dds::rosMarkersTopic("pair"));
+  // As a tf2 listener and RViz's marker display ask.
+  const dds::Reader<tf2_msgs_msg_dds__TFMessage_> tf_reader(participant, tf_topic, dds::tfQos());
+  const dds::Reader<visualization_msgs_msg_dds__MarkerArray_> markers_reader(participant, markers_topic,
+                                                                             dds::ros2Qos());
+  ASSERT_TRUE(peer.waitForBridge()) << ccrd.log();
+  ASSERT_TRUE(waitForWriter(tf_reader.handle(), seconds(20)));
+  ASSERT_TRUE(waitForWriter(markers_reader.handle(), seconds(20)));
+
+  const System system = System::build(spec);
+  std::vector<Actuation> q = system.nominalActuation();
+  q[0].insertion_mm -= 7.5;
+  q[0].rotation_rad = 0.4;
+  q[0].curvature_per_mm = 0.004;
+  q[1].insertion_mm -= 3.0;
+  peer.write("operative", q[0], 1);
+  peer.write("supportive", q[1], 1);
+  ASSERT_TRUE(peer.waitUntil([&] { return !peer.shapes.empty(); }, std::chrono::seconds(20))) << ccrd.log();
+  const ShapeCopy shape = peer.shapes.front();
+  ASSERT_TRUE(shape.converged);
+  for (size_t r = 0; r < 2; ++r)
+    ASSERT_EQ(shape.inputs[r].q.insertion_mm, q[r].insertion_mm) << "one solve of both";
+
+  // The library's answer (cold, as the bridge's first solve).
+  Workspace ws(system);
+  ASSERT_TRUE(solve(system, q, spec.solver, ws).converged);
+  const Solution expected = extractSolution(system, q, spec.solver, ws, 12);
+
+  // The dynamic TF of that solve, stamped with its actuation's time.
+  std::vector<uint8_t> tf;
+  for (const Clock::time_point until = Clock::now() + seconds(10); Clock::now() < until;) {
+    std::vector<uint8_t> bytes = waitForBytes(tf_reader.handle(), seconds(5));
+    if (bytes.empty() || firstStampNs(bytes) == shape.actuation_ns) {
+      tf = std::move(bytes);
+      break;
+    }
+  }
+  ASSERT_FALSE(tf.empty()) << "no TFMessage stamped " << shape.actuation_ns;
+  writeFile(dir_ / "tf.bin", std::string(tf.begin(), tf.end()));
+
+  // /tf_static to a subscriber that joins now, long after it was written.
+  const dds::Participant late(domain);
+  const dds::Topic static_topic(late, tf2_msgs_msg_dds__TFMessage__desc, dds::kRosTfStaticTopic);
+  const dds::Reader<tf2_msgs_msg_dds__TFMessage_> static_reader(late, static_topic, dds::tfStaticQos());
+  const std::vector<uint8_t> tf_static = waitForBytes(static_reader.handle(), seconds(20));
+  ASSERT_FALSE(tf_static.empty()) << "the static frames did not reach a late joiner";
+  writeFile(dir_ / "tf_static.bin", std::string(tf_static.begin(), tf_static.end()));
+
+  // Foxglove decodes both, byte for byte; the tree's names as documented.
+  const int64_t sec = shape.actuation_ns / 1'000'000'000, nanosec = shape.actuation_ns % 1'000'000'000;
+  std::string static_expected, dynamic_expected;
+  for (size_t r = 0; r < system.robots().size(); ++r) {
+    const std::string name = "pair/" + system.robots()[r].name + "/";
+    const Robot& robot = system.robots()[r];
+    static_expected += std::string(r ? "," : "") + R"({"header":{"frame_id":"lab"},"child_frame_id":")" +
+                       name + R"(base","transform":{"translation":{"x":)" + num(robot.base.p.x() * 1e-3) +
+                       R"(,"y":)" + num(robot.base.p.y() * 1e-3) + R"(,"z":)" + num(robot.base.p.z() * 1e-3) +
+                       "}}}";
+    std::string parent = name + "base";
+    for (size_t k = 1; k <= robot.segments.size(); ++k) {
+      const std::string child = name + "s" + std::to_string(k);
+      dynamic_expected += std::string(dynamic_expected.empty() ? "" : ",") + R"({"header":{"stamp":{"sec":)" +
+                          std::to_string(sec) + R"(,"nanosec":)" + std::to_string(nanosec) +
+                          R"(},"frame_id":")" + parent + R"("},"child_frame_id":")" + child + "\"}";
+      parent = child;
+    }
+    dynamic_expected += R"(,{"header":{"frame_id":")" + parent + R"("},"child_frame_id":")" + name + "tip\"}";
+  }
+  writeFile(dir_ / "tf_static.json", "{\"transforms\":[" + static_expected + "]}");
+  writeFile(dir_ / "tf.json", "{\"transforms\":[" + dynamic_expected + "]}");
+  for (const char* which : {"tf_static", "tf"}) {
+    const ProgramRun check =
+        runProgram(dir_, {"/usr/bin/node", kWireScript.string(), "check", "tf2_msgs/TFMessage",
+                          (dir_ / (std::string(which) + ".bin")).string(),
+                          (dir_ / (std::string(which) + ".json")).string()});
+    EXPECT_EQ(check.status, 0) << which << ": " << check.err << check.out;
+  }
+
+  // Every robot's tip, and each segment end, composed through the tree
+  // (Foxglove's decoding, the script's quaternion algebra) = the library's.
+  for (size_t r = 0; r < system.robots().size(); ++r) {
+    const std::string name = "pair/" + system.robots()[r].name + "/";
+    const ProgramRun composed =
+        runProgram(dir_, {"/usr/bin/node", kWireScript.string(), "tf-compose", "lab", name + "tip",
+                          (dir_ / "tf_static.bin").string(), (dir_ / "tf.bin").string()});
+    ASSERT_EQ(composed.status, 0) << composed.err;
+    const std::vector<double> p = jsonArray(composed.out, "translation");
+    const std::vector<double> o = jsonArray(composed.out, "rotation_xyzw");
+    ASSERT_EQ(p.size(), 3u) << composed.out;
+    ASSERT_EQ(o.size(), 4u) << composed.out;
+    const PoseResult& tip = expected.robots[r].tip;
+    for (int i = 0; i < 3; ++i) EXPECT_NEAR(p[i] * 1e3, tip.position_mm[i], 1e-6) << name << "tip " << i;
+    const Quat got(o[3], o[0], o[1], o[2]);
+    EXPECT_LT(got.angularDistance(tip.orientation), 1e-9) << name << "tip";
+    EXPECT_NE(composed.out.find("\"hops\":" + std::to_string(system.robots()[r].segments.size() + 2)),
+              std::string::npos)
+        << composed.out;
+  }
+
+  // The markers: a DELETEALL first (this run's first array), then each
+  // segment a LINE_STRIP of its diameter, the tips, the coupling points.
+  const std::vector<uint8_t> markers = waitForBytes(markers_reader.handle(), seconds(10));
+  ASSERT_FALSE(markers.empty());
+  writeFile(dir_ / "markers.bin", std::string(markers.begin(), markers.end()));
+  std::string entries = R"({"ns":"pair/tube","action":3})";
+  int id = 0;
+  for (size_t r = 0; r < system.robots().size(); ++r)
+    for (size_t j = 0; j < system.robots()[r].segments.size(); ++j, ++id) {
+      const double d = diameters[r][j] > 0 ? diameters[r][j] : dds::MarkerBuffers::kDefaultDiameterMm;
+      entries += R"(,{"header":{"frame_id":"lab"},"ns":"pair/tube","id":)" + std::to_string(id) +
+                 R"(,"type":4,"action":0,"scale":{"x":)" + num(d * 1e-3) + "}}";
+    }
+  for (size_t r = 0; r < system.robots().size(); ++r) {
+    const Vec3& t = expected.robots[r].tip.position_mm;
+    entries += R"(,{"ns":"pair/tip","id":)" + std::to_string(r) + R"(,"type":2,"pose":{"position":{"x":)" +
+               num(t.x() * 1e-3) + R"(,"y":)" + num(t.y() * 1e-3) + R"(,"z":)" + num(t.z() * 1e-3) + "}}}";
+  }
+  for (size_t c = 0; c < system.couplings().size(); ++c)
+    entries += R"(,{"ns":"pair/coupling","id":)" + std::to_string(c) + R"(,"type":2})";
+  writeFile(dir_ / "markers.json", "{\"markers\":[" + entries + "]}");
+  const ProgramRun check_markers =
+      runProgram(dir_, {"/usr/bin/node", kWireScript.string(), "check", "visualization_msgs/MarkerArray",
+                        (dir_ / "markers.bin").string(), (dir_ / "markers.json").string()});
+  EXPECT_EQ(check_markers.status, 0) << check_markers.err << check_markers.out;
+
+  // ccr dds-echo decodes the ROS topics too (a late joiner of /tf_static as well).
+  const ProgramRun echo_static =
+      runProgram(dir_, {CCR_CLI, "dds-echo", "--dds-domain", std::to_string(domain), "--topic", "tf_static",
+                        "--count", "1", "--timeout-s", "20"});
+  EXPECT_EQ(echo_static.status, 0) << echo_static.err;
+  EXPECT_NE(echo_static.out.find(R"("child_frame_id":"pair/supportive/base")"), std::string::npos)
+      << echo_static.out;
 }
 
 }  // namespace

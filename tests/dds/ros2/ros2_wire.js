@@ -10,6 +10,11 @@
 //       numbers within 1e-12), and checks that encoding the decoded message
 //       gives IN.bin byte for byte (Cyclone may pad the end to 4 bytes).
 //       Exit 0 when all holds; else 1 with the first difference on stderr.
+//   node ros2_wire.js tf-compose FIXED CHILD IN.bin...
+//       decodes each IN.bin as a tf2_msgs/TFMessage (the static and the
+//       dynamic ones), and composes CHILD's transform in FIXED through the
+//       tree they make (each frame's parent is the header's frame_id);
+//       prints {"translation":[x,y,z],"rotation_xyzw":[x,y,z,w],"hops":n}.
 "use strict";
 const fs = require("fs");
 const { MessageReader, MessageWriter } = require("@foxglove/rosmsg2-serialization");
@@ -56,8 +61,44 @@ function compare(expected, actual, path) {
   }
 }
 
+// Quaternions as [x, y, z, w]: Hamilton product and rotation of a vector.
+function qmul(a, b) {
+  const [ax, ay, az, aw] = a, [bx, by, bz, bw] = b;
+  return [aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+          aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz];
+}
+function qrot(q, v) {
+  const p = qmul(qmul(q, [v[0], v[1], v[2], 0]), [-q[0], -q[1], -q[2], q[3]]);
+  return [p[0], p[1], p[2]];
+}
+
+function tfCompose(fixed, child, files) {
+  const reader = new MessageReader(definitions("tf2_msgs/TFMessage"));
+  const parent = new Map();
+  for (const file of files) {
+    const bytes = new Uint8Array(fs.readFileSync(file));
+    for (const t of reader.readMessage(bytes).transforms) {
+      const tr = t.transform.translation, r = t.transform.rotation;
+      parent.set(t.child_frame_id, { frame: t.header.frame_id, p: [tr.x, tr.y, tr.z], q: [r.x, r.y, r.z, r.w] });
+    }
+  }
+  // T_fixed_child = T_fixed_a * T_a_b * ... * T_z_child, built from the child up.
+  let p = [0, 0, 0], q = [0, 0, 0, 1], frame = child, hops = 0;
+  while (frame !== fixed) {
+    const link = parent.get(frame);
+    if (!link) throw new Error(`no transform to ${frame} (the tree from ${child} does not reach ${fixed})`);
+    if (++hops > 1000) throw new Error(`a cycle above ${child}`);
+    const moved = qrot(link.q, p);
+    p = [moved[0] + link.p[0], moved[1] + link.p[1], moved[2] + link.p[2]];
+    q = qmul(link.q, q);
+    frame = link.frame;
+  }
+  process.stdout.write(JSON.stringify({ translation: p, rotation_xyzw: q, hops }) + "\n");
+}
+
 function main() {
   const [mode, type, input, other] = process.argv.slice(2);
+  if (mode === "tf-compose") return tfCompose(type, input, process.argv.slice(5));
   const defs = definitions(type);
   if (mode === "encode") {
     const message = JSON.parse(fs.readFileSync(input, "utf8"));
