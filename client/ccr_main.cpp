@@ -67,7 +67,11 @@ constexpr CommandUsage kCommands[] = {
      "      print the DDS bridge's solved shapes (the result format plus \"sequence\",\n"
      "      timestamps and inputs), model errors or bridge states, one JSON object per\n"
      "      line; exit 4 if fewer than K came within T s (default 10); --brief: shapes as\n"
-     "      their sequence, timestamps and convergence only (latency measurements)\n",
+     "      their sequence, timestamps and convergence only (latency measurements)\n"
+     "  dds-echo --dds-domain N --topic tf|tf_static|markers|tip_pose|path [--system S]\n"
+     "           [--robot R] [--count K] [--timeout-s T]\n"
+     "      print the bridge's ROS 2 topics decoded (m, quaternions x y z w): TF, markers,\n"
+     "      the first robot's tip pose, robot R's Path; S default \"default\"\n",
      "exit status: 0 K messages received, 4 fewer within T s, 2 bad usage, 1 internal error\n"},
     {"record",
      "  record --out REC.jsonl [--case CASE.json] [--dds-domain N] [--robot-ids a,b]\n"

@@ -128,6 +128,8 @@ add_library(ccrd_core STATIC
   rpc/service_calibrate.cpp
   dds/dds_bridge.cpp
   dds/dds_igtl.cpp
+  dds/dds_ros_publisher.cpp
+  dds/dds_igtl_out.cpp
   web/web_live.cpp
   web/web_protocol.cpp
   web/web_server.cpp
