@@ -20,7 +20,7 @@ option(CCR_BUILD_BENCHMARKS "With the tests, also build the benchmarks and the p
 # The lane sweeps of the Jacobian (src/rod/rod_lanes.hpp) are written for
 # the vector units, in blocks of the vector width the compiler targets
 # (rod.hpp's kVectorDoubles): on AVX-512 cores eight lanes cost 1.3-2.5 single
-# sweeps with -march=native and 4.8 without; on an AVX2 host (2026-12-17)
+# sweeps with -march=native and several times more without; on an AVX2 host
 # about 4. ccr is built where it runs (deploy/run.sh); turn this off to build
 # a binary for other machines.
 option(CCR_NATIVE_ARCH "Compile for the build machine's instruction set (-march=native)" ON)
@@ -30,8 +30,8 @@ if(CCR_NATIVE_ARCH)
   add_compile_options(-march=native)
   # Eigen's own AVX-512 kernels make GCC 12 warn inside avx512fintrin.h
   # (false positives: masked partial loads of 6-vectors, GCC bug 105593) and
-  # gain nothing measurable on ccr's 3x3 and 6x6 algebra (cold solve 328 vs
-  # 332 us); the compiler still vectorises the lane loops. One definition for
+  # gain nothing measurable on ccr's 3x3 and 6x6 algebra (the cold solve's
+  # time is the same); the compiler still vectorises the lane loops. One definition for
   # every target, so that Eigen types have one layout everywhere.
   add_compile_definitions(EIGEN_DONT_VECTORIZE)
 endif()
@@ -55,7 +55,7 @@ find_package(Threads REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(Protobuf REQUIRED)
 
-# --- protobuf schema: the case format is the solve request (contract.md) ---
+# --- protobuf schema: the case format is the solve request (docs/case-format.md) ---
 set(CCR_PROTO_DIR ${CMAKE_CURRENT_SOURCE_DIR}/proto)
 set(CCR_PROTO_FILES ${CCR_PROTO_DIR}/ccr/v1/ccr.proto)
 set(CCR_GEN_DIR ${CMAKE_CURRENT_BINARY_DIR}/gen)

@@ -60,7 +60,7 @@ else()
   message(STATUS "grpc_python_plugin not found (protobuf-compiler-grpc): no Python stubs")
 endif()
 
-# --- DDS tools (issue 15): `ccr dds-echo`, the simulated driver and tracker.
+# --- DDS tools (docs/live.md): `ccr dds-echo`, the simulated driver and tracker.
 # The simulators start from ccrd's built-in default system (compiled in).
 target_sources(ccr PRIVATE dds_echo.cpp)
 target_link_libraries(ccr PRIVATE ccr_dds)

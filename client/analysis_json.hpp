@@ -1,5 +1,5 @@
 // The JSON documents of the analysis commands (jacobian, ik, workspace,
-// dexterity; shared/docs/contract.md), written in one place for both front
+// dexterity; docs/case-format.md), written in one place for both front
 // ends: ccr_main.cpp fills the views below from the library's results,
 // remote.cpp from the server's replies, and the same bytes come out.
 #pragma once

@@ -1,4 +1,4 @@
-// ccr: the command line of the CCR model (shared/docs/contract.md).
+// ccr: the command line of the CCR model (docs/cli.md).
 //
 //   ccr solve CASE.json [--shape-points N] [--pretty]
 //   ccr bench CASE.json [--repeats N]

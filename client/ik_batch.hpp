@@ -1,6 +1,6 @@
 // IK along a list of targets (a planned tip trajectory, a grid of points to
-// reach) on ccrd, split across the replicas of the client's channel (issue 18
-// item 7). The targets are cut into contiguous blocks, the blocks run at
+// reach) on ccrd, split across the replicas of the client's channel
+// (docs/replicas.md). The targets are cut into contiguous blocks, the blocks run at
 // once, each on its own chain of calls, dealt out over the replicas of a
 // target that lists them (Client::replicaClients), else spread by the
 // channel's balancing. Within a block

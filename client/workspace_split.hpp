@@ -1,5 +1,5 @@
-// A Workspace call split across the replicas of the client's channel (issue
-// 18 item 7): the sampling is cut into contiguous parts (WorkspaceRequest's
+// A Workspace call split across the replicas of the client's channel
+// (docs/replicas.md): the sampling is cut into contiguous parts (WorkspaceRequest's
 // first_sample / sample_count), the parts run at once, dealt out over the
 // replicas of a target that lists them (Client::replicaClients), else spread
 // by the channel's balancing, and their results are merged in sampling order. Every sample is the cold solve

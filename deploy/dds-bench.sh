@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The DDS bridge's benchmark (README "DDS bridge" figures), by hand, not in
+# The DDS bridge's benchmark (docs/performance.md's DDS rows), by hand, not in
 # ctest: ccrd --dds on loopback, N simulated drivers at RATE_HZ for
 # DURATION_S, one subscriber (ccr dds-echo --brief) on every shape. Per
 # system: shapes received, latency from the driver's write (the newest source

@@ -55,7 +55,7 @@ set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CCR_DEFAULT_SYS
 file(READ ${CCR_DEFAULT_SYSTEM_JSON} CCR_DEFAULT_SYSTEM_TEXT)
 configure_file(config/default_system.cpp.in ${CCR_GEN_DIR}/ccrd/default_system.cpp @ONLY)
 
-# --- the web view (issue 17, ccrd --http): client/web/ and three.js as
+# --- the web view (docs/live.md, ccrd --http): client/web/ and three.js as
 # --- client/web/package-lock.json pins it (deploy/install-deps.sh runs npm ci
 # --- there), compiled into ccrd as .incbin data: nothing is fetched at run time
 # --- and the installed ccrd alone serves its page (web_assets.hpp says why) ---

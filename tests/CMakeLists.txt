@@ -87,22 +87,22 @@ if(CCR_BUILD_BENCHMARKS)
     target_compile_definitions(ccr_benchmarks PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
   endif()
 
-  # The equilibrium study behind the README's "Which equilibrium" section: run by
+  # The equilibrium study behind docs/model.md's assembly path: run by
   # hand for the long runs; short runs below are tests.
   add_executable(ccr_path_study ${CMAKE_CURRENT_SOURCE_DIR}/study/path_study.cpp)
   target_link_libraries(ccr_path_study PRIVATE ccr_test_reference ccr_io ccr_model)
   target_include_directories(ccr_path_study PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_compile_definitions(ccr_path_study PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
-  # Its short run (issue 19): fails if ccr fails where the independent
+  # Its short run: fails if ccr fails where the independent
   # reference converges, or ends elsewhere unflagged. About 3 s.
   add_test(NAME PathStudy.RevoluteShortRun COMMAND ccr_path_study --kind revolute --draws 30 --seed 7)
   add_test(NAME PathStudy.ThreeRobotsShortRun COMMAND ccr_path_study --kind three-robots --draws 8 --seed 7)
   add_test(NAME PathStudy.ComanipulationShortRun COMMAND ccr_path_study --kind comanipulation --draws 8 --seed 7)
-  # Workspace sampling's cost and answers (issue 19, item 5): run by hand.
+  # Workspace sampling's cost and answers: run by hand.
   add_executable(ccr_workspace_study ${CMAKE_CURRENT_SOURCE_DIR}/study/workspace_study.cpp)
   target_link_libraries(ccr_workspace_study PRIVATE ccr_io ccr_model)
   target_compile_definitions(ccr_workspace_study PRIVATE CCR_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data")
-  # IK time and reproducibility over the study's draws (issue 19, item 3): by hand.
+  # IK time and reproducibility over the study's draws: by hand.
   add_executable(ccr_ik_study ${CMAKE_CURRENT_SOURCE_DIR}/study/ik_study.cpp)
   target_link_libraries(ccr_ik_study PRIVATE ccr_io ccr_model)
   target_include_directories(ccr_ik_study PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
@@ -119,6 +119,10 @@ add_test(NAME Docs.RunnableCommandsRunAsWritten
          COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/docs/run_doc_commands.py --source ${PROJECT_SOURCE_DIR}
                  --build ${PROJECT_BINARY_DIR} --work ${CMAKE_CURRENT_BINARY_DIR}/doc-commands)
 set_tests_properties(Docs.RunnableCommandsRunAsWritten PROPERTIES LABELS no_sanitizer TIMEOUT 900 SKIP_RETURN_CODE 77)
+# No issue numbers or dates in the guide and the sources: a clone has no
+# issue tracker, and what changed when belongs in CHANGELOG.md.
+add_test(NAME Docs.NoIssueNumbersOrDates
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/docs/check_no_history.py ${PROJECT_SOURCE_DIR})
 
 # Deployment: the installed tree used by a separate project (find_package(ccr)
 # and pkg-config), and the systemd unit. The install test builds another project
@@ -185,7 +189,7 @@ if(CCR_DDS_TEST_SOURCES)
                        LABELS dds)
 endif()
 
-# The web view (tests/web/, issue 17): a real ccrd --http on 127.0.0.1 (and
+# The web view (tests/web/): a real ccrd --http on 127.0.0.1 (and
 # --dds on the loopback-pinned Cyclone, the real ccr-sim-driver streaming);
 # the test is the page (Beast HTTP/WebSocket clients, a socket that stops
 # reading), ccr::Client for gRPC and a DDS peer. Each test its own DDS domain

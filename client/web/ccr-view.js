@@ -1,4 +1,4 @@
-// ccrd's web view (issue 17): the live shapes of the DDS bridge, the tracker
+// ccrd's web view (docs/live.md): the live shapes of the DDS bridge, the tracker
 // against the model, slider solves and a workspace, drawn with three.js.
 // Everything comes from the ccrd that served this page, over its WebSocket
 // /ws (server/web/web_protocol.hpp lists the messages). window.ccrScene holds what

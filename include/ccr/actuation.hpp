@@ -3,7 +3,7 @@
 // "ROBOT.insertion_mm", "ROBOT.rotation_rad", "ROBOT.curvature_per_mm" as the
 // Jacobian's columns are (jacobian.hpp). Inverse kinematics, workspace and
 // dexterity sampling choose subsets of them and keep them inside
-// System::robots()[i].limits (contract.md `actuation_limits`).
+// System::robots()[i].limits (docs/case-format.md, `ActuationLimits`).
 #pragma once
 
 #include <string>

@@ -1,4 +1,4 @@
-// The case: a CCR problem as the user states it (contract.md), in physical
+// The case: a CCR problem as the user states it (docs/case-format.md), in physical
 // units, before any validation or precomputation. ccr::System is built from
 // it; the JSON/protobuf layer (case_io.hpp) reads and writes it.
 #pragma once
@@ -69,7 +69,7 @@ struct PointSpec {
   bool isObject() const { return !object.empty(); }
 };
 
-/// How a coupling joins point b to point a (contract.md): kWeld fixes all
+/// How a coupling joins point b to point a (docs/model.md): kWeld fixes all
 /// six relative degrees of freedom; kAxialRevolute leaves the rotation about
 /// the shared axis free (no axial moment); kSpherical fixes the position of
 /// b's point and leaves every rotation free (no moment at all: the pivot is

@@ -1,4 +1,4 @@
-// The case file and the result document (contract.md): JSON in the protobuf
+// The case file and the result document (docs/case-format.md): JSON in the protobuf
 // JSON mapping of ccr.v1.Case / ccr.v1.SolveResult (proto/ccr/v1/ccr.proto),
 // converted to and from the model's CaseSpec / Solution.
 //

@@ -1,4 +1,4 @@
-// The paper's catheter (model.md Sec. 5, Table I: SteeroCath-T ablation
+// The paper's catheter (the paper's Table I: SteeroCath-T ablation
 // catheter), as case building blocks: for tests, reports and examples that
 // assemble CCRs in code rather than from a case file.
 #pragma once

@@ -1,4 +1,4 @@
-// Inverse kinematics of a robot's tip (analysis issue, contract.md `ccr ik`):
+// Inverse kinematics of a robot's tip (docs/cli.md, `ccr ik`):
 // the actuation, inside its limits, that puts the tip on a target position
 // and optionally a target orientation.
 //
@@ -8,7 +8,7 @@
 // function theorem) intersected with an infinity-norm trust region, so the
 // limits hold at every iterate. Every trial actuation is a warm solve from
 // the last accepted equilibrium (its SolverState), so the chain stays on the
-// branch it started on (model.md Sec. 9); a trial whose warm solve does not
+// branch it started on (docs/model.md); a trial whose warm solve does not
 // converge is never accepted: the trust region shrinks and the step is
 // retried. Between exact Jacobians, accepted steps update the Jacobian by
 // Broyden's rank-one formula; an exact one is taken again as soon as a step
@@ -86,23 +86,23 @@ struct IkOptions {
   /// Accept an answer only if a cold solve at its actuation (what `ccr
   /// solve` and the Solve RPC answer there) puts the tip on the target: a
   /// run follows its start's branch by warm solves, and the cold answer at
-  /// its end may lie on another (issue 19: 5 of 29 converged answers on the
-  /// path study's first 40 revolute draws, 15% short / 30% low starts, were
-  /// 23-191 mm off). Otherwise the search goes on from that cold
-  /// equilibrium, and failing that returns the closest confirmed point
-  /// (kNotReproducible). The answer's tip, errors and state are the cold
-  /// solve's. Costs one cold solve per answer. false: the answer of the
-  /// branch followed, as before.
+  /// its end may lie on another, tens of millimetres away, while a planner
+  /// asking one question twice must get one answer, the one `ccr solve`
+  /// confirms. Otherwise the search goes on from that cold equilibrium, and
+  /// failing that returns the closest confirmed point (kNotReproducible).
+  /// The answer's tip, errors and state are the cold solve's. Costs one
+  /// cold solve per answer. false: the answer of the branch followed, which
+  /// a cold solve there may not give.
   bool verify_cold = true;
   /// With verify_cold, when no run found a reproducible answer: one more run
   /// from the start's cold equilibrium in which up to this many trials whose
   /// warm solve fails (the branch ends at a fold on the way) are solved cold
   /// along the documented path instead, and the run goes on from there when
   /// that equilibrium is nearer the target: where the robot would snap to,
-  /// and what a cold solve gives at that actuation. On the IK study's far
-  /// starts the start's branch often cannot reach the target at all (40
-  /// revolute draws: 11 UNREACHABLE, 100-200 mm off, with 0; 33 of 40 reach
-  /// it with 4). 0: no such run.
+  /// and what a cold solve gives at that actuation. From a far start the
+  /// start's branch often cannot reach the target at all (its branch and
+  /// the target's lie 100-200 mm apart on the IK study's revolute draws);
+  /// a few jumps reach most of them. 0: no such run.
   int branch_jumps = 4;
   /// Empty when valid, else "field: reason".
   std::string validate() const;

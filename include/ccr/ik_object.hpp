@@ -1,4 +1,4 @@
-// Inverse kinematics of a parallel robot (issue 16 item 5): the actuation
+// Inverse kinematics of a parallel robot: the actuation
 // that puts an object's pose on a target, e.g. the insertions of a
 // Stewart-Gough platform's legs for a platform pose (the peer's IK problem).
 //

@@ -72,7 +72,7 @@ struct SolveOptions {
   /// Given: plain LM from this guess at full load and closed gaps, no
   /// continuation (the paper's Algorithm 2). One entry per coupling.
   std::vector<InitialWrench> initial_wrench;
-  /// Continuation along the assembly path (model.md Sec. 9) for cold solves.
+  /// Continuation along the assembly path (docs/model.md) for cold solves.
   int max_continuation_steps = 200;
   double initial_path_step = 0.25;
   double min_path_step = 1.0 / 4096.0;
@@ -85,14 +85,14 @@ struct SolveOptions {
   /// path on its branch. Measured against a path of 512 equal steps on 3000
   /// random actuations of the paper pair: 1e-3 ends on another equilibrium
   /// 9 times (3 unflagged), 1e-4 twice (1 unflagged); on the paper case 1e-3
-  /// would save a path step (cold 53 us instead of 63), not worth it.
+  /// would save one path step, not worth an answer on another branch.
   double path_tolerance = 1e-4;
   /// The assembly path is followed with steps this many times max_step_mm
   /// and only its end point is solved on the full grid: the path only has to
   /// stay on the branch, and a coarser grid's equilibria lie within its
   /// discretisation error of the fine ones (~0.05 mm at 4x on the public
-  /// revolute case, whose full-grid error is 2e-4 mm). Measured on the paper
-  /// case: cold 146 us at 1, 104 at 2, 84 at 4, 79 at 6. 1 follows the path
+  /// revolute case, whose full-grid error is 2e-4 mm). 4: the cold solve's
+  /// time falls steeply up to it and little beyond. 1 follows the path
   /// on the full grid. Not used by the Euler preset.
   double path_step_coarsening = 4.0;
   /// Where the documented assembly path fails, a cold solve tries the other
@@ -126,7 +126,7 @@ enum class Termination {
 
 const char* terminationName(Termination t);
 
-/// How a cold solve reached its equilibrium at t = 1 (model.md Sec. 9). The
+/// How a cold solve reached its equilibrium at t = 1 (docs/model.md). The
 /// regular path is tried first and is all a solve costs when it succeeds;
 /// the others run only when it fails, in this order, and each answer they
 /// give is flagged branch_ambiguous: which equilibrium it is depends on a

@@ -14,7 +14,7 @@
 
 namespace ccr {
 
-/// The paper's case study (model.md Sec. 5; tests/data/paper-supportive.json):
+/// The paper's case study (tests/data/paper-supportive.json):
 /// two SteeroCath-T catheters 40 mm apart, the supportive tip welded to the
 /// end of the operative's proximal shaft.
 CaseSpec paperCase();

@@ -1,6 +1,6 @@
 // The coupled kineto-static solve: Levenberg-Marquardt on the coupling
 // unknowns (paper Algorithm 2), reached from the free robots along the
-// assembly path of model.md Sec. 9 for a cold solve, or plainly from a warm
+// assembly path of docs/model.md for a cold solve, or plainly from a warm
 // state / a given initial wrench.
 //
 //   ccr::System system = ccr::System::build(spec);   // immutable, shareable

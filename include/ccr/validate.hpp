@@ -1,6 +1,6 @@
 // Semantic checks of a case: everything System::build relies on, so that the
 // model never sees an inconsistent description. The path of a FieldError
-// names the field as the case document spells it (contract.md), e.g.
+// names the field as the case document spells it (docs/case-format.md), e.g.
 // "robots[1].actuation.insertion_mm" or "couplings[0].b.robot".
 #pragma once
 

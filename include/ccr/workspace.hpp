@@ -1,11 +1,11 @@
-// Workspace and dexterity (paper Sec. IV-B, Figs. 4-5; contract.md
+// Workspace and dexterity (paper Sec. IV-B, Figs. 4-5; docs/cli.md
 // `ccr workspace`).
 //
 // Workspace: the tip positions over a structured grid of the actuation inside
 // its limits, walked as a serpentine (boustrophedon) path. Which equilibrium
 // a sample gives is WorkspaceOptions::answer:
 //
-// - kCold (the default, issue 19): every sample is the cold solve at its
+// - kCold (the default): every sample is the cold solve at its
 //   actuation, the very call `ccr solve` and the Solve RPC make there, so a
 //   sample's tip is the one they give (to the last bit: a cold solve does
 //   not depend on what the workspace solved before), whatever the sampling
@@ -19,7 +19,7 @@
 //   check short of the cold solve tells.
 //
 // - kFollowPath: continuation along the sampling path, which keeps the
-//   closed chain on the branch of the first sample (model.md Sec. 9): the
+//   closed chain on the branch of the first sample (docs/model.md): the
 //   equilibria a robot moved along that path passes, not the cold ones. The
 //   warm solve starts at a prediction of the sample's unknowns from its
 //   neighbours: when every grid point is sampled, the previous row's state

@@ -1,4 +1,4 @@
-// The DDS bridge of ccrd (issue 15): robot drivers publish ActuatorState (or
+// The DDS bridge of ccrd (docs/live.md): robot drivers publish ActuatorState (or
 // ROS 2 JointState), trackers TrackerPose; the bridge solves each system as
 // its actuation arrives, warm from its previous live solution, and
 // publishes SolvedShape, ModelError (model tip vs tracker), BridgeStatus and
@@ -21,7 +21,7 @@ struct ccr_BridgeStatus;
 
 namespace ccr::server {
 
-/// Sees what the bridge publishes (issue 17: ccrd's web view), in process.
+/// Sees what the bridge publishes (ccrd's web view), in process.
 /// Called on the bridge's own threads right after each write, so an
 /// implementation must return at once: copy what it needs and never wait
 /// for anything slow (a network, a client). The samples are valid only

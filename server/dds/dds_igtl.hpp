@@ -1,4 +1,4 @@
-// Trackers over OpenIGTLink (issue 15, item 5): many labs run PlusServer
+// Trackers over OpenIGTLink (docs/live.md): many labs run PlusServer
 // beside the tracker, streaming TRANSFORM messages. IgtlTrackerClient
 // connects to such a server (Debian's libopenigtlink-dev 1.11), hands every
 // TRANSFORM to a sink as a tracker pose, and reconnects when the server goes

@@ -137,7 +137,7 @@ const char* solveModeName(SolveMode mode) {
 
 std::string Engine::bucketOf(const SystemEntry& entry, SolveMode mode) {
   // The history bucket keeps the system's own hash (what cache files written
-  // before issue 19 hold); cold answers live under a suffix.
+  // by earlier versions hold); cold answers live under a suffix.
   return mode == SolveMode::kFollowHistory ? entry.hash : entry.hash + "/cold";
 }
 
@@ -172,8 +172,8 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
     // assembly path's, still let 3 of 150 answers land 86-125 mm from the
     // cold ones). So the cold solve answers, and the cache saves its cost
     // for a question asked again.
-    // The exact lookup scans one shard, where nearest() scanned every entry
-    // (30% of ccrd's time under the warm-trajectory load).
+    // The exact lookup scans one shard, not every entry as nearest() does:
+    // a lookup per call must stay small beside the solve it saves.
     // Under kSkip the lookup counts only if it answers (else the pool's
     // solve looks again and counts).
     seed =

@@ -48,14 +48,14 @@ Problem resolveProblem(const v1::Case& request, SystemRegistry& registry, const 
 /// What a warm start from the cache may change about an answer.
 enum class SolveMode {
   /// Solve, Jacobian, IK: the answer is the cold solve's equilibrium
-  /// whatever the cache holds (issue 19): the cold solve answers, unless the
+  /// whatever the cache holds (a planner asking twice gets one answer): the cold solve answers, unless the
   /// cache holds the cold answer of this very actuation (of a REGULAR,
   /// unflagged path), which then seeds it: a warm start from it converges
   /// where it starts. Such entries live in a bucket of their own (bucketOf).
   kColdEquivalent,
   /// SolveStream: follow the stream's own history, as a live robot does:
   /// any converged cached neighbour seeds the solve, warm answers are
-  /// cached and seed the next (the cache's behaviour before issue 19).
+  /// cached and seed the next (a moving robot follows its branch).
   kFollowHistory,
 };
 

@@ -187,7 +187,7 @@ grpc::ServerUnaryReactor* ModelServiceImpl::InverseKinematics(grpc::CallbackServ
         options.cancel = cancel;
         options.deadline = deadline;
         ccr::Workspace& ws = Engine::workspaceFor(*p.system);
-        // The start as a cold solve gives it (issue 19): only the cached cold
+        // The start as a cold solve gives it (one answer per question): only the cached cold
         // answer at this very actuation seeds it.
         const auto seed = engine_.coldSeedFor(*p.system, p.q);
         IkSummary s;

@@ -25,9 +25,9 @@ using Clock = std::chrono::steady_clock;
 /// deadline passes, its gRPC cancels the call, and that cancel can reach us
 /// a little before our copy of the deadline (its grpc-timeout counted from
 /// the request's arrival, rounded up in the header, moved between clocks);
-/// a solver that polls right then saw a "cancel" that is the deadline. One of
-/// three stops in ServerTest.AnExpiredDeadlineStopsTheSolveOnTheServer was
-/// counted CANCELLED so in a CI run (50 ms deadlines on loopback).
+/// a solver that polls right then sees a "cancel" that is the deadline. The
+/// margin is far above that rounding and far below any deadline a client
+/// sets (tens of ms and up), so an expired deadline is counted as one.
 constexpr Clock::duration kDeadlineSkew = std::chrono::milliseconds(2);
 
 /// A solve the library stopped: the deadline passed or the client went.

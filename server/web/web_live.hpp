@@ -1,4 +1,4 @@
-// The web view's copy of what the DDS bridge publishes (issue 17). The
+// The web view's copy of what the DDS bridge publishes (docs/live.md). The
 // bridge calls it on its own threads (BridgeListener): each call copies the
 // sample's numbers into a fresh record and swaps it in under a mutex held
 // only for that swap, so the bridge's worker never waits for the web side.

@@ -1,4 +1,4 @@
-// The JSON messages of ccrd's web view (issue 17) over its WebSocket, /ws.
+// The JSON messages of ccrd's web view (docs/live.md) over its WebSocket, /ws.
 // Server to page: "hello" (the systems, their limits and geometry), "live"
 // (the DDS bridge's newest shapes, tracker poses, model errors and states,
 // at most WebOptions::live_rate_hz, 30 Hz), "solution" (the answer to a slider's "solve"),

@@ -537,7 +537,7 @@ std::string takeHttpFlag(int* argc, char** argv) {
 
 std::string httpHelpText() {
   return "\n"
-         "web view (issue 17; README \"Browser view\")\n"
+         "web view (docs/live.md)\n"
          "  --http [IP:]PORT              serve the 3-D view at http://IP:PORT/ (default off; PORT alone\n"
          "                                means 127.0.0.1:PORT, port 0 picks one; it has no login, so\n"
          "                                keep it on loopback): live shapes from --dds, slider solves\n";

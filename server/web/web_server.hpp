@@ -1,4 +1,4 @@
-// ccrd's web view (issue 17, `--http 127.0.0.1:PORT`): one HTTP/1.1 server
+// ccrd's web view (docs/live.md, `--http 127.0.0.1:PORT`): one HTTP/1.1 server
 // (Boost.Beast on Boost.Asio) serving the page and its assets, compiled into
 // ccrd (web_assets.hpp), and a WebSocket at /ws per page:
 //  - live: the DDS bridge's newest shapes, tracker poses, model errors and

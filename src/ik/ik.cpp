@@ -568,8 +568,8 @@ bool warmSeedRestarts(const IkProblem& P, const std::vector<Actuation>& q0, cons
 /// documented_only: only the documented path (SolveOptions::cold_fallbacks),
 /// for a point that is not an answer: where it converges it is the cold
 /// answer; where it fails the point stays unconfirmed (an infinite error)
-/// instead of costing the fallbacks (55 ms at the end of revolute draw 1's
-/// run, where no strategy finds an equilibrium).
+/// instead of costing the fallbacks (tens of milliseconds where no strategy
+/// finds an equilibrium, for a point that only has to be ruled out).
 bool coldAnswer(const IkProblem& P, Workspace& ws, IkSummary& s, bool documented_only = false) {
   const SolveSummary cold = solve(P.system, s.actuation, documented_only ? P.documented_only : P.options, ws);
   ++s.solves;
@@ -585,7 +585,7 @@ bool coldAnswer(const IkProblem& P, Workspace& ws, IkSummary& s, bool documented
   return P.reached(s.tip);
 }
 
-/// Issue 19: an IK answer counts only if a cold solve at its actuation puts
+/// An IK answer counts only if a cold solve at its actuation puts
 /// the tip on the target. A run follows the branch of its start by warm
 /// solves; where the cold answer at the end lies on another branch, the
 /// search goes on from that cold equilibrium (a run warm from it moves along
@@ -726,8 +726,8 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
   // started (no step along the cold branch gets closer) has `cold` as its
   // cold answer: a cold solve depends on the actuation alone, so it is not
   // solved again, and a further run from there would repeat this one
-  // (kStuck). On revolute draw 14 of the IK study four such runs each
-  // repeated a 35-50 ms cold solve through the fallbacks at one actuation.
+  // (kStuck). Where that cold solve needed the fallbacks, each repeat would
+  // cost tens of milliseconds for nothing (tests/unit/ik_cold_reuse_test.cpp).
   auto runThenCheckCold = [&](const IkSummary& cold, IkSummary& run, int branch_jumps) {
     localIk(P, cold.actuation, &cold.state, P.ik.max_iterations, ws, run, nullptr, branch_jumps);
     addWork(counts, run);
@@ -759,9 +759,9 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
   // Then a run from the start's cold equilibrium that may jump where its
   // branch ends (localIk's branch_jumps): on the IK study's far starts the
   // start's branch often cannot reach a target that the cold solve at another
-  // actuation puts the tip on (revolute draws 0-39: 11 UNREACHABLE before,
-  // 100-200 mm off; the branches of the start and of the target's actuation
-  // lie 100-200 mm apart there). Only after the plain runs failed, so that
+  // actuation puts the tip on (on the IK study's revolute draws the branches
+  // of the start and of the target's actuation often lie 100-200 mm apart).
+  // Only after the plain runs failed, so that
   // their answers stay as they were.
   if (!best.converged && !cancelled && have_start && P.ik.branch_jumps > 0) {
     IkSummary run;
@@ -769,8 +769,8 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
   }
   // The seeds: the caller's, or (IkOptions::seed_samples_on_failure) a grid
   // over the free inputs built only now, when the runs above found nothing:
-  // it costs hundreds of solves (about 3 s on the revolute draws of the IK
-  // study, where the chain or the jumping run answers in 3-10 ms).
+  // it costs hundreds of solves, hundreds of times what the chain or the
+  // jumping run costs when they answer.
   const std::vector<IkSeed>* seeds = P.ik.seeds;
   if (!best.converged && !cancelled && !seeds && P.ik.seed_samples_on_failure > 0 && P.ik.max_restarts > 0 &&
       !P.free.empty()) {

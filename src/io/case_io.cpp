@@ -1,4 +1,4 @@
-// JSON <-> ccr.v1 messages <-> CaseSpec / Solution (contract.md).
+// JSON <-> ccr.v1 messages <-> CaseSpec / Solution (docs/case-format.md).
 //
 // Parsing is protobuf's (JsonStringToMessage, unknown fields rejected); this
 // file adds what it lacks. Before it, scanJson (json_scan.hpp) reads the

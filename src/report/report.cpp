@@ -254,7 +254,7 @@ ReportResult writeReport(const CaseSpec& input, const std::string& out_dir, cons
       }
       t << "\n";
     }
-    t << "\nCold solve along the assembly path (no initial guess, model.md Sec. 9): " << cold.iterations
+    t << "\nCold solve along the assembly path (no initial guess, docs/model.md): " << cold.iterations
       << " iterations, " << cold.sweeps << " sweeps, " << cold.continuation_steps
       << " continuation steps; operative tip (" << fmt("%.3f", assembled_tip.x()) << ", "
       << fmt("%.3f", assembled_tip.y()) << ", " << fmt("%.3f", assembled_tip.z()) << ") mm.\n";

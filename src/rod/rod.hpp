@@ -1,4 +1,4 @@
-// One Kirchhoff rod in its local (material) frame, model.md Sec. 2-3: the
+// One Kirchhoff rod in its local (material) frame, docs/model.md: the
 // backward sweep of internal force/moment from the tip (no pose needed when
 // every load is known in the local frame) and the forward sweep of the pose
 // from the base. Quantities are in solver units (SND or unscaled; the
@@ -23,9 +23,9 @@ namespace rod {
 /// The vector width in doubles of the machine the library is compiled for.
 /// The lane sweeps (here and in rod_lanes.hpp) work on blocks of this many
 /// lanes, whose state then stays in registers: 8 lanes of the backward RK4
-/// fit AVX-512's 32 vector registers, but on AVX2's 16 the compiler spilled
-/// most of them (2026-12-17, AVX2 host: 8 Jacobian lanes through a 100-step
-/// rod 26 -> 18 us in two blocks of 4; the cold solve 0.70 times as long).
+/// fit AVX-512's 32 vector registers, but not AVX2's 16, where the compiler
+/// would spill most of them to memory: a block is as wide as the registers
+/// hold, so an AVX2 build sweeps 8 lanes as two blocks of 4.
 #if defined(__AVX512F__)
 constexpr int kVectorDoubles = 8;
 #elif defined(__AVX__)
@@ -43,7 +43,7 @@ constexpr int kMagnusLanes = kVectorDoubles >= 8 ? 8 : 4;
 /// at the distal end of piece j; jumps[count-1] is the tip load. RK4 (every
 /// integrator but the Euler preset) is rod_pair.hpp's one-rod form: the
 /// rod's force and moment components side by side in 2-wide vectors
-/// (2.06 us per 100 steps; scalar code took 2.5).
+/// (faster than the scalar form).
 inline void sweepBackward(const RodPiece* pieces, int count, const Vec6* jumps, Integrator integrator,
                           RodSweep& sweep) {
   if (integrator != Integrator::kEuler) {
@@ -263,8 +263,8 @@ inline void magnusBatch(double h, const RodStep* steps, int batch, PoseColumns& 
 }
 
 /// A piece of at least this many steps is composed as kMagnusLanes chunks
-/// (magnusChunks): 100 steps 0.89 -> 0.53 us, 31 steps 0.24 -> 0.20 us
-/// (2026-12-16, eight chunks on AVX-512); at 12 steps it makes no difference.
+/// (magnusChunks), whose products then run side by side in the vector
+/// lanes; on shorter pieces the chunks' set-up costs what they save.
 constexpr int kChunkedMagnusSteps = 16;
 
 /// The first K C steps of a piece (K = kMagnusLanes, C = count / K) composed

@@ -156,8 +156,8 @@ inline void sweepBackwardLanes(const RodPiece* pieces, int count, const LaneJump
 }
 
 /// An unloaded piece's motion (the same in every lane) as lanes. Kept out of
-/// line: inlined, the arc's se3Exp made GCC compile the loaded pieces' Magnus
-/// loop beside it 2.2x slower (8 lanes of 100 steps: 18.9 us against 8.6).
+/// line: inlined, the arc's se3Exp makes GCC compile the loaded pieces'
+/// Magnus loop beside it about twice as slow.
 template <int K>
 [[gnu::noinline]] void broadcastArc(ArcMotion& arc, const RodPiece& piece, double (&dR)[9][K],
                                     double (&dp)[3][K]) {

@@ -7,7 +7,7 @@
 //     reach t = 1) -> PathOutcome::kFoldFollowed;
 //  2. for systems with an AXIAL_REVOLUTE joint, the alternate path that
 //     closes its gap along the first two components of log Q (the split
-//     model.md Sec. 9 names; the independent reference of tests/reference
+//     docs/model.md documents; the independent reference of tests/reference
 //     converges along it on draws where the swing meets a fold), regular and
 //     then through folds -> kAlternatePath;
 //  3. LM at t = 1 from the last points of those paths -> kRestart;
@@ -111,8 +111,8 @@ Workspace::Impl::LmResult Workspace::Impl::followThroughFolds(const std::vector<
   // start, 1000 of each other kind) every fold path that reached t = 1
   // covered at least 27.9 in any 100 of its accepted steps; the failing
   // ones that crawl (steps of 0.002-0.05, t below 0 and |x| growing) cover
-  // 0.03-2 there and used to go on to the step cap, about 40 ms each, the
-  // worst cold solves of the revolute kind (65 ms at worst; 41 now).
+  // 0.03-2 there; left to go on to the step cap, each such path would be
+  // the costliest part of a cold solve that ends not converged anyway.
   constexpr int kCrawlWindow = 100;
   constexpr double kCrawlArclength = 5.0;
   std::array<double, kCrawlWindow> recent_steps{};

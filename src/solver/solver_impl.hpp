@@ -4,7 +4,7 @@
 //  - solver_evaluate.cpp: setupRobots (actuation -> rod pieces in solver
 //    units, SND or unscaled); evaluate (unknowns x at path parameter t ->
 //    point loads in every robot's local frame -> backward/forward sweeps ->
-//    residual, model.md Sec. 4, 9); the forward-difference Jacobian
+//    residual, docs/model.md); the forward-difference Jacobian
 //  - solver_loads.cpp: a coupling's transfer and wrenches (couplingLoads),
 //    and the Jacobian lanes' cache of them (three or more couplings: a lane
 //    moves one coupling's unknowns)
@@ -63,8 +63,8 @@ inline Scales solverScales(const System& system, const SolveOptions& options,
 }
 
 /// Forward-difference columns swept together (rod_lanes.hpp): eight fill one
-/// AVX-512 register of doubles; measured, eight lanes cost 1.3 single sweeps
-/// on this machine where six cost 3.2.
+/// AVX-512 register of doubles: a full register sweeps in little more than
+/// one single sweep's time, and a partly filled one costs more, not less.
 constexpr int kLanes = 8;
 
 struct RobotWork {
@@ -241,7 +241,7 @@ struct Workspace::Impl {
   /// Point loads of every robot in local frames, from x and t. Fills the
   /// prescribed relative poses (transfer_R/r) used to pass a coupling wrench
   /// from b to a: the joint is a rigid massless link with the pose the path
-  /// prescribes (model.md Sec. 9); at t = 1 it is (R_rel, r).
+  /// prescribes (docs/model.md, "The assembly path"); at t = 1 it is (R_rel, r).
   void assembleLoads(const Eigen::VectorXd& xv);
   void couplingLoads(int c, const Vec6& xb, double open, Mat3& R_ab, Vec3& r_ab, Vec6& on_b,
                      Vec6& on_a) const;

@@ -11,7 +11,7 @@ namespace ccr {
 
 /// One coupling's transfer (prescribed pose of b in a's frame) and the
 /// wrenches on b (its frame) and on a (a's frame) from its unknowns xb, with
-/// a fraction `open` of its free gaps still open (model.md Sec. 9).
+/// a fraction `open` of its free gaps still open (docs/model.md, "The assembly path").
 void Workspace::Impl::couplingLoads(int c, const Vec6& xb, double open, Mat3& R_ab_out, Vec3& r_ab_out,
                                     Vec6& on_b, Vec6& on_a) const {
   const Coupling& cp = system->couplings()[c];

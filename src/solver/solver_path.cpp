@@ -1,4 +1,4 @@
-// The assembly path of model.md Sec. 9: from the free robots (t = 0) to the
+// The assembly path of docs/model.md: from the free robots (t = 0) to the
 // assembled system (t = 1) by predictor-corrector continuation.
 #include "solver/solver_impl.hpp"
 
@@ -7,7 +7,7 @@ namespace {
 
 /// Q = Rz(twist) * exp(swing) with the swing normal to e3: how an open
 /// AXIAL_REVOLUTE gap is split into the part the assembly path closes (the
-/// swing) and the free axial angle. model.md Sec. 9 speaks of "the first two
+/// swing) and the free axial angle. Another split takes "the first two
 /// components" of log(Q); measured that way the path from the free robots of
 /// the public revolute case passes within a hair of a singular point (det J
 /// dips to a tenth of its start near t = 0.047) and ends on another

@@ -1,5 +1,5 @@
-// Google Benchmark figures of the model core (the README's table comes from
-// these and from `ccr bench`). Run: build/tests/ccr_benchmarks
+// Google Benchmark figures of the model core (docs/performance.md's table comes
+// from these and from `ccr bench`). Run: build/tests/ccr_benchmarks
 #include <benchmark/benchmark.h>
 
 #include "ccr/case_io.hpp"

@@ -4,7 +4,7 @@
 #   - `systemd-analyze verify` accepts the unit with ExecStart pointed at the
 #     built ccrd, printing nothing (no unknown keys, no bad settings);
 #   - `systemd-analyze security --offline=yes` rates its exposure at most 2.0;
-#   - the settings the issue asks for are there;
+#   - the hardening and restart settings a lab server needs are there;
 #   - every flag the unit and the environment file pass is one of ccrd's
 #     (`ccrd --help`), and ccrd starts with exactly that command line (on a
 #     free loopback port instead of the file's 50051) and stops cleanly on SIGTERM.

@@ -13,8 +13,6 @@ LIMIT=("$@")
 
 mkdir -p "$WORK/corpus/json" "$WORK/corpus/proto" "$WORK/artifacts"
 cases=("$SOURCE"/tests/data/*.json)
-[[ -d "$SOURCE/../shared/cases" ]] && cases+=("$SOURCE"/../shared/cases/*.json)
-# The shared cases may have the same names as the project's own.
 for f in "${cases[@]}"; do cp "$f" "$WORK/corpus/json/$(basename "$(dirname "$f")")-$(basename "$f")"; done
 "$BUILD/tests/fuzz/ccr_fuzz_proto_seeds" "$WORK/corpus/proto" "${cases[@]}"
 

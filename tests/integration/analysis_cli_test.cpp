@@ -1,4 +1,4 @@
-// The analysis commands of the `ccr` binary as processes (contract.md
+// The analysis commands of the `ccr` binary as processes (docs/cli.md
 // `ccr jacobian`, `ccr ik`, `ccr workspace`; and `ccr dexterity`, `ccr
 // report`): JSON keys and shapes (parsed with protobuf's JSON parser into a
 // google.protobuf.Struct), exit status, CSV and SVG files (SVG parsed as XML
@@ -302,7 +302,7 @@ TEST_F(AnalysisCli, IkUnreachableTargetExits3WithTheClosestPoint) {
 }
 
 TEST_F(AnalysisCli, IkAtItsTimeLimitAnswersWithAPointASolveConfirms) {
-  // Issue 19, item 3: cut short by --time-limit-ms, the answer is the
+  // Cut short by --time-limit-ms, the answer is the
   // closest point a cold solve confirmed by then (the start's, or the end
   // of the first run's once its cold check is in), CANCELLED, exit 3: `ccr
   // solve` at the printed actuation gives the printed tip.
@@ -402,7 +402,7 @@ TEST_F(AnalysisCli, WorkspaceCountsCsvAndSvg) {
 }
 
 TEST_F(AnalysisCli, WorkspaceDefaultCallAnswersEverySampleColdOrListsIt) {
-  // Issue 19, item 5: every input free, the case's default limits. Each
+  // Every input free, the case's default limits. Each
   // sample is a cold solve (any thread count: the same tips); a sample
   // without an equilibrium is listed with its residual and actuation.
   const int samples = sanitizerBuild() ? 8 : 60;

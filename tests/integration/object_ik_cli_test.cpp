@@ -1,4 +1,4 @@
-// `ccr ik CASE --target-object NAME` (issue 16 item 5): the peer's continuum
+// `ccr ik CASE --target-object NAME` (docs/cli.md): the peer's continuum
 // Stewart-Gough IK problem through the command line, and its bad input.
 #include <gtest/gtest.h>
 

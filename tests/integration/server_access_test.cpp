@@ -1,4 +1,4 @@
-// Who may do what on a real ccrd (issue 18 items 6 and 8): bytes that are not
+// Who may do what on a real ccrd (docs/server.md): bytes that are not
 // a method's request message get INVALID_ARGUMENT naming the message (gRPC's
 // own handlers answer a bare UNIMPLEMENTED, or end a stream as if the client
 // had closed it); RegisterSystem's limits (per client, per description, all

@@ -1,4 +1,4 @@
-// Issue 19, item 4: ccrd's answers do not depend on its warm-start cache.
+// ccrd's answers do not depend on its warm-start cache.
 // Two real ccrd processes on 127.0.0.1, one with the cache and one without
 // (--cache-max-entries 0), are asked the same solves along seeded random
 // walks of the actuation (up to 4 mm per insertion per step, as a planner
@@ -113,13 +113,14 @@ TEST_F(ServerTest, CachedAndUncachedServersGiveTheSameAnswersAlongRandomWalks) {
   ASSERT_TRUE(cached.ok() && uncached.ok());
   const int steps = sanitizerBuild() ? 30 : 150;
   const CaseSpec paper = loadCaseFile(dataFile("paper-supportive.json"));
-  // Walk 1 of the paper pair: before issue 19, 17 of its 150 answers
-  // differed (5 by 86-127 mm: another equilibrium; the rest by 1-2e-6 mm,
-  // warm and cold ends of one equilibrium within the tolerance).
+  // Walk 1 of the paper pair: a cache that seeded Solve from any neighbour
+  // would answer some of its steps on another equilibrium (tens of mm off)
+  // and others at a warm end of the same one (within the tolerance, not to
+  // the bit); both count as differing.
   EXPECT_EQ(differingAnswers(cached, uncached, paper, randomWalk(paper, steps, 1), true), 0);
   const CaseSpec revolute = study::drawCase(study::DrawKind::kRevolute, 7, 0);
   EXPECT_EQ(differingAnswers(cached, uncached, revolute, randomWalk(revolute, steps, 23), true), 0);
-  // The path study's other kinds (item 2): a WELD at an interior point, a
+  // The path study's other kinds: a WELD at an interior point, a
   // third robot, two robots holding a loaded object.
   unsigned seed = 31;
   for (const study::DrawKind kind :

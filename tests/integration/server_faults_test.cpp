@@ -248,8 +248,8 @@ TEST_F(ServerTest, AClosedLoopClientWithinTheInFlightLimitIsNeverRefused) {
   // A call's admission ends when its work is done, before the response is
   // sent, so a client that waits for each answer before its next call can
   // never be over the limit with at most that many lanes. Counted until
-  // gRPC's OnDone instead (before 2026-12-18), this very run was refused
-  // 1472-2583 of about 10 500 calls in three tries on a busy machine.
+  // gRPC's OnDone instead, a busy machine delays the sends, and such a
+  // client is refused calls it never had in flight at once.
   Ccrd ccrd(dir_, {"--max-in-flight", "8", "--workers", "2"});
   ASSERT_TRUE(ccrd.ok());
   const ProgramRun run =

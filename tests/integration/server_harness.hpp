@@ -332,10 +332,10 @@ inline v1::Case caseMessage(const std::string& file) { return caseMessageFromJso
 
 /// A case whose cold solve takes long (fine steps): for deadlines,
 /// cancellation, admission and draining. Each LM iteration stays short.
-/// Measured in Release (2026-12-12, lanes and the coarse path): a repeated
-/// solve at 0.008 mm takes ~12 ms, and time grows as 1/step; the first solve
-/// in a fresh workspace also pays for touching its buffers (~250 ms at
-/// 0.0025 mm). Keep the solves well above the tests' 20-50 ms stops.
+/// A solve's time grows as 1/step, and the first solve in a fresh workspace
+/// also pays for touching its buffers; the default step keeps the solves
+/// many times longer than the tests' 20-50 ms stops, even on a fast machine
+/// in Release.
 inline v1::Case slowCase(double max_step_mm = 0.003) {
   v1::Case message = caseMessage("paper-supportive.json");
   message.mutable_solver()->set_max_step_mm(max_step_mm);

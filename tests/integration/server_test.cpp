@@ -47,7 +47,7 @@ TEST_F(ServerTest, SolveAnswersAreTheLibrarysForEveryReferenceCase) {
     expectSameEquilibrium(library.result, again, kSameEquilibrium, name + " (cached)");
 
     // Half a millimetre away: a Solve is answered by the cold solve there
-    // (issue 19: the cache must not change an answer), the library's
+    // (the cache must not change an answer), the library's
     // equilibrium (to rounding: the server's System took its SND scales
     // from the first request's actuation, the library's from this one).
     const v1::Case nearby = shifted(request, -0.5);
@@ -373,7 +373,7 @@ TEST_F(ServerTest, TheRemoteCliPrintsWhatTheInProcessCliPrints) {
   EXPECT_NE(unreachable.err.find("UNAVAILABLE"), std::string::npos) << unreachable.err;
 }
 
-/// `ccr --server ik --target-object` (issue 16 item 5 over the wire): the
+/// `ccr --server ik --target-object` (over the wire): the
 /// peer's Stewart-Gough platform put on a pose through ccrd prints what the
 /// in-process command prints, and the request's misuse is refused naming
 /// the field.
@@ -540,7 +540,7 @@ TEST_F(ServerTest, MetricsAreServedOverHttpOnLoopback) {
   v1::Case request = caseMessage("paper-supportive.json");
   v1::SolveResult result;
   // Three cold solves a millimetre apart (a Solve is answered cold unless
-  // the cache holds the cold answer of that very actuation, issue 19), then
+  // the cache holds the cold answer of that very actuation), then
   // the first again: warm from its cached cold answer. A hit is a lookup the
   // cache answered: the three new actuations miss (their neighbours are no
   // seed for a cold-equivalent answer), the repeated one hits.

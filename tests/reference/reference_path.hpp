@@ -1,4 +1,4 @@
-// The assembly path the README's equilibrium study and the test that pins its
+// The assembly path the equilibrium study (study/path_study.cpp) and the test that pins its
 // draws both take as the reference: 512 equal steps on the full grid, each
 // corrected to 1e-8. One definition, so that the study and the pinned test
 // compare against the same path.

@@ -1,9 +1,9 @@
-// An independent reference formulation of the CCR statics (model.md Sec. 2, 4,
-// 9), used by the tests to check the main solver. It shares no numerical code
+// An independent reference formulation of the CCR statics (docs/model.md),
+// used by the tests to check the main solver. It shares no numerical code
 // with src/: it is written in the WORLD frame and shoots from the bases.
 //
-// Along each rod, with no distributed load (world-frame form of model.md
-// Sec. 2, n_w = R n, m_w = R m):
+// Along each rod, with no distributed load (world-frame form of docs/model.md's
+// rod, n_w = R n, m_w = R m):
 //     P' = R v,    R' = R û,   u = K⁻¹ Rᵀ m_w + u⁰,
 //     n_w' = 0,    m_w' = −P' × n_w,
 // with v = e3 for the Kirchhoff rod and v = K_se⁻¹ Rᵀ n_w + e3 on a Cosserat
@@ -56,7 +56,7 @@
 // offset wherever that condition holds; on an object it is the actual
 // P_b − P_o.
 //
-// The assembly path (model.md Sec. 9): t = 0 is the free, unloaded system
+// The assembly path (docs/model.md): t = 0 is the free, unloaded system
 // (every wrench zero), loads are scaled by t and gaps held at (1 − t) times
 // their free value; N uniform steps, each a tangent predictor and a Newton
 // corrector (forward-difference Jacobian, carried between recomputations by
@@ -83,7 +83,7 @@
 //   paths differ, both vanish at t = 1, and the answers must agree there.
 //   c = 0.05 gives the same answer (reference_parallel_test).
 //
-// Why the swing: the public revolute case (shared/cases/public-revolute-3d)
+// Why the swing: the public revolute case (tests/data/public-revolute-3d.json)
 // has at least three equilibria, and which one the path reaches depends on
 // how the revolute gap is measured while it is open. The swing above lands
 // on the published answer for any step count; the literal first two
@@ -92,7 +92,7 @@
 // the published one (E = 22.97 N·mm) only with 5-10 steps.
 //
 // Free objects checked against ccr's cold solve
-// (tests/unit/reference_parallel_test.cpp, 2026-12-24): the peer's
+// (tests/unit/reference_parallel_test.cpp): the peer's
 // Stewart-Gough platform, Cosserat and Kirchhoff twin, 1.3e-8 mm; with a
 // WELD, a SPHERICAL and four revolute joints under WORLD and LOCAL loads
 // 1.9e-8 mm; generated platforms of 3 and 6 legs (revolute and ball joints,
@@ -124,7 +124,7 @@ enum class RevoluteGap {
 };
 
 struct ReferenceOptions {
-  /// Uniform steps along the assembly path t ∈ [0, 1] (model.md Sec. 9).
+  /// Uniform steps along the assembly path t ∈ [0, 1] (docs/model.md).
   int path_steps = 20;
   /// Relative tolerance of the adaptive Dormand–Prince 5(4) integrator; the
   /// absolute tolerance is the same number times each quantity's scale.
@@ -175,7 +175,7 @@ struct ReferenceResult {
   int path_steps_taken = 0;              ///< corrector solves along the path
   int newton_iterations = 0;             ///< summed over the path and the polish
   /// Path parameters where det(∂F/∂x) changed sign between two steps: a fold
-  /// or bifurcation was crossed (model.md Sec. 9). Empty on a clean path.
+  /// or bifurcation was crossed (docs/model.md). Empty on a clean path.
   std::vector<double> jacobian_sign_change_t;
   /// The converged unknowns, physical units, layout as described above.
   Eigen::VectorXd unknowns;

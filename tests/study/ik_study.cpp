@@ -1,5 +1,5 @@
-// IK time and reproducibility over the path study's draws (issue 19, item 3):
-// the issue's scenario, the target the operative tip of the cold solve at
+// IK time and reproducibility over the path study's draws:
+// a far start, the target the operative tip of the cold solve at
 // the draw's actuation, the start with every insertion 15% short and every
 // knob 30% low (a far start), default IkOptions (as `ccr ik`).
 //

@@ -1,4 +1,4 @@
-// Which equilibrium does a cold solve end on? The README's study: seeded
+// Which equilibrium does a cold solve end on? The study behind docs/model.md: seeded
 // random systems (study_draws.hpp: the paper pair, AXIAL_REVOLUTE pairs with
 // offsets and rotated joint frames, WELD at an interior point, three robots,
 // co-manipulation under a load), each solved cold by ccr (the default
@@ -10,8 +10,8 @@
 // --against world (default): the independent world-frame solver of
 // tests/reference (its own formulation and integrator, 20 equal path steps
 // along the swing split). --against fine-path: ccr's own assembly path in
-// 512 equal steps on the full grid with a tight corrector (the README's
-// original study of the paper pair). One JSON line per kind. --list prints
+// 512 equal steps on the full grid with a tight corrector (the
+// first study of the paper pair). One JSON line per kind. --list prints
 // every draw where ccr did not converge or did not end where the reference
 // ends, by index, for a test to rebuild with study::drawCase. --draw D:
 // that draw alone in detail (ccr's default and 512-step paths, the reference

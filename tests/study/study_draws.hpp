@@ -2,12 +2,12 @@
 // (path_study.cpp) and for the tests that pin its draws: the same generator
 // in both, so that a draw the study lists is the draw a test rebuilds.
 //
-// Every draw starts from two or three of the paper's catheters (model.md
-// Sec. 5) with random actuations in the ranges of the README's study
+// Every draw starts from two or three of the paper's catheters (the
+// paper's Table I) with random actuations in the ranges of the path study
 // (insertions 60-140 / 20-80 mm, rotations within 0.5 rad, knobs within
 // 0.035 /mm), and differs by kind:
 //  - kPaperWeld: the paper pair as published, WELD at the operative's
-//    proximal end, offset (2.4, 0, 0) mm (the README's original study);
+//    proximal end, offset (2.4, 0, 0) mm (the first study);
 //  - kRevolute: the same pair joined by an AXIAL_REVOLUTE joint whose offset
 //    is drawn (x 1.5-4 mm, y and z within 2 mm) and whose joint frame is
 //    turned by the robots' rotation difference, as in the public revolute
@@ -49,7 +49,7 @@ inline const char* drawKindName(DrawKind kind) {
   return "?";
 }
 
-/// The paper's SteeroCath-T catheter (model.md Sec. 5, Table I).
+/// The paper's SteeroCath-T catheter (the paper's Table I).
 inline RobotSpec paperCatheter(const std::string& name, const Vec3& base_mm, const Actuation& actuation) {
   RobotSpec r;
   r.name = name;
@@ -164,7 +164,7 @@ inline CaseSpec drawCase(DrawKind kind, uint64_t seed, int index) {
   return {};
 }
 
-/// Issue 19's far start for IK: every insertion 15% short, every knob 30% low.
+/// A far start for IK: every insertion 15% short, every knob 30% low.
 inline std::vector<Actuation> farIkStart(std::vector<Actuation> q) {
   for (Actuation& a : q) {
     a.insertion_mm *= 0.85;

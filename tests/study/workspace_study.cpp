@@ -1,5 +1,5 @@
-// What `ccr workspace` costs and which equilibria it gives (issue 19, item
-// 5): the samples of sampleWorkspace (the default call: every input free)
+// What `ccr workspace` costs and which equilibria it gives:
+// the samples of sampleWorkspace (the default call: every input free)
 // in both answer modes, timed, and each sample's tip compared with a cold
 // solve at its actuation in a fresh workspace.
 //

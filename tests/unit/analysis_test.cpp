@@ -236,7 +236,7 @@ TEST(InverseKinematics, RandomReachableTargetsConvergeWithinLimits) {
     worst_resolve = std::max(worst_resolve, resolve_error);
     EXPECT_LE(resolve_error, 1e-3);
     // For the record: does a cold solve (the assembly path) land on the same
-    // equilibrium? Not always: the chain has several (model.md Sec. 9).
+    // equilibrium? Not always: the chain has several (docs/model.md).
     Workspace cold(system);
     if (solve(system, s.actuation, options, cold).converged &&
         (tipOf(system, s.actuation, options, cold).position_mm - target.position_mm).norm() <= 1e-3)
@@ -579,7 +579,7 @@ TEST(Workspace, FailedSamplesInThePreviousRowDoNotBreakTheRowPredictor) {
   // The row predictor extrapolates differences to the previous row's
   // samples; one of them missing (not converged) must drop the
   // extrapolation's order, not read an empty state (this grid crashed).
-  // Since the cold solve's fallbacks (issue 19) every sample of this grid
+  // With the cold solve's fallbacks every sample of this grid
   // converges with the default options; paths cut to 8 steps and correctors
   // to 6 iterations bring failures back (16 of 20 converge).
   CaseSpec spec = loadCase("public-revolute-3d");
@@ -708,7 +708,7 @@ TEST(Workspace, PredictedContinuationStaysOnTheNeighboursBranch) {
 }
 
 TEST(Workspace, EverySampleIsTheColdSolvesAnswerOrReportedWithItsResidual) {
-  // Issue 19, item 5: the default call (the public paper case, its default
+  // The default call (the public paper case, its default
   // limits, all six inputs free) answers each sample with the cold solve at
   // its actuation, what `ccr solve` gives there, whatever was sampled
   // before; a sample without an equilibrium is listed with its residual.

@@ -1,4 +1,4 @@
-// Single rods against closed-form answers (model.md Sec. 8): exact arcs and
+// Single rods against closed-form answers (docs/model.md, "Checks anyone can repeat"): exact arcs and
 // helices under a pure tip moment or a precurvature, the large-deflection
 // elastica (Bisshopp & Drucker 1945, evaluated here from elliptic integrals),
 // the small-deflection cantilever, and the exact rigid motions that the base
@@ -301,7 +301,7 @@ Elastica exactElastica(double alpha) {
 }
 
 struct ElasticaRow {
-  double alpha, deflection, shortening;  // model.md Sec. 8, 5 decimals
+  double alpha, deflection, shortening;  // the elastica's table, 5 decimals
 };
 
 class ElasticaTable : public ::testing::TestWithParam<ElasticaRow> {};

@@ -736,7 +736,7 @@ TEST(Validate, CouplingsAndObjects) {
   expectInvalid(
       comanipCase(), [](CaseSpec& s) { std::swap(s.couplings[0].a, s.couplings[0].b); },
       "couplings[0].b.object", "an object must be end a");
-  // Any kind may hold an object first (issue 16 item 1), if its joints fix
+  // Any kind may hold an object first, if its joints fix
   // its rotation.
   CaseSpec revolute_first = comanipCase();
   revolute_first.couplings[0].kind = CouplingKind::kAxialRevolute;

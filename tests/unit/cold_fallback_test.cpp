@@ -1,4 +1,4 @@
-// Issue 19, item 1: a cold solve ends on an equilibrium where one exists.
+// A cold solve ends on an equilibrium where one exists.
 // Random AXIAL_REVOLUTE pairs of paper catheters (offset joint, joint frame
 // turned by the robots' rotation difference; study/study_draws.hpp) on which
 // the documented assembly path meets a fold it cannot pass: before the
@@ -85,7 +85,7 @@ TEST(ColdFallback, RevoluteDrawsThatMeetAFoldEndOnAnEquilibrium) {
     EXPECT_TRUE(sol.summary.branch_ambiguous) << "an answer off the documented path must be flagged";
     EXPECT_LE(sol.summary.residual_position_mm, 1e-6);
     expectReferenceEquilibrium(spec, sol);
-    // The result JSON says how (contract.md: an addition to the result).
+    // The result JSON says how (docs/case-format.md, `path_outcome`).
     const std::string json = solutionToJson(sol);
     EXPECT_NE(json.find(std::string("\"path_outcome\":\"") + pathOutcomeName(pinned.outcome) + "\""),
               std::string::npos)

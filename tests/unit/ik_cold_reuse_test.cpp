@@ -1,4 +1,4 @@
-// Issue 19, item 3: the IK's reproducibility search does not repeat a cold
+// The IK's reproducibility search does not repeat a cold
 // solve whose answer it has. Revolute draw 14 of the IK study (seed 7, the
 // start with insertions 15% short and knobs 30% low): the local run
 // converges, the cold solve there (through the fallbacks, 35-50 ms) lies on

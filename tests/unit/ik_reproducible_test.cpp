@@ -1,5 +1,5 @@
-// Issue 19, item 3: an IK answer is one a cold solve reproduces. The
-// issue's scenario on AXIAL_REVOLUTE pairs of the path study
+// An IK answer is one a cold solve reproduces. A far start on AXIAL_REVOLUTE
+// pairs of the path study
 // (study/study_draws.hpp): the target is the operative tip of the cold solve
 // at the draw's actuation, the start has every insertion 15% short and every
 // knob 30% low. Before IkOptions::verify_cold, the IK's warm chain ended on
@@ -75,7 +75,7 @@ TEST(IkReproducible, AnswersAreWhatAColdSolveGivesThere) {
   }
 }
 
-/// Without the check (the branch followed, as before issue 19), draw 12 is
+/// Without the check (the branch followed), draw 12 is
 /// one that lands elsewhere: the check is what makes the test above pass.
 TEST(IkReproducible, WithoutTheCheckTheBranchFollowedMayNotBeTheColdOne) {
   const IkScenario s = shortAndLowStart(12);

@@ -1,7 +1,7 @@
 // The main solver (local-frame SND sweeps, LM, adaptive assembly path) against
 // the independent world-frame shooting formulation of tests/reference (which
-// shares no numerical code with it): same equilibrium to the accuracy bar of
-// the issue, operative tip within 0.001 mm and joint forces within 1e-5 N, on
+// shares no numerical code with it): same equilibrium to the accuracy bar
+// (docs/case-format.md, `SolverOptions`), operative tip within 0.001 mm and joint forces within 1e-5 N, on
 // 3-D cases of every kind of coupling and load, and a three-robot case.
 #include <gtest/gtest.h>
 
@@ -27,7 +27,7 @@ CaseSpec dataCase(const std::string& name) {
 /// operative one) both welded to the end of its shaft, with a world-frame
 /// load on the operative tip. (The same case with the +y joint AXIAL_REVOLUTE
 /// meets a fold of the assembly path near t = 0.85 in both formulations, so
-/// neither converges there; see the issue notes.)
+/// neither converges there.)
 CaseSpec threeRobotCase() {
   CaseSpec c;
   c.robots = {steeroCathT("operative", Vec3(0, 0, 0), {110.0, 0.2, 0.012}),

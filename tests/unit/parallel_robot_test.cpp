@@ -1,4 +1,4 @@
-// Parallel continuum robots (issue 16 items 1 and 4): objects held by any
+// Parallel continuum robots (docs/model.md, "Objects"): objects held by any
 // coupling kind, their pose an unknown of the solve; the WELD fast path
 // against that formulation; cold solves of Stewart-Gough platforms (3 and 6
 // legs, AXIAL_REVOLUTE and SPHERICAL joints, with and without a platform
@@ -195,7 +195,7 @@ TEST(ParallelRobot, StewartGoughColdSolveEqualsPlainLmFromANearbyGuess) {
         }
 }
 
-/// The issue's own report: the peer's platform "made to fit" with its first
+/// The reported case: the peer's platform "made to fit" with its first
 /// joint a WELD. A platform of three or more legs takes the free pose even
 /// so (the fast path's rigid path started singular: 1592 iterations, 7.8 s,
 /// a fold followed): a regular, unflagged cold solve, the equilibrium plain
@@ -244,7 +244,7 @@ TEST(ParallelRobot, AnswerDoesNotDependOnThePathJointCompliance) {
 }
 
 TEST(ParallelRobot, WithoutThePathJointComplianceThePeerPlatformStartsSingular) {
-  // Kirchhoff legs (the inextensible rods of the issue's report): straight at
+  // Kirchhoff legs (the inextensible rods of the reported case): straight at
   // t = 0 and in line with the gaps they close, so J has no axial stiffness.
   CaseSpec spec = loadCase("peer-stewart-gough.json");
   for (RobotSpec& robot : spec.robots) {
@@ -296,7 +296,7 @@ TEST(ParallelRobot, PeerStewartGoughPlatformAtThePeersIkPose) {
   }
 }
 
-/// The peer's IK problem itself (issue 16 item 5): from every leg at
+/// The peer's IK problem itself: from every leg at
 /// 480 mm, the insertions that put the platform at (0, 20, 480) mm,
 /// unrotated, against the lengths the peer's code finds (comment above).
 TEST(ParallelRobot, PeerStewartGoughIkLengthsEqualThePeers) {

@@ -1,4 +1,4 @@
-// Issue 19, item 2: a path step that jumps to another branch is caught.
+// A path step that jumps to another branch is caught.
 // Draws of the path study's revolute kind (seed 7, study/study_draws.hpp)
 // where the adaptive assembly path used to accept a step whose corrector
 // converged, within the distance check, onto a neighbouring branch: the

@@ -1,7 +1,7 @@
 // Physical consistency of coupled answers: global static balance of the base
 // wrenches, mirror symmetry, independence of the SND scales (and of the
 // formulation), the elastic energy against closed forms, and the public
-// reference equilibria (model.md Sec. 9, shared/cases/README.md).
+// reference equilibria (docs/model.md; the public cases of tests/data).
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -438,7 +438,7 @@ INSTANTIATE_TEST_SUITE_P(
       return ccr::test::testNameOfCase(info.param.name);
     });
 
-/// The paper case in full (model.md Sec. 9): the assembled equilibrium, with
+/// The paper case in full (docs/model.md): the assembled equilibrium, with
 /// the joint moment, planar, and far from the other known one near (156, 0, 55).
 TEST(Physics, PaperCaseIsTheAssembledEquilibrium) {
   const Solution sol = solveCase(loadCase("paper-supportive"));

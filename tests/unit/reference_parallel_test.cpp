@@ -1,5 +1,5 @@
-// Parallel robots against the independent reference (issue 16, "tests/reference
-// has no free objects"): ccr's cold solve of objects with a free pose (local
+// Parallel robots against the independent reference, which
+// has free objects of its own: ccr's cold solve of objects with a free pose (local
 // frame, SND, LM, adaptive path with a joint compliance) against the
 // world-frame shooting reference with free objects of its own (its own pose
 // parametrisation, start fit and path regularisation: see its header), on

@@ -1,7 +1,7 @@
 // Checks of the independent world-frame reference (tests/reference) against
 // answers it did not produce: the public cases' answers from another
-// independent solver (shared/cases/README.md), the Bisshopp–Drucker elastica
-// and exact arcs (model.md Sec. 8). The main solver's tests then lean on it.
+// independent solver (the answers of the public cases of tests/data), the Bisshopp–Drucker elastica
+// and exact arcs (docs/model.md). The main solver's tests then lean on it.
 #include <gtest/gtest.h>
 
 #include <chrono>
@@ -30,7 +30,7 @@ ReferenceOptions testOptions() {
 
 // ------------------------------------------------- the public cases in C++
 
-/// The paper's SteeroCath-T catheter (model.md Sec. 5, Table I).
+/// The paper's SteeroCath-T catheter (the paper's Table I).
 RobotSpec catheter(const std::string& name, double base_x_mm, double insertion_mm, double rotation_rad,
                    double curvature_per_mm) {
   RobotSpec r;
@@ -79,7 +79,7 @@ CaseSpec supportivePair(const RobotSpec& operative, const RobotSpec& supportive,
   return spec;
 }
 
-// Transcribed from shared/cases/*.json (also in tests/data).
+// Transcribed from tests/data/paper-supportive.json.
 CaseSpec paperSupportive() {
   return supportivePair(catheter("operative", 0.0, 100.0, 0.0, 0.02),
                         catheter("supportive", 40.0, 40.0, 0.0, -0.02), CouplingKind::kWeld,
@@ -127,7 +127,7 @@ CaseSpec publicComanip() {
   return spec;
 }
 
-/// The independent answers of shared/cases/README.md (printed to 6 / 8 decimals).
+/// The public cases' answers by an independent solver (printed to 6 / 8 decimals).
 struct PublicAnswer {
   const char* file;
   CaseSpec (*build)();
@@ -181,7 +181,7 @@ TEST(ReferenceSolver, MatchesEveryPublicAnswer) {
 }
 
 TEST(ReferenceSolver, PaperSupportiveJointWrenchAndBaseBalance) {
-  // model.md Sec. 9: moment of the joint on the supportive tip ≈ (0, 16.2037, 0) N·mm.
+  // The assembled equilibrium: moment of the joint on the supportive tip ≈ (0, 16.2037, 0) N·mm.
   const ReferenceResult r = solveReference(paperSupportive(), testOptions());
   ASSERT_TRUE(r.converged);
   EXPECT_NEAR(r.coupling_moment_nmm[0].x(), 0.0, 1e-9);
@@ -199,7 +199,7 @@ TEST(ReferenceSolver, PaperSupportiveJointWrenchAndBaseBalance) {
 }
 
 TEST(ReferenceSolver, PathStepCountDoesNotChangeTheEquilibrium) {
-  // model.md Sec. 9: 10, 20 and 40 uniform steps must land on the same branch
+  // The assembly path: 10, 20 and 40 uniform steps must land on the same branch
   // (under the sanitizer: the revolute case, 10 against 20).
   std::vector<CaseSpec (*)()> cases = {publicRevolute3d};
   std::vector<int> step_counts = {10};
@@ -262,7 +262,7 @@ TEST(ReferenceSolver, RevoluteJointCarriesNoAxialMoment) {
 }
 
 TEST(ReferenceSolver, RevoluteCaseHasSeveralEquilibria) {
-  // model.md Sec. 9 in practice: measuring the open revolute gap by the first
+  // The assembly path in practice: measuring the open revolute gap by the first
   // two components of log((R_a R_rel)^T R_b) instead of the swing changes only
   // the path, yet with 40 steps it ends on another exact equilibrium.
   if (underSanitizer()) GTEST_SKIP() << "40-step path: physics, not memory safety";
@@ -326,7 +326,7 @@ TEST(ReferenceSolver, MatchesPublicAnswersFromTheDataFiles) {
 }
 
 TEST(ReferenceSolver, PaperSupportiveOtherEquilibriumFromAGuess) {
-  // model.md Sec. 9: the paper's pair has another equilibrium with the
+  // The paper's pair has another equilibrium with the
   // operative tip near (156, 0, 55) mm. Plain Newton at t = 1 from a guess
   // (joint force (0.3, 0, 0.3) N on b) finds it; it is exact, but not the
   // assembled one.
@@ -373,7 +373,7 @@ LoadSpec tipLoad(const Vec3& force_n, const Vec3& moment_nmm, LoadFrame frame) {
 }
 
 TEST(ReferenceSolver, BisshoppDruckerElastica) {
-  // model.md Sec. 8: world transverse tip force P, α = PL²/EI.
+  // The elastica: world transverse tip force P, α = PL²/EI.
   struct Row {
     double alpha, deflection, shortening;
   };
@@ -405,7 +405,7 @@ TEST(ReferenceSolver, SmallDeflectionMatchesBeamTheory) {
 }
 
 TEST(ReferenceSolver, PureTipMomentGivesACircularArc) {
-  // model.md Sec. 8: curvature M/EI, tip at ((1 − cos κL)/κ, 0, sin κL / κ),
+  // A pure tip moment: curvature M/EI, tip at ((1 − cos κL)/κ, 0, sin κL / κ),
   // tip frame rotated by κL about y. κL = 3 rad: almost a half circle.
   const double L = 120.0, EI = 900.0, bend_rad = 3.0;
   const double kappa = bend_rad / L;

@@ -58,7 +58,7 @@ RodSweep singleSweep(const LoadedRod& rod) {
 }
 
 /// Classic RK4 towards the base with the Hermite midpoint curvature, as
-/// plainly as it can be written (model.md Sec. 3: n' = -u x n, m' = -u x m -
+/// plainly as it can be written (docs/model.md: n' = -u x n, m' = -u x m -
 /// e3 x n, u = K^-1 m + u0).
 RodSweep referenceSweep(const LoadedRod& rod) {
   RodSweep sweep;

@@ -1,4 +1,4 @@
-// Issue 19: one answer per question. The SND length scale weighs the
+// One answer per question. The SND length scale weighs the
 // assembly path's step control and its stopping test, so it belongs to the
 // solved actuation: a System built from one case must answer an actuation q
 // exactly as one built from a case of the same description at q (what

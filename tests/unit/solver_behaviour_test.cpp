@@ -1,7 +1,7 @@
 // How the solver behaves, beyond where it lands: plain LM from initial
 // wrenches of many magnitudes (the paper's Fig. 3 / Table II study), warm
 // starts along a trajectory, honest non-convergence reports, detection of a
-// bifurcation on the assembly path (model.md Sec. 9), no heap traffic in a
+// bifurcation on the assembly path (docs/model.md), no heap traffic in a
 // repeated solve, and actuation checks that name the offending field.
 #include <gtest/gtest.h>
 
@@ -151,7 +151,7 @@ CaseSpec loadCase(const std::string& name) {
   return loadCaseFile(std::string(CCR_TEST_DATA_DIR) + "/" + name + ".json");
 }
 
-const Vec3 kAssembledTip(-64.484824, 0.0, 166.461684);  // model.md Sec. 9
+const Vec3 kAssembledTip(-64.484824, 0.0, 166.461684);  // the assembled one
 
 // ------------------------------------------------ convergence study
 
@@ -550,7 +550,7 @@ TEST(SolverBehaviour, AdaptivePathEndsWhereAFineEqualStepPathEnds) {
   const std::vector<Actuation> past_a_fold = {
       {106.73570855156149, -0.35507950956119316, -0.014149030599208655},
       {23.532231601394511, 0.21185955344805685, 0.030825315903931241}};
-  // (Since issue 19 a cold solve whose path fails goes on by other ways; the
+  // (A cold solve whose path fails goes on by other ways; the
   // fine path's own answer then comes from one of them, flagged.)
   const SolveSummary fine_at_fold = solve(system, past_a_fold, fine, ws);
   EXPECT_TRUE(!fine_at_fold.converged ||
@@ -762,7 +762,7 @@ TEST_P(NoAllocation, RepeatedSolvesDoNotTouchTheHeap) {
   if (!spec.couplings.empty()) measure("plain LM", [&] { return solve(system, q, plain, ws); });
 }
 
-/// The fallbacks of a cold solve whose documented path fails (issue 19: a
+/// The fallbacks of a cold solve whose documented path fails (a
 /// revolute draw of the path study that ends FOLD_FOLLOWED, one that ends
 /// ALTERNATE_PATH, one RESTART) allocate nothing either once the workspace
 /// has seen the options.

@@ -163,7 +163,7 @@ TEST(SphericalJoint, InverseKinematicsReachesATargetThroughTheJoint) {
   EXPECT_LT(s.position_error_mm, ik.position_tolerance_mm);
 }
 
-// Since objects may be held by any joints (issue 16 item 1) a SPHERICAL
+// Since objects may be held by any joints a SPHERICAL
 // first coupling is accepted, but two ball joints alone leave the object
 // free to turn about the line through them.
 TEST(SphericalJoint, MayHoldAnObjectButTwoAloneLeaveItFreeAboutTheirLine) {

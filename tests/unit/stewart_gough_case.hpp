@@ -1,4 +1,4 @@
-// Generated Stewart-Gough platforms of straight steel legs (issue 16): shared
+// Generated Stewart-Gough platforms of straight steel legs: shared
 // by parallel_robot_test.cpp (ccr's cold solve against plain LM from a nearby
 // guess) and reference_parallel_test.cpp (against the independent reference),
 // with the cold solve both compare.

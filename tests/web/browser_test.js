@@ -1,5 +1,5 @@
 #!/usr/bin/env node
-// The web view in a real browser (issue 17): Debian's headless Chromium,
+// The web view in a real browser (docs/live.md): Debian's headless Chromium,
 // driven by playwright-core (tests/web/package-lock.json; executablePath set,
 // no browser download), loads the page from a real ccrd on 127.0.0.1 whose DDS
 // bridge hears the real ccr-sim-driver and ccr-sim-tracker (Cyclone pinned to lo

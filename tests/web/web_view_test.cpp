@@ -1,4 +1,4 @@
-// ccrd's web view (issue 17) as processes: a real ccrd --http on 127.0.0.1
+// ccrd's web view (docs/live.md) as processes: a real ccrd --http on 127.0.0.1
 // (with --dds on the loopback-pinned Cyclone of the DDS tests where the live
 // stream is needed, the real ccr-sim-driver streaming), and this test as the
 // page: plain HTTP and WebSocket clients of Boost.Beast, a raw socket that
