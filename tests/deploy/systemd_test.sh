@@ -8,6 +8,7 @@
 #     name is an installed file;
 #   - `systemd-analyze verify` accepts the installed unit, printing nothing;
 #   - `systemd-analyze security --offline=yes` rates its exposure at most 2.0;
+#   - the hardening and restart settings a lab server needs are there;
 #   - every flag the unit and ccrd.env pass is one of ccrd's (`ccrd --help`),
 #     and the installed ccrd starts with exactly the unit's command line (the
 #     ports moved to free loopback ones, %S to a directory here) and stops
