@@ -221,6 +221,26 @@ TEST_F(WebViewTest, ServesThePageAndItsAssetsFromTheBinaryAndRefusesTheRest) {
   EXPECT_EQ(ccrd.stop(), 0) << ccrd.log();
 }
 
+TEST_F(WebViewTest, TheHelloCarriesTheSegmentsOuterDiametersWhereTheCaseGivesThem) {
+  // The browser draws each segment a tube of its outer_diameter_mm (its
+  // display radius where there is none): the hello is where it learns them.
+  CaseSpec spec = defaultSystemCase();
+  spec.robots[0].segments[0].outer_diameter_mm = 2.25;
+  writeFile(dir_ / "diameters.json", caseToJson(spec));
+  Ccrd ccrd(dir_, {"--http", "127.0.0.1:0", "--default-system", (dir_ / "diameters.json").string()});
+  ASSERT_TRUE(ccrd.ok());
+  const int port = httpPort(dir_);
+  ASSERT_GT(port, 0) << ccrd.log();
+  Page view(port);
+  const pb::Value& system = field(view.hello, "systems").list_value().values(0);
+  const pb::Value& robot = field(system, "robots").list_value().values(0);
+  const auto& segments = field(robot, "segments").list_value().values();
+  ASSERT_GE(segments.size(), 2);
+  EXPECT_EQ(field(segments[0], "outer_diameter_mm").number_value(), 2.25);
+  EXPECT_EQ(segments[1].struct_value().fields().count("outer_diameter_mm"), 0u) << "none given: none sent";
+  EXPECT_EQ(ccrd.stop(), 0) << ccrd.log();
+}
+
 TEST_F(WebViewTest, ABadHttpAddressIsAClearErrorAtStart) {
   for (const auto& [address, expected] :
        std::vector<std::pair<std::string, std::string>>{{"127.0.0.1:99999", "has no port number"},
