@@ -380,5 +380,75 @@ TEST_F(Ros2WireTest, TfTreeAndMarkersDecodeForeignlyAndEveryTipComposesToTheLibr
       << echo_static.out;
 }
 
+TEST_F(Ros2WireTest, EquallySpacedStationsSitAlongTheShapeAndEndAtTheTip) {
+  std::string why;
+  if (!haveNode(&why)) {
+    if (std::getenv("CI") != nullptr) FAIL() << why;
+    GTEST_SKIP() << why;
+  }
+  const int domain = 142;
+  const int stations = 5;
+  writeFile(dir_ / "ccrd.json",
+            R"({"dds": {"stale_after_ms": 600000, "coalesce_us": 500000, "tf_stations": )" +
+                std::to_string(stations) + "}}");
+  Ccrd ccrd(dir_, bridgeArgs(domain, dir_ / "ccrd.json"));
+  ASSERT_TRUE(ccrd.ok());
+  BridgePeer peer(domain);
+  const dds::Participant& participant = peer.participant();
+  const dds::Topic tf_topic(participant, tf2_msgs_msg_dds__TFMessage__desc, dds::kRosTfTopic);
+  const dds::Reader<tf2_msgs_msg_dds__TFMessage_> tf_reader(participant, tf_topic, dds::tfQos());
+  const dds::Topic static_topic(participant, tf2_msgs_msg_dds__TFMessage__desc, dds::kRosTfStaticTopic);
+  const dds::Reader<tf2_msgs_msg_dds__TFMessage_> static_reader(participant, static_topic,
+                                                                dds::tfStaticQos());
+  ASSERT_TRUE(peer.waitForBridge()) << ccrd.log();
+  ASSERT_TRUE(waitForWriter(tf_reader.handle(), seconds(20)));
+
+  const CaseSpec spec = defaultSystemCase();
+  const System system = System::build(spec);
+  std::vector<Actuation> q = system.nominalActuation();
+  q[0].insertion_mm -= 4.0;
+  q[0].rotation_rad = -0.3;
+  peer.write(system.robots()[0].name, q[0], 1);
+  peer.write(system.robots()[1].name, q[1], 1);
+  ASSERT_TRUE(peer.waitUntil([&] { return !peer.shapes.empty(); }, std::chrono::seconds(20))) << ccrd.log();
+  const ShapeCopy shape = peer.shapes.front();
+  ASSERT_TRUE(shape.converged);
+  std::vector<uint8_t> tf;
+  for (const Clock::time_point until = Clock::now() + seconds(10); Clock::now() < until;) {
+    std::vector<uint8_t> bytes = waitForBytes(tf_reader.handle(), seconds(5));
+    if (bytes.empty() || firstStampNs(bytes) == shape.actuation_ns) {
+      tf = std::move(bytes);
+      break;
+    }
+  }
+  ASSERT_FALSE(tf.empty());
+  const std::vector<uint8_t> tf_static = waitForBytes(static_reader.handle(), seconds(20));
+  ASSERT_FALSE(tf_static.empty());
+  writeFile(dir_ / "tf.bin", std::string(tf.begin(), tf.end()));
+  writeFile(dir_ / "tf_static.bin", std::string(tf_static.begin(), tf_static.end()));
+
+  // The library's shape at stations + 1 equally spaced points, base to tip:
+  // station k is sample k, composed through the tree.
+  Workspace ws(system);
+  ASSERT_TRUE(solve(system, q, spec.solver, ws).converged);
+  const Solution expected = extractSolution(system, q, spec.solver, ws, stations + 1);
+  for (size_t r = 0; r < system.robots().size(); ++r) {
+    const std::string name = "default/" + system.robots()[r].name + "/";
+    for (int k = 1; k <= stations + 1; ++k) {
+      const std::string frame = k <= stations ? name + "s" + std::to_string(k) : name + "tip";
+      const ProgramRun composed =
+          runProgram(dir_, {"/usr/bin/node", kWireScript.string(), "tf-compose", "world", frame,
+                            (dir_ / "tf_static.bin").string(), (dir_ / "tf.bin").string()});
+      ASSERT_EQ(composed.status, 0) << composed.err;
+      const std::vector<double> p = jsonArray(composed.out, "translation");
+      ASSERT_EQ(p.size(), 3u) << composed.out;
+      const Vec3& at = k <= stations ? expected.robots[r].shape[static_cast<size_t>(k)].position_mm
+                                     : expected.robots[r].tip.position_mm;
+      for (int i = 0; i < 3; ++i) EXPECT_NEAR(p[i] * 1e3, at[i], 1e-6) << frame << " " << i;
+      EXPECT_NE(composed.out.find("\"hops\":" + std::to_string(k + 1)), std::string::npos) << composed.out;
+    }
+  }
+}
+
 }  // namespace
 }  // namespace ccr::test
