@@ -72,6 +72,29 @@ int runDdsEcho(const CommandLine& line) {
                                   count, timeout_s, dds::statusToJson);
   // The ROS 2 topics, as a ROS node subscribes to them.
   const std::string system = line.option("--system").value_or("default");
+  const bool brief = line.has("--brief");
+  // --brief: the count and the first stamp only (a cheap subscriber for
+  // benchmarks: the full JSON of a MarkerArray costs more than making it).
+  auto stampNs = [](const builtin_interfaces_msg_dds__Time_& t) {
+    return int64_t{t.sec_} * 1'000'000'000 + t.nanosec_;
+  };
+  auto tfBrief = [&](const tf2_msgs_msg_dds__TFMessage_& m, int64_t received_ns) {
+    const int64_t stamp = m.transforms_._length ? stampNs(m.transforms_._buffer[0].header_.stamp_) : 0;
+    return "{\"transforms\":" + std::to_string(m.transforms_._length) +
+           ",\"stamp_ns\":" + std::to_string(stamp) + ",\"received_ns\":" + std::to_string(received_ns) + "}";
+  };
+  auto markersBrief = [&](const visualization_msgs_msg_dds__MarkerArray_& m, int64_t received_ns) {
+    const int64_t stamp = m.markers_._length ? stampNs(m.markers_._buffer[0].header_.stamp_) : 0;
+    return "{\"markers\":" + std::to_string(m.markers_._length) + ",\"stamp_ns\":" + std::to_string(stamp) +
+           ",\"received_ns\":" + std::to_string(received_ns) + "}";
+  };
+  if (topic == "tf" && brief)
+    return echo<tf2_msgs_msg_dds__TFMessage_>(participant, tf2_msgs_msg_dds__TFMessage__desc,
+                                              dds::kRosTfTopic, dds::tfQos(), count, timeout_s, tfBrief);
+  if (topic == "markers" && brief)
+    return echo<visualization_msgs_msg_dds__MarkerArray_>(
+        participant, visualization_msgs_msg_dds__MarkerArray__desc, dds::rosMarkersTopic(system).c_str(),
+        dds::ros2Qos(), count, timeout_s, markersBrief);
   if (topic == "tf")
     return echo<tf2_msgs_msg_dds__TFMessage_>(participant, tf2_msgs_msg_dds__TFMessage__desc,
                                               dds::kRosTfTopic, dds::tfQos(), count, timeout_s,

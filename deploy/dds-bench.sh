@@ -66,7 +66,7 @@ PY
   if [[ "$ROS2" == all ]]; then
     # Real ROS-side subscribers, so that TF and markers are delivered, not only written.
     for topic in tf markers; do
-      "$BUILD/ccr" dds-echo --dds-domain "$DOMAIN" --topic "$topic" --timeout-s $((DURATION_S + 8)) \
+      "$BUILD/ccr" dds-echo --dds-domain "$DOMAIN" --topic "$topic" --brief --timeout-s $((DURATION_S + 8)) \
         >/dev/null 2>&1 &
       PIDS+=($!)
     done
