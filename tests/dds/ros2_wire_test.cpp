@@ -378,6 +378,35 @@ TEST_F(Ros2WireTest, TfTreeAndMarkersDecodeForeignlyAndEveryTipComposesToTheLibr
   EXPECT_EQ(echo_static.status, 0) << echo_static.err;
   EXPECT_NE(echo_static.out.find(R"("child_frame_id":"pair/supportive/base")"), std::string::npos)
       << echo_static.out;
+
+  // A stopping ccrd clears what it drew: its last array is one DELETEALL.
+  EXPECT_EQ(ccrd.stop(), 0) << ccrd.log();
+  bool cleared = false;
+  markers_reader.takeEach([&](const visualization_msgs_msg_dds__MarkerArray_& m, const dds_sample_info_t&) {
+    cleared = m.markers_._length == 1 && m.markers_._buffer[0].action_ == 3 &&
+              std::string(m.markers_._buffer[0].ns_) == "pair/tube";
+  });
+  EXPECT_TRUE(cleared) << "no DELETEALL when ccrd stopped";
+}
+
+TEST_F(Ros2WireTest, ABadFrameIdOrANonRosSystemIdStopsCcrdNamingIt) {
+  auto refused = [&](const std::string& config, const std::string& reason) {
+    writeFile(dir_ / "ccrd.json", config);
+    const ProgramRun run =
+        runProgram(dir_, {CCRD_BIN, "--listen", "127.0.0.1:0", "--metrics-listen", "", "--dds",
+                          "--dds-domain", "143", "--config", (dir_ / "ccrd.json").string()});
+    EXPECT_EQ(run.status, 2) << run.err;
+    EXPECT_NE(run.err.find(reason), std::string::npos) << run.err;
+  };
+  // tf2 refuses a frame id with a leading '/'.
+  refused(R"({"dds": {"frame_id": "/world"}})",
+          R"(dds.frame_id: "/world" is no ROS frame name (token "" is empty))");
+  refused(R"({"dds": {"frame_id": "lab/2nd"}})", R"(token "2nd" starts with a digit)");
+  writeFile(dir_ / "pair.json", caseToJson(defaultSystemCase()));
+  refused(
+      R"({"dds": {"systems": [{"system": "lab-2", "case_file": ")" + (dir_ / "pair.json").string() +
+          R"("}]}})",
+      R"(cannot register it as "lab-2" (the id has '-', but a ROS name token is letters, digits and '_')");
 }
 
 TEST_F(Ros2WireTest, EquallySpacedStationsSitAlongTheShapeAndEndAtTheTip) {
