@@ -69,9 +69,10 @@ constexpr CommandUsage kCommands[] = {
      "      line; exit 4 if fewer than K came within T s (default 10); --brief: shapes as\n"
      "      their sequence, timestamps and convergence only (latency measurements)\n"
      "  dds-echo --dds-domain N --topic tf|tf_static|markers|tip_pose|path [--system S]\n"
-     "           [--robot R] [--count K] [--timeout-s T]\n"
+     "           [--robot R] [--count K] [--timeout-s T] [--brief]\n"
      "      print the bridge's ROS 2 topics decoded (m, quaternions x y z w): TF, markers,\n"
-     "      the first robot's tip pose, robot R's Path; S default \"default\"\n",
+     "      the first robot's tip pose, robot R's Path; S default \"default\"; --brief:\n"
+     "      TF and markers as their count and first stamp only\n",
      "exit status: 0 K messages received, 4 fewer within T s, 2 bad usage, 1 internal error\n"},
     {"record",
      "  record --out REC.jsonl [--case CASE.json] [--dds-domain N] [--robot-ids a,b]\n"
