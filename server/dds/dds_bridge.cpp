@@ -388,6 +388,8 @@ void DdsBridge::Impl::resolveSystems(SystemRegistry& registry) {
         sensor.config_on_tip.R = q.normalized().toRotationMatrix();
       }
       sensor.on_tip = sensor.config_on_tip;
+      if (recordings != nullptr)
+        recordings->setConfigMount(sys->id, sys->system().robots()[sensor.robot].name, sensor.config_on_tip);
       sensor_ids.push_back({sensor.id, i, static_cast<int>(sys->sensors.size())});
       sys->sensors.push_back(sensor);
     }

@@ -122,6 +122,19 @@ size_t LiveRecordings::size(const std::string& system_id) const {
   return it == rings_.end() ? 0 : it->second.size;
 }
 
+void LiveRecordings::setConfigMount(const std::string& system_id, const std::string& robot,
+                                    const Transform& on_tip) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  mounts_[system_id].emplace_back(robot, on_tip);
+}
+
+std::vector<std::pair<std::string, Transform>> LiveRecordings::configMounts(
+    const std::string& system_id) const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  const auto it = mounts_.find(system_id);
+  return it == mounts_.end() ? std::vector<std::pair<std::string, Transform>>{} : it->second;
+}
+
 uint64_t LiveRecordings::dropped() const {
   std::lock_guard<std::mutex> lock(mutex_);
   return dropped_;

@@ -11,6 +11,7 @@
 #include <mutex>
 #include <string>
 #include <unordered_map>
+#include <utility>
 #include <vector>
 
 #include "ccr/case.hpp"
@@ -55,6 +56,11 @@ class LiveRecordings {
   size_t size(const std::string& system_id) const;
   uint64_t dropped() const;
   size_t maxPerSystem() const { return max_per_system_; }
+
+  /// The sensor pose on `robot`'s tip the bridge uses where the case states
+  /// no mount (the dds config's): a fit on the samples starts from it.
+  void setConfigMount(const std::string& system_id, const std::string& robot, const Transform& on_tip);
+  std::vector<std::pair<std::string, Transform>> configMounts(const std::string& system_id) const;
   const std::string& fileSystem() const { return file_system_; }
 
  private:
@@ -67,6 +73,7 @@ class LiveRecordings {
   const std::string file_system_;
   mutable std::mutex mutex_;
   std::unordered_map<std::string, Ring> rings_;
+  std::unordered_map<std::string, std::vector<std::pair<std::string, Transform>>> mounts_;
   std::FILE* file_ = nullptr;
   std::string line_;  ///< the file's line being written (capacity kept)
   uint64_t dropped_ = 0;

@@ -10,6 +10,7 @@
 #include "ccr/calibration.hpp"
 #include "ccr/case_io.hpp"
 #include "ccr/recording.hpp"
+#include "ccr/tracker.hpp"
 #include "rpc/service_calls.hpp"
 
 namespace ccr::server {
@@ -198,6 +199,12 @@ grpc::Status ModelServiceImpl::calibrateFor(const grpc::ServerContextBase& conte
                         "system_id: no matched samples of \"" + request.system_id() +
                             "\" yet (the bridge needs its drivers and a configured tracker sensor)");
   const Recording recording = recordingOf(kept);
+  // The fit starts from the model the bridge compares with: where the case
+  // states no mount, the sensor sits where the dds config puts it (and the
+  // calibrated case then states it).
+  CaseSpec nominal = entry->spec;
+  for (const auto& [robot, on_tip] : recordings_->configMounts(request.system_id()))
+    if (!nominal.tracker.sensorOf(robot)) nominal.tracker.sensors.push_back({robot, poseSpec(on_tip)});
   result->set_samples(static_cast<int64_t>(recording.samples.size()));
 
   CalibrationOptions options;
@@ -207,7 +214,7 @@ grpc::Status ModelServiceImpl::calibrateFor(const grpc::ServerContextBase& conte
     options.priors.emplace_back(prior.parameter(), prior.sigma());
   // Every step reports; a client gone or a deadline passed stops the fit.
   const CalibrationReport fit = calibrate(
-      entry->spec, recording, options,
+      nominal, recording, options,
       [&](const CalibrationProgress& p) {
         if (const grpc::Status stop = checkStop(cancel, deadline); !stop.ok()) throw Stopped{stop};
         report(p.iteration, p.rms_position_mm);

@@ -4,6 +4,9 @@
 #include <google/protobuf/struct.pb.h>
 #include <google/protobuf/util/json_util.h>
 
+#include "ccr/case_io.hpp"
+#include "ccr/recording.hpp"
+#include "ccr_client.hpp"
 #include "dds_harness.hpp"
 
 namespace ccr::test {
@@ -113,6 +116,9 @@ TEST_F(CalibrationLiveTest, CcrdRecordAndCcrRecordWriteTheMatchedSamples) {
     SCOPED_TRACE(file);
     const std::vector<RecordedLine> recording = readRecording(dir_ / file);
     ASSERT_GE(recording.size(), 40u);
+    // What ccr calibrate reads.
+    EXPECT_EQ(loadRecordingFile((dir_ / file).string(), defaultSystemCase()).samples.size(),
+              recording.size());
     for (size_t k = 0; k < recording.size(); ++k) {
       EXPECT_EQ(recording[k].actuation.size(), 2u);
       EXPECT_EQ(recording[k].robot, "operative");
@@ -143,6 +149,135 @@ TEST_F(CalibrationLiveTest, RecordFlagsAreChecked) {
     EXPECT_EQ(ccrd.wait(seconds(30)), 2) << bad[bad.size() - 2] << ": " << readFile(dir_ / "bad.err");
     EXPECT_NE(readFile(dir_ / "bad.err").find("--record"), std::string::npos) << readFile(dir_ / "bad.err");
   }
+}
+
+/// A trajectory for the sim driver that moves every input of both robots
+/// (insertion, rotation, knob), each at its own period, for `seconds`.
+std::string richTrajectory(double seconds) {
+  std::ostringstream out;
+  out << "# t_s,robot,insertion_mm,rotation_rad,curvature_per_mm\n";
+  for (double t = 0.0; t <= seconds; t += 0.25) {
+    out << t << ",operative," << 100.0 + 8.0 * std::sin(2 * M_PI * t / 3.1) << ","
+        << 0.3 * std::sin(2 * M_PI * t / 4.3) << "," << 0.018 + 0.008 * std::sin(2 * M_PI * t / 2.3) << "\n";
+    out << t << ",supportive," << 40.0 + 4.0 * std::sin(2 * M_PI * t / 3.7) << ","
+        << 0.2 * std::sin(2 * M_PI * t / 5.1) << "," << -0.018 + 0.006 * std::sin(2 * M_PI * t / 2.9) << "\n";
+  }
+  return out.str();
+}
+
+TEST_F(CalibrationLiveTest, CalibrateWithApplyOverTheLiveLoopBringsTheErrorDownToTheNoise) {
+  const int domain = 162;
+  // The robot as it is: the operative catheter's knob gives 85 % of the
+  // curvature it reads (tendon friction), the tracker is mounted 10 mm and
+  // 5 degrees off the world frame.
+  CaseSpec truth = defaultSystemCase();
+  truth.robots[0].knob_gain = 0.85;
+  PoseSpec registration;
+  registration.position_mm = Vec3(6.0, -8.0, 0.0);
+  registration.orientation = Quat(Eigen::AngleAxisd(5.0 * M_PI / 180.0, Vec3(0.6, 0.0, 0.8)));
+  truth.tracker.registration = registration;
+  SensorMountSpec mount;
+  mount.robot = "operative";
+  mount.on_tip.position_mm = Vec3(0, 0, 2);
+  truth.tracker.sensors.push_back(mount);
+  writeFile(dir_ / "truth.json", caseToJson(truth, true));
+  writeFile(dir_ / "trajectory.csv", richTrajectory(600.0));
+  writeFile(dir_ / "ccrd.json", R"({"dds": {"systems": [{"system": "default",
+      "sensors": [{"sensor_id": "aurora-1", "robot": "operative", "position_mm": [0, 0, 2]}]}]}})");
+  std::vector<std::string> args = bridgeArgs(domain, dir_ / "ccrd.json");
+  args.insert(args.end(), {"--record-max", "300"});
+  Ccrd ccrd(dir_, args);
+  ASSERT_TRUE(ccrd.ok());
+  BridgePeer peer(domain);
+  std::vector<std::string> driver_args = driverArgs(domain, 100, 0);
+  driver_args.insert(driver_args.end(), {"--trajectory", (dir_ / "trajectory.csv").string()});
+  Process driver(driver_args, dir_ / "driver.out", dir_ / "driver.err");
+  ASSERT_TRUE(peer.waitUntil([&] { return peer.shapes.size() >= 5; }, seconds(20))) << ccrd.log();
+  Process tracker({CCR_SIM_TRACKER, "--dds-domain", std::to_string(domain), "--sensor-id", "aurora-1",
+                   "--robot", "operative", "--true-case", (dir_ / "truth.json").string(), "--noise", "aurora",
+                   "--rate-hz", "50", "--duration-s", "0"},
+                  dir_ / "tracker.out", dir_ / "tracker.err");
+  // Samples over two periods of every input.
+  ASSERT_TRUE(peer.waitUntil([&] { return peer.errors.size() >= 300; }, seconds(120)))
+      << ccrd.log() << readFile(dir_ / "tracker.err");
+  std::vector<double> before;
+  for (const ErrorCopy& e : peer.errors) before.push_back(e.position_error_mm);
+  const double median_before = median(before);
+  EXPECT_GT(median_before, 3.0) << "the truth should be far from the nominal model";
+
+  Client client(ccrd.clientOptions());
+  v1::CalibrateRequest request;
+  request.set_system_id("default");
+  for (const char* p : {"tracker", "operative.knob_gain"}) request.add_fit(p);
+  request.set_apply(true);
+  v1::CalibrateResult result;
+  long long progress = 0;
+  const grpc::Status status = client.calibrate(
+      request, &result, [&](long long, double) { ++progress; }, std::chrono::minutes(10));
+  ASSERT_TRUE(status.ok()) << status.error_message() << ccrd.log();
+  EXPECT_GE(progress, 1);
+  EXPECT_TRUE(result.applied());
+  EXPECT_EQ(result.version(), 2);
+  EXPECT_EQ(result.samples(), 300);
+  EXPECT_NE(result.report_json().find("operative.knob_gain"), std::string::npos) << result.report_json();
+  v1::ListSystemsResponse systems;
+  ASSERT_TRUE(client.listSystems(&systems).ok());
+  ASSERT_EQ(systems.systems(0).id(), "default");
+  EXPECT_EQ(systems.systems(0).version(), 2);
+  EXPECT_EQ(systems.systems(0).hash(), result.system_hash());
+
+  // The bridge goes on with the calibrated system: its errors come down to
+  // the tracker's noise (0.48 mm RMS).
+  peer.poll();
+  peer.errors.clear();
+  ASSERT_TRUE(peer.waitUntil([&] { return peer.errors.size() >= 150; }, seconds(60))) << ccrd.log();
+  std::vector<double> after;
+  for (size_t k = 50; k < peer.errors.size(); ++k) after.push_back(peer.errors[k].position_error_mm);
+  const double median_after = median(after);
+  EXPECT_LT(median_after, 1.5 * 0.48)
+      << "before: " << median_before << " mm; report: " << result.report_json();
+  EXPECT_NE(ccrd.log().find("now version 2"), std::string::npos) << ccrd.log();
+  std::cerr << "median position error: nominal " << median_before << " mm, calibrated " << median_after
+            << " mm\n";
+}
+
+TEST_F(CalibrationLiveTest, CalibrateRefusesBadRequestsAndChangesNothing) {
+  const int domain = 163;
+  Ccrd ccrd(dir_, bridgeArgs(domain));
+  ASSERT_TRUE(ccrd.ok());
+  Client client(ccrd.clientOptions());
+  v1::CalibrateResult result;
+  auto call = [&](const std::function<void(v1::CalibrateRequest*)>& edit) {
+    v1::CalibrateRequest request;
+    request.set_system_id("default");
+    request.add_fit("tracker");
+    request.set_apply(true);
+    edit(&request);
+    return client.calibrate(request, &result);
+  };
+  grpc::Status s = call([](v1::CalibrateRequest* r) { r->clear_fit(); });
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(s.error_message().rfind("fit", 0), 0u) << s.error_message();
+  s = call([](v1::CalibrateRequest* r) { r->set_holdout(1.5); });
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(s.error_message().rfind("holdout", 0), 0u) << s.error_message();
+  s = call([](v1::CalibrateRequest* r) { r->set_system_id("nope"); });
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::NOT_FOUND) << s.error_message();
+  // No tracker sample matched yet: nothing to fit.
+  s = call([](v1::CalibrateRequest*) {});
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::FAILED_PRECONDITION) << s.error_message();
+  // The CLI: a bad flag is exit 2 naming it; the refusal exit 1.
+  Process bad(
+      {CCR_CLI, "--server", ccrd.target(), "calibrate", "default", "--fit", "tracker", "--holdout", "2"},
+      dir_ / "bad.out", dir_ / "bad.err");
+  EXPECT_EQ(bad.wait(seconds(30)), 2);
+  EXPECT_NE(readFile(dir_ / "bad.err").find("--holdout"), std::string::npos) << readFile(dir_ / "bad.err");
+  Process refused({CCR_CLI, "--server", ccrd.target(), "calibrate", "default", "--fit", "tracker", "--apply"},
+                  dir_ / "refused.out", dir_ / "refused.err");
+  EXPECT_EQ(refused.wait(seconds(30)), 1) << readFile(dir_ / "refused.err");
+  v1::ListSystemsResponse systems;
+  ASSERT_TRUE(client.listSystems(&systems).ok());
+  EXPECT_EQ(systems.systems(0).version(), 1);
 }
 
 }  // namespace
