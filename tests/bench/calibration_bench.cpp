@@ -1,6 +1,6 @@
 // Google Benchmark figure of a calibration: 12 parameters fitted to 500
 // simulated samples of the paper pair (tests/calibration/simulated_recording.hpp),
-// on one thread. Run: build/tests/ccr_benchmarks --benchmark_filter=Calibration
+// on one thread. Run: build/tests/ccr_benchmarks --benchmark_filter=calibration
 #include <benchmark/benchmark.h>
 
 #include <cmath>
