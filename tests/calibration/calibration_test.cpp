@@ -332,6 +332,27 @@ TEST(Calibration, AFiveDofSensorsMountIsFitFromPositionsAlone) {
   EXPECT_LT(report.holdout_after.rms_position_mm, 1.2 * 0.48);
 }
 
+TEST(Calibration, ATrackerMountedAtAnyAngleConvergesFromThePointFit) {
+  const CaseSpec nominal = paperPair();
+  CaseSpec truth = nominal;
+  PoseSpec registration;
+  registration.position_mm = Vec3(-250.0, 400.0, 120.0);
+  registration.orientation = Quat(so3Exp(Vec3(1.0, -2.0, 0.5).normalized() * 2.6));
+  truth.tracker.registration = registration;
+  const Recording recording =
+      test::simulateRecording(truth, test::sweepActuations(nominal, 80, 4), {0.48, 0.3 * M_PI / 180}, 21);
+  CalibrationOptions options;
+  options.fit = {"tracker"};
+  const CalibrationReport report = calibrate(nominal, recording, options);
+  ASSERT_TRUE(report.ok) << report.failure;
+  EXPECT_EQ(report.tracker_start, "point_fit");
+  const Transform fitted = trackerRegistration(report.calibrated.tracker);
+  const Transform true_registration = trackerRegistration(truth.tracker);
+  EXPECT_LT((fitted.p - true_registration.p).norm(), 0.5);
+  EXPECT_LT(so3Log(fitted.R * true_registration.R.transpose()).norm(), 0.01);
+  EXPECT_LT(report.holdout_after.rms_position_mm, 1.2 * 0.48);
+}
+
 TEST(Calibration, ReportsWhatTheRecordingCannotTellApart) {
   // The knob never moves: its gain and offset act as one curvature, and the
   // stiffness of the whole operative robot's distal segment as one scale
