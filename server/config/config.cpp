@@ -401,7 +401,7 @@ std::string helpText() {
          "  --igtl HOST:PORT              also take tracker TRANSFORMs from this OpenIGTLink server\n"
          "                                (PlusServer; device names = configured sensor ids)\n"
          "  --record FILE                 append every matched actuation + tracker sample to FILE, one\n"
-         "                                JSON line each (the recording format, docs/calibration.md)\n"
+         "                                JSON line each (docs/calibration-live.md)\n"
          "  --record-system ID            the system --record writes (default: the bridge's first)\n"
          "  --record-max N                matched samples kept per system for the Calibrate RPC (default "
       << d.record_max() << ")\n";

@@ -219,7 +219,19 @@ TEST_F(CalibrationLiveTest, CalibrateWithApplyOverTheLiveLoopBringsTheErrorDownT
   EXPECT_TRUE(result.applied());
   EXPECT_EQ(result.version(), 2);
   EXPECT_EQ(result.samples(), 300);
-  EXPECT_NE(result.report_json().find("operative.knob_gain"), std::string::npos) << result.report_json();
+  // The knob's gain is found: within 3 standard errors of its truth.
+  google::protobuf::Struct report;
+  ASSERT_TRUE(google::protobuf::util::JsonStringToMessage(result.report_json(), &report).ok());
+  bool found = false;
+  for (const auto& value : report.fields().at("parameters").list_value().values()) {
+    const auto& p = value.struct_value().fields();
+    if (p.at("name").string_value() != "operative.knob_gain") continue;
+    found = true;
+    EXPECT_TRUE(p.at("identified").bool_value());
+    EXPECT_NEAR(p.at("fitted").number_value(), 0.85, 3 * p.at("std_error").number_value())
+        << result.report_json();
+  }
+  EXPECT_TRUE(found) << result.report_json();
   v1::ListSystemsResponse systems;
   ASSERT_TRUE(client.listSystems(&systems).ok());
   ASSERT_EQ(systems.systems(0).id(), "default");
@@ -237,6 +249,17 @@ TEST_F(CalibrationLiveTest, CalibrateWithApplyOverTheLiveLoopBringsTheErrorDownT
   EXPECT_LT(median_after, 1.5 * 0.48)
       << "before: " << median_before << " mm; report: " << result.report_json();
   EXPECT_NE(ccrd.log().find("now version 2"), std::string::npos) << ccrd.log();
+  // The CLI fits again without apply: the case file it writes loads, the
+  // version stays.
+  Process cli({CCR_CLI, "--server", ccrd.target(), "calibrate", "default", "--fit", "tracker", "--out",
+               (dir_ / "calibrated.json").string()},
+              dir_ / "cli.out", dir_ / "cli.err");
+  ASSERT_EQ(cli.wait(seconds(300)), 0) << readFile(dir_ / "cli.err");
+  EXPECT_NE(readFile(dir_ / "cli.out").find("\"applied\": false, \"version\": 2"), std::string::npos)
+      << readFile(dir_ / "cli.out");
+  const CaseSpec written = loadCaseFile((dir_ / "calibrated.json").string());
+  EXPECT_TRUE(written.tracker.registration.has_value());
+  EXPECT_NEAR(written.robots[0].knob_gain, 0.85, 0.05);
   std::cerr << "median position error: nominal " << median_before << " mm, calibrated " << median_after
             << " mm\n";
 }
