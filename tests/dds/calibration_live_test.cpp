@@ -211,6 +211,13 @@ TEST_F(CalibrationLiveTest, CalibrateWithApplyOverTheLiveLoopBringsTheErrorDownT
   for (const char* p : {"tracker", "operative.knob_gain"}) request.add_fit(p);
   request.set_apply(true);
   v1::CalibrateResult result;
+  // A call stopped before its end (here its deadline) registers nothing.
+  const grpc::Status stopped = client.calibrate(request, &result, nullptr, std::chrono::milliseconds(1));
+  EXPECT_FALSE(stopped.ok());
+  v1::ListSystemsResponse unchanged;
+  ASSERT_TRUE(client.listSystems(&unchanged).ok());
+  EXPECT_EQ(unchanged.systems(0).version(), 1) << stopped.error_message();
+  result.Clear();
   long long progress = 0;
   const grpc::Status status = client.calibrate(
       request, &result, [&](long long, double) { ++progress; }, std::chrono::minutes(10));
