@@ -151,11 +151,10 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
   const System& system = *entry.system;
   SolveRun run;
   run.mode = mode;
-  run.workspace = &workspaceFor(entry);
-  Workspace& ws = *run.workspace;
 
   const bool cold_equivalent = mode == SolveMode::kColdEquivalent;
-  const bool may_go_cold = fallback == ColdFallback::kRun;
+  const bool may_go_cold = fallback != ColdFallback::kSkip;
+  const bool known_miss = fallback == ColdFallback::kRunKnownMiss;
   const bool use_cache = cache_ && cache_->options().max_entries > 0 && options.initial_wrench.empty();
   const std::string bucket = bucketOf(entry, mode);
   std::vector<double> key;
@@ -176,8 +175,11 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
     // (30% of ccrd's time under the warm-trajectory load).
     // Under kSkip the lookup counts only if it answers (else the pool's
     // solve looks again and counts).
-    seed =
-        cold_equivalent ? cache_->exact(bucket, key, may_go_cold) : cache_->nearest(bucket, key, may_go_cold);
+    if (known_miss)
+      cache_->countLookup(false);
+    else
+      seed = cold_equivalent ? cache_->exact(bucket, key, may_go_cold)
+                             : cache_->nearest(bucket, key, may_go_cold);
     // A seed of another layout (a foreign cache file whose hash matched)
     // is no seed.
     if (seed && seed->state->unknowns.size() != system.unknownCount()) seed.reset();
@@ -193,6 +195,11 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
     run.answered = false;
     return run;
   }
+  // The thread's workspace only for a solve that runs: the inline attempt
+  // of a unary Solve on gRPC's thread mostly misses, and a workspace there
+  // costs a lookup per call and memory per gRPC thread and system.
+  run.workspace = &workspaceFor(entry);
+  Workspace& ws = *run.workspace;
   if (seed) {
     run.seed_distance = seed->distance;
     run.summary = ccr::solve(system, p.q, options, ws, seed->state.get());

@@ -67,6 +67,9 @@ const char* solveModeName(SolveMode mode);
 enum class ColdFallback {
   kRun,   ///< on a worker thread: always an answer
   kSkip,  ///< on gRPC's own thread: only the cheap warm answer, else none
+  /// As kRun, right after a kSkip attempt of the same problem found no
+  /// answer: the cache is not asked again (the miss is counted here).
+  kRunKnownMiss,
 };
 
 /// One solve as the engine ran it.

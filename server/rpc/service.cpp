@@ -226,7 +226,14 @@ std::optional<grpc::Status> ModelServiceImpl::solveOne(const v1::Case& request, 
                                                        const std::atomic<bool>* cancel,
                                                        Clock::time_point deadline, SolveMode mode,
                                                        ColdFallback fallback) {
-  const Problem p = resolveProblem(request, registry_, limits_);
+  return solveProblem(resolveProblem(request, registry_, limits_), response, cancel, deadline, mode,
+                      fallback);
+}
+
+std::optional<grpc::Status> ModelServiceImpl::solveProblem(const Problem& p, v1::SolveResult* response,
+                                                           const std::atomic<bool>* cancel,
+                                                           Clock::time_point deadline, SolveMode mode,
+                                                           ColdFallback fallback) {
   const SolveRun run = engine_.solve(p, cancel, deadline, mode, fallback);
   if (run.summary.termination == Termination::kCancelled) return stoppedStatus(deadline);
   if (!run.answered) return std::nullopt;
@@ -245,15 +252,22 @@ grpc::ServerUnaryReactor* ModelServiceImpl::Solve(grpc::CallbackServerContext* c
   // cached) takes a warm solve of microseconds that converges where it
   // starts: that runs here, on gRPC's thread, saving the two thread wake-ups
   // of a trip to the pool and back; every other Solve is a cold solve, on
-  // the pool.
+  // the pool. The problem the inline attempt resolved goes on to the pool
+  // with it (resolving a by-id request copies the registered case), and the
+  // cache it asked is not asked again there (kRunKnownMiss).
+  auto resolved = std::make_shared<std::optional<Problem>>();
   return unary<v1::Case, v1::SolveResult>(
       context, Rpc::kSolve, true, request, response,
-      [this](const v1::Case& request, v1::SolveResult* response, auto cancel, auto deadline) {
-        return solveOne(request, response, cancel, deadline, SolveMode::kColdEquivalent, ColdFallback::kSkip);
+      [this, resolved](const v1::Case& request, v1::SolveResult* response, auto cancel, auto deadline) {
+        resolved->emplace(resolveProblem(request, registry_, limits_));
+        return solveProblem(**resolved, response, cancel, deadline, SolveMode::kColdEquivalent,
+                            ColdFallback::kSkip);
       },
-      [this](const v1::Case& request, v1::SolveResult* response, auto cancel, auto deadline) {
+      [this, resolved](const v1::Case& request, v1::SolveResult* response, auto cancel, auto deadline) {
         response->Clear();
-        return *solveOne(request, response, cancel, deadline);
+        if (!resolved->has_value()) resolved->emplace(resolveProblem(request, registry_, limits_));
+        return *solveProblem(**resolved, response, cancel, deadline, SolveMode::kColdEquivalent,
+                             ColdFallback::kRunKnownMiss);
       });
 }
 

@@ -110,6 +110,11 @@ class ModelServiceImpl final : public RawModelService {
                                        std::chrono::steady_clock::time_point deadline,
                                        SolveMode mode = SolveMode::kColdEquivalent,
                                        ColdFallback fallback = ColdFallback::kRun);
+  /// solveOne's work once the request is resolved.
+  std::optional<grpc::Status> solveProblem(const Problem& p, v1::SolveResult* response,
+                                           const std::atomic<bool>* cancel,
+                                           std::chrono::steady_clock::time_point deadline, SolveMode mode,
+                                           ColdFallback fallback);
   boost::asio::thread_pool& pool() { return pool_; }
   /// The Workspace RPC's work (on the pool): samples, progress reports
   /// through `report(done, total)`, the result into *result.
