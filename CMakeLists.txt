@@ -51,6 +51,13 @@ if(CCR_TSAN)
   endif()
   add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
   add_link_options(-fsanitize=thread)
+  # GCC warns that TSan does not model std::atomic_thread_fence, which
+  # Boost.Asio's handler invocation uses (std_fenced_block). Asio hands work
+  # between threads under its scheduler's mutex, which TSan does see, so the
+  # fences hide no ordering TSan needs; the diagnostic changes no code.
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    add_compile_options(-Wno-tsan)
+  endif()
 endif()
 # Fuzzing (tests/fuzz/, clang's libFuzzer): coverage instrumentation and the
 # sanitizers for every object; only the fuzz targets link the fuzzer's main.

@@ -50,7 +50,7 @@ class ReplicaTest : public ServerTest {
 };
 
 TEST_F(ReplicaTest, RoundRobinSpreadsTheLoadOverEveryReplica) {
-  startReplicas(3);
+  ASSERT_NO_FATAL_FAILURE(startReplicas(3));
   const ProgramRun run = runProgram(
       dir_, {CCR_LOAD_BIN, "--server", ipv4Target(replicas_), "--case", dataFile("paper-supportive.json"),
              "--duration-s", "2", "--warmup-s", "0.2", "--concurrency", "6"});
@@ -72,7 +72,7 @@ TEST_F(ReplicaTest, RoundRobinSpreadsTheLoadOverEveryReplica) {
 }
 
 TEST_F(ReplicaTest, KillingOneReplicaUnderLoadFailsNoRequest) {
-  startReplicas(3);
+  ASSERT_NO_FATAL_FAILURE(startReplicas(3));
   Process load({CCR_LOAD_BIN, "--server", ipv4Target(replicas_), "--case", dataFile("paper-supportive.json"),
                 "--duration-s", "10", "--warmup-s", "0", "--concurrency", "6"},
                dir_ / "load.out", dir_ / "load.err");
@@ -104,7 +104,7 @@ TEST_F(ReplicaTest, KillingOneReplicaUnderLoadFailsNoRequest) {
 }
 
 TEST_F(ReplicaTest, AnIkBatchIsSplitOverTheReplicasAndMergedInOrder) {
-  startReplicas(3);
+  ASSERT_NO_FATAL_FAILURE(startReplicas(3));
   // Reachable targets: the paper pair's operative tip along an insertion and
   // knob trajectory, solved in-process.
   const CaseSpec paper = loadCaseFile(dataFile("paper-supportive.json"));
@@ -168,7 +168,7 @@ TEST_F(ReplicaTest, AnIkBatchIsSplitOverTheReplicasAndMergedInOrder) {
 }
 
 TEST_F(ReplicaTest, AWorkspaceCallSplitOverTheReplicasIsTheWholeCallsResult) {
-  startReplicas(3);
+  ASSERT_NO_FATAL_FAILURE(startReplicas(3));
   // 25 samples, 13 of them without an equilibrium (paper-apart.json: the
   // supportive base 200 mm further out): tips, unanswered samples, bounds and
   // hull volume of the split call are the in-process call's, bit for bit.
