@@ -34,6 +34,13 @@ if(CCR_NATIVE_ARCH)
   # 332 us); the compiler still vectorises the lane loops. One definition for
   # every target, so that Eigen types have one layout everywhere.
   add_compile_definitions(EIGEN_DONT_VECTORIZE)
+elseif(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  # Without -march the lane kernels' 4-wide vectors (src/rod/rod_pair.hpp) are
+  # returned in memory, not in AVX registers, and GCC notes that this differs
+  # from an AVX build's calling convention (-Wpsabi). Every object of a build
+  # is compiled alike and those functions are inline templates, never an
+  # interface between two builds.
+  add_compile_options(-Wno-psabi)
 endif()
 if(CCR_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
