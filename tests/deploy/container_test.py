@@ -37,6 +37,8 @@ import urllib.request
 
 import yaml
 
+# manifests_test's helpers, without leaving a __pycache__ in the source tree.
+sys.dont_write_bytecode = True
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from manifests_test import split_flags  # noqa: E402
 
