@@ -34,6 +34,13 @@ if(CCR_NATIVE_ARCH)
   # time is the same); the compiler still vectorises the lane loops. One definition for
   # every target, so that Eigen types have one layout everywhere.
   add_compile_definitions(EIGEN_DONT_VECTORIZE)
+elseif(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  # Without -march the lane kernels' 4-wide vectors (src/rod/rod_pair.hpp) are
+  # returned in memory, not in AVX registers, and GCC notes that this differs
+  # from an AVX build's calling convention (-Wpsabi). Every object of a build
+  # is compiled alike and those functions are inline templates, never an
+  # interface between two builds.
+  add_compile_options(-Wno-psabi)
 endif()
 if(CCR_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
@@ -51,6 +58,13 @@ if(CCR_TSAN)
   endif()
   add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
   add_link_options(-fsanitize=thread)
+  # GCC warns that TSan does not model std::atomic_thread_fence, which
+  # Boost.Asio's handler invocation uses (std_fenced_block). Asio hands work
+  # between threads under its scheduler's mutex, which TSan does see, so the
+  # fences hide no ordering TSan needs; the diagnostic changes no code.
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    add_compile_options(-Wno-tsan)
+  endif()
 endif()
 # Fuzzing (tests/fuzz/, clang's libFuzzer): coverage instrumentation and the
 # sanitizers for every object; only the fuzz targets link the fuzzer's main.
