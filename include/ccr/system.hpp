@@ -58,7 +58,8 @@ struct Robot {
   /// The commanded insertions whose model insertion lies on the shaft,
   /// [0, first segment's length] shifted by the offset.
   Range commandedInsertionRange_mm() const {
-    return {-insertion_offset_mm, segments.front().length_mm - insertion_offset_mm};
+    return {0.0 - insertion_offset_mm,
+            segments.front().length_mm - insertion_offset_mm};  // +0 with no offset
   }
 };
 

@@ -157,7 +157,7 @@ Check checkRobot(const RobotSpec& robot, const std::string& path) {
   const double first_length_mm = robot.segments.front().length_mm;
   // Commanded values; the model's insertion (plus the offset) must lie on the shaft.
   const double offset_mm = robot.insertion_offset_mm;
-  const double lo_mm = -offset_mm, hi_mm = first_length_mm - offset_mm;
+  const double lo_mm = 0.0 - offset_mm, hi_mm = first_length_mm - offset_mm;  // 0 - 0 is +0, not -0
   const std::string shifted =
       offset_mm == 0.0 ? "" : " (+ insertion_offset_mm " + numberText(offset_mm) + ")";
   if (auto error = finite(insertion_mm, insertion_path)) return error;
