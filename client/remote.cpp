@@ -142,7 +142,7 @@ std::optional<Vec3> vec3At(const Numbers& values, int first = 0) {
 
 /// [w, x, y, z]; the identity if the reply has none.
 Quat quatOf(const Numbers& wxyz) {
-  return wxyz.size() == 4 ? Quat(wxyz.Get(0), wxyz.Get(1), wxyz.Get(2), wxyz.Get(3)) : Quat::Identity();
+  return wxyz.size() == 4 ? Quat(wxyz.Get(0), wxyz.Get(1), wxyz.Get(2), wxyz.Get(3)) : Quat(Quat::Identity());
 }
 
 std::string messageJson(const google::protobuf::Message& message, bool pretty) {

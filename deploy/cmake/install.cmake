@@ -17,20 +17,16 @@ set_property(TARGET ccr_io PROPERTY INTERFACE_INCLUDE_DIRECTORIES
 set_property(TARGET ccr_proto PROPERTY INTERFACE_INCLUDE_DIRECTORIES
   $<BUILD_INTERFACE:${CCR_GEN_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 
-# The library was compiled with -march=native and EIGEN_DONT_VECTORIZE (see
-# the top-level CMakeLists.txt). Both change what the public headers mean:
-# EIGEN_DONT_VECTORIZE sets Eigen's static alignment to 0 (16-64 bytes
-# without it), so every Eigen member in ccr's structs would sit elsewhere in
-# a consumer compiled without it, and -march picks rod.hpp's lane width
-# (kVectorDoubles). A consumer must compile the headers as the library was
-# compiled, so both travel with the targets.
-if(CCR_NATIVE_ARCH)
-  set_property(TARGET ccr_model APPEND PROPERTY INTERFACE_COMPILE_DEFINITIONS EIGEN_DONT_VECTORIZE)
-  set_property(TARGET ccr_model APPEND PROPERTY INTERFACE_COMPILE_OPTIONS -march=native)
-  set(CCR_PC_CFLAGS "-march=native -DEIGEN_DONT_VECTORIZE")
-else()
-  set(CCR_PC_CFLAGS "")
-endif()
+# No compile flag travels with the targets. The library is compiled with
+# -march=native and EIGEN_DONT_VECTORIZE (see the top-level CMakeLists.txt),
+# a consumer with whatever it likes: the installed headers mean the same
+# either way. Their structs hold fixed-size Eigen types only as DontAlign
+# (include/ccr/math.hpp), whose layout no alignment setting changes, and
+# dynamic ones, a pointer and sizes; the SIMD rod kernels, whose lane width
+# follows -march, are private (src/rod/). Heap blocks pass between the two
+# sides, so both must allocate them with plain malloc: math.hpp stops a
+# consumer whose Eigen would align them by hand (AVX enabled) at compile time.
+set(CCR_PC_CFLAGS "")
 
 set_target_properties(ccr_model PROPERTIES EXPORT_NAME model)
 set_target_properties(ccr_io PROPERTIES EXPORT_NAME io)
@@ -40,8 +36,18 @@ install(TARGETS ccr_model ccr_io ccr_proto
   EXPORT ccrTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
   INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
-install(DIRECTORY ${PROJECT_SOURCE_DIR}/include/ccr DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
-  FILES_MATCHING PATTERN "*.hpp")
+# The headers of the installed libraries (ccr::model, ccr::io), and only
+# those: report.hpp and svg.hpp belong to ccr_report, the command line's
+# output, which is not installed.
+install(FILES
+  ${PROJECT_SOURCE_DIR}/include/ccr/actuation.hpp ${PROJECT_SOURCE_DIR}/include/ccr/case.hpp
+  ${PROJECT_SOURCE_DIR}/include/ccr/case_io.hpp ${PROJECT_SOURCE_DIR}/include/ccr/catheters.hpp
+  ${PROJECT_SOURCE_DIR}/include/ccr/ik.hpp ${PROJECT_SOURCE_DIR}/include/ccr/ik_object.hpp
+  ${PROJECT_SOURCE_DIR}/include/ccr/jacobian.hpp ${PROJECT_SOURCE_DIR}/include/ccr/math.hpp
+  ${PROJECT_SOURCE_DIR}/include/ccr/options.hpp ${PROJECT_SOURCE_DIR}/include/ccr/solver.hpp
+  ${PROJECT_SOURCE_DIR}/include/ccr/system.hpp ${PROJECT_SOURCE_DIR}/include/ccr/validate.hpp
+  ${PROJECT_SOURCE_DIR}/include/ccr/workspace.hpp
+  DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/ccr)
 # The case format's protobuf messages (ccr::v1::Case ...), for consumers that
 # build requests themselves.
 install(FILES ${CCR_GEN_DIR}/ccr/v1/ccr.pb.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/ccr/v1)

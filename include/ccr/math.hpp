@@ -8,11 +8,27 @@
 
 namespace ccr {
 
+// Heap blocks of Eigen's dynamic matrices pass between the library and a
+// program that uses it (a Solution's matrices, made in one, are freed in the
+// other), so both must take them from plain malloc. Eigen does so unless it
+// would align beyond what malloc guarantees (AVX enabled without
+// EIGEN_DONT_VECTORIZE, or malloc not known to align): then it pads each
+// block by hand, and one side would free the other's blocks wrongly.
+#if EIGEN_DEFAULT_ALIGN_BYTES > 0 && !EIGEN_MALLOC_ALREADY_ALIGNED
+#error "ccr: this Eigen configuration aligns heap blocks by hand, unlike libccr's; compile without AVX or with -DEIGEN_DONT_VECTORIZE"
+#endif
+
+// Types of the public structs: one layout whatever a program's -march and
+// Eigen configuration. Vec3 and Mat3 (24 and 72 bytes) are never aligned;
+// the fixed-size types Eigen would align to 16, 32 or 64 bytes by the
+// instruction set are DontAlign. libccr itself is compiled without Eigen's
+// static alignment (EIGEN_DONT_VECTORIZE), so there they are the types they
+// were.
 using Vec3 = Eigen::Vector3d;
 using Mat3 = Eigen::Matrix3d;
-using Vec6 = Eigen::Matrix<double, 6, 1>;
-using Mat6 = Eigen::Matrix<double, 6, 6>;
-using Quat = Eigen::Quaterniond;
+using Vec6 = Eigen::Matrix<double, 6, 1, Eigen::DontAlign>;
+using Mat6 = Eigen::Matrix<double, 6, 6, Eigen::DontAlign>;
+using Quat = Eigen::Quaternion<double, Eigen::DontAlign>;
 
 /// Skew-symmetric matrix: skew(a) * b == a.cross(b).
 inline Mat3 skew(const Vec3& a) {
