@@ -127,9 +127,8 @@ enum class IkTermination {
 
 const char* ikTerminationName(IkTermination t);
 
-struct IkSummary {
-  bool converged = false;
-  IkTermination termination = IkTermination::kMaxIterations;
+/// The work an IK search did; a search's runs add theirs up with +=.
+struct IkWork {
   int iterations = 0;          ///< trust-region trials
   int solves = 0;              ///< forward solves, all kinds
   int failed_solves = 0;       ///< warm solves that did not converge (step shrunk)
@@ -137,6 +136,25 @@ struct IkSummary {
   int sweeps = 0;              ///< backward-forward sweeps of the whole system, solves and Jacobians
   int predicted_rejected = 0;  ///< predicted warm starts that left the prediction (re-solved unpredicted)
   int restarts = 0;            ///< runs from seeds after the first
+
+  IkWork& operator+=(const IkWork& other) {
+    iterations += other.iterations;
+    solves += other.solves;
+    failed_solves += other.failed_solves;
+    jacobians += other.jacobians;
+    sweeps += other.sweeps;
+    predicted_rejected += other.predicted_rejected;
+    restarts += other.restarts;
+    return *this;
+  }
+  /// The counts alone, to add or to set as a whole.
+  IkWork& work() { return *this; }
+  const IkWork& work() const { return *this; }
+};
+
+struct IkSummary : IkWork {
+  bool converged = false;
+  IkTermination termination = IkTermination::kMaxIterations;
   std::vector<Actuation> actuation;  ///< the answer (the closest point when not converged)
   PoseResult tip;                    ///< tip pose at `actuation`
   double position_error_mm = 0.0;

@@ -15,7 +15,8 @@ namespace ccr {
 // EIGEN_DONT_VECTORIZE, or malloc not known to align): then it pads each
 // block by hand, and one side would free the other's blocks wrongly.
 #if EIGEN_DEFAULT_ALIGN_BYTES > 0 && !EIGEN_MALLOC_ALREADY_ALIGNED
-#error "ccr: this Eigen configuration aligns heap blocks by hand, unlike libccr's; compile without AVX or with -DEIGEN_DONT_VECTORIZE"
+#error \
+    "ccr: Eigen pads heap blocks by hand here, unlike libccr: build without AVX or with EIGEN_DONT_VECTORIZE"
 #endif
 
 // Types of the public structs: one layout whatever a program's -march and

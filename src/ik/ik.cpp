@@ -167,78 +167,94 @@ struct IkProblem {
 /// solve at that actuation reaches, so every point the run stands on is
 /// still one a cold solve reproduces. Only the documented path: its answer
 /// is `ccr solve`'s where it converges, at a fraction of the fallbacks' cost.
-void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* warm, int max_iterations,
-             Workspace& ws, IkSummary& out, IkSummary* cold_start = nullptr, int branch_jumps = 0) {
-  const System& system = P.system;
-  const SolveOptions& options = P.options;
-  const IkOptions& ik = P.ik;
-  const std::vector<ActuationRef>& free = P.free;
-  const VectorXd& range = P.range;
-  const int m = static_cast<int>(free.size());
-  const int rows = P.rows;
-  const int iterations_before = out.iterations;
-  // A trial warm solve that needs many LM iterations is a step too long
-  // (or onto another branch): give up on it early and shrink the step.
-  SolveOptions trial_options = options;
-  trial_options.max_iterations = std::min(options.max_iterations, kTrialMaxIterations);
-  SolveOptions coarse_options = trial_options, far_options = trial_options;
-  coarse_options.tolerance = std::max(options.tolerance, kCoarseTolerance);
-  coarse_options.max_step_mm = options.max_step_mm * kCoarseStepCoarsening;
-  far_options.tolerance = std::max(options.tolerance, kFarTolerance);
-  far_options.max_step_mm = options.max_step_mm * kFarStepCoarsening;
-  const double length_mm = P.length_mm;
-  const double coarse_beyond_mm = std::max(kCoarseErrorFactor * ik.position_tolerance_mm,
-                                           kCoarseErrorMargin * kCoarseTolerance * length_mm);
-  const double far_beyond_mm = std::max(coarse_beyond_mm, kCoarseErrorMargin * kFarTolerance * length_mm);
-  auto run = [&](const std::vector<Actuation>& at, const SolveOptions& with, const SolverState* from) {
+/// The members are the run's state between its steps; one object a run.
+class LocalIk {
+ public:
+  LocalIk(const IkProblem& P, std::vector<Actuation> q, Workspace& ws, IkSummary& out, int branch_jumps)
+      : P(P),
+        system(P.system),
+        options(P.options),
+        ik(P.ik),
+        free(P.free),
+        range(P.range),
+        m(static_cast<int>(P.free.size())),
+        rows(P.rows),
+        iterations_before(out.iterations),
+        ws(ws),
+        out(out),
+        branch_jumps(branch_jumps),
+        q(std::move(q)) {
+    // A trial warm solve that needs many LM iterations is a step too long
+    // (or onto another branch): give up on it early and shrink the step.
+    trial_options = options;
+    trial_options.max_iterations = std::min(options.max_iterations, kTrialMaxIterations);
+    coarse_options = trial_options, far_options = trial_options;
+    coarse_options.tolerance = std::max(options.tolerance, kCoarseTolerance);
+    coarse_options.max_step_mm = options.max_step_mm * kCoarseStepCoarsening;
+    far_options.tolerance = std::max(options.tolerance, kFarTolerance);
+    far_options.max_step_mm = options.max_step_mm * kFarStepCoarsening;
+    const double length_mm = P.length_mm;
+    coarse_beyond_mm = std::max(kCoarseErrorFactor * ik.position_tolerance_mm,
+                                kCoarseErrorMargin * kCoarseTolerance * length_mm);
+    far_beyond_mm = std::max(coarse_beyond_mm, kCoarseErrorMargin * kFarTolerance * length_mm);
+  }
+
+  void run(const SolverState* warm, int max_iterations, IkSummary* cold_start);
+
+ private:
+  /// What the trust-region loop does after a step of it.
+  enum class Next { kGoOn, kContinue, kBreak };
+
+  SolveSummary solveAt(const std::vector<Actuation>& at, const SolveOptions& with, const SolverState* from) {
     const SolveSummary s = solve(system, at, with, ws, from);
     ++out.solves;
     out.sweeps += s.sweeps;
     return s;
-  };
-  SolveSummary solved = run(q, options, warm);
-  bool cold = !warm;
-  if (!solved.converged && warm && solved.termination != Termination::kCancelled) {
-    solved = run(q, options, nullptr);
-    cold = true;
   }
-  PoseResult tip = tipPose(system, ws, ik.tip_robot);
-  if (cold_start && cold && solved.converged) {
-    // The start's cold equilibrium: a point a cold solve confirms.
-    cold_start->actuation = q;
-    cold_start->tip = tip;
-    cold_start->position_error_mm = (P.target.position_mm - tip.position_mm).norm();
-    cold_start->orientation_error_rad = P.orientationError(tip);
-    ws.saveState(cold_start->state);
-  }
-  auto finish = [&](IkTermination termination) {
-    out.termination = termination;
-    out.converged = termination == IkTermination::kConverged;
+  void finish(IkTermination why) {
+    out.termination = why;
+    out.converged = why == IkTermination::kConverged;
     out.actuation = q;
     out.tip = tip;
     out.position_error_mm = (P.target.position_mm - tip.position_mm).norm();
     out.orientation_error_rad = P.orientationError(tip);
-  };
-  if (!solved.converged) {
-    ws.saveState(out.state);
-    finish(solved.termination == Termination::kCancelled ? IkTermination::kCancelled
-                                                         : IkTermination::kStartNotConverged);
-    return;
   }
+  bool reached() const { return P.reached(tip); }
+  void polish();
+  void exactJacobian();
+  Next model();
+  Next trial();
+  Next branchJump();
+  Next accept(bool coarse);
+
+  const IkProblem& P;
+  const System& system;
+  const SolveOptions& options;
+  const IkOptions& ik;
+  const std::vector<ActuationRef>& free;
+  const VectorXd& range;
+  const int m;
+  const int rows;
+  const int iterations_before;
+  Workspace& ws;
+  IkSummary& out;
+  int branch_jumps;
+  SolveOptions trial_options, coarse_options, far_options;
+  double coarse_beyond_mm = 0.0, far_beyond_mm = 0.0;
+
+  std::vector<Actuation> q;
+  PoseResult tip;
   // The accepted equilibrium, a trial's warm start and a trial's answer:
   // buffers reused across iterations.
   SolverState state, predicted, trial_state;
-  ws.saveState(state);
-  const int n = static_cast<int>(state.unknowns.size());
-  VectorXd e = P.errorOf(tip), e_trial(rows);
-  auto reached = [&]() { return P.reached(tip); };
-
+  int n = 0;
+  VectorXd e, e_trial;
   // Jacobian of the (unweighted) pose in normalised inputs: column i is
   // d pose / d z_i with q_i = lo_i + range_i z_i. Uz: the same for the
   // solver's unknowns (d unknowns / d z, SolverState units) at the last
   // exact Jacobian, the predictor of a trial's equilibrium.
-  MatrixXd Jz(6, m), Uz = MatrixXd::Zero(n, m);
-  VectorXd unknowns_moved(n);
+  MatrixXd Jz, Uz;
+  VectorXd unknowns_moved;
   bool fresh = false;
   bool ws_at_q = true;  // does ws hold the converged solve at q?
   // Coarse trials: is the accepted state only coarsely converged, and the
@@ -247,65 +263,65 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
   std::vector<Actuation> q_fine;
   SolverState state_fine;
   PoseResult tip_fine;
-  bool need_exact = m > 0;
-  auto polish = [&]() {
-    if (!state_coarse) return;
-    state_coarse = false;
-    const SolveSummary s = run(q, options, &state);
-    if (s.converged) {
-      ws.saveState(state);
-      tip = tipPose(system, ws, ik.tip_robot);
-      ws_at_q = true;
-    } else {
-      // Never accept an unconverged equilibrium: back to the last converged
-      // one, without coarse trials from now on.
-      std::swap(q, q_fine);
-      std::swap(state, state_fine);
-      tip = tip_fine;
-      ws_at_q = false;
-      coarse_allowed = false;
-      need_exact = true;
-    }
-    P.errorOf(tip, e);
-  };
-  auto exactJacobian = [&]() {
-    polish();
-    if (!ws_at_q) {
-      run(q, options, &state);  // already converged: one sweep
-      ws_at_q = true;
-    }
-    TipJacobianOptions request;
-    request.robot = ik.tip_robot;
-    request.compliance = false;  // IK needs only d pose / d q
-    const TipJacobian tj = tipJacobian(system, q, options, ws, request);
-    ++out.jacobians;
-    out.sweeps += tj.sweeps;
-    for (int i = 0; i < m; ++i) {
-      Jz.col(i) = tj.actuation.col(free[i].column()) * range(i);
-      if (n > 0) Uz.col(i) = tj.unknowns_per_actuation.col(free[i].column()) * range(i);
-    }
-    // The exact coupling Jacobian at q replaces the state's Broyden-aged one:
-    // the predicted trial starts from a first-order point with an exact J.
-    if (n > 0 && tj.coupling_jacobian.rows() == n) state.jacobian = tj.coupling_jacobian;
-    fresh = true;
-  };
-  VectorXd weights = VectorXd::Ones(rows);
-  if (P.with_orientation) weights.tail<3>().setConstant(P.w_o);
-
+  bool need_exact = false;
+  VectorXd weights;
   IkTermination termination = IkTermination::kMaxIterations;
   // Error norms after accepted steps: a far target makes Gauss-Newton crawl
   // (a large residual), so progress below a relative 1e-4 over five
   // accepted steps counts as having found the closest point.
-  std::vector<double> accepted_errors = {e.norm()};
-  constexpr int kStallWindow = 5;
-  constexpr double kStallRelative = 1e-4;
+  std::vector<double> accepted_errors;
+  static constexpr int kStallWindow = 5;
+  static constexpr double kStallRelative = 1e-4;
+  double radius = 0.0, max_radius = 0.0;
+  std::vector<Actuation> q_trial;
+  VectorXd lo, hi, d;
+  MatrixXd A, H;
+  VectorXd g, Ad;
+  // The step of this iteration: its model's cost and predicted reduction.
+  double cost = 0.0, predicted_reduction = 0.0, step = 0.0;
+};
+
+void LocalIk::run(const SolverState* warm, int max_iterations, IkSummary* cold_start) {
+  SolveSummary solved = solveAt(q, options, warm);
+  bool cold = !warm;
+  if (!solved.converged && warm && solved.termination != Termination::kCancelled) {
+    solved = solveAt(q, options, nullptr);
+    cold = true;
+  }
+  tip = tipPose(system, ws, ik.tip_robot);
+  if (cold_start && cold && solved.converged) {
+    // The start's cold equilibrium: a point a cold solve confirms.
+    cold_start->actuation = q;
+    cold_start->tip = tip;
+    cold_start->position_error_mm = (P.target.position_mm - tip.position_mm).norm();
+    cold_start->orientation_error_rad = P.orientationError(tip);
+    ws.saveState(cold_start->state);
+  }
+  if (!solved.converged) {
+    ws.saveState(out.state);
+    finish(solved.termination == Termination::kCancelled ? IkTermination::kCancelled
+                                                         : IkTermination::kStartNotConverged);
+    return;
+  }
+  ws.saveState(state);
+  n = static_cast<int>(state.unknowns.size());
+  e = P.errorOf(tip);
+  e_trial.resize(rows);
+  Jz.resize(6, m);
+  Uz = MatrixXd::Zero(n, m);
+  unknowns_moved.resize(n);
+  need_exact = m > 0;
+  weights = VectorXd::Ones(rows);
+  if (P.with_orientation) weights.tail<3>().setConstant(P.w_o);
+
+  accepted_errors = {e.norm()};
   if (m == 0) termination = reached() ? IkTermination::kConverged : IkTermination::kUnreachable;
-  double radius = ik.initial_trust_radius;
-  const double max_radius = std::max(ik.initial_trust_radius, kMaxTrustRadius);
-  std::vector<Actuation> q_trial = q;
-  VectorXd lo(m), hi(m), d(m);
-  MatrixXd A(rows, m), H(m, m);
-  VectorXd g(m), Ad(rows);
+  radius = ik.initial_trust_radius;
+  max_radius = std::max(ik.initial_trust_radius, kMaxTrustRadius);
+  q_trial = q;
+  lo.resize(m), hi.resize(m), d.resize(m);
+  A.resize(rows, m), H.resize(m, m);
+  g.resize(m), Ad.resize(rows);
   while (m > 0) {
     if (reached()) {
       if (state_coarse) {
@@ -320,192 +336,249 @@ void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* wa
       exactJacobian();
       need_exact = false;
     }
-    A.noalias() = weights.asDiagonal() * Jz.topRows(rows);
-    H.noalias() = A.transpose() * A;
-    g.noalias() = A.transpose() * e;
-    // A whisper of damping keeps H definite with redundant inputs (the
-    // step then has no component the cost cannot see).
-    H.diagonal().array() += 1e-12 * (1.0 + H.diagonal().maxCoeff());
-    for (int i = 0; i < m; ++i) {
-      const Range r = actuationLimit(system, free[i]);
-      const double z = actuationValue(q, free[i]);
-      lo(i) = std::min(0.0, std::max(-radius, (r.lo - z) / range(i)));
-      hi(i) = std::max(0.0, std::min(radius, (r.hi - z) / range(i)));
-    }
-    if (fresh) {
-      // First-order optimality within the limits: the projected gradient
-      // vanishes against the size of the error and of the Jacobian.
-      double projected = 0.0;
-      for (int i = 0; i < m; ++i) {
-        const bool at_lo = lo(i) == 0.0 && g(i) < 0.0, at_hi = hi(i) == 0.0 && g(i) > 0.0;
-        if (!at_lo && !at_hi) projected = std::max(projected, std::abs(g(i)));
-      }
-      if (projected <= 1e-9 * e.norm() * std::sqrt(H.diagonal().maxCoeff())) {
-        termination = IkTermination::kUnreachable;
-        break;
-      }
-    }
-    d = boundedQuadraticMin(H, g, lo, hi);
-    Ad.noalias() = A * d;
-    const double cost = 0.5 * e.squaredNorm();
-    const double predicted_reduction = e.dot(Ad) - 0.5 * Ad.squaredNorm();
-    const double step = d.size() ? d.cwiseAbs().maxCoeff() : 0.0;
-    if (!(predicted_reduction > 1e-15 * cost) || step < 1e-15) {
-      // No descent left in the linear model within the limits.
-      if (fresh) {
-        termination = IkTermination::kUnreachable;
-        break;
-      }
-      need_exact = true;
-      continue;
-    }
-    ++out.iterations;
-    q_trial = q;
-    for (int i = 0; i < m; ++i) {
-      const Range r = actuationLimit(system, free[i]);
-      double& v = actuationValue(q_trial, free[i]);
-      v = std::clamp(v + range(i) * d(i), r.lo, r.hi);
-    }
-    // Right after an exact Jacobian, warm-start at the predicted equilibrium
-    // state + Uz d (implicit function theorem: first order in the step), with
-    // the accepted state's coupling Jacobian. After Broyden steps Uz belongs
-    // to an older actuation and (measured on the paper's case) predicts worse
-    // than the accepted state itself, so those trials start from the state.
-    // If the corrector ends far from the prediction (more than half the
-    // predicted move away) it may have jumped to another branch: re-solve
-    // from the accepted state, as continuation without a predictor would.
-    predicted = state;
-    if (fresh) {
-      unknowns_moved.noalias() = Uz * d;
-      predicted.unknowns += unknowns_moved;
-    } else {
-      unknowns_moved.setZero();
-    }
-    const bool coarse = coarse_allowed && e.norm() > coarse_beyond_mm;
-    const SolveOptions& this_trial = !coarse                    ? trial_options
-                                     : e.norm() > far_beyond_mm ? far_options
-                                                                : coarse_options;
-    SolveSummary trial = run(q_trial, this_trial, &predicted);
-    ws_at_q = false;
-    if (trial.converged && n > 0) {
-      ws.saveState(trial_state);
-      const double off = (trial_state.unknowns - predicted.unknowns).norm();
-      if (unknowns_moved.norm() > 0 &&
-          off > 0.5 * unknowns_moved.norm() + 1e-9 * (1.0 + state.unknowns.norm())) {
-        ++out.predicted_rejected;
-        trial = run(q_trial, this_trial, &state);
-        if (trial.converged) ws.saveState(trial_state);
-      }
-    }
-    if (trial.termination == Termination::kCancelled) {
-      termination = IkTermination::kCancelled;
-      break;
-    }
-    if (!trial.converged && branch_jumps > 0) {
-      --branch_jumps;
-      const SolveSummary cold_trial = run(q_trial, P.documented_only, nullptr);
-      if (cold_trial.termination == Termination::kCancelled) {
-        termination = IkTermination::kCancelled;
-        break;
-      }
-      if (cold_trial.converged) {
-        const PoseResult tip_cold = tipPose(system, ws, ik.tip_robot);
-        P.errorOf(tip_cold, e_trial);
-        if (e_trial.norm() < e.norm()) {
-          // The jump: a fully converged equilibrium on the full grid, whose
-          // Jacobian is taken afresh.
-          ++out.iterations;
-          std::swap(q, q_trial);
-          tip = tip_cold;
-          e = e_trial;
-          ws.saveState(state);
-          ws_at_q = true;
-          state_coarse = false;
-          need_exact = true;
-          fresh = false;
-          accepted_errors.push_back(e.norm());
-          continue;
-        }
-      }
-    }
-    if (!trial.converged) {
-      // Never accept an unconverged equilibrium: shrink and retry.
-      ++out.failed_solves;
-      radius = 0.25 * step;
-      if (radius < ik.min_trust_radius) {
-        termination = IkTermination::kUnreachable;
-        break;
-      }
-      continue;
-    }
-    if (n == 0) ws.saveState(trial_state);
-    const PoseResult tip_trial = tipPose(system, ws, ik.tip_robot);
-    P.errorOf(tip_trial, e_trial);
-    const double actual = cost - 0.5 * e_trial.squaredNorm();
-    const double rho = actual / predicted_reduction;
-    if (actual > 0.0 && rho > 1e-4) {
-      // Broyden's update in the normalised inputs: J += (dpose - J d) d^T / d^T d.
-      const Vec6 moved = poseDelta(tip, tip_trial);
-      Jz += ((moved - Jz * d) / d.squaredNorm()) * d.transpose();
-      fresh = false;
-      if (coarse && !state_coarse) {
-        q_fine = q;
-        state_fine = state;
-        tip_fine = tip;
-      }
-      state_coarse = coarse;
-      std::swap(q, q_trial);
-      tip = tip_trial;
-      e = e_trial;
-      std::swap(state, trial_state);
-      ws_at_q = true;
-      if (rho > 0.75 && step > 0.5 * radius)
-        radius = std::min(max_radius, 2.0 * radius);
-      else if (rho < 0.25)
-        radius = std::max(0.25 * step, ik.min_trust_radius);
-      // A Broyden Jacobian that predicts poorly is replaced by an exact one.
-      if (rho < 0.25) need_exact = true;
-      accepted_errors.push_back(e.norm());
-      const size_t count = accepted_errors.size();
-      if (count > kStallWindow && !reached() &&
-          accepted_errors[count - 1 - kStallWindow] - accepted_errors.back() <
-              kStallRelative * accepted_errors.back()) {
-        termination = IkTermination::kUnreachable;
-        break;
-      }
-    } else if (!fresh) {
-      need_exact = true;  // the model was stale, not necessarily the radius too large
-    } else {
-      radius = 0.25 * step;
-      if (radius < ik.min_trust_radius) {
-        termination = IkTermination::kUnreachable;
-        break;
-      }
-    }
+    const Next after_model = model();
+    if (after_model == Next::kBreak) break;
+    if (after_model == Next::kContinue) continue;
+    if (trial() == Next::kBreak) break;
   }
   polish();
-  if (!ws_at_q) run(q, options, &state);
+  if (!ws_at_q) solveAt(q, options, &state);
   out.state = std::move(state);
   finish(termination);
 }
 
-/// Adds a run's work (iterations, solves, failed solves, Jacobians, sweeps,
-/// rejected predictions) to `to`.
-void addWork(IkSummary& to, const IkSummary& from) {
-  to.iterations += from.iterations;
-  to.solves += from.solves;
-  to.failed_solves += from.failed_solves;
-  to.jacobians += from.jacobians;
-  to.sweeps += from.sweeps;
-  to.predicted_rejected += from.predicted_rejected;
+void LocalIk::polish() {
+  if (!state_coarse) return;
+  state_coarse = false;
+  const SolveSummary s = solveAt(q, options, &state);
+  if (s.converged) {
+    ws.saveState(state);
+    tip = tipPose(system, ws, ik.tip_robot);
+    ws_at_q = true;
+  } else {
+    // Never accept an unconverged equilibrium: back to the last converged
+    // one, without coarse trials from now on.
+    std::swap(q, q_fine);
+    std::swap(state, state_fine);
+    tip = tip_fine;
+    ws_at_q = false;
+    coarse_allowed = false;
+    need_exact = true;
+  }
+  P.errorOf(tip, e);
 }
 
-/// Puts the work done so far (`from`'s counts, restarts too) on `to`, the
-/// answer that is kept.
-void copyWork(IkSummary& to, const IkSummary& from) {
-  to.iterations = from.iterations, to.solves = from.solves, to.failed_solves = from.failed_solves;
-  to.jacobians = from.jacobians, to.sweeps = from.sweeps, to.predicted_rejected = from.predicted_rejected;
-  to.restarts = from.restarts;
+void LocalIk::exactJacobian() {
+  polish();
+  if (!ws_at_q) {
+    solveAt(q, options, &state);  // already converged: one sweep
+    ws_at_q = true;
+  }
+  TipJacobianOptions request;
+  request.robot = ik.tip_robot;
+  request.compliance = false;  // IK needs only d pose / d q
+  const TipJacobian tj = tipJacobian(system, q, options, ws, request);
+  ++out.jacobians;
+  out.sweeps += tj.sweeps;
+  for (int i = 0; i < m; ++i) {
+    Jz.col(i) = tj.actuation.col(free[i].column()) * range(i);
+    if (n > 0) Uz.col(i) = tj.unknowns_per_actuation.col(free[i].column()) * range(i);
+  }
+  // The exact coupling Jacobian at q replaces the state's Broyden-aged one:
+  // the predicted trial starts from a first-order point with an exact J.
+  if (n > 0 && tj.coupling_jacobian.rows() == n) state.jacobian = tj.coupling_jacobian;
+  fresh = true;
+}
+
+/// The linear model within the limits and the trust radius, and its step d:
+/// kBreak where it shows a constrained stationary point (termination set),
+/// kContinue where it has no descent left but is stale.
+LocalIk::Next LocalIk::model() {
+  A.noalias() = weights.asDiagonal() * Jz.topRows(rows);
+  H.noalias() = A.transpose() * A;
+  g.noalias() = A.transpose() * e;
+  // A whisper of damping keeps H definite with redundant inputs (the
+  // step then has no component the cost cannot see).
+  H.diagonal().array() += 1e-12 * (1.0 + H.diagonal().maxCoeff());
+  for (int i = 0; i < m; ++i) {
+    const Range r = actuationLimit(system, free[i]);
+    const double z = actuationValue(q, free[i]);
+    lo(i) = std::min(0.0, std::max(-radius, (r.lo - z) / range(i)));
+    hi(i) = std::max(0.0, std::min(radius, (r.hi - z) / range(i)));
+  }
+  if (fresh) {
+    // First-order optimality within the limits: the projected gradient
+    // vanishes against the size of the error and of the Jacobian.
+    double projected = 0.0;
+    for (int i = 0; i < m; ++i) {
+      const bool at_lo = lo(i) == 0.0 && g(i) < 0.0, at_hi = hi(i) == 0.0 && g(i) > 0.0;
+      if (!at_lo && !at_hi) projected = std::max(projected, std::abs(g(i)));
+    }
+    if (projected <= 1e-9 * e.norm() * std::sqrt(H.diagonal().maxCoeff())) {
+      termination = IkTermination::kUnreachable;
+      return Next::kBreak;
+    }
+  }
+  d = boundedQuadraticMin(H, g, lo, hi);
+  Ad.noalias() = A * d;
+  cost = 0.5 * e.squaredNorm();
+  predicted_reduction = e.dot(Ad) - 0.5 * Ad.squaredNorm();
+  step = d.size() ? d.cwiseAbs().maxCoeff() : 0.0;
+  if (!(predicted_reduction > 1e-15 * cost) || step < 1e-15) {
+    // No descent left in the linear model within the limits.
+    if (fresh) {
+      termination = IkTermination::kUnreachable;
+      return Next::kBreak;
+    }
+    need_exact = true;
+    return Next::kContinue;
+  }
+  return Next::kGoOn;
+}
+
+/// The trial at q + d, solved warm, then a branch jump where it fails, the
+/// radius shrunk or the step accepted.
+LocalIk::Next LocalIk::trial() {
+  ++out.iterations;
+  q_trial = q;
+  for (int i = 0; i < m; ++i) {
+    const Range r = actuationLimit(system, free[i]);
+    double& v = actuationValue(q_trial, free[i]);
+    v = std::clamp(v + range(i) * d(i), r.lo, r.hi);
+  }
+  // Right after an exact Jacobian, warm-start at the predicted equilibrium
+  // state + Uz d (implicit function theorem: first order in the step), with
+  // the accepted state's coupling Jacobian. After Broyden steps Uz belongs
+  // to an older actuation and (measured on the paper's case) predicts worse
+  // than the accepted state itself, so those trials start from the state.
+  // If the corrector ends far from the prediction (more than half the
+  // predicted move away) it may have jumped to another branch: re-solve
+  // from the accepted state, as continuation without a predictor would.
+  predicted = state;
+  if (fresh) {
+    unknowns_moved.noalias() = Uz * d;
+    predicted.unknowns += unknowns_moved;
+  } else {
+    unknowns_moved.setZero();
+  }
+  const bool coarse = coarse_allowed && e.norm() > coarse_beyond_mm;
+  const SolveOptions& this_trial = !coarse                    ? trial_options
+                                   : e.norm() > far_beyond_mm ? far_options
+                                                              : coarse_options;
+  SolveSummary solved = solveAt(q_trial, this_trial, &predicted);
+  ws_at_q = false;
+  if (solved.converged && n > 0) {
+    ws.saveState(trial_state);
+    const double off = (trial_state.unknowns - predicted.unknowns).norm();
+    if (unknowns_moved.norm() > 0 &&
+        off > 0.5 * unknowns_moved.norm() + 1e-9 * (1.0 + state.unknowns.norm())) {
+      ++out.predicted_rejected;
+      solved = solveAt(q_trial, this_trial, &state);
+      if (solved.converged) ws.saveState(trial_state);
+    }
+  }
+  if (solved.termination == Termination::kCancelled) {
+    termination = IkTermination::kCancelled;
+    return Next::kBreak;
+  }
+  if (!solved.converged && branch_jumps > 0) {
+    const Next after_jump = branchJump();
+    if (after_jump != Next::kGoOn) return after_jump;
+  }
+  if (!solved.converged) {
+    // Never accept an unconverged equilibrium: shrink and retry.
+    ++out.failed_solves;
+    radius = 0.25 * step;
+    if (radius < ik.min_trust_radius) {
+      termination = IkTermination::kUnreachable;
+      return Next::kBreak;
+    }
+    return Next::kContinue;
+  }
+  return accept(coarse);
+}
+
+/// The failed trial solved cold along the documented path: where that is
+/// nearer the target the run jumps there (kContinue); kGoOn where not.
+LocalIk::Next LocalIk::branchJump() {
+  --branch_jumps;
+  const SolveSummary cold_trial = solveAt(q_trial, P.documented_only, nullptr);
+  if (cold_trial.termination == Termination::kCancelled) {
+    termination = IkTermination::kCancelled;
+    return Next::kBreak;
+  }
+  if (!cold_trial.converged) return Next::kGoOn;
+  const PoseResult tip_cold = tipPose(system, ws, ik.tip_robot);
+  P.errorOf(tip_cold, e_trial);
+  if (!(e_trial.norm() < e.norm())) return Next::kGoOn;
+  // The jump: a fully converged equilibrium on the full grid, whose
+  // Jacobian is taken afresh.
+  ++out.iterations;
+  std::swap(q, q_trial);
+  tip = tip_cold;
+  e = e_trial;
+  ws.saveState(state);
+  ws_at_q = true;
+  state_coarse = false;
+  need_exact = true;
+  fresh = false;
+  accepted_errors.push_back(e.norm());
+  return Next::kContinue;
+}
+
+/// A converged trial: accepted where it reduces the cost (the radius and
+/// the Broyden Jacobian updated), else the model or the radius judged.
+LocalIk::Next LocalIk::accept(bool coarse) {
+  if (n == 0) ws.saveState(trial_state);
+  const PoseResult tip_trial = tipPose(system, ws, ik.tip_robot);
+  P.errorOf(tip_trial, e_trial);
+  const double actual = cost - 0.5 * e_trial.squaredNorm();
+  const double rho = actual / predicted_reduction;
+  if (actual > 0.0 && rho > 1e-4) {
+    // Broyden's update in the normalised inputs: J += (dpose - J d) d^T / d^T d.
+    const Vec6 moved = poseDelta(tip, tip_trial);
+    Jz += ((moved - Jz * d) / d.squaredNorm()) * d.transpose();
+    fresh = false;
+    if (coarse && !state_coarse) {
+      q_fine = q;
+      state_fine = state;
+      tip_fine = tip;
+    }
+    state_coarse = coarse;
+    std::swap(q, q_trial);
+    tip = tip_trial;
+    e = e_trial;
+    std::swap(state, trial_state);
+    ws_at_q = true;
+    if (rho > 0.75 && step > 0.5 * radius)
+      radius = std::min(max_radius, 2.0 * radius);
+    else if (rho < 0.25)
+      radius = std::max(0.25 * step, ik.min_trust_radius);
+    // A Broyden Jacobian that predicts poorly is replaced by an exact one.
+    if (rho < 0.25) need_exact = true;
+    accepted_errors.push_back(e.norm());
+    const size_t count = accepted_errors.size();
+    if (count > kStallWindow && !reached() &&
+        accepted_errors[count - 1 - kStallWindow] - accepted_errors.back() <
+            kStallRelative * accepted_errors.back()) {
+      termination = IkTermination::kUnreachable;
+      return Next::kBreak;
+    }
+  } else if (!fresh) {
+    need_exact = true;  // the model was stale, not necessarily the radius too large
+  } else {
+    radius = 0.25 * step;
+    if (radius < ik.min_trust_radius) {
+      termination = IkTermination::kUnreachable;
+      return Next::kBreak;
+    }
+  }
+  return Next::kContinue;
+}
+
+void localIk(const IkProblem& P, std::vector<Actuation> q, const SolverState* warm, int max_iterations,
+             Workspace& ws, IkSummary& out, IkSummary* cold_start = nullptr, int branch_jumps = 0) {
+  LocalIk(P, std::move(q), ws, out, branch_jumps).run(warm, max_iterations, cold_start);
 }
 
 /// Where a run ends in a failure of its own (UNREACHABLE, MAX_ITERATIONS,
@@ -546,15 +619,15 @@ bool warmSeedRestarts(const IkProblem& P, const std::vector<Actuation>& q0, cons
     IkSummary run;
     ++best.restarts;
     localIk(P, candidates[k].second->actuation, &candidates[k].second->state, ik.max_iterations, ws, run);
-    addWork(best, run);
+    best.work() += run.work();
     ws_at_best = false;
     if (run.termination == IkTermination::kCancelled) break;
     if (run.termination != IkTermination::kStartNotConverged &&
         (run.converged || weightedError(run.tip) < best_error)) {
       best_error = weightedError(run.tip);
-      const IkSummary counts = best;
+      const IkWork counts = best.work();
       best = std::move(run);
-      copyWork(best, counts);
+      best.work() = counts;
       ws_at_best = true;
     }
   }
@@ -636,7 +709,6 @@ void settleAt(const IkProblem& P, Workspace& ws, IkSummary& out) {
 /// kCancelled (on the target: an answer); else the point reached, unconfirmed.
 void timeLimitAnswer(const IkProblem& P, Workspace& ws, IkSummary& out, const IkSummary& cold_start) {
   if (!cold_start.actuation.empty()) {
-    const IkSummary counts = out;
     out.actuation = cold_start.actuation;
     out.tip = cold_start.tip;
     out.position_error_mm = cold_start.position_error_mm;
@@ -644,34 +716,197 @@ void timeLimitAnswer(const IkProblem& P, Workspace& ws, IkSummary& out, const Ik
     out.state = cold_start.state;
     out.converged = P.reached(out.tip);
     out.termination = out.converged ? IkTermination::kConverged : IkTermination::kCancelled;
-    out.iterations = counts.iterations, out.solves = counts.solves, out.sweeps = counts.sweeps;
   }
   settleAt(P, ws, out);
 }
 
-void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Workspace& ws, IkSummary& out,
-                        const IkSummary& cold_start, std::vector<IkSeed>& own_seeds) {
-  IkSummary counts = out;  // the work so far; answers come and go
-  IkSummary best;          // the closest point a cold solve confirmed
-  best.position_error_mm = INFINITY;
-  auto weighted = [&](const IkSummary& s) {
+/// The search for an answer a cold solve reproduces, after the first run
+/// (see solveIk): its members are what the search's phases share, the work
+/// done so far and the closest confirmed point.
+class ColdCheckedSearch {
+ public:
+  ColdCheckedSearch(const IkProblem& P, const std::vector<Actuation>& q0, Workspace& ws, const IkSummary& out,
+                    const IkSummary& cold_start)
+      : P(P), q0(q0), ws(ws), first(out), cold_start(cold_start), counts(out.work()) {
+    best.position_error_mm = INFINITY;
+  }
+  /// The answer into `out`; `own_seeds` holds a seed grid built on the way.
+  void run(IkSummary& out, std::vector<IkSeed>& own_seeds);
+
+ private:
+  enum class RunOutcome { kAccepted, kCancelled, kNotReproduced, kStuck };
+
+  double weighted(const IkSummary& s) const {
     return std::isfinite(s.position_error_mm) ? P.errorOf(s.tip).norm() : INFINITY;
-  };
-  auto keepIfCloser = [&](const IkSummary& s, IkTermination why = IkTermination::kNotReproducible) {
-    // A run's own closest point (why: its UNREACHABLE) as close as the one
-    // kept (a run that could not move from the start) says why it is one.
-    const double w = weighted(s), kept = weighted(best);
-    const bool as_close_with_a_reason = why != IkTermination::kNotReproducible &&
-                                        best.termination == IkTermination::kNotReproducible &&
-                                        w <= kept + 1e-9 * (1.0 + kept);
-    if (!(w < kept) && !as_close_with_a_reason) return;
-    best = s;
-    best.converged = false;  // a closest point, not an answer
-    best.termination = why;
-  };
+  }
+  void keepIfCloser(const IkSummary& s, IkTermination why = IkTermination::kNotReproducible);
+  /// A closest point whose cold solve lands on the run's own equilibrium
+  /// keeps the run's termination (UNREACHABLE: the cold branch has no closer
+  /// point nearby); any other confirmed point is NOT_REPRODUCIBLE's closest
+  /// one.
+  static bool onItsOwnEquilibrium(const IkSummary& cold, const IkSummary& run) {
+    return std::isfinite(cold.position_error_mm) &&
+           (cold.tip.position_mm - run.tip.position_mm).norm() <= 1e-3;
+  }
+  RunOutcome checkCold(IkSummary& run);
+  RunOutcome runThenCheckCold(const IkSummary& cold, IkSummary& run, int branch_jumps);
+  void followColdChain(IkSummary from);
+  void seedRestarts(const std::vector<IkSeed>& seeds);
+  void coldSeedRestarts(const std::vector<IkSeed>& seeds);
+  void coldStart();
+
+  const IkProblem& P;
+  const std::vector<Actuation>& q0;
+  Workspace& ws;
+  const IkSummary& first;       // the first run's answer
+  const IkSummary& cold_start;  // the start's cold equilibrium, if it had one
+  const bool have_start = !cold_start.actuation.empty();
+  IkWork counts;           // the work so far; answers come and go
+  IkSummary best;          // the closest point a cold solve confirmed
+  bool cancelled = false;  // the time limit (or cancel) came: no more solves
+};
+
+void ColdCheckedSearch::keepIfCloser(const IkSummary& s, IkTermination why) {
+  // A run's own closest point (why: its UNREACHABLE) as close as the one
+  // kept (a run that could not move from the start) says why it is one.
+  const double w = weighted(s), kept = weighted(best);
+  const bool as_close_with_a_reason = why != IkTermination::kNotReproducible &&
+                                      best.termination == IkTermination::kNotReproducible &&
+                                      w <= kept + 1e-9 * (1.0 + kept);
+  if (!(w < kept) && !as_close_with_a_reason) return;
+  best = s;
+  best.converged = false;  // a closest point, not an answer
+  best.termination = why;
+}
+
+/// The cold check of where a run ended, in place of its own equilibrium: an
+/// answer by the full cold solve there (what `ccr solve` answers), a closest
+/// point by the documented path only (coldAnswer's documented_only).
+/// Accepted into `best` when on the target, else kept if closer.
+ColdCheckedSearch::RunOutcome ColdCheckedSearch::checkCold(IkSummary& run) {
+  const IkSummary warm_end = run;
+  run.work() = IkWork();
+  const bool reproduced = coldAnswer(P, ws, run, /*documented_only=*/!warm_end.converged);
+  counts += run.work();
+  if (!std::isfinite(run.position_error_mm) && stopped(P.options)) {
+    cancelled = true;
+    return RunOutcome::kCancelled;
+  }
+  if (reproduced) {
+    best = run;
+    best.converged = true;  // reproduced as it is (or, not converged, on the target cold)
+    best.termination = IkTermination::kConverged;
+    return RunOutcome::kAccepted;
+  }
+  keepIfCloser(run, !warm_end.converged && onItsOwnEquilibrium(run, warm_end)
+                        ? warm_end.termination
+                        : IkTermination::kNotReproducible);
+  return RunOutcome::kNotReproduced;
+}
+
+/// One local IK run from the cold answer `cold` (its equilibrium and
+/// actuation), then checkCold where it ends. A run that ends where it
+/// started (no step along the cold branch gets closer) has `cold` as its
+/// cold answer: a cold solve depends on the actuation alone, so it is not
+/// solved again, and a further run from there would repeat this one
+/// (kStuck). On revolute draw 14 of the IK study four such runs each
+/// repeated a 35-50 ms cold solve through the fallbacks at one actuation.
+ColdCheckedSearch::RunOutcome ColdCheckedSearch::runThenCheckCold(const IkSummary& cold, IkSummary& run,
+                                                                  int branch_jumps) {
+  localIk(P, cold.actuation, &cold.state, P.ik.max_iterations, ws, run, nullptr, branch_jumps);
+  counts += run.work();
+  if (run.termination == IkTermination::kCancelled) {
+    cancelled = true;
+    return RunOutcome::kCancelled;
+  }
+  if (!run.converged && sameActuation(run.actuation, cold.actuation)) {
+    run.tip = cold.tip;
+    run.position_error_mm = cold.position_error_mm;
+    run.orientation_error_rad = cold.orientation_error_rad;
+    run.state = cold.state;
+    keepIfCloser(run, run.termination);
+    return RunOutcome::kStuck;
+  }
+  return checkCold(run);
+}
+
+/// Runs warm from a cold equilibrium (`from`, checked), each from the cold
+/// answer where the one before ended, up to kColdChainRuns.
+void ColdCheckedSearch::followColdChain(IkSummary from) {
+  for (int k = 0; k < kColdChainRuns && !cancelled && std::isfinite(from.position_error_mm); ++k) {
+    IkSummary run;
+    if (runThenCheckCold(from, run, 0) != RunOutcome::kNotReproduced) break;
+    from = std::move(run);
+  }
+}
+
+/// Runs from the seeds' own states where the first run failed by itself (as
+/// without verify_cold), their best answer checked cold and the chain from
+/// there.
+void ColdCheckedSearch::seedRestarts(const std::vector<IkSeed>& seeds) {
+  IkSummary restarted = first;
+  restarted.work() = IkWork();
+  warmSeedRestarts(P, q0, seeds, ws, restarted);
+  counts += restarted.work();
+  if (restarted.termination == IkTermination::kCancelled) {
+    cancelled = true;
+  } else if (restarted.restarts > 0 && !sameActuation(restarted.actuation, first.actuation) &&
+             checkCold(restarted) == RunOutcome::kNotReproduced) {
+    followColdChain(restarted);
+  }
+}
+
+/// Restarts from cold equilibria at the seeds nearest the target: runs that
+/// start on a branch a cold solve gives.
+void ColdCheckedSearch::coldSeedRestarts(const std::vector<IkSeed>& seeds) {
+  std::vector<std::pair<double, const IkSeed*>> nearest;
+  for (const IkSeed& seed : seeds)
+    if (seed.actuation.size() == q0.size() && withinLimits(P.system, seed.actuation))
+      nearest.emplace_back(P.errorOf(seed.tip).norm(), &seed);
+  const size_t tries = std::min<size_t>(nearest.size(), P.ik.max_restarts);
+  std::partial_sort(nearest.begin(), nearest.begin() + tries, nearest.end(),
+                    [](const auto& a, const auto& b) { return a.first < b.first; });
+  for (size_t k = 0; k < tries && !best.converged; ++k) {
+    IkSummary from_seed;
+    from_seed.actuation = nearest[k].second->actuation;
+    const bool on_target = coldAnswer(P, ws, from_seed);
+    counts += from_seed.work();
+    if (!std::isfinite(from_seed.position_error_mm)) {
+      if (stopped(P.options)) {
+        cancelled = true;
+        break;
+      }
+      continue;
+    }
+    if (on_target) {
+      best = from_seed;
+      best.converged = true;
+      best.termination = IkTermination::kConverged;
+      break;
+    }
+    IkSummary run;
+    ++counts.restarts;
+    const RunOutcome outcome = runThenCheckCold(from_seed, run, 0);
+    if (outcome == RunOutcome::kAccepted || outcome == RunOutcome::kCancelled) break;
+  }
+}
+
+/// The start itself, cold: reproducible by definition.
+void ColdCheckedSearch::coldStart() {
+  IkSummary start;
+  start.actuation = q0;
+  if (coldAnswer(P, ws, start)) {
+    start.converged = true;  // on the target already
+    start.termination = IkTermination::kConverged;
+    best = start;
+  }
+  counts += start.work();
+  if (!best.converged) keepIfCloser(start);
+}
+
+void ColdCheckedSearch::run(IkSummary& out, std::vector<IkSeed>& own_seeds) {
   // The start's cold equilibrium, when the first run began with one: the
   // closest confirmed point so far (and its cold solve need not be redone).
-  const bool have_start = !cold_start.actuation.empty();
   if (have_start) {
     keepIfCloser(cold_start);
     if (P.reached(cold_start.tip)) {
@@ -679,81 +914,13 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
       best.termination = IkTermination::kConverged;
     }
   }
-  bool cancelled = false;  // the time limit (or cancel) came: no more solves
-  // A closest point whose cold solve lands on the run's own equilibrium keeps
-  // the run's termination (UNREACHABLE: the cold branch has no closer point
-  // nearby); any other confirmed point is NOT_REPRODUCIBLE's closest one.
-  auto onItsOwnEquilibrium = [](const IkSummary& cold, const IkSummary& run) {
-    return std::isfinite(cold.position_error_mm) &&
-           (cold.tip.position_mm - run.tip.position_mm).norm() <= 1e-3;
-  };
-  enum class RunOutcome { kAccepted, kCancelled, kNotReproduced, kStuck };
-  // The cold check of where a run ended, in place of its own equilibrium:
-  // an answer by the full cold solve there (what `ccr solve` answers), a
-  // closest point by the documented path only (coldAnswer's
-  // documented_only). Accepted into `best` when on the target, else kept if
-  // closer.
-  auto checkCold = [&](IkSummary& run) {
-    const IkSummary warm_end = run;
-    run.solves = run.sweeps = 0;
-    const bool reproduced = coldAnswer(P, ws, run, /*documented_only=*/!warm_end.converged);
-    counts.solves += run.solves;
-    counts.sweeps += run.sweeps;
-    if (!std::isfinite(run.position_error_mm) && stopped(P.options)) {
-      cancelled = true;
-      return RunOutcome::kCancelled;
-    }
-    if (reproduced) {
-      best = run;
-      best.converged = true;  // reproduced as it is (or, not converged, on the target cold)
-      best.termination = IkTermination::kConverged;
-      return RunOutcome::kAccepted;
-    }
-    keepIfCloser(run, !warm_end.converged && onItsOwnEquilibrium(run, warm_end)
-                          ? warm_end.termination
-                          : IkTermination::kNotReproducible);
-    return RunOutcome::kNotReproduced;
-  };
   // Where the first run ended.
   IkSummary candidate = out;
   if (checkCold(candidate) == RunOutcome::kAccepted) {
-    copyWork(best, counts);
+    best.work() = counts;
     out = std::move(best);
     return;
   }
-  // One local IK run from the cold answer `cold` (its equilibrium and
-  // actuation), then checkCold where it ends. A run that ends where it
-  // started (no step along the cold branch gets closer) has `cold` as its
-  // cold answer: a cold solve depends on the actuation alone, so it is not
-  // solved again, and a further run from there would repeat this one
-  // (kStuck). On revolute draw 14 of the IK study four such runs each
-  // repeated a 35-50 ms cold solve through the fallbacks at one actuation.
-  auto runThenCheckCold = [&](const IkSummary& cold, IkSummary& run, int branch_jumps) {
-    localIk(P, cold.actuation, &cold.state, P.ik.max_iterations, ws, run, nullptr, branch_jumps);
-    addWork(counts, run);
-    if (run.termination == IkTermination::kCancelled) {
-      cancelled = true;
-      return RunOutcome::kCancelled;
-    }
-    if (!run.converged && sameActuation(run.actuation, cold.actuation)) {
-      run.tip = cold.tip;
-      run.position_error_mm = cold.position_error_mm;
-      run.orientation_error_rad = cold.orientation_error_rad;
-      run.state = cold.state;
-      keepIfCloser(run, run.termination);
-      return RunOutcome::kStuck;
-    }
-    return checkCold(run);
-  };
-  // Runs warm from a cold equilibrium (`from`, checked), each from the cold
-  // answer where the one before ended, up to kColdChainRuns.
-  auto followColdChain = [&](IkSummary from) {
-    for (int k = 0; k < kColdChainRuns && !cancelled && std::isfinite(from.position_error_mm); ++k) {
-      IkSummary run;
-      if (runThenCheckCold(from, run, 0) != RunOutcome::kNotReproduced) break;
-      from = std::move(run);
-    }
-  };
   // The cold branch where the run ended.
   followColdChain(candidate);
   // Then a run from the start's cold equilibrium that may jump where its
@@ -779,71 +946,9 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
     seeds = &own_seeds;
     if (stopped(P.options)) cancelled = true;  // the grid was cut short: no restarts
   }
-  // Runs from the seeds' own states where the first run failed by itself (as
-  // without verify_cold), their best answer checked cold and the chain from
-  // there.
-  if (!best.converged && !cancelled && seeds) {
-    IkSummary restarted = out;
-    restarted.iterations = restarted.solves = restarted.failed_solves = restarted.jacobians = 0;
-    restarted.sweeps = restarted.predicted_rejected = restarted.restarts = 0;
-    warmSeedRestarts(P, q0, *seeds, ws, restarted);
-    addWork(counts, restarted);
-    counts.restarts += restarted.restarts;
-    if (restarted.termination == IkTermination::kCancelled) {
-      cancelled = true;
-    } else if (restarted.restarts > 0 && !sameActuation(restarted.actuation, out.actuation) &&
-               checkCold(restarted) == RunOutcome::kNotReproduced) {
-      followColdChain(restarted);
-    }
-  }
-  if (!best.converged && !cancelled && seeds && P.ik.max_restarts > 0) {
-    // Restarts from cold equilibria at the seeds nearest the target: runs
-    // that start on a branch a cold solve gives.
-    std::vector<std::pair<double, const IkSeed*>> nearest;
-    for (const IkSeed& seed : *seeds)
-      if (seed.actuation.size() == q0.size() && withinLimits(P.system, seed.actuation))
-        nearest.emplace_back(P.errorOf(seed.tip).norm(), &seed);
-    const size_t tries = std::min<size_t>(nearest.size(), P.ik.max_restarts);
-    std::partial_sort(nearest.begin(), nearest.begin() + tries, nearest.end(),
-                      [](const auto& a, const auto& b) { return a.first < b.first; });
-    for (size_t k = 0; k < tries && !best.converged; ++k) {
-      IkSummary from_seed;
-      from_seed.actuation = nearest[k].second->actuation;
-      const bool on_target = coldAnswer(P, ws, from_seed);
-      counts.solves += from_seed.solves;
-      counts.sweeps += from_seed.sweeps;
-      if (!std::isfinite(from_seed.position_error_mm)) {
-        if (stopped(P.options)) {
-          cancelled = true;
-          break;
-        }
-        continue;
-      }
-      if (on_target) {
-        best = from_seed;
-        best.converged = true;
-        best.termination = IkTermination::kConverged;
-        break;
-      }
-      IkSummary run;
-      ++counts.restarts;
-      const RunOutcome outcome = runThenCheckCold(from_seed, run, 0);
-      if (outcome == RunOutcome::kAccepted || outcome == RunOutcome::kCancelled) break;
-    }
-  }
-  if (!best.converged && !cancelled && !have_start) {
-    // The start itself, cold: reproducible by definition.
-    IkSummary start;
-    start.actuation = q0;
-    if (coldAnswer(P, ws, start)) {
-      start.converged = true;  // on the target already
-      start.termination = IkTermination::kConverged;
-      best = start;
-    }
-    counts.solves += start.solves;
-    counts.sweeps += start.sweeps;
-    if (!best.converged) keepIfCloser(start);
-  }
+  if (!best.converged && !cancelled && seeds) seedRestarts(*seeds);
+  if (!best.converged && !cancelled && seeds && P.ik.max_restarts > 0) coldSeedRestarts(*seeds);
+  if (!best.converged && !cancelled && !have_start) coldStart();
   if (best.actuation.empty()) {
     // No cold solve converged anywhere (not seen): the branch's answer,
     // said to be unconfirmed.
@@ -854,11 +959,16 @@ void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Wo
   // Stopped before an answer was confirmed: the closest confirmed point,
   // said to be cut short.
   if (cancelled && !best.converged) best.termination = IkTermination::kCancelled;
-  copyWork(best, counts);
+  best.work() = counts;
   out = std::move(best);
   // ws holds the last solve made; put it at the answer (whose state is the
   // cold solve's there).
   settleAt(P, ws, out);
+}
+
+void reproducibleAnswer(const IkProblem& P, const std::vector<Actuation>& q0, Workspace& ws, IkSummary& out,
+                        const IkSummary& cold_start, std::vector<IkSeed>& own_seeds) {
+  ColdCheckedSearch(P, q0, ws, out, cold_start).run(out, own_seeds);
 }
 
 }  // namespace
