@@ -32,12 +32,12 @@
 #include "ccr/ik.hpp"
 #include "ccr/ik_object.hpp"
 #include "ccr/jacobian.hpp"
+#include "ccr/reachable_set.hpp"
 #include "ccr/report.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/svg.hpp"
 #include "ccr/system.hpp"
 #include "ccr/validate.hpp"
-#include "ccr/workspace.hpp"
 #include "cli_args.hpp"
 #include "dds_echo.hpp"
 #include "remote.hpp"
@@ -602,15 +602,15 @@ void drawRegion(ccr::svg::Plot& plot, const ccr::SectionPlane& plane, const std:
 
 int runWorkspace(const CommandLine& line) {
   rejectUnknownOptions(line, {"--samples", "--robot", "--csv", "--svg", "--vary", "--answer", "--threads"});
-  ccr::WorkspaceOptions wo;
+  ccr::ReachableSetOptions wo;
   if (auto samples = ccr::cli::sampleCount(line)) wo.samples = *samples;
   wo.threads = std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
   if (auto threads = line.option("--threads")) wo.threads = parseCount("--threads", *threads, 1, 256);
   if (auto answer = line.option("--answer")) {
     if (*answer == "cold")
-      wo.answer = ccr::WorkspaceAnswer::kCold;
+      wo.answer = ccr::ReachableSetAnswer::kCold;
     else if (*answer == "follow-path")
-      wo.answer = ccr::WorkspaceAnswer::kFollowPath;
+      wo.answer = ccr::ReachableSetAnswer::kFollowPath;
     else
       throw UsageError{"--answer: \"" + *answer + "\" is not cold or follow-path"};
   }
@@ -628,7 +628,7 @@ int runWorkspace(const CommandLine& line) {
 
   wo.progress = progressBar("workspace");
   ccr::Workspace workspace(system);
-  const ccr::WorkspaceResult w = ccr::sampleWorkspace(system, spec.solver, wo, workspace);
+  const ccr::ReachableSetResult w = ccr::sampleReachableSet(system, spec.solver, wo, workspace);
   if (csv) {
     std::string text;
     char row[96];
@@ -657,11 +657,11 @@ int runWorkspace(const CommandLine& line) {
       const ccr::CaseSpec single_spec =
           ccr::singleRobotCase(loaded.spec, loaded.system.robots().front().name);
       const ccr::System single = ccr::System::build(single_spec);
-      ccr::WorkspaceOptions so = wo;
+      ccr::ReachableSetOptions so = wo;
       so.vary.clear();
       so.progress = progressBar("single robot");
       ccr::Workspace single_ws(single);
-      const ccr::WorkspaceResult sw = ccr::sampleWorkspace(single, single_spec.solver, so, single_ws);
+      const ccr::ReachableSetResult sw = ccr::sampleReachableSet(single, single_spec.solver, so, single_ws);
       drawRegion(plot, plane, w.tips_mm, own, ccr::svg::paletteColour(1), true, cell);
       drawRegion(plot, plane, sw.tips_mm, loaded.system.robots().front().name + " alone",
                  ccr::svg::paletteColour(0), false, cell);
@@ -686,7 +686,7 @@ int runWorkspace(const CommandLine& line) {
   view.cold_solves = w.cold_solves;
   view.sweeps = w.sweeps;
   view.time_s = w.time_s;
-  if (wo.answer != ccr::WorkspaceAnswer::kCold) view.answer = ccr::workspaceAnswerName(wo.answer);
+  if (wo.answer != ccr::ReachableSetAnswer::kCold) view.answer = ccr::reachableSetAnswerName(wo.answer);
   if (!w.unanswered.empty()) {
     const ccr::ActuationGrid grid = ccr::makeGrid(system, wo.vary, wo.samples);
     for (const ccr::UnansweredSample& u : w.unanswered) {

@@ -5,7 +5,7 @@
 #include <cmath>
 #include <cstdlib>
 
-#include "ccr/workspace.hpp"
+#include "ccr/reachable_set.hpp"
 
 namespace ccr::cli {
 

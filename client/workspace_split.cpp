@@ -5,7 +5,7 @@
 #include <thread>
 #include <vector>
 
-#include "ccr/workspace.hpp"
+#include "ccr/reachable_set.hpp"
 #include "ik_batch.hpp"
 
 namespace ccr {

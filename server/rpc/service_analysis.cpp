@@ -9,7 +9,7 @@
 #include "ccr/actuation.hpp"
 #include "ccr/ik.hpp"
 #include "ccr/ik_object.hpp"
-#include "ccr/workspace.hpp"
+#include "ccr/reachable_set.hpp"
 #include "rpc/service_calls.hpp"
 
 namespace ccr::server {
@@ -367,11 +367,11 @@ grpc::Status ModelServiceImpl::sampleWorkspaceFor(const v1::WorkspaceRequest& re
     spec = singleRobotCase(p.spec, request.robot(), "robot");
   }
   const System system = System::build(spec);
-  WorkspaceOptions wo;
+  ReachableSetOptions wo;
   wo.samples = sampleCount(request.samples(), 1000, max_workspace_samples_, "samples");
   wo.vary = actuationList(system, request.vary(), "vary");
   if (request.answer() == "follow-path") {
-    wo.answer = WorkspaceAnswer::kFollowPath;
+    wo.answer = ReachableSetAnswer::kFollowPath;
   } else if (!request.answer().empty() && request.answer() != "cold") {
     throw InvalidInput(FieldError{"answer", "\"" + request.answer() + "\" is not cold or follow-path"});
   }
@@ -384,7 +384,7 @@ grpc::Status ModelServiceImpl::sampleWorkspaceFor(const v1::WorkspaceRequest& re
                             std::to_string(wo.samples - request.first_sample()) + "]"});
   wo.first_sample = request.first_sample();
   wo.sample_count = request.sample_count();
-  if ((wo.first_sample > 0 || wo.sample_count > 0) && wo.answer != WorkspaceAnswer::kCold)
+  if ((wo.first_sample > 0 || wo.sample_count > 0) && wo.answer != ReachableSetAnswer::kCold)
     throw InvalidInput(FieldError{"first_sample",
                                   "a part of a sampling needs answer cold (follow-path samples "
                                   "depend on the ones before)"});
@@ -399,7 +399,7 @@ grpc::Status ModelServiceImpl::sampleWorkspaceFor(const v1::WorkspaceRequest& re
   options.cancel = cancel;
   options.deadline = deadline;
   ccr::Workspace ws(system);
-  const WorkspaceResult w = sampleWorkspace(system, options, wo, ws);
+  const ReachableSetResult w = sampleReachableSet(system, options, wo, ws);
   result->set_samples(w.samples);
   result->set_converged(w.converged);
   if (w.converged > 0) {
@@ -418,7 +418,7 @@ grpc::Status ModelServiceImpl::sampleWorkspaceFor(const v1::WorkspaceRequest& re
   if (request.include_tips())
     for (const Vec3& tip : w.tips_mm) writeVec3(tip, result->mutable_tips_mm());
   result->set_flagged(w.flagged);
-  result->set_answer(workspaceAnswerName(w.answer));
+  result->set_answer(reachableSetAnswerName(w.answer));
   if (!w.unanswered.empty()) {
     const ActuationGrid grid = makeGrid(system, wo.vary, wo.samples);
     for (const UnansweredSample& u : w.unanswered) {

@@ -10,7 +10,7 @@
 #include <cstdio>
 
 #include "ccr/jacobian.hpp"
-#include "ccr/workspace.hpp"
+#include "ccr/reachable_set.hpp"
 
 namespace ccr {
 namespace {

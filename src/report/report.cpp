@@ -13,10 +13,10 @@
 
 #include "ccr/catheters.hpp"
 #include "ccr/ik.hpp"
+#include "ccr/reachable_set.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/svg.hpp"
 #include "ccr/system.hpp"
-#include "ccr/workspace.hpp"
 
 namespace ccr {
 namespace {
@@ -269,7 +269,7 @@ ReportResult writeReport(const CaseSpec& input, const std::string& out_dir, cons
   const SectionPlane plane = midPlane(system);
   const CaseSpec single_spec = singleRobotCase(spec, system.robots()[0].name);
   const System single = System::build(single_spec);
-  WorkspaceOptions wo;
+  ReachableSetOptions wo;
   wo.samples = options.workspace_samples;
   // One catheter: insertion x rotation x knob; the CCR (paper Sec. IV-B):
   // the operative's insertion and knob and the supportive's insertion.
@@ -277,17 +277,17 @@ ReportResult writeReport(const CaseSpec& input, const std::string& out_dir, cons
       single,
       {{0, ActuationInput::kInsertion}, {0, ActuationInput::kRotation}, {0, ActuationInput::kCurvature}});
   Workspace single_ws(single);
-  const WorkspaceResult single_w = sampleWorkspace(single, single_spec.solver, wo, single_ws);
-  WorkspaceOptions co = wo;
+  const ReachableSetResult single_w = sampleReachableSet(single, single_spec.solver, wo, single_ws);
+  ReachableSetOptions co = wo;
   co.vary = refs(
       system,
       {{0, ActuationInput::kInsertion}, {0, ActuationInput::kCurvature}, {1, ActuationInput::kInsertion}});
-  const WorkspaceResult ccr_w = sampleWorkspace(system, base_options, co, ws);
+  const ReachableSetResult ccr_w = sampleReachableSet(system, base_options, co, ws);
   {
     const std::string u = axisName(plane.u, "lateral u"), v = axisName(plane.v, "insertion v"),
                       n = axisName(plane.normal(), "normal n");
     std::vector<svg::Plot> plots;
-    const WorkspaceResult* sets[2] = {&single_w, &ccr_w};
+    const ReachableSetResult* sets[2] = {&single_w, &ccr_w};
     const char* names[2] = {"(a) single catheter", "(b) CCR"};
     for (int s = 0; s < 2; ++s)
       for (int view = 0; view < 2; ++view) {
@@ -316,7 +316,7 @@ ReportResult writeReport(const CaseSpec& input, const std::string& out_dir, cons
     writeFile(path("fig5a_section.svg"), section.render(720, 640));
     result.files.push_back(path("fig5a_section.svg"));
   }
-  auto extent = [&](const WorkspaceResult& w) {
+  auto extent = [&](const ReachableSetResult& w) {
     double lo = INFINITY, hi = -INFINITY;
     for (const auto& p : sectionPoints(plane, w.tips_mm))
       lo = std::min(lo, p.first), hi = std::max(hi, p.first);

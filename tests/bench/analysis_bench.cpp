@@ -10,9 +10,9 @@
 #include "ccr/case_io.hpp"
 #include "ccr/ik.hpp"
 #include "ccr/jacobian.hpp"
+#include "ccr/reachable_set.hpp"
 #include "ccr/report.hpp"
 #include "ccr/solver.hpp"
-#include "ccr/workspace.hpp"
 
 namespace {
 
@@ -139,7 +139,7 @@ void workspaceSampling(benchmark::State& state, bool cooperative) {
   const ccr::CaseSpec spec = cooperative ? full : ccr::singleRobotCase(full, "operative");
   const ccr::System system = ccr::System::build(spec);
   ccr::Workspace ws(system);
-  ccr::WorkspaceOptions wo;
+  ccr::ReachableSetOptions wo;
   wo.samples = state.range(0);
   wo.vary = ccr::parseActuationList(
       system,
@@ -148,7 +148,7 @@ void workspaceSampling(benchmark::State& state, bool cooperative) {
       "vary");
   long long converged = 0, sweeps = 0, samples = 0;
   for (auto _ : state) {
-    const ccr::WorkspaceResult r = ccr::sampleWorkspace(system, spec.solver, wo, ws);
+    const ccr::ReachableSetResult r = ccr::sampleReachableSet(system, spec.solver, wo, ws);
     converged += r.converged, sweeps += r.sweeps, samples += r.samples;
   }
   state.SetItemsProcessed(converged);

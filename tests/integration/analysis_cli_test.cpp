@@ -23,8 +23,8 @@
 
 #include "ccr/case_io.hpp"
 #include "ccr/jacobian.hpp"
+#include "ccr/reachable_set.hpp"
 #include "ccr/solver.hpp"
-#include "ccr/workspace.hpp"
 #include "sanitizer_build.hpp"
 
 extern char** environ;

@@ -1,5 +1,5 @@
 // What `ccr workspace` costs and which equilibria it gives (issue 19, item
-// 5): the samples of sampleWorkspace (the default call: every input free)
+// 5): the samples of sampleReachableSet (the default call: every input free)
 // in both answer modes, timed, and each sample's tip compared with a cold
 // solve at its actuation in a fresh workspace.
 //
@@ -21,9 +21,9 @@
 #include <vector>
 
 #include "ccr/case_io.hpp"
+#include "ccr/reachable_set.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
-#include "ccr/workspace.hpp"
 
 namespace {
 
@@ -66,15 +66,16 @@ int main(int argc, char** argv) {
   }
   const ccr::CaseSpec spec = ccr::loadCaseFile(case_path);
   const ccr::System system = ccr::System::build(spec);
-  ccr::WorkspaceOptions wo;
+  ccr::ReachableSetOptions wo;
   wo.samples = samples;
   if (!vary.empty()) wo.vary = ccr::parseActuationList(system, vary, "--vary");
   const ccr::ActuationGrid grid = ccr::makeGrid(system, wo.vary, wo.samples);
   int status = 0;
-  for (ccr::WorkspaceAnswer mode : {ccr::WorkspaceAnswer::kCold, ccr::WorkspaceAnswer::kFollowPath}) {
+  for (ccr::ReachableSetAnswer mode :
+       {ccr::ReachableSetAnswer::kCold, ccr::ReachableSetAnswer::kFollowPath}) {
     wo.answer = mode;
     ccr::Workspace ws(system);
-    const ccr::WorkspaceResult w = ccr::sampleWorkspace(system, spec.solver, wo, ws);
+    const ccr::ReachableSetResult w = ccr::sampleReachableSet(system, spec.solver, wo, ws);
     double worst_residual = 0.0;
     for (const ccr::UnansweredSample& u : w.unanswered)
       worst_residual = std::max(worst_residual, u.residual_position_mm);
@@ -100,11 +101,11 @@ int main(int argc, char** argv) {
         "\"time_s\": %.3f, \"samples_per_s\": %.1f, \"checked_against_cold\": %lld, "
         "\"elsewhere_than_cold\": %lld, \"more_than_1mm\": %lld, \"cold_check_failed\": %lld, "
         "\"worst_mm\": %.3g}\n",
-        ccr::workspaceAnswerName(mode), w.samples, w.converged, w.unanswered.size(), worst_residual,
+        ccr::reachableSetAnswerName(mode), w.samples, w.converged, w.unanswered.size(), worst_residual,
         w.flagged, w.cold_solves, w.time_s, w.samples / std::max(w.time_s, 1e-9), checked, elsewhere, far,
         cold_failed, worst_mm);
     std::fflush(stdout);
-    if (mode == ccr::WorkspaceAnswer::kCold && elsewhere > 0) status = 1;  // the promise broken
+    if (mode == ccr::ReachableSetAnswer::kCold && elsewhere > 0) status = 1;  // the promise broken
   }
   // Where the cold mode's time goes: each sample's cold solve timed alone.
   ccr::Workspace ws(system);

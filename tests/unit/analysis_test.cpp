@@ -19,11 +19,11 @@
 #include "ccr/case_io.hpp"
 #include "ccr/ik.hpp"
 #include "ccr/jacobian.hpp"
+#include "ccr/reachable_set.hpp"
 #include "ccr/report.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/svg.hpp"
 #include "ccr/system.hpp"
-#include "ccr/workspace.hpp"
 #include "sanitizer_build.hpp"
 
 namespace ccr {
@@ -547,7 +547,7 @@ TEST(Workspace, CountsAddUpAndNonConvergedSamplesAreLeftOut) {
   const CaseSpec spec = paperWithLimits();
   const System system = System::build(spec);
   Workspace ws(system);
-  WorkspaceOptions wo;
+  ReachableSetOptions wo;
   wo.samples = sanitizerBuild() ? 27 : 500;
   long long progress_calls = 0;
   wo.progress = [&](long long done, long long total) {
@@ -555,7 +555,7 @@ TEST(Workspace, CountsAddUpAndNonConvergedSamplesAreLeftOut) {
     EXPECT_EQ(total, wo.samples);
     EXPECT_EQ(done, progress_calls);
   };
-  const WorkspaceResult w = sampleWorkspace(system, spec.solver, wo, ws);
+  const ReachableSetResult w = sampleReachableSet(system, spec.solver, wo, ws);
   EXPECT_EQ(w.samples, wo.samples);
   EXPECT_EQ(progress_calls, wo.samples);
   EXPECT_LE(w.converged, w.samples);
@@ -567,12 +567,12 @@ TEST(Workspace, CountsAddUpAndNonConvergedSamplesAreLeftOut) {
       EXPECT_LE(p[i], w.max_mm[i]);
     }
   EXPECT_GT(w.hull_volume_mm3, 0.0);
-  WorkspaceOptions none;
+  ReachableSetOptions none;
   none.samples = 0;
-  EXPECT_THROW(sampleWorkspace(system, spec.solver, none, ws), InvalidInput);
-  WorkspaceOptions huge;
+  EXPECT_THROW(sampleReachableSet(system, spec.solver, none, ws), InvalidInput);
+  ReachableSetOptions huge;
   huge.samples = kMaxWorkspaceSamples + 1;
-  EXPECT_THROW(sampleWorkspace(system, spec.solver, huge, ws), InvalidInput);
+  EXPECT_THROW(sampleReachableSet(system, spec.solver, huge, ws), InvalidInput);
 }
 
 TEST(Workspace, FailedSamplesInThePreviousRowDoNotBreakTheRowPredictor) {
@@ -587,11 +587,11 @@ TEST(Workspace, FailedSamplesInThePreviousRowDoNotBreakTheRowPredictor) {
   spec.solver.max_iterations = 6;
   const System system = System::build(spec);
   Workspace ws(system);
-  WorkspaceOptions wo;
-  wo.answer = WorkspaceAnswer::kFollowPath;  // the row predictor is continuation's
+  ReachableSetOptions wo;
+  wo.answer = ReachableSetAnswer::kFollowPath;  // the row predictor is continuation's
   wo.samples = 20;
   wo.vary = parseActuationList(system, "operative.insertion_mm,operative.rotation_rad", "vary");
-  const WorkspaceResult w = sampleWorkspace(system, spec.solver, wo, ws);
+  const ReachableSetResult w = sampleReachableSet(system, spec.solver, wo, ws);
   EXPECT_EQ(w.samples, 20);
   EXPECT_LT(w.converged, w.samples);  // the grid has the failures this is about
   EXPECT_GT(w.converged, 0);
@@ -614,17 +614,17 @@ TEST(Workspace, CcrReachesFartherSidewaysThanOneCatheter) {
   const CaseSpec single_spec = singleRobotCase(spec, "operative");
   const System single = System::build(single_spec);
   const long long samples = sanitizerBuild() ? 64 : 1500;
-  WorkspaceOptions so;
+  ReachableSetOptions so;
   so.samples = samples;
   so.vary = parseActuationList(single, "operative.insertion_mm,operative.curvature_per_mm", "vary");
   Workspace single_ws(single);
-  const WorkspaceResult one = sampleWorkspace(single, single_spec.solver, so, single_ws);
-  WorkspaceOptions co;
+  const ReachableSetResult one = sampleReachableSet(single, single_spec.solver, so, single_ws);
+  ReachableSetOptions co;
   co.samples = samples;
   co.vary = parseActuationList(
       ccr, "operative.insertion_mm,operative.curvature_per_mm,supportive.insertion_mm", "vary");
   Workspace ccr_ws(ccr);
-  const WorkspaceResult two = sampleWorkspace(ccr, spec.solver, co, ccr_ws);
+  const ReachableSetResult two = sampleReachableSet(ccr, spec.solver, co, ccr_ws);
   EXPECT_EQ(one.converged, one.samples);
   EXPECT_GT(two.converged, 0.9 * two.samples);
   const double one_width = one.max_mm.x() - one.min_mm.x(), two_width = two.max_mm.x() - two.min_mm.x();
@@ -669,11 +669,11 @@ TEST(Workspace, PredictedContinuationStaysOnTheNeighboursBranch) {
     study.spec.solver.tolerance = 1e-10;
     const System system = System::build(study.spec);
     Workspace ws(system);
-    WorkspaceOptions wo;
-    wo.answer = WorkspaceAnswer::kFollowPath;
+    ReachableSetOptions wo;
+    wo.answer = ReachableSetAnswer::kFollowPath;
     wo.samples = per_input * per_input * per_input;
     wo.vary = parseActuationList(system, study.vary, "vary");
-    const WorkspaceResult w = sampleWorkspace(system, study.spec.solver, wo, ws);
+    const ReachableSetResult w = sampleReachableSet(system, study.spec.solver, wo, ws);
     ASSERT_EQ(w.converged, w.samples) << study.vary;
     const ActuationGrid grid = makeGrid(system, wo.vary, wo.samples);
     ASSERT_EQ(grid.points(), wo.samples);
@@ -716,12 +716,12 @@ TEST(Workspace, EverySampleIsTheColdSolvesAnswerOrReportedWithItsResidual) {
   // 98 checked samples of the 1000-sample call (up to 974 mm away).
   const CaseSpec spec = loadCase("paper-supportive");
   const System system = System::build(spec);
-  WorkspaceOptions wo;
+  ReachableSetOptions wo;
   wo.samples = sanitizerBuild() ? 6 : 64;
   Workspace ws(system);
-  const WorkspaceResult w = sampleWorkspace(system, spec.solver, wo, ws);
+  const ReachableSetResult w = sampleReachableSet(system, spec.solver, wo, ws);
   ASSERT_EQ(w.varied.size(), 6u);
-  EXPECT_EQ(w.answer, WorkspaceAnswer::kCold);
+  EXPECT_EQ(w.answer, ReachableSetAnswer::kCold);
   EXPECT_EQ(w.cold_solves, w.samples);
   ASSERT_EQ(static_cast<long long>(w.tips_mm.size()), w.converged);
   ASSERT_EQ(w.tip_path_positions.size(), w.tips_mm.size());
@@ -749,17 +749,17 @@ TEST(Workspace, EverySampleIsTheColdSolvesAnswerOrReportedWithItsResidual) {
     EXPECT_GT(u.residual_position_mm, 0.0);
   }
   // Two threads: the same result, bit for bit.
-  WorkspaceOptions two = wo;
+  ReachableSetOptions two = wo;
   two.threads = 2;
-  const WorkspaceResult w2 = sampleWorkspace(system, spec.solver, two, ws);
+  const ReachableSetResult w2 = sampleReachableSet(system, spec.solver, two, ws);
   EXPECT_EQ(w2.tip_path_positions, w.tip_path_positions);
   ASSERT_EQ(w2.tips_mm.size(), w.tips_mm.size());
   for (size_t i = 0; i < w.tips_mm.size(); ++i) EXPECT_EQ(w2.tips_mm[i], w.tips_mm[i]) << i;
   EXPECT_EQ(w2.unanswered.size(), w.unanswered.size());
   EXPECT_EQ(w2.flagged, w.flagged);
-  WorkspaceOptions none = wo;
+  ReachableSetOptions none = wo;
   none.threads = 0;
-  EXPECT_THROW(sampleWorkspace(system, spec.solver, none, ws), InvalidInput);
+  EXPECT_THROW(sampleReachableSet(system, spec.solver, none, ws), InvalidInput);
 }
 
 TEST(Workspace, DensityMapAndOutlineOfTheOccupiedCells) {

@@ -1,7 +1,7 @@
 // Workspace sampling (each sample cold, or by continuation along a
 // serpentine grid path), the convex hull volume, the paper's section plane
 // and the density map of the plot, and dexterity (see workspace.hpp).
-#include "ccr/workspace.hpp"
+#include "ccr/reachable_set.hpp"
 
 #include <algorithm>
 #include <atomic>
@@ -142,7 +142,7 @@ bool sameStep(const std::vector<Actuation>& q0, const std::vector<Actuation>& q1
   return true;
 }
 
-/// What continuation cost (WorkspaceResult's counters).
+/// What continuation cost (ReachableSetResult's counters).
 struct ContinuationCounts {
   long long solves = 0, cold_solves = 0, substeps = 0, sweeps = 0;
 };
@@ -198,7 +198,7 @@ SolveSummary continueTo(const System& system, const std::vector<Actuation>& q,
 }
 
 /// Bounds and hull volume of the converged tips.
-void finishWorkspace(WorkspaceResult& result) {
+void finishWorkspace(ReachableSetResult& result) {
   for (const Vec3& p : result.tips_mm) {
     if (&p == &result.tips_mm.front()) {
       result.min_mm = result.max_mm = p;
@@ -212,12 +212,12 @@ void finishWorkspace(WorkspaceResult& result) {
 
 }  // namespace
 
-const char* workspaceAnswerName(WorkspaceAnswer answer) {
-  return answer == WorkspaceAnswer::kCold ? "COLD" : "FOLLOW_PATH";
+const char* reachableSetAnswerName(ReachableSetAnswer answer) {
+  return answer == ReachableSetAnswer::kCold ? "COLD" : "FOLLOW_PATH";
 }
 
-WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& options, const WorkspaceOptions& wo,
-                                Workspace& ws) {
+ReachableSetResult sampleReachableSet(const System& system, const SolveOptions& options,
+                                      const ReachableSetOptions& wo, Workspace& ws) {
   const auto start = Clock::now();
   if (wo.samples < 1 || wo.samples > kMaxWorkspaceSamples)
     throw InvalidInput({"workspace_options.samples", std::to_string(wo.samples) + " is outside [1, " +
@@ -237,7 +237,7 @@ WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& option
                         std::to_string(wo.sample_count) + " is outside [0, samples - first_sample = " +
                             std::to_string(wo.samples - wo.first_sample) + "]"});
   const bool part = wo.first_sample > 0 || (wo.sample_count > 0 && wo.sample_count < wo.samples);
-  if (part && wo.answer != WorkspaceAnswer::kCold)
+  if (part && wo.answer != ReachableSetAnswer::kCold)
     throw InvalidInput({"workspace_options.first_sample",
                         "a part of a sampling needs the cold answer (follow-path samples depend on the ones "
                         "before)"});
@@ -246,7 +246,7 @@ WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& option
   const long long end = wo.sample_count > 0 ? begin + wo.sample_count : wo.samples;
 
   const ActuationGrid grid = makeGrid(system, wo.vary, wo.samples);
-  WorkspaceResult result;
+  ReachableSetResult result;
   result.answer = wo.answer;
   result.varied = grid.inputs;
   result.grid_counts = grid.counts;
@@ -269,7 +269,7 @@ WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& option
     result.tips_mm.push_back(tipPose(system, ws, wo.tip_robot).position_mm);
     result.tip_path_positions.push_back(positions[k]);
   };
-  if (wo.answer == WorkspaceAnswer::kCold) {
+  if (wo.answer == ReachableSetAnswer::kCold) {
     // Each sample on its own: the cold solve at its actuation, exactly as
     // `ccr solve` makes it (same function, same options), so the order does
     // not matter and no sample depends on another; hence also `threads`

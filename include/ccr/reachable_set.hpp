@@ -1,9 +1,10 @@
-// Workspace and dexterity (paper Sec. IV-B, Figs. 4-5; contract.md
+// The reachable set (the robot's workspace: the gRPC Workspace RPC and `ccr
+// workspace` serve it) and dexterity (paper Sec. IV-B, Figs. 4-5; contract.md
 // `ccr workspace`).
 //
-// Workspace: the tip positions over a structured grid of the actuation inside
+// The reachable set: the tip positions over a structured grid of the actuation inside
 // its limits, walked as a serpentine (boustrophedon) path. Which equilibrium
-// a sample gives is WorkspaceOptions::answer:
+// a sample gives is ReachableSetOptions::answer:
 //
 // - kCold (the default, issue 19): every sample is the cold solve at its
 //   actuation, the very call `ccr solve` and the Solve RPC make there, so a
@@ -11,7 +12,7 @@
 //   not depend on what the workspace solved before), whatever the sampling
 //   order, the step or the other samples. The cold solve's fallbacks
 //   (solver_fallbacks.cpp) leave next to no sample without an answer; one
-//   that has none is reported (WorkspaceResult::unanswered, with the
+//   that has none is reported (ReachableSetResult::unanswered, with the
 //   smallest residual any strategy reached), never dropped silently.
 //   A warm start from a neighbour was not kept even where a cheap check
 //   accepts it: a warm move can stay on a branch the cold path at that
@@ -79,19 +80,19 @@ std::vector<long long> pathPositions(const ActuationGrid& grid, long long sample
 // ---------------------------------------------------------------- workspace
 
 /// Which equilibrium a workspace sample gives (see the top of this file).
-enum class WorkspaceAnswer {
+enum class ReachableSetAnswer {
   kCold,        ///< the cold solve's at the sample's actuation (what `ccr solve` gives)
   kFollowPath,  ///< continuation from the neighbour along the sampling path
 };
 
 /// "COLD" / "FOLLOW_PATH".
-const char* workspaceAnswerName(WorkspaceAnswer answer);
+const char* reachableSetAnswerName(ReachableSetAnswer answer);
 
-struct WorkspaceOptions {
+struct ReachableSetOptions {
   /// Samples taken: exactly this many (1 .. kMaxWorkspaceSamples).
   long long samples = 1000;
   /// Which equilibrium each sample gives.
-  WorkspaceAnswer answer = WorkspaceAnswer::kCold;
+  ReachableSetAnswer answer = ReachableSetAnswer::kCold;
   /// kCold: samples solved at once, each thread with a workspace of its own
   /// (the result is the same for any count; progress is reported from the
   /// calling thread). The server keeps 1: its workers are its parallelism.
@@ -127,10 +128,10 @@ struct UnansweredSample {
 
 inline constexpr long long kMaxWorkspaceSamples = 10000000;
 
-struct WorkspaceResult {
+struct ReachableSetResult {
   long long samples = 0;    ///< taken (a part's: its sample_count)
   long long converged = 0;  ///< of which converged; samples - converged did not
-  WorkspaceAnswer answer = WorkspaceAnswer::kCold;
+  ReachableSetAnswer answer = ReachableSetAnswer::kCold;
   std::vector<ActuationRef> varied;
   std::vector<int> grid_counts;
   std::vector<Vec3> tips_mm;  ///< converged tips, in path order
@@ -151,8 +152,8 @@ struct WorkspaceResult {
 /// Samples the workspace of `system` (call with a single-robot system for
 /// one catheter alone; see singleRobotCase). Throws InvalidInput for bad
 /// options (path "workspace_options.<field>").
-WorkspaceResult sampleWorkspace(const System& system, const SolveOptions& options,
-                                const WorkspaceOptions& workspace_options, Workspace& ws);
+ReachableSetResult sampleReachableSet(const System& system, const SolveOptions& options,
+                                      const ReachableSetOptions& workspace_options, Workspace& ws);
 
 /// Restart seeds for IK (IkOptions::seeds): the converged samples of a
 /// serpentine grid of `samples` points over `inputs` (empty: every movable
