@@ -45,7 +45,7 @@ install(FILES
   ${PROJECT_SOURCE_DIR}/include/ccr/ik.hpp ${PROJECT_SOURCE_DIR}/include/ccr/ik_object.hpp
   ${PROJECT_SOURCE_DIR}/include/ccr/jacobian.hpp ${PROJECT_SOURCE_DIR}/include/ccr/math.hpp
   ${PROJECT_SOURCE_DIR}/include/ccr/options.hpp ${PROJECT_SOURCE_DIR}/include/ccr/solver.hpp
-  ${PROJECT_SOURCE_DIR}/include/ccr/system.hpp ${PROJECT_SOURCE_DIR}/include/ccr/validate.hpp
+  ${PROJECT_SOURCE_DIR}/include/ccr/system.hpp ${PROJECT_SOURCE_DIR}/include/ccr/validate.hpp ${PROJECT_SOURCE_DIR}/include/ccr/warm_then_cold.hpp
   ${PROJECT_SOURCE_DIR}/include/ccr/reachable_set.hpp
   DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/ccr)
 # The case format's protobuf messages (ccr::v1::Case ...), for consumers that

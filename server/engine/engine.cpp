@@ -7,6 +7,7 @@
 #include "ccr/case_io.hpp"
 #include "ccr/v1/ccr.pb.h"
 #include "ccr/validate.hpp"
+#include "ccr/warm_then_cold.hpp"
 
 namespace ccr::server {
 namespace {
@@ -188,28 +189,21 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
     to.sweeps += from.sweeps;
     to.solve_time_us += from.solve_time_us;
   };
-  SolveSummary earlier;  // attempts whose answer was not kept
   if (!seed && !may_go_cold) {
     run.answered = false;
     return run;
   }
-  if (seed) {
-    run.seed_distance = seed->distance;
-    run.summary = ccr::solve(system, p.q, options, ws, seed->state.get());
-    run.warm_started = run.summary.converged;
-    if (!run.warm_started && run.summary.termination != Termination::kCancelled && !may_go_cold) {
-      run.answered = false;
-      return run;
-    }
-    if (!run.warm_started && run.summary.termination != Termination::kCancelled) {
-      run.cold_fallback = true;
-      earlier = run.summary;
-      run.summary = ccr::solve(system, p.q, options, ws);
-    }
-  } else {
-    run.summary = ccr::solve(system, p.q, options, ws);
+  if (seed) run.seed_distance = seed->distance;
+  const WarmThenCold answer =
+      solveWarmThenCold(system, p.q, options, ws, seed ? seed->state.get() : nullptr, may_go_cold);
+  run.summary = answer.summary;
+  run.warm_started = answer.warm_started;
+  if (seed && !run.warm_started && run.summary.termination != Termination::kCancelled && !may_go_cold) {
+    run.answered = false;  // kSkip: the warm solve failed and no cold one may run
+    return run;
   }
-  addWork(run.summary, earlier);
+  run.cold_fallback = answer.went_cold;
+  addWork(run.summary, answer.failed_warm);                  // the failed warm attempt's work too
   if (use_cache && !may_go_cold) cache_->countLookup(true);  // kSkip answered: its lookup counts
   // kColdEquivalent caches cold answers of a regular, unflagged path only:
   // a warm solve from one reports what the cold solve would (REGULAR, no

@@ -11,6 +11,7 @@
 
 #include "ccr/jacobian.hpp"
 #include "ccr/reachable_set.hpp"
+#include "ccr/warm_then_cold.hpp"
 
 namespace ccr {
 namespace {
@@ -282,12 +283,11 @@ class LocalIk {
 };
 
 void LocalIk::run(const SolverState* warm, int max_iterations, IkSummary* cold_start) {
-  SolveSummary solved = solveAt(q, options, warm);
-  bool cold = !warm;
-  if (!solved.converged && warm && solved.termination != Termination::kCancelled) {
-    solved = solveAt(q, options, nullptr);
-    cold = true;
-  }
+  const WarmThenCold start = solveWarmThenCold(system, q, options, ws, warm);
+  out.solves += start.solves();
+  out.sweeps += start.failed_warm.sweeps + start.summary.sweeps;
+  const SolveSummary& solved = start.summary;
+  const bool cold = !warm || start.went_cold;
   tip = tipPose(system, ws, ik.tip_robot);
   if (cold_start && cold && solved.converged) {
     // The start's cold equilibrium: a point a cold solve confirms.
