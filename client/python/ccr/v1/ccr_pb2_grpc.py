@@ -60,6 +60,11 @@ class ModelServiceStub(object):
                 request_serializer=ccr_dot_v1_dot_ccr__pb2.ListSystemsRequest.SerializeToString,
                 response_deserializer=ccr_dot_v1_dot_ccr__pb2.ListSystemsResponse.FromString,
                 )
+        self.Calibrate = channel.unary_stream(
+                '/ccr.v1.ModelService/Calibrate',
+                request_serializer=ccr_dot_v1_dot_ccr__pb2.CalibrateRequest.SerializeToString,
+                response_deserializer=ccr_dot_v1_dot_ccr__pb2.CalibrateProgress.FromString,
+                )
 
 
 class ModelServiceServicer(object):
@@ -126,6 +131,15 @@ class ModelServiceServicer(object):
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def Calibrate(self, request, context):
+        """Fits a registered system to the samples the DDS bridge matched live;
+        progress, then the result. Cancelling the call stops the fit and
+        changes nothing. FAILED_PRECONDITION: too few samples kept.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_ModelServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -168,6 +182,11 @@ def add_ModelServiceServicer_to_server(servicer, server):
                     servicer.ListSystems,
                     request_deserializer=ccr_dot_v1_dot_ccr__pb2.ListSystemsRequest.FromString,
                     response_serializer=ccr_dot_v1_dot_ccr__pb2.ListSystemsResponse.SerializeToString,
+            ),
+            'Calibrate': grpc.unary_stream_rpc_method_handler(
+                    servicer.Calibrate,
+                    request_deserializer=ccr_dot_v1_dot_ccr__pb2.CalibrateRequest.FromString,
+                    response_serializer=ccr_dot_v1_dot_ccr__pb2.CalibrateProgress.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -318,5 +337,22 @@ class ModelService(object):
         return grpc.experimental.unary_unary(request, target, '/ccr.v1.ModelService/ListSystems',
             ccr_dot_v1_dot_ccr__pb2.ListSystemsRequest.SerializeToString,
             ccr_dot_v1_dot_ccr__pb2.ListSystemsResponse.FromString,
+            options, channel_credentials,
+            insecure, call_credentials, compression, wait_for_ready, timeout, metadata)
+
+    @staticmethod
+    def Calibrate(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_stream(request, target, '/ccr.v1.ModelService/Calibrate',
+            ccr_dot_v1_dot_ccr__pb2.CalibrateRequest.SerializeToString,
+            ccr_dot_v1_dot_ccr__pb2.CalibrateProgress.FromString,
             options, channel_credentials,
             insecure, call_credentials, compression, wait_for_ready, timeout, metadata)
