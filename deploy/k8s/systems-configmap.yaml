@@ -1,7 +1,7 @@
 # The systems every replica serves from its start, whatever registrations
 # clients made: one NAME.json case file a key, registered under the id NAME
 # (ccrd --systems-dir, the Deployment mounts this ConfigMap there). A client
-# asks for one by id with no RegisterSystem: {"system_id": "paper-pair",
+# asks for one by id with no RegisterSystem: {"system_id": "paper_pair",
 # "actuation": [...]}. Edit it, then restart the pods (kubectl rollout
 # restart deployment/ccrd -n ccr): ccrd reads the folder at start only.
 apiVersion: v1
@@ -11,7 +11,7 @@ metadata:
   namespace: ccr
   labels: {app.kubernetes.io/name: ccrd}
 data:
-  paper-pair.json: |
+  paper_pair.json: |
     {
       "robots": [
         {

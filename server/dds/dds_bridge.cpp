@@ -140,6 +140,11 @@ struct LiveSystem {
   int index = -1;        ///< its index in Impl::systems
   int ros_index = -1;    ///< its index in Impl::ros_scene
   IgtlShape igtl_shape;  ///< what --igtl-out senders are offered (the worker's scratch)
+  /// The versions this system was before: kept alive, as the --igtl-out
+  /// senders name robots and objects from the description they were given
+  /// at start (a new version keeps the robot count; calibration keeps the
+  /// names).
+  std::vector<std::shared_ptr<const SystemEntry>> earlier_versions;
 
   // --- ROS 2 entities of this system ---
   std::vector<std::unique_ptr<dds::Topic>> ros_topics;
@@ -849,6 +854,7 @@ void DdsBridge::Impl::followRegistry() {
           " has another robot count; kept version " + std::to_string(sys.entry->version));
       continue;
     }
+    sys.earlier_versions.push_back(std::move(sys.entry));
     sys.entry = std::move(newest);
     sys.ws = Workspace(sys.system());
     sys.options = sys.entry->spec.solver;
@@ -860,6 +866,7 @@ void DdsBridge::Impl::followRegistry() {
     applyCaseTracker(sys);
     sys.shape_out.prepare(sys.system(), sys.id, config.shape_points());
     if (config.ros2()) sys.ros_out.prepare(sys.system(), config.frame_id(), config.shape_points());
+    if (ros_scene) ros_scene->replaceSystem(sys.ros_index, sys.system(), dds::nowNs());
     log(sys.id + ": now version " + std::to_string(sys.entry->version) + " (system " + sys.entry->hash + ")");
   }
 }

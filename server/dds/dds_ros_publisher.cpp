@@ -14,6 +14,7 @@ struct RosScenePublisher::SystemOut {
   dds::Writer<visualization_msgs_msg_dds__MarkerArray_> markers_writer;
   std::vector<std::vector<PoseResult>> stations;  ///< per robot
   std::vector<Vec3> couplings_mm;                 ///< point b of each coupling
+  std::vector<std::string> sensor_ids;            ///< the tracker markers' labels
 };
 
 RosScenePublisher::RosScenePublisher(const dds::Participant& participant, const RosSceneOptions& options)
@@ -42,15 +43,9 @@ int RosScenePublisher::addSystem(const std::string& system_id, const System& sys
                                  const std::vector<std::string>& sensor_ids) {
   auto out = std::make_unique<SystemOut>();
   out->id = system_id;
-  out->system = &system;
-  out->tf.prepare(system, system_id, options_.frame_id, options_.stations);
-  out->stations.resize(system.robots().size());
-  for (size_t r = 0; r < system.robots().size(); ++r)
-    out->stations[r].resize(static_cast<size_t>(out->tf.stationCount(static_cast<int>(r))));
-  out->couplings_mm.resize(system.couplings().size());
+  out->sensor_ids = sensor_ids;
+  prepareBuffers(*out, system);
   if (options_.markers) {
-    out->markers.prepare(system, system_id, options_.frame_id, options_.shape_points);
-    out->markers.prepareTracker(sensor_ids);
     out->markers_topic = std::make_unique<dds::Topic>(
         participant_, visualization_msgs_msg_dds__MarkerArray__desc, dds::rosMarkersTopic(system_id));
     out->markers_writer = dds::Writer<visualization_msgs_msg_dds__MarkerArray_>(
@@ -58,6 +53,26 @@ int RosScenePublisher::addSystem(const std::string& system_id, const System& sys
   }
   systems_.push_back(std::move(out));
   return static_cast<int>(systems_.size()) - 1;
+}
+
+void RosScenePublisher::prepareBuffers(SystemOut& out, const System& system) {
+  out.system = &system;
+  out.tf.prepare(system, out.id, options_.frame_id, options_.stations);
+  out.stations.assign(system.robots().size(), {});
+  for (size_t r = 0; r < system.robots().size(); ++r)
+    out.stations[r].resize(static_cast<size_t>(out.tf.stationCount(static_cast<int>(r))));
+  out.couplings_mm.assign(system.couplings().size(), Vec3::Zero());
+  if (options_.markers) {
+    // prepare() makes the next markers message start with a DELETEALL, so a
+    // viewer drops the old description's markers before the new ones.
+    out.markers.prepare(system, out.id, options_.frame_id, options_.shape_points);
+    out.markers.prepareTracker(out.sensor_ids);
+  }
+}
+
+void RosScenePublisher::replaceSystem(int index, const System& system, int64_t stamp_ns) {
+  prepareBuffers(*systems_[static_cast<size_t>(index)], system);
+  start(stamp_ns);  // the static frames of the new description
 }
 
 void RosScenePublisher::start(int64_t stamp_ns) {

@@ -36,6 +36,11 @@ class RosScenePublisher {
   /// `system` must outlive this. Returns its index.
   int addSystem(const std::string& system_id, const System& system,
                 const std::vector<std::string>& sensor_ids);
+  /// System `index` is now `system` (a new version registered under its
+  /// id; `system` must outlive this): its buffers are made again, its
+  /// markers start over with a DELETEALL and rt/tf_static is written anew.
+  /// Runs on the thread that publishes.
+  void replaceSystem(int index, const System& system, int64_t stamp_ns);
   /// Writes rt/tf_static: every system's static frames in one message.
   void start(int64_t stamp_ns);
   /// After a solve of system `index` at q (ws holds it; `solution` was
@@ -52,6 +57,7 @@ class RosScenePublisher {
 
  private:
   struct SystemOut;
+  void prepareBuffers(SystemOut& out, const System& system);
   const dds::Participant& participant_;
   RosSceneOptions options_;
   std::unique_ptr<dds::Topic> tf_topic_, tf_static_topic_;

@@ -268,9 +268,10 @@ std::shared_ptr<const SystemEntry> SystemRegistry::registerSystem(const std::str
   const std::string description = canonicalDescription(spec);
   const std::string hash = systemHash(spec);
   const std::string id = requested_id.empty() ? hash : requested_id;
-  // A given id names ROS topics and frames; the hash (no id given) is
-  // ccrd's own and never published there.
-  if (!requested_id.empty() && !rosNameProblem(requested_id).empty()) {
+  // A given id names ROS topics and frames; the hash (no id given, or the
+  // hash itself resent with a by-id request's registration) is ccrd's own
+  // and never published there.
+  if (!requested_id.empty() && requested_id != hash && !rosNameProblem(requested_id).empty()) {
     *outcome = Outcome::kBadId;
     return nullptr;
   }

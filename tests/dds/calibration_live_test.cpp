@@ -240,7 +240,7 @@ TEST_F(CalibrationLiveTest, CalibrateWithApplyOverTheLiveLoopBringsTheErrorDownT
   }
   EXPECT_TRUE(found) << result.report_json();
   v1::ListSystemsResponse systems;
-  ASSERT_TRUE(client.listSystems(&systems).ok());
+  ASSERT_TRUE(client.listSystems(&systems).ok()) << ccrd.log();
   ASSERT_EQ(systems.systems(0).id(), "default");
   EXPECT_EQ(systems.systems(0).version(), 2);
   EXPECT_EQ(systems.systems(0).hash(), result.system_hash());
@@ -306,7 +306,7 @@ TEST_F(CalibrationLiveTest, CalibrateRefusesBadRequestsAndChangesNothing) {
                   dir_ / "refused.out", dir_ / "refused.err");
   EXPECT_EQ(refused.wait(seconds(30)), 1) << readFile(dir_ / "refused.err");
   v1::ListSystemsResponse systems;
-  ASSERT_TRUE(client.listSystems(&systems).ok());
+  ASSERT_TRUE(client.listSystems(&systems).ok()) << ccrd.log();
   EXPECT_EQ(systems.systems(0).version(), 1);
 }
 

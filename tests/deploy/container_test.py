@@ -26,6 +26,7 @@ root); a failure under CI=true, where it must run.
     container_test.py --source DIR --ccr BIN --work DIR (--build BUILD_DIR | --image NAME)
 """
 import argparse
+import glob
 import json
 import os
 import re
@@ -153,7 +154,9 @@ def main():
     ports = {p["name"]: p["containerPort"] for p in container["ports"]}
     exposed = {int(p.split("/")[0]) for p in config.get("ExposedPorts", {})}
     check(exposed == set(ports.values()), f"image: exposes {sorted(exposed)}, the Deployment's ports are {ports}")
-    mounts = [m["mountPath"] for m in container["volumeMounts"]]
+    # The state ccrd writes must be an image volume; a read-only mount (the
+    # systems ConfigMap) is the Deployment's alone.
+    mounts = [m["mountPath"] for m in container["volumeMounts"] if not m.get("readOnly")]
     check(set(mounts) <= set(config.get("Volumes", {})), f"image: volumes {config.get('Volumes')} lack {mounts}")
     help_text = must(PODMAN + ["run", "--rm"] + LIMITS + [image, "--help"], "the image's ccrd --help").stdout
     help_flags = set(re.findall(r"(--[a-z][a-z0-9-]*)", help_text))
@@ -171,8 +174,27 @@ def main():
     volume = os.path.join(o.work, "cache")
     os.makedirs(volume)
     os.chown(volume, security["runAsUser"], security["runAsGroup"])
+    # Each ConfigMap the Deployment mounts, as Kubernetes would: its keys as
+    # files of a read-only folder.
+    configmaps = {}
+    for path in glob.glob(os.path.join(o.source, "deploy", "k8s", "*.yaml")):
+        for doc in yaml.safe_load_all(open(path)):
+            if doc and doc.get("kind") == "ConfigMap":
+                configmaps[doc["metadata"]["name"]] = doc.get("data", {})
+    volumes_by_name = {v["name"]: v for v in pod.get("volumes", [])}
+    config_mounts = []
+    for m in container["volumeMounts"]:
+        source = volumes_by_name.get(m["name"], {}).get("configMap")
+        if not source:
+            continue
+        folder = os.path.join(o.work, "configmap-" + m["name"])
+        os.makedirs(folder)
+        for key, text in configmaps.get(source["name"], {}).items():
+            open(os.path.join(folder, key), "w").write(text)
+        os.chmod(folder, 0o755)
+        config_mounts += ["-v", f"{folder}:{m['mountPath']}:ro"]
     name = f"ccrd-test-{os.getpid()}"
-    cmd = PODMAN + ["run", "-d", "--name", name] + LIMITS + [
+    cmd = PODMAN + ["run", "-d", "--name", name] + LIMITS + config_mounts + [
         "--user", f"{security['runAsUser']}:{security['runAsGroup']}",
         "--read-only", "--read-only-tmpfs=false", "--cap-drop", "ALL", "--security-opt", "no-new-privileges",
         "-v", f"{volume}:{cache_dir}", "-p", f"127.0.0.1::{ports['grpc']}", "-p", f"127.0.0.1::{ports['metrics']}",

@@ -278,11 +278,13 @@ TEST_F(RegistrationTest, TheCliSendsItsRegistrationAgainToEveryReplica) {
   EXPECT_TRUE(fs::exists(dir_ / "state" / "registered" / "arm.registration"));
   // The by-id request of the paper case's own actuation: the paper case's answer.
   writeFile(dir_ / "by-id.json", "{\"system_id\": \"arm\"}");
-  const ProgramRun local = runProgram(dir_, {CCR_CLI, "solve", paper});
+  // The same number of shape samples both ways: a by-id request keeps the
+  // registered case's own shape_points, where a local solve defaults to 50.
+  const ProgramRun local = runProgram(dir_, {CCR_CLI, "solve", paper, "--shape-points", "20"});
   ASSERT_EQ(local.status, 0) << local.err;
   for (int i = 0; i < 6; ++i) {
-    const ProgramRun remote =
-        runProgram(dir_, {CCR_CLI, "--server", target, "solve", (dir_ / "by-id.json").string()});
+    const ProgramRun remote = runProgram(
+        dir_, {CCR_CLI, "--server", target, "solve", (dir_ / "by-id.json").string(), "--shape-points", "20"});
     ASSERT_EQ(remote.status, 0) << remote.err;
     // The same equilibrium; the work differs where a replica answered from
     // its cache of cold answers (an earlier run asked the same actuation).

@@ -73,14 +73,14 @@ class AgainstReplicas(unittest.TestCase):
         self.assertEqual(shaped.robots[0].shape_mm.shape, (7, 3))
 
     def test_by_id_through_every_replica_after_one_registration(self):
-        info = self.client.register(CASE, id="py-arm")
-        self.assertEqual(info.id, "py-arm")
+        info = self.client.register(CASE, id="py_arm")
+        self.assertEqual(info.id, "py_arm")
         self.assertEqual(info.actuation.shape, (len(info.robots), 3))
         q0 = nominal()
         for i in range(9):
             q = q0.copy()
             q[:, 0] += 0.5 * i
-            by_id = self.client.solve(system_id="py-arm", actuation=q)
+            by_id = self.client.solve(system_id="py_arm", actuation=q)
             self.assertTrue(by_id.converged)
             # The same cold answer as `ccr solve` of the full case there.
             path = os.path.join(os.environ.get("TMPDIR", "/tmp"), f"ccr-py-case-{os.getpid()}-{i}.json")
@@ -97,19 +97,19 @@ class AgainstReplicas(unittest.TestCase):
         def held_everywhere():
             for replica in REPLICAS:
                 with ccr.Client(replica, timeout_s=60) as one:
-                    if "py-arm" not in [s.id for s in one.systems()]:
+                    if "py_arm" not in [s.id for s in one.systems()]:
                         return False
             return True
         for _ in range(100):
             if held_everywhere():
                 break
             for _ in range(10):
-                self.assertTrue(self.client.solve(system_id="py-arm", actuation=q0).converged)
+                self.assertTrue(self.client.solve(system_id="py_arm", actuation=q0).converged)
         # Every replica answers a client that knows nothing.
         for replica in REPLICAS:
             with ccr.Client(replica, timeout_s=60) as one:
-                self.assertIn("py-arm", [s.id for s in one.systems()])
-                self.assertTrue(one.solve(system_id="py-arm").converged)
+                self.assertIn("py_arm", [s.id for s in one.systems()])
+                self.assertTrue(one.solve(system_id="py_arm").converged)
 
     def test_a_remembered_system_is_registered_where_it_is_missing(self):
         info = self.client.register(CASE)  # its hash: the same id on every replica
@@ -119,7 +119,7 @@ class AgainstReplicas(unittest.TestCase):
                 self.assertTrue(one.jacobian(system_id=info.id).converged)
 
     def test_solve_stream_follows_a_trajectory(self):
-        info = self.client.register(CASE, id="py-stream")
+        info = self.client.register(CASE, id="py_stream")
         q0 = nominal()
         path = []
         for i in range(6):
@@ -160,18 +160,18 @@ class AgainstReplicas(unittest.TestCase):
         self.assertEqual(caught.exception.field, "robots[0].actuation.insertion_mm")
         self.assertIsInstance(caught.exception, ValueError)
         with self.assertRaises(ccr.NotFound) as missing:
-            self.client.solve(system_id="py-nobody")
+            self.client.solve(system_id="py_nobody")
         self.assertEqual(missing.exception.field, "system_id")
         # A taken name on a replica (docs/replicas.md: names are per replica).
         other = case_at(nominal())
         other["robots"][0]["segments"][0]["length_mm"] += 1.0
         with ccr.Client(REPLICAS[0], timeout_s=60) as one:
-            one.register(CASE, id="py-taken")
+            one.register(CASE, id="py_taken")
             with self.assertRaises(ccr.AlreadyExists) as taken:
-                one.register(other, id="py-taken")
+                one.register(other, id="py_taken")
             self.assertEqual(taken.exception.field, "id")
         with self.assertRaises(ValueError):
-            self.client.solve(system_id="py-taken", actuation=[1.0, 2.0])  # not one row per robot
+            self.client.solve(system_id="py_taken", actuation=[1.0, 2.0])  # not one row per robot
         with self.assertRaises(ccr.DeadlineExceeded):
             self.client.solve(CASE, timeout_s=1e-6)
         with ccr.Client("127.0.0.1:1", timeout_s=30) as nowhere:
