@@ -87,6 +87,8 @@ std::string objectFrame(const std::string& system_id, const std::string& object)
   return system_id + "/" + object;
 }
 
+std::string trackerFrame(const std::string& system_id) { return system_id + "/tracker"; }
+
 geometry_msgs_msg_dds__Transform_ rosTransform(const Transform& t) {
   geometry_msgs_msg_dds__Transform_ out;
   out.translation_.x_ = t.p.x() * 1e-3;
@@ -118,8 +120,10 @@ std::vector<double> stationArcLengths(const Robot& robot, const Actuation& q, in
 }
 
 void TfBuffers::prepare(const System& system, const std::string& system_id, const std::string& frame_id,
-                        int stations) {
+                        int stations, const std::optional<Transform>& world_from_tracker) {
   frame_id_ = frame_id;
+  tracker_ = world_from_tracker;
+  tracker_frame_ = trackerFrame(system_id);
   const size_t robots = system.robots().size();
   bases_.clear();
   base_frames_.clear();
@@ -152,6 +156,14 @@ void TfBuffers::appendStatic(std::vector<geometry_msgs_msg_dds__TransformStamped
     t.header_.frame_id_ = const_cast<char*>(frame_id_.c_str());
     t.child_frame_id_ = const_cast<char*>(base_frames_[r].c_str());
     t.transform_ = rosTransform(bases_[r]);
+    out.push_back(t);
+  }
+  if (tracker_) {
+    geometry_msgs_msg_dds__TransformStamped_ t{};
+    t.header_.stamp_ = rosTime(stamp_ns);
+    t.header_.frame_id_ = const_cast<char*>(frame_id_.c_str());
+    t.child_frame_id_ = const_cast<char*>(tracker_frame_.c_str());
+    t.transform_ = rosTransform(*tracker_);
     out.push_back(t);
   }
 }

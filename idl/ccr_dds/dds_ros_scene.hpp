@@ -10,9 +10,13 @@
 //   S/R/base -> S/R/s1 -> ... -> S/R/sN -> S/R/tip
 //                                 per solve: N stations along R, then the tip
 //   F -> S/O                      per solve: object O's pose
+//   F -> S/tracker                static: the tracker's frame (the case's
+//                                 tracker.registration), only when the case
+//                                 states one
 #pragma once
 
 #include <array>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -26,6 +30,8 @@ namespace ccr::dds {
 std::string robotFrame(const std::string& system_id, const std::string& robot, const std::string& leaf);
 /// "<system>/<object>".
 std::string objectFrame(const std::string& system_id, const std::string& object);
+/// "<system>/tracker".
+std::string trackerFrame(const std::string& system_id);
 
 /// A Transform in ROS units from a pose in ccr's (mm, quaternion w, x, y, z).
 geometry_msgs_msg_dds__Transform_ rosTransform(const Transform& pose_mm);
@@ -41,10 +47,14 @@ std::vector<double> stationArcLengths(const Robot& robot, const Actuation& q, in
 /// The TF transforms of one system.
 class TfBuffers {
  public:
-  /// `stations` per robot as stationArcLengths counts them (0: segment ends).
-  void prepare(const System& system, const std::string& system_id, const std::string& frame_id, int stations);
-  /// F -> S/R/base for every robot, appended to `out` (all systems' static
-  /// frames go out in one TFMessage: /tf_static keeps only the last).
+  /// `stations` per robot as stationArcLengths counts them (0: segment ends);
+  /// `world_from_tracker` the tracker frame in the world (the case's
+  /// registration), none when the case states no registration.
+  void prepare(const System& system, const std::string& system_id, const std::string& frame_id, int stations,
+               const std::optional<Transform>& world_from_tracker = std::nullopt);
+  /// F -> S/R/base for every robot and F -> S/tracker when there is a
+  /// registration, appended to `out` (all systems' static frames go out in
+  /// one TFMessage: /tf_static keeps only the last).
   void appendStatic(std::vector<geometry_msgs_msg_dds__TransformStamped_>& out, int64_t stamp_ns) const;
   /// Station count of robot r (the frames s1..sN it publishes).
   int stationCount(int robot) const { return static_cast<int>(station_frames_[robot].size()); }
@@ -57,6 +67,8 @@ class TfBuffers {
  private:
   std::string frame_id_;
   std::vector<Transform> bases_;
+  std::optional<Transform> tracker_;
+  std::string tracker_frame_;
   std::vector<std::string> base_frames_, tip_frames_, object_frames_;
   std::vector<std::vector<std::string>> station_frames_;
   std::vector<geometry_msgs_msg_dds__TransformStamped_> transforms_;

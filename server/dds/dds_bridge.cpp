@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <iostream>
 #include <mutex>
+#include <optional>
 #include <sstream>
 #include <thread>
 #include <vector>
@@ -101,6 +102,12 @@ struct Counters {
 constexpr size_t kTipHistory = 512;              // solved tips kept (0.5 s at 1 kHz)
 constexpr size_t kTrackerQueue = 256;            // tracker samples between the listener and the worker
 constexpr int64_t kTrackerWaitNs = 500'000'000;  // a tracker sample waits this long for shapes after it
+
+/// The tracker frame a case states (its registration), none when it states none.
+std::optional<Transform> statedRegistration(const TrackerSetupSpec& tracker) {
+  if (!tracker.registration) return std::nullopt;
+  return trackerRegistration(tracker);
+}
 
 }  // namespace
 
@@ -484,7 +491,8 @@ void DdsBridge::Impl::startDds() {
     if (ros_scene) {
       std::vector<std::string> sensor_ids;
       for (const Sensor& sensor : sys.sensors) sensor_ids.push_back(sensor.id);
-      sys.ros_index = ros_scene->addSystem(sys.id, sys.system(), sensor_ids);
+      sys.ros_index =
+          ros_scene->addSystem(sys.id, sys.system(), sensor_ids, statedRegistration(sys.entry->spec.tracker));
     }
     sys.ros_out.prepare(sys.system(), config.frame_id(), config.shape_points());
     for (const Robot& robot : sys.system().robots()) {
@@ -860,6 +868,11 @@ void DdsBridge::Impl::followRegistry() {
     applyCaseTracker(sys);
     sys.shape_out.prepare(sys.system(), sys.id, config.shape_points());
     if (config.ros2()) sys.ros_out.prepare(sys.system(), config.frame_id(), config.shape_points());
+    // The TF tree and markers follow: new base and tracker frames on
+    // /tf_static, the old markers cleared (they held the old system too).
+    if (ros_scene && sys.ros_index >= 0)
+      ros_scene->replaceSystem(sys.ros_index, sys.system(), statedRegistration(sys.entry->spec.tracker),
+                               dds::nowNs());
     log(sys.id + ": now version " + std::to_string(sys.entry->version) + " (system " + sys.entry->hash + ")");
   }
 }
@@ -1001,8 +1014,10 @@ void DdsBridge::Impl::compareTracker(const TrackerSample& sample, int64_t now_st
     rec.has_orientation = true;
     recordings->add(sys.id, rec);
   }
+  // The markers are in the fixed frame: the measured position registered
+  // into it, as the error compares it.
   if (ros_scene)
-    ros_scene->publishTracker(sys.ros_index, sample.sensor, sample.position_mm, model_p, position_error,
+    ros_scene->publishTracker(sys.ros_index, sample.sensor, tracked_p, model_p, position_error,
                               orientation_error, sample.t_ns);
 }
 

@@ -38,18 +38,24 @@ RosScenePublisher::~RosScenePublisher() {
     if (s->markers_writer) s->markers_writer.waitForAcks(DDS_MSECS(200));
 }
 
+void RosScenePublisher::prepare(SystemOut& out, const System& system,
+                                const std::optional<Transform>& world_from_tracker) {
+  out.system = &system;
+  out.tf.prepare(system, out.id, options_.frame_id, options_.stations, world_from_tracker);
+  out.stations.assign(system.robots().size(), {});
+  for (size_t r = 0; r < system.robots().size(); ++r)
+    out.stations[r].resize(static_cast<size_t>(out.tf.stationCount(static_cast<int>(r))));
+  out.couplings_mm.assign(system.couplings().size(), Vec3::Zero());
+  if (options_.markers) out.markers.prepare(system, out.id, options_.frame_id, options_.shape_points);
+}
+
 int RosScenePublisher::addSystem(const std::string& system_id, const System& system,
-                                 const std::vector<std::string>& sensor_ids) {
+                                 const std::vector<std::string>& sensor_ids,
+                                 const std::optional<Transform>& world_from_tracker) {
   auto out = std::make_unique<SystemOut>();
   out->id = system_id;
-  out->system = &system;
-  out->tf.prepare(system, system_id, options_.frame_id, options_.stations);
-  out->stations.resize(system.robots().size());
-  for (size_t r = 0; r < system.robots().size(); ++r)
-    out->stations[r].resize(static_cast<size_t>(out->tf.stationCount(static_cast<int>(r))));
-  out->couplings_mm.resize(system.couplings().size());
+  prepare(*out, system, world_from_tracker);
   if (options_.markers) {
-    out->markers.prepare(system, system_id, options_.frame_id, options_.shape_points);
     out->markers.prepareTracker(sensor_ids);
     out->markers_topic = std::make_unique<dds::Topic>(
         participant_, visualization_msgs_msg_dds__MarkerArray__desc, dds::rosMarkersTopic(system_id));
@@ -58,6 +64,16 @@ int RosScenePublisher::addSystem(const std::string& system_id, const System& sys
   }
   systems_.push_back(std::move(out));
   return static_cast<int>(systems_.size()) - 1;
+}
+
+void RosScenePublisher::replaceSystem(int index, const System& system,
+                                      const std::optional<Transform>& world_from_tracker, int64_t stamp_ns) {
+  SystemOut& out = *systems_[static_cast<size_t>(index)];
+  prepare(out, system, world_from_tracker);
+  // The old version's markers go at once (robots and segments may differ;
+  // a viewer should not show the old model until the next solve).
+  if (options_.markers) out.markers_writer.write(out.markers.deleteAll(stamp_ns));
+  start(stamp_ns);
 }
 
 void RosScenePublisher::start(int64_t stamp_ns) {

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -32,10 +33,20 @@ class RosScenePublisher {
   RosScenePublisher(const RosScenePublisher&) = delete;
   RosScenePublisher& operator=(const RosScenePublisher&) = delete;
 
-  /// Adds a system with its tracker sensors' ids (the bridge's config);
-  /// `system` must outlive this. Returns its index.
+  /// Adds a system with its tracker sensors' ids (the bridge's config) and
+  /// its tracker frame in the world (the case's registration; none: no
+  /// S/tracker frame); `system` must outlive this (or its replaceSystem).
+  /// Returns its index.
   int addSystem(const std::string& system_id, const System& system,
-                const std::vector<std::string>& sensor_ids);
+                const std::vector<std::string>& sensor_ids,
+                const std::optional<Transform>& world_from_tracker = std::nullopt);
+  /// System `index` is now `system` (a new version under the same id: an
+  /// applied calibration), which must outlive this or the next replacement:
+  /// rt/tf_static again with its new base and tracker frames, and its
+  /// markers cleared (a DELETEALL now) and re-added at the next solve (that
+  /// array starts with a DELETEALL too). The bridge's worker, as publish().
+  void replaceSystem(int index, const System& system, const std::optional<Transform>& world_from_tracker,
+                     int64_t stamp_ns);
   /// Writes rt/tf_static: every system's static frames in one message.
   void start(int64_t stamp_ns);
   /// After a solve of system `index` at q (ws holds it; `solution` was
@@ -52,6 +63,7 @@ class RosScenePublisher {
 
  private:
   struct SystemOut;
+  void prepare(SystemOut& out, const System& system, const std::optional<Transform>& world_from_tracker);
   const dds::Participant& participant_;
   RosSceneOptions options_;
   std::unique_ptr<dds::Topic> tf_topic_, tf_static_topic_;

@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <functional>
+#include <map>
 #include <mutex>
 
 #include "../integration/server_harness.hpp"
@@ -177,6 +178,40 @@ class BridgePeer {
   dds::Reader<ccr_BridgeStatus> status_reader_;
   dds::Reader<ccr_ModelError> error_reader_;
 };
+
+/// One static frame of /tf_static, back in ccr's units (mm; w, x, y, z).
+struct StaticFrame {
+  std::string parent;
+  Vec3 position_mm = Vec3::Zero();
+  Quat orientation = Quat::Identity();
+};
+
+/// The frames (by child frame id) of the newest /tf_static sample `reader`
+/// holds, taken; empty if it holds none.
+inline std::map<std::string, StaticFrame> takeStaticFrames(
+    const dds::Reader<tf2_msgs_msg_dds__TFMessage_>& reader) {
+  std::map<std::string, StaticFrame> out;
+  reader.takeEach([&](const tf2_msgs_msg_dds__TFMessage_& msg, const dds_sample_info_t&) {
+    out.clear();
+    for (uint32_t k = 0; k < msg.transforms_._length; ++k) {
+      const geometry_msgs_msg_dds__TransformStamped_& t = msg.transforms_._buffer[k];
+      const auto& p = t.transform_.translation_;
+      const auto& q = t.transform_.rotation_;
+      out[t.child_frame_id_] = {t.header_.frame_id_, Vec3(p.x_, p.y_, p.z_) * 1e3,
+                                Quat(q.w_, q.x_, q.y_, q.z_)};
+    }
+  });
+  return out;
+}
+
+/// Distance between two poses as the tests bound it: the larger of the
+/// position difference (mm) and the quaternions' component difference (a
+/// quaternion and its negative being one rotation).
+inline double poseGap(const StaticFrame& frame, const Vec3& position_mm, const Quat& orientation) {
+  const Eigen::Vector4d a = frame.orientation.coeffs(), b = orientation.coeffs();
+  const double q = std::min((a - b).cwiseAbs().maxCoeff(), (a + b).cwiseAbs().maxCoeff());
+  return std::max((frame.position_mm - position_mm).cwiseAbs().maxCoeff(), q);
+}
 
 /// ccrd with the bridge on `domain`, plus a config file if given.
 inline std::vector<std::string> bridgeArgs(int domain, const fs::path& config = {}) {

@@ -378,6 +378,8 @@ TEST_F(Ros2WireTest, TfTreeAndMarkersDecodeForeignlyAndEveryTipComposesToTheLibr
   EXPECT_EQ(echo_static.status, 0) << echo_static.err;
   EXPECT_NE(echo_static.out.find(R"("child_frame_id":"pair/supportive/base")"), std::string::npos)
       << echo_static.out;
+  // The case states no tracker registration: no tracker frame.
+  EXPECT_EQ(echo_static.out.find(R"("child_frame_id":"pair/tracker")"), std::string::npos) << echo_static.out;
 
   // A stopping ccrd clears what it drew: its last array is one DELETEALL.
   EXPECT_EQ(ccrd.stop(), 0) << ccrd.log();
@@ -387,6 +389,58 @@ TEST_F(Ros2WireTest, TfTreeAndMarkersDecodeForeignlyAndEveryTipComposesToTheLibr
               std::string(m.markers_._buffer[0].ns_) == "pair/tube";
   });
   EXPECT_TRUE(cleared) << "no DELETEALL when ccrd stopped";
+}
+
+TEST_F(Ros2WireTest, ACaseTrackerRegistrationIsTheStaticTrackerFrame) {
+  const int domain = 144;
+  // Two systems from case files: "reg" states a tracker registration, "bare"
+  // none (its tracker would be the identity, which is no known frame).
+  CaseSpec with = defaultSystemCase();
+  PoseSpec registration;
+  registration.position_mm = Vec3(12.5, -7.25, 3.0);
+  registration.orientation = Quat(Eigen::AngleAxisd(0.3, Vec3(0.2, -0.5, 0.84).normalized()));
+  with.tracker.registration = registration;
+  writeFile(dir_ / "reg.json", caseToJson(with));
+  writeFile(dir_ / "bare.json", caseToJson(defaultSystemCase()));
+  // Distinct driver ids: the two systems have the same robot names.
+  writeFile(dir_ / "ccrd.json", R"({"dds": {"frame_id": "lab", "systems": [
+    {"system": "reg", "case_file": ")" +
+                                    (dir_ / "reg.json").string() +
+                                    R"(", "robots": [{"driver_id": "reg_op", "robot": "operative"},
+      {"driver_id": "reg_sup", "robot": "supportive"}]},
+    {"system": "bare", "case_file": ")" +
+                                    (dir_ / "bare.json").string() +
+                                    R"(", "robots": [{"driver_id": "bare_op", "robot": "operative"},
+      {"driver_id": "bare_sup", "robot": "supportive"}]}]}})");
+  Ccrd ccrd(dir_, bridgeArgs(domain, dir_ / "ccrd.json"));
+  ASSERT_TRUE(ccrd.ok());
+
+  // A late joiner of /tf_static, as tf2's static listener.
+  const dds::Participant participant(domain);
+  const dds::Topic static_topic(participant, tf2_msgs_msg_dds__TFMessage__desc, dds::kRosTfStaticTopic);
+  const dds::Reader<tf2_msgs_msg_dds__TFMessage_> static_reader(participant, static_topic,
+                                                                dds::tfStaticQos());
+  std::map<std::string, StaticFrame> frames;
+  const Clock::time_point until = Clock::now() + seconds(sanitizerBuild() ? 80 : 20);
+  while (frames.empty() && Clock::now() < until) {
+    frames = takeStaticFrames(static_reader);
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  ASSERT_FALSE(frames.empty()) << ccrd.log();
+  ASSERT_EQ(frames.count("reg/tracker"), 1u) << ccrd.log();
+  const StaticFrame& tracker = frames.at("reg/tracker");
+  EXPECT_EQ(tracker.parent, "lab");
+  EXPECT_LT(poseGap(tracker, registration.position_mm, registration.orientation.normalized()), 1e-9)
+      << tracker.position_mm.transpose() << " " << tracker.orientation.coeffs().transpose();
+  EXPECT_EQ(frames.count("bare/tracker"), 0u);
+  // Both systems' base frames beside it, in the same message.
+  for (const char* system : {"reg", "bare"})
+    for (const RobotSpec& robot : with.robots) {
+      const std::string base = std::string(system) + "/" + robot.name + "/base";
+      ASSERT_EQ(frames.count(base), 1u) << base;
+      EXPECT_LT(poseGap(frames.at(base), robot.base.position_mm, robot.base.orientation.normalized()), 1e-9)
+          << base;
+    }
 }
 
 TEST_F(Ros2WireTest, ABadFrameIdOrANonRosSystemIdStopsCcrdNamingIt) {
