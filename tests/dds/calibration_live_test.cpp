@@ -271,6 +271,143 @@ TEST_F(CalibrationLiveTest, CalibrateWithApplyOverTheLiveLoopBringsTheErrorDownT
             << " mm\n";
 }
 
+TEST_F(CalibrationLiveTest, AnAppliedCalibrationRepublishesTheStaticTfAndRedrawsTheMarkers) {
+  const int domain = 164;
+  // The case states a tracker registration 10 mm and some degrees from the
+  // tracker's true one: the fit moves it, and the bridge's /tf_static with it.
+  CaseSpec nominal = defaultSystemCase();
+  PoseSpec stated;
+  stated.position_mm = Vec3(-2.0, 1.0, 1.5);
+  stated.orientation = Quat(Eigen::AngleAxisd(2.0 * M_PI / 180.0, Vec3(0.0, 1.0, 0.0)));
+  nominal.tracker.registration = stated;
+  SensorMountSpec mount;
+  mount.robot = "operative";
+  mount.on_tip.position_mm = Vec3(0, 0, 2);
+  nominal.tracker.sensors.push_back(mount);
+  CaseSpec truth = nominal;
+  PoseSpec registration;
+  registration.position_mm = Vec3(6.0, -8.0, 0.0);
+  registration.orientation = Quat(Eigen::AngleAxisd(5.0 * M_PI / 180.0, Vec3(0.6, 0.0, 0.8)));
+  truth.tracker.registration = registration;
+  writeFile(dir_ / "pair.json", caseToJson(nominal, true));
+  writeFile(dir_ / "truth.json", caseToJson(truth, true));
+  writeFile(dir_ / "trajectory.csv", richTrajectory(600.0));
+  writeFile(dir_ / "ccrd.json", R"({"dds": {"systems": [{"system": "pair", "case_file": ")" +
+                                    (dir_ / "pair.json").string() + R"(",
+      "sensors": [{"sensor_id": "aurora-1", "robot": "operative", "position_mm": [0, 0, 2]}]}]}})");
+  std::vector<std::string> args = bridgeArgs(domain, dir_ / "ccrd.json");
+  args.insert(args.end(), {"--record-max", "80"});
+  Ccrd ccrd(dir_, args);
+  ASSERT_TRUE(ccrd.ok());
+  BridgePeer peer(domain);
+  const dds::Participant& participant = peer.participant();
+  const dds::Topic static_topic(participant, tf2_msgs_msg_dds__TFMessage__desc, dds::kRosTfStaticTopic);
+  const dds::Reader<tf2_msgs_msg_dds__TFMessage_> static_reader(participant, static_topic,
+                                                                dds::tfStaticQos());
+  const dds::Topic markers_topic(participant, visualization_msgs_msg_dds__MarkerArray__desc,
+                                 dds::rosMarkersTopic("pair"));
+  // Every array kept (deep enough for the whole test): their order is checked.
+  const dds::Reader<visualization_msgs_msg_dds__MarkerArray_> markers_reader(
+      participant, markers_topic, dds::Qos().reliable().keepLast(1 << 20).volatileDurability().xcdr1());
+  ASSERT_TRUE(peer.waitForBridge()) << ccrd.log();
+  // The markers' first actions of each array: 'D' a DELETEALL alone, 'F' a
+  // DELETEALL then markers, 'A' markers only.
+  std::string arrays;
+  auto takeMarkers = [&] {
+    markers_reader.takeEach(
+        [&](const visualization_msgs_msg_dds__MarkerArray_& m, const dds_sample_info_t&) {
+          const bool clears = m.markers_._length > 0 && m.markers_._buffer[0].action_ == 3 &&
+                              std::string(m.markers_._buffer[0].ns_) == "pair/tube";
+          arrays += clears ? (m.markers_._length == 1 ? 'D' : 'F') : 'A';
+        },
+        1 << 20);
+  };
+  auto waitForTracker = [&](const PoseSpec& expected, std::map<std::string, StaticFrame>* frames) {
+    return peer.waitUntil(
+        [&] {
+          std::map<std::string, StaticFrame> now = takeStaticFrames(static_reader);
+          if (now.count("pair/tracker") &&
+              poseGap(now.at("pair/tracker"), expected.position_mm, expected.orientation.normalized()) < 1e-9)
+            *frames = std::move(now);
+          return !frames->empty();
+        },
+        seconds(30));
+  };
+  std::map<std::string, StaticFrame> before;
+  ASSERT_TRUE(waitForTracker(stated, &before)) << "no world -> pair/tracker at the stated registration";
+  EXPECT_EQ(before.at("pair/tracker").parent, "world");
+
+  std::vector<std::string> driver_args = driverArgs(domain, 100, 0);
+  driver_args.insert(driver_args.end(), {"--trajectory", (dir_ / "trajectory.csv").string()});
+  Process driver(driver_args, dir_ / "driver.out", dir_ / "driver.err");
+  Process tracker({CCR_SIM_TRACKER, "--dds-domain", std::to_string(domain), "--sensor-id", "aurora-1",
+                   "--robot", "operative", "--true-case", (dir_ / "truth.json").string(), "--noise", "aurora",
+                   "--rate-hz", "50", "--duration-s", "0"},
+                  dir_ / "tracker.out", dir_ / "tracker.err");
+  ASSERT_TRUE(peer.waitUntil([&] { return peer.errors.size() >= 80; }, seconds(120)))
+      << ccrd.log() << readFile(dir_ / "tracker.err");
+  takeMarkers();
+  ASSERT_FALSE(arrays.empty());
+  EXPECT_EQ(arrays[0], 'F') << "the run's first array clears the display";
+  EXPECT_EQ(arrays.find('D'), std::string::npos) << arrays;
+  const size_t drawn_before = arrays.size();
+
+  Client client(ccrd.clientOptions());
+  v1::CalibrateRequest request;
+  request.set_system_id("pair");
+  request.add_fit("tracker");
+  request.set_apply(true);
+  v1::CalibrateResult result;
+  const grpc::Status status = client.calibrate(request, &result, nullptr, std::chrono::minutes(5));
+  ASSERT_TRUE(status.ok()) << status.error_message() << ccrd.log();
+  ASSERT_TRUE(result.applied());
+  EXPECT_EQ(result.version(), 2);
+  const CaseSpec calibrated = caseFromProto(result.calibrated());
+  ASSERT_TRUE(calibrated.tracker.registration.has_value());
+  const PoseSpec& fitted = *calibrated.tracker.registration;
+  ASSERT_GT((fitted.position_mm - stated.position_mm).norm(), 1.0) << "the fit should move the tracker";
+
+  // /tf_static again, with the calibrated tracker frame and the new
+  // version's base frames (to a late joiner as well: it is the newest).
+  std::map<std::string, StaticFrame> after;
+  ASSERT_TRUE(waitForTracker(fitted, &after)) << ccrd.log();
+  const dds::Participant late(domain);
+  const dds::Topic late_topic(late, tf2_msgs_msg_dds__TFMessage__desc, dds::kRosTfStaticTopic);
+  const dds::Reader<tf2_msgs_msg_dds__TFMessage_> late_reader(late, late_topic, dds::tfStaticQos());
+  std::map<std::string, StaticFrame> joined;
+  ASSERT_TRUE(peer.waitUntil(
+      [&] {
+        joined = takeStaticFrames(late_reader);
+        return !joined.empty();
+      },
+      seconds(30)));
+  for (const auto* frames : {&after, &joined}) {
+    ASSERT_EQ(frames->count("pair/tracker"), 1u);
+    EXPECT_LT(poseGap(frames->at("pair/tracker"), fitted.position_mm, fitted.orientation.normalized()), 1e-9);
+    for (const RobotSpec& robot : calibrated.robots) {
+      const std::string base = "pair/" + robot.name + "/base";
+      ASSERT_EQ(frames->count(base), 1u) << base;
+      EXPECT_LT(poseGap(frames->at(base), robot.base.position_mm, robot.base.orientation.normalized()), 1e-9)
+          << base;
+    }
+  }
+
+  // The markers: cleared at the version change (a DELETEALL alone), then
+  // drawn anew from a fresh start (a DELETEALL then the markers), once.
+  ASSERT_TRUE(peer.waitUntil(
+      [&] {
+        takeMarkers();
+        const size_t cleared = arrays.find('D', drawn_before);
+        return cleared != std::string::npos && arrays.find('A', cleared) != std::string::npos;
+      },
+      seconds(30)))
+      << arrays.substr(drawn_before);
+  const size_t cleared = arrays.find('D', drawn_before);
+  EXPECT_EQ(arrays.find('D', cleared + 1), std::string::npos) << arrays.substr(drawn_before);
+  EXPECT_EQ(arrays.find('F', drawn_before), cleared + 1) << arrays.substr(drawn_before);
+  EXPECT_NE(ccrd.log().find("pair: now version 2"), std::string::npos) << ccrd.log();
+}
+
 TEST_F(CalibrationLiveTest, CalibrateRefusesBadRequestsAndChangesNothing) {
   const int domain = 163;
   Ccrd ccrd(dir_, bridgeArgs(domain));
