@@ -14,7 +14,6 @@ struct RosScenePublisher::SystemOut {
   dds::Writer<visualization_msgs_msg_dds__MarkerArray_> markers_writer;
   std::vector<std::vector<PoseResult>> stations;  ///< per robot
   std::vector<Vec3> couplings_mm;                 ///< point b of each coupling
-  std::vector<std::string> sensor_ids;            ///< the tracker markers' labels
 };
 
 RosScenePublisher::RosScenePublisher(const dds::Participant& participant, const RosSceneOptions& options)
@@ -39,13 +38,25 @@ RosScenePublisher::~RosScenePublisher() {
     if (s->markers_writer) s->markers_writer.waitForAcks(DDS_MSECS(200));
 }
 
+void RosScenePublisher::prepare(SystemOut& out, const System& system,
+                                const std::optional<Transform>& world_from_tracker) {
+  out.system = &system;
+  out.tf.prepare(system, out.id, options_.frame_id, options_.stations, world_from_tracker);
+  out.stations.assign(system.robots().size(), {});
+  for (size_t r = 0; r < system.robots().size(); ++r)
+    out.stations[r].resize(static_cast<size_t>(out.tf.stationCount(static_cast<int>(r))));
+  out.couplings_mm.assign(system.couplings().size(), Vec3::Zero());
+  if (options_.markers) out.markers.prepare(system, out.id, options_.frame_id, options_.shape_points);
+}
+
 int RosScenePublisher::addSystem(const std::string& system_id, const System& system,
-                                 const std::vector<std::string>& sensor_ids) {
+                                 const std::vector<std::string>& sensor_ids,
+                                 const std::optional<Transform>& world_from_tracker) {
   auto out = std::make_unique<SystemOut>();
   out->id = system_id;
-  out->sensor_ids = sensor_ids;
-  prepareBuffers(*out, system);
+  prepare(*out, system, world_from_tracker);
   if (options_.markers) {
+    out->markers.prepareTracker(sensor_ids);
     out->markers_topic = std::make_unique<dds::Topic>(
         participant_, visualization_msgs_msg_dds__MarkerArray__desc, dds::rosMarkersTopic(system_id));
     out->markers_writer = dds::Writer<visualization_msgs_msg_dds__MarkerArray_>(
@@ -55,24 +66,14 @@ int RosScenePublisher::addSystem(const std::string& system_id, const System& sys
   return static_cast<int>(systems_.size()) - 1;
 }
 
-void RosScenePublisher::prepareBuffers(SystemOut& out, const System& system) {
-  out.system = &system;
-  out.tf.prepare(system, out.id, options_.frame_id, options_.stations);
-  out.stations.assign(system.robots().size(), {});
-  for (size_t r = 0; r < system.robots().size(); ++r)
-    out.stations[r].resize(static_cast<size_t>(out.tf.stationCount(static_cast<int>(r))));
-  out.couplings_mm.assign(system.couplings().size(), Vec3::Zero());
-  if (options_.markers) {
-    // prepare() makes the next markers message start with a DELETEALL, so a
-    // viewer drops the old description's markers before the new ones.
-    out.markers.prepare(system, out.id, options_.frame_id, options_.shape_points);
-    out.markers.prepareTracker(out.sensor_ids);
-  }
-}
-
-void RosScenePublisher::replaceSystem(int index, const System& system, int64_t stamp_ns) {
-  prepareBuffers(*systems_[static_cast<size_t>(index)], system);
-  start(stamp_ns);  // the static frames of the new description
+void RosScenePublisher::replaceSystem(int index, const System& system,
+                                      const std::optional<Transform>& world_from_tracker, int64_t stamp_ns) {
+  SystemOut& out = *systems_[static_cast<size_t>(index)];
+  prepare(out, system, world_from_tracker);
+  // The old version's markers go at once (robots and segments may differ;
+  // a viewer should not show the old model until the next solve).
+  if (options_.markers) out.markers_writer.write(out.markers.deleteAll(stamp_ns));
+  start(stamp_ns);
 }
 
 void RosScenePublisher::start(int64_t stamp_ns) {
