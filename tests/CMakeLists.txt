@@ -237,7 +237,8 @@ if(CCR_WEB_TEST_SOURCES)
     CCR_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     CCRD_BIN="$<TARGET_FILE:ccrd>"
     CCR_CLI="$<TARGET_FILE:ccr>"
-    CCR_SIM_DRIVER="$<TARGET_FILE:ccr-sim-driver>")
+    CCR_SIM_DRIVER="$<TARGET_FILE:ccr-sim-driver>"
+    CCR_SIM_TRACKER="$<TARGET_FILE:ccr-sim-tracker>")
   add_dependencies(ccr_web_tests ccrd ccr ccr-sim-driver ccr-sim-tracker)
   gtest_discover_tests(ccr_web_tests DISCOVERY_TIMEOUT 120
     PROPERTIES TIMEOUT 120 LABELS "web;tsan"

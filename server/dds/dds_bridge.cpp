@@ -860,6 +860,12 @@ void DdsBridge::Impl::followRegistry() {
     applyCaseTracker(sys);
     sys.shape_out.prepare(sys.system(), sys.id, config.shape_points());
     if (config.ros2()) sys.ros_out.prepare(sys.system(), config.frame_id(), config.shape_points());
+    // The TF and marker publisher holds the system too: the old version's
+    // goes with the entry just replaced.
+    if (ros_scene) {
+      ros_scene->replaceSystem(sys.ros_index, sys.system());
+      ros_scene->start(dds::nowNs());
+    }
     log(sys.id + ": now version " + std::to_string(sys.entry->version) + " (system " + sys.entry->hash + ")");
   }
 }
@@ -893,7 +899,8 @@ void DdsBridge::Impl::solveAndPublish(LiveSystem& sys) {
   msg.published_ns = dds::nowNs();
   if (shape_writer.write(msg) == DDS_RETCODE_OK)
     sys.counters.published.fetch_add(1, std::memory_order_relaxed);
-  if (BridgeListener* l = listener.load(std::memory_order_acquire)) l->solvedShape(msg, solution);
+  if (BridgeListener* l = listener.load(std::memory_order_acquire))
+    l->solvedShape(msg, solution, sys.entry->version);
 
   if (config.ros2()) {
     for (size_t r = 0; r < sys.path_writers.size(); ++r)
@@ -980,7 +987,7 @@ void DdsBridge::Impl::compareTracker(const TrackerSample& sample, int64_t now_st
   msg.tracker_sequence = sample.sequence;
   if (error_writer.write(msg) == DDS_RETCODE_OK)
     sys.counters.errors_published.fetch_add(1, std::memory_order_relaxed);
-  if (BridgeListener* l = listener.load(std::memory_order_acquire)) l->modelError(msg);
+  if (BridgeListener* l = listener.load(std::memory_order_acquire)) l->modelError(msg, sys.entry->version);
 
   if (recordings != nullptr) {
     // The actuation at the tracker's time, interpolated as the tip was; the

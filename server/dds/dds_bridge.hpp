@@ -8,6 +8,7 @@
 // in), so a live stream never waits for gRPC solves and vice versa.
 #pragma once
 
+#include <cstdint>
 #include <memory>
 #include <string>
 #include <vector>
@@ -33,9 +34,13 @@ class BridgeListener {
   virtual ~BridgeListener() = default;
   /// The bridge's worker, after each SolvedShape / ModelError / BridgeStatus.
   /// `solution` is the full answer the shape was made from (objects' poses
-  /// among it, which SolvedShape does not carry).
-  virtual void solvedShape(const ccr_SolvedShape& shape, const Solution& solution) = 0;
-  virtual void modelError(const ccr_ModelError& error) = 0;
+  /// among it, which SolvedShape does not carry). `system_version` is the
+  /// registered version (SystemInfo.version) the shape was solved and the
+  /// error compared with, which neither DDS message carries: an applied
+  /// calibration's drop shows per version.
+  virtual void solvedShape(const ccr_SolvedShape& shape, const Solution& solution,
+                           int64_t system_version) = 0;
+  virtual void modelError(const ccr_ModelError& error, int64_t system_version) = 0;
   virtual void bridgeStatus(const ccr_BridgeStatus& status) = 0;
   /// Cyclone's receive threads (or the OpenIGTLink client's), for every
   /// visible, valid tracker sample of a configured sensor.

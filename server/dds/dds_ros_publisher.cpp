@@ -60,6 +60,17 @@ int RosScenePublisher::addSystem(const std::string& system_id, const System& sys
   return static_cast<int>(systems_.size()) - 1;
 }
 
+void RosScenePublisher::replaceSystem(int index, const System& system) {
+  SystemOut& out = *systems_[static_cast<size_t>(index)];
+  out.system = &system;
+  out.tf.prepare(system, out.id, options_.frame_id, options_.stations);
+  out.stations.assign(system.robots().size(), {});
+  for (size_t r = 0; r < system.robots().size(); ++r)
+    out.stations[r].resize(static_cast<size_t>(out.tf.stationCount(static_cast<int>(r))));
+  out.couplings_mm.assign(system.couplings().size(), Vec3::Zero());
+  if (options_.markers) out.markers.prepare(system, out.id, options_.frame_id, options_.shape_points);
+}
+
 void RosScenePublisher::start(int64_t stamp_ns) {
   if (!options_.tf) return;
   std::vector<geometry_msgs_msg_dds__TransformStamped_> frames;

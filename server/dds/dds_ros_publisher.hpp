@@ -36,6 +36,10 @@ class RosScenePublisher {
   /// `system` must outlive this. Returns its index.
   int addSystem(const std::string& system_id, const System& system,
                 const std::vector<std::string>& sensor_ids);
+  /// System `index` is now `system` (a newer registered version, the same
+  /// robots): its frames and markers are sized for it and it must outlive
+  /// this, as the first one had to. The worker calls it between solves.
+  void replaceSystem(int index, const System& system);
   /// Writes rt/tf_static: every system's static frames in one message.
   void start(int64_t stamp_ns);
   /// After a solve of system `index` at q (ws holds it; `solution` was

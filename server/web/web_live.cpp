@@ -1,5 +1,6 @@
 #include "web/web_live.hpp"
 
+#include <algorithm>
 #include <sstream>
 
 #include "ccr.h"
@@ -30,9 +31,10 @@ const char* stateName(int state) {
 
 LiveState::System& LiveState::systemLocked(const std::string& id) { return systems_[id]; }
 
-void LiveState::solvedShape(const ccr_SolvedShape& s, const Solution& solution) {
+void LiveState::solvedShape(const ccr_SolvedShape& s, const Solution& solution, int64_t system_version) {
   auto shape = std::make_shared<LiveShape>();
   shape->sequence = s.sequence_number;
+  shape->system_version = system_version;
   shape->converged = s.converged;
   shape->warm_started = s.warm_started;
   shape->branch_ambiguous = s.branch_ambiguous;
@@ -74,9 +76,10 @@ void LiveState::solvedShape(const ccr_SolvedShape& s, const Solution& solution) 
   ++version_;
 }
 
-void LiveState::modelError(const ccr_ModelError& e) {
+void LiveState::modelError(const ccr_ModelError& e, int64_t system_version) {
   auto error = std::make_shared<LiveError>();
   error->robot = e.robot ? e.robot : "";
+  error->system_version = system_version;
   error->position_error_mm = e.position_error_mm;
   error->orientation_error_deg = e.orientation_error_deg;
   for (int k = 0; k < 3; ++k) {
@@ -137,7 +140,13 @@ std::string LiveState::frame(uint64_t frame_sequence) const {
   out << "{\"type\":\"live\",\"frame\":" << frame_sequence << ",\"systems\":[";
   bool first_system = true;
   for (const auto& [id, sys] : copy) {
-    out << (first_system ? "" : ",") << "{\"system\":" << jsonString(id) << ",\"status\":";
+    // The system's version: the newest the bridge solved or compared with
+    // (0 before either), so a page tells an applied calibration's errors
+    // from the nominal model's.
+    int64_t version = sys.shape ? sys.shape->system_version : 0;
+    for (const auto& entry : sys.errors) version = std::max(version, entry.second->system_version);
+    out << (first_system ? "" : ",") << "{\"system\":" << jsonString(id) << ",\"version\":" << version
+        << ",\"status\":";
     first_system = false;
     if (const LiveStatus* st = sys.status.get()) {
       out << "{\"state\":\"" << stateName(st->state) << "\",\"received\":" << st->received
@@ -150,7 +159,8 @@ std::string LiveState::frame(uint64_t frame_sequence) const {
     }
     out << ",\"shape\":";
     if (const LiveShape* sh = sys.shape.get()) {
-      out << "{\"sequence\":" << sh->sequence << ",\"converged\":" << (sh->converged ? "true" : "false")
+      out << "{\"sequence\":" << sh->sequence << ",\"system_version\":" << sh->system_version
+          << ",\"converged\":" << (sh->converged ? "true" : "false")
           << ",\"warm_started\":" << (sh->warm_started ? "true" : "false")
           << ",\"branch_ambiguous\":" << (sh->branch_ambiguous ? "true" : "false")
           << ",\"termination\":" << sh->termination << ",\"iterations\":" << sh->iterations
@@ -212,7 +222,8 @@ std::string LiveState::frame(uint64_t frame_sequence) const {
       vec(out, e->model_position_mm);
       out << ",\"tracker_position_mm\":";
       vec(out, e->tracker_position_mm);
-      out << ",\"tracker_timestamp_ns\":" << e->tracker_timestamp_ns << ",\"count\":" << e->count << "}";
+      out << ",\"tracker_timestamp_ns\":" << e->tracker_timestamp_ns
+          << ",\"system_version\":" << e->system_version << ",\"count\":" << e->count << "}";
       first = false;
     }
     out << "]}";

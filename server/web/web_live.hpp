@@ -20,6 +20,7 @@ namespace ccr::server::web {
 
 struct LiveShape {
   uint64_t sequence = 0;
+  int64_t system_version = 0;  ///< the registered version solved (SystemInfo.version)
   bool converged = false, warm_started = false, branch_ambiguous = false;
   int termination = 0, iterations = 0;
   double solve_time_us = 0, residual_position_mm = 0, elastic_energy_nmm = 0;
@@ -61,13 +62,14 @@ struct LiveError {
   double position_error_mm = 0, orientation_error_deg = 0;
   std::array<double, 3> model_position_mm{}, tracker_position_mm{};
   int64_t tracker_timestamp_ns = 0;
-  uint64_t count = 0;  ///< comparisons of this sensor so far
+  int64_t system_version = 0;  ///< the registered version the tracker was compared with
+  uint64_t count = 0;          ///< comparisons of this sensor so far
 };
 
 class LiveState : public BridgeListener {
  public:
-  void solvedShape(const ccr_SolvedShape& shape, const Solution& solution) override;
-  void modelError(const ccr_ModelError& error) override;
+  void solvedShape(const ccr_SolvedShape& shape, const Solution& solution, int64_t system_version) override;
+  void modelError(const ccr_ModelError& error, int64_t system_version) override;
   void bridgeStatus(const ccr_BridgeStatus& status) override;
   void trackerPose(const std::string& system_id, const std::string& sensor_id, const Vec3& position_mm,
                    const Quat& orientation, int64_t timestamp_ns) override;

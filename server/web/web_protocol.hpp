@@ -1,6 +1,7 @@
 // The JSON messages of ccrd's web view (docs/live.md) over its WebSocket, /ws.
 // Server to page: "hello" (the systems, their limits and geometry), "live"
 // (the DDS bridge's newest shapes, tracker poses, model errors and states,
+// each with the registered system version it was solved or compared with,
 // at most WebOptions::live_rate_hz, 30 Hz), "solution" (the answer to a slider's "solve"),
 // "superseded" (a solve dropped for a newer one of the same page) and
 // "error" (a bad message: which field, why; nothing changed). Page to

@@ -20,6 +20,7 @@
 #include <mutex>
 #include <thread>
 
+#include "ccr_client.hpp"
 #include "dds/dds_harness.hpp"
 
 namespace ccr::test {
@@ -547,6 +548,126 @@ TEST_F(WebViewTest, LiveFramesPlaceObjectsAtTheirSolvedPose) {
   EXPECT_EQ(ccrd.stop(), 0) << ccrd.log();
 }
 
+double quantile(std::vector<double> v, double p) {
+  if (v.empty()) return NAN;
+  std::sort(v.begin(), v.end());
+  return v[std::min(v.size() - 1, static_cast<size_t>(p * v.size()))];
+}
+double median(const std::vector<double>& v) { return quantile(v, 0.5); }
+
+/// The newest model error of a live frame's first system, and the versions it carries.
+struct FrameError {
+  bool present = false;
+  int64_t system_version = 0, error_version = 0, shape_version = 0;
+  double position_error_mm = 0;
+  uint64_t count = 0;
+};
+FrameError frameError(const pb::Value& frame) {
+  FrameError out;
+  if (str(frame, "type") != "live" || field(frame, "systems").list_value().values_size() == 0) return out;
+  const pb::Value& sys = field(frame, "systems").list_value().values(0);
+  out.system_version = static_cast<int64_t>(num(sys, "version"));
+  const pb::Value& shape = field(sys, "shape");
+  if (shape.has_struct_value()) out.shape_version = static_cast<int64_t>(num(shape, "system_version"));
+  const auto& errors = field(sys, "errors").list_value();
+  if (errors.values_size() == 0) return out;
+  out.present = true;
+  out.error_version = static_cast<int64_t>(num(errors.values(0), "system_version"));
+  out.position_error_mm = num(errors.values(0), "position_error_mm");
+  out.count = static_cast<uint64_t>(num(errors.values(0), "count"));
+  return out;
+}
+
+TEST_F(WebViewTest, LiveFramesCarryTheSystemVersionAndItChangesWithAnAppliedCalibration) {
+  // The page keeps the error per version (before and after a calibration):
+  // every frame says which registered version its shape was solved with and
+  // its errors compared with. A tracker sees the sensor 3 mm off its
+  // configured mount; a Calibrate with apply fits the mount and registers
+  // version 2, which the bridge, and so the frames, go on with.
+  const int domain = 174;
+  writeFile(dir_ / "ccrd.json", R"({"dds": {"systems": [{"system": "default",
+      "sensors": [{"sensor_id": "aurora-1", "robot": "operative", "position_mm": [0, 0, 2]}]}]}})");
+  std::vector<std::string> args = bridgeArgs(domain, dir_ / "ccrd.json");
+  args.insert(args.end(), {"--record-max", "80", "--http", "127.0.0.1:0"});
+  Ccrd ccrd(dir_, args);
+  ASSERT_TRUE(ccrd.ok());
+  Page page(httpPort(dir_));
+  Process driver(driverArgs(domain, 100, 0), dir_ / "driver.out", dir_ / "driver.err");
+  Process tracker({CCR_SIM_TRACKER, "--dds-domain", std::to_string(domain), "--sensor-id", "aurora-1",
+                   "--sensor-position-mm", "0,0,2", "--perturb-mm", "0,3,0", "--noise-mm", "0.02",
+                   "--rate-hz", "50", "--duration-s", "0"},
+                  dir_ / "tracker.out", dir_ / "tracker.err");
+  // Version 1 (the built-in system) until the calibration: the frames'
+  // errors are the 3 mm offset; enough of them for the fit's samples.
+  const Clock::time_point until = Clock::now() + seconds(static_cast<int>(60 * slowdown()));
+  FrameError before;
+  std::vector<double> before_mm, after_mm;
+  while (Clock::now() < until) {
+    const FrameError e = frameError(parseJson(page.read()));
+    if (!e.present) continue;
+    EXPECT_EQ(e.error_version, 1);
+    EXPECT_EQ(e.system_version, 1);
+    EXPECT_EQ(e.shape_version, 1);
+    before = e;
+    before_mm.push_back(e.position_error_mm);
+    if (e.count >= 100) break;
+  }
+  ASSERT_GE(before.count, 100u) << ccrd.log() << readFile(dir_ / "tracker.err");
+  EXPECT_NEAR(median(before_mm), 3.0, 0.3);
+
+  Client client(ccrd.clientOptions());
+  v1::CalibrateRequest request;
+  request.set_system_id("default");
+  request.add_fit("sensor");
+  request.set_apply(true);
+  v1::CalibrateResult result;
+  grpc::Status status;
+  // The page goes on reading while the fit runs (a page that stops reading is dropped).
+  std::thread calibrate(
+      [&] { status = client.calibrate(request, &result, nullptr, std::chrono::minutes(5)); });
+
+  // The frames move to version 2 and never go back; its errors are the
+  // calibrated model's (the fitted mount takes the 3 mm offset out).
+  bool seen_two = false;
+  int after_count = 0;
+  std::string read_failure;
+  while (Clock::now() < until + seconds(static_cast<int>(60 * slowdown()))) {
+    std::string text;
+    try {
+      text = page.read();
+    } catch (const std::exception& e) {
+      read_failure = e.what();
+      break;
+    }
+    const FrameError e = frameError(parseJson(text));
+    if (!e.present) continue;
+    if (seen_two) {
+      EXPECT_EQ(e.error_version, 2) << "a frame went back to version " << e.error_version;
+      EXPECT_EQ(e.system_version, 2);
+    }
+    if (e.error_version == 2) {
+      seen_two = true;
+      EXPECT_EQ(e.system_version, 2);
+      EXPECT_EQ(e.shape_version, 2);
+      after_mm.push_back(e.position_error_mm);
+      if (++after_count >= 20) break;
+    }
+  }
+  calibrate.join();
+  EXPECT_EQ(read_failure, "") << ccrd.log();
+  ASSERT_TRUE(status.ok()) << status.error_message() << ccrd.log();
+  EXPECT_TRUE(result.applied()) << result.report_json();
+  EXPECT_EQ(result.version(), 2);
+  ASSERT_TRUE(seen_two) << ccrd.log();
+  EXPECT_GE(after_count, 20);
+  EXPECT_LT(median(after_mm), 1.0) << result.report_json();
+  std::cout << "live frames' median error: version 1 " << median(before_mm) << " mm, version 2 "
+            << median(after_mm) << " mm\n";
+  driver.signal(SIGTERM);
+  tracker.signal(SIGTERM);
+  EXPECT_EQ(ccrd.stop(), 0) << ccrd.log();
+}
+
 /// A page that connects, opens its WebSocket and never reads again (a frozen
 /// tab): a raw socket with a small receive buffer.
 class StalledPage {
@@ -588,13 +709,6 @@ class StalledPage {
  private:
   int fd_ = -1;
 };
-
-double quantile(std::vector<double> v, double p) {
-  if (v.empty()) return NAN;
-  std::sort(v.begin(), v.end());
-  return v[std::min(v.size() - 1, static_cast<size_t>(p * v.size()))];
-}
-double median(const std::vector<double>& v) { return quantile(v, 0.5); }
 
 TEST_F(WebViewTest, AStalledPageIsDroppedAndSlowsNeitherDdsNorGrpcNorOtherPages) {
   const int domain = 172;
