@@ -28,6 +28,10 @@ const state = {
   errors: [],            // the server's error messages, newest last
   superseded: 0,
   chart: { samples: 0 },
+  // Per registered version of the system (an applied calibration is the
+  // next one): the median position and orientation error of the model
+  // errors this page received since it loaded, shown before -> after.
+  errorByVersion: [],    // [{version, samples, medianMm, medianDeg}], oldest version first
   workspace: null,
   radiusMm: 1.5,
   timing: { liveMs: 0, renderMs: 0 },  // main-thread time spent on live frames and on rendering
@@ -369,6 +373,7 @@ function onLive(msg) {
     $('live-tip').textContent = fmtVec(state.live.tips[0]);
   }
   state.live.trackers = drawTracker(sys);
+  let versionsChanged = false;
   for (const e of sys.errors || []) {
     if (e.count !== lastErrorCount.get(e.sensor)) {
       lastErrorCount.set(e.sensor, e.count);
@@ -377,8 +382,44 @@ function onLive(msg) {
       state.live.errorMm = e.position_error_mm;
       state.live.errors = e.count;
       $('live-err').textContent = `${fmt(e.position_error_mm, 3)} mm, ${fmt(e.orientation_error_deg, 2)}°`;
+      // A ccrd older than the version field: all of it one version.
+      addVersionError(e.system_version ?? sys.version ?? 1, e.position_error_mm, e.orientation_error_deg);
+      versionsChanged = true;
     }
   }
+  if (versionsChanged) showVersionErrors();
+}
+
+// ---- the error before and after a calibration ----
+// The last ERROR_WINDOW errors per version: a median that follows the
+// present, and memory bounded however long the page stays open.
+const ERROR_WINDOW = 2000;
+const errorSamples = new Map();  // version -> {mm: [], deg: []}
+function median(values) {
+  if (!values.length) return NaN;
+  const v = [...values].sort((a, b) => a - b);
+  const m = v.length >> 1;
+  return v.length % 2 ? v[m] : (v[m - 1] + v[m]) / 2;
+}
+function addVersionError(version, mm, deg) {
+  if (!errorSamples.has(version)) errorSamples.set(version, { mm: [], deg: [] });
+  const s = errorSamples.get(version);
+  s.mm.push(mm);
+  s.deg.push(deg);
+  if (s.mm.length > ERROR_WINDOW) { s.mm.shift(); s.deg.shift(); }
+}
+function showVersionErrors() {
+  const versions = [...errorSamples.keys()].sort((a, b) => a - b);
+  state.errorByVersion = versions.map((v) => {
+    const s = errorSamples.get(v);
+    return { version: v, samples: s.mm.length, medianMm: median(s.mm), medianDeg: median(s.deg) };
+  });
+  // The first version this page saw (the one before) and the newest (after).
+  const shown = versions.length > 2 ? [state.errorByVersion[0], state.errorByVersion.at(-1)] : state.errorByVersion;
+  $('live-err-versions').textContent = shown.length
+    ? shown.map((e, i) => `version ${e.version}${i && e.version > 1 ? ' (calibrated)' : ''}: ` +
+                          `${fmt(e.medianMm, 2)} mm, ${fmt(e.medianDeg, 1)}°`).join(' → ')
+    : '–';
 }
 
 // ---- sliders ----

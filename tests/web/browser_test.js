@@ -12,7 +12,9 @@
 //     perturbation), charted;
 //  2. a slider move gives the tip `ccr solve` gives for that actuation (1e-6 mm);
 //  3. the workspace view loads `ccr workspace` output; its hull has the volume ccr reports;
-//  4. the badge says NO_INPUT before the driver starts, STALE when it goes away.
+//  4. the badge says NO_INPUT before the driver starts, STALE when it goes away;
+//  5. after a calibration applied live (version 2), the readout gives the
+//     median error of each version, the 3 mm before and the fitted one after.
 // Screenshots of the live and the workspace view go to --screens.
 //
 //   node browser_test.js --ccrd BIN --ccr BIN --driver BIN --tracker BIN --source DIR --work DIR --screens DIR --dds-domain N
@@ -81,7 +83,8 @@ async function main() {
   fs.writeFileSync(config, JSON.stringify({ dds: { systems: [{ system: 'default',
     sensors: [{ sensor_id: 'aurora-1', robot: 'operative', position_mm: [0, 0, 2] }] }] } }));
   const ccrd = start('ccrd', [args.ccrd, '--listen', '127.0.0.1:0', '--metrics-listen', '', '--ready-file', ready,
-                              '--config', config, '--dds', '--dds-domain', domain, '--http', '127.0.0.1:0']);
+                              '--config', config, '--dds', '--dds-domain', domain, '--http', '127.0.0.1:0',
+                              '--record-max', '80']);
   const ports = await until('ccrd ready', () => {
     if (ccrd.exitCode !== null) throw new Error(`ccrd exited: ${log('ccrd')}`);
     if (!fs.existsSync(ready)) return null;
@@ -180,6 +183,31 @@ async function main() {
     check(t.sensor === 'aurora-1' && Math.abs(dist(t.tracker_mm, t.model_mm) - t.error_mm) < 1e-6,
           `the error vector drawn runs from the model's sensor point to the tracker's (${t.error_mm.toFixed(3)} mm)`);
     await page.screenshot({ path: path.join(args.screens, 'live-view.png') });
+
+    // 1b. A calibration applied live (the sensor's mount fitted, which takes
+    // the 3 mm out): the readout gives the median error of version 1, the
+    // nominal model, beside version 2, the calibrated one.
+    const fit = await new Promise((resolve) => {
+      const child = spawn(args.ccr, ['--server', `127.0.0.1:${ports[0]}`, 'calibrate', 'default', '--fit', 'sensor',
+                                     '--apply'], { stdio: ['ignore', 'pipe', 'pipe'] });
+      let out = '', err = '';
+      child.stdout.on('data', (d) => { out += d; });
+      child.stderr.on('data', (d) => { err += d; });
+      child.on('exit', (code) => resolve({ code, out, err }));
+    });
+    check(fit.code === 0 && fit.out.includes('"applied": true'), `ccr calibrate --apply ran (exit ${fit.code}) ${fit.err}`);
+    const readout = await until('errors of version 2 in the readout', async () => {
+      const s = await scene();
+      const v2 = s.errorByVersion.find((e) => e.version === 2);
+      return v2 && v2.samples >= 10 ? s : null;
+    }, 30000);
+    const [v1, v2] = [1, 2].map((v) => readout.errorByVersion.find((e) => e.version === v));
+    check(v1 && Math.abs(v1.medianMm - 3) < 0.3 && v2.medianMm < 1.0,
+          `median error by version: ${JSON.stringify(readout.errorByVersion)}`);
+    const text = await page.textContent('#live-err-versions');
+    check(text.startsWith(`version 1: ${v1.medianMm.toFixed(2)} mm`) && text.includes(' → version 2 (calibrated): '),
+          `the readout shows before and after: "${text}"`);
+    await page.screenshot({ path: path.join(args.screens, 'live-view-calibrated.png') });
 
     // 2. A slider move: ccrd solves it; the tip is `ccr solve`'s.
     const before = (await scene()).requests;
