@@ -912,7 +912,8 @@ void DdsBridge::Impl::solveAndPublish(LiveSystem& sys) {
   msg.published_ns = dds::nowNs();
   if (shape_writer.write(msg) == DDS_RETCODE_OK)
     sys.counters.published.fetch_add(1, std::memory_order_relaxed);
-  if (BridgeListener* l = listener.load(std::memory_order_acquire)) l->solvedShape(msg, solution);
+  if (BridgeListener* l = listener.load(std::memory_order_acquire))
+    l->solvedShape(msg, solution, sys.entry->version);
 
   if (config.ros2()) {
     for (size_t r = 0; r < sys.path_writers.size(); ++r)
@@ -999,7 +1000,7 @@ void DdsBridge::Impl::compareTracker(const TrackerSample& sample, int64_t now_st
   msg.tracker_sequence = sample.sequence;
   if (error_writer.write(msg) == DDS_RETCODE_OK)
     sys.counters.errors_published.fetch_add(1, std::memory_order_relaxed);
-  if (BridgeListener* l = listener.load(std::memory_order_acquire)) l->modelError(msg);
+  if (BridgeListener* l = listener.load(std::memory_order_acquire)) l->modelError(msg, sys.entry->version);
 
   if (recordings != nullptr) {
     // The actuation at the tracker's time, interpolated as the tip was; the
