@@ -297,6 +297,11 @@ TEST_F(RegistrationTest, TheCliSendsItsRegistrationAgainToEveryReplica) {
 }
 
 TEST_F(RegistrationTest, ByIdLoadThroughThreeReplicasFailsNothingWhenOneRestarts) {
+  // A load test: under a sanitizer the replicas answer a few calls a second
+  // and a restarted one may get none before the load ends; the memory
+  // safety of the resend path is covered by the other registration tests.
+  if (sanitizerBuild())
+    GTEST_SKIP() << "Release only (a load through a restart: minutes under the sanitizers)";
   std::vector<std::unique_ptr<Ccrd>> replicas;
   for (int i = 0; i < 3; ++i)
     replicas.push_back(start("load" + std::to_string(i), {"--metrics-listen", "127.0.0.1:0"}));
