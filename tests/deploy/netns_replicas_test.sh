@@ -7,7 +7,9 @@
 # name, ccrd.lab, to all three servers. Shown:
 #   1. `ccr-load --server dns:///ccrd.lab:50051` spreads its calls over the
 #      three replicas (round_robin over every address of the name);
-#   2. SIGKILL of one replica during a load run fails no request.
+#   2. SIGKILL of one replica during a load run fails no request;
+#   3. by-id requests through the name fail none either, with a replica that
+#      never saw the registration and one restarted during the run.
 # Needs root (ip netns). Without it the test says so and exits 77 (ctest
 # SKIP_RETURN_CODE), except under CI=true, where it fails instead.
 #
@@ -134,4 +136,41 @@ errors=$(errors_of "$WORK/kill.json")
 echo "kill -9 of replica 1 during the run: $(cut -c1-160 "$WORK/kill.json")"
 [[ "$errors" == 0 ]] || { echo "$errors requests failed" >&2; exit 1; }
 ((after > at_kill + 100)) || { echo "the survivors did not carry on: $at_kill -> $after" >&2; exit 1; }
+
+# 3. By id through the same name: ccr-load registers its system once through
+#    dns:///ccrd.lab and then sends only the id and the actuation. Replica 1
+#    comes back empty, and replica 2 is killed and started again empty during
+#    the run: a replica without the registration answers NOT_FOUND and the
+#    client sends the request again with the registration attached.
+start_replica() {  # start_replica I: replica I again, with nothing registered
+  local i=$1 address=${server_addresses[$1]}
+  rm -f "$WORK/ready$i"
+  ip netns exec "${servers[$i]}" "$CCRD" --listen "$address:50051" --metrics-listen "$address:9464" \
+    --ready-file "$WORK/ready$i" 2>>"$WORK/ccrd$i.log" &
+  pids[i]=$!
+  for _ in $(seq 1 600); do
+    [[ -s "$WORK/ready$i" ]] && return 0
+    kill -0 "${pids[$i]}" 2>/dev/null || break
+    sleep 0.1
+  done
+  cat "$WORK/ccrd$i.log" >&2
+  echo "ccrd $i did not start again" >&2
+  exit 1
+}
+start_replica 1
+ip netns exec "$client" "$LOAD" --server dns:///ccrd.lab:50051 --case "$CASE" --by-id --duration-s 10 \
+  --warmup-s 0 --concurrency 6 >"$WORK/by-id.json" 2>"$WORK/by-id.json.err" &
+load_pid=$!
+sleep 3
+kill -9 "${pids[2]}"
+wait "${pids[2]}" 2>/dev/null || true
+start_replica 2
+wait "$load_pid" || { cat "$WORK/by-id.json" "$WORK/by-id.json.err" >&2; echo "by-id load run failed" >&2; exit 1; }
+errors=$(errors_of "$WORK/by-id.json")
+echo "by id, replica 1 empty and replica 2 restarted during the run: $(cut -c1-160 "$WORK/by-id.json")"
+[[ "$errors" == 0 ]] || { echo "$errors by-id requests failed" >&2; exit 1; }
+for i in 1 2; do
+  n=$(answered "${server_addresses[$i]}")
+  ((n > 0)) || { echo "replica $i, started without the registration, answered no by-id call" >&2; exit 1; }
+done
 echo "netns replicas test: PASS"
