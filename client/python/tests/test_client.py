@@ -172,8 +172,11 @@ class AgainstReplicas(unittest.TestCase):
             self.assertEqual(taken.exception.field, "id")
         with self.assertRaises(ValueError):
             self.client.solve(system_id="py_taken", actuation=[1.0, 2.0])  # not one row per robot
+        # A deadline the call cannot meet: a cached Solve can come back within
+        # gRPC's millisecond rounding of a tiny timeout, a large cold
+        # workspace cannot come back within 50 ms.
         with self.assertRaises(ccr.DeadlineExceeded):
-            self.client.solve(CASE, timeout_s=1e-6)
+            self.client.workspace(CASE, samples=100000, timeout_s=0.05)
         with ccr.Client("127.0.0.1:1", timeout_s=30) as nowhere:
             with self.assertRaises(ccr.Unavailable):
                 nowhere.solve(CASE)
