@@ -31,7 +31,9 @@ void setRosPose(geometry_msgs_msg_dds__Pose_& pose, const Vec3& p_mm, const Quat
   pose.orientation_.w_ = q.w();
 }
 
-std::string quoted(const char* s) {
+}  // namespace
+
+std::string jsonQuoted(const char* s) {
   std::string out = "\"";
   for (const char* c = s ? s : ""; *c; ++c) {
     if (*c == '"' || *c == '\\') out += '\\';
@@ -41,14 +43,12 @@ std::string quoted(const char* s) {
   return out + "\"";
 }
 
-std::string number(double v) {
+std::string jsonNumber(double v) {
   std::ostringstream out;
   out.precision(17);
   out << v;
   return out.str();
 }
-
-}  // namespace
 
 void ShapeBuffers::prepare(const System& system, const std::string& system_id, int shape_points) {
   system_id_ = system_id;
@@ -262,17 +262,17 @@ std::string shapeToJson(const ccr_SolvedShape& shape, int64_t received_ns) {
   // The contract's document, then the stream's own fields before its closing brace.
   json.pop_back();
   std::ostringstream extra;
-  extra << ",\"system_id\":" << quoted(shape.system_id) << ",\"sequence\":" << shape.sequence_number
+  extra << ",\"system_id\":" << jsonQuoted(shape.system_id) << ",\"sequence\":" << shape.sequence_number
         << ",\"actuation_timestamp_ns\":" << shape.actuation_timestamp_ns
         << ",\"published_ns\":" << shape.published_ns;
   if (received_ns > 0) extra << ",\"received_ns\":" << received_ns;
   extra << ",\"inputs\":[";
   for (uint32_t r = 0; r < shape.robots._length; ++r) {
     const ccr_RobotShape& in = shape.robots._buffer[r];
-    extra << (r ? "," : "") << "{\"robot\":" << quoted(in.name)
-          << ",\"insertion_mm\":" << number(in.input.insertion_mm)
-          << ",\"rotation_rad\":" << number(in.input.rotation_rad)
-          << ",\"curvature_per_mm\":" << number(in.input.curvature_per_mm)
+    extra << (r ? "," : "") << "{\"robot\":" << jsonQuoted(in.name)
+          << ",\"insertion_mm\":" << jsonNumber(in.input.insertion_mm)
+          << ",\"rotation_rad\":" << jsonNumber(in.input.rotation_rad)
+          << ",\"curvature_per_mm\":" << jsonNumber(in.input.curvature_per_mm)
           << ",\"source_timestamp_ns\":" << in.input.source_timestamp_ns
           << ",\"sequence\":" << in.input.sequence_number << "}";
   }
@@ -282,7 +282,7 @@ std::string shapeToJson(const ccr_SolvedShape& shape, int64_t received_ns) {
 
 std::string shapeBriefJson(const ccr_SolvedShape& shape, int64_t received_ns) {
   std::ostringstream out;
-  out << "{\"system_id\":" << quoted(shape.system_id) << ",\"sequence\":" << shape.sequence_number
+  out << "{\"system_id\":" << jsonQuoted(shape.system_id) << ",\"sequence\":" << shape.sequence_number
       << ",\"converged\":" << (shape.converged ? "true" : "false")
       << ",\"actuation_timestamp_ns\":" << shape.actuation_timestamp_ns
       << ",\"published_ns\":" << shape.published_ns << ",\"received_ns\":" << received_ns << "}";
@@ -291,13 +291,13 @@ std::string shapeBriefJson(const ccr_SolvedShape& shape, int64_t received_ns) {
 
 std::string errorToJson(const ccr_ModelError& e, int64_t received_ns) {
   std::ostringstream out;
-  out << "{\"sensor_id\":" << quoted(e.sensor_id) << ",\"system_id\":" << quoted(e.system_id)
-      << ",\"robot\":" << quoted(e.robot) << ",\"position_error_mm\":" << number(e.position_error_mm)
-      << ",\"orientation_error_deg\":" << number(e.orientation_error_deg) << ",\"model_position_mm\":["
-      << number(e.model_position_mm[0]) << "," << number(e.model_position_mm[1]) << ","
-      << number(e.model_position_mm[2]) << "],\"tracker_position_mm\":[" << number(e.tracker_position_mm[0])
-      << "," << number(e.tracker_position_mm[1]) << "," << number(e.tracker_position_mm[2])
-      << "],\"tracker_timestamp_ns\":" << e.tracker_timestamp_ns
+  out << "{\"sensor_id\":" << jsonQuoted(e.sensor_id) << ",\"system_id\":" << jsonQuoted(e.system_id)
+      << ",\"robot\":" << jsonQuoted(e.robot) << ",\"position_error_mm\":" << jsonNumber(e.position_error_mm)
+      << ",\"orientation_error_deg\":" << jsonNumber(e.orientation_error_deg) << ",\"model_position_mm\":["
+      << jsonNumber(e.model_position_mm[0]) << "," << jsonNumber(e.model_position_mm[1]) << ","
+      << jsonNumber(e.model_position_mm[2]) << "],\"tracker_position_mm\":["
+      << jsonNumber(e.tracker_position_mm[0]) << "," << jsonNumber(e.tracker_position_mm[1]) << ","
+      << jsonNumber(e.tracker_position_mm[2]) << "],\"tracker_timestamp_ns\":" << e.tracker_timestamp_ns
       << ",\"model_before_ns\":" << e.model_before_ns << ",\"model_after_ns\":" << e.model_after_ns
       << ",\"tracker_sequence\":" << e.tracker_sequence;
   if (received_ns > 0) out << ",\"received_ns\":" << received_ns;
@@ -307,7 +307,7 @@ std::string errorToJson(const ccr_ModelError& e, int64_t received_ns) {
 
 std::string statusToJson(const ccr_BridgeStatus& s, int64_t received_ns) {
   std::ostringstream out;
-  out << "{\"system_id\":" << quoted(s.system_id) << ",\"state\":\"" << stateName(s.state)
+  out << "{\"system_id\":" << jsonQuoted(s.system_id) << ",\"state\":\"" << stateName(s.state)
       << "\",\"received\":" << s.received << ",\"rejected\":" << s.rejected
       << ",\"unknown_ids\":" << s.unknown_ids << ",\"solved\":" << s.solved
       << ",\"superseded\":" << s.superseded << ",\"consumed\":" << s.consumed
@@ -315,7 +315,7 @@ std::string statusToJson(const ccr_BridgeStatus& s, int64_t received_ns) {
       << ",\"cold_fallbacks\":" << s.cold_fallbacks << ",\"tracker_received\":" << s.tracker_received
       << ",\"tracker_dropouts\":" << s.tracker_dropouts << ",\"tracker_unmatched\":" << s.tracker_unmatched
       << ",\"errors_published\":" << s.errors_published << ",\"timestamp_ns\":" << s.timestamp_ns
-      << ",\"last_problem\":" << quoted(s.last_problem);
+      << ",\"last_problem\":" << jsonQuoted(s.last_problem);
   if (received_ns > 0) out << ",\"received_ns\":" << received_ns;
   out << "}";
   return out.str();

@@ -80,4 +80,10 @@ std::string errorToJson(const ccr_ModelError& error, int64_t received_ns);
 std::string statusToJson(const ccr_BridgeStatus& status, int64_t received_ns);
 const char* stateName(ccr_BridgeState state);
 
+/// The JSON texts of `ccr dds-echo`'s lines: a string literal (quotes and
+/// backslashes escaped, control characters dropped) and a number with every
+/// digit a double holds.
+std::string jsonQuoted(const char* s);
+std::string jsonNumber(double v);
+
 }  // namespace ccr::dds

@@ -39,37 +39,20 @@ std_msgs_msg_dds__ColorRGBA_ robotColour(size_t robot) {
   return {c[0], c[1], c[2], 1.0f};
 }
 
-std::string quoted(const char* s) {
-  std::string out = "\"";
-  for (const char* c = s ? s : ""; *c; ++c) {
-    if (*c == '"' || *c == '\\') out += '\\';
-    if (static_cast<unsigned char>(*c) < 0x20) continue;
-    out += *c;
-  }
-  return out + "\"";
-}
-
-std::string number(double v) {
-  std::ostringstream out;
-  out.precision(17);
-  out << v;
-  return out.str();
-}
-
 void headerJson(std::ostringstream& out, const std_msgs_msg_dds__Header_& h) {
   out << "{\"stamp\":{\"sec\":" << h.stamp_.sec_ << ",\"nanosec\":" << h.stamp_.nanosec_
-      << "},\"frame_id\":" << quoted(h.frame_id_) << "}";
+      << "},\"frame_id\":" << jsonQuoted(h.frame_id_) << "}";
 }
 
 void pointJson(std::ostringstream& out, const geometry_msgs_msg_dds__Point_& p) {
-  out << "[" << number(p.x_) << "," << number(p.y_) << "," << number(p.z_) << "]";
+  out << "[" << jsonNumber(p.x_) << "," << jsonNumber(p.y_) << "," << jsonNumber(p.z_) << "]";
 }
 
 void poseJson(std::ostringstream& out, const geometry_msgs_msg_dds__Pose_& p) {
   out << "{\"position\":";
   pointJson(out, p.position_);
-  out << ",\"orientation_xyzw\":[" << number(p.orientation_.x_) << "," << number(p.orientation_.y_) << ","
-      << number(p.orientation_.z_) << "," << number(p.orientation_.w_) << "]}";
+  out << ",\"orientation_xyzw\":[" << jsonNumber(p.orientation_.x_) << "," << jsonNumber(p.orientation_.y_)
+      << "," << jsonNumber(p.orientation_.z_) << "," << jsonNumber(p.orientation_.w_) << "]}";
 }
 
 void received(std::ostringstream& out, int64_t received_ns) {
@@ -408,11 +391,11 @@ std::string tfToJson(const tf2_msgs_msg_dds__TFMessage_& msg, int64_t received_n
     const geometry_msgs_msg_dds__TransformStamped_& t = msg.transforms_._buffer[k];
     out << (k ? "," : "") << "{\"header\":";
     headerJson(out, t.header_);
-    out << ",\"child_frame_id\":" << quoted(t.child_frame_id_) << ",\"translation\":["
-        << number(t.transform_.translation_.x_) << "," << number(t.transform_.translation_.y_) << ","
-        << number(t.transform_.translation_.z_) << "],\"rotation_xyzw\":["
-        << number(t.transform_.rotation_.x_) << "," << number(t.transform_.rotation_.y_) << ","
-        << number(t.transform_.rotation_.z_) << "," << number(t.transform_.rotation_.w_) << "]}";
+    out << ",\"child_frame_id\":" << jsonQuoted(t.child_frame_id_) << ",\"translation\":["
+        << jsonNumber(t.transform_.translation_.x_) << "," << jsonNumber(t.transform_.translation_.y_) << ","
+        << jsonNumber(t.transform_.translation_.z_) << "],\"rotation_xyzw\":["
+        << jsonNumber(t.transform_.rotation_.x_) << "," << jsonNumber(t.transform_.rotation_.y_) << ","
+        << jsonNumber(t.transform_.rotation_.z_) << "," << jsonNumber(t.transform_.rotation_.w_) << "]}";
   }
   out << "]";
   received(out, received_ns);
@@ -430,19 +413,19 @@ std::string markersToJson(const visualization_msgs_msg_dds__MarkerArray_& msg, i
     const visualization_msgs_msg_dds__Marker_& m = msg.markers_._buffer[k];
     out << (k ? "," : "") << "{\"header\":";
     headerJson(out, m.header_);
-    out << ",\"ns\":" << quoted(m.ns_) << ",\"id\":" << m.id_ << ",\"type\":\""
+    out << ",\"ns\":" << jsonQuoted(m.ns_) << ",\"id\":" << m.id_ << ",\"type\":\""
         << (m.type_ >= 0 && m.type_ < 12 ? kTypes[m.type_] : "?") << "\",\"action\":\""
         << (m.action_ >= 0 && m.action_ < 4 ? kActions[m.action_] : "?") << "\",\"pose\":";
     poseJson(out, m.pose_);
-    out << ",\"scale\":[" << number(m.scale_.x_) << "," << number(m.scale_.y_) << "," << number(m.scale_.z_)
-        << "],\"color_rgba\":[" << m.color_.r_ << "," << m.color_.g_ << "," << m.color_.b_ << ","
-        << m.color_.a_ << "],\"points\":[";
+    out << ",\"scale\":[" << jsonNumber(m.scale_.x_) << "," << jsonNumber(m.scale_.y_) << ","
+        << jsonNumber(m.scale_.z_) << "],\"color_rgba\":[" << m.color_.r_ << "," << m.color_.g_ << ","
+        << m.color_.b_ << "," << m.color_.a_ << "],\"points\":[";
     for (uint32_t p = 0; p < m.points_._length; ++p) {
       if (p) out << ",";
       pointJson(out, m.points_._buffer[p]);
     }
     out << "]";
-    if (m.text_ != nullptr && m.text_[0] != '\0') out << ",\"text\":" << quoted(m.text_);
+    if (m.text_ != nullptr && m.text_[0] != '\0') out << ",\"text\":" << jsonQuoted(m.text_);
     out << "}";
   }
   out << "]";
