@@ -182,6 +182,17 @@ class Reader {
   Reader(const Participant& participant, const Topic& topic, const Qos& qos)
       : entity_(check(dds_create_reader(participant.handle(), topic.handle(), qos.get(), nullptr),
                       ("dds_create_reader " + topic.name()).c_str())) {}
+  Reader(Reader&&) noexcept = default;
+  /// Deletes this reader's entity before its callbacks: a listener callback
+  /// may be running on a receive thread until dds_delete returns, and the
+  /// memberwise move would free the callbacks first (they are declared first).
+  Reader& operator=(Reader&& o) noexcept {
+    if (this != &o) {
+      entity_ = std::move(o.entity_);
+      callbacks_ = std::move(o.callbacks_);
+    }
+    return *this;
+  }
 
   /// Calls `on_data` whenever samples arrive (once at once too, for those that
   /// came between the reader's creation and this call) and
