@@ -57,6 +57,7 @@
 #include "ccr/solver.hpp"
 #include "ccr/system.hpp"
 #include "ccr/tracker.hpp"
+#include "ccr/warm_then_cold.hpp"
 #include "ccr_dds/dds_convert.hpp"
 #include "ccr_dds/dds_topics.hpp"
 #include "dds_tool.hpp"
@@ -322,9 +323,10 @@ int run(int argc, char** argv) {
       q = latest;
       for (int64_t ns : latest_ns) stamp = std::max(stamp, ns);
     }
-    SolveSummary summary = solve(truth, q, true_spec.solver, ws, warm.valid() ? &warm : nullptr);
-    if (!summary.converged) summary = solve(truth, q, true_spec.solver, ws, nullptr);
-    if (!summary.converged) continue;  // no measurement of a shape the model cannot give
+    // The robot follows its branch, as the bridge's model does.
+    const WarmThenCold answer =
+        solveWarmThenCold(truth, q, true_spec.solver, ws, warm.valid() ? &warm : nullptr);
+    if (!answer.summary.converged) continue;  // no measurement of a shape the model cannot give
     ws.saveState(warm);
     const PoseResult tip = tipPose(truth, ws, robot);
     Transform sensor;

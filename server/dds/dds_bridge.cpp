@@ -17,6 +17,7 @@
 #include "ccr/case_io.hpp"
 #include "ccr/solver.hpp"
 #include "ccr/tracker.hpp"
+#include "ccr/warm_then_cold.hpp"
 #include "ccr_dds/dds_convert.hpp"
 #include "ccr_dds/dds_topics.hpp"
 #include "dds/dds_igtl.hpp"
@@ -95,7 +96,7 @@ struct BurstLog {
 
 struct Counters {
   std::atomic<uint64_t> received{0}, rejected{0}, solved{0}, superseded{0}, consumed{0}, published{0},
-      not_converged{0}, cold_fallbacks{0}, tracker_received{0}, tracker_dropouts{0}, tracker_unmatched{0},
+      not_converged{0}, went_cold{0}, tracker_received{0}, tracker_dropouts{0}, tracker_unmatched{0},
       errors_published{0};
 };
 
@@ -892,11 +893,10 @@ void DdsBridge::Impl::solveAndPublish(LiveSystem& sys) {
   }
   // Warm from the last converged live solution; cold (the assembly path) if
   // there is none or the warm solve fails.
-  SolveSummary summary = solve(system, sys.q, sys.options, sys.ws, sys.live.valid() ? &sys.live : nullptr);
-  if (!summary.converged && sys.live.valid()) {
-    sys.counters.cold_fallbacks.fetch_add(1, std::memory_order_relaxed);
-    summary = solve(system, sys.q, sys.options, sys.ws, nullptr);
-  }
+  const WarmThenCold answer =
+      solveWarmThenCold(system, sys.q, sys.options, sys.ws, sys.live.valid() ? &sys.live : nullptr);
+  if (answer.went_cold) sys.counters.went_cold.fetch_add(1, std::memory_order_relaxed);
+  const SolveSummary& summary = answer.summary;
   sys.counters.solved.fetch_add(1, std::memory_order_relaxed);
   if (summary.converged) {
     sys.ws.saveState(sys.live);
@@ -1046,7 +1046,7 @@ void DdsBridge::Impl::publishStatus(LiveSystem& sys) {
   msg.consumed = c.consumed.load();
   msg.published = c.published.load();
   msg.not_converged = c.not_converged.load();
-  msg.cold_fallbacks = c.cold_fallbacks.load();
+  msg.cold_fallbacks = c.went_cold.load();  // the wire's name, kept for subscribers
   msg.tracker_received = c.tracker_received.load();
   msg.tracker_dropouts = c.tracker_dropouts.load();
   msg.tracker_unmatched = c.tracker_unmatched.load();
