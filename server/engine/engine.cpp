@@ -144,8 +144,7 @@ std::string Engine::bucketOf(const SystemEntry& entry, SolveMode mode) {
 }
 
 SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
-                       std::chrono::steady_clock::time_point deadline, SolveMode mode,
-                       ColdFallback fallback) const {
+                       std::chrono::steady_clock::time_point deadline, SolveMode mode, ColdSolve cold) const {
   SolveOptions options = p.options;
   options.cancel = cancel;
   options.deadline = deadline;
@@ -155,8 +154,8 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
   run.mode = mode;
 
   const bool cold_equivalent = mode == SolveMode::kColdEquivalent;
-  const bool may_go_cold = fallback != ColdFallback::kSkip;
-  const bool known_miss = fallback == ColdFallback::kRunKnownMiss;
+  const bool may_go_cold = cold != ColdSolve::kSkip;
+  const bool known_miss = cold == ColdSolve::kAllowedKnownMiss;
   const bool use_cache = cache_ && cache_->options().max_entries > 0 && options.initial_wrench.empty();
   const std::string bucket = bucketOf(entry, mode);
   std::vector<double> key;
@@ -210,7 +209,7 @@ SolveRun Engine::solve(const Problem& p, const std::atomic<bool>* cancel,
     run.answered = false;  // kSkip: the warm solve failed and no cold one may run
     return run;
   }
-  run.cold_fallback = answer.went_cold;
+  run.went_cold = answer.went_cold;
   addWork(run.summary, answer.failed_warm);                  // the failed warm attempt's work too
   if (use_cache && !may_go_cold) cache_->countLookup(true);  // kSkip answered: its lookup counts
   // kColdEquivalent caches cold answers of a regular, unflagged path only:

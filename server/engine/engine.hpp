@@ -62,25 +62,25 @@ enum class SolveMode {
 /// "COLD_EQUIVALENT" / "FOLLOW_HISTORY" (WarmStart.mode).
 const char* solveModeName(SolveMode mode);
 
-/// Whether Engine::solve may fall back to the cold solve (tens of ms at
-/// worst) when no cached seed answers.
-enum class ColdFallback {
-  kRun,   ///< on a worker thread: always an answer
-  kSkip,  ///< on gRPC's own thread: only the cheap warm answer, else none
-  /// As kRun, right after a kSkip attempt of the same problem found no
+/// Whether Engine::solve may run the cold solve (tens of ms at worst) when
+/// no cached seed answers.
+enum class ColdSolve {
+  kAllowed,  ///< on a worker thread: always an answer
+  kSkip,     ///< on gRPC's own thread: only the cheap warm answer, else none
+  /// As kAllowed, right after a kSkip attempt of the same problem found no
   /// answer: the cache is not asked again (the miss is counted here).
-  kRunKnownMiss,
+  kAllowedKnownMiss,
 };
 
 /// One solve as the engine ran it.
 struct SolveRun {
-  /// false only under ColdFallback::kSkip: no seed, or the warm solve did
+  /// false only under ColdSolve::kSkip: no seed, or the warm solve did
   /// not converge; nothing ran to an answer and nothing was stored.
   bool answered = true;
   SolveSummary summary;
   Workspace* workspace = nullptr;  ///< holds the solve (this worker's, for this system)
   bool warm_started = false;       ///< the result came from a cached seed
-  bool cold_fallback = false;      ///< a seed was tried, did not converge, the cold solve followed
+  bool went_cold = false;          ///< a seed was tried, did not converge, the cold solve followed
   double seed_distance = 0.0;      ///< normalised distance to the seed tried (0: none)
   SolveMode mode = SolveMode::kColdEquivalent;
 };
@@ -98,7 +98,7 @@ class Engine {
   /// caller asked for exactly that start: the cache is neither read nor written.
   SolveRun solve(const Problem& p, const std::atomic<bool>* cancel,
                  std::chrono::steady_clock::time_point deadline, SolveMode mode = SolveMode::kColdEquivalent,
-                 ColdFallback fallback = ColdFallback::kRun) const;
+                 ColdSolve cold = ColdSolve::kAllowed) const;
 
   /// This worker thread's workspace for a system (one per system per
   /// thread, kept across requests; the least recently used goes past 16).

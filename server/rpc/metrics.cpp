@@ -108,7 +108,7 @@ Metrics::Metrics(const std::string& listen, const WarmCache* cache)
   const prometheus::Histogram::BucketBoundaries iteration_buckets{1, 2, 3, 5, 8, 13, 21, 34, 55, 89, 144};
   iterations_warm_ = &iterations.Add({{"start", "warm"}}, iteration_buckets);
   iterations_cold_ = &iterations.Add({{"start", "cold"}}, iteration_buckets);
-  iterations_fallback_ = &iterations.Add({{"start", "fallback"}}, iteration_buckets);
+  iterations_went_cold_ = &iterations.Add({{"start", "fallback"}}, iteration_buckets);
 
   if (!listen.empty()) {
     try {
@@ -160,7 +160,7 @@ void Metrics::rejected(Rpc rpc) { per_rpc_[static_cast<int>(rpc)].rejected->Incr
 void Metrics::solveIterations(const char* start, int iterations) {
   prometheus::Histogram* h = start[0] == 'w'   ? iterations_warm_
                              : start[0] == 'c' ? iterations_cold_
-                                               : iterations_fallback_;
+                                               : iterations_went_cold_;
   h->Observe(iterations);
 }
 

@@ -52,7 +52,8 @@ class Metrics {
   void request(Rpc rpc, int code, double seconds);
   void rejected(Rpc rpc);
   void inFlight(int delta) { in_flight_->Increment(delta); }
-  /// start: "warm", "cold" or "fallback".
+  /// start: "warm", "cold" or "fallback" (a warm solve failed and the cold
+  /// one answered; the label's value is what dashboards already select on).
   void solveIterations(const char* start, int iterations);
 
  private:
@@ -72,7 +73,7 @@ class Metrics {
   prometheus::Gauge* in_flight_ = nullptr;
   prometheus::Histogram* iterations_warm_ = nullptr;
   prometheus::Histogram* iterations_cold_ = nullptr;
-  prometheus::Histogram* iterations_fallback_ = nullptr;
+  prometheus::Histogram* iterations_went_cold_ = nullptr;
   std::array<PerRpc, kRpcCount> per_rpc_;
   std::mutex create_mutex_;  ///< only when a (rpc, code) series is first seen
 };

@@ -13,8 +13,9 @@
 namespace ccr::server {
 namespace {
 
-/// extractSolution reports the workspace's last solve; after a cold
-/// fallback the work of the failed warm attempt belongs to the request too.
+/// extractSolution reports the workspace's last solve; when a warm solve
+/// failed and the cold one followed, the failed attempt's work belongs to the
+/// request too.
 void countBothAttempts(const SolveRun& run, SolveSummary* summary) {
   summary->iterations = run.summary.iterations;
   summary->sweeps = run.summary.sweeps;
@@ -130,7 +131,7 @@ class ModelServiceImpl::StreamCall final
           return registered;
       response_.Clear();
       here = service_.solveOne(request_, &response_, &cancelled_, steadyDeadline(*context_),
-                               SolveMode::kFollowHistory, ColdFallback::kSkip);
+                               SolveMode::kFollowHistory, ColdSolve::kSkip);
       return here ? *here : grpc::Status::OK;
     });
     if (!checked.ok() || here) {
@@ -225,16 +226,15 @@ void ModelServiceImpl::finished(Rpc rpc, grpc::StatusCode code, Clock::time_poin
 std::optional<grpc::Status> ModelServiceImpl::solveOne(const v1::Case& request, v1::SolveResult* response,
                                                        const std::atomic<bool>* cancel,
                                                        Clock::time_point deadline, SolveMode mode,
-                                                       ColdFallback fallback) {
-  return solveProblem(resolveProblem(request, registry_, limits_), response, cancel, deadline, mode,
-                      fallback);
+                                                       ColdSolve cold) {
+  return solveProblem(resolveProblem(request, registry_, limits_), response, cancel, deadline, mode, cold);
 }
 
 std::optional<grpc::Status> ModelServiceImpl::solveProblem(const Problem& p, v1::SolveResult* response,
                                                            const std::atomic<bool>* cancel,
                                                            Clock::time_point deadline, SolveMode mode,
-                                                           ColdFallback fallback) {
-  const SolveRun run = engine_.solve(p, cancel, deadline, mode, fallback);
+                                                           ColdSolve cold) {
+  const SolveRun run = engine_.solve(p, cancel, deadline, mode, cold);
   if (run.summary.termination == Termination::kCancelled) return stoppedStatus(deadline);
   if (!run.answered) return std::nullopt;
   recordIterations(metrics_, run);
@@ -254,20 +254,20 @@ grpc::ServerUnaryReactor* ModelServiceImpl::Solve(grpc::CallbackServerContext* c
   // of a trip to the pool and back; every other Solve is a cold solve, on
   // the pool. The problem the inline attempt resolved goes on to the pool
   // with it (resolving a by-id request copies the registered case), and the
-  // cache it asked is not asked again there (kRunKnownMiss).
+  // cache it asked is not asked again there (kAllowedKnownMiss).
   auto resolved = std::make_shared<std::optional<Problem>>();
   return unary<v1::Case, v1::SolveResult>(
       context, Rpc::kSolve, true, request, response,
       [this, resolved](const v1::Case& request, v1::SolveResult* response, auto cancel, auto deadline) {
         resolved->emplace(resolveProblem(request, registry_, limits_));
         return solveProblem(**resolved, response, cancel, deadline, SolveMode::kColdEquivalent,
-                            ColdFallback::kSkip);
+                            ColdSolve::kSkip);
       },
       [this, resolved](const v1::Case& request, v1::SolveResult* response, auto cancel, auto deadline) {
         response->Clear();
         if (!resolved->has_value()) resolved->emplace(resolveProblem(request, registry_, limits_));
         return *solveProblem(**resolved, response, cancel, deadline, SolveMode::kColdEquivalent,
-                             ColdFallback::kRunKnownMiss);
+                             ColdSolve::kAllowedKnownMiss);
       });
 }
 

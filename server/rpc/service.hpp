@@ -112,18 +112,18 @@ class ModelServiceImpl final : public RawModelService {
   void release();
   void finished(Rpc rpc, grpc::StatusCode code, std::chrono::steady_clock::time_point start);
   /// One solve of a Case message into a SolveResult (Solve and SolveStream).
-  /// Under ColdFallback::kSkip, nullopt when no cheap warm answer exists
-  /// (the message then needs solveOne with kRun, on the pool).
+  /// Under ColdSolve::kSkip, nullopt when no cheap warm answer exists
+  /// (the message then needs solveOne with kAllowed, on the pool).
   std::optional<grpc::Status> solveOne(const v1::Case& request, v1::SolveResult* response,
                                        const std::atomic<bool>* cancel,
                                        std::chrono::steady_clock::time_point deadline,
                                        SolveMode mode = SolveMode::kColdEquivalent,
-                                       ColdFallback fallback = ColdFallback::kRun);
+                                       ColdSolve cold = ColdSolve::kAllowed);
   /// solveOne's work once the request is resolved.
   std::optional<grpc::Status> solveProblem(const Problem& p, v1::SolveResult* response,
                                            const std::atomic<bool>* cancel,
                                            std::chrono::steady_clock::time_point deadline, SolveMode mode,
-                                           ColdFallback fallback);
+                                           ColdSolve cold);
   boost::asio::thread_pool& pool() { return pool_; }
   /// The Workspace RPC's work (on the pool): samples, progress reports
   /// through `report(done, total)`, the result into *result.

@@ -58,15 +58,15 @@ grpc::Status guarded(Work&& work) {
 inline void fillWarmStart(const SolveRun& run, const SystemEntry& system, v1::WarmStart* out) {
   out->set_warm_started(run.warm_started);
   out->set_distance(run.seed_distance);
-  out->set_cold_fallback(run.cold_fallback);
+  out->set_cold_fallback(run.went_cold);
   out->set_system_hash(system.hash);
   out->set_mode(solveModeName(run.mode));
 }
 
 inline void recordIterations(Metrics& metrics, const SolveRun& run) {
-  metrics.solveIterations(run.warm_started    ? "warm"
-                          : run.cold_fallback ? "fallback"
-                                              : "cold",
+  metrics.solveIterations(run.warm_started ? "warm"
+                          : run.went_cold  ? "fallback"
+                                           : "cold",
                           run.summary.iterations);
 }
 
