@@ -80,49 +80,58 @@ void writeReadyFile(const std::string& path, int grpc_port, int metrics_port, in
   if (std::rename(temp.c_str(), path.c_str()) != 0) log("cannot write the ready file " + path);
 }
 
-int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals, const std::string& http_address) {
-  const std::optional<boost::asio::ip::tcp::endpoint> http_endpoint =
-      http_address.empty() ? std::nullopt : std::optional(parseHttpAddress(http_address));
-  // The warm-start cache, with what the last run left.
-  WarmCacheOptions cache_options;
-  cache_options.max_entries = static_cast<size_t>(config.cache_max_entries());
-  cache_options.max_bytes = static_cast<size_t>(config.cache_max_bytes());
-  cache_options.shards = config.cache_shards();
-  cache_options.max_distance = config.warm_max_distance();
-  cache_options.min_store_distance = config.warm_min_store_distance();
-  WarmCache cache(cache_options);
-  const bool cache_on = config.cache_max_entries() > 0;
-  if (cache_on && !config.cache_file().empty()) {
-    const WarmCacheLoadReport report = cache.load(config.cache_file());
-    if (report.loaded)
-      log("warm-start cache: " + std::to_string(report.entries) + " entries from " + config.cache_file());
-    else if (report.missing)
-      log("warm-start cache: " + config.cache_file() + " does not exist yet; starting empty");
-    else
-      log("warm-start cache: " + config.cache_file() + " ignored (" + report.problem + "); starting empty");
-  }
+WarmCacheOptions cacheOptions(const ccr::ccrd::Config& config) {
+  WarmCacheOptions o;
+  o.max_entries = static_cast<size_t>(config.cache_max_entries());
+  o.max_bytes = static_cast<size_t>(config.cache_max_bytes());
+  o.shards = config.cache_shards();
+  o.max_distance = config.warm_max_distance();
+  o.min_store_distance = config.warm_min_store_distance();
+  return o;
+}
 
-  // The built-in default system.
-  RegistryLimits registry_limits;
-  registry_limits.max_registered = static_cast<size_t>(config.max_systems());
-  registry_limits.max_adhoc = static_cast<size_t>(config.max_adhoc_systems());
-  registry_limits.max_system_bytes = static_cast<size_t>(config.max_system_bytes());
-  registry_limits.max_registered_bytes = static_cast<size_t>(config.max_registered_bytes());
-  registry_limits.max_per_client = static_cast<size_t>(config.max_systems_per_client());
-  SystemRegistry registry(registry_limits);
-  {
-    ccr::CaseSpec spec;
-    try {
-      spec = config.default_system().empty() ? ccr::parseCaseJson(kDefaultSystemJson)
-                                             : ccr::loadCaseFile(config.default_system());
-      SystemRegistry::Outcome outcome;
-      registry.registerSystem("default", spec, true, &outcome);
-    } catch (const ccr::InvalidInput& e) {
-      throw ConfigError("--default-system " + config.default_system() + ": " + e.what());
-    }
+/// What the last run left in --cache-file (a missing or unreadable file
+/// leaves the cache empty: it is an optimisation, never a reason to refuse).
+void loadCacheFile(WarmCache& cache, const std::string& path) {
+  const WarmCacheLoadReport report = cache.load(path);
+  if (report.loaded)
+    log("warm-start cache: " + std::to_string(report.entries) + " entries from " + path);
+  else if (report.missing)
+    log("warm-start cache: " + path + " does not exist yet; starting empty");
+  else
+    log("warm-start cache: " + path + " ignored (" + report.problem + "); starting empty");
+}
+
+void saveCacheFile(const WarmCache& cache, const std::string& path) {
+  std::string error;
+  if (cache.save(path, &error))
+    log("warm-start cache: " + std::to_string(cache.stats().entries) + " entries saved to " + path);
+  else
+    log("warm-start cache not saved: " + error);
+}
+
+RegistryLimits registryLimits(const ccr::ccrd::Config& config) {
+  RegistryLimits limits;
+  limits.max_registered = static_cast<size_t>(config.max_systems());
+  limits.max_adhoc = static_cast<size_t>(config.max_adhoc_systems());
+  limits.max_system_bytes = static_cast<size_t>(config.max_system_bytes());
+  limits.max_registered_bytes = static_cast<size_t>(config.max_registered_bytes());
+  limits.max_per_client = static_cast<size_t>(config.max_systems_per_client());
+  return limits;
+}
+
+/// The built-in (or --default-system) "default", then the lab's own systems
+/// (every replica the same: a ConfigMap, a config directory), then what
+/// clients registered before a restart.
+void registerStartupSystems(SystemRegistry& registry, const ccr::ccrd::Config& config) {
+  try {
+    const ccr::CaseSpec spec = config.default_system().empty() ? ccr::parseCaseJson(kDefaultSystemJson)
+                                                               : ccr::loadCaseFile(config.default_system());
+    SystemRegistry::Outcome outcome;
+    registry.registerSystem("default", spec, true, &outcome);
+  } catch (const ccr::InvalidInput& e) {
+    throw ConfigError("--default-system " + config.default_system() + ": " + e.what());
   }
-  // The lab's own systems (every replica the same: a ConfigMap, a config
-  // directory), then what clients registered before a restart.
   try {
     if (!config.systems_dir().empty()) {
       const RestoreReport report = registerCaseFiles(registry, config.systems_dir());
@@ -139,60 +148,49 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals, const s
   } catch (const std::filesystem::filesystem_error& e) {
     throw ConfigError(std::string(e.path1().string()) + ": " + e.code().message());
   }
+}
 
-  // The DDS bridge: its own worker and workspaces, the same registered systems.
-  // The bridge's matched samples (for Calibrate; --record writes one system's).
+/// The DDS bridge (its own worker and workspaces, the same registered
+/// systems) and the matched samples it keeps for Calibrate and --record.
+struct LiveSide {
   std::unique_ptr<LiveRecordings> recordings;  // before the bridge: it adds to them to its end
   std::unique_ptr<DdsBridge> bridge;
-  if (config.dds().enabled()) {
-    std::string record_system = config.record_system();
-    if (record_system.empty())
-      record_system = config.dds().systems_size() > 0 ? config.dds().systems(0).system() : "default";
-    bool bridged = config.dds().systems_size() == 0 && record_system == "default";
-    for (const auto& s : config.dds().systems()) bridged = bridged || s.system() == record_system;
-    if (!config.record().empty() && !bridged)
-      throw ConfigError("--record-system: \"" + record_system + "\" is not a system of the dds section");
-    try {
-      recordings = std::make_unique<LiveRecordings>(static_cast<size_t>(config.record_max()), config.record(),
-                                                    record_system);
-    } catch (const std::runtime_error& e) {
-      throw ConfigError(e.what());
-    }
-    try {
-      bridge = std::make_unique<DdsBridge>(config, registry, recordings.get());
-    } catch (const ccr::dds::DdsError& e) {
-      log(std::string("cannot start the DDS bridge: ") + e.what());
-      return 1;
-    }
-    log(bridge->describe());
-    if (!config.record().empty())
-      log("recording " + record_system + "'s matched samples to " + config.record());
+};
+
+/// The bridge of --dds; false when Cyclone cannot start it (logged).
+bool startLiveSide(const ccr::ccrd::Config& config, SystemRegistry& registry, LiveSide& live) {
+  std::string record_system = config.record_system();
+  if (record_system.empty())
+    record_system = config.dds().systems_size() > 0 ? config.dds().systems(0).system() : "default";
+  bool bridged = config.dds().systems_size() == 0 && record_system == "default";
+  for (const auto& s : config.dds().systems()) bridged = bridged || s.system() == record_system;
+  if (!config.record().empty() && !bridged)
+    throw ConfigError("--record-system: \"" + record_system + "\" is not a system of the dds section");
+  try {
+    live.recordings = std::make_unique<LiveRecordings>(static_cast<size_t>(config.record_max()),
+                                                       config.record(), record_system);
+  } catch (const std::runtime_error& e) {
+    throw ConfigError(e.what());
   }
-
-  Metrics metrics(config.metrics_listen(), cache_on ? &cache : nullptr);
-  const int workers = workerCount(config);
-  boost::asio::thread_pool pool(static_cast<size_t>(workers));
-  const Engine engine(cache_on ? &cache : nullptr);
-  ModelServiceImpl service(config, registry, engine, metrics, pool);
-  service.setRecordings(recordings.get());
-
-  // The web view: slider solves on this pool through this engine, the live
-  // stream from the bridge's listener.
-  std::unique_ptr<WebServer> web;
-  if (http_endpoint) {
-    WebOptions web_options;
-    web_options.max_shape_points = config.max_shape_points();
-    web = std::make_unique<WebServer>(*http_endpoint, web_options, registry, engine, pool, bridge != nullptr);
-    if (bridge) bridge->setListener(web->listener());
-    log("web view on http://" + http_endpoint->address().to_string() + ":" + std::to_string(web->port()) +
-        "/" + (bridge ? " (live from the DDS bridge, sliders)" : " (sliders; live needs --dds)"));
+  try {
+    live.bridge = std::make_unique<DdsBridge>(config, registry, live.recordings.get());
+  } catch (const ccr::dds::DdsError& e) {
+    log(std::string("cannot start the DDS bridge: ") + e.what());
+    return false;
   }
+  log(live.bridge->describe());
+  if (!config.record().empty())
+    log("recording " + record_system + "'s matched samples to " + config.record());
+  return true;
+}
 
+/// The gRPC server on --listen, started; null when it cannot listen.
+std::unique_ptr<grpc::Server> startGrpcServer(const ccr::ccrd::Config& config, ModelServiceImpl& service,
+                                              int* port) {
   grpc::EnableDefaultHealthCheckService(true);
   if (config.reflection()) grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
-  int port = 0;
-  builder.AddListeningPort(config.listen(), serverCredentials(config), &port);
+  builder.AddListeningPort(config.listen(), serverCredentials(config), port);
   builder.RegisterService(&service);
   builder.SetMaxReceiveMessageSize(config.max_message_bytes());
   builder.SetMaxSendMessageSize(config.max_message_bytes());
@@ -204,14 +202,11 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals, const s
     builder.AddChannelArgument(GRPC_ARG_MAX_CONNECTION_AGE_GRACE_MS, config.max_connection_age_grace_ms());
   }
   std::unique_ptr<grpc::Server> server = builder.BuildAndStart();
-  if (!server || port == 0) {
-    log("cannot listen on " + config.listen() + " (address in use, or not an address of this host?)");
-    return 1;
-  }
-  grpc::HealthCheckServiceInterface* health = server->GetHealthCheckService();
-  health->SetServingStatus("", true);
-  health->SetServingStatus(kServiceName, true);
+  if (!server || *port == 0) return nullptr;
+  return server;
+}
 
+std::string servingBanner(const ccr::ccrd::Config& config, int port, int workers, const Metrics& metrics) {
   const std::string host = config.listen().substr(0, config.listen().rfind(':'));
   std::ostringstream banner;
   banner << "serving " << kServiceName << " on " << host << ":" << port
@@ -222,22 +217,24 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals, const s
   if (metrics.port() > 0)
     banner << ", metrics http://" << config.metrics_listen().substr(0, config.metrics_listen().rfind(':'))
            << ":" << metrics.port() << "/metrics";
-  log(banner.str());
-  if (!config.ready_file().empty())
-    writeReadyFile(config.ready_file(), port, metrics.port(), web ? web->port() : 0);
+  return banner.str();
+}
 
-  int signal_number = 0;
-  sigwait(&stop_signals, &signal_number);
+/// After SIGTERM/SIGINT: health NOT_SERVING, new requests refused, every
+/// admitted one finishes (up to the drain timeout); then the server is shut
+/// down, which cancels what is left shortly.
+void drainAndShutDown(const ccr::ccrd::Config& config, ModelServiceImpl& service, grpc::Server& server,
+                      int signal_number) {
   log(std::string(signal_number == SIGINT ? "SIGINT" : "SIGTERM") + ": draining (" +
       std::to_string(service.inFlight()) + " in flight)");
+  grpc::HealthCheckServiceInterface* health = server.GetHealthCheckService();
   health->SetServingStatus("", false);
   health->SetServingStatus(kServiceName, false);
   if (config.shutdown_grace_ms() > 0)
     std::this_thread::sleep_for(std::chrono::milliseconds(config.shutdown_grace_ms()));
   service.stopAdmitting();
-  // Drain: every admitted request (and stream message) finishes, up to the
-  // drain timeout. grpc::Server::Shutdown(deadline) alone would wait out the
-  // whole deadline while any client keeps an idle connection open.
+  // grpc::Server::Shutdown(deadline) alone would wait out the whole deadline
+  // while any client keeps an idle connection open, so the drain is ours.
   const auto drain_until =
       std::chrono::steady_clock::now() + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
                                              std::chrono::duration<double>(config.drain_timeout_s()));
@@ -258,20 +255,62 @@ int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals, const s
     log("drain timeout: cancelling " + std::to_string(service.inFlight()) + " requests still in flight");
   // What is left (idle connections and streams, or requests past the drain
   // timeout) is cancelled shortly.
-  server->Shutdown(std::chrono::system_clock::now() + std::chrono::milliseconds(200));
+  server.Shutdown(std::chrono::system_clock::now() + std::chrono::milliseconds(200));
+}
+
+int serve(const ccr::ccrd::Config& config, const sigset_t& stop_signals, const std::string& http_address) {
+  const std::optional<boost::asio::ip::tcp::endpoint> http_endpoint =
+      http_address.empty() ? std::nullopt : std::optional(parseHttpAddress(http_address));
+  WarmCache cache(cacheOptions(config));
+  const bool cache_on = config.cache_max_entries() > 0;
+  if (cache_on && !config.cache_file().empty()) loadCacheFile(cache, config.cache_file());
+  SystemRegistry registry(registryLimits(config));
+  registerStartupSystems(registry, config);
+  LiveSide live;
+  if (config.dds().enabled() && !startLiveSide(config, registry, live)) return 1;
+
+  Metrics metrics(config.metrics_listen(), cache_on ? &cache : nullptr);
+  const int workers = workerCount(config);
+  boost::asio::thread_pool pool(static_cast<size_t>(workers));
+  const Engine engine(cache_on ? &cache : nullptr);
+  ModelServiceImpl service(config, registry, engine, metrics, pool);
+  service.setRecordings(live.recordings.get());
+
+  // The web view: slider solves on this pool through this engine, the live
+  // stream from the bridge's listener.
+  std::unique_ptr<WebServer> web;
+  if (http_endpoint) {
+    WebOptions web_options;
+    web_options.max_shape_points = config.max_shape_points();
+    web = std::make_unique<WebServer>(*http_endpoint, web_options, registry, engine, pool,
+                                      live.bridge != nullptr);
+    if (live.bridge) live.bridge->setListener(web->listener());
+    log("web view on http://" + http_endpoint->address().to_string() + ":" + std::to_string(web->port()) +
+        "/" + (live.bridge ? " (live from the DDS bridge, sliders)" : " (sliders; live needs --dds)"));
+  }
+
+  int port = 0;
+  std::unique_ptr<grpc::Server> server = startGrpcServer(config, service, &port);
+  if (!server) {
+    log("cannot listen on " + config.listen() + " (address in use, or not an address of this host?)");
+    return 1;
+  }
+  grpc::HealthCheckServiceInterface* health = server->GetHealthCheckService();
+  health->SetServingStatus("", true);
+  health->SetServingStatus(kServiceName, true);
+  log(servingBanner(config, port, workers, metrics));
+  if (!config.ready_file().empty())
+    writeReadyFile(config.ready_file(), port, metrics.port(), web ? web->port() : 0);
+
+  int signal_number = 0;
+  sigwait(&stop_signals, &signal_number);
+  drainAndShutDown(config, service, *server, signal_number);
   if (web) web->stop();
   pool.join();
-  bridge.reset();
+  live.bridge.reset();
   web.reset();  // after the bridge: its worker may call the listener to the end
 
-  if (cache_on && !config.cache_file().empty()) {
-    std::string error;
-    if (cache.save(config.cache_file(), &error))
-      log("warm-start cache: " + std::to_string(cache.stats().entries) + " entries saved to " +
-          config.cache_file());
-    else
-      log("warm-start cache not saved: " + error);
-  }
+  if (cache_on && !config.cache_file().empty()) saveCacheFile(cache, config.cache_file());
   log("stopped");
   return 0;
 }
