@@ -415,6 +415,32 @@ TEST(Calibration, ACancelledFitSaysSoAndChangesNothing) {
   EXPECT_EQ(caseToJson(report.calibrated), caseToJson(nominal));
 }
 
+/// The paper pair with the supportive's entry point 400 mm away: its tip
+/// cannot reach the operative's shaft, so no actuation has an equilibrium
+/// (a lab's case with a wrong base, fitted to its robot's recording).
+CaseSpec unreachablePair() {
+  CaseSpec spec = paperPair();
+  spec.robots[1].base.position_mm = Vec3(400.0, 0.0, 0.0);
+  spec.solver.max_iterations = 30;
+  spec.solver.max_continuation_steps = 40;
+  return spec;
+}
+
+TEST(Calibration, ASampleWithoutAnEquilibriumFailsTheFitNamingItAndChangesNothing) {
+  const CaseSpec nominal = paperPair();
+  const Recording recording =
+      test::simulateRecording(nominal, test::sweepActuations(nominal, 6, 1), {0.48, 0.005}, 1);
+  const CaseSpec broken = unreachablePair();
+  CalibrationOptions options;
+  options.fit = {"tracker"};
+  const CalibrationReport report = calibrate(broken, recording, options);
+  EXPECT_FALSE(report.ok);
+  EXPECT_FALSE(report.cancelled);
+  EXPECT_EQ(report.failure.rfind("sample 0", 0), 0u) << report.failure;
+  EXPECT_NE(report.failure.find("no equilibrium found (residual "), std::string::npos) << report.failure;
+  EXPECT_EQ(caseToJson(report.calibrated), caseToJson(broken));
+}
+
 // --- the command line -----------------------------------------------------------
 
 namespace cli {
@@ -501,6 +527,29 @@ TEST(CalibrateCli, FitsPrintsTheReportAndWritesACaseThatSolves) {
     rec << recordingLine(recording.samples[1]) << "\n" << recordingLine(recording.samples[0]) << "\n";
   }
   bad("--recording " + dir + "/bad.jsonl --fit tracker", "line 2: time_s");
+}
+
+TEST(CalibrateCli, AFitWithoutAnEquilibriumExitsThreeAndWritesNoFile) {
+  const std::string dir = ::testing::TempDir() + "/ccr_calibrate_cli_unreachable";
+  std::system(("rm -rf " + dir + " && mkdir -p " + dir).c_str());
+  const CaseSpec nominal = paperPair();
+  const Recording recording =
+      test::simulateRecording(nominal, test::sweepActuations(nominal, 6, 1), {0.48, 0.005}, 1);
+  {
+    std::ofstream rec(dir + "/rec.jsonl");
+    for (const RecordingSample& s : recording.samples) rec << recordingLine(s) << "\n";
+    std::ofstream broken(dir + "/unreachable.json");
+    broken << caseToJson(unreachablePair(), true) << "\n";
+  }
+  const cli::Run run =
+      cli::ccr("calibrate " + dir + "/unreachable.json --recording " + dir +
+                   "/rec.jsonl --fit tracker --out " + dir + "/calibrated.json --svg " + dir + "/errors.svg",
+               dir);
+  EXPECT_EQ(run.status, 3) << run.err;
+  EXPECT_NE(run.out.find("\"ok\": false"), std::string::npos) << run.out;
+  EXPECT_NE(run.out.find("no equilibrium found"), std::string::npos) << run.out;
+  EXPECT_FALSE(std::ifstream(dir + "/calibrated.json").good()) << "a failed fit wrote --out";
+  EXPECT_FALSE(std::ifstream(dir + "/errors.svg").good()) << "a failed fit wrote --svg";
 }
 
 }  // namespace
