@@ -104,8 +104,8 @@ class ModelServiceImpl final : public RawModelService {
   // For the reactors (service.cpp).
   class UnaryCall;
   class StreamCall;
-  class WorkspaceCall;
-  class CalibrateCall;
+  template <typename Request, typename Message>
+  class ProgressStreamCall;
   /// Admits one request or stream message; false with *refusal set if not.
   bool admit(Rpc rpc, grpc::Status* refusal);
   /// A finished admitted request or stream message.

@@ -228,129 +228,29 @@ grpc::ServerUnaryReactor* ModelServiceImpl::InverseKinematics(grpc::CallbackServ
 // Workspace: a server stream of progress, then the result
 // ---------------------------------------------------------------------------
 
-/// Progress reports are offered from the worker; one write is in flight at a
-/// time and reports that come while one is are dropped (the client sees the
-/// latest it can keep up with). The result goes last, with the status.
-class ModelServiceImpl::WorkspaceCall final : public grpc::ServerWriteReactor<grpc::ByteBuffer> {
- public:
-  WorkspaceCall(ModelServiceImpl& service, grpc::CallbackServerContext* context)
-      : service_(service), context_(context), start_(Clock::now()) {
-    service_.callOpened();
-  }
-
-  void start(const grpc::ByteBuffer& request_bytes) {
-    if (const grpc::Status parsed = parseRequest(request_bytes, &request_); !parsed.ok()) {
-      code_ = parsed.error_code();
-      Finish(parsed);
-      return;
-    }
-    grpc::Status refusal;
-    if (!service_.admit(Rpc::kWorkspace, &refusal)) {
-      code_ = refusal.error_code();
-      Finish(refusal);
-      return;
-    }
-    admitted_ = true;
-    boost::asio::post(service_.pool(), [this] {
-      const grpc::Status status = guarded([&] {
-        if (grpc::Status registered = service_.ensureRegistered(request_.problem(), *context_);
-            !registered.ok())
-          return registered;
-        return service_.sampleWorkspaceFor(
-            request_, final_.mutable_result(),
-            [this](long long done, long long total) { offer(done, total); }, &cancelled_,
-            steadyDeadline(*context_));
-      });
-      finishWith(status);
-    });
-  }
-
-  void OnWriteDone(bool ok) override {
-    bool finish_now = false;
-    {
-      std::lock_guard lock(mutex_);
-      writing_ = false;
-      if (!ok) cancelled_.store(true);  // the client is gone: stop sampling
-      finish_now = finish_pending_ && !finished_;
-      if (finish_now) finished_ = true;
-    }
-    if (finish_now) doFinish();
-  }
-  void OnCancel() override { cancelled_.store(true, std::memory_order_relaxed); }
-  void OnDone() override {
-    if (admitted_) service_.release();  // refused or never finished (see doFinish)
-    service_.finished(Rpc::kWorkspace, code_, start_);
-    service_.callDone();
-    delete this;
-  }
-
- private:
-  void offer(long long done, long long total) {
-    {
-      std::lock_guard lock(mutex_);
-      if (writing_ || finish_pending_) return;
-      writing_ = true;
-      progress_.set_done(done);
-      progress_.set_total(total);
-      if (!serializeResponse(progress_, &progress_bytes_).ok()) {
-        writing_ = false;  // a report less; the result still comes
-        return;
-      }
-    }
-    StartWrite(&progress_bytes_);
-  }
-
-  void finishWith(const grpc::Status& status) {
-    bool finish_now = false;
-    {
-      std::lock_guard lock(mutex_);
-      status_ = status;
-      finish_pending_ = true;
-      finish_now = !writing_ && !finished_;
-      if (finish_now) finished_ = true;
-    }
-    if (finish_now) doFinish();
-  }
-
-  void doFinish() {
-    code_ = status_.error_code();
-    // The sampling is over: its admission ends now, not when OnDone comes
-    // (as for unary calls, UnaryCall::finish).
-    if (admitted_) {
-      admitted_ = false;
-      service_.release();
-    }
-    if (status_.ok()) {
-      final_.set_done(final_.result().samples());
-      final_.set_total(final_.result().samples());
-      status_ = serializeResponse(final_, &final_bytes_);
-      code_ = status_.error_code();
-    }
-    if (status_.ok()) {
-      StartWriteAndFinish(&final_bytes_, grpc::WriteOptions(), grpc::Status::OK);
-    } else {
-      Finish(status_);
-    }
-  }
-
-  ModelServiceImpl& service_;
-  grpc::CallbackServerContext* context_;
-  v1::WorkspaceRequest request_;
-  Clock::time_point start_;
-  bool admitted_ = false;
-  grpc::StatusCode code_ = grpc::StatusCode::OK;
-  std::atomic<bool> cancelled_{false};
-  std::mutex mutex_;
-  bool writing_ = false, finish_pending_ = false, finished_ = false;
-  grpc::Status status_;
-  v1::WorkspaceProgress progress_;
-  v1::WorkspaceProgress final_;
-  grpc::ByteBuffer progress_bytes_, final_bytes_;
-};
-
 grpc::ServerWriteReactor<grpc::ByteBuffer>* ModelServiceImpl::Workspace(grpc::CallbackServerContext* context,
                                                                         const grpc::ByteBuffer* request) {
-  auto* call = new WorkspaceCall(*this, context);
+  using Call = ProgressStreamCall<v1::WorkspaceRequest, v1::WorkspaceProgress>;
+  auto* call = new Call(*this, context, Rpc::kWorkspace, [](Call& c) {
+    ModelServiceImpl& service = c.service();
+    if (grpc::Status registered = service.ensureRegistered(c.request().problem(), c.context());
+        !registered.ok())
+      return registered;
+    const grpc::Status status = service.sampleWorkspaceFor(
+        c.request(), c.finalMessage().mutable_result(),
+        [&c](long long done, long long total) {
+          c.offer([&](v1::WorkspaceProgress& progress) {
+            progress.set_done(done);
+            progress.set_total(total);
+          });
+        },
+        c.cancelFlag(), steadyDeadline(c.context()));
+    if (status.ok()) {
+      c.finalMessage().set_done(c.finalMessage().result().samples());
+      c.finalMessage().set_total(c.finalMessage().result().samples());
+    }
+    return status;
+  });
   call->start(*request);
   return call;
 }

@@ -15,122 +15,20 @@
 
 namespace ccr::server {
 
-/// As WorkspaceCall: one progress write in flight at a time, reports that
-/// come meanwhile are dropped (the client sees the latest it keeps up with);
-/// the result goes last, with the status.
-class ModelServiceImpl::CalibrateCall final : public grpc::ServerWriteReactor<grpc::ByteBuffer> {
- public:
-  CalibrateCall(ModelServiceImpl& service, grpc::CallbackServerContext* context)
-      : service_(service), context_(context), start_(Clock::now()) {
-    service_.callOpened();
-  }
-
-  void start(const grpc::ByteBuffer& request_bytes) {
-    if (const grpc::Status parsed = parseRequest(request_bytes, &request_); !parsed.ok()) {
-      code_ = parsed.error_code();
-      Finish(parsed);
-      return;
-    }
-    grpc::Status refusal;
-    if (!service_.admit(Rpc::kCalibrate, &refusal)) {
-      code_ = refusal.error_code();
-      Finish(refusal);
-      return;
-    }
-    admitted_ = true;
-    boost::asio::post(service_.pool(), [this] {
-      const grpc::Status status = guarded([&] {
-        return service_.calibrateFor(
-            *context_, request_, final_.mutable_result(),
-            [this](long long iteration, double rms_mm) { offer(iteration, rms_mm); }, &cancelled_,
-            steadyDeadline(*context_));
-      });
-      finishWith(status);
-    });
-  }
-
-  void OnWriteDone(bool ok) override {
-    bool finish_now = false;
-    {
-      std::lock_guard lock(mutex_);
-      writing_ = false;
-      if (!ok) cancelled_.store(true);  // the client is gone: stop the fit
-      finish_now = finish_pending_ && !finished_;
-      if (finish_now) finished_ = true;
-    }
-    if (finish_now) doFinish();
-  }
-  void OnCancel() override { cancelled_.store(true, std::memory_order_relaxed); }
-  void OnDone() override {
-    if (admitted_) service_.release();
-    service_.finished(Rpc::kCalibrate, code_, start_);
-    service_.callDone();
-    delete this;
-  }
-
- private:
-  void offer(long long iteration, double rms_mm) {
-    {
-      std::lock_guard lock(mutex_);
-      if (writing_ || finish_pending_) return;
-      writing_ = true;
-      progress_.set_iteration(iteration);
-      progress_.set_rms_position_mm(rms_mm);
-      if (!serializeResponse(progress_, &progress_bytes_).ok()) {
-        writing_ = false;
-        return;
-      }
-    }
-    StartWrite(&progress_bytes_);
-  }
-
-  void finishWith(const grpc::Status& status) {
-    bool finish_now = false;
-    {
-      std::lock_guard lock(mutex_);
-      status_ = status;
-      finish_pending_ = true;
-      finish_now = !writing_ && !finished_;
-      if (finish_now) finished_ = true;
-    }
-    if (finish_now) doFinish();
-  }
-
-  void doFinish() {
-    code_ = status_.error_code();
-    if (admitted_) {
-      admitted_ = false;
-      service_.release();
-    }
-    if (status_.ok()) {
-      status_ = serializeResponse(final_, &final_bytes_);
-      code_ = status_.error_code();
-    }
-    if (status_.ok()) {
-      StartWriteAndFinish(&final_bytes_, grpc::WriteOptions(), grpc::Status::OK);
-    } else {
-      Finish(status_);
-    }
-  }
-
-  ModelServiceImpl& service_;
-  grpc::CallbackServerContext* context_;
-  v1::CalibrateRequest request_;
-  Clock::time_point start_;
-  bool admitted_ = false;
-  grpc::StatusCode code_ = grpc::StatusCode::OK;
-  std::atomic<bool> cancelled_{false};
-  std::mutex mutex_;
-  bool writing_ = false, finish_pending_ = false, finished_ = false;
-  grpc::Status status_;
-  v1::CalibrateProgress progress_;
-  v1::CalibrateProgress final_;
-  grpc::ByteBuffer progress_bytes_, final_bytes_;
-};
-
 grpc::ServerWriteReactor<grpc::ByteBuffer>* ModelServiceImpl::Calibrate(grpc::CallbackServerContext* context,
                                                                         const grpc::ByteBuffer* request) {
-  auto* call = new CalibrateCall(*this, context);
+  using Call = ProgressStreamCall<v1::CalibrateRequest, v1::CalibrateProgress>;
+  auto* call = new Call(*this, context, Rpc::kCalibrate, [](Call& c) {
+    return c.service().calibrateFor(
+        c.context(), c.request(), c.finalMessage().mutable_result(),
+        [&c](long long iteration, double rms_mm) {
+          c.offer([&](v1::CalibrateProgress& progress) {
+            progress.set_iteration(iteration);
+            progress.set_rms_position_mm(rms_mm);
+          });
+        },
+        c.cancelFlag(), steadyDeadline(c.context()));
+  });
   call->start(*request);
   return call;
 }

@@ -3,9 +3,12 @@
 // Internal to server/.
 #pragma once
 
+#include <atomic>
 #include <boost/asio/post.hpp>
 #include <chrono>
+#include <functional>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <type_traits>
 #include <utility>
@@ -146,6 +149,132 @@ class ModelServiceImpl::UnaryCall final : public grpc::ServerUnaryReactor {
   std::atomic<bool> cancelled_{false};
   std::unique_ptr<google::protobuf::Message> request_, response_;
   grpc::ByteBuffer* response_bytes_;
+};
+
+/// A server stream of progress messages, then the final message with the
+/// status (Workspace, Calibrate). The work runs on the pool and offers
+/// progress from there; one write is in flight at a time and reports that
+/// come while one is are dropped (the client sees the latest it can keep up
+/// with). A failed write means the client is gone: the work is cancelled.
+template <typename Request, typename Message>
+class ModelServiceImpl::ProgressStreamCall final : public grpc::ServerWriteReactor<grpc::ByteBuffer> {
+ public:
+  /// On the pool: fills finalMessage() and returns the call's status (exceptions
+  /// are mapped by guarded()).
+  using Work = std::function<grpc::Status(ProgressStreamCall& call)>;
+
+  ProgressStreamCall(ModelServiceImpl& service, grpc::CallbackServerContext* context, Rpc rpc, Work work)
+      : service_(service), context_(context), rpc_(rpc), work_(std::move(work)), start_(Clock::now()) {
+    service_.callOpened();
+  }
+
+  /// Parses and admits the request, then posts the work.
+  void start(const grpc::ByteBuffer& request_bytes) {
+    if (const grpc::Status parsed = parseRequest(request_bytes, &request_); !parsed.ok()) {
+      code_ = parsed.error_code();
+      Finish(parsed);
+      return;
+    }
+    grpc::Status refusal;
+    if (!service_.admit(rpc_, &refusal)) {
+      code_ = refusal.error_code();
+      Finish(refusal);
+      return;
+    }
+    admitted_ = true;
+    boost::asio::post(service_.pool(), [this] { finishWith(guarded([&] { return work_(*this); })); });
+  }
+
+  ModelServiceImpl& service() { return service_; }
+  grpc::CallbackServerContext& context() { return *context_; }
+  const Request& request() const { return request_; }
+  /// The last message; the work's alone until it returns.
+  Message& finalMessage() { return final_; }
+  const std::atomic<bool>* cancelFlag() const { return &cancelled_; }
+
+  /// From the work: a progress message, written unless one is in flight or
+  /// the call is finishing. `fill(Message&)` sets its fields.
+  template <typename Fill>
+  void offer(Fill&& fill) {
+    {
+      std::lock_guard lock(mutex_);
+      if (writing_ || finish_pending_) return;
+      writing_ = true;
+      fill(progress_);
+      if (!serializeResponse(progress_, &progress_bytes_).ok()) {
+        writing_ = false;  // a report less; the result still comes
+        return;
+      }
+    }
+    StartWrite(&progress_bytes_);
+  }
+
+  void OnWriteDone(bool ok) override {
+    bool finish_now = false;
+    {
+      std::lock_guard lock(mutex_);
+      writing_ = false;
+      if (!ok) cancelled_.store(true);  // the client is gone: stop the work
+      finish_now = finish_pending_ && !finished_;
+      if (finish_now) finished_ = true;
+    }
+    if (finish_now) doFinish();
+  }
+  void OnCancel() override { cancelled_.store(true, std::memory_order_relaxed); }
+  void OnDone() override {
+    if (admitted_) service_.release();  // refused or never finished (see doFinish)
+    service_.finished(rpc_, code_, start_);
+    service_.callDone();
+    delete this;
+  }
+
+ private:
+  void finishWith(const grpc::Status& status) {
+    bool finish_now = false;
+    {
+      std::lock_guard lock(mutex_);
+      status_ = status;
+      finish_pending_ = true;
+      finish_now = !writing_ && !finished_;
+      if (finish_now) finished_ = true;
+    }
+    if (finish_now) doFinish();
+  }
+
+  void doFinish() {
+    code_ = status_.error_code();
+    // The work is over: its admission ends now, not when OnDone comes (as
+    // for unary calls, UnaryCall::finish).
+    if (admitted_) {
+      admitted_ = false;
+      service_.release();
+    }
+    if (status_.ok()) {
+      status_ = serializeResponse(final_, &final_bytes_);
+      code_ = status_.error_code();
+    }
+    if (status_.ok()) {
+      StartWriteAndFinish(&final_bytes_, grpc::WriteOptions(), grpc::Status::OK);
+    } else {
+      Finish(status_);
+    }
+  }
+
+  ModelServiceImpl& service_;
+  grpc::CallbackServerContext* context_;
+  Rpc rpc_;
+  Work work_;
+  Request request_;
+  Clock::time_point start_;
+  bool admitted_ = false;
+  grpc::StatusCode code_ = grpc::StatusCode::OK;
+  std::atomic<bool> cancelled_{false};
+  std::mutex mutex_;
+  bool writing_ = false, finish_pending_ = false, finished_ = false;
+  grpc::Status status_;
+  Message progress_;
+  Message final_;
+  grpc::ByteBuffer progress_bytes_, final_bytes_;
 };
 
 template <typename Request, typename Response, typename Quick, typename Work>
