@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <atomic>
 #include <future>
+#include <limits>
 #include <sstream>
 #include <string>
 
@@ -150,12 +151,19 @@ TEST_F(ServerTest, PastTheInFlightLimitRequestsFailFastWithResourceExhausted) {
       while (!go.load()) std::this_thread::yield();
       v1::SolveResult result;
       const Clock::time_point start = Clock::now();
-      statuses[i] = client.solve(shifted(slowCase(), -1.0 * i), &result);  // each ~30 ms on the one worker
+      // ~180 ms each on the one worker (seconds under the sanitizers).
+      statuses[i] = client.solve(shifted(slowCase(0.0005), -1.0 * i), &result);
       latency_ms[i] = msSince(start);
     });
   }
   go.store(true);
   for (auto& t : threads) t.join();
+  // A refusal does not wait for a worker: it comes back before any admitted
+  // request, each of which had a whole solve to wait for. (Compared with the
+  // solves rather than with a fixed bound, so that a loaded host slows both.)
+  double fastest_ok_ms = std::numeric_limits<double>::infinity();
+  for (int i = 0; i < kRequests; ++i)
+    if (statuses[i].ok()) fastest_ok_ms = std::min(fastest_ok_ms, latency_ms[i]);
   int ok = 0, rejected = 0;
   for (int i = 0; i < kRequests; ++i) {
     if (statuses[i].ok()) {
@@ -164,7 +172,7 @@ TEST_F(ServerTest, PastTheInFlightLimitRequestsFailFastWithResourceExhausted) {
       EXPECT_EQ(statuses[i].error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED)
           << statuses[i].error_message();
       EXPECT_NE(statuses[i].error_message().find("--max-in-flight"), std::string::npos);
-      EXPECT_LT(latency_ms[i], 50.0 * slowdown()) << "a refusal must not wait for a worker";
+      EXPECT_LT(latency_ms[i], fastest_ok_ms) << "a refusal must not wait for a worker";
       ++rejected;
     }
   }
