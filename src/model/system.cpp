@@ -7,86 +7,109 @@
 
 namespace ccr {
 
-System System::build(const CaseSpec& spec, const SystemOptions& options) {
-  if (auto error = validateCase(spec)) throw InvalidInput(*error);
-  if (!(options.path_joint_compliance >= 0.0 && std::isfinite(options.path_joint_compliance)))
-    throw InvalidInput(FieldError{"path_joint_compliance", "must be finite and >= 0"});
-  System sys;
-  auto robotIndexIn = [&](const std::string& name) {
-    for (size_t i = 0; i < spec.robots.size(); ++i)
-      if (spec.robots[i].name == name) return static_cast<int>(i);
-    return -1;
-  };
-  auto objectIndexIn = [&](const std::string& name) {
-    for (size_t i = 0; i < spec.objects.size(); ++i)
-      if (spec.objects[i].name == name) return static_cast<int>(i);
-    return -1;
-  };
-  auto resolve = [&](const PointSpec& p) {
+namespace {
+
+/// The case's names of robots, segment ends and objects to the System's
+/// indices (the case is validated: every name exists).
+class PointResolver {
+ public:
+  explicit PointResolver(const CaseSpec& spec) : spec_(spec) {}
+
+  PointRef operator()(const PointSpec& p) const {
     PointRef ref;
     if (p.isObject()) {
-      ref.object = objectIndexIn(p.object);
+      ref.object = objectIndex(p.object);
     } else {
-      ref.robot = robotIndexIn(p.robot);
-      ref.segment = resolveSegmentEnd(spec.robots[ref.robot], p.segment_end);
+      ref.robot = robotIndex(p.robot);
+      ref.segment = resolveSegmentEnd(spec_.robots[ref.robot], p.segment_end);
     }
     return ref;
-  };
-
-  double rigidity_sum = 0.0;
-  int rigidity_count = 0;
-  for (const RobotSpec& rs : spec.robots) {
-    Robot robot;
-    robot.name = rs.name;
-    robot.base.R = rs.base.orientation.normalized().toRotationMatrix();
-    robot.base.p = rs.base.position_mm;
-    double full_length = 0.0, steerable_length = 0.0;
-    for (size_t j = 0; j < rs.segments.size(); ++j) {
-      const SegmentSpec& ss = rs.segments[j];
-      Segment seg;
-      seg.name = ss.name;
-      seg.length_mm = ss.length_mm;
-      seg.stiffness_nmm2 = Vec3(ss.ei1_nmm2, ss.ei2_nmm2, ss.gj_nmm2);
-      seg.precurvature_per_mm = ss.precurvature_per_mm;
-      seg.steerable = ss.steerable;
-      seg.outer_diameter_mm = ss.outer_diameter_mm.value_or(0.0);
-      if (ss.ea_n && ss.ga_n) {  // validated: both or neither
-        seg.extensible = true;
-        seg.shear_stiffness_n = Vec3(*ss.ga_n, *ss.ga_n, *ss.ea_n);
-      }
-      if (ss.steerable && steerable_length == 0.0) steerable_length = ss.length_mm;
-      full_length += ss.length_mm;
-      if (j > 0) robot.distal_length_mm += ss.length_mm;
-      rigidity_sum += 0.5 * (ss.ei1_nmm2 + ss.ei2_nmm2);
-      ++rigidity_count;
-      robot.segments.push_back(seg);
-    }
-    robot.nominal_actuation = rs.actuation;
-    robot.knob_gain = rs.knob_gain;
-    robot.knob_offset_per_mm = rs.knob_offset_per_mm;
-    robot.insertion_offset_mm = rs.insertion_offset_mm;
-    robot.rotation_offset_rad = rs.rotation_offset_rad;
-    // Contract defaults: [0, first segment] (commanded: shifted by the
-    // insertion offset, so that the model's insertion stays on the shaft),
-    // [-pi, pi], [-pi/L, pi/L] (L: steerable part).
-    robot.limits.insertion_mm = rs.limits.insertion_mm.value_or(robot.commandedInsertionRange_mm());
-    robot.limits.rotation_rad = rs.limits.rotation_rad.value_or(Range{-M_PI, M_PI});
-    const double kappa_max = steerable_length > 0.0 ? M_PI / steerable_length : 0.0;
-    robot.limits.curvature_per_mm = rs.limits.curvature_per_mm.value_or(Range{-kappa_max, kappa_max});
-    sys.max_robot_length_mm_ = std::max(sys.max_robot_length_mm_, full_length);
-    sys.robots_.push_back(std::move(robot));
   }
-  sys.snd_rigidity_nmm2_ = rigidity_sum / static_cast<double>(rigidity_count);
-  sys.path_joint_compliance_ = options.path_joint_compliance;
 
-  for (const ObjectSpec& os : spec.objects) sys.objects_.push_back(Object{os.name, -1, {}});
+ private:
+  int robotIndex(const std::string& name) const {
+    for (size_t i = 0; i < spec_.robots.size(); ++i)
+      if (spec_.robots[i].name == name) return static_cast<int>(i);
+    return -1;
+  }
+  int objectIndex(const std::string& name) const {
+    for (size_t i = 0; i < spec_.objects.size(); ++i)
+      if (spec_.objects[i].name == name) return static_cast<int>(i);
+    return -1;
+  }
+
+  const CaseSpec& spec_;
+};
+
+/// The SND rigidity scale: the mean bending rigidity over every segment of
+/// every robot, summed in case order.
+struct RigidityMean {
+  double sum = 0.0;
+  int count = 0;
+};
+
+Segment buildSegment(const SegmentSpec& ss) {
+  Segment seg;
+  seg.name = ss.name;
+  seg.length_mm = ss.length_mm;
+  seg.stiffness_nmm2 = Vec3(ss.ei1_nmm2, ss.ei2_nmm2, ss.gj_nmm2);
+  seg.precurvature_per_mm = ss.precurvature_per_mm;
+  seg.steerable = ss.steerable;
+  seg.outer_diameter_mm = ss.outer_diameter_mm.value_or(0.0);
+  if (ss.ea_n && ss.ga_n) {  // validated: both or neither
+    seg.extensible = true;
+    seg.shear_stiffness_n = Vec3(*ss.ga_n, *ss.ga_n, *ss.ea_n);
+  }
+  return seg;
+}
+
+/// One robot of the case; adds its segments to `rigidity` and returns its
+/// full length (every segment) in `full_length`.
+Robot buildRobot(const RobotSpec& rs, RigidityMean& rigidity, double& full_length) {
+  Robot robot;
+  robot.name = rs.name;
+  robot.base.R = rs.base.orientation.normalized().toRotationMatrix();
+  robot.base.p = rs.base.position_mm;
+  full_length = 0.0;
+  double steerable_length = 0.0;
+  for (size_t j = 0; j < rs.segments.size(); ++j) {
+    const SegmentSpec& ss = rs.segments[j];
+    if (ss.steerable && steerable_length == 0.0) steerable_length = ss.length_mm;
+    full_length += ss.length_mm;
+    if (j > 0) robot.distal_length_mm += ss.length_mm;
+    rigidity.sum += 0.5 * (ss.ei1_nmm2 + ss.ei2_nmm2);
+    ++rigidity.count;
+    robot.segments.push_back(buildSegment(ss));
+  }
+  robot.nominal_actuation = rs.actuation;
+  robot.knob_gain = rs.knob_gain;
+  robot.knob_offset_per_mm = rs.knob_offset_per_mm;
+  robot.insertion_offset_mm = rs.insertion_offset_mm;
+  robot.rotation_offset_rad = rs.rotation_offset_rad;
+  // Contract defaults: [0, first segment] (commanded: shifted by the
+  // insertion offset, so that the model's insertion stays on the shaft),
+  // [-pi, pi], [-pi/L, pi/L] (L: steerable part). The first needs the
+  // segments above.
+  robot.limits.insertion_mm = rs.limits.insertion_mm.value_or(robot.commandedInsertionRange_mm());
+  robot.limits.rotation_rad = rs.limits.rotation_rad.value_or(Range{-M_PI, M_PI});
+  const double kappa_max = steerable_length > 0.0 ? M_PI / steerable_length : 0.0;
+  robot.limits.curvature_per_mm = rs.limits.curvature_per_mm.value_or(Range{-kappa_max, kappa_max});
+  return robot;
+}
+
+/// The case's couplings; registers each with the object it holds (a), and
+/// picks for each object whether its pose is free or its first coupling
+/// defines it.
+std::vector<Coupling> buildCouplings(const CaseSpec& spec, const PointResolver& resolve,
+                                     const SystemOptions& options, std::vector<Object>& objects) {
   // How many couplings hold each object: a platform held by three or more
   // takes the free pose even when its first coupling is a WELD (below).
-  std::vector<int> holders(sys.objects_.size(), 0);
+  std::vector<int> holders(objects.size(), 0);
   for (const CouplingSpec& cs : spec.couplings) {
     const PointRef a = resolve(cs.a);
     if (a.isObject()) ++holders[a.object];
   }
+  std::vector<Coupling> couplings;
   for (size_t c = 0; c < spec.couplings.size(); ++c) {
     const CouplingSpec& cs = spec.couplings[c];
     Coupling coupling;
@@ -96,7 +119,7 @@ System System::build(const CaseSpec& spec, const SystemOptions& options) {
     coupling.offset_mm = cs.offset_mm;
     coupling.R_rel = cs.relative_orientation.normalized().toRotationMatrix();
     if (coupling.a.isObject()) {
-      Object& object = sys.objects_[coupling.a.object];
+      Object& object = objects[coupling.a.object];
       if (object.couplings.empty()) {
         // The fast path: a first WELD fixes the object's frame to point b.
         // Not for a platform of three or more legs: its rigid path closes
@@ -116,8 +139,14 @@ System System::build(const CaseSpec& spec, const SystemOptions& options) {
       object.couplings.push_back(static_cast<int>(c));
       coupling.holds_free_object = object.free_pose;
     }
-    sys.couplings_.push_back(coupling);
+    couplings.push_back(coupling);
   }
+  return couplings;
+}
+
+/// The case's loads, the WORLD ones at one point merged into one.
+std::vector<Load> buildLoads(const CaseSpec& spec, const PointResolver& resolve) {
+  std::vector<Load> loads;
   for (const LoadSpec& ls : spec.loads) {
     Load load;
     load.at = resolve(ls.at);
@@ -139,33 +168,64 @@ System System::build(const CaseSpec& spec, const SystemOptions& options) {
         return other.frame == LoadFrame::kWorld && other.at.robot == load.at.robot &&
                other.at.segment == load.at.segment && other.at.object == load.at.object;
       };
-      auto merged = std::find_if(sys.loads_.begin(), sys.loads_.end(), same_point);
-      if (merged != sys.loads_.end()) {
+      auto merged = std::find_if(loads.begin(), loads.end(), same_point);
+      if (merged != loads.end()) {
         merged->force_n += load.force_n;
         merged->moment_nmm += load.moment_nmm;
         merged->lever_nmm += load.lever_nmm;
         continue;
       }
     }
-    sys.loads_.push_back(load);
+    loads.push_back(load);
   }
+  return loads;
+}
 
+/// The layout of the solver's unknowns: 6 for each coupling that does not
+/// define its object, then for each free object pose, then for each WORLD
+/// load.
+std::vector<UnknownBlock> layOutUnknowns(const std::vector<Coupling>& couplings,
+                                         const std::vector<Object>& objects, const std::vector<Load>& loads) {
+  std::vector<UnknownBlock> blocks;
   int offset = 0;
-  for (size_t c = 0; c < sys.couplings_.size(); ++c) {
-    if (sys.couplings_[c].defines_object) continue;
-    sys.blocks_.push_back({UnknownBlock::kCoupling, static_cast<int>(c), offset});
+  for (size_t c = 0; c < couplings.size(); ++c) {
+    if (couplings[c].defines_object) continue;
+    blocks.push_back({UnknownBlock::kCoupling, static_cast<int>(c), offset});
     offset += 6;
   }
-  for (size_t o = 0; o < sys.objects_.size(); ++o) {
-    if (!sys.objects_[o].free_pose) continue;
-    sys.blocks_.push_back({UnknownBlock::kObjectPose, static_cast<int>(o), offset});
+  for (size_t o = 0; o < objects.size(); ++o) {
+    if (!objects[o].free_pose) continue;
+    blocks.push_back({UnknownBlock::kObjectPose, static_cast<int>(o), offset});
     offset += 6;
   }
-  for (size_t l = 0; l < sys.loads_.size(); ++l) {
-    if (sys.loads_[l].frame != LoadFrame::kWorld) continue;
-    sys.blocks_.push_back({UnknownBlock::kWorldLoad, static_cast<int>(l), offset});
+  for (size_t l = 0; l < loads.size(); ++l) {
+    if (loads[l].frame != LoadFrame::kWorld) continue;
+    blocks.push_back({UnknownBlock::kWorldLoad, static_cast<int>(l), offset});
     offset += 6;
   }
+  return blocks;
+}
+
+}  // namespace
+
+System System::build(const CaseSpec& spec, const SystemOptions& options) {
+  if (auto error = validateCase(spec)) throw InvalidInput(*error);
+  if (!(options.path_joint_compliance >= 0.0 && std::isfinite(options.path_joint_compliance)))
+    throw InvalidInput(FieldError{"path_joint_compliance", "must be finite and >= 0"});
+  System sys;
+  const PointResolver resolve(spec);
+  RigidityMean rigidity;
+  for (const RobotSpec& rs : spec.robots) {
+    double full_length = 0.0;
+    sys.robots_.push_back(buildRobot(rs, rigidity, full_length));
+    sys.max_robot_length_mm_ = std::max(sys.max_robot_length_mm_, full_length);
+  }
+  sys.snd_rigidity_nmm2_ = rigidity.sum / static_cast<double>(rigidity.count);
+  sys.path_joint_compliance_ = options.path_joint_compliance;
+  for (const ObjectSpec& os : spec.objects) sys.objects_.push_back(Object{os.name, -1, {}});
+  sys.couplings_ = buildCouplings(spec, resolve, options, sys.objects_);
+  sys.loads_ = buildLoads(spec, resolve);
+  sys.blocks_ = layOutUnknowns(sys.couplings_, sys.objects_, sys.loads_);
   return sys;
 }
 
