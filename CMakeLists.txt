@@ -109,7 +109,7 @@ add_library(ccr_model STATIC
   src/solver/solver_sensitivity.cpp
   src/solver/warm_then_cold.cpp
   src/ik/ik.cpp src/ik/ik_object.cpp
-  src/reachable_set/reachable_set.cpp
+  src/reachable_set/reachable_set.cpp src/reachable_set/convex_hull.cpp
   src/calibration/calibration.cpp src/calibration/calibration_report.cpp)
 target_include_directories(ccr_model PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                                      PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)

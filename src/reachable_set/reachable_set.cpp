@@ -1,6 +1,7 @@
 // Workspace sampling (each sample cold, or by continuation along a
-// serpentine grid path), the convex hull volume, the paper's section plane
-// and the density map of the plot, and dexterity (see reachable_set.hpp).
+// serpentine grid path), the paper's section plane and the density map of
+// the plot, and dexterity (see reachable_set.hpp; the hull volume is in
+// convex_hull.cpp).
 #include "ccr/reachable_set.hpp"
 
 #include <algorithm>
@@ -11,7 +12,6 @@
 #include <exception>
 #include <mutex>
 #include <thread>
-#include <unordered_map>
 
 namespace ccr {
 
@@ -210,15 +210,8 @@ void finishWorkspace(ReachableSetResult& result) {
   result.hull_volume_mm3 = convexHullVolume(result.tips_mm);
 }
 
-}  // namespace
-
-const char* reachableSetAnswerName(ReachableSetAnswer answer) {
-  return answer == ReachableSetAnswer::kCold ? "COLD" : "FOLLOW_PATH";
-}
-
-ReachableSetResult sampleReachableSet(const System& system, const SolveOptions& options,
-                                      const ReachableSetOptions& wo, Workspace& ws) {
-  const auto start = Clock::now();
+/// Throws InvalidInput naming the first option of `wo` that is out of range.
+void checkReachableSetOptions(const System& system, const ReachableSetOptions& wo) {
   if (wo.samples < 1 || wo.samples > kMaxWorkspaceSamples)
     throw InvalidInput({"workspace_options.samples", std::to_string(wo.samples) + " is outside [1, " +
                                                          std::to_string(kMaxWorkspaceSamples) + "]"});
@@ -241,208 +234,313 @@ ReachableSetResult sampleReachableSet(const System& system, const SolveOptions& 
     throw InvalidInput({"workspace_options.first_sample",
                         "a part of a sampling needs the cold answer (follow-path samples depend on the ones "
                         "before)"});
-  // The samples this call takes: [begin, end) of the whole sampling.
-  const long long begin = wo.first_sample;
-  const long long end = wo.sample_count > 0 ? begin + wo.sample_count : wo.samples;
+}
 
-  const ActuationGrid grid = makeGrid(system, wo.vary, wo.samples);
-  ReachableSetResult result;
-  result.answer = wo.answer;
-  result.varied = grid.inputs;
-  result.grid_counts = grid.counts;
-  result.samples = end - begin;
-  result.tips_mm.reserve(static_cast<size_t>(std::min<long long>(end - begin, 1 << 20)));
-  result.tip_path_positions.reserve(result.tips_mm.capacity());
-  std::vector<long long> positions = pathPositions(grid, wo.samples);
-  auto unanswered = [&](long long k, const SolveSummary& s) {
+/// Runs work(t) for t = 1 .. threads - 1 on threads of their own and t = 0
+/// on this one, each taking indices from `next` until `count`. A failure on
+/// any thread sets `next` to `count` so that the others stop at their next
+/// index, and is rethrown here once every thread has joined (no thread may
+/// outlive the workspaces and outcomes it writes).
+template <class Work>
+void runOnThreads(int threads, std::atomic<long long>& next, long long count, const Work& work) {
+  if (threads == 1) {
+    work(0);
+    return;
+  }
+  std::vector<std::thread> pool;
+  std::exception_ptr failure;
+  std::mutex failure_mutex;
+  for (int t = 1; t < threads; ++t)
+    pool.emplace_back([&, t] {
+      try {
+        work(t);
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(failure_mutex);
+        failure = std::current_exception();
+        next = count;  // the others stop too
+      }
+    });
+  try {
+    work(0);
+  } catch (...) {
+    next = count;
+    for (std::thread& th : pool) th.join();
+    throw;
+  }
+  for (std::thread& th : pool) th.join();
+  if (failure) std::rethrow_exception(failure);
+}
+
+/// The follow-path predictor's memory: the last three converged samples,
+/// newest first, and how many of them (history) follow each other by the
+/// same step along the path. Buffers are rotated, not reallocated.
+///
+/// With every grid point sampled (consecutive path positions), the path
+/// runs along rows of the fastest input, each row next to the one before
+/// (one step in one slower input). The converged states of the previous
+/// row and of the current one, by column, give a better predictor: the
+/// difference between neighbouring rows is small and smooth along the
+/// row, so it is extrapolated instead of the unknowns themselves.
+class PathPredictor {
+ public:
+  PathPredictor(const ActuationGrid& grid, long long samples)
+      : whole_grid_(!grid.inputs.empty() && samples == grid.points()),
+        row_length_(whole_grid_ ? grid.counts[0] : 0),
+        row_previous_(row_length_),
+        row_current_(row_length_),
+        have_previous_(row_length_, 0),
+        have_current_(row_length_, 0) {}
+
+  /// The predicted state of sample k at actuation q, or nullptr for none
+  /// (then continuation starts from the last converged state alone). Call
+  /// once per sample, in sampling order.
+  const SolverState* predict(long long k, const std::vector<Actuation>& q) {
+    column_ = 0;
+    if (whole_grid_) {
+      const long long raw = k % row_length_;
+      column_ = static_cast<int>((k / row_length_) % 2 ? row_length_ - 1 - raw : raw);
+      if (k > 0 && raw == 0) {  // a new row
+        row_previous_.swap(row_current_);
+        have_previous_.swap(have_current_);
+        std::fill(have_current_.begin(), have_current_.end(), 0);
+      }
+    }
+    const bool along_row = history_ >= 2 && sameStep(q_hist_[1], q_hist_[0], q);
+    const bool three = along_row && history_ >= 3 && sameStep(q_hist_[2], q_hist_[1], q_hist_[0]);
+    if (const int in_row = samplesInRow(k, along_row, three); in_row > 0) {
+      predictFromPreviousRow(in_row);
+      return &predicted_;
+    }
+    if (along_row) {
+      predictAlongRow(three);
+      return &predicted_;
+    }
+    return nullptr;
+  }
+
+  /// The last converged actuation (nullptr before the first) and state.
+  const std::vector<Actuation>* lastActuation() const { return history_ > 0 ? &q_hist_[0] : nullptr; }
+  const SolverState* lastState() const { return &s_hist_[0]; }
+
+  /// The sample just predicted converged at q (taken: swapped with a
+  /// buffer), its state in ws.
+  void converged(std::vector<Actuation>& q, const Workspace& ws) {
+    std::swap(q_hist_[2], q_hist_[1]);
+    std::swap(q_hist_[1], q_hist_[0]);
+    std::swap(s_hist_[2], s_hist_[1]);
+    std::swap(s_hist_[1], s_hist_[0]);
+    column_hist_[2] = column_hist_[1], column_hist_[1] = column_hist_[0], column_hist_[0] = column_;
+    q_hist_[0].swap(q);
+    ws.saveState(s_hist_[0]);
+    history_ = std::min(3, history_ + 1);
+    if (whole_grid_) {
+      row_current_[column_] = s_hist_[0];
+      have_current_[column_] = 1;
+    }
+  }
+
+  /// The sample just predicted failed: no extrapolation across a failure;
+  /// continue from the last converged.
+  void failed() {
+    if (history_ > 0) history_ = 1;
+  }
+
+ private:
+  /// How many of the last samples lie on this row with their neighbour in
+  /// the previous row known (0 .. 3).
+  int samplesInRow(long long k, bool along_row, bool three) const {
+    int in_row = 0;
+    if (whole_grid_ && have_previous_[column_] && history_ >= 1 && k % row_length_ > 0) {
+      in_row = 1;
+      if (along_row && have_previous_[column_hist_[1]] && k % row_length_ > 1) in_row = 2;
+      if (in_row == 2 && three && have_previous_[column_hist_[2]] && k % row_length_ > 2) in_row = 3;
+      if (!have_previous_[column_hist_[0]]) in_row = 0;
+    }
+    return in_row;
+  }
+
+  /// unknowns(row, c) = unknowns(previous row, c) + D(c), D extrapolated
+  /// along the row from the samples before (constant, linear, quadratic).
+  void predictFromPreviousRow(int in_row) {
+    auto D = [&](int j) { return s_hist_[j].unknowns - row_previous_[column_hist_[j]].unknowns; };
+    if (in_row == 3)
+      difference_ = 3.0 * (D(0) - D(1)) + D(2);
+    else if (in_row == 2)
+      difference_ = 2.0 * D(0) - D(1);
+    else
+      difference_ = D(0);
+    predicted_ = s_hist_[0];
+    predicted_.unknowns = row_previous_[column_].unknowns + difference_;
+  }
+
+  /// Along a row of the serpentine the step repeats: extrapolate the
+  /// unknowns, quadratically from three samples (error third order in the
+  /// step), else linearly from two (a secant). The prediction keeps the
+  /// newest state's coupling Jacobian.
+  void predictAlongRow(bool three) {
+    predicted_ = s_hist_[0];
+    if (three)
+      predicted_.unknowns = 3.0 * (s_hist_[0].unknowns - s_hist_[1].unknowns) + s_hist_[2].unknowns;
+    else
+      predicted_.unknowns = 2.0 * s_hist_[0].unknowns - s_hist_[1].unknowns;
+  }
+
+  std::vector<Actuation> q_hist_[3];
+  SolverState s_hist_[3];
+  int column_hist_[3] = {0, 0, 0};
+  int history_ = 0;
+  const bool whole_grid_;
+  const int row_length_;
+  std::vector<SolverState> row_previous_, row_current_;
+  std::vector<char> have_previous_, have_current_;
+  int column_ = 0;  ///< of the sample just predicted
+  SolverState predicted_;
+  Eigen::VectorXd difference_;
+};
+
+/// One call of sampleReachableSet after its options are checked: the grid,
+/// its path positions, the samples [begin, end) this call takes and the
+/// result they fill.
+class ReachableSetSampling {
+ public:
+  ReachableSetSampling(const System& system, const SolveOptions& options, const ReachableSetOptions& wo,
+                       Workspace& ws)
+      : system_(system),
+        options_(options),
+        wo_(wo),
+        ws_(ws),
+        begin_(wo.first_sample),
+        end_(wo.sample_count > 0 ? begin_ + wo.sample_count : wo.samples),
+        grid_(makeGrid(system, wo.vary, wo.samples)),
+        positions_(pathPositions(grid_, wo.samples)) {
+    result_.answer = wo.answer;
+    result_.varied = grid_.inputs;
+    result_.grid_counts = grid_.counts;
+    result_.samples = end_ - begin_;
+    result_.tips_mm.reserve(static_cast<size_t>(std::min<long long>(end_ - begin_, 1 << 20)));
+    result_.tip_path_positions.reserve(result_.tips_mm.capacity());
+  }
+
+  /// Each sample on its own: the cold solve at its actuation, exactly as
+  /// `ccr solve` makes it (same function, same options), so the order does
+  /// not matter and no sample depends on another; hence also `threads`
+  /// workspaces solving a block of samples at once, the block's outcomes
+  /// then taken in sampling order (the same result for any thread count).
+  ReachableSetResult sampleCold() {
+    const int threads = static_cast<int>(std::clamp<long long>(wo_.threads, 1, end_ - begin_));
+    const long long block = std::min<long long>(end_ - begin_, 256LL * threads);
+    std::vector<ColdOutcome> outcomes(static_cast<size_t>(block));
+    std::vector<Workspace> more;  // the other threads' workspaces
+    for (int t = 1; t < threads; ++t) more.emplace_back(system_);
+    std::vector<std::vector<Actuation>> qs(static_cast<size_t>(threads));
+    for (long long first = begin_; first < end_; first += block) {
+      const long long count = std::min(block, end_ - first);
+      std::atomic<long long> next{0};
+      auto work = [&](int t) {
+        Workspace& w = t == 0 ? ws_ : more[static_cast<size_t>(t - 1)];
+        for (long long i = next++; i < count; i = next++) {
+          grid_.actuationAt(system_, positions_[first + i], qs[static_cast<size_t>(t)]);
+          ColdOutcome& o = outcomes[static_cast<size_t>(i)];
+          o.summary = solve(system_, qs[static_cast<size_t>(t)], options_, w);
+          if (o.summary.converged) o.tip_mm = tipPose(system_, w, wo_.tip_robot).position_mm;
+        }
+      };
+      runOnThreads(threads, next, count, work);
+      for (long long i = 0; i < count; ++i) takeColdOutcome(first + i, outcomes[static_cast<size_t>(i)]);
+    }
+    return std::move(result_);
+  }
+
+  /// Every sample by continuation from the last converged one along the
+  /// grid path (continueTo), from a PathPredictor's prediction when it has
+  /// one, with warm solves cut at warm_max_iterations.
+  ReachableSetResult followPath() {
+    SolveOptions warm_options = options_;
+    warm_options.max_iterations = std::min(options_.max_iterations, wo_.warm_max_iterations);
+    ContinuationCounts counts;
+    PathPredictor predictor(grid_, wo_.samples);
+    SolverState scratch;
+    std::vector<Actuation> q;
+    for (long long k = 0; k < wo_.samples; ++k) {
+      grid_.actuationAt(system_, positions_[k], q);
+      const SolverState* prediction = predictor.predict(k, q);
+      const SolveSummary s =
+          continueTo(system_, q, predictor.lastActuation(), predictor.lastState(), warm_options, options_,
+                     wo_.max_substep_halvings, ws_, counts, scratch, prediction);
+      if (s.converged) {
+        answered(k, s, tipPose(system_, ws_, wo_.tip_robot).position_mm);
+        predictor.converged(q, ws_);
+      } else {
+        unanswered(k, s);
+        predictor.failed();
+      }
+      if (wo_.progress) wo_.progress(k + 1, wo_.samples);
+    }
+    result_.solves = counts.solves;
+    result_.cold_solves = counts.cold_solves;
+    result_.substeps = counts.substeps;
+    result_.sweeps = counts.sweeps;
+    return std::move(result_);
+  }
+
+ private:
+  struct ColdOutcome {
+    SolveSummary summary;
+    Vec3 tip_mm = Vec3::Zero();
+  };
+
+  /// Sample k's cold solve into the result, in sampling order.
+  void takeColdOutcome(long long k, const ColdOutcome& o) {
+    ++result_.solves;
+    ++result_.cold_solves;
+    result_.sweeps += o.summary.sweeps;
+    if (o.summary.converged)
+      answered(k, o.summary, o.tip_mm);
+    else
+      unanswered(k, o.summary);
+    if (wo_.progress) wo_.progress(k + 1 - begin_, end_ - begin_);
+  }
+
+  void answered(long long k, const SolveSummary& s, const Vec3& tip_mm) {
+    ++result_.converged;
+    result_.flagged += s.branch_ambiguous;
+    result_.tips_mm.push_back(tip_mm);
+    result_.tip_path_positions.push_back(positions_[k]);
+  }
+
+  void unanswered(long long k, const SolveSummary& s) {
     UnansweredSample u;
     u.sample = k;
-    u.path_position = positions[k];
+    u.path_position = positions_[k];
     u.termination = s.termination;
     u.residual_position_mm = s.residual_position_mm;
     u.residual_orientation_rad = s.residual_orientation_rad;
-    result.unanswered.push_back(u);
-  };
-  auto answered = [&](long long k, const SolveSummary& s) {
-    ++result.converged;
-    result.flagged += s.branch_ambiguous;
-    result.tips_mm.push_back(tipPose(system, ws, wo.tip_robot).position_mm);
-    result.tip_path_positions.push_back(positions[k]);
-  };
-  if (wo.answer == ReachableSetAnswer::kCold) {
-    // Each sample on its own: the cold solve at its actuation, exactly as
-    // `ccr solve` makes it (same function, same options), so the order does
-    // not matter and no sample depends on another; hence also `threads`
-    // workspaces solving a block of samples at once, the block's outcomes
-    // then taken in sampling order (the same result for any thread count).
-    struct Outcome {
-      SolveSummary summary;
-      Vec3 tip_mm = Vec3::Zero();
-    };
-    const int threads = static_cast<int>(std::clamp<long long>(wo.threads, 1, end - begin));
-    const long long block = std::min<long long>(end - begin, 256LL * threads);
-    std::vector<Outcome> outcomes(static_cast<size_t>(block));
-    std::vector<Workspace> more;  // the other threads' workspaces
-    for (int t = 1; t < threads; ++t) more.emplace_back(system);
-    std::vector<std::vector<Actuation>> qs(static_cast<size_t>(threads));
-    for (long long first = begin; first < end; first += block) {
-      const long long count = std::min(block, end - first);
-      std::atomic<long long> next{0};
-      auto work = [&](int t) {
-        Workspace& w = t == 0 ? ws : more[static_cast<size_t>(t - 1)];
-        for (long long i = next++; i < count; i = next++) {
-          grid.actuationAt(system, positions[first + i], qs[static_cast<size_t>(t)]);
-          Outcome& o = outcomes[static_cast<size_t>(i)];
-          o.summary = solve(system, qs[static_cast<size_t>(t)], options, w);
-          if (o.summary.converged) o.tip_mm = tipPose(system, w, wo.tip_robot).position_mm;
-        }
-      };
-      if (threads == 1) {
-        work(0);
-      } else {
-        std::vector<std::thread> pool;
-        std::exception_ptr failure;
-        std::mutex failure_mutex;
-        for (int t = 1; t < threads; ++t)
-          pool.emplace_back([&, t] {
-            try {
-              work(t);
-            } catch (...) {
-              std::lock_guard<std::mutex> lock(failure_mutex);
-              failure = std::current_exception();
-              next = count;  // the others stop too
-            }
-          });
-        try {
-          work(0);
-        } catch (...) {
-          next = count;
-          for (std::thread& th : pool) th.join();
-          throw;
-        }
-        for (std::thread& th : pool) th.join();
-        if (failure) std::rethrow_exception(failure);
-      }
-      for (long long i = 0; i < count; ++i) {
-        const long long k = first + i;
-        const Outcome& o = outcomes[static_cast<size_t>(i)];
-        ++result.solves;
-        ++result.cold_solves;
-        result.sweeps += o.summary.sweeps;
-        if (o.summary.converged) {
-          ++result.converged;
-          result.flagged += o.summary.branch_ambiguous;
-          result.tips_mm.push_back(o.tip_mm);
-          result.tip_path_positions.push_back(positions[k]);
-        } else {
-          unanswered(k, o.summary);
-        }
-        if (wo.progress) wo.progress(k + 1 - begin, end - begin);
-      }
-    }
-    finishWorkspace(result);
-    result.time_s = secondsSince(start);
-    return result;
+    result_.unanswered.push_back(u);
   }
-  SolveOptions warm_options = options;
-  warm_options.max_iterations = std::min(options.max_iterations, wo.warm_max_iterations);
 
-  ContinuationCounts counts;
-  // The last three converged samples, newest first, and how many of them
-  // (history) follow each other by the same step along the path: the
-  // predictor's memory. Buffers are rotated, not reallocated.
-  std::vector<Actuation> q_hist[3];
-  SolverState s_hist[3];
-  int column_hist[3] = {0, 0, 0};
-  int history = 0;
-  // With every grid point sampled (consecutive path positions), the path
-  // runs along rows of the fastest input, each row next to the one before
-  // (one step in one slower input). The converged states of the previous
-  // row and of the current one, by column, give a better predictor: the
-  // difference between neighbouring rows is small and smooth along the
-  // row, so it is extrapolated instead of the unknowns themselves.
-  const bool whole_grid = !grid.inputs.empty() && wo.samples == grid.points();
-  const int row_length = whole_grid ? grid.counts[0] : 0;
-  std::vector<SolverState> row_previous(row_length), row_current(row_length);
-  std::vector<char> have_previous(row_length, 0), have_current(row_length, 0);
-  SolverState predicted, scratch;
-  Eigen::VectorXd difference;
-  std::vector<Actuation> q;
-  for (long long k = 0; k < wo.samples; ++k) {
-    grid.actuationAt(system, positions[k], q);
-    int column = 0;
-    if (whole_grid) {
-      const long long raw = k % row_length;
-      column = static_cast<int>((k / row_length) % 2 ? row_length - 1 - raw : raw);
-      if (k > 0 && raw == 0) {  // a new row
-        row_previous.swap(row_current);
-        have_previous.swap(have_current);
-        std::fill(have_current.begin(), have_current.end(), 0);
-      }
-    }
-    const SolverState* prediction = nullptr;
-    const bool along_row = history >= 2 && sameStep(q_hist[1], q_hist[0], q);
-    const bool three = along_row && history >= 3 && sameStep(q_hist[2], q_hist[1], q_hist[0]);
-    // Rows: how many of the last samples lie on this row with their
-    // neighbour in the previous row known.
-    int in_row = 0;
-    if (whole_grid && have_previous[column] && history >= 1 && k % row_length > 0) {
-      in_row = 1;
-      if (along_row && have_previous[column_hist[1]] && k % row_length > 1) in_row = 2;
-      if (in_row == 2 && three && have_previous[column_hist[2]] && k % row_length > 2) in_row = 3;
-      if (!have_previous[column_hist[0]]) in_row = 0;
-    }
-    if (in_row > 0) {
-      // unknowns(row, c) = unknowns(previous row, c) + D(c), D extrapolated
-      // along the row from the samples before (constant, linear, quadratic).
-      auto D = [&](int j) { return s_hist[j].unknowns - row_previous[column_hist[j]].unknowns; };
-      if (in_row == 3)
-        difference = 3.0 * (D(0) - D(1)) + D(2);
-      else if (in_row == 2)
-        difference = 2.0 * D(0) - D(1);
-      else
-        difference = D(0);
-      predicted = s_hist[0];
-      predicted.unknowns = row_previous[column].unknowns + difference;
-      prediction = &predicted;
-    } else if (along_row) {
-      // Along a row of the serpentine the step repeats: extrapolate the
-      // unknowns, quadratically from three samples (error third order in the
-      // step), else linearly from two (a secant). The prediction keeps the
-      // newest state's coupling Jacobian.
-      predicted = s_hist[0];
-      if (three)
-        predicted.unknowns = 3.0 * (s_hist[0].unknowns - s_hist[1].unknowns) + s_hist[2].unknowns;
-      else
-        predicted.unknowns = 2.0 * s_hist[0].unknowns - s_hist[1].unknowns;
-      prediction = &predicted;
-    }
-    const SolveSummary s = continueTo(system, q, history > 0 ? &q_hist[0] : nullptr, &s_hist[0], warm_options,
-                                      options, wo.max_substep_halvings, ws, counts, scratch, prediction);
-    if (s.converged) {
-      answered(k, s);
-      std::swap(q_hist[2], q_hist[1]);
-      std::swap(q_hist[1], q_hist[0]);
-      std::swap(s_hist[2], s_hist[1]);
-      std::swap(s_hist[1], s_hist[0]);
-      column_hist[2] = column_hist[1], column_hist[1] = column_hist[0], column_hist[0] = column;
-      q_hist[0].swap(q);
-      ws.saveState(s_hist[0]);
-      history = std::min(3, history + 1);
-      if (whole_grid) {
-        row_current[column] = s_hist[0];
-        have_current[column] = 1;
-      }
-    } else {
-      unanswered(k, s);
-      if (history > 0) history = 1;  // no extrapolation across a failure; continue from the last converged
-    }
-    if (wo.progress) wo.progress(k + 1, wo.samples);
-  }
-  result.solves = counts.solves;
-  result.cold_solves = counts.cold_solves;
-  result.substeps = counts.substeps;
-  result.sweeps = counts.sweeps;
+  const System& system_;
+  const SolveOptions& options_;
+  const ReachableSetOptions& wo_;
+  Workspace& ws_;
+  const long long begin_, end_;  ///< the samples this call takes: [begin, end) of the whole sampling
+  const ActuationGrid grid_;
+  const std::vector<long long> positions_;
+  ReachableSetResult result_;
+};
+
+}  // namespace
+
+const char* reachableSetAnswerName(ReachableSetAnswer answer) {
+  return answer == ReachableSetAnswer::kCold ? "COLD" : "FOLLOW_PATH";
+}
+
+ReachableSetResult sampleReachableSet(const System& system, const SolveOptions& options,
+                                      const ReachableSetOptions& wo, Workspace& ws) {
+  const auto start = Clock::now();
+  checkReachableSetOptions(system, wo);
+  ReachableSetSampling sampling(system, options, wo, ws);
+  ReachableSetResult result =
+      wo.answer == ReachableSetAnswer::kCold ? sampling.sampleCold() : sampling.followPath();
   finishWorkspace(result);
   result.time_s = secondsSince(start);
   return result;
@@ -508,174 +606,6 @@ CaseSpec singleRobotCase(const CaseSpec& spec, const std::string& name, const st
   single.solver.initial_wrench.clear();  // per coupling; there are none now
   single.shape_points = spec.shape_points;
   return single;
-}
-
-// ---------------------------------------------------------------- convex hull
-
-double convexHullVolume(const std::vector<Vec3>& points) {
-  const int n = static_cast<int>(points.size());
-  if (n < 4) return 0.0;
-  Vec3 lo = points[0], hi = points[0];
-  for (const Vec3& p : points) lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
-  const double size = (hi - lo).norm();
-  if (!(size > 0.0) || !std::isfinite(size)) return 0.0;
-  const double eps = 1e-9 * size;
-
-  // A first tetrahedron of well separated points.
-  int i0 = 0;
-  for (int i = 1; i < n; ++i)
-    if (points[i].x() < points[i0].x()) i0 = i;
-  int i1 = i0;
-  double best = 0.0;
-  for (int i = 0; i < n; ++i)
-    if (double d = (points[i] - points[i0]).norm(); d > best) best = d, i1 = i;
-  if (best <= eps) return 0.0;
-  const Vec3 axis = (points[i1] - points[i0]).normalized();
-  int i2 = i0;
-  best = 0.0;
-  for (int i = 0; i < n; ++i) {
-    const Vec3 w = points[i] - points[i0];
-    if (double d = (w - axis * axis.dot(w)).norm(); d > best) best = d, i2 = i;
-  }
-  if (best <= eps) return 0.0;
-  const Vec3 plane_normal = (points[i1] - points[i0]).cross(points[i2] - points[i0]).normalized();
-  int i3 = i0;
-  best = 0.0;
-  for (int i = 0; i < n; ++i)
-    if (double d = std::abs(plane_normal.dot(points[i] - points[i0])); d > best) best = d, i3 = i;
-  if (best <= eps) return 0.0;
-
-  // Quickhull: faces with neighbour links; each point outside the hull sits
-  // in the outside set of one face it lies above.
-  struct Face {
-    int v[3];
-    int neighbour[3];  // across edge v[e] -> v[e+1]
-    Vec3 normal;
-    double offset;
-    bool alive;
-    int visited;
-    std::vector<int> outside;
-  };
-  std::vector<Face> faces;
-  const Vec3 inner = 0.25 * (points[i0] + points[i1] + points[i2] + points[i3]);
-  auto makeFace = [&](int a, int b, int c) {
-    Face f;
-    f.v[0] = a, f.v[1] = b, f.v[2] = c;
-    f.neighbour[0] = f.neighbour[1] = f.neighbour[2] = -1;
-    f.normal = (points[b] - points[a]).cross(points[c] - points[a]);
-    const double len = f.normal.norm();
-    f.normal = len > 0.0 ? Vec3(f.normal / len) : Vec3::Zero();
-    f.offset = f.normal.dot(points[a]);
-    f.alive = true;
-    f.visited = -1;
-    return f;
-  };
-  {
-    const int tetra[4][3] = {{i0, i1, i2}, {i0, i1, i3}, {i0, i2, i3}, {i1, i2, i3}};
-    for (const auto& t : tetra) {
-      Face f = makeFace(t[0], t[1], t[2]);
-      if (f.normal.dot(inner) - f.offset > 0.0) f = makeFace(t[0], t[2], t[1]);  // outward
-      faces.push_back(std::move(f));
-    }
-    for (int f = 0; f < 4; ++f)
-      for (int e = 0; e < 3; ++e)
-        for (int g = 0; g < 4; ++g)
-          for (int k = 0; k < 3; ++k)
-            if (g != f && faces[g].v[k] == faces[f].v[(e + 1) % 3] &&
-                faces[g].v[(k + 1) % 3] == faces[f].v[e])
-              faces[f].neighbour[e] = g;
-  }
-  auto height = [&](const Face& f, int p) { return f.normal.dot(points[p]) - f.offset; };
-  for (int p = 0; p < n; ++p) {
-    if (p == i0 || p == i1 || p == i2 || p == i3) continue;
-    for (Face& f : faces)
-      if (height(f, p) > eps) {
-        f.outside.push_back(p);
-        break;
-      }
-  }
-  std::vector<int> pending = {0, 1, 2, 3};
-  std::vector<int> visible, stack, orphans;
-  struct HorizonEdge {
-    int a, b, beyond;
-  };
-  std::vector<HorizonEdge> horizon;
-  int round = 0;
-  while (!pending.empty()) {
-    const int fi = pending.back();
-    pending.pop_back();
-    if (!faces[fi].alive || faces[fi].outside.empty()) continue;
-    int apex = faces[fi].outside.front();
-    double far = -1.0;
-    for (int p : faces[fi].outside)
-      if (double h = height(faces[fi], p); h > far) far = h, apex = p;
-    // The faces the apex sees, by a search over neighbours from fi; the
-    // edges to faces it does not see form the horizon.
-    ++round;
-    visible.clear();
-    horizon.clear();
-    stack.assign(1, fi);
-    faces[fi].visited = round;
-    while (!stack.empty()) {
-      const int f = stack.back();
-      stack.pop_back();
-      visible.push_back(f);
-      for (int e = 0; e < 3; ++e) {
-        const int g = faces[f].neighbour[e];
-        if (faces[g].visited == round) continue;
-        if (height(faces[g], apex) > eps) {
-          faces[g].visited = round;
-          stack.push_back(g);
-        } else {
-          horizon.push_back({faces[f].v[e], faces[f].v[(e + 1) % 3], g});
-        }
-      }
-    }
-    // A face reached twice through different edges is still one visible face:
-    // drop horizon edges whose far side turned out visible after all.
-    horizon.erase(std::remove_if(horizon.begin(), horizon.end(),
-                                 [&](const HorizonEdge& h) { return faces[h.beyond].visited == round; }),
-                  horizon.end());
-    orphans.clear();
-    for (int f : visible) {
-      faces[f].alive = false;
-      for (int p : faces[f].outside)
-        if (p != apex) orphans.push_back(p);
-      std::vector<int>().swap(faces[f].outside);
-    }
-    const int first_new = static_cast<int>(faces.size());
-    std::unordered_map<int, int> starting_at, ending_at;
-    for (const HorizonEdge& h : horizon) {
-      const int id = static_cast<int>(faces.size());
-      Face nf = makeFace(h.a, h.b, apex);  // keeps the outward winding of the removed face
-      nf.neighbour[0] = h.beyond;
-      Face& beyond = faces[h.beyond];
-      for (int k = 0; k < 3; ++k)
-        if (beyond.v[k] == h.b && beyond.v[(k + 1) % 3] == h.a) beyond.neighbour[k] = id;
-      starting_at[h.a] = id;
-      ending_at[h.b] = id;
-      faces.push_back(std::move(nf));
-    }
-    for (int id = first_new; id < static_cast<int>(faces.size()); ++id) {
-      Face& f = faces[id];
-      f.neighbour[1] = starting_at[f.v[1]];  // edge b -> apex: the face whose horizon edge starts at b
-      f.neighbour[2] = ending_at[f.v[0]];    // edge apex -> a: the face whose horizon edge ends at a
-    }
-    for (int p : orphans)
-      for (int f = first_new; f < static_cast<int>(faces.size()); ++f)
-        if (height(faces[f], p) > eps) {
-          faces[f].outside.push_back(p);
-          break;
-        }
-    for (int f = first_new; f < static_cast<int>(faces.size()); ++f) pending.push_back(f);
-  }
-  double volume = 0.0;
-  for (const Face& f : faces) {
-    if (!f.alive) continue;
-    const Vec3 a = points[f.v[0]] - inner, b = points[f.v[1]] - inner, c = points[f.v[2]] - inner;
-    volume += a.dot(b.cross(c)) / 6.0;
-  }
-  return std::abs(volume);
 }
 
 // ---------------------------------------------------------------- section plane
