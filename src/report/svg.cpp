@@ -125,180 +125,249 @@ std::string Plot::render(double width_px, double height_px) const {
   return out.str();
 }
 
-void Plot::renderInto(std::ostream& out, double x0, double y0, double w, double h) const {
-  // Data range over every finite point (y in log10 on a log axis).
+namespace {
+
+/// A series as the drawing below reads it: Plot::Series is private to the
+/// class (the public header declares it), these helpers are not members.
+struct SeriesView {
+  bool is_line;
+  const std::string& legend;
+  const Points2& xy;
+  const Style& style;
+  const std::vector<double>& weights;
+  double cell;
+};
+
+/// The data range a plot shows and its mapping to the pixels of the axes'
+/// box (ax, ay, aw, ah): y in log10 on a log axis.
+struct Axes {
+  bool log_y = false;
+  double smallest_positive = 1e-16;  // what values <= 0 are clamped to on a log axis
+  double xlo = INFINITY, xhi = -INFINITY, ylo = INFINITY, yhi = -INFINITY;
+  double ax = 0, ay = 0, aw = 0, ah = 0;
+
+  double yValue(double y) const { return log_y ? std::log10(std::max(y, smallest_positive)) : y; }
+  double px(double x) const { return ax + (x - xlo) / (xhi - xlo) * aw; }
+  double py(double y) const { return ay + ah - (y - ylo) / (yhi - ylo) * ah; }
+};
+
+/// A range with room around it: a flat one is opened, a linear one padded
+/// by 5% (a log axis is rounded to decades by the caller instead).
+void widen(double& lo, double& hi, bool log_axis) {
+  if (hi - lo <= 1e-12 * (1.0 + std::abs(lo))) {
+    const double pad = log_axis ? 1.0 : 0.5 * (1.0 + std::abs(lo));
+    lo -= pad, hi += pad;
+  } else if (!log_axis) {
+    const double pad = 0.05 * (hi - lo);
+    lo -= pad, hi += pad;
+  }
+}
+
+/// The range over every finite point of every series (a density cell's far
+/// corner included), widened, and its mapping to the box (x0, y0, w, h)
+/// less the margins for the title, ticks and labels.
+Axes fitAxes(const std::vector<SeriesView>& series, bool log_y, bool equal_aspect, double x0, double y0,
+             double w, double h) {
+  Axes a;
+  a.log_y = log_y;
   double smallest_positive = std::numeric_limits<double>::infinity();
-  if (log_y_)
-    for (const Series& s : series_)
+  if (log_y)
+    for (const SeriesView& s : series)
       for (const auto& p : s.xy)
         if (p.second > 0.0 && std::isfinite(p.second))
           smallest_positive = std::min(smallest_positive, p.second);
-  if (!std::isfinite(smallest_positive)) smallest_positive = 1e-16;
-  auto yValue = [&](double y) { return log_y_ ? std::log10(std::max(y, smallest_positive)) : y; };
-  double xlo = INFINITY, xhi = -INFINITY, ylo = INFINITY, yhi = -INFINITY;
-  for (const Series& s : series_)
+  if (std::isfinite(smallest_positive)) a.smallest_positive = smallest_positive;
+  for (const SeriesView& s : series)
     for (const auto& p : s.xy) {
-      const double y = yValue(p.second);
+      const double y = a.yValue(p.second);
       if (!std::isfinite(p.first) || !std::isfinite(y)) continue;
-      xlo = std::min(xlo, p.first), xhi = std::max(xhi, p.first + s.cell);
-      ylo = std::min(ylo, y), yhi = std::max(yhi, s.cell > 0.0 ? yValue(p.second + s.cell) : y);
+      a.xlo = std::min(a.xlo, p.first), a.xhi = std::max(a.xhi, p.first + s.cell);
+      a.ylo = std::min(a.ylo, y), a.yhi = std::max(a.yhi, s.cell > 0.0 ? a.yValue(p.second + s.cell) : y);
     }
-  if (!(xlo <= xhi)) xlo = 0, xhi = 1;
-  if (!(ylo <= yhi)) ylo = 0, yhi = 1;
-  auto widen = [](double& lo, double& hi, bool log_axis) {
-    if (hi - lo <= 1e-12 * (1.0 + std::abs(lo))) {
-      const double pad = log_axis ? 1.0 : 0.5 * (1.0 + std::abs(lo));
-      lo -= pad, hi += pad;
-    } else if (!log_axis) {
-      const double pad = 0.05 * (hi - lo);
-      lo -= pad, hi += pad;
-    }
-  };
-  widen(xlo, xhi, false);
-  widen(ylo, yhi, log_y_);
-  if (log_y_) ylo = std::floor(ylo), yhi = std::ceil(yhi);
+  if (!(a.xlo <= a.xhi)) a.xlo = 0, a.xhi = 1;
+  if (!(a.ylo <= a.yhi)) a.ylo = 0, a.yhi = 1;
+  widen(a.xlo, a.xhi, false);
+  widen(a.ylo, a.yhi, log_y);
+  if (log_y) a.ylo = std::floor(a.ylo), a.yhi = std::ceil(a.yhi);
 
-  const double ax = x0 + kLeft, ay = y0 + kTop;
-  const double aw = std::max(10.0, w - kLeft - kRight), ah = std::max(10.0, h - kTop - kBottom);
-  if (equal_aspect_) {
+  a.ax = x0 + kLeft, a.ay = y0 + kTop;
+  a.aw = std::max(10.0, w - kLeft - kRight), a.ah = std::max(10.0, h - kTop - kBottom);
+  if (equal_aspect) {
     // Same mm per pixel on both axes: widen the range that is relatively short.
-    const double scale = std::max((xhi - xlo) / aw, (yhi - ylo) / ah);
-    const double xc = 0.5 * (xlo + xhi), yc = 0.5 * (ylo + yhi);
-    xlo = xc - 0.5 * scale * aw, xhi = xc + 0.5 * scale * aw;
-    ylo = yc - 0.5 * scale * ah, yhi = yc + 0.5 * scale * ah;
+    const double scale = std::max((a.xhi - a.xlo) / a.aw, (a.yhi - a.ylo) / a.ah);
+    const double xc = 0.5 * (a.xlo + a.xhi), yc = 0.5 * (a.ylo + a.yhi);
+    a.xlo = xc - 0.5 * scale * a.aw, a.xhi = xc + 0.5 * scale * a.aw;
+    a.ylo = yc - 0.5 * scale * a.ah, a.yhi = yc + 0.5 * scale * a.ah;
   }
-  auto px = [&](double x) { return ax + (x - xlo) / (xhi - xlo) * aw; };
-  auto py = [&](double y) { return ay + ah - (y - ylo) / (yhi - ylo) * ah; };
+  return a;
+}
 
-  const std::string clip =
-      "clip-" + std::to_string(static_cast<long>(x0)) + "-" + std::to_string(static_cast<long>(y0));
+/// The title, the grid, the box, the ticks with their labels and the axis
+/// labels; opens the plot's group and defines its clip path.
+void writeFrame(std::ostream& out, const Axes& a, const std::string& clip, double x0, double y0,
+                const std::string& title, const std::string& x_label, const std::string& y_label) {
+  const double ax = a.ax, ay = a.ay, aw = a.aw, ah = a.ah;
   out << "<g font-family=\"sans-serif\" font-size=\"12\">\n"
       << "<defs><clipPath id=\"" << clip << "\"><rect x=\"" << num(ax) << "\" y=\"" << num(ay)
       << "\" width=\"" << num(aw) << "\" height=\"" << num(ah) << "\"/></clipPath></defs>\n";
   out << "<text x=\"" << num(ax + 0.5 * aw) << "\" y=\"" << num(y0 + 20)
-      << "\" text-anchor=\"middle\" font-size=\"14\">" << escape(title_) << "</text>\n";
+      << "\" text-anchor=\"middle\" font-size=\"14\">" << escape(title) << "</text>\n";
 
-  // Grid, ticks and labels.
-  std::vector<double> xticks = niceTicks(xlo, xhi, 7);
+  // Grid, ticks and labels: a log axis ticks whole decades, at most about 8.
+  std::vector<double> xticks = niceTicks(a.xlo, a.xhi, 7);
   std::vector<double> yticks;
-  if (log_y_) {
-    const int step = std::max(1, static_cast<int>(std::ceil((yhi - ylo) / 8.0)));
-    for (double t = ylo; t <= yhi + 1e-9; t += step) yticks.push_back(t);
+  if (a.log_y) {
+    const int step = std::max(1, static_cast<int>(std::ceil((a.yhi - a.ylo) / 8.0)));
+    for (double t = a.ylo; t <= a.yhi + 1e-9; t += step) yticks.push_back(t);
   } else {
-    yticks = niceTicks(ylo, yhi, 6);
+    yticks = niceTicks(a.ylo, a.yhi, 6);
   }
   out << "<g stroke=\"#e0e0e0\" stroke-width=\"1\">\n";
   for (double t : xticks)
-    out << "<line x1=\"" << num(px(t)) << "\" y1=\"" << num(ay) << "\" x2=\"" << num(px(t)) << "\" y2=\""
+    out << "<line x1=\"" << num(a.px(t)) << "\" y1=\"" << num(ay) << "\" x2=\"" << num(a.px(t)) << "\" y2=\""
         << num(ay + ah) << "\"/>\n";
   for (double t : yticks)
-    out << "<line x1=\"" << num(ax) << "\" y1=\"" << num(py(t)) << "\" x2=\"" << num(ax + aw) << "\" y2=\""
-        << num(py(t)) << "\"/>\n";
+    out << "<line x1=\"" << num(ax) << "\" y1=\"" << num(a.py(t)) << "\" x2=\"" << num(ax + aw) << "\" y2=\""
+        << num(a.py(t)) << "\"/>\n";
   out << "</g>\n";
   out << "<rect x=\"" << num(ax) << "\" y=\"" << num(ay) << "\" width=\"" << num(aw) << "\" height=\""
       << num(ah) << "\" fill=\"none\" stroke=\"black\" stroke-width=\"1\"/>\n";
   for (double t : xticks)
-    out << "<line x1=\"" << num(px(t)) << "\" y1=\"" << num(ay + ah) << "\" x2=\"" << num(px(t)) << "\" y2=\""
-        << num(ay + ah + 5) << "\" stroke=\"black\"/><text x=\"" << num(px(t)) << "\" y=\""
+    out << "<line x1=\"" << num(a.px(t)) << "\" y1=\"" << num(ay + ah) << "\" x2=\"" << num(a.px(t))
+        << "\" y2=\"" << num(ay + ah + 5) << "\" stroke=\"black\"/><text x=\"" << num(a.px(t)) << "\" y=\""
         << num(ay + ah + 18) << "\" text-anchor=\"middle\">" << escape(tickLabel(t, false)) << "</text>\n";
   for (double t : yticks)
-    out << "<line x1=\"" << num(ax - 5) << "\" y1=\"" << num(py(t)) << "\" x2=\"" << num(ax) << "\" y2=\""
-        << num(py(t)) << "\" stroke=\"black\"/><text x=\"" << num(ax - 8) << "\" y=\"" << num(py(t) + 4)
-        << "\" text-anchor=\"end\">" << escape(tickLabel(t, log_y_)) << "</text>\n";
+    out << "<line x1=\"" << num(ax - 5) << "\" y1=\"" << num(a.py(t)) << "\" x2=\"" << num(ax) << "\" y2=\""
+        << num(a.py(t)) << "\" stroke=\"black\"/><text x=\"" << num(ax - 8) << "\" y=\"" << num(a.py(t) + 4)
+        << "\" text-anchor=\"end\">" << escape(tickLabel(t, a.log_y)) << "</text>\n";
   out << "<text x=\"" << num(ax + 0.5 * aw) << "\" y=\"" << num(ay + ah + 38) << "\" text-anchor=\"middle\">"
-      << escape(x_label_) << "</text>\n";
+      << escape(x_label) << "</text>\n";
   out << "<text transform=\"translate(" << num(x0 + 16) << "," << num(ay + 0.5 * ah)
-      << ") rotate(-90)\" text-anchor=\"middle\">" << escape(y_label_) << "</text>\n";
+      << ") rotate(-90)\" text-anchor=\"middle\">" << escape(y_label) << "</text>\n";
+}
 
-  // Series, clipped to the axes.
-  out << "<g clip-path=\"url(#" << clip << ")\">\n";
-  for (const Series& s : series_) {
-    const std::string dash = s.style.dashed ? " stroke-dasharray=\"6,4\"" : "";
-    if (s.cell > 0.0) {
-      out << "<g fill=\"" << escape(s.style.colour) << "\">\n";
-      for (size_t i = 0; i < s.xy.size(); ++i) {
-        const auto& p = s.xy[i];
-        const double opacity = s.style.opacity * std::clamp(s.weights[i], 0.0, 1.0);
-        if (!std::isfinite(p.first) || !std::isfinite(p.second) || !(opacity > 0.0)) continue;
-        const double X0 = px(p.first), X1 = px(p.first + s.cell);
-        const double Y0 = py(yValue(p.second + s.cell)), Y1 = py(yValue(p.second));
-        out << "<rect x=\"" << num(X0) << "\" y=\"" << num(Y0) << "\" width=\"" << num(X1 - X0)
-            << "\" height=\"" << num(Y1 - Y0) << "\" fill-opacity=\"" << num(opacity) << "\"/>\n";
-      }
-      out << "</g>\n";
-    } else if (s.is_line) {
-      out << "<polyline fill=\"none\" stroke=\"" << escape(s.style.colour) << "\" stroke-width=\""
-          << num(s.style.line_width) << "\" stroke-opacity=\"" << num(s.style.opacity) << "\"" << dash
-          << " points=\"";
-      for (const auto& p : s.xy) {
-        const double y = yValue(p.second);
-        if (std::isfinite(p.first) && std::isfinite(y)) out << num(px(p.first)) << "," << num(py(y)) << " ";
-      }
-      out << "\"/>\n";
-    } else {
-      // One marker per half pixel: dense clouds stay small files.
-      std::set<std::pair<long, long>> drawn;
-      out << "<g fill=\"" << escape(s.style.colour) << "\" fill-opacity=\"" << num(s.style.opacity)
-          << "\">\n";
-      for (const auto& p : s.xy) {
-        const double y = yValue(p.second);
-        if (!std::isfinite(p.first) || !std::isfinite(y)) continue;
-        const double X = px(p.first), Y = py(y);
-        if (!drawn.insert({std::lround(2 * X), std::lround(2 * Y)}).second) continue;
-        out << "<circle cx=\"" << num(X) << "\" cy=\"" << num(Y) << "\" r=\"" << num(s.style.marker_radius)
-            << "\"/>\n";
-      }
-      out << "</g>\n";
-    }
+/// A density series: one square per cell, its opacity the cell's weight.
+void writeCells(std::ostream& out, const Axes& a, const SeriesView& s) {
+  out << "<g fill=\"" << escape(s.style.colour) << "\">\n";
+  for (size_t i = 0; i < s.xy.size(); ++i) {
+    const auto& p = s.xy[i];
+    const double opacity = s.style.opacity * std::clamp(s.weights[i], 0.0, 1.0);
+    if (!std::isfinite(p.first) || !std::isfinite(p.second) || !(opacity > 0.0)) continue;
+    const double X0 = a.px(p.first), X1 = a.px(p.first + s.cell);
+    const double Y0 = a.py(a.yValue(p.second + s.cell)), Y1 = a.py(a.yValue(p.second));
+    out << "<rect x=\"" << num(X0) << "\" y=\"" << num(Y0) << "\" width=\"" << num(X1 - X0) << "\" height=\""
+        << num(Y1 - Y0) << "\" fill-opacity=\"" << num(opacity) << "\"/>\n";
   }
   out << "</g>\n";
+}
 
-  // Legend inside the axes, in the corner that hides the fewest data points.
-  std::vector<const Series*> entries;
-  for (const Series& s : series_) {
+/// A line series: one polyline through its finite points.
+void writePolyline(std::ostream& out, const Axes& a, const SeriesView& s) {
+  const std::string dash = s.style.dashed ? " stroke-dasharray=\"6,4\"" : "";
+  out << "<polyline fill=\"none\" stroke=\"" << escape(s.style.colour) << "\" stroke-width=\""
+      << num(s.style.line_width) << "\" stroke-opacity=\"" << num(s.style.opacity) << "\"" << dash
+      << " points=\"";
+  for (const auto& p : s.xy) {
+    const double y = a.yValue(p.second);
+    if (std::isfinite(p.first) && std::isfinite(y)) out << num(a.px(p.first)) << "," << num(a.py(y)) << " ";
+  }
+  out << "\"/>\n";
+}
+
+/// A scatter series: one marker per half pixel, so dense clouds stay small files.
+void writeMarkers(std::ostream& out, const Axes& a, const SeriesView& s) {
+  std::set<std::pair<long, long>> drawn;
+  out << "<g fill=\"" << escape(s.style.colour) << "\" fill-opacity=\"" << num(s.style.opacity) << "\">\n";
+  for (const auto& p : s.xy) {
+    const double y = a.yValue(p.second);
+    if (!std::isfinite(p.first) || !std::isfinite(y)) continue;
+    const double X = a.px(p.first), Y = a.py(y);
+    if (!drawn.insert({std::lround(2 * X), std::lround(2 * Y)}).second) continue;
+    out << "<circle cx=\"" << num(X) << "\" cy=\"" << num(Y) << "\" r=\"" << num(s.style.marker_radius)
+        << "\"/>\n";
+  }
+  out << "</g>\n";
+}
+
+/// The legend's box: in the corner of the axes (top right, bottom right,
+/// top left, bottom left) that hides the fewest data points, the first such.
+std::pair<double, double> legendCorner(const Axes& a, const std::vector<SeriesView>& series, double lw,
+                                       double lh) {
+  double lx = a.ax + a.aw - lw - 8, ly = a.ay + 8;
+  long fewest = -1;
+  for (int corner = 0; corner < 4; ++corner) {
+    const double cx = corner < 2 ? a.ax + a.aw - lw - 8 : a.ax + 8;
+    const double cy = corner % 2 == 0 ? a.ay + 8 : a.ay + a.ah - lh - 8;
+    long hidden = 0;
+    for (const SeriesView& s : series)
+      for (const auto& p : s.xy) {
+        const double X = a.px(p.first), Y = a.py(a.yValue(p.second));
+        hidden += X >= cx && X <= cx + lw && Y >= cy && Y <= cy + lh;
+      }
+    if (fewest < 0 || hidden < fewest) fewest = hidden, lx = cx, ly = cy;
+  }
+  return {lx, ly};
+}
+
+/// The legend inside the axes: one entry per distinct non-empty legend, in
+/// the order the series came, with a sample of the first series' style.
+void writeLegend(std::ostream& out, const Axes& a, const std::vector<SeriesView>& series) {
+  std::vector<const SeriesView*> entries;
+  for (const SeriesView& s : series) {
     if (s.legend.empty()) continue;
     bool seen = false;
-    for (const Series* e : entries) seen = seen || e->legend == s.legend;
+    for (const SeriesView* e : entries) seen = seen || e->legend == s.legend;
     if (!seen) entries.push_back(&s);
   }
-  if (!entries.empty()) {
-    size_t longest = 0;
-    for (const Series* e : entries) longest = std::max(longest, e->legend.size());
-    const double lw = 40 + 7.0 * longest, lh = 8 + 18.0 * entries.size();
-    double lx = ax + aw - lw - 8, ly = ay + 8;
-    long fewest = -1;
-    for (int corner = 0; corner < 4; ++corner) {  // top right, bottom right, top left, bottom left
-      const double cx = corner < 2 ? ax + aw - lw - 8 : ax + 8;
-      const double cy = corner % 2 == 0 ? ay + 8 : ay + ah - lh - 8;
-      long hidden = 0;
-      for (const Series& s : series_)
-        for (const auto& p : s.xy) {
-          const double X = px(p.first), Y = py(yValue(p.second));
-          hidden += X >= cx && X <= cx + lw && Y >= cy && Y <= cy + lh;
-        }
-      if (fewest < 0 || hidden < fewest) fewest = hidden, lx = cx, ly = cy;
-    }
-    out << "<g class=\"legend\"><rect x=\"" << num(lx) << "\" y=\"" << num(ly) << "\" width=\"" << num(lw)
-        << "\" height=\"" << num(lh) << "\" fill=\"white\" fill-opacity=\"0.85\" stroke=\"#999\"/>\n";
-    for (size_t i = 0; i < entries.size(); ++i) {
-      const Series& s = *entries[i];
-      const double ey = ly + 16 + 18.0 * i;
-      if (s.is_line)
-        out << "<line x1=\"" << num(lx + 6) << "\" y1=\"" << num(ey - 4) << "\" x2=\"" << num(lx + 30)
-            << "\" y2=\"" << num(ey - 4) << "\" stroke=\"" << escape(s.style.colour) << "\" stroke-width=\""
-            << num(s.style.line_width) << "\"" << (s.style.dashed ? " stroke-dasharray=\"6,4\"" : "")
-            << "/>\n";
-      else if (s.cell > 0.0)
-        out << "<rect x=\"" << num(lx + 12) << "\" y=\"" << num(ey - 10)
-            << "\" width=\"12\" height=\"12\" fill=\"" << escape(s.style.colour) << "\" fill-opacity=\""
-            << num(0.6 * s.style.opacity) << "\"/>\n";
-      else
-        out << "<circle cx=\"" << num(lx + 18) << "\" cy=\"" << num(ey - 4) << "\" r=\"4\" fill=\""
-            << escape(s.style.colour) << "\"/>\n";
-      out << "<text x=\"" << num(lx + 36) << "\" y=\"" << num(ey) << "\">" << escape(s.legend) << "</text>\n";
-    }
-    out << "</g>\n";
+  if (entries.empty()) return;
+  size_t longest = 0;
+  for (const SeriesView* e : entries) longest = std::max(longest, e->legend.size());
+  const double lw = 40 + 7.0 * longest, lh = 8 + 18.0 * entries.size();
+  const auto [lx, ly] = legendCorner(a, series, lw, lh);
+  out << "<g class=\"legend\"><rect x=\"" << num(lx) << "\" y=\"" << num(ly) << "\" width=\"" << num(lw)
+      << "\" height=\"" << num(lh) << "\" fill=\"white\" fill-opacity=\"0.85\" stroke=\"#999\"/>\n";
+  for (size_t i = 0; i < entries.size(); ++i) {
+    const SeriesView& s = *entries[i];
+    const double ey = ly + 16 + 18.0 * i;
+    if (s.is_line)
+      out << "<line x1=\"" << num(lx + 6) << "\" y1=\"" << num(ey - 4) << "\" x2=\"" << num(lx + 30)
+          << "\" y2=\"" << num(ey - 4) << "\" stroke=\"" << escape(s.style.colour) << "\" stroke-width=\""
+          << num(s.style.line_width) << "\"" << (s.style.dashed ? " stroke-dasharray=\"6,4\"" : "") << "/>\n";
+    else if (s.cell > 0.0)
+      out << "<rect x=\"" << num(lx + 12) << "\" y=\"" << num(ey - 10)
+          << "\" width=\"12\" height=\"12\" fill=\"" << escape(s.style.colour) << "\" fill-opacity=\""
+          << num(0.6 * s.style.opacity) << "\"/>\n";
+    else
+      out << "<circle cx=\"" << num(lx + 18) << "\" cy=\"" << num(ey - 4) << "\" r=\"4\" fill=\""
+          << escape(s.style.colour) << "\"/>\n";
+    out << "<text x=\"" << num(lx + 36) << "\" y=\"" << num(ey) << "\">" << escape(s.legend) << "</text>\n";
   }
+  out << "</g>\n";
+}
+
+}  // namespace
+
+void Plot::renderInto(std::ostream& out, double x0, double y0, double w, double h) const {
+  std::vector<SeriesView> series;
+  series.reserve(series_.size());
+  for (const Series& s : series_) series.push_back({s.is_line, s.legend, s.xy, s.style, s.weights, s.cell});
+  const Axes axes = fitAxes(series, log_y_, equal_aspect_, x0, y0, w, h);
+  // One clip path per plot of a figure: its id names the plot's box.
+  const std::string clip =
+      "clip-" + std::to_string(static_cast<long>(x0)) + "-" + std::to_string(static_cast<long>(y0));
+  writeFrame(out, axes, clip, x0, y0, title_, x_label_, y_label_);
+  // Series, clipped to the axes.
+  out << "<g clip-path=\"url(#" << clip << ")\">\n";
+  for (const SeriesView& s : series) {
+    if (s.cell > 0.0)
+      writeCells(out, axes, s);
+    else if (s.is_line)
+      writePolyline(out, axes, s);
+    else
+      writeMarkers(out, axes, s);
+  }
+  out << "</g>\n";
+  writeLegend(out, axes, series);
   out << "</g>\n";
 }
 
