@@ -379,12 +379,10 @@ double Problem::step(const Scalar& s, double value) const {
   }
 }
 
-bool Problem::pass(const Eigen::VectorXd& values, bool jacobian, bool all_samples, PassResult& out,
-                   const std::atomic<bool>* cancel) {
-  const CaseSpec spec = applyParameters(nominal_, scalars_, values);
-  out = PassResult{};
-  std::vector<System> systems;
-  std::vector<int> model_columns;  // scalar index of each variation
+bool Problem::buildSystems(const CaseSpec& spec, const Eigen::VectorXd& values, bool jacobian,
+                           std::vector<System>& systems, std::vector<int>& model_columns,
+                           std::vector<SystemVariation>& variations, PassResult& out) const {
+  // Reserved up front: the variations point into the vector.
   systems.reserve(1 + 2 * scalars_.size());
   try {
     systems.push_back(System::build(spec));
@@ -403,12 +401,66 @@ bool Problem::pass(const Eigen::VectorXd& values, bool jacobian, bool all_sample
     out.failure = std::string("the parameters make an invalid case: ") + e.what();
     return false;
   }
-  const System& system = systems.front();
-  std::vector<SystemVariation> variations;
   for (size_t c = 0; c < model_columns.size(); ++c) {
     const double h = step(scalars_[model_columns[c]], values(model_columns[c]));
     variations.push_back({&systems[1 + 2 * c], &systems[2 + 2 * c], 2.0 * h});
   }
+  return true;
+}
+
+bool Problem::solveSample(const System& system, size_t s, const SolveOptions& solve_options, Workspace& ws,
+                          SolverState& previous, PassResult& out) const {
+  const RecordingSample& sample = recording_.samples[s];
+  const std::string name =
+      "sample " + std::to_string(s) + (sample.line > 0 ? " (line " + std::to_string(sample.line) + ")" : "");
+  if (auto error = system.checkActuation(sample.actuation)) {
+    out.failure = name + ": " + error->message();
+    return false;
+  }
+  // Warm from the previous sample's equilibrium, as the live bridge
+  // follows history; cold only where no warm state exists or it fails.
+  SolveSummary summary =
+      solve(system, sample.actuation, solve_options, ws, previous.valid() ? &previous : nullptr);
+  ++out.solves;
+  if (!summary.converged && previous.valid()) {
+    summary = solve(system, sample.actuation, solve_options, ws);
+    ++out.solves;
+  }
+  if (!summary.converged) {
+    out.failure =
+        name + ": no equilibrium found (residual " + numberText(summary.residual_dimensionless) + ")";
+    return false;
+  }
+  ws.saveState(previous);
+  return true;
+}
+
+void Problem::addPriorRows(const Eigen::VectorXd& values, bool jacobian, std::vector<double>& rows,
+                           std::vector<Eigen::RowVectorXd>& jacobian_rows) const {
+  const int P = static_cast<int>(scalars_.size());
+  for (int k = 0; k < P; ++k) {
+    if (prior_sigma_[k] <= 0.0) continue;
+    rows.push_back((values(k) - scalars_[k].nominal) / prior_sigma_[k]);
+    if (jacobian) {
+      Eigen::RowVectorXd row = Eigen::RowVectorXd::Zero(P);
+      if (active_[k]) row(k) = 1.0 / prior_sigma_[k];
+      jacobian_rows.push_back(row);
+    }
+  }
+}
+
+// The per-sample arithmetic stays in this one function, as it was written:
+// moved into helpers, the compiler contracts its products into multiply-adds
+// differently and the residuals' last bits (and so the fit's) change.
+bool Problem::pass(const Eigen::VectorXd& values, bool jacobian, bool all_samples, PassResult& out,
+                   const std::atomic<bool>* cancel) {
+  const CaseSpec spec = applyParameters(nominal_, scalars_, values);
+  out = PassResult{};
+  std::vector<System> systems;
+  std::vector<int> model_columns;  // scalar index of each variation
+  std::vector<SystemVariation> variations;
+  if (!buildSystems(spec, values, jacobian, systems, model_columns, variations, out)) return false;
+  const System& system = systems.front();
   const Transform registration = trackerRegistration(spec.tracker);
   const Vec3 registration_w = so3Log(registration.R);
   std::vector<Transform> mounts(spec.robots.size());
@@ -433,28 +485,7 @@ bool Problem::pass(const Eigen::VectorXd& values, bool jacobian, bool all_sample
     }
     const RecordingSample& sample = recording_.samples[s];
     const bool held = held_out_[s];
-    if (auto error = system.checkActuation(sample.actuation)) {
-      out.failure = "sample " + std::to_string(s) +
-                    (sample.line > 0 ? " (line " + std::to_string(sample.line) + ")" : "") + ": " +
-                    error->message();
-      return false;
-    }
-    // Warm from the previous sample's equilibrium, as the live bridge
-    // follows history; cold only where no warm state exists or it fails.
-    SolveSummary summary =
-        solve(system, sample.actuation, solve_options, ws, previous.valid() ? &previous : nullptr);
-    ++out.solves;
-    if (!summary.converged && previous.valid()) {
-      summary = solve(system, sample.actuation, solve_options, ws);
-      ++out.solves;
-    }
-    if (!summary.converged) {
-      out.failure = "sample " + std::to_string(s) +
-                    (sample.line > 0 ? " (line " + std::to_string(sample.line) + ")" : "") +
-                    ": no equilibrium found (residual " + numberText(summary.residual_dimensionless) + ")";
-      return false;
-    }
-    ws.saveState(previous);
+    if (!solveSample(system, s, solve_options, ws, previous, out)) return false;
     if (held && !all_samples) continue;
     ParameterSensitivity sens;
     std::vector<Transform> tips(spec.robots.size());
@@ -524,15 +555,7 @@ bool Problem::pass(const Eigen::VectorXd& values, bool jacobian, bool all_sample
       for (int r = 0; r < dims; ++r) jacobian_rows.push_back(J.row(r));
     }
   }
-  for (int k = 0; k < P; ++k) {
-    if (prior_sigma_[k] <= 0.0) continue;
-    rows.push_back((values(k) - scalars_[k].nominal) / prior_sigma_[k]);
-    if (jacobian) {
-      Eigen::RowVectorXd row = Eigen::RowVectorXd::Zero(P);
-      if (active_[k]) row(k) = 1.0 / prior_sigma_[k];
-      jacobian_rows.push_back(row);
-    }
-  }
+  addPriorRows(values, jacobian, rows, jacobian_rows);
   out.residual = Eigen::Map<const Eigen::VectorXd>(rows.data(), static_cast<int>(rows.size()));
   if (jacobian) {
     out.jacobian.resize(static_cast<int>(jacobian_rows.size()), P);

@@ -11,6 +11,9 @@
 #include <vector>
 
 #include "ccr/calibration.hpp"
+#include "ccr/parameter_sensitivity.hpp"
+#include "ccr/solver.hpp"
+#include "ccr/system.hpp"
 
 namespace ccr {
 namespace calibration_internal {
@@ -97,6 +100,15 @@ class Problem {
 
  private:
   double step(const Scalar& s, double value) const;
+  // pass()'s pieces without arithmetic of the residuals: the systems at the
+  // values and their variations, one sample's equilibrium, the priors' rows.
+  bool buildSystems(const CaseSpec& spec, const Eigen::VectorXd& values, bool jacobian,
+                    std::vector<System>& systems, std::vector<int>& model_columns,
+                    std::vector<SystemVariation>& variations, PassResult& out) const;
+  bool solveSample(const System& system, size_t s, const SolveOptions& solve_options, Workspace& ws,
+                   SolverState& previous, PassResult& out) const;
+  void addPriorRows(const Eigen::VectorXd& values, bool jacobian, std::vector<double>& rows,
+                    std::vector<Eigen::RowVectorXd>& jacobian_rows) const;
   const CaseSpec& nominal_;
   const Recording& recording_;
   const CalibrationOptions& options_;
