@@ -620,250 +620,324 @@ CalibrationLinearisation linearizeCalibration(const CaseSpec& nominal, const Rec
   return out;
 }
 
-CalibrationReport calibrate(const CaseSpec& nominal, const Recording& recording,
-                            const CalibrationOptions& options, const CalibrationProgressFn& progress,
-                            const std::atomic<bool>* cancel) {
-  const auto started = std::chrono::steady_clock::now();
-  Problem problem(nominal, recording, options);
-  const std::vector<Scalar>& scalars = problem.scalars();
-  const int P = static_cast<int>(scalars.size());
-  CalibrationReport report;
-  report.calibrated = nominal;
-  auto elapsed = [&]() {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
-  };
-  auto finish = [&](const std::string& failure, bool cancelled) {
-    report.ok = false;
-    report.failure = failure;
-    report.cancelled = cancelled;
-    report.calibrated = nominal;
-    report.time_s = elapsed();
-    return report;
-  };
+namespace {
 
-  // The nominal case as it stands: the "before" errors.
-  PassResult before;
-  if (!problem.pass(problem.nominalValues(), false, true, before, cancel))
-    return finish(before.failure, before.cancelled);
-  report.solves += before.solves;
+/// One calibrate() call: the problem, the values being fitted and what the
+/// report collects as the rounds go (the shared state of its steps).
+class Fit {
+ public:
+  Fit(const CaseSpec& nominal, const Recording& recording, const CalibrationOptions& options,
+      const CalibrationProgressFn& progress, const std::atomic<bool>* cancel)
+      : started_(std::chrono::steady_clock::now()),
+        nominal_(nominal),
+        recording_(recording),
+        options_(options),
+        progress_(progress),
+        cancel_(cancel),
+        problem_(nominal, recording, options),
+        scalars_(problem_.scalars()),
+        P_(static_cast<int>(scalars_.size())) {
+    report_.calibrated = nominal;
+  }
 
-  Eigen::VectorXd values = problem.nominalValues();
-  // A tracker registration to start from: the point fit of the tracked
-  // positions to the nominal model's sensor positions (Kabsch), unless the
-  // case states one.
-  bool fits_tracker = false;
-  for (const Scalar& s : scalars) fits_tracker |= s.kind == Kind::kTrackerPosition;
-  if (fits_tracker) {
-    report.tracker_start = "case";
-    if (!nominal.tracker.registration) {
-      // The before pass ran with the identity registration: its tracked
-      // positions are in the tracker frame, its sensors in the world.
-      const std::vector<Vec3>& from = before.tracked_mm;
-      const std::vector<Vec3>& to = before.modelled_mm;
-      if (to.size() == from.size() && from.size() >= 3) {
-        const Transform guess = kabsch(from, to);
-        const Vec3 w = so3Log(guess.R);
-        for (int k = 0; k < P; ++k) {
-          if (scalars[k].kind == Kind::kTrackerPosition) values(k) = guess.p(scalars[k].component);
-          if (scalars[k].kind == Kind::kTrackerRotation) values(k) = w(scalars[k].component);
-        }
-        report.tracker_start = "point_fit";
+  CalibrationReport run() {
+    // The nominal case as it stands: the "before" errors.
+    PassResult before;
+    if (!problem_.pass(problem_.nominalValues(), false, true, before, cancel_))
+      return finish(before.failure, before.cancelled);
+    report_.solves += before.solves;
+
+    values_ = problem_.nominalValues();
+    startTracker(before);
+    clampToBounds(values_);
+
+    // Levenberg-Marquardt on the active parameters; rounds drop the ones the
+    // recording cannot tell (held at nominal) and fit again.
+    notes_.assign(P_, std::string());
+    covariance_ = Eigen::MatrixXd::Zero(P_, P_);
+    for (int round = 0; round < 3; ++round) {
+      if (!problem_.pass(values_, true, false, current_, cancel_))
+        return finish(current_.failure, current_.cancelled);
+      report_.solves += current_.solves;
+      if (dropUnidentified() && !problem_.pass(values_, true, false, current_, cancel_))
+        return finish(current_.failure, current_.cancelled);
+      if (!levenbergMarquardt()) return finish("cancelled", true);
+      if (!estimateCovariance()) break;
+    }
+
+    // The calibrated case and the errors after, on every sample.
+    PassResult after;
+    if (!problem_.pass(values_, false, true, after, cancel_)) return finish(after.failure, after.cancelled);
+    report_.solves += after.solves;
+    reportErrors(before, after);
+    reportParameters();
+    report_.iterations = iteration_;
+    report_.calibrated = applyParameters(nominal_, scalars_, values_);
+    if (auto error = validateCase(report_.calibrated))
+      return finish("the calibrated case is invalid: " + error->message(), false);
+    report_.ok = true;
+    report_.time_s = elapsed();
+    return report_;
+  }
+
+ private:
+  double elapsed() const {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
+  }
+
+  /// A failed fit: the nominal case unchanged and why.
+  CalibrationReport finish(const std::string& failure, bool cancelled) {
+    report_.ok = false;
+    report_.failure = failure;
+    report_.cancelled = cancelled;
+    report_.calibrated = nominal_;
+    report_.time_s = elapsed();
+    return report_;
+  }
+
+  /// A tracker registration to start from: the point fit of the tracked
+  /// positions to the nominal model's sensor positions (Kabsch), unless the
+  /// case states one.
+  void startTracker(const PassResult& before) {
+    bool fits_tracker = false;
+    for (const Scalar& s : scalars_) fits_tracker |= s.kind == Kind::kTrackerPosition;
+    if (!fits_tracker) return;
+    report_.tracker_start = "case";
+    if (nominal_.tracker.registration) return;
+    // The before pass ran with the identity registration: its tracked
+    // positions are in the tracker frame, its sensors in the world.
+    const std::vector<Vec3>& from = before.tracked_mm;
+    const std::vector<Vec3>& to = before.modelled_mm;
+    if (to.size() == from.size() && from.size() >= 3) {
+      const Transform guess = kabsch(from, to);
+      const Vec3 w = so3Log(guess.R);
+      for (int k = 0; k < P_; ++k) {
+        if (scalars_[k].kind == Kind::kTrackerPosition) values_(k) = guess.p(scalars_[k].component);
+        if (scalars_[k].kind == Kind::kTrackerRotation) values_(k) = w(scalars_[k].component);
       }
+      report_.tracker_start = "point_fit";
     }
   }
-  auto clampToBounds = [&](Eigen::VectorXd& v) {
-    for (int k = 0; k < P; ++k) v(k) = std::min(scalars[k].hi, std::max(scalars[k].lo, v(k)));
-  };
-  clampToBounds(values);
 
-  // Levenberg-Marquardt on the active parameters; rounds drop the ones the
-  // recording cannot tell (held at nominal) and fit again.
-  std::vector<std::string> notes(P);
-  Eigen::MatrixXd covariance = Eigen::MatrixXd::Zero(P, P);
-  PassResult current;
-  int iteration = 0;
-  for (int round = 0; round < 3; ++round) {
-    if (!problem.pass(values, true, false, current, cancel))
-      return finish(current.failure, current.cancelled);
-    report.solves += current.solves;
-    // Identifiability at the start of the round: a near-null direction of
-    // the column-scaled normal matrix names its largest component.
+  void clampToBounds(Eigen::VectorXd& v) const {
+    for (int k = 0; k < P_; ++k) v(k) = std::min(scalars_[k].hi, std::max(scalars_[k].lo, v(k)));
+  }
+
+  std::vector<int> activeScalars() const {
+    std::vector<int> act;
+    for (int k = 0; k < P_; ++k)
+      if (problem_.active(k)) act.push_back(k);
+    return act;
+  }
+
+  /// Holds scalar k at nominal from now on, noting why.
+  void drop(int k, const std::string& note) {
+    notes_[k] = note;
+    problem_.setActive(k, false);
+    values_(k) = scalars_[k].nominal;
+  }
+
+  /// Identifiability at the start of a round: a scalar the recording does
+  /// not move, or the largest component of a near-null direction of the
+  /// column-scaled normal matrix, is dropped, until none is left. True if
+  /// any was.
+  bool dropUnidentified() {
     bool dropped = false;
     for (;;) {
-      std::vector<int> act;
-      for (int k = 0; k < P; ++k)
-        if (problem.active(k)) act.push_back(k);
+      const std::vector<int> act = activeScalars();
       if (act.empty()) break;
       Eigen::MatrixXd A(act.size(), act.size());
       Eigen::VectorXd scale(act.size());
-      for (size_t a = 0; a < act.size(); ++a) scale(a) = current.jacobian.col(act[a]).norm();
+      for (size_t a = 0; a < act.size(); ++a) scale(a) = current_.jacobian.col(act[a]).norm();
       int zero = -1;
       for (size_t a = 0; a < act.size(); ++a)
         if (!(scale(a) > 0.0)) zero = static_cast<int>(a);
       if (zero >= 0) {
-        notes[act[zero]] = "not identified: the recording does not move the model in it";
-        problem.setActive(act[zero], false);
-        values(act[zero]) = scalars[act[zero]].nominal;
+        drop(act[zero], "not identified: the recording does not move the model in it");
         dropped = true;
         continue;
       }
       for (size_t a = 0; a < act.size(); ++a)
         for (size_t b = 0; b < act.size(); ++b)
-          A(a, b) = current.jacobian.col(act[a]).dot(current.jacobian.col(act[b])) / (scale(a) * scale(b));
+          A(a, b) = current_.jacobian.col(act[a]).dot(current_.jacobian.col(act[b])) / (scale(a) * scale(b));
       Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(A);
       const double largest = eig.eigenvalues().maxCoeff();
-      if (eig.eigenvalues()(0) >= options.singular_ratio * largest) break;
+      if (eig.eigenvalues()(0) >= options_.singular_ratio * largest) break;
       int worst = 0;
       eig.eigenvectors().col(0).cwiseAbs().maxCoeff(&worst);
       std::string partners;
       for (size_t a = 0; a < act.size(); ++a)
         if (static_cast<int>(a) != worst && std::abs(eig.eigenvectors()(a, 0)) > 0.1)
-          partners += (partners.empty() ? "" : ", ") + scalars[act[a]].name;
-      notes[act[worst]] = "not identified: the recording cannot tell it from " +
-                          (partners.empty() ? std::string("the others") : partners);
-      problem.setActive(act[worst], false);
-      values(act[worst]) = scalars[act[worst]].nominal;
+          partners += (partners.empty() ? "" : ", ") + scalars_[act[a]].name;
+      drop(act[worst], "not identified: the recording cannot tell it from " +
+                           (partners.empty() ? std::string("the others") : partners));
       dropped = true;
     }
-    if (dropped && !problem.pass(values, true, false, current, cancel))
-      return finish(current.failure, current.cancelled);
+    return dropped;
+  }
 
-    double cost = 0.5 * current.residual.squaredNorm();
+  /// One round's Levenberg-Marquardt iterations from current_, bounded
+  /// steps on the active scalars; report_.termination says how it ended.
+  /// False if cancelled.
+  bool levenbergMarquardt() {
+    double cost = 0.5 * current_.residual.squaredNorm();
     double lambda = 1e-3;
-    report.termination = "max_iterations";
-    for (int it = 0; it < options.max_iterations; ++it) {
-      ++iteration;
-      std::vector<int> act;
-      for (int k = 0; k < P; ++k)
-        if (problem.active(k)) act.push_back(k);
+    report_.termination = "max_iterations";
+    for (int it = 0; it < options_.max_iterations; ++it) {
+      ++iteration_;
+      const std::vector<int> act = activeScalars();
       if (act.empty()) {
-        report.termination = "converged";
+        report_.termination = "converged";
         break;
       }
       const int m = static_cast<int>(act.size());
-      Eigen::MatrixXd Ja(current.jacobian.rows(), m);
-      for (int a = 0; a < m; ++a) Ja.col(a) = current.jacobian.col(act[a]);
+      Eigen::MatrixXd Ja(current_.jacobian.rows(), m);
+      for (int a = 0; a < m; ++a) Ja.col(a) = current_.jacobian.col(act[a]);
       const Eigen::MatrixXd A = Ja.transpose() * Ja;
-      const Eigen::VectorXd g = Ja.transpose() * current.residual;
+      const Eigen::VectorXd g = Ja.transpose() * current_.residual;
       bool accepted = false;
       for (int attempt = 0; attempt < 12 && !accepted; ++attempt) {
         Eigen::MatrixXd damped = A;
         for (int a = 0; a < m; ++a) damped(a, a) += lambda * std::max(A(a, a), 1e-12);
         const Eigen::VectorXd delta = -damped.ldlt().solve(g);
-        Eigen::VectorXd trial = values;
+        Eigen::VectorXd trial = values_;
         for (int a = 0; a < m; ++a) trial(act[a]) += delta(a);
         clampToBounds(trial);
         PassResult next;
-        const bool ok = problem.pass(trial, true, false, next, cancel);
-        report.solves += next.solves;
-        if (next.cancelled) return finish("cancelled", true);
+        const bool ok = problem_.pass(trial, true, false, next, cancel_);
+        report_.solves += next.solves;
+        if (next.cancelled) return false;
         const double next_cost =
             ok ? 0.5 * next.residual.squaredNorm() : std::numeric_limits<double>::infinity();
         if (ok && next_cost < cost) {
           const double drop = cost - next_cost;
-          values = trial;
-          current = std::move(next);
+          values_ = trial;
+          current_ = std::move(next);
           const double old_cost = cost;
           cost = next_cost;
           lambda = std::max(lambda / 3.0, 1e-9);
           accepted = true;
-          if (drop < options.relative_tolerance * old_cost) report.termination = "converged";
+          if (drop < options_.relative_tolerance * old_cost) report_.termination = "converged";
         } else {
           lambda *= 4.0;
         }
-        if (progress) {
-          CalibrationProgress p;
-          p.iteration = iteration;
-          p.max_iterations = options.max_iterations;
-          p.cost = cost;
-          p.rms_position_mm = current.rmsPosition();
-          p.lambda = lambda;
-          progress(p);
-        }
+        reportProgress(cost, lambda);
       }
       if (!accepted) {
-        report.termination = "no_progress";
+        report_.termination = "no_progress";
         break;
       }
-      if (report.termination == "converged") break;
+      if (report_.termination == "converged") break;
     }
+    return true;
+  }
 
-    // Covariance of the active parameters at the answer: s^2 (J^T J)^-1,
-    // s^2 the weighted residual's variance (1 when the sigmas are the noise).
-    std::vector<int> act;
-    for (int k = 0; k < P; ++k)
-      if (problem.active(k)) act.push_back(k);
-    covariance.setZero();
+  void reportProgress(double cost, double lambda) const {
+    if (!progress_) return;
+    CalibrationProgress p;
+    p.iteration = iteration_;
+    p.max_iterations = options_.max_iterations;
+    p.cost = cost;
+    p.rms_position_mm = current_.rmsPosition();
+    p.lambda = lambda;
+    progress_(p);
+  }
+
+  /// Covariance of the active parameters at the answer: s^2 (J^T J)^-1,
+  /// s^2 the weighted residual's variance (1 when the sigmas are the noise).
+  /// A scalar whose standard error is wider than its bounds' range is
+  /// dropped; true if one was (the fit runs another round without it).
+  bool estimateCovariance() {
+    const std::vector<int> act = activeScalars();
+    covariance_.setZero();
     bool unresolved = false;
-    if (!act.empty()) {
-      const int m = static_cast<int>(act.size());
-      Eigen::MatrixXd Ja(current.jacobian.rows(), m);
-      for (int a = 0; a < m; ++a) Ja.col(a) = current.jacobian.col(act[a]);
-      const double dof = std::max<double>(1.0, static_cast<double>(current.residual.size() - m));
-      const double s2 = current.residual.squaredNorm() / dof;
-      const Eigen::MatrixXd C = (Ja.transpose() * Ja).inverse() * s2;
-      for (int a = 0; a < m; ++a)
-        for (int b = 0; b < m; ++b) covariance(act[a], act[b]) = C(a, b);
-      for (int a = 0; a < m; ++a) {
-        const int k = act[a];
-        const double se = std::sqrt(std::max(0.0, C(a, a)));
-        if (!(se <= scalars[k].hi - scalars[k].lo)) {
-          notes[k] = "not identified: its standard error " + numberText(se) + " " + scalars[k].unit +
-                     " is wider than its range";
-          problem.setActive(k, false);
-          values(k) = scalars[k].nominal;
-          unresolved = true;
-        }
+    if (act.empty()) return unresolved;
+    const int m = static_cast<int>(act.size());
+    Eigen::MatrixXd Ja(current_.jacobian.rows(), m);
+    for (int a = 0; a < m; ++a) Ja.col(a) = current_.jacobian.col(act[a]);
+    const double dof = std::max<double>(1.0, static_cast<double>(current_.residual.size() - m));
+    const double s2 = current_.residual.squaredNorm() / dof;
+    const Eigen::MatrixXd C = (Ja.transpose() * Ja).inverse() * s2;
+    for (int a = 0; a < m; ++a)
+      for (int b = 0; b < m; ++b) covariance_(act[a], act[b]) = C(a, b);
+    for (int a = 0; a < m; ++a) {
+      const int k = act[a];
+      const double se = std::sqrt(std::max(0.0, C(a, a)));
+      if (!(se <= scalars_[k].hi - scalars_[k].lo)) {
+        drop(k, "not identified: its standard error " + numberText(se) + " " + scalars_[k].unit +
+                    " is wider than its range");
+        unresolved = true;
       }
     }
-    if (!unresolved) break;
+    return unresolved;
   }
 
-  // The calibrated case and the errors after, on every sample.
-  PassResult after;
-  if (!problem.pass(values, false, true, after, cancel)) return finish(after.failure, after.cancelled);
-  report.solves += after.solves;
-  report.per_sample = before.errors;
-  for (size_t e = 0; e < report.per_sample.size() && e < after.errors.size(); ++e) {
-    report.per_sample[e].position_after_mm = after.errors[e].position_before_mm;
-    report.per_sample[e].orientation_after_rad = after.errors[e].orientation_before_rad;
+  /// Every tracked pose's errors before and after, and their statistics
+  /// per set.
+  void reportErrors(const PassResult& before, const PassResult& after) {
+    report_.per_sample = before.errors;
+    for (size_t e = 0; e < report_.per_sample.size() && e < after.errors.size(); ++e) {
+      report_.per_sample[e].position_after_mm = after.errors[e].position_before_mm;
+      report_.per_sample[e].orientation_after_rad = after.errors[e].orientation_before_rad;
+    }
+    report_.fit_before = statistics(report_.per_sample, false, false);
+    report_.fit_after = statistics(report_.per_sample, false, true);
+    report_.holdout_before = statistics(report_.per_sample, true, false);
+    report_.holdout_after = statistics(report_.per_sample, true, true);
+    for (size_t s = 0; s < recording_.samples.size(); ++s)
+      (problem_.heldOut(s) ? report_.holdout_samples : report_.fit_samples)++;
   }
-  report.fit_before = statistics(report.per_sample, false, false);
-  report.fit_after = statistics(report.per_sample, false, true);
-  report.holdout_before = statistics(report.per_sample, true, false);
-  report.holdout_after = statistics(report.per_sample, true, true);
-  for (size_t s = 0; s < recording.samples.size(); ++s)
-    (problem.heldOut(s) ? report.holdout_samples : report.fit_samples)++;
 
-  report.parameters.resize(P);
-  report.correlation = Eigen::MatrixXd::Identity(P, P);
-  for (int k = 0; k < P; ++k) {
-    ParameterEstimate& e = report.parameters[k];
-    e.name = scalars[k].name;
-    e.unit = scalars[k].unit;
-    e.nominal = scalars[k].nominal;
-    e.fitted = values(k);
-    e.lo = scalars[k].lo;
-    e.hi = scalars[k].hi;
-    e.identified = problem.active(k);
-    e.std_error = e.identified ? std::sqrt(std::max(0.0, covariance(k, k))) : 0.0;
-    e.note = notes[k];
-    if (e.identified && (e.fitted <= e.lo || e.fitted >= e.hi)) e.note = "at a bound of the fit";
+  /// The estimates with their standard errors and notes, and their
+  /// correlation (a not identified one: a row of zeros, 1 on the diagonal).
+  void reportParameters() {
+    report_.parameters.resize(P_);
+    report_.correlation = Eigen::MatrixXd::Identity(P_, P_);
+    for (int k = 0; k < P_; ++k) {
+      ParameterEstimate& e = report_.parameters[k];
+      e.name = scalars_[k].name;
+      e.unit = scalars_[k].unit;
+      e.nominal = scalars_[k].nominal;
+      e.fitted = values_(k);
+      e.lo = scalars_[k].lo;
+      e.hi = scalars_[k].hi;
+      e.identified = problem_.active(k);
+      e.std_error = e.identified ? std::sqrt(std::max(0.0, covariance_(k, k))) : 0.0;
+      e.note = notes_[k];
+      if (e.identified && (e.fitted <= e.lo || e.fitted >= e.hi)) e.note = "at a bound of the fit";
+    }
+    for (int a = 0; a < P_; ++a)
+      for (int b = 0; b < P_; ++b)
+        if (a != b && problem_.active(a) && problem_.active(b) && covariance_(a, a) > 0.0 &&
+            covariance_(b, b) > 0.0)
+          report_.correlation(a, b) = covariance_(a, b) / std::sqrt(covariance_(a, a) * covariance_(b, b));
+        else if (a != b)
+          report_.correlation(a, b) = 0.0;
   }
-  for (int a = 0; a < P; ++a)
-    for (int b = 0; b < P; ++b)
-      if (a != b && problem.active(a) && problem.active(b) && covariance(a, a) > 0.0 &&
-          covariance(b, b) > 0.0)
-        report.correlation(a, b) = covariance(a, b) / std::sqrt(covariance(a, a) * covariance(b, b));
-      else if (a != b)
-        report.correlation(a, b) = 0.0;
-  report.iterations = iteration;
-  report.calibrated = applyParameters(nominal, scalars, values);
-  if (auto error = validateCase(report.calibrated))
-    return finish("the calibrated case is invalid: " + error->message(), false);
-  report.ok = true;
-  report.time_s = elapsed();
-  return report;
+
+  const std::chrono::steady_clock::time_point started_;
+  const CaseSpec& nominal_;
+  const Recording& recording_;
+  const CalibrationOptions& options_;
+  const CalibrationProgressFn& progress_;
+  const std::atomic<bool>* cancel_;
+  Problem problem_;
+  const std::vector<Scalar>& scalars_;
+  const int P_;
+  CalibrationReport report_;
+  Eigen::VectorXd values_;
+  std::vector<std::string> notes_;  // per scalar: why it is not identified
+  Eigen::MatrixXd covariance_;      // of the active scalars, at the last round's answer
+  PassResult current_;              // the pass at values_
+  int iteration_ = 0;               // over every round
+};
+
+}  // namespace
+
+CalibrationReport calibrate(const CaseSpec& nominal, const Recording& recording,
+                            const CalibrationOptions& options, const CalibrationProgressFn& progress,
+                            const std::atomic<bool>* cancel) {
+  return Fit(nominal, recording, options, progress, cancel).run();
 }
 
 }  // namespace ccr
