@@ -22,6 +22,7 @@
 #include "ccr/system.hpp"
 #include "ccr/tracker.hpp"
 #include "ccr/validate.hpp"
+#include "ccr/warm_then_cold.hpp"
 #include "numerics/number_text.hpp"
 
 namespace ccr {
@@ -419,13 +420,10 @@ bool Problem::solveSample(const System& system, size_t s, const SolveOptions& so
   }
   // Warm from the previous sample's equilibrium, as the live bridge
   // follows history; cold only where no warm state exists or it fails.
-  SolveSummary summary =
-      solve(system, sample.actuation, solve_options, ws, previous.valid() ? &previous : nullptr);
-  ++out.solves;
-  if (!summary.converged && previous.valid()) {
-    summary = solve(system, sample.actuation, solve_options, ws);
-    ++out.solves;
-  }
+  const WarmThenCold answer =
+      solveWarmThenCold(system, sample.actuation, solve_options, ws, previous.valid() ? &previous : nullptr);
+  out.solves += answer.solves();
+  const SolveSummary& summary = answer.summary;
   if (!summary.converged) {
     out.failure =
         name + ": no equilibrium found (residual " + numberText(summary.residual_dimensionless) + ")";
