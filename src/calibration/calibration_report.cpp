@@ -35,22 +35,7 @@ class Json {
   void boolean(bool b) { text += b ? "true" : "false"; }
   void raw(const std::string& json) { text += json; }
 
-  static std::string quote(const std::string& s) {
-    std::string out = "\"";
-    for (const char c : s) {
-      if (c == '"' || c == '\\') {
-        out += '\\';
-        out += c;
-      } else if (static_cast<unsigned char>(c) < 0x20) {
-        char escape[8];
-        std::snprintf(escape, sizeof escape, "\\u%04x", c);
-        out += escape;
-      } else {
-        out += c;
-      }
-    }
-    return out + "\"";
-  }
+  static std::string quote(const std::string& s) { return jsonStringLiteral(s); }
 
  private:
   void comma() {

@@ -190,24 +190,6 @@ void requireSamples(const Recording& recording) {
 
 std::string number(double v) { return numberText(v); }
 
-/// A JSON string literal of `text` (robot names are free text).
-std::string jsonString(const std::string& text) {
-  std::string out = "\"";
-  for (const char c : text) {
-    if (c == '"' || c == '\\') {
-      out += '\\';
-      out += c;
-    } else if (static_cast<unsigned char>(c) < 0x20) {
-      char escape[8];
-      std::snprintf(escape, sizeof escape, "\\u%04x", c);
-      out += escape;
-    } else {
-      out += c;
-    }
-  }
-  return out + "\"";
-}
-
 }  // namespace
 
 Recording parseRecordingJsonl(const std::string& text, const CaseSpec& spec) {
@@ -344,8 +326,8 @@ std::string recordingLine(const RecordingSample& sample) {
   for (size_t i = 0; i < sample.tracked.size(); ++i) {
     const TrackedPose& t = sample.tracked[i];
     if (i > 0) out += ",";
-    out += "{\"robot\":" + jsonString(t.robot) + ",\"position_mm\":[" + number(t.position_mm.x()) + "," +
-           number(t.position_mm.y()) + "," + number(t.position_mm.z()) + "]";
+    out += "{\"robot\":" + jsonStringLiteral(t.robot) + ",\"position_mm\":[" + number(t.position_mm.x()) +
+           "," + number(t.position_mm.y()) + "," + number(t.position_mm.z()) + "]";
     if (t.orientation_wxyz) {
       const Quat& q = *t.orientation_wxyz;
       out += ",\"orientation_wxyz\":[" + number(q.w()) + "," + number(q.x()) + "," + number(q.y()) + "," +
