@@ -106,7 +106,7 @@ add_library(ccr_model STATIC
   src/numerics/eigenvalues.cpp
   src/solver/solver.cpp src/solver/solver_evaluate.cpp src/solver/solver_loads.cpp src/solver/solver_corrector.cpp
   src/solver/solver_path.cpp src/solver/solver_branch.cpp src/solver/solver_fallbacks.cpp
-  src/solver/solver_sensitivity.cpp
+  src/solver/solver_sensitivity.cpp src/solver/jacobian.cpp
   src/solver/warm_then_cold.cpp
   src/ik/ik.cpp src/ik/ik_object.cpp
   src/reachable_set/reachable_set.cpp

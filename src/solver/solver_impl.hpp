@@ -15,8 +15,10 @@
 //    (t = 1)
 //  - solver_branch.cpp: the branch checks along the path (spectrum of J,
 //    tangent turn and trapezoid mismatch of a step, the ambiguity flag)
-//  - solver.cpp: the public API (solve, extractSolution, tipJacobian,
+//  - solver.cpp: the public API (solve, extractSolution,
 //    addActuationTangent) and the state's unit conversions
+//  - jacobian.cpp: tipJacobian (jacobian.hpp), central differences about a
+//    solve and the implicit function theorem
 #pragma once
 
 #include <Eigen/Cholesky>
