@@ -280,29 +280,6 @@ void TipDifferences::probeColumns() {
   w_.probe_wrench.setZero();
 }
 
-/// per_local * world_to_local for a block-diagonal world_to_local (3x3
-/// blocks), each entry a sum of three products fused as std::fma in a fixed
-/// order. Why written out: as a Mat6 product GCC vectorises it and picks,
-/// entry by entry, which product each multiply-add fuses, and that choice
-/// follows the inlining around the call; so the compliance's last bits
-/// moved whenever tipJacobian's code was reorganised. These are the orders
-/// that product had ('2': the third product fused before the second, '1':
-/// the second before the third), so the compliance keeps its values.
-Mat6 blockDiagonalProduct(const Mat6& per_local, const Mat6& world_to_local) {
-  static constexpr char kOrder[6][7] = {"222111", "111222", "222111", "222222", "222222", "222222"};
-  Mat6 c;
-  for (int j = 0; j < 6; ++j) {
-    const int k = j < 3 ? 0 : 3;  // the block of column j
-    for (int i = 0; i < 6; ++i) {
-      const double a0 = per_local(i, k), a1 = per_local(i, k + 1), a2 = per_local(i, k + 2);
-      const double b0 = world_to_local(k, j), b1 = world_to_local(k + 1, j), b2 = world_to_local(k + 2, j);
-      const double inner = kOrder[i][j] == '2' ? std::fma(a2, b2, a1 * b1) : std::fma(a1, b1, a2 * b2);
-      c(i, j) = std::fma(a0, b0, inner);
-    }
-  }
-  return c;
-}
-
 /// Implicit function theorem on the differences: d pose = (P_rhs - P_x
 /// F_x^-1 F_rhs) d input, and the unknowns' own sensitivity; the compliance
 /// from the probe columns, mapped from local solver-unit probes to a world
@@ -325,7 +302,7 @@ void TipDifferences::linearise(const Transform& tip, TipJacobian& out) const {
     Mat6 world_to_local = Mat6::Zero();
     world_to_local.topLeftCorner<3, 3>() = tip.R.transpose() / F;
     world_to_local.bottomRightCorner<3, 3>() = tip.R.transpose() / M;
-    out.compliance = blockDiagonalProduct(per_local, world_to_local);
+    out.compliance = per_local * world_to_local;
   }
 }
 
