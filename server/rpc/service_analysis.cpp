@@ -2,7 +2,6 @@
 // (server streaming with progress) and Dexterity. As thin as the solve
 // handlers: request -> the library's ik.hpp / reachable_set.hpp call -> message,
 // with the semantics of `ccr ik`, `ccr workspace` and `ccr dexterity`.
-#include <mutex>
 #include <optional>
 #include <string>
 
